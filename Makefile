@@ -1,0 +1,41 @@
+# hasel_ssm_ros: `make run` runs the modelling benchmark, `make test` runs the test suite.
+# Both first make sure .venv exists and matches requirements.txt (idempotent; a no-op
+# when nothing changed).
+
+PYTHON ?= python3
+VENV   := .venv
+VPY    := $(VENV)/bin/python
+REQ_STAMP  := $(VENV)/.requirements.stamp
+PKG_STAMP  := $(VENV)/.editable.stamp
+
+# The editable install copies data_files (package.xml, config/*.yaml, msg_defs/*.msg)
+# into .venv/share, so re-run it when any of them changes.
+PKG_INPUTS := setup.py setup.cfg package.xml resource/hasel_ssm_ros \
+              $(wildcard config/*.yaml) $(wildcard msg_defs/*.msg)
+
+export MPLBACKEND := Agg
+export PIP_DISABLE_PIP_VERSION_CHECK := 1
+export PIP_NO_INPUT := 1
+
+.PHONY: run test venv clean-venv
+
+run: venv
+	$(VPY) -m hasel_ssm_ros.bench.modeling --out results/
+
+test: venv
+	$(VPY) -m pytest -q test/
+
+venv: $(PKG_STAMP)
+
+$(REQ_STAMP): requirements.txt
+	@test -x $(VPY) || { echo "Creating $(VENV) with $$($(PYTHON) --version)"; $(PYTHON) -m venv $(VENV); }
+	$(VPY) -m pip install --progress-bar off "$$(grep -E '^pip==' requirements.txt)"
+	$(VPY) -m pip install --progress-bar off -r requirements.txt
+	@touch $@
+
+$(PKG_STAMP): $(REQ_STAMP) $(PKG_INPUTS)
+	$(VPY) -m pip install --progress-bar off --no-deps --no-build-isolation -e .
+	@touch $@
+
+clean-venv:
+	rm -rf $(VENV)

@@ -1,0 +1,68 @@
+# Copyright 2026 hasel_ssm_ros contributors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""Setup script of the ament_python package hasel_ssm_ros."""
+
+from glob import glob
+import os
+
+from setuptools import find_packages
+from setuptools import setup
+
+package_name = 'hasel_ssm_ros'
+
+# The single list of console scripts.  test/test_colcon_build.py reads this
+# assignment (with ast.literal_eval) and checks that every script is installed
+# into lib/hasel_ssm_ros/ by colcon, so keep it a plain literal list of
+# 'name = module:function' strings.
+CONSOLE_SCRIPTS = [
+    'bench_modeling = hasel_ssm_ros.bench.modeling:main',
+]
+
+
+def _files(pattern):
+    """Return the sorted files matching ``pattern`` (may be empty)."""
+    return sorted(path for path in glob(pattern) if os.path.isfile(path))
+
+
+setup(
+    name=package_name,
+    version='0.1.0',
+    packages=find_packages(exclude=['test', 'test.*']),
+    data_files=[
+        ('share/ament_index/resource_index/packages',
+            ['resource/' + package_name]),
+        ('share/' + package_name, ['package.xml']),
+        ('share/' + package_name + '/config', _files('config/*.yaml')),
+        ('share/' + package_name + '/msg_defs', _files('msg_defs/*.msg')),
+    ],
+    install_requires=['setuptools'],
+    zip_safe=True,
+    author='hasel_ssm_ros contributors',
+    maintainer='hasel_ssm_ros maintainers',
+    maintainer_email='maintainers@hasel-ssm-ros.example',
+    keywords=['ROS', 'HASEL', 'spectral submanifold', 'reduced-order model'],
+    classifiers=[
+        'Intended Audience :: Developers',
+        'License :: OSI Approved :: Apache Software License',
+        'Programming Language :: Python',
+        'Topic :: Software Development',
+    ],
+    description='Slow-manifold and adiabatic SSM modelling of HASEL actuators for ROS 2.',
+    license='Apache-2.0',
+    tests_require=['pytest'],
+    entry_points={
+        'console_scripts': CONSOLE_SCRIPTS,
+    },
+)
