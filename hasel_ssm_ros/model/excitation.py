@@ -1,0 +1,133 @@
+# Copyright 2026 hasel_ssm_ros contributors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+Random, slowly varying, bounded input signals: the paper's "randomly forced trajectories".
+
+A signal is a shape-preserving (PCHIP) interpolant through random knots drawn uniformly in
+``[u_min, u_max]`` and spaced ``knot_spacing_s`` apart. PCHIP never overshoots its knots, so the
+signal stays inside the bounds, and it is C1, so its derivative exists everywhere. The same seed
+always gives the same knot sequence: changing the spacing stretches the same random shape in
+time, which is how a requested slowness is met.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Optional
+
+import numpy as np
+from scipy.interpolate import PchipInterpolator
+
+from .metrics import rate_ratio
+
+
+def random_excitation(duration_s: float, dt_s: float, u_min: float, u_max: float,
+                      knot_spacing_s: float, seed: int,
+                      u_start: Optional[float] = None) -> tuple[np.ndarray, np.ndarray]:
+    """
+    Random PCHIP signal sampled every ``dt_s`` on ``[0, duration_s]``.
+
+    Parameters
+    ----------
+    duration_s, dt_s : float
+        Length and sample period of the signal (s).
+    u_min, u_max : float
+        Bounds of the signal, in the input's units (V for a HASEL, signed for the joint).
+    knot_spacing_s : float
+        Time between random knots (s); the signal's bandwidth is roughly ``1 / knot_spacing_s``.
+    seed : int
+        Seed of the knot values: equal seeds give equal signals.
+    u_start : float, optional
+        If given, the first knot is pinned to this value (for example 0 V, to start from rest).
+
+    Returns
+    -------
+    t_s, u : ndarray
+        Sample times (s) and the signal.
+
+    """
+    if not (duration_s > 0 and dt_s > 0 and knot_spacing_s > 0):
+        raise ValueError('duration_s, dt_s and knot_spacing_s must be positive, got '
+                         f'{duration_s}, {dt_s}, {knot_spacing_s}')
+    if not u_max > u_min:
+        raise ValueError(f'need u_max > u_min, got [{u_min}, {u_max}]')
+    if u_start is not None and not (u_min <= u_start <= u_max):
+        raise ValueError(f'u_start={u_start} lies outside [{u_min}, {u_max}]')
+    n_knots = int(math.ceil(duration_s / knot_spacing_s)) + 2
+    values = np.random.default_rng(seed).uniform(u_min, u_max, size=n_knots)
+    if u_start is not None:
+        values[0] = u_start
+    t_knots = np.arange(n_knots) * knot_spacing_s
+    n = int(round(duration_s / dt_s)) + 1
+    t = np.arange(n) * dt_s
+    u = PchipInterpolator(t_knots, values)(t)
+    return t, np.clip(u, u_min, u_max)
+
+
+def excitation_for_rate(duration_s: float, dt_s: float, u_min: float, u_max: float,
+                        rate_per_s: float, seed: int, u_start: Optional[float] = None,
+                        response=None, tol: float = 0.01,
+                        max_iter: int = 30) -> tuple[np.ndarray, np.ndarray, float]:
+    """
+    Random excitation whose (response) rate ratio ``||d/dt gamma~||`` equals ``rate_per_s``.
+
+    For a plant whose slowest autonomous decay rate is ``|lambda|`` (1/s), asking for
+    ``rate_per_s = rho * |lambda|`` gives a signal of slowness ``rho`` in the linear-decay sense
+    (paper, closed form of rho). By default the rate is measured on the input itself; pass
+    ``response(t_s, u) -> gamma`` (for example a static map, or a simulation) to measure it on
+    the forced response instead, as the paper's rho is defined.
+
+    Returns
+    -------
+    t_s, u, knot_spacing_s : ndarray, ndarray, float
+
+    """
+    if not rate_per_s > 0:
+        raise ValueError(f'rate_per_s must be positive, got {rate_per_s}')
+
+    def measured(spacing):
+        t, u = random_excitation(duration_s, dt_s, u_min, u_max, spacing, seed, u_start)
+        sig = u if response is None else response(t, u)
+        return t, u, rate_ratio(t, sig)
+
+    # The rate scales roughly like 1/spacing (exactly, but for the knot count changing with
+    # the spacing): fixed-point steps on that law, then bisection in log(spacing) on the
+    # bracket they found.
+    spacing = 1.0 / rate_per_s
+    min_spacing = 4 * dt_s
+    best = None
+    lo = hi = None
+    for _ in range(max_iter):
+        t, u, r = measured(spacing)
+        err = abs(r - rate_per_s) / rate_per_s
+        if best is None or err < best[0]:
+            best = (err, t, u, spacing)
+        if err <= tol:
+            return t, u, spacing
+        if r > rate_per_s:
+            lo = spacing if lo is None else max(lo, spacing)  # too fast: spacing must grow
+        else:
+            hi = spacing if hi is None else min(hi, spacing)
+        if lo is not None and hi is not None and lo < hi:
+            spacing = math.sqrt(lo * hi)
+        else:
+            spacing = min(spacing * r / rate_per_s, duration_s)
+        if spacing < min_spacing:
+            break  # the rate is out of reach: the knots would be closer than 4 samples
+    if best[0] <= 5 * tol:
+        return best[1], best[2], best[3]
+    raise ValueError(f'could not reach rate {rate_per_s:.4g} 1/s (best off by '
+                     f'{100 * best[0]:.1f} %): the response cannot vary that fast, or the '
+                     'signal is too short')

@@ -1,0 +1,416 @@
+# Copyright 2026 hasel_ssm_ros contributors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+The slow manifold (SM) as a polynomial map from input to observable, and its inverse.
+
+Paper, Methods "Data-driven modeling via slow manifold": for a scalar input ``u`` and a scalar
+observable ``s``, the SM is ``s = g(u) = sum_i S_i u^i``, fitted to forced-response samples.
+Methods "Numerical inverse": the feedforward ``V_ff = g^{-1}(theta_d)`` is read from a dense
+precomputed interpolant over ``(u, g(u))``; ``theta_d`` is clipped to the calibrated image of
+``g`` first, so the inverse never extrapolates.
+
+Inputs may be signed: the antagonistic joint uses ``u in [-V_max, V_max]`` in V, the sign
+selecting the side, and ``s`` is the joint angle in rad. The units are carried as strings in
+``input_unit`` / ``output_unit`` and travel with the model.
+"""
+
+from __future__ import annotations
+
+import bisect
+from dataclasses import dataclass, field
+import math
+from typing import Optional, Sequence
+
+import numpy as np
+from scipy.optimize import lsq_linear
+from scipy.special import comb
+
+MODEL_TYPE = 'slow_manifold_polynomial'
+DEFAULT_MAX_ORDER = 7
+DEFAULT_N_GRID = 4097
+_MONOTONE_GRID = 2001
+#: Largest fold of ``g``, as a fraction of its image span, accepted as monotone.
+MONOTONE_TOLERANCE = 1e-3
+
+
+class ModelError(ValueError):
+    """A model could not be fitted or loaded; the message names the problem."""
+
+
+class NonMonotoneError(ModelError):
+    """The fitted ``g`` is not monotone over the calibrated range, so it has no inverse."""
+
+
+def _scale_of(u_min: float, u_max: float) -> float:
+    s = max(abs(u_min), abs(u_max))
+    return s if s > 0 else 1.0
+
+
+def _vander(z: np.ndarray, order: int) -> np.ndarray:
+    return np.vander(z, order + 1, increasing=True)
+
+
+def _stack(data) -> tuple[np.ndarray, np.ndarray, list[int]]:
+    """Concatenate ``(u, s)`` pairs or Trajectory-like objects; return group index per sample."""
+    us, ss, groups = [], [], []
+    for i, item in enumerate(data):
+        if hasattr(item, 'u') and hasattr(item, 'y'):
+            u, s = item.u, item.y
+        else:
+            u, s = item
+        u = np.asarray(u, dtype=float).ravel()
+        s = np.asarray(s, dtype=float).ravel()
+        if u.shape != s.shape:
+            raise ModelError(f'trajectory {i}: input has {u.size} samples but the observable '
+                             f'has {s.size}')
+        if u.size == 0:
+            raise ModelError(f'trajectory {i} is empty')
+        if not (np.all(np.isfinite(u)) and np.all(np.isfinite(s))):
+            raise ModelError(f'trajectory {i} contains non-finite samples')
+        us.append(u)
+        ss.append(s)
+        groups.append(np.full(u.size, i))
+    if not us:
+        raise ModelError('no trajectories given')
+    return np.concatenate(us), np.concatenate(ss), np.concatenate(groups)
+
+
+def _lstsq_poly(z, s, order, ridge):
+    phi = _vander(z, order)
+    if ridge > 0:
+        reg = math.sqrt(ridge) * np.eye(order + 1)[1:]
+        phi = np.vstack([phi, reg])
+        s = np.concatenate([s, np.zeros(order)])
+    coef, *_ = np.linalg.lstsq(phi, s, rcond=None)
+    return coef
+
+
+def _bernstein_to_power(b: np.ndarray, z0: float, z1: float) -> np.ndarray:
+    """Power coefficients in ``z`` of ``sum_j b_j B_{j,n}((z - z0)/(z1 - z0))``."""
+    n = len(b) - 1
+    # coefficients in w = (z - z0)/(z1 - z0): a_k = sum_{j<=k} b_j C(n,k) C(k,j) (-1)^(k-j)
+    a_w = np.zeros(n + 1)
+    for k in range(n + 1):
+        for j in range(k + 1):
+            a_w[k] += b[j] * comb(n, k) * comb(k, j) * (-1) ** (k - j)
+    # substitute w = (z - z0) / L
+    poly = np.polynomial.Polynomial(a_w)
+    lin = np.polynomial.Polynomial([-z0 / (z1 - z0), 1.0 / (z1 - z0)])
+    out = poly(lin).coef
+    return np.pad(out, (0, n + 1 - out.size))
+
+
+def _monotone_fit(z, s, order, z0, z1, direction):
+    """
+    Least squares with a monotone Bernstein parametrisation on ``[z0, z1]``.
+
+    ``b_j = c + direction * sum_{i<=j} d_i`` with ``d_i >= 0``: non-decreasing (or
+    non-increasing) Bernstein coefficients are sufficient for a monotone polynomial.
+    """
+    w = (z - z0) / (z1 - z0)
+    n = order
+    basis = np.stack([comb(n, j) * w ** j * (1 - w) ** (n - j) for j in range(n + 1)], axis=1)
+    cum = np.tril(np.ones((n + 1, n)), -1)  # b = c*1 + direction * cum @ d
+    design = np.hstack([basis.sum(axis=1, keepdims=True), direction * basis @ cum])
+    lower = np.r_[-np.inf, np.zeros(n)]
+    upper = np.full(n + 1, np.inf)
+    res = lsq_linear(design, s, bounds=(lower, upper), lsmr_tol='auto', max_iter=2000)
+    b = res.x[0] + direction * cum @ res.x[1:]
+    return _bernstein_to_power(b, z0, z1)
+
+
+@dataclass
+class SlowManifold:
+    """
+    Polynomial slow manifold ``s = g(u) = sum_i S_i u^i`` with a dense inverse.
+
+    Build one with :meth:`fit` (from forced trajectories) or :meth:`from_dict` (from ROS
+    parameters or YAML). ``coefficients[i]`` is ``S_i`` in ``output_unit / input_unit**i``.
+    ``[u_min, u_max]`` is the calibrated input range; the inverse is confined to its image.
+    """
+
+    coefficients: np.ndarray
+    u_min: float
+    u_max: float
+    input_unit: str = 'V'
+    output_unit: str = 'm'
+    n_grid: int = DEFAULT_N_GRID
+    fit_info: dict = field(default_factory=dict, compare=False, repr=False)
+
+    def __post_init__(self):
+        """Validate, check monotonicity and precompute the inverse table."""
+        coef = np.asarray(self.coefficients, dtype=float).ravel()
+        if coef.size < 2:
+            raise ModelError(f'coefficients must hold at least S_0 and S_1, got {coef.size}')
+        if not np.all(np.isfinite(coef)):
+            raise ModelError('coefficients contain non-finite values')
+        if not (math.isfinite(self.u_min) and math.isfinite(self.u_max)):
+            raise ModelError(f'u_min/u_max must be finite, got [{self.u_min}, {self.u_max}]')
+        if not self.u_max > self.u_min:
+            raise ModelError(f'the calibrated range is empty or reversed: '
+                             f'u_min={self.u_min} >= u_max={self.u_max}')
+        if not (isinstance(self.n_grid, int) and self.n_grid >= 16):
+            raise ModelError(f'n_grid must be an integer >= 16, got {self.n_grid!r}')
+        self.coefficients = coef
+        self.u_min = float(self.u_min)
+        self.u_max = float(self.u_max)
+        self._scale = _scale_of(self.u_min, self.u_max)
+        self._scaled = coef * self._scale ** np.arange(coef.size)
+        u_grid = np.linspace(self.u_min, self.u_max, self.n_grid)
+        s_grid = self.predict(u_grid)
+        if not np.all(np.isfinite(s_grid)):
+            raise ModelError('g(u) is not finite over the calibrated range')
+        self._check_monotone()
+        if s_grid[-1] < s_grid[0]:
+            u_grid, s_grid = u_grid[::-1], s_grid[::-1]
+        # Numerical flat spots (|g'| ~ 0) must not break the interpolation order.
+        s_grid = np.maximum.accumulate(s_grid)
+        if not s_grid[-1] > s_grid[0]:
+            raise ModelError('g(u) is constant over the calibrated range; it cannot be inverted')
+        self._u_grid = u_grid
+        self._s_grid = s_grid
+        self._u_list = u_grid.tolist()
+        self._s_list = s_grid.tolist()
+        self.s_min = float(s_grid[0])
+        self.s_max = float(s_grid[-1])
+
+    # ------------------------------------------------------------------ evaluation
+    @property
+    def order(self) -> int:
+        """Polynomial order ``n`` (highest power of ``u``)."""
+        return self.coefficients.size - 1
+
+    @property
+    def increasing(self) -> bool:
+        """Tell whether ``g`` increases with ``u`` over the calibrated range."""
+        return self._u_grid[-1] > self._u_grid[0]
+
+    def predict(self, u):
+        """Evaluate ``s = g(u)`` (vectorised; a scalar in gives a float out). No clipping."""
+        z = np.asarray(u, dtype=float) / self._scale
+        out = np.polynomial.polynomial.polyval(z, self._scaled)
+        return float(out) if np.ndim(out) == 0 else out
+
+    def derivative(self, u):
+        """Evaluate ``dg/du`` in ``output_unit / input_unit`` (vectorised)."""
+        z = np.asarray(u, dtype=float) / self._scale
+        d = np.polynomial.polynomial.polyder(self._scaled) / self._scale
+        out = np.polynomial.polynomial.polyval(z, d)
+        return float(out) if np.ndim(out) == 0 else out
+
+    def inverse(self, s):
+        """
+        Return ``u = g^{-1}(s)``, with ``s`` clipped to the calibrated image ``[s_min, s_max]``.
+
+        A Python float takes a pure-Python path (bisection on the dense table plus linear
+        interpolation, about a microsecond); arrays take ``numpy.interp``.
+        """
+        if isinstance(s, (float, int)):
+            return self._inverse_scalar(float(s))
+        arr = np.asarray(s, dtype=float)
+        if arr.ndim == 0:
+            return self._inverse_scalar(float(arr))
+        return np.interp(np.clip(arr, self.s_min, self.s_max), self._s_grid, self._u_grid)
+
+    def _inverse_scalar(self, s: float) -> float:
+        sl = self._s_list
+        if not s > sl[0]:  # also catches NaN: a NaN target maps to the range end, never NaN
+            return self._u_list[0]
+        if s >= sl[-1]:
+            return self._u_list[-1]
+        i = bisect.bisect_right(sl, s)
+        s0, s1 = sl[i - 1], sl[i]
+        u0, u1 = self._u_list[i - 1], self._u_list[i]
+        return u0 + (u1 - u0) * (s - s0) / (s1 - s0) if s1 > s0 else u0
+
+    def _check_monotone(self):
+        """
+        Refuse a ``g`` that folds back over the calibrated range.
+
+        The fold is measured on ``g`` itself: the largest drop below the running extreme (in
+        the direction ``g`` mostly moves) must stay under ``MONOTONE_TOLERANCE`` of the image
+        span. Smaller wiggles, such as a fitted slope of 1e-12 of the wrong sign where the
+        true ``dg/du`` vanishes, leave the inverse unique to that precision and are accepted.
+        """
+        u = np.linspace(self.u_min, self.u_max, _MONOTONE_GRID)
+        g = self.predict(u)
+        span = float(np.max(g) - np.min(g))
+        if span == 0.0:
+            raise ModelError('g(u) is constant over the calibrated range; it cannot be inverted')
+        h = g if g[-1] >= g[0] else -g
+        fold = np.maximum.accumulate(h) - h
+        if np.max(fold) > MONOTONE_TOLERANCE * span:
+            bad = u[fold > MONOTONE_TOLERANCE * span]
+            raise NonMonotoneError(
+                f'the fitted slow manifold is not monotone on [{self.u_min:.6g}, '
+                f'{self.u_max:.6g}] {self.input_unit}: g folds back by '
+                f'{100 * np.max(fold) / span:.2g} % of its range on [{bad.min():.6g}, '
+                f'{bad.max():.6g}] {self.input_unit}, so it has no inverse. '
+                'Fit with monotone=True, choose a lower order, or widen the excitation.')
+
+    # ------------------------------------------------------------------ fitting
+    @classmethod
+    def fit(cls, trajectories: Sequence, order: Optional[int] = None,
+            max_order: int = DEFAULT_MAX_ORDER, ridge: float = 0.0, monotone: bool = False,
+            input_unit: str = 'V', output_unit: str = 'm',
+            u_range: Optional[tuple[float, float]] = None,
+            n_grid: int = DEFAULT_N_GRID, n_folds_single: int = 5) -> 'SlowManifold':
+        """
+        Fit ``g`` to forced-response samples.
+
+        Parameters
+        ----------
+        trajectories : sequence
+            Each item is a ``(u, s)`` pair of equal-length arrays or an object with ``.u`` and
+            ``.y`` (such as :class:`hasel_ssm_ros.plant.base.Trajectory`).
+        order : int, optional
+            Fixed polynomial order. If omitted, the order ``1..max_order`` with the lowest
+            leave-one-trajectory-out NMTE is taken (with one trajectory, ``n_folds_single``
+            contiguous blocks stand in for trajectories); the smallest order within 0.5 % of the
+            best wins.
+        max_order : int
+            Highest order tried by the cross-validation (the paper uses up to 7).
+        ridge : float
+            Ridge penalty on the non-constant coefficients of the polynomial in ``u / u_scale``
+            (``u_scale = max(|u_min|, |u_max|)``); 0 disables it.
+        monotone : bool
+            If True, fit under a monotonicity constraint (monotone Bernstein coefficients on the
+            calibrated range) instead of refusing a non-monotone least-squares fit.
+        input_unit, output_unit : str
+            Units of ``u`` and ``s`` (for example 'V' and 'rad'), carried with the model.
+        u_range : (float, float), optional
+            Calibrated range; defaults to the range of the training inputs.
+        n_grid : int
+            Points of the dense inverse table over the calibrated range.
+        n_folds_single : int
+            Contiguous folds used for the cross-validation when only one trajectory is given.
+
+        Raises
+        ------
+        ModelError
+            Too few samples, too little input range, bad arrays.
+        NonMonotoneError
+            The least-squares fit is not monotone over the range and ``monotone`` is False.
+
+        """
+        u, s, groups = _stack(trajectories)
+        if not (isinstance(max_order, int) and max_order >= 1):
+            raise ModelError(f'max_order must be an integer >= 1, got {max_order!r}')
+        if order is not None and not (isinstance(order, int) and order >= 1):
+            raise ModelError(f'order must be an integer >= 1, got {order!r}')
+        if not (math.isfinite(ridge) and ridge >= 0):
+            raise ModelError(f'ridge must be finite and >= 0, got {ridge}')
+        if u_range is None:
+            u_min, u_max = float(u.min()), float(u.max())
+        else:
+            u_min, u_max = (float(v) for v in u_range)
+        if not u_max > u_min:
+            raise ModelError(f'the input range of the data is empty ([{u_min}, {u_max}] '
+                             f'{input_unit}): excite the plant over a range of inputs')
+        wanted = order if order is not None else max_order
+        distinct = np.unique(np.round(u / (u_max - u_min), 6)).size
+        if distinct <= wanted or u.size < 2 * (wanted + 1):
+            raise ModelError(f'too few distinct input samples ({distinct} levels, {u.size} '
+                             f'samples) for a polynomial of order {wanted}')
+        scale = _scale_of(u_min, u_max)
+        z, z0, z1 = u / scale, u_min / scale, u_max / scale
+        direction = 1.0 if np.polyfit(z, s, 1)[0] >= 0 else -1.0
+
+        def solve(mask, n):
+            if monotone:
+                return _monotone_fit(z[mask], s[mask], n, z0, z1, direction)
+            return _lstsq_poly(z[mask], s[mask], n, ridge)
+
+        cv = {}
+        if order is None:
+            folds = np.unique(groups)
+            if folds.size < 2:
+                edges = np.linspace(0, u.size, n_folds_single + 1).astype(int)
+                groups = np.searchsorted(edges, np.arange(u.size), side='right') - 1
+                folds = np.unique(groups)
+            for n in range(1, max_order + 1):
+                errs = []
+                for f in folds:
+                    train, test = groups != f, groups == f
+                    coef = solve(train, n)
+                    pred = np.polynomial.polynomial.polyval(z[test], coef)
+                    ref = np.max(np.abs(s[test]))
+                    errs.append(np.mean(np.abs(pred - s[test])) / (ref if ref > 0 else 1.0))
+                cv[n] = float(np.mean(errs))
+            best = min(cv.values())
+            order = min(n for n, e in cv.items() if e <= 1.005 * best)
+        scaled = solve(np.ones(u.size, dtype=bool), order)
+        coef = scaled / scale ** np.arange(order + 1)
+        resid = s - np.polynomial.polynomial.polyval(z, scaled)
+        info = {'cv_nmte_by_order': cv, 'order': order, 'ridge': ridge, 'monotone': monotone,
+                'train_rms': float(np.sqrt(np.mean(resid ** 2))), 'n_samples': int(u.size),
+                'n_trajectories': int(np.unique(groups).size)}
+        return cls(coef, u_min, u_max, input_unit=input_unit, output_unit=output_unit,
+                   n_grid=n_grid, fit_info=info)
+
+    # ------------------------------------------------------------------ serialisation
+    def to_dict(self) -> dict:
+        """Return a flat dict of plain types (ROS parameters, YAML); ``from_dict`` inverts it."""
+        return {
+            'model_type': MODEL_TYPE,
+            'coefficients': [float(c) for c in self.coefficients],
+            'u_min': self.u_min,
+            'u_max': self.u_max,
+            'input_unit': self.input_unit,
+            'output_unit': self.output_unit,
+            'n_grid': int(self.n_grid),
+        }
+
+    @classmethod
+    def from_dict(cls, d: dict) -> 'SlowManifold':
+        """
+        Build a model from :meth:`to_dict` output, refusing anything malformed.
+
+        Raises
+        ------
+        ModelError
+            Missing or unknown keys, wrong types, non-finite values, an empty or reversed
+            range, or a map that is not monotone on the range (NonMonotoneError).
+
+        """
+        if not isinstance(d, dict):
+            raise ModelError(f'a slow-manifold model must be a dict, got {type(d).__name__}')
+        required = {'coefficients', 'u_min', 'u_max'}
+        allowed = required | {'model_type', 'input_unit', 'output_unit', 'n_grid'}
+        missing = required - d.keys()
+        if missing:
+            raise ModelError(f'model is missing {sorted(missing)}')
+        unknown = set(d) - allowed
+        if unknown:
+            raise ModelError(f'model has unknown keys {sorted(unknown)}')
+        if d.get('model_type', MODEL_TYPE) != MODEL_TYPE:
+            raise ModelError(f"model_type must be '{MODEL_TYPE}', got {d['model_type']!r}")
+        coef = d['coefficients']
+        if isinstance(coef, (str, bytes)) or not hasattr(coef, '__len__'):
+            raise ModelError(f'coefficients must be a list of numbers, got {type(coef).__name__}')
+        if not all(isinstance(c, (int, float)) and not isinstance(c, bool) for c in coef):
+            raise ModelError('coefficients must all be numbers')
+        for key in ('u_min', 'u_max'):
+            if not isinstance(d[key], (int, float)) or isinstance(d[key], bool):
+                raise ModelError(f'{key} must be a number, got {type(d[key]).__name__}')
+        for key in ('input_unit', 'output_unit'):
+            if key in d and not isinstance(d[key], str):
+                raise ModelError(f'{key} must be a string, got {type(d[key]).__name__}')
+        n_grid = d.get('n_grid', DEFAULT_N_GRID)
+        if isinstance(n_grid, bool) or not isinstance(n_grid, int):
+            raise ModelError(f'n_grid must be an integer, got {n_grid!r}')
+        return cls(np.array(coef, dtype=float), float(d['u_min']), float(d['u_max']),
+                   input_unit=d.get('input_unit', 'V'), output_unit=d.get('output_unit', 'm'),
+                   n_grid=n_grid)

@@ -1,0 +1,57 @@
+# Copyright 2026 hasel_ssm_ros contributors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""Common container for sampled trajectories produced by the plants."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Optional
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class Trajectory:
+    """
+    One sampled trajectory of a plant.
+
+    Attributes
+    ----------
+    t_s : ndarray, shape (N,)
+        Sample times in seconds (nondimensional time for the SDOF oscillator).
+    u : ndarray, shape (N,)
+        Input at each sample; it is held constant over ``[t_k, t_{k+1})`` (zero-order hold).
+        Units are the plant's (V for the HASEL actuator, nondimensional for the SDOF).
+    y : ndarray, shape (N,)
+        Scalar observable ``s`` at each sample (stroke in m for the HASEL actuator,
+        displacement ``x`` for the SDOF).
+    x : ndarray, shape (N, n), optional
+        Full state at each sample, for evaluation only.
+
+    """
+
+    t_s: np.ndarray
+    u: np.ndarray
+    y: np.ndarray
+    x: Optional[np.ndarray] = None
+
+    def __post_init__(self):
+        """Check that the arrays line up."""
+        n = len(self.t_s)
+        if len(self.u) != n or len(self.y) != n:
+            raise ValueError(
+                f'Trajectory arrays differ in length: t_s {n}, u {len(self.u)}, y {len(self.y)}')
+        if self.x is not None and len(self.x) != n:
+            raise ValueError(f'Trajectory state has {len(self.x)} rows for {n} samples')

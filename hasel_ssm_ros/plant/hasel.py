@@ -1,0 +1,827 @@
+# Copyright 2026 hasel_ssm_ros contributors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+Analytic N-pouch Peano-HASEL actuator (paper section ``model_literature``).
+
+Each of the ``N`` pouches in series follows the Kellaris (2019) geometry: two inextensible
+films of length ``L_p`` bonded at their edges and filled with an incompressible liquid whose
+cross-section is two circular segments of half-angle ``alpha`` and constant area
+
+    A = 1/2 L_p^2 (alpha0 - sin alpha0 cos alpha0) / alpha0^2,
+
+fixed by the unzipped half-angle ``alpha0``.  When the electrodes zip over ``l_e`` the
+liquid region keeps the segment shape with arc length ``l_p = L_p - l_e``::
+
+    l_p(alpha) = sqrt(2 A alpha^2 / (alpha - sin alpha cos alpha))
+    h          = L_p sin(alpha0) / alpha0
+    x(alpha)   = h - (l_p sin(alpha) / alpha + l_e)          (contraction, >= 0)
+    C(x)       = C_par + eps_r eps_0 w l_e(alpha(x)) / (2 t)
+
+and the state of pouch ``i`` obeys (``x`` = contraction, positive when the pouch shortens)::
+
+    m x_i'' + c x_i' + k x_i = -m g + 1/2 Q_i^2 C_x(x_i) / C(x_i)^2
+    Q_i' = -Q_i / (R C(x_i)) + u / R
+
+Sign convention.  The Lagrangian of the paper's Supplementary Material,
+``L = 1/2 m x'^2 - 1/2 k x^2 - m g x - 1/2 Q^2 / C(x)``, gives exactly the equation above:
+the electrostatic force ``1/2 Q^2 C_x / C^2`` (``C_x > 0``) pulls towards more zipping and
+the payload weight ``m g`` opposes the contraction.  The main text prints
+``m g - 1/2 Q^2 C_x / C^2`` on the right-hand side, which is the same model written for the
+opposite orientation of ``x`` (elongation positive); the two forms are equivalent.
+
+Deviations from / additions to the paper (all documented in :class:`HaselParams`):
+
+* a parasitic capacitance ``C_par`` (fringe field of the unzipped electrodes) is added to
+  ``C``.  The paper neglects it; without it ``C(0) = 0`` and the charge equation is singular
+  at the rest state.  It does not change ``C_x`` and hence not the threshold voltage;
+* the stroke is bounded by two one-sided stops: ``x = 0`` (a loaded pouch cannot become longer
+  than its flat, unzipped shape) and ``x = x_max``, where either the electrodes are fully
+  zipped (``l_e = L_e``) or the liquid region has become a full circle (``alpha = pi / 2``,
+  the largest area an arc of given length can enclose), whichever comes first.  The stops are
+  inelastic contacts: when a pouch reaches a stop its velocity is set to zero and it stays
+  there for as long as the net force pushes into the stop.  The stop at ``x = 0`` produces
+  the zipping threshold voltage ``sqrt(2 m g / C_x(0))``;
+* the unzipped half-angle ``alpha0`` (liquid fill) is not given in the paper; see
+  :class:`HaselParams` for the choice.
+
+The state vector of the whole actuator is stored block-wise,
+``[x_1 .. x_N, v_1 .. v_N, Q_1 .. Q_N]`` (m, m/s, C), see :meth:`HaselActuator.split_state`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Tuple
+
+import numpy as np
+from scipy.interpolate import CubicHermiteSpline, CubicSpline
+
+from .base import Trajectory
+
+EPS_0_F_PER_M = 8.8541878128e-12
+"""Vacuum permittivity in F/m (CODATA 2018)."""
+
+_N_ALPHA_GRID = 4001
+_N_TABLE = 8193
+
+
+@dataclass(frozen=True)
+class HaselParams:
+    """
+    Physical parameters of the N-pouch HASEL actuator (SI units in every name).
+
+    Attributes
+    ----------
+    n_pouches : int
+        Number of pouches in series.  15, as the experimental actuator of the paper
+        (section "Data-driven modeling of experimental artificial muscles").
+    L_p_m : float
+        Pouch (film) length ``L_p`` in m; 9.9 mm, a Kellaris (2019)-type Peano-HASEL pouch.
+    L_e_m : float
+        Electrode length ``L_e`` in m; 4.9 mm, i.e. the electrode covers ~50 % of the
+        pouch as recommended by Kellaris (2019).  Must be smaller than ``L_p_m``.
+    w_m : float
+        Pouch and electrode width ``w`` in m (90 mm).
+    t_m : float
+        Film thickness ``t`` in m (15 um, BOPP-like film as in Kellaris 2019); the zipped
+        electrodes are separated by ``2 t``.
+    eps_r : float
+        Relative permittivity of the film (dimensionless; 3.15 for BOPP-like film,
+        Kellaris 2019).
+    alpha0_rad : float
+        Half-angle of the circular segments of the unzipped, liquid-filled pouch; it fixes the
+        liquid cross-section ``A``.  Not given in the paper.  0.7 rad corresponds to a fill
+        fraction ``A / A_circle = (pi/2) (alpha0 - sin alpha0 cos alpha0) / alpha0^2`` of
+        66 %.  With the other defaults it gives a threshold voltage of about 3.3 kV, a static
+        stroke at 8 kV of about 43 % of ``x_max`` per pouch and about 13.7 mm in total, close
+        to the paper's experimental slow manifold ``1.56e-3 u`` (12.5 mm at 8 kV if read as
+        m per kV; the paper states no units).  With this fill the liquid region becomes a
+        full circle (``alpha = pi/2``) after zipping 1.83 mm, before the 4.9 mm electrodes
+        are fully zipped, so ``x_max`` = 2.14 mm per pouch is set by the circle; there
+        ``C_x -> 0``, so ``x_max`` is only approached asymptotically.
+        Larger fills (e.g. 1.0 rad) push the threshold above 5 kV and leave only ~25 % of
+        ``x_max`` at 8 kV; much smaller fills (below ~0.25 rad) let the electrodes zip
+        completely before 8 kV.  Must lie in ``(0, pi/2)``.
+    load_kg : float
+        Payload mass ``m`` in kg (155 g); the same load is carried by every pouch and is also
+        the moving mass of each pouch equation, as in the paper.
+    k_N_per_m : float
+        Linear stiffness ``k`` per pouch in N/m (458 N/m, the paper's value tuned "to mimic
+        the experimental actuator").
+    c_N_s_per_m : float
+        Viscous damping ``c`` per pouch in N s/m.  The paper gives no value; 60 N s/m makes
+        every pouch strongly overdamped: the bare spring-mass is critically damped at
+        ``2 sqrt(k m) = 16.9`` N s/m, and above threshold the electrostatic stiffness
+        ``-1/2 u^2 C_xx`` raises the effective stiffness to ~2-3 kN/m, giving a real slowest
+        eigenvalue of -35 to -47 1/s (time constant 21-28 ms; an 8 kV step reaches 63 % of
+        its stroke in 26 ms and 95 % in 70 ms, without overshoot).  That is within the
+        10-100 ms response of HASELs, and the remaining (charge / inertial) modes are at
+        least 5 times faster, i.e. the time-scale separation described in the paper.
+    R_ohm : float
+        Series resistance ``R`` in ohm (5.6e7, the paper's tuned value).
+    C_par_F : float
+        Parasitic capacitance in F added to the zipped-region capacitance (10 pF, about
+        2.4 % of the fully zipped capacitance ``eps_r eps_0 w L_e / (2 t)`` = 410 pF; the order
+        of the capacitance of the unzipped electrodes across a few mm of liquid).  The paper
+        neglects it; it regularises the RC equation at ``x = 0`` (RC = 0.56 ms there).
+    g_m_per_s2 : float
+        Gravitational acceleration in m/s^2.
+    V_max_V : float
+        Maximum admissible voltage in V (8 kV); used by the benchmarks as the input range.
+    pouch_spread : float
+        Relative manufacturing spread: pouch ``i`` gets ``L_p (1 + s a_i)`` and ``k (1 + s b_i)``
+        with ``a_i, b_i`` uniform in ``[-1, 1]`` (seeded).  0.0 gives identical pouches.
+        Scaling ``L_p`` at fixed ``alpha0`` scales ``l_e`` and ``x`` alike, so ``C_x(0)`` and
+        the threshold voltage stay the same; ``x_max`` and the stroke above threshold change.
+    pouch_seed : int
+        Seed of the random generator drawing the spread.
+
+    """
+
+    n_pouches: int = 15
+    L_p_m: float = 9.9e-3
+    L_e_m: float = 4.9e-3
+    w_m: float = 90e-3
+    t_m: float = 15e-6
+    eps_r: float = 3.15
+    alpha0_rad: float = 0.7
+    load_kg: float = 0.155
+    k_N_per_m: float = 458.0
+    c_N_s_per_m: float = 60.0
+    R_ohm: float = 5.6e7
+    C_par_F: float = 10e-12
+    g_m_per_s2: float = 9.81
+    V_max_V: float = 8000.0
+    pouch_spread: float = 0.0
+    pouch_seed: int = 0
+
+    def __post_init__(self):
+        """Validate the parameters; raise ``ValueError`` naming the offending one."""
+        if isinstance(self.n_pouches, bool) or not isinstance(self.n_pouches, (int, np.integer)):
+            raise ValueError(f'n_pouches must be an integer, got {self.n_pouches!r}')
+        if self.n_pouches < 1:
+            raise ValueError(f'n_pouches must be >= 1, got {self.n_pouches}')
+        positive = ('L_p_m', 'L_e_m', 'w_m', 't_m', 'eps_r', 'load_kg', 'k_N_per_m',
+                    'c_N_s_per_m', 'R_ohm', 'C_par_F', 'V_max_V', 'alpha0_rad')
+        for name in positive:
+            value = getattr(self, name)
+            if not np.isfinite(value) or value <= 0.0:
+                raise ValueError(f'{name} must be finite and > 0, got {value!r}')
+        if not np.isfinite(self.g_m_per_s2) or self.g_m_per_s2 < 0.0:
+            raise ValueError(f'g_m_per_s2 must be finite and >= 0, got {self.g_m_per_s2!r}')
+        if self.L_e_m >= self.L_p_m:
+            raise ValueError(
+                f'L_e_m ({self.L_e_m}) must be smaller than L_p_m ({self.L_p_m})')
+        if self.alpha0_rad >= 0.5 * np.pi:
+            raise ValueError(f'alpha0_rad must be in (0, pi/2), got {self.alpha0_rad}')
+        if not np.isfinite(self.pouch_spread) or not 0.0 <= self.pouch_spread < 0.5:
+            raise ValueError(f'pouch_spread must be in [0, 0.5), got {self.pouch_spread!r}')
+        if self.L_e_m >= self.L_p_m * (1.0 - self.pouch_spread):
+            raise ValueError(
+                f'L_e_m ({self.L_e_m}) must be smaller than the shortest pouch length '
+                f'L_p_m (1 - pouch_spread) = {self.L_p_m * (1.0 - self.pouch_spread)}')
+
+
+def _seg(alpha):
+    """Return ``(alpha - sin alpha cos alpha) / alpha^2`` and its derivative."""
+    s, c = np.sin(alpha), np.cos(alpha)
+    num = alpha - s * c
+    f = num / alpha ** 2
+    df = (2.0 * s * s * alpha - 2.0 * num) / alpha ** 3
+    return f, df
+
+
+@dataclass(frozen=True)
+class PouchGeometry:
+    """
+    Zipping geometry of one pouch, parametrised by the half-angle ``alpha``.
+
+    Attributes
+    ----------
+    L_p_m, L_e_m, alpha0_rad : float
+        Pouch length, electrode length and unzipped half-angle.
+    area_m2 : float
+        Liquid cross-section ``A``.
+    h_m : float
+        Unzipped pouch height ``L_p sin(alpha0) / alpha0``.
+    alpha_max_rad : float
+        Largest half-angle: ``min(pi/2, alpha at l_e = L_e)``.
+    x_max_m : float
+        Stroke at ``alpha_max_rad``.
+    electrode_limited : bool
+        True if the electrode length (``l_e = L_e``) ends the zipping, False if the liquid
+        region becomes a full circle (``alpha = pi/2``) first.
+
+    """
+
+    L_p_m: float
+    L_e_m: float
+    alpha0_rad: float
+    area_m2: float
+    h_m: float
+    alpha_max_rad: float
+    x_max_m: float
+    electrode_limited: bool
+
+    @classmethod
+    def build(cls, L_p_m: float, L_e_m: float, alpha0_rad: float) -> 'PouchGeometry':
+        """
+        Build the geometry of a pouch.
+
+        Parameters
+        ----------
+        L_p_m : float
+            Pouch length in m.
+        L_e_m : float
+            Electrode length in m.
+        alpha0_rad : float
+            Unzipped half-angle in rad.
+
+        Returns
+        -------
+        PouchGeometry
+            The geometry, with the zipping range already resolved.
+
+        """
+        f0, _ = _seg(alpha0_rad)
+        area = 0.5 * L_p_m ** 2 * f0
+        h = L_p_m * np.sin(alpha0_rad) / alpha0_rad
+        # l_e is increasing on [alpha0, pi/2]; find where it reaches L_e (if it does).
+        le_circle = L_p_m - np.sqrt(2.0 * area / _seg(0.5 * np.pi)[0])
+        if le_circle > L_e_m:
+            lo, hi = alpha0_rad, 0.5 * np.pi
+            for _ in range(200):
+                mid = 0.5 * (lo + hi)
+                if L_p_m - np.sqrt(2.0 * area / _seg(mid)[0]) > L_e_m:
+                    hi = mid
+                else:
+                    lo = mid
+            alpha_max, limited = lo, True
+        else:
+            alpha_max, limited = 0.5 * np.pi, False
+        geo = cls(L_p_m, L_e_m, alpha0_rad, area, h, alpha_max, 0.0, limited)
+        x_max = float(geo.at_alpha(np.array([alpha_max]))[2][0])
+        return cls(L_p_m, L_e_m, alpha0_rad, area, h, alpha_max, x_max, limited)
+
+    def at_alpha(self, alpha):
+        """
+        Evaluate the geometry at half-angles ``alpha``.
+
+        Parameters
+        ----------
+        alpha : array_like
+            Half-angles in rad, within ``[alpha0_rad, pi/2]``.
+
+        Returns
+        -------
+        l_p, l_e, x, dle_dalpha, dx_dalpha : ndarray
+            Unzipped arc length, zipped length, stroke (m) and the derivatives of ``l_e`` and
+            ``x`` with respect to ``alpha`` (m/rad).
+
+        """
+        alpha = np.asarray(alpha, dtype=float)
+        f, df = _seg(alpha)
+        l_p = np.sqrt(2.0 * self.area_m2 / f)
+        dlp = -0.5 * l_p * df / f
+        l_e = self.L_p_m - l_p
+        s = np.sin(alpha) / alpha
+        ds = (alpha * np.cos(alpha) - np.sin(alpha)) / alpha ** 2
+        x = self.h_m - (l_p * s + l_e)
+        dx = dlp * (1.0 - s) - l_p * ds
+        return l_p, l_e, x, -dlp, dx
+
+
+class HaselActuator:
+    """
+    N-pouch HASEL actuator of the paper, Eq. ``governing_eq_analytic_HASEL``.
+
+    Parameters
+    ----------
+    params : HaselParams, optional
+        Physical parameters; the defaults describe the paper's 15-pouch actuator.
+
+    Notes
+    -----
+    The inverse map ``alpha(x)`` is computed once at construction on a dense grid in
+    ``alpha`` (``x(alpha)`` is strictly increasing on ``[alpha0, alpha_max]``).  ``C(x)`` is
+    represented by a cubic Hermite spline through the exact values and slopes ``C_x``, and
+    ``C_x(x)`` by a cubic spline, used for the static and linear analysis; the time integrator
+    uses uniform-grid linear interpolation tables of ``C``, ``C_x`` and ``C_xx`` sampled from
+    these splines.
+
+    """
+
+    def __init__(self, params: HaselParams = HaselParams()):
+        """Build the pouch geometries and the lookup tables."""
+        if not isinstance(params, HaselParams):
+            raise ValueError(f'params must be a HaselParams, got {type(params).__name__}')
+        self.params = params
+        p = params
+        n = int(p.n_pouches)
+        self.n_pouches = n
+        if p.pouch_spread > 0.0:
+            rng = np.random.default_rng(p.pouch_seed)
+            a = rng.uniform(-1.0, 1.0, size=n)
+            b = rng.uniform(-1.0, 1.0, size=n)
+            L_p = p.L_p_m * (1.0 + p.pouch_spread * a)
+            k = p.k_N_per_m * (1.0 + p.pouch_spread * b)
+        else:
+            L_p = np.full(n, p.L_p_m)
+            k = np.full(n, p.k_N_per_m)
+        self.pouch_L_p_m = L_p
+        self.pouch_k_N_per_m = k
+        self._identical = bool(np.all(L_p == L_p[0]) and np.all(k == k[0]))
+        self._c_per_m = p.eps_r * EPS_0_F_PER_M * p.w_m / (2.0 * p.t_m)
+        n_build = 1 if self._identical else n
+        self._geo = []
+        self._C_spl = []
+        self._Cx_spl = []
+        for i in range(n_build):
+            geo = PouchGeometry.build(float(L_p[i]), p.L_e_m, p.alpha0_rad)
+            alpha = geo.alpha0_rad + (geo.alpha_max_rad - geo.alpha0_rad) * 0.5 * (
+                1.0 - np.cos(np.linspace(0.0, np.pi, _N_ALPHA_GRID)))
+            _, l_e, x, dle, dx = geo.at_alpha(alpha)
+            if not np.all(np.diff(x) > 0.0) or not np.all(dx > 0.0):
+                raise ValueError('stroke x(alpha) is not monotone for these parameters '
+                                 '(check alpha0_rad, L_p_m, L_e_m)')
+            x[0] = 0.0
+            C = p.C_par_F + self._c_per_m * l_e
+            Cx = self._c_per_m * dle / dx
+            self._geo.append(geo)
+            self._C_spl.append(CubicHermiteSpline(x, C, Cx))
+            self._Cx_spl.append(CubicSpline(x, Cx))
+        self._x_max_b = np.array([g.x_max_m for g in self._geo])
+        self._k_b = k[:n_build].copy()
+        self._build_tables()
+
+    # ------------------------------------------------------------------ geometry helpers
+    @property
+    def state_size(self) -> int:
+        """Dimension ``3 N`` of the state ``[x_1..x_N, v_1..v_N, Q_1..Q_N]``."""
+        return 3 * self.n_pouches
+
+    @property
+    def x_max_m(self) -> np.ndarray:
+        """Maximum stroke of every pouch in m, shape ``(N,)``."""
+        return self._expand(self._x_max_b)
+
+    @property
+    def max_total_stroke_m(self) -> float:
+        """Largest possible total stroke ``sum_i x_max_i`` in m."""
+        return float(np.sum(self.x_max_m))
+
+    @property
+    def geometries(self) -> Tuple[PouchGeometry, ...]:
+        """Geometry of every pouch (length ``N``)."""
+        if self._identical:
+            return tuple(self._geo[0] for _ in range(self.n_pouches))
+        return tuple(self._geo)
+
+    def _expand(self, arr_b):
+        """Map a per-built-pouch array (length 1 or N) to all N pouches."""
+        arr_b = np.asarray(arr_b)
+        if self._identical:
+            return np.repeat(arr_b, self.n_pouches, axis=0)
+        return arr_b
+
+    def split_state(self, state) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """
+        Split state vector(s) into strokes, velocities and charges.
+
+        Parameters
+        ----------
+        state : array_like, shape (..., 3N)
+            State vector(s).
+
+        Returns
+        -------
+        x_m, v_m_per_s, Q_C : ndarray, shape (..., N)
+            Pouch strokes, velocities and charges.
+
+        """
+        state = np.asarray(state, dtype=float)
+        if state.shape[-1] != self.state_size:
+            raise ValueError(f'state must have {self.state_size} entries, got {state.shape}')
+        n = self.n_pouches
+        return state[..., :n], state[..., n:2 * n], state[..., 2 * n:]
+
+    def capacitance_F(self, x_m, pouch: int = 0):
+        """
+        Capacitance ``C(x)`` of one pouch (including ``C_par``).
+
+        Parameters
+        ----------
+        x_m : array_like
+            Pouch strokes in m, clipped to ``[0, x_max]``.
+        pouch : int, optional
+            Pouch index (only matters with ``pouch_spread > 0``).
+
+        Returns
+        -------
+        ndarray
+            Capacitance in F.
+
+        """
+        b = self._pouch_b(pouch)
+        x = np.clip(np.asarray(x_m, dtype=float), 0.0, self._x_max_b[b])
+        return self._C_spl[b](x)
+
+    def capacitance_derivative_F_per_m(self, x_m, pouch: int = 0, order: int = 1):
+        """
+        Return ``dC/dx`` (``order=1``) or ``d2C/dx2`` (``order=2``) of one pouch.
+
+        Parameters
+        ----------
+        x_m : array_like
+            Pouch strokes in m, clipped to ``[0, x_max]``.
+        pouch : int, optional
+            Pouch index.
+        order : int, optional
+            1 or 2.
+
+        Returns
+        -------
+        ndarray
+            ``C_x`` in F/m or ``C_xx`` in F/m^2.
+
+        """
+        if order not in (1, 2):
+            raise ValueError(f'order must be 1 or 2, got {order}')
+        b = self._pouch_b(pouch)
+        x = np.clip(np.asarray(x_m, dtype=float), 0.0, self._x_max_b[b])
+        return self._Cx_spl[b](x, order - 1)
+
+    def _pouch_b(self, pouch):
+        """Index into the built pouch list."""
+        if not 0 <= int(pouch) < self.n_pouches:
+            raise ValueError(f'pouch must be in [0, {self.n_pouches}), got {pouch}')
+        return 0 if self._identical else int(pouch)
+
+    # ------------------------------------------------------------------ static analysis
+    def pouch_threshold_voltages_V(self) -> np.ndarray:
+        """Zipping threshold voltage ``sqrt(2 m g / C_x(0))`` of every pouch, shape ``(N,)``."""
+        p = self.params
+        cx0 = np.array([float(s(0.0)) for s in self._Cx_spl])
+        return self._expand(np.sqrt(2.0 * p.load_kg * p.g_m_per_s2 / cx0))
+
+    def threshold_voltage_V(self) -> float:
+        """
+        Zipping threshold voltage in V.
+
+        Below it ``1/2 u^2 C_x(0) < m g`` and the loaded pouches stay on the ``x = 0`` stop.
+        ``C_par`` does not change ``C_x`` and hence not the threshold.  With
+        ``pouch_spread > 0`` the smallest pouch threshold is returned (the voltage at which
+        the total stroke leaves zero).
+
+        Returns
+        -------
+        float
+            ``sqrt(2 m g / C_x(0))`` in V.
+
+        """
+        return float(np.min(self.pouch_threshold_voltages_V()))
+
+    def _check_voltage(self, u_V, name='u_V'):
+        """Convert to a float array and reject non-finite values."""
+        u = np.asarray(u_V, dtype=float)
+        if not np.all(np.isfinite(u)):
+            raise ValueError(f'{name} must be finite')
+        return u
+
+    def pouch_static_strokes_m(self, u_V) -> np.ndarray:
+        """
+        Equilibrium stroke of every pouch for constant voltages.
+
+        Solves ``k x + m g = 1/2 u^2 C_x(x)`` (``Q = C(x) u`` at equilibrium) for the
+        smallest stroke at which the net force stops pulling (zipping).  This is the stable
+        branch reached from ``x = 0`` by a quasi-static increase of ``u``: the pouch stops at
+        the first ``x`` where the holding voltage ``U(x)^2 = 2 (k x + m g) / C_x(x)`` reaches
+        ``u^2``; as ``u`` grows this point moves monotonically to the right, and where a fold
+        of the equilibrium curve (a local maximum of ``U``) is passed the pouch snaps to the
+        next such point (computed with the running maximum of ``U``).  For the default
+        geometry ``C_xx < 0`` everywhere, so ``U`` is increasing, the root is unique and no
+        snap-through occurs.  Below (and at) the threshold the stroke is 0; if the net force
+        still pulls at ``x_max`` the stroke is ``x_max``.
+
+        Parameters
+        ----------
+        u_V : array_like
+            Constant voltages in V (the sign is irrelevant).
+
+        Returns
+        -------
+        ndarray, shape ``u_V.shape + (N,)``
+            Pouch strokes in m.
+
+        """
+        u = self._check_voltage(u_V)
+        shape = u.shape
+        u2 = u.reshape(-1) ** 2
+        p = self.params
+        mg = p.load_kg * p.g_m_per_s2
+        out = np.empty((u2.size, len(self._geo)))
+        for b, geo in enumerate(self._geo):
+            spl = self._Cx_spl[b]
+            xg = spl.x
+            k = self._k_b[b]
+            cxg = spl(xg)
+            with np.errstate(divide='ignore'):
+                hold = np.where(cxg > 0.0, 2.0 * (k * xg + mg) / np.where(cxg > 0.0, cxg, 1.0),
+                                np.inf)
+            hold_max = np.maximum.accumulate(hold)
+            first = np.searchsorted(hold_max, u2, side='left')
+            xs = np.where(first == 0, 0.0, geo.x_max_m)
+            mid = (first > 0) & (first < xg.size)
+            if np.any(mid):
+                j = first[mid]
+                uu = u2[mid]
+                x0, x1 = xg[j - 1], xg[j]
+                g0 = 0.5 * uu * cxg[j - 1] - k * x0 - mg
+                g1 = 0.5 * uu * cxg[j] - k * x1 - mg
+                xr = x0 + (x1 - x0) * g0 / (g0 - g1)
+                for _ in range(4):  # Newton polish on the spline, kept inside the bracket
+                    gv = 0.5 * uu * spl(xr) - k * xr - mg
+                    dg = 0.5 * uu * spl(xr, 1) - k
+                    step = np.where(dg < 0.0, gv / np.where(dg < 0.0, dg, -1.0), 0.0)
+                    xr = np.clip(xr - step, x0, x1)
+                xs[mid] = xr
+            out[:, b] = xs
+        return self._expand(out.T).T.reshape(shape + (self.n_pouches,))
+
+    def static_stroke_m(self, u_V):
+        """
+        Equilibrium total stroke for constant voltage(s).
+
+        Parameters
+        ----------
+        u_V : array_like or float
+            Constant voltage(s) in V.
+
+        Returns
+        -------
+        ndarray or float
+            ``sum_i x_i`` in m, same shape as ``u_V``: 0 below :meth:`threshold_voltage_V`,
+            strictly increasing above it, at most ``N x_max``.  See
+            :meth:`pouch_static_strokes_m` for the branch selection.
+
+        """
+        s = self.pouch_static_strokes_m(u_V).sum(axis=-1)
+        return float(s) if np.ndim(u_V) == 0 else s
+
+    def equilibrium_state(self, u_V: float) -> np.ndarray:
+        """
+        Equilibrium state for a constant voltage.
+
+        Parameters
+        ----------
+        u_V : float
+            Constant voltage in V.
+
+        Returns
+        -------
+        ndarray, shape (3N,)
+            ``[x_i (static strokes), v_i = 0, Q_i = C(x_i) u]``.
+
+        """
+        u = float(self._check_voltage(u_V))
+        x = self.pouch_static_strokes_m(u)
+        Q = np.array([self.capacitance_F(x[i], i) for i in range(self.n_pouches)]) * u
+        return np.concatenate([x, np.zeros(self.n_pouches), Q])
+
+    def rest_state(self) -> np.ndarray:
+        """Equilibrium for ``u = 0``: every pouch on the ``x = 0`` stop, at rest, uncharged."""
+        return np.zeros(self.state_size)
+
+    # ------------------------------------------------------------------ dynamics
+    def rhs(self, state, u_V: float) -> np.ndarray:
+        """
+        Unconstrained vector field of Eq. ``governing_eq_analytic_HASEL``.
+
+        The stops at ``x = 0`` and ``x = x_max`` are not part of this function (they are
+        enforced by :meth:`simulate`); ``C`` and ``C_x`` are extrapolated smoothly by their
+        splines just outside ``[0, x_max]`` so that finite differences work on the stops.
+
+        Parameters
+        ----------
+        state : array_like, shape (3N,)
+            ``[x_i, v_i, Q_i]``.
+        u_V : float
+            Voltage in V.
+
+        Returns
+        -------
+        ndarray, shape (3N,)
+            Time derivative of the state.
+
+        """
+        x, v, Q = self.split_state(state)
+        u = float(self._check_voltage(u_V))
+        p = self.params
+        C = np.empty_like(x)
+        Cx = np.empty_like(x)
+        for i in range(self.n_pouches):
+            b = 0 if self._identical else i
+            C[i] = self._C_spl[b](x[i])
+            Cx[i] = self._Cx_spl[b](x[i])
+        k = self.pouch_k_N_per_m
+        force = 0.5 * Q * Q * Cx / (C * C) - k * x - p.c_N_s_per_m * v \
+            - p.load_kg * p.g_m_per_s2
+        return np.concatenate([v, force / p.load_kg, (u - Q / C) / p.R_ohm])
+
+    def linearised_eigenvalues(self, u_V: float) -> np.ndarray:
+        """
+        Eigenvalues of the Jacobian of :meth:`rhs` at :meth:`equilibrium_state`.
+
+        Central finite differences of the unconstrained vector field.  Above the threshold
+        the equilibrium is interior and these are the true local rates.  At or below the
+        threshold the equilibrium lies on the ``x = 0`` stop; the eigenvalues then describe
+        the free motion just off the stop (e.g. the return of a pouch towards ``x = 0``),
+        since on the stop itself only the charge mode ``-1/(R C_par)`` is left.
+
+        Parameters
+        ----------
+        u_V : float
+            Constant voltage in V.
+
+        Returns
+        -------
+        ndarray of complex, shape (3N,)
+            Eigenvalues in 1/s sorted by decreasing real part (slowest first).
+
+        """
+        z0 = self.equilibrium_state(u_V)
+        p = self.params
+        n = self.n_pouches
+        q_scale = max(abs(float(u_V)), 1.0) * (p.C_par_F + self._c_per_m * p.L_e_m)
+        scale = np.concatenate([np.full(n, 1e-6 * float(np.max(self._x_max_b))),
+                                np.full(n, 1e-6), np.full(n, 1e-7 * q_scale)])
+        J = np.empty((3 * n, 3 * n))
+        for j in range(3 * n):
+            dz = np.zeros(3 * n)
+            dz[j] = scale[j]
+            J[:, j] = (self.rhs(z0 + dz, u_V) - self.rhs(z0 - dz, u_V)) / (2.0 * scale[j])
+        lam = np.linalg.eigvals(J)
+        return lam[np.argsort(-lam.real, kind='stable')]
+
+    def _build_tables(self):
+        """Uniform-grid tables of ``C``, ``C_x``, ``C_xx`` (and slopes) for the integrator."""
+        M = _N_TABLE
+        self._tables = []
+        for b in range(len(self._geo)):
+            xg = np.linspace(0.0, self._x_max_b[b], M)
+            vals = np.stack([self._C_spl[b](xg), self._Cx_spl[b](xg),
+                             self._Cx_spl[b](xg, 1)], axis=1)
+            slopes = np.zeros_like(vals)
+            slopes[:-1] = np.diff(vals, axis=0)
+            # Python lists: the scalar integrator indexes them much faster than arrays.
+            table = np.concatenate([vals, slopes], axis=1).tolist()
+            self._tables.append(((M - 1) / self._x_max_b[b], table))
+
+    def simulate(self, t_s, u_V, x0=None, max_step_s: float = 2.5e-4,
+                 store_state: bool = True) -> Trajectory:
+        """
+        Simulate the actuator with zero-order-hold input.
+
+        Each output interval ``[t_k, t_{k+1})`` (input ``u_k`` held constant) is split into
+        ``ceil((t_{k+1} - t_k) / h_max)`` equal substeps, ``h_max = min(max_step_s,
+        2 R C_par)``.  Every substep is one linearly implicit trapezoidal (Rosenbrock,
+        ``gamma = 1/2``) step of the coupled ``(x_i, v_i, Q_i)`` equations of a pouch with the
+        exact Jacobian: second order and A-stable, hence safe for the stiff RC mode near
+        ``x = 0`` (time constant ``R C_par``).  A pouch whose step crosses a stop is put on
+        it with zero velocity (inelastic contact) and its charge update uses the constrained
+        displacement; it leaves the stop as soon as the net force pulls it away.  The pouches
+        are uncoupled (same voltage, same load), so each distinct pouch is integrated on its
+        own; identical pouches with identical initial states are integrated once.  With the
+        default 0.25 ms substep, halving the step changes the stroke by less than 0.1 % of its
+        maximum.
+
+        Parameters
+        ----------
+        t_s : array_like, shape (K,)
+            Strictly increasing sample times in s.
+        u_V : array_like, shape (K,)
+            Input voltage in V at each sample, held until the next sample (the last sample
+            is only recorded).
+        x0 : array_like, shape (3N,), optional
+            Initial state ``[x_i, v_i, Q_i]``; default :meth:`rest_state`.
+        max_step_s : float, optional
+            Largest integration substep in s (default 0.25 ms).
+        store_state : bool, optional
+            Store the full state in ``Trajectory.x`` (shape ``(K, 3N)``); default True.
+
+        Returns
+        -------
+        Trajectory
+            ``y`` is the total stroke ``sum_i x_i`` in m, ``x`` the state at every sample.
+
+        """
+        return self._simulate(t_s, u_V, x0, max_step_s, store_state, reduce=True)
+
+    def _simulate(self, t_s, u_V, x0, max_step_s, store_state, reduce):
+        """Implement :meth:`simulate`; ``reduce=False`` integrates every pouch separately."""
+        t = np.asarray(t_s, dtype=float).reshape(-1)
+        u = self._check_voltage(u_V).reshape(-1)
+        if t.size < 1 or not np.all(np.isfinite(t)):
+            raise ValueError('t_s must be a non-empty array of finite times')
+        if np.any(np.diff(t) <= 0.0):
+            raise ValueError('t_s must be strictly increasing')
+        if u.shape != t.shape:
+            raise ValueError(f'u_V has {u.size} samples for {t.size} times in t_s')
+        if not np.isfinite(max_step_s) or max_step_s <= 0.0:
+            raise ValueError(f'max_step_s must be finite and > 0, got {max_step_s!r}')
+        n = self.n_pouches
+        z0 = self.rest_state() if x0 is None else np.asarray(x0, dtype=float).reshape(-1)
+        if z0.shape != (3 * n,):
+            raise ValueError(f'x0 must have {3 * n} entries, got shape {z0.shape}')
+        if not np.all(np.isfinite(z0)):
+            raise ValueError('x0 must be finite')
+        xs, vs, Qs = self.split_state(z0)
+        if np.any(xs < 0.0) or np.any(xs > self.x_max_m):
+            raise ValueError('x0 strokes must lie within [0, x_max]')
+        h_max = min(float(max_step_s), 2.0 * self.params.R_ohm * self.params.C_par_F)
+        nsub = np.maximum(1, np.ceil(np.diff(t) / h_max - 1e-9)).astype(int).tolist()
+        dts = np.diff(t).tolist()
+        u_list = u.tolist()
+        states = np.empty((len(t), 3, n))
+        same = self._identical and np.all(xs == xs[0]) and np.all(vs == vs[0]) \
+            and np.all(Qs == Qs[0])
+        todo = [0] if (reduce and same) else range(n)
+        for i in todo:
+            b = 0 if self._identical else i
+            states[:, :, i] = self._integrate_pouch(
+                b, float(xs[i]), float(vs[i]), float(Qs[i]), dts, nsub, u_list)
+        if reduce and same:
+            states[:, :, 1:] = states[:, :, :1]
+        y = states[:, 0, :].sum(axis=1)
+        full = states.reshape(len(t), 3 * n) if store_state else None
+        return Trajectory(t_s=t, u=u, y=y, x=full)
+
+    def _integrate_pouch(self, b, x, v, Q, dts, nsub, u_list):
+        """Integrate one pouch with scalar arithmetic; return its states, shape ``(K, 3)``."""
+        p = self.params
+        m = p.load_kg
+        c = p.c_N_s_per_m
+        R = p.R_ohm
+        mg = m * p.g_m_per_s2
+        k = float(self._k_b[b])
+        x_max = float(self._x_max_b[b])
+        inv_dx, table = self._tables[b]
+        top = float(_N_TABLE - 1) - 1e-9
+        av = -c / m
+        out = [(x, v, Q)]
+        append = out.append
+        for j, dt in enumerate(dts):
+            ns = nsub[j]
+            h = dt / ns
+            g = 0.5 * h
+            uj = u_list[j]
+            for _ in range(ns):
+                s = x * inv_dx
+                if s < 0.0:
+                    s = 0.0
+                elif s > top:
+                    s = top
+                i = int(s)
+                fr = s - i
+                C0, Cx0, Cxx0, dC, dCx, dCxx = table[i]
+                C = C0 + fr * dC
+                Cx = Cx0 + fr * dCx
+                Cxx = Cxx0 + fr * dCxx
+                iC = 1.0 / C
+                qc = Q * Cx * iC * iC
+                # f = (v, a, dQ/dt); Jacobian rows (0 1 0), (ax av aQ), (qx 0 qQ).
+                f2 = (0.5 * Q * qc - k * x - c * v - mg) / m
+                f3 = (uj - Q * iC) / R
+                ax = -(k - 0.5 * Q * Q * iC * iC * (Cxx - 2.0 * Cx * Cx * iC)) / m
+                aQ = qc / m
+                qx = qc / R
+                dq = 1.0 + g * iC / R
+                hf1 = h * v
+                hf3 = h * f3
+                lhs = 1.0 - g * av - g * g * ax - g * g * g * aQ * qx / dq
+                dv = (h * f2 + g * ax * hf1 + g * aQ * (hf3 + g * qx * hf1) / dq) / lhs
+                xn = x + hf1 + g * dv
+                if xn <= 0.0:
+                    xn = 0.0
+                    v = 0.0
+                elif xn >= x_max:
+                    xn = x_max
+                    v = 0.0
+                else:
+                    v += dv
+                Q += (hf3 + g * qx * (xn - x)) / dq
+                x = xn
+            append((x, v, Q))
+        return np.array(out)

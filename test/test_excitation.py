@@ -1,0 +1,54 @@
+# Copyright 2026 hasel_ssm_ros contributors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+from hasel_ssm_ros.model.excitation import excitation_for_rate, random_excitation
+from hasel_ssm_ros.model.metrics import rate_ratio
+import numpy as np
+import pytest
+
+
+def test_signal_is_bounded_reproducible_and_starts_where_asked():
+    t, u = random_excitation(20.0, 0.001, -8000.0, 8000.0, 0.5, seed=3, u_start=0.0)
+    assert t.size == 20001 and u[0] == 0.0
+    assert u.min() >= -8000.0 and u.max() <= 8000.0
+    assert u.max() - u.min() > 8000.0  # it actually explores the range
+    _, again = random_excitation(20.0, 0.001, -8000.0, 8000.0, 0.5, seed=3, u_start=0.0)
+    _, other = random_excitation(20.0, 0.001, -8000.0, 8000.0, 0.5, seed=4, u_start=0.0)
+    assert np.array_equal(u, again)
+    assert not np.array_equal(u, other)
+
+
+def test_requested_rate_is_met_on_the_input_and_on_a_response():
+    t, u, spacing = excitation_for_rate(60.0, 0.005, 0.0, 1.0, 0.6, seed=1)
+    assert rate_ratio(t, u) == pytest.approx(0.6, rel=0.05)
+    t, u, _ = excitation_for_rate(60.0, 0.005, 0.0, 1.0, 0.6, seed=1,
+                                  response=lambda tt, uu: uu ** 2)
+    assert rate_ratio(t, u ** 2) == pytest.approx(0.6, rel=0.05)
+
+
+def test_slower_rate_means_wider_knot_spacing():
+    _, _, fast = excitation_for_rate(60.0, 0.005, 0.0, 1.0, 1.0, seed=2)
+    _, _, slow = excitation_for_rate(60.0, 0.005, 0.0, 1.0, 0.2, seed=2)
+    assert slow > 3 * fast
+
+
+def test_bad_arguments_are_refused():
+    with pytest.raises(ValueError, match='u_max > u_min'):
+        random_excitation(1.0, 0.01, 1.0, 0.0, 0.1, seed=0)
+    with pytest.raises(ValueError, match='outside'):
+        random_excitation(1.0, 0.01, 0.0, 1.0, 0.1, seed=0, u_start=2.0)
+    with pytest.raises(ValueError, match='could not reach'):
+        # a response that cannot vary faster than a fixed, slow sinusoid
+        excitation_for_rate(20.0, 0.01, 0.0, 1.0, 50.0, seed=0,
+                            response=lambda tt, uu: 1.0 + np.sin(0.1 * tt))

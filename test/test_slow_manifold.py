@@ -1,0 +1,156 @@
+# Copyright 2026 hasel_ssm_ros contributors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+import math
+
+from hasel_ssm_ros.model.slow_manifold import ModelError, NonMonotoneError, SlowManifold
+import numpy as np
+import pytest
+
+
+def _noisy_poly(coef, u, sigma, seed):
+    rng = np.random.default_rng(seed)
+    return np.polynomial.polynomial.polyval(u, coef) + sigma * rng.standard_normal(u.size)
+
+
+def _trajectories(coef, u_lo, u_hi, sigma=0.0, n=3, samples=2000):
+    out = []
+    for k in range(n):
+        rng = np.random.default_rng(100 + k)
+        u = rng.uniform(u_lo, u_hi, samples)
+        out.append((u, _noisy_poly(coef, u, sigma, k)))
+    return out
+
+
+def test_fit_recovers_known_cubic_from_noisy_data_and_selects_its_order():
+    true = np.array([0.01, 0.8, 0.0, 0.15])  # monotone on [-1, 1]
+    sm = SlowManifold.fit(_trajectories(true, -1.0, 1.0, sigma=0.01), max_order=7,
+                          input_unit='1', output_unit='1')
+    assert sm.order == 3
+    np.testing.assert_allclose(sm.coefficients, true, atol=0.01)
+    assert set(sm.fit_info['cv_nmte_by_order']) == set(range(1, 8))
+
+
+def test_fit_in_volts_keeps_physical_coefficients_and_is_well_conditioned():
+    # s = 1.56e-3 * u(kV) like the paper's experimental linear SM, u in V up to 8 kV
+    u = np.linspace(0.0, 8000.0, 4000)
+    s = 1.12e-7 + 1.56e-6 * u + 2e-11 * u ** 2
+    sm = SlowManifold.fit([(u[::2], s[::2]), (u[1::2], s[1::2])], order=2)
+    np.testing.assert_allclose(sm.coefficients, [1.12e-7, 1.56e-6, 2e-11], rtol=1e-6)
+
+
+def test_inverse_round_trip_over_the_range_and_clipping_outside():
+    true = np.array([0.0, 0.5, 0.0, 0.2])
+    sm = SlowManifold.fit(_trajectories(true, -2.0, 2.0), order=3)
+    u = np.linspace(-2.0, 2.0, 501)
+    np.testing.assert_allclose(sm.inverse(sm.predict(u)), u, atol=2e-3)
+    for uk in u[::50]:
+        assert sm.inverse(float(sm.predict(uk))) == pytest.approx(uk, abs=2e-3)
+    assert sm.inverse(sm.s_max + 10.0) == pytest.approx(sm.u_max)
+    assert sm.inverse(sm.s_min - 10.0) == pytest.approx(sm.u_min)
+    assert np.all(sm.inverse(np.array([-1e9, 1e9])) == np.array([sm.u_min, sm.u_max]))
+
+
+def test_scalar_and_vector_inverse_agree_and_nan_never_escapes():
+    sm = SlowManifold(np.array([0.0, 1.0, 0.0, 0.3]), -1.0, 1.0)
+    s = np.linspace(sm.s_min, sm.s_max, 97)
+    np.testing.assert_allclose([sm.inverse(float(x)) for x in s], sm.inverse(s), atol=1e-12)
+    assert math.isfinite(sm.inverse(float('nan')))
+
+
+def test_signed_input_decreasing_map_is_inverted():
+    # antagonistic joint: positive voltage drives one side, negative the other
+    u = np.linspace(-8000.0, 8000.0, 3001)
+    s = -0.4 * np.tanh(u / 5000.0)
+    sm = SlowManifold.fit([(u, s)], order=5, output_unit='rad')
+    assert not sm.increasing
+    for target in (-0.25, 0.0, 0.1, 0.3):
+        assert sm.predict(sm.inverse(target)) == pytest.approx(target, abs=1e-4)
+
+
+def test_non_monotone_fit_is_refused_with_a_clear_message():
+    u = np.linspace(-1.0, 1.0, 2000)
+    s = u ** 2  # not invertible on [-1, 1]
+    with pytest.raises(NonMonotoneError, match='not monotone'):
+        SlowManifold.fit([(u, s)], order=2)
+
+
+def test_monotone_fit_on_request_gives_an_invertible_map():
+    u = np.linspace(0.0, 1.0, 2000)
+    s = u + 0.3 * np.sin(12 * u)  # wiggles: the least-squares fit is not monotone
+    with pytest.raises(NonMonotoneError):
+        SlowManifold.fit([(u, s)], order=7)
+    sm = SlowManifold.fit([(u, s)], order=7, monotone=True)
+    assert np.all(np.diff(sm.predict(np.linspace(0, 1, 5000))) >= -1e-12)
+    assert sm.predict(sm.inverse(0.5)) == pytest.approx(0.5, abs=1e-3)
+
+
+def test_ridge_shrinks_coefficients():
+    data = _trajectories(np.array([0.0, 1.0, 0.0, 0.2]), 0.0, 1.0, sigma=0.05)
+    plain = SlowManifold.fit(data, order=5)
+    ridged = SlowManifold.fit(data, order=5, ridge=10.0)
+    assert np.linalg.norm(ridged.coefficients[1:]) < np.linalg.norm(plain.coefficients[1:])
+
+
+def test_serialisation_round_trip_is_exact():
+    sm = SlowManifold.fit(_trajectories(np.array([0.1, 0.7, 0.05, 0.1]), -1, 1, 0.01),
+                          order=3, output_unit='rad')
+    d = sm.to_dict()
+    assert all(isinstance(v, (str, int, float, list)) for v in d.values())
+    back = SlowManifold.from_dict(d)
+    assert back.to_dict() == d
+    u = np.linspace(-1, 1, 333)
+    assert np.array_equal(back.predict(u), sm.predict(u))
+    assert np.array_equal(back.inverse(sm.predict(u)), sm.inverse(sm.predict(u)))
+
+
+def test_yaml_round_trip_is_exact(tmp_path):
+    yaml = pytest.importorskip('yaml')
+    sm = SlowManifold(np.array([1e-7, 1.56e-6, 3.3e-12]), 0.0, 8000.0)
+    path = tmp_path / 'sm.yaml'
+    path.write_text(yaml.safe_dump(sm.to_dict()))
+    assert SlowManifold.from_dict(yaml.safe_load(path.read_text())).to_dict() == sm.to_dict()
+
+
+@pytest.mark.parametrize('change, message', [
+    ({'coefficients': [0.0, float('nan')]}, 'non-finite'),
+    ({'coefficients': 'abc'}, 'list of numbers'),
+    ({'coefficients': [0.0, 'x']}, 'numbers'),
+    ({'coefficients': [1.0]}, 'at least'),
+    ({'u_min': 2.0, 'u_max': 1.0}, 'empty or reversed'),
+    ({'u_min': 1.0, 'u_max': 1.0}, 'empty or reversed'),
+    ({'u_max': 'big'}, 'u_max must be a number'),
+    ({'coefficients': [0.0, 0.0, 1.0], 'u_min': -1.0}, 'not monotone'),
+    ({'model_type': 'rbf'}, 'model_type'),
+    ({'extra': 1}, 'unknown keys'),
+])
+def test_from_dict_refuses_bad_models_naming_the_problem(change, message):
+    d = SlowManifold(np.array([0.0, 1.0]), 0.0, 1.0).to_dict()
+    d.update(change)
+    with pytest.raises(ModelError, match=message):
+        SlowManifold.from_dict(d)
+
+
+def test_from_dict_refuses_missing_keys():
+    with pytest.raises(ModelError, match='missing'):
+        SlowManifold.from_dict({'coefficients': [0.0, 1.0]})
+
+
+def test_fit_refuses_too_little_data():
+    with pytest.raises(ModelError, match='input range'):
+        SlowManifold.fit([(np.ones(100), np.ones(100))])
+    with pytest.raises(ModelError, match='too few'):
+        SlowManifold.fit([(np.array([0.0, 1.0, 2.0]), np.array([0.0, 1.0, 2.0]))], order=3)
+    with pytest.raises(ModelError, match='non-finite'):
+        SlowManifold.fit([(np.array([0.0, np.nan]), np.array([0.0, 1.0]))])
