@@ -59,3 +59,13 @@ def test_quick_run_writes_the_table_json_and_png_with_the_paper_pattern(tmp_path
     assert sdof[1.2]['nmte_sm'] > sdof[0.1]['nmte_sm']       # both degrade when fast
     assert sdof[1.2]['nmte_assm'] > sdof[0.1]['nmte_assm']
     assert (tmp_path / 'modeling.png').stat().st_size > 10_000
+
+
+def test_inverse_timing_bench_writes_its_rows(tmp_path, capsys):
+    from hasel_ssm_ros.bench import inverse
+    assert inverse.main(['--quick', '--out', str(tmp_path)]) == 0
+    rows = json.loads((tmp_path / 'inverse.json').read_text())
+    assert [r['path'] for r in rows] == ['scalar', 'vector', 'vector']
+    assert all(r['median_us'] > 0 for r in rows)
+    assert (tmp_path / 'inverse.png').exists()
+    assert 'median us/sample' in capsys.readouterr().out
