@@ -114,7 +114,6 @@ class AdiabaticSSM:
         self._H = np.stack([lv.H for lv in self.levels])
         self._R = np.stack([lv.R for lv in self.levels])
         s0 = np.array([lv.s0 for lv in self.levels])
-        self._s0_levels = s0
         if fixed_point is not None:
             self._s0 = fixed_point
         elif len(self.levels) >= 2:
