@@ -42,6 +42,14 @@ def _as_samples(a, name):
     return arr
 
 
+def _pair(x_true, x_pred):
+    xt = _as_samples(x_true, 'x_true')
+    xp = _as_samples(x_pred, 'x_pred')
+    if xt.shape != xp.shape:
+        raise ValueError(f'x_true has shape {xt.shape} but x_pred has shape {xp.shape}')
+    return xt, xp
+
+
 def nmte(x_true, x_pred) -> float:
     """
     Normalised mean trajectory error of one trajectory, as a fraction (not percent).
@@ -64,10 +72,7 @@ def nmte(x_true, x_pred) -> float:
         If the shapes differ, a value is not finite, or the reference is identically zero.
 
     """
-    xt = _as_samples(x_true, 'x_true')
-    xp = _as_samples(x_pred, 'x_pred')
-    if xt.shape != xp.shape:
-        raise ValueError(f'x_true has shape {xt.shape} but x_pred has shape {xp.shape}')
+    xt, xp = _pair(x_true, x_pred)
     scale = np.max(np.linalg.norm(xt, axis=1))
     if scale == 0.0:
         raise ValueError('NMTE is undefined for a reference trajectory that is identically zero')
@@ -84,19 +89,13 @@ def nmte_per_trajectory(true_list: Sequence, pred_list: Sequence) -> np.ndarray:
 
 def rms_error(x_true, x_pred) -> float:
     """Root-mean-square of ``x_true - x_pred`` over all samples (units of the inputs)."""
-    xt = _as_samples(x_true, 'x_true')
-    xp = _as_samples(x_pred, 'x_pred')
-    if xt.shape != xp.shape:
-        raise ValueError(f'x_true has shape {xt.shape} but x_pred has shape {xp.shape}')
+    xt, xp = _pair(x_true, x_pred)
     return float(np.sqrt(np.mean(np.sum((xt - xp) ** 2, axis=1))))
 
 
 def max_abs_error(x_true, x_pred) -> float:
     """Largest ``||x_j - x̂_j||`` over the samples (units of the inputs)."""
-    xt = _as_samples(x_true, 'x_true')
-    xp = _as_samples(x_pred, 'x_pred')
-    if xt.shape != xp.shape:
-        raise ValueError(f'x_true has shape {xt.shape} but x_pred has shape {xp.shape}')
+    xt, xp = _pair(x_true, x_pred)
     return float(np.max(np.linalg.norm(xt - xp, axis=1)))
 
 

@@ -55,3 +55,23 @@ class Trajectory:
                 f'Trajectory arrays differ in length: t_s {n}, u {len(self.u)}, y {len(self.y)}')
         if self.x is not None and len(self.x) != n:
             raise ValueError(f'Trajectory state has {len(self.x)} rows for {n} samples')
+
+
+def sampled_input(t_s, u, u_name: str = 'u') -> tuple[np.ndarray, np.ndarray]:
+    """
+    Validate a sampled input for a plant's ``simulate``; return float 1-D ``(t_s, u)``.
+
+    Raises ``ValueError`` naming ``t_s`` or ``u_name`` when the times are empty, non-finite or
+    not strictly increasing, when an input sample is not finite, or when the lengths differ.
+    """
+    t = np.asarray(t_s, dtype=float).reshape(-1)
+    uu = np.asarray(u, dtype=float).reshape(-1)
+    if t.size < 1 or not np.all(np.isfinite(t)):
+        raise ValueError('t_s must be a non-empty array of finite times')
+    if np.any(np.diff(t) <= 0.0):
+        raise ValueError('t_s must be strictly increasing')
+    if not np.all(np.isfinite(uu)):
+        raise ValueError(f'{u_name} must be finite')
+    if uu.shape != t.shape:
+        raise ValueError(f'{u_name} has {uu.size} samples for {t.size} times in t_s')
+    return t, uu

@@ -68,7 +68,7 @@ from typing import Tuple
 import numpy as np
 from scipy.interpolate import CubicHermiteSpline, CubicSpline
 
-from .base import Trajectory
+from .base import sampled_input, Trajectory
 
 EPS_0_F_PER_M = 8.8541878128e-12
 """Vacuum permittivity in F/m (CODATA 2018)."""
@@ -731,14 +731,7 @@ class HaselActuator:
 
     def _simulate(self, t_s, u_V, x0, max_step_s, store_state, reduce):
         """Implement :meth:`simulate`; ``reduce=False`` integrates every pouch separately."""
-        t = np.asarray(t_s, dtype=float).reshape(-1)
-        u = self._check_voltage(u_V).reshape(-1)
-        if t.size < 1 or not np.all(np.isfinite(t)):
-            raise ValueError('t_s must be a non-empty array of finite times')
-        if np.any(np.diff(t) <= 0.0):
-            raise ValueError('t_s must be strictly increasing')
-        if u.shape != t.shape:
-            raise ValueError(f'u_V has {u.size} samples for {t.size} times in t_s')
+        t, u = sampled_input(t_s, u_V, 'u_V')
         if not np.isfinite(max_step_s) or max_step_s <= 0.0:
             raise ValueError(f'max_step_s must be finite and > 0, got {max_step_s!r}')
         n = self.n_pouches

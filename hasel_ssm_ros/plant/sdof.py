@@ -28,7 +28,7 @@ from typing import Optional
 
 import numpy as np
 
-from .base import Trajectory
+from .base import sampled_input, Trajectory
 
 
 @dataclass(frozen=True)
@@ -110,14 +110,7 @@ class SdofOscillator:
             RK4 steps per sample interval.
 
         """
-        t = np.asarray(t_s, dtype=float)
-        uu = np.asarray(u, dtype=float)
-        if t.ndim != 1 or uu.shape != t.shape:
-            raise ValueError(f't_s and u must be 1-D of equal length, got {t.shape}, {uu.shape}')
-        if not (np.all(np.isfinite(t)) and np.all(np.isfinite(uu))):
-            raise ValueError('t_s and u must be finite')
-        if t.size > 1 and np.any(np.diff(t) <= 0):
-            raise ValueError('t_s must be strictly increasing')
+        t, uu = sampled_input(t_s, u)
         p = self.params
         m, k, ct, al, be, ga = p.m, p.k, p.c_tilde, p.alpha, p.beta, p.gamma
         x, v = self.equilibrium_state(uu[0]) if x0 is None else (float(x0[0]), float(x0[1]))
