@@ -689,6 +689,31 @@ class HaselActuator:
             table = np.concatenate([vals, slopes], axis=1).tolist()
             self._tables.append(((M - 1) / self._x_max_b[b], table))
 
+    def pouch_table(self, pouch: int = 0):
+        """
+        Return the integrator's lookup table of one pouch (for other plants built on it).
+
+        Parameters
+        ----------
+        pouch : int, optional
+            Pouch index (only matters with ``pouch_spread > 0``).
+
+        Returns
+        -------
+        inv_dx_per_m : float
+            Reciprocal grid spacing in 1/m; row ``i`` covers ``x`` in
+            ``[i / inv_dx, (i + 1) / inv_dx]``.
+        rows : list of tuple
+            Per grid point ``(C, C_x, C_xx, dC, dC_x, dC_xx)`` in F, F/m, F/m^2 and their
+            increments to the next row (linear interpolation).
+        x_max_m : float
+            Largest stroke of the pouch in m.
+
+        """
+        b = self._pouch_b(pouch)
+        inv_dx, table = self._tables[b]
+        return float(inv_dx), table, float(self._x_max_b[b])
+
     def simulate(self, t_s, u_V, x0=None, max_step_s: float = 2.5e-4,
                  store_state: bool = True) -> Trajectory:
         """

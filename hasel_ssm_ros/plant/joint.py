@@ -1,0 +1,681 @@
+# Copyright 2026 hasel_ssm_ros contributors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+Antagonistic HASEL-clutch joint (paper Fig. 1b and Fig. HASEL_experiments c; Kazemipour 2024).
+
+A rigid link hangs from a pin joint.  Two N-pouch HASEL muscles (the model of
+:mod:`hasel_ssm_ros.plant.hasel`, one per side) pull on tendons wrapped on a pulley of radius
+``r``; each tendon passes through an electrostatic clutch.  The right muscle raises the joint
+angle ``theta`` (rad, REP 103 sign), the left one lowers it.
+
+Per side ``j`` (``sigma_R = +1``, ``sigma_L = -1``), with identical pouches of stroke ``x``
+(m) and charge ``Q`` (C)::
+
+    c x'  = 1/2 Q^2 C_x(x) / C(x)^2 - k x - F_pre - F_j        (massless pouches)
+    Q'    = (V_j - Q / C(x)) / R                                 (RC charging)
+    F_j   = k_t * (N x - sigma_j r theta - d_j),  0 <= F_j <= e_j F_hold
+    e_j'  = (D_j - e_j) / tau_c                                  (clutch engagement)
+
+``F_pre`` is the muscle's pretension spring (it keeps the pouch stack taut and sets the
+zipping threshold ``sqrt(2 F_pre / C_x(0))``), ``F_j`` the force the clutch transmits
+from the muscle to the tendon (tendon stiffness ``k_t``), ``d_j`` the slip offset of the
+tendon in the clutch and ``D_j`` in {0, 1} the clutch's digital output.  An engaged clutch
+(``e = 1``) holds up to ``F_hold``; beyond it the tendon slips (``d_j`` moves).  A released
+clutch (``e = 0``) lets the tendon slide freely (``F_j = 0``, ``d_j`` follows).  The tendon
+can pull but not push (``F_j >= 0``); an engaged clutch keeps a slack tendon's ``d_j``.  The link::
+
+    I theta'' = r (F_R - F_L) - b theta' - k_theta theta - m g l sin(theta)
+                - tau_c tanh(theta' / omega_s)
+
+with hard stops at ``+-theta_stop``.  Two memory effects make the angle depend on the
+history and not only on the present voltage, as on the real rig: the Coulomb friction
+``tau_c`` (a hysteresis loop of width ``~2 tau_c / k`` around the static map) and the
+clutch offset ``d_j`` (a clutch engaged while the link is away from rest keeps that offset).
+The encoder is a 12-bit magnetic encoder: Gaussian noise, then quantisation.
+
+Deviation from the isolated actuator of the paper: the pouches carry the tendon force and
+the pretension instead of a hanging payload, and their inertia is neglected (a few grams of
+film and liquid against the link's reflected inertia ``I / r^2`` of several kg).  The
+pouches of one muscle are identical (``pouch_spread`` must be 0); plant-to-plant variation
+comes from :meth:`JointParams.variant`, which perturbs the two muscles independently.
+
+Integration: every sample ``T_s`` is split into ``substeps`` equal steps; the pouch stroke
+is advanced linearly implicitly (stiff tendon-pouch mode ``N k_t / c``), the charge with the
+exact exponential of its linear equation, the clutch engagement exactly, and the link
+semi-implicitly (implicit in the damping and friction).  Pure-Python float arithmetic on the
+lookup tables of :class:`~hasel_ssm_ros.plant.hasel.HaselActuator`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, fields, replace
+import math
+from typing import Optional
+
+import numpy as np
+
+from .base import sampled_input
+from .hasel import HaselActuator, HaselParams
+
+RIGHT = 1
+"""Side index value of the right muscle (raises ``theta``)."""
+LEFT = -1
+"""Side index value of the left muscle (lowers ``theta``)."""
+
+
+@dataclass(frozen=True)
+class JointParams:
+    """
+    Physical parameters of the antagonistic joint (SI units in every name).
+
+    The defaults describe a plausible version of the paper's rig (8 kV muscles of 15
+    pouches, a joint range of about +-40 deg at 8 kV); the reasoning is given per field.
+
+    Attributes
+    ----------
+    muscle_right, muscle_left : HaselParams
+        The two muscles (default: the package's 15-pouch actuator).  Their ``load_kg`` is not
+        used here (the pouches are loaded by ``muscle_preload_N`` and the tendon).
+    muscle_preload_N : float
+        Pretension of each muscle's return spring (0.5 N).  Keeps the stack taut and gives a
+        zipping threshold ``sqrt(2 F_pre / C_x(0))`` of about 1.9 kV, i.e. the voltage dead
+        band of a real HASEL.
+    pulley_radius_m : float
+        Tendon pulley radius ``r`` (12 mm): 15 pouches contract ~10 mm at 8 kV under the
+        joint's load, i.e. ~45 deg of rotation.
+    tendon_stiffness_N_per_m : float
+        Series stiffness ``k_t`` of tendon, clutch films and attachments (2 kN/m; a braided
+        line alone is stiffer, the clutch film is the compliant part).
+    clutch_hold_force_N : float
+        Holding force ``F_hold`` of an engaged clutch (20 N; electroadhesive clutches of a few
+        cm^2 hold tens of N, Kazemipour 2024), about twice the muscles' blocked force at 8 kV.
+    tendon_return_force_N : float
+        Pull of the light spring that keeps each tendon taut on the joint side (0.1 N): a
+        slack tendon is pulled through its clutch while the clutch holds less than this,
+        so a released side never accumulates slack.  It acts on both sides alike, so its
+        torques cancel and it is not part of the link equation.
+    clutch_engage_time_s : float
+        Time constant of engagement (8 ms; electroadhesion builds up in a few ms).  The
+        scheduler's ``tau_eng`` should cover a few of these.
+    clutch_release_time_s : float
+        Time constant of release (15 ms; residual charge decays more slowly).
+    payload_kg : float
+        Mass at the end of the hanging forearm (30 g).
+    payload_arm_m : float
+        Distance of the payload from the pivot (0.10 m); gravity ``m g l sin(theta)``
+        returns the unactuated link to ``theta = 0``.
+    link_inertia_kg_m2 : float
+        Inertia of the link itself about the pivot (1e-4 kg m^2); the payload adds
+        ``m l^2`` = 3e-4.
+    joint_damping_N_m_s_per_rad : float
+        Viscous damping ``b`` of bearing and soft tissue (6e-3 N m s/rad: damping ratio about
+        0.7 for the gravity pendulum, i.e. a settling time of ~0.15 s).
+    joint_stiffness_N_m_per_rad : float
+        Passive elastic stiffness ``k_theta`` of the joint (0.01 N m/rad).
+    joint_friction_N_m : float
+        Coulomb friction ``tau_c`` (1.5e-3 N m, ~4 % of the gravity torque at 40 deg); the
+        hysteresis a static map cannot capture.
+    friction_velocity_rad_per_s : float
+        Velocity scale ``omega_s`` of the smoothed friction (0.02 rad/s).
+    theta_stop_rad : float
+        Hard stops at ``+-theta_stop`` (1.4 rad = 80 deg).
+    encoder_counts_per_rev : int
+        Encoder resolution (4096: a 12-bit magnetic encoder, 0.088 deg per count).
+    encoder_noise_rad : float
+        Standard deviation of the encoder noise before quantisation (5e-4 rad = 0.03 deg).
+    g_m_per_s2 : float
+        Gravitational acceleration.
+    T_s_s : float
+        Output sampling period (1 ms, the paper's 1 kHz control loop).
+    substeps : int
+        Integration substeps per sample (2).
+
+    """
+
+    muscle_right: HaselParams = field(default_factory=HaselParams)
+    muscle_left: HaselParams = field(default_factory=HaselParams)
+    muscle_preload_N: float = 0.5
+    pulley_radius_m: float = 0.012
+    tendon_stiffness_N_per_m: float = 2000.0
+    clutch_hold_force_N: float = 20.0
+    tendon_return_force_N: float = 0.1
+    clutch_engage_time_s: float = 0.008
+    clutch_release_time_s: float = 0.015
+    payload_kg: float = 0.03
+    payload_arm_m: float = 0.10
+    link_inertia_kg_m2: float = 1e-4
+    joint_damping_N_m_s_per_rad: float = 6e-3
+    joint_stiffness_N_m_per_rad: float = 0.01
+    joint_friction_N_m: float = 1.5e-3
+    friction_velocity_rad_per_s: float = 0.02
+    theta_stop_rad: float = 1.4
+    encoder_counts_per_rev: int = 4096
+    encoder_noise_rad: float = 5e-4
+    g_m_per_s2: float = 9.81
+    T_s_s: float = 1e-3
+    substeps: int = 2
+
+    def __post_init__(self):
+        """Validate the parameters; raise ``ValueError`` naming the offending one."""
+        for side in ('muscle_right', 'muscle_left'):
+            m = getattr(self, side)
+            if not isinstance(m, HaselParams):
+                raise ValueError(f'{side} must be a HaselParams, got {type(m).__name__}')
+            if m.pouch_spread != 0.0:
+                raise ValueError(f'{side}.pouch_spread must be 0 for the joint (identical '
+                                 f'pouches per muscle), got {m.pouch_spread}')
+        positive = ('muscle_preload_N', 'pulley_radius_m', 'tendon_stiffness_N_per_m',
+                    'clutch_hold_force_N', 'tendon_return_force_N', 'clutch_engage_time_s',
+                    'clutch_release_time_s',
+                    'payload_arm_m', 'link_inertia_kg_m2', 'friction_velocity_rad_per_s',
+                    'theta_stop_rad', 'T_s_s')
+        non_negative = ('payload_kg', 'joint_damping_N_m_s_per_rad',
+                        'joint_stiffness_N_m_per_rad', 'joint_friction_N_m',
+                        'encoder_noise_rad', 'g_m_per_s2')
+        for name in positive + non_negative:
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float, np.number)) \
+                    or not math.isfinite(value):
+                raise ValueError(f'{name} must be a finite number, got {value!r}')
+            if name in positive and value <= 0.0:
+                raise ValueError(f'{name} must be > 0, got {value!r}')
+            if value < 0.0:
+                raise ValueError(f'{name} must be >= 0, got {value!r}')
+        for name in ('encoder_counts_per_rev', 'substeps'):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
+                raise ValueError(f'{name} must be an integer >= 1, got {value!r}')
+        if self.theta_stop_rad >= 0.5 * math.pi:
+            raise ValueError(f'theta_stop_rad must be < pi/2, got {self.theta_stop_rad}')
+
+    def to_dict(self) -> dict:
+        """Return the parameters as a dict of plain types (muscles as nested dicts)."""
+        out = {}
+        for f in fields(self):
+            value = getattr(self, f.name)
+            out[f.name] = ({g.name: getattr(value, g.name) for g in fields(value)}
+                           if isinstance(value, HaselParams) else value)
+        return out
+
+    @classmethod
+    def from_dict(cls, data: dict) -> 'JointParams':
+        """
+        Build parameters from a (partial) mapping, e.g. ``config/antagonistic_joint.yaml``.
+
+        Missing keys keep their defaults; ``muscle_right`` / ``muscle_left`` may be partial
+        mappings of :class:`HaselParams` fields.  An unknown key raises ``ValueError``
+        naming it, a bad value the field's own validation error.
+
+        Parameters
+        ----------
+        data : dict
+            Field names to values.
+
+        Returns
+        -------
+        JointParams
+            The parameters.
+
+        """
+        if not isinstance(data, dict):
+            raise ValueError(f'joint parameters must be a mapping, got {type(data).__name__}')
+        names = {f.name for f in fields(cls)}
+        muscle_names = {f.name for f in fields(HaselParams)}
+        kwargs = {}
+        for key, value in data.items():
+            if key not in names:
+                raise ValueError(f'unknown joint parameter {key!r}')
+            if key in ('muscle_right', 'muscle_left'):
+                if not isinstance(value, dict):
+                    raise ValueError(f'{key} must be a mapping of HaselParams fields')
+                unknown = set(value) - muscle_names
+                if unknown:
+                    raise ValueError(f'unknown {key} parameter(s) {sorted(unknown)}')
+                value = HaselParams(**value)
+            kwargs[key] = value
+        return cls(**kwargs)
+
+    @property
+    def V_max_V(self) -> float:
+        """Largest admissible muscle voltage in V (the smaller of the two muscles')."""
+        return float(min(self.muscle_right.V_max_V, self.muscle_left.V_max_V))
+
+    def variant(self, index: int, spread: float = 0.1) -> 'JointParams':
+        """
+        Return another joint of the same design (a different build of the rig).
+
+        Every continuous physical parameter (of the joint and, independently, of each
+        muscle: ``L_p``, ``k``, ``c``, ``R``) is multiplied by ``1 + spread * a`` with ``a``
+        uniform in ``[-1, 1]``, drawn from a generator seeded by ``index``; the pouch length
+        gets a third of the spread (it moves the threshold and the stroke strongly).
+        ``index = 0`` returns the nominal parameters unchanged.
+
+        Parameters
+        ----------
+        index : int
+            Variant number (>= 0).
+        spread : float, optional
+            Relative spread in ``[0, 0.3]`` (default 10 %).
+
+        Returns
+        -------
+        JointParams
+            The perturbed parameters.
+
+        """
+        if isinstance(index, bool) or not isinstance(index, (int, np.integer)) or index < 0:
+            raise ValueError(f'variant index must be an integer >= 0, got {index!r}')
+        if not 0.0 <= spread <= 0.3:
+            raise ValueError(f'spread must be in [0, 0.3], got {spread!r}')
+        if index == 0:
+            return self
+        rng = np.random.default_rng([7919, int(index)])
+
+        def scale(value, rel=1.0):
+            return float(value * (1.0 + rel * spread * rng.uniform(-1.0, 1.0)))
+
+        muscles = {}
+        for side in ('muscle_right', 'muscle_left'):
+            m = getattr(self, side)
+            muscles[side] = replace(m, L_p_m=scale(m.L_p_m, 1.0 / 3.0),
+                                    k_N_per_m=scale(m.k_N_per_m),
+                                    c_N_s_per_m=scale(m.c_N_s_per_m), R_ohm=scale(m.R_ohm))
+        skip = {'muscle_right', 'muscle_left', 'theta_stop_rad', 'encoder_counts_per_rev',
+                'g_m_per_s2', 'T_s_s', 'substeps', 'friction_velocity_rad_per_s'}
+        changes = {f.name: scale(getattr(self, f.name)) for f in fields(self)
+                   if f.name not in skip}
+        return replace(self, **muscles, **changes)
+
+
+@dataclass(frozen=True)
+class JointState:
+    """
+    Snapshot of the true joint state (for evaluation; a controller sees only the encoder).
+
+    Attributes
+    ----------
+    theta_rad, omega_rad_per_s : float
+        Joint angle and velocity.
+    stroke_m : tuple of float
+        Muscle contraction ``N x`` (right, left) in m.
+    charge_C : tuple of float
+        Charge per pouch (right, left) in C.
+    engagement : tuple of float
+        Clutch engagement level ``e`` (right, left), 0 released .. 1 engaged.
+    tendon_force_N : tuple of float
+        Force ``F_j`` transmitted by each clutch to its tendon (right, left) in N.
+    slip_offset_m : tuple of float
+        Tendon slip offsets ``d_j`` in m.
+    time_s : float
+        Simulated time since the last reset.
+
+    """
+
+    theta_rad: float
+    omega_rad_per_s: float
+    stroke_m: tuple
+    charge_C: tuple
+    engagement: tuple
+    tendon_force_N: tuple
+    slip_offset_m: tuple
+    time_s: float
+
+
+@dataclass(frozen=True)
+class JointTrajectory:
+    """
+    Sampled open-loop run of the joint.
+
+    Attributes
+    ----------
+    t_s : ndarray, shape (K,)
+        Sample times in s.
+    V_right_V, V_left_V : ndarray, shape (K,)
+        Applied muscle voltages in V (held over each sample).
+    clutch_right, clutch_left : ndarray of int, shape (K,)
+        Clutch digital outputs.
+    theta_meas_rad : ndarray, shape (K,)
+        Encoder reading after each sample.
+    theta_rad : ndarray, shape (K,)
+        True joint angle after each sample.
+
+    """
+
+    t_s: np.ndarray
+    V_right_V: np.ndarray
+    V_left_V: np.ndarray
+    clutch_right: np.ndarray
+    clutch_left: np.ndarray
+    theta_meas_rad: np.ndarray
+    theta_rad: np.ndarray
+
+    @property
+    def u_V(self) -> np.ndarray:
+        """Signed input ``u = V_right - V_left`` in V (the paper's scalar joint input)."""
+        return self.V_right_V - self.V_left_V
+
+
+class _Side:
+    """Mutable state and constants of one muscle-clutch side (scalar floats, hot path)."""
+
+    __slots__ = ('sigma', 'n', 'k', 'c', 'R', 'inv_dx', 'table', 'x_max', 'top',
+                 'x', 'Q', 'e', 'd', 'F')
+
+    def __init__(self, sigma, muscle: HaselActuator):
+        self.sigma = float(sigma)
+        p = muscle.params
+        self.n = float(p.n_pouches)
+        self.k = float(muscle.pouch_k_N_per_m[0])
+        self.c = float(p.c_N_s_per_m)
+        self.R = float(p.R_ohm)
+        self.inv_dx, self.table, self.x_max = muscle.pouch_table(0)
+        self.top = float(len(self.table) - 1) - 1e-9
+        self.x = self.Q = self.e = self.d = self.F = 0.0
+
+
+class AntagonisticJoint:
+    """
+    Simulated antagonistic HASEL-clutch joint; the package's embedded default plant.
+
+    Parameters
+    ----------
+    params : JointParams, optional
+        Physical parameters (default: the nominal rig).
+    seed : int, optional
+        Seed of the encoder noise (runs are reproducible).
+
+    """
+
+    def __init__(self, params: Optional[JointParams] = None, seed: int = 0):
+        """Build both muscles and start at rest (see :meth:`reset`)."""
+        params = JointParams() if params is None else params
+        if not isinstance(params, JointParams):
+            raise ValueError(f'params must be a JointParams, got {type(params).__name__}')
+        self.params = params
+        self._muscles = (HaselActuator(params.muscle_right), HaselActuator(params.muscle_left))
+        self._sides = (_Side(RIGHT, self._muscles[0]), _Side(LEFT, self._muscles[1]))
+        p = params
+        self._h = p.T_s_s / p.substeps
+        self._inertia = p.link_inertia_kg_m2 + p.payload_kg * p.payload_arm_m ** 2
+        self._mgl = p.payload_kg * p.g_m_per_s2 * p.payload_arm_m
+        self._quantum = 2.0 * math.pi / p.encoder_counts_per_rev
+        self._seed = seed
+        self.reset()
+
+    # ------------------------------------------------------------------ state
+    def reset(self, theta_rad: float = 0.0, seed: Optional[int] = None):
+        """
+        Put the joint at rest: muscles discharged and relaxed, clutches released.
+
+        Parameters
+        ----------
+        theta_rad : float, optional
+            Initial angle (default 0, the rest position of the hanging link).  The link is
+            held there at zero velocity; it swings back once the simulation runs.
+        seed : int, optional
+            New encoder-noise seed (default: the constructor's).
+
+        """
+        if not math.isfinite(theta_rad) or abs(theta_rad) > self.params.theta_stop_rad:
+            raise ValueError(f'theta_rad must be finite and within +-theta_stop_rad, '
+                             f'got {theta_rad!r}')
+        self._rng = np.random.default_rng(self._seed if seed is None else seed)
+        self._noise = self._rng.standard_normal(4096).tolist()
+        self._noise_i = 0
+        self._theta = float(theta_rad)
+        self._omega = 0.0
+        self._time = 0.0
+        for s in self._sides:
+            s.x = s.Q = s.e = s.F = 0.0
+            s.d = -s.sigma * self.params.pulley_radius_m * self._theta
+        return self.measure()
+
+    @property
+    def theta_rad(self) -> float:
+        """Return the true joint angle in rad."""
+        return self._theta
+
+    @property
+    def state(self) -> JointState:
+        """Return a snapshot of the true state."""
+        r, left = self._sides
+        return JointState(self._theta, self._omega, (r.n * r.x, left.n * left.x),
+                          (r.Q, left.Q), (r.e, left.e), (r.F, left.F), (r.d, left.d),
+                          self._time)
+
+    def measure(self) -> float:
+        """Return an encoder reading of the present angle (noise, then quantisation) in rad."""
+        if self._noise_i >= len(self._noise):
+            self._noise = self._rng.standard_normal(4096).tolist()
+            self._noise_i = 0
+        n = self._noise[self._noise_i]
+        self._noise_i += 1
+        q = self._quantum
+        return q * round((self._theta + self.params.encoder_noise_rad * n) / q)
+
+    # ------------------------------------------------------------------ dynamics
+    def step(self, V_right_V: float, V_left_V: float, clutch_right: int,
+             clutch_left: int) -> float:
+        """
+        Advance one sample ``T_s`` with the given command held; return the encoder reading.
+
+        Parameters
+        ----------
+        V_right_V, V_left_V : float
+            Muscle voltages in V, clipped to ``[0, V_max]`` (the amplifiers cannot do more).
+        clutch_right, clutch_left : int
+            Clutch digital outputs: any truthy value engages.
+
+        Returns
+        -------
+        float
+            Encoder reading in rad after the sample.
+
+        """
+        v_r = float(V_right_V)
+        v_l = float(V_left_V)
+        if not (math.isfinite(v_r) and math.isfinite(v_l)):
+            raise ValueError(f'muscle voltages must be finite, got {V_right_V!r}, {V_left_V!r}')
+        p = self.params
+        vmax = p.V_max_V
+        v_r = 0.0 if v_r < 0.0 else (vmax if v_r > vmax else v_r)
+        v_l = 0.0 if v_l < 0.0 else (vmax if v_l > vmax else v_l)
+        volts = (v_r, v_l)
+        clutch = (1.0 if clutch_right else 0.0, 1.0 if clutch_left else 0.0)
+        h = self._h
+        r = p.pulley_radius_m
+        kt = p.tendon_stiffness_N_per_m
+        f_hold = p.clutch_hold_force_N
+        f_pre = p.muscle_preload_N
+        f_ret = p.tendon_return_force_N
+        a_eng = math.exp(-h / p.clutch_engage_time_s)
+        a_rel = math.exp(-h / p.clutch_release_time_s)
+        inertia = self._inertia
+        b = p.joint_damping_N_m_s_per_rad
+        k_th = p.joint_stiffness_N_m_per_rad
+        mgl = self._mgl
+        tau_c = p.joint_friction_N_m
+        w_s = p.friction_velocity_rad_per_s
+        stop = p.theta_stop_rad
+        sides = self._sides
+        for _ in range(p.substeps):
+            theta = self._theta
+            torque = 0.0
+            for j in (0, 1):
+                s = sides[j]
+                V = volts[j]
+                # clutch engagement (exact first-order response towards the digital output)
+                target = clutch[j]
+                s.e = target + (s.e - target) * (a_eng if target > s.e else a_rel)
+                cap = s.e * f_hold
+                # capacitance tables at the present stroke
+                z = s.x * s.inv_dx
+                if z > s.top:
+                    z = s.top
+                i = int(z)
+                fr = z - i
+                C0, Cx0, Cxx0, dC, dCx, dCxx = s.table[i]
+                C = C0 + fr * dC
+                Cx = Cx0 + fr * dCx
+                Cxx = Cxx0 + fr * dCxx
+                # charge: exact solution of the linear RC equation with C frozen
+                CV = C * V
+                s.Q = CV + (s.Q - CV) * math.exp(-h / (s.R * C))
+                Q = s.Q
+                iC = 1.0 / C
+                # pouch stroke, linearly implicit in x (stiff tendon-pouch mode)
+                stretch = s.n * s.x - s.sigma * r * theta - s.d
+                f_t = kt * stretch
+                if f_t <= 0.0:
+                    f_t, df_t = 0.0, 0.0
+                elif f_t >= cap:
+                    f_t, df_t = cap, 0.0
+                else:
+                    df_t = kt * s.n
+                qq = 0.5 * Q * Q * iC * iC
+                f = qq * Cx - s.k * s.x - f_pre - f_t
+                fx = qq * (Cxx - 2.0 * Cx * Cx * iC) - s.k - df_t
+                den = s.c - h * fx
+                if den < s.c:
+                    den = s.c
+                x = s.x + h * f / den
+                s.x = 0.0 if x < 0.0 else (s.x_max if x > s.x_max else x)
+                # clutch: stick up to the holding force, slip beyond; free when released
+                stretch = s.n * s.x - s.sigma * r * theta - s.d
+                f_t = kt * stretch
+                if f_t > cap:
+                    s.d += (f_t - cap) / kt
+                    f_t = cap
+                elif f_t < 0.0:
+                    f_t = 0.0
+                    if cap < f_ret:
+                        s.d += stretch   # the return spring pulls the slack through the clutch
+                s.F = f_t
+                torque += s.sigma * r * f_t
+            # link, implicit in damping and friction
+            omega = self._omega
+            th = math.tanh(omega / w_s)
+            torque -= k_th * theta + mgl * math.sin(theta) + b * omega + tau_c * th
+            slope = b + tau_c * (1.0 - th * th) / w_s
+            omega += h * torque / (inertia + h * slope)
+            theta += h * omega
+            if theta > stop:
+                theta, omega = stop, 0.0
+            elif theta < -stop:
+                theta, omega = -stop, 0.0
+            self._theta = theta
+            self._omega = omega
+        self._time += p.T_s_s
+        return self.measure()
+
+    def simulate(self, V_right_V, V_left_V, clutch_right, clutch_left) -> JointTrajectory:
+        """
+        Run an open-loop command sequence from the present state.
+
+        Parameters
+        ----------
+        V_right_V, V_left_V : array_like, shape (K,)
+            Muscle voltages in V, one per sample.
+        clutch_right, clutch_left : array_like, shape (K,)
+            Clutch digital outputs per sample.
+
+        Returns
+        -------
+        JointTrajectory
+            Commands, encoder readings and true angles; ``t_s`` starts one sample after the
+            present time.
+
+        """
+        n = len(V_right_V)
+        t = self._time + self.params.T_s_s * np.arange(1, n + 1)
+        _, vr = sampled_input(t, V_right_V, 'V_right_V')
+        _, vl = sampled_input(t, V_left_V, 'V_left_V')
+        cr = np.asarray(clutch_right).astype(int).reshape(-1)
+        cl = np.asarray(clutch_left).astype(int).reshape(-1)
+        if cr.shape != (n,) or cl.shape != (n,):
+            raise ValueError(f'clutch outputs must have {n} samples, got {cr.shape}, '
+                             f'{cl.shape}')
+        meas = np.empty(n)
+        true = np.empty(n)
+        step = self.step
+        for k, (a, b_, c, d) in enumerate(zip(vr.tolist(), vl.tolist(), cr.tolist(),
+                                              cl.tolist())):
+            meas[k] = step(a, b_, c, d)
+            true[k] = self._theta
+        return JointTrajectory(t, vr, vl, cr, cl, meas, true)
+
+    # ------------------------------------------------------------------ static analysis
+    def threshold_voltage_V(self, side: int = RIGHT) -> float:
+        """
+        Return the zipping threshold ``sqrt(2 F_pre / C_x(0))`` of one muscle in V.
+
+        Parameters
+        ----------
+        side : int, optional
+            ``RIGHT`` (+1) or ``LEFT`` (-1).
+
+        """
+        muscle = self._muscles[0 if side == RIGHT else 1]
+        cx0 = float(muscle.capacitance_derivative_F_per_m(0.0))
+        return math.sqrt(2.0 * self.params.muscle_preload_N / cx0)
+
+    def static_angle_rad(self, u_V):
+        """
+        Quasi-static joint angle for a constant signed input (frictionless midline).
+
+        ``u > 0`` drives the right muscle with ``u`` V (right clutch engaged at rest),
+        ``u < 0`` the left one with ``|u|``.  Solved on a dense grid of angles: for each
+        ``theta`` the tendon force balancing gravity and the joint spring fixes the pouch
+        stroke and hence the holding voltage ``U(theta)^2 = 2 (k x + F_pre + F) / C_x(x)``;
+        the angle at ``u`` is the first where the running maximum of ``U`` reaches ``|u|``.
+        Coulomb friction shifts the rising and falling branches by about ``+-tau_c / k``
+        around this curve.
+
+        Parameters
+        ----------
+        u_V : array_like
+            Signed input in V.
+
+        Returns
+        -------
+        ndarray or float
+            Joint angle in rad.
+
+        """
+        u = np.asarray(u_V, dtype=float)
+        if not np.all(np.isfinite(u)):
+            raise ValueError('u_V must be finite')
+        out = np.zeros_like(u)
+        for side, mask in ((RIGHT, u > 0.0), (LEFT, u < 0.0)):
+            if np.any(mask):
+                th, U = self._holding_voltage_curve(side)
+                idx = np.searchsorted(U, np.minimum(np.abs(u[mask]), U[-1]), side='left')
+                out[mask] = side * th[np.minimum(idx, len(th) - 1)]
+        return float(out) if out.ndim == 0 else out
+
+    def _holding_voltage_curve(self, side):
+        """Angles ``|theta|`` (rad) and the running maximum of the holding voltage (V)."""
+        p = self.params
+        muscle = self._muscles[0 if side == RIGHT else 1]
+        s = self._sides[0 if side == RIGHT else 1]
+        th = np.linspace(0.0, p.theta_stop_rad, 20001)
+        force = (p.joint_stiffness_N_m_per_rad * th + self._mgl * np.sin(th)) \
+            / p.pulley_radius_m
+        x = (force / p.tendon_stiffness_N_per_m + p.pulley_radius_m * th) / s.n
+        ok = x < s.x_max
+        th, force, x = th[ok], force[ok], x[ok]
+        cx = muscle.capacitance_derivative_F_per_m(x)
+        U = np.sqrt(2.0 * (s.k * x + p.muscle_preload_N + force) / np.maximum(cx, 1e-300))
+        return th, np.maximum.accumulate(U)
