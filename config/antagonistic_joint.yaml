@@ -17,6 +17,8 @@ joint_stiffness_N_m_per_rad: 0.01   # passive joint stiffness k_theta [N m/rad]
 joint_friction_N_m: 1.5e-3          # Coulomb friction tau_c [N m] (hysteresis)
 friction_velocity_rad_per_s: 0.02   # velocity scale of the smoothed friction [rad/s]
 theta_stop_rad: 1.4                 # hard stops at +-theta_stop [rad] (80 deg)
+amplifier_time_constant_s: 0.01     # HV amplifier first-order time constant [s]
+command_delay_samples: 2            # command transport delay [samples of T_s]
 encoder_counts_per_rev: 4096        # 12-bit magnetic encoder
 encoder_noise_rad: 5.0e-4           # encoder noise standard deviation [rad]
 g_m_per_s2: 9.81                    # gravity [m/s^2]

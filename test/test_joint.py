@@ -110,6 +110,9 @@ def test_clutch_slips_beyond_its_holding_force():
 
 def test_engagement_takes_finite_time(joint):
     _hold(joint, 1500, 6000.0, 0.0, 0, 0)     # muscle pre-contracted, clutch released
+    delay = joint.params.command_delay_samples
+    _hold(joint, delay, 6000.0, 0.0, 1, 0)    # the command is still in transit
+    assert joint.state.engagement[0] == 0.0
     joint.step(6000.0, 0.0, 1, 0)
     early = joint.state.engagement[0]
     _hold(joint, 60, 6000.0, 0.0, 1, 0)
@@ -117,8 +120,18 @@ def test_engagement_takes_finite_time(joint):
     tau = joint.params.clutch_engage_time_s
     assert early == pytest.approx(1.0 - math.exp(-joint.params.T_s_s / tau), rel=1e-9)
     assert late > 0.99
-    _hold(joint, 1, 0.0, 0.0, 0, 0)
+    _hold(joint, delay + 1, 0.0, 0.0, 0, 0)
     assert 0.0 < joint.state.engagement[0] < 1.0   # release is not instantaneous either
+
+
+def test_amplifier_lags_the_command(joint):
+    p = joint.params
+    _hold(joint, p.command_delay_samples + 1, 8000.0, 0.0, 1, 0)
+    tau = p.amplifier_time_constant_s
+    assert joint.state.muscle_voltage_V[0] == pytest.approx(
+        8000.0 * (1.0 - math.exp(-p.T_s_s / tau)), rel=1e-9)
+    _hold(joint, int(10 * tau / p.T_s_s), 8000.0, 0.0, 1, 0)
+    assert joint.state.muscle_voltage_V[0] == pytest.approx(8000.0, rel=1e-3)
 
 
 def test_memory_effects_give_hysteresis_and_history_dependence(joint):
@@ -129,10 +142,10 @@ def test_memory_effects_give_hysteresis_and_history_dependence(joint):
     assert np.mean(theta_dn[mid] - theta_up[mid]) > math.radians(1.0)
     # clutch engaged while the link is held away from rest: a different steady angle
     a = AntagonisticJoint()
-    _hold(a, 1, 0.0, 0.0, 1, 0)
+    _hold(a, 5, 0.0, 0.0, 1, 0)
     b = AntagonisticJoint()
     b.reset(theta_rad=0.3)
-    _hold(b, 1, 0.0, 0.0, 1, 0)
+    _hold(b, 5, 0.0, 0.0, 1, 0)
     ta = _hold(a, 3000, 5000.0, 0.0, 1, 0)[-1]
     tb = _hold(b, 3000, 5000.0, 0.0, 1, 0)[-1]
     assert abs(tb - ta) > math.radians(2.0)

@@ -43,7 +43,10 @@ with hard stops at ``+-theta_stop``.  Two memory effects make the angle depend o
 history and not only on the present voltage, as on the real rig: the Coulomb friction
 ``tau_c`` (a hysteresis loop of width ``~2 tau_c / k`` around the static map) and the
 clutch offset ``d_j`` (a clutch engaged while the link is away from rest keeps that offset).
-The encoder is a 12-bit magnetic encoder: Gaussian noise, then quantisation.
+The commands reach the plant through a transport delay of a few samples, and each muscle
+voltage ``V_j`` is the output of a first-order high-voltage amplifier; the encoder is a
+12-bit magnetic encoder (Gaussian noise, then quantisation).  Delay, amplifier lag and
+encoder are what limit feedback gains on a real rig.
 
 Deviation from the isolated actuator of the paper: the pouches carry the tendon force and
 the pretension instead of a hanging payload, and their inertia is neglected (a few grams of
@@ -60,6 +63,7 @@ lookup tables of :class:`~hasel_ssm_ros.plant.hasel.HaselActuator`.
 
 from __future__ import annotations
 
+import collections
 from dataclasses import dataclass, field, fields, replace
 import math
 from typing import Optional
@@ -131,6 +135,13 @@ class JointParams:
         Velocity scale ``omega_s`` of the smoothed friction (0.02 rad/s).
     theta_stop_rad : float
         Hard stops at ``+-theta_stop`` (1.4 rad = 80 deg).
+    amplifier_time_constant_s : float
+        First-order time constant of each high-voltage amplifier driving its muscle's
+        capacitive load (10 ms: compact HV supplies for HASELs reach 8 kV in a few tens of
+        ms).  The muscle voltage ``V_j`` above is the amplifier output, not the command.
+    command_delay_samples : int
+        Transport delay of the command (voltages and clutch outputs) in samples, from the
+        controller through the DAQ link to the amplifiers (2 samples = 2 ms; 0 disables).
     encoder_counts_per_rev : int
         Encoder resolution (4096: a 12-bit magnetic encoder, 0.088 deg per count).
     encoder_noise_rad : float
@@ -161,6 +172,8 @@ class JointParams:
     joint_friction_N_m: float = 1.5e-3
     friction_velocity_rad_per_s: float = 0.02
     theta_stop_rad: float = 1.4
+    amplifier_time_constant_s: float = 0.01
+    command_delay_samples: int = 2
     encoder_counts_per_rev: int = 4096
     encoder_noise_rad: float = 5e-4
     g_m_per_s2: float = 9.81
@@ -180,7 +193,7 @@ class JointParams:
                     'clutch_hold_force_N', 'tendon_return_force_N', 'clutch_engage_time_s',
                     'clutch_release_time_s',
                     'payload_arm_m', 'link_inertia_kg_m2', 'friction_velocity_rad_per_s',
-                    'theta_stop_rad', 'T_s_s')
+                    'theta_stop_rad', 'amplifier_time_constant_s', 'T_s_s')
         non_negative = ('payload_kg', 'joint_damping_N_m_s_per_rad',
                         'joint_stiffness_N_m_per_rad', 'joint_friction_N_m',
                         'encoder_noise_rad', 'g_m_per_s2')
@@ -193,10 +206,12 @@ class JointParams:
                 raise ValueError(f'{name} must be > 0, got {value!r}')
             if value < 0.0:
                 raise ValueError(f'{name} must be >= 0, got {value!r}')
-        for name in ('encoder_counts_per_rev', 'substeps'):
+        for name, low in (('encoder_counts_per_rev', 1), ('substeps', 1),
+                          ('command_delay_samples', 0)):
             value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
-                raise ValueError(f'{name} must be an integer >= 1, got {value!r}')
+            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) \
+                    or value < low:
+                raise ValueError(f'{name} must be an integer >= {low}, got {value!r}')
         if self.theta_stop_rad >= 0.5 * math.pi:
             raise ValueError(f'theta_stop_rad must be < pi/2, got {self.theta_stop_rad}')
 
@@ -293,6 +308,7 @@ class JointParams:
                                     k_N_per_m=scale(m.k_N_per_m),
                                     c_N_s_per_m=scale(m.c_N_s_per_m), R_ohm=scale(m.R_ohm))
         skip = {'muscle_right', 'muscle_left', 'theta_stop_rad', 'encoder_counts_per_rev',
+                'command_delay_samples',
                 'g_m_per_s2', 'T_s_s', 'substeps', 'friction_velocity_rad_per_s'}
         changes = {f.name: scale(getattr(self, f.name)) for f in fields(self)
                    if f.name not in skip}
@@ -318,6 +334,8 @@ class JointState:
         Force ``F_j`` transmitted by each clutch to its tendon (right, left) in N.
     slip_offset_m : tuple of float
         Tendon slip offsets ``d_j`` in m.
+    muscle_voltage_V : tuple of float
+        Amplifier output voltage on each muscle (right, left) in V.
     time_s : float
         Simulated time since the last reset.
 
@@ -330,6 +348,7 @@ class JointState:
     engagement: tuple
     tendon_force_N: tuple
     slip_offset_m: tuple
+    muscle_voltage_V: tuple
     time_s: float
 
 
@@ -371,7 +390,7 @@ class _Side:
     """Mutable state and constants of one muscle-clutch side (scalar floats, hot path)."""
 
     __slots__ = ('sigma', 'n', 'k', 'c', 'R', 'inv_dx', 'table', 'x_max', 'top',
-                 'x', 'Q', 'e', 'd', 'F')
+                 'x', 'Q', 'e', 'd', 'F', 'V')
 
     def __init__(self, sigma, muscle: HaselActuator):
         self.sigma = float(sigma)
@@ -382,7 +401,7 @@ class _Side:
         self.R = float(p.R_ohm)
         self.inv_dx, self.table, self.x_max = muscle.pouch_table(0)
         self.top = float(len(self.table) - 1) - 1e-9
-        self.x = self.Q = self.e = self.d = self.F = 0.0
+        self.x = self.Q = self.e = self.d = self.F = self.V = 0.0
 
 
 class AntagonisticJoint:
@@ -437,8 +456,10 @@ class AntagonisticJoint:
         self._theta = float(theta_rad)
         self._omega = 0.0
         self._time = 0.0
+        self._queue = collections.deque([(0.0, 0.0, 0.0, 0.0)]
+                                        * self.params.command_delay_samples)
         for s in self._sides:
-            s.x = s.Q = s.e = s.F = 0.0
+            s.x = s.Q = s.e = s.F = s.V = 0.0
             s.d = -s.sigma * self.params.pulley_radius_m * self._theta
         return self.measure()
 
@@ -453,7 +474,7 @@ class AntagonisticJoint:
         r, left = self._sides
         return JointState(self._theta, self._omega, (r.n * r.x, left.n * left.x),
                           (r.Q, left.Q), (r.e, left.e), (r.F, left.F), (r.d, left.d),
-                          self._time)
+                          (r.V, left.V), self._time)
 
     def measure(self) -> float:
         """Return an encoder reading of the present angle (noise, then quantisation) in rad."""
@@ -492,9 +513,15 @@ class AntagonisticJoint:
         vmax = p.V_max_V
         v_r = 0.0 if v_r < 0.0 else (vmax if v_r > vmax else v_r)
         v_l = 0.0 if v_l < 0.0 else (vmax if v_l > vmax else v_l)
-        volts = (v_r, v_l)
-        clutch = (1.0 if clutch_right else 0.0, 1.0 if clutch_left else 0.0)
+        cmd = (v_r, v_l, 1.0 if clutch_right else 0.0, 1.0 if clutch_left else 0.0)
+        queue = self._queue
+        if queue:
+            queue.append(cmd)
+            cmd = queue.popleft()
+        volts = cmd[:2]
+        clutch = cmd[2:]
         h = self._h
+        a_amp = math.exp(-h / p.amplifier_time_constant_s)
         r = p.pulley_radius_m
         kt = p.tendon_stiffness_N_per_m
         f_hold = p.clutch_hold_force_N
@@ -515,7 +542,8 @@ class AntagonisticJoint:
             torque = 0.0
             for j in (0, 1):
                 s = sides[j]
-                V = volts[j]
+                s.V = volts[j] + (s.V - volts[j]) * a_amp   # amplifier output
+                V = s.V
                 # clutch engagement (exact first-order response towards the digital output)
                 target = clutch[j]
                 s.e = target + (s.e - target) * (a_eng if target > s.e else a_rel)
