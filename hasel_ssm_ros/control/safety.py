@@ -1,0 +1,345 @@
+# Copyright 2026 hasel_ssm_ros contributors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+Terminal safety stage of the antagonistic joint (paper, Methods "Safety enforcement").
+
+All checks run on the final command delivered to the hardware, in this order:
+
+(a) a non-finite voltage, a non-finite joint angle, or an angle outside
+    ``[theta_min, theta_max]`` puts the outputs into the safe state (both sides 0 V, both
+    clutches released) and latches it until :meth:`SafetyStage.reset`;
+(b) digital clutch outputs must be exactly 0 or 1 (ints, bools, or floats equal to 0.0 / 1.0);
+    anything else is treated as 0 (released) and reported;
+(c) a request to engage both clutches releases both and sets both voltages to 0 (reported,
+    not latched);
+(d) a side whose resulting clutch output is 0 gets no voltage;
+(e) the voltage of an engaged side is saturated to ``[V_min, V_max]``;
+(f) each side's voltage moves by at most ``dV_max`` per sample, rising and falling.
+
+De-energising is always allowed: a drop to exactly 0 V forced by (a), (c) or (d) is immediate
+and bypasses the slew limit. A voltage of 0 V *requested* on an engaged side is slew-limited
+like any other value. Saturation is the last operation (``V = sat(rl(V_req))`` as in the
+paper), so the hardware bounds always hold on an engaged side; the only slew exception besides
+de-energising is a driver minimum ``V_min > dV_max``, where energising from 0 V steps straight
+to ``V_min``. With ``V_min > 0`` an engaged side never goes below ``V_min``; releasing its
+clutch de-energises it.
+"""
+
+from dataclasses import dataclass
+import math
+import numbers
+from typing import NamedTuple, Optional
+
+
+@dataclass(frozen=True)
+class SafetyLimits:
+    """
+    Hardware limits enforced by :class:`SafetyStage`.
+
+    Parameters
+    ----------
+    V_min_V : float
+        Lowest voltage of an energised side in V, ``0 <= V_min < V_max``.
+    V_max_V : float
+        Highest voltage in V (HV driver range, dielectric breakdown of the muscle).
+    dV_max_V : float
+        Slew bound ``dV_max`` in V per sample, > 0 (``S_max = dV_max / T_s`` in V/s).
+    theta_min_rad : float
+        Lowest admissible joint angle in rad.
+    theta_max_rad : float
+        Highest admissible joint angle in rad, > ``theta_min_rad``.
+
+    Raises
+    ------
+    ValueError
+        If a value is not a finite number or the bounds are inconsistent.
+
+    """
+
+    V_min_V: float = 0.0
+    V_max_V: float = 8000.0
+    dV_max_V: float = 40.0
+    theta_min_rad: float = -1.2
+    theta_max_rad: float = 1.2
+
+    def __post_init__(self):
+        """Validate the fields."""
+        for name in ('V_min_V', 'V_max_V', 'dV_max_V', 'theta_min_rad', 'theta_max_rad'):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, numbers.Real):
+                raise ValueError(f'{name} must be a number, got {value!r}')
+            if not math.isfinite(value):
+                raise ValueError(f'{name} must be finite, got {value!r}')
+            object.__setattr__(self, name, float(value))
+        if self.V_min_V < 0:
+            raise ValueError(f'V_min_V must be >= 0, got {self.V_min_V!r}')
+        if not self.V_max_V > self.V_min_V:
+            raise ValueError(f'V_max_V ({self.V_max_V!r}) must be > V_min_V ({self.V_min_V!r})')
+        if not self.dV_max_V > 0:
+            raise ValueError(f'dV_max_V must be > 0, got {self.dV_max_V!r}')
+        if not self.theta_max_rad > self.theta_min_rad:
+            raise ValueError(f'theta_max_rad ({self.theta_max_rad!r}) must be > theta_min_rad '
+                             f'({self.theta_min_rad!r})')
+
+
+class SideCommand(NamedTuple):
+    """
+    Per-side command of the antagonistic joint.
+
+    Attributes
+    ----------
+    V_right_V : float
+        Voltage of the right muscle in V.
+    V_left_V : float
+        Voltage of the left muscle in V.
+    clutch_right : int
+        Right clutch digital output, 0 released / 1 engaged.
+    clutch_left : int
+        Left clutch digital output, 0 released / 1 engaged.
+
+    """
+
+    V_right_V: float
+    V_left_V: float
+    clutch_right: int
+    clutch_left: int
+
+
+#: Both sides de-energised, both clutches released.
+SAFE_COMMAND = SideCommand(0.0, 0.0, 0, 0)
+
+
+class SafetyResult(NamedTuple):
+    """
+    Outcome of :meth:`SafetyStage.apply`.
+
+    Attributes
+    ----------
+    command : SideCommand
+        The command as applied to the hardware.
+    saturated : bool
+        An engaged side's voltage was clipped to ``[V_min, V_max]``.
+    slew_limited : bool
+        An engaged side's voltage change was clipped to ``dV_max``.
+    fault : str or None
+        What was wrong on this sample (the latched trip reason while tripped), or None.
+
+    """
+
+    command: SideCommand
+    saturated: bool
+    slew_limited: bool
+    fault: Optional[str]
+
+
+def _digital_slow(d) -> Optional[int]:
+    """Return 0/1 for a numeric 0/1 of any numeric type, None for anything else."""
+    kind = getattr(getattr(d, 'dtype', None), 'kind', '')
+    if isinstance(d, bool) or isinstance(d, numbers.Real) or kind == 'b':
+        try:
+            if d == 1:
+                return 1
+            if d == 0:
+                return 0
+        except (TypeError, ValueError):
+            return None
+    return None
+
+
+def _as_float(x) -> float:
+    """Return ``float(x)``, or NaN if ``x`` is not a real number."""
+    if type(x) is float:
+        return x
+    if isinstance(x, (str, bytes)):
+        return math.nan
+    try:
+        return float(x)
+    except (TypeError, ValueError, OverflowError):
+        return math.nan
+
+
+class SafetyStage:
+    """
+    Enforce the limits on every command sent to the joint (see the module docstring).
+
+    Parameters
+    ----------
+    limits : SafetyLimits
+        Limits to enforce; defaults to ``SafetyLimits()``.
+
+    Raises
+    ------
+    ValueError
+        If ``limits`` is not a :class:`SafetyLimits`.
+
+    """
+
+    __slots__ = ('_limits', '_v_lo', '_v_hi', '_dv', '_th_lo', '_th_hi', '_previous',
+                 '_tripped')
+
+    def __init__(self, limits: SafetyLimits = None):
+        if limits is None:
+            limits = SafetyLimits()
+        if not isinstance(limits, SafetyLimits):
+            raise ValueError(f'limits must be a SafetyLimits, got {type(limits).__name__}')
+        self._limits = limits
+        self._v_lo = limits.V_min_V
+        self._v_hi = limits.V_max_V
+        self._dv = limits.dV_max_V
+        self._th_lo = limits.theta_min_rad
+        self._th_hi = limits.theta_max_rad
+        self._previous = SAFE_COMMAND
+        self._tripped: Optional[str] = None
+
+    @property
+    def limits(self) -> SafetyLimits:
+        """Return the limits enforced by this stage."""
+        return self._limits
+
+    @property
+    def previous(self) -> SideCommand:
+        """Return the last applied command (``SAFE_COMMAND`` before the first one)."""
+        return self._previous
+
+    @property
+    def tripped(self) -> Optional[str]:
+        """Return the reason of the latched safe state, or None when not tripped."""
+        return self._tripped
+
+    def trip(self, reason: str):
+        """
+        Latch the safe state from outside (for example on a non-finite reference).
+
+        The next :meth:`apply` outputs ``SAFE_COMMAND`` until :meth:`reset`. A trip that is
+        already latched keeps its first reason.
+
+        Parameters
+        ----------
+        reason : str
+            Cause, reported as the fault of every sample until the reset.
+
+        """
+        if self._tripped is None:
+            self._tripped = str(reason)
+
+    def reset(self):
+        """Clear the latch; :attr:`previous` keeps the last applied (safe) command."""
+        self._tripped = None
+
+    def _safe(self, reason: str) -> SafetyResult:
+        self.trip(reason)
+        self._previous = SAFE_COMMAND
+        return SafetyResult(SAFE_COMMAND, False, False, self._tripped)
+
+    def apply(self, cmd: SideCommand, theta_rad: float) -> SafetyResult:
+        """
+        Turn a requested command into the command applied to the hardware.
+
+        Parameters
+        ----------
+        cmd : SideCommand
+            Requested voltages (V) and clutch outputs.
+        theta_rad : float
+            Measured joint angle in rad.
+
+        Returns
+        -------
+        SafetyResult
+            The applied command, the saturation / slew flags and the fault (if any).
+
+        Raises
+        ------
+        ValueError
+            If ``cmd`` is not a :class:`SideCommand` (a programming error, not a runtime
+            fault).
+
+        """
+        if type(cmd) is not SideCommand and not isinstance(cmd, SideCommand):
+            raise ValueError(f'cmd must be a SideCommand, got {type(cmd).__name__}')
+        if self._tripped is not None:
+            return self._safe(self._tripped)
+        # (a) non-finite values, joint-angle bounds: latch the safe state
+        th = _as_float(theta_rad)
+        if not (self._th_lo <= th <= self._th_hi):
+            if th != th or th in (math.inf, -math.inf):
+                return self._safe(f'non-finite joint angle theta_rad={theta_rad!r}')
+            return self._safe(f'joint angle theta_rad={th!r} outside '
+                              f'[{self._th_lo!r}, {self._th_hi!r}] rad')
+        vr = _as_float(cmd.V_right_V)
+        vl = _as_float(cmd.V_left_V)
+        if not (math.isfinite(vr) and math.isfinite(vl)):
+            name = 'V_right_V' if not math.isfinite(vr) else 'V_left_V'
+            return self._safe(f'non-finite voltage {name}={getattr(cmd, name)!r}')
+        # (b) digital outputs exactly 0 or 1
+        fault = None
+        d = cmd.clutch_right
+        t = type(d)
+        if (t is int or t is bool or t is float) and (d == 1 or d == 0):
+            cr = 1 if d else 0
+        else:
+            cr = _digital_slow(d)
+            if cr is None:
+                cr = 0
+                fault = f'clutch_right output {d!r} is not 0 or 1, treated as released'
+        d = cmd.clutch_left
+        t = type(d)
+        if (t is int or t is bool or t is float) and (d == 1 or d == 0):
+            cl = 1 if d else 0
+        else:
+            cl = _digital_slow(d)
+            if cl is None:
+                cl = 0
+                msg = f'clutch_left output {d!r} is not 0 or 1, treated as released'
+                fault = msg if fault is None else f'{fault}; {msg}'
+        # (c) never both clutches
+        if cr and cl:
+            cr = cl = 0
+            msg = 'both clutches requested, both released'
+            fault = msg if fault is None else f'{fault}; {msg}'
+        # (d) no voltage on a released side (immediate); (f) slew, then (e) saturation
+        prev = self._previous
+        lo, hi, dv = self._v_lo, self._v_hi, self._dv
+        saturated = slew_limited = False
+        if cr:
+            p = prev[0]
+            if vr > hi:
+                vr, saturated = hi, True
+            elif vr < lo:
+                vr, saturated = lo, True
+            if vr - p > dv:
+                vr, slew_limited = p + dv, True
+            elif p - vr > dv:
+                vr, slew_limited = p - dv, True
+            if vr < lo:  # rising from 0 V towards a driver minimum V_min > dV_max
+                vr = lo
+        else:
+            vr = 0.0
+        if cl:
+            p = prev[1]
+            if vl > hi:
+                vl, saturated = hi, True
+            elif vl < lo:
+                vl, saturated = lo, True
+            if vl - p > dv:
+                vl, slew_limited = p + dv, True
+            elif p - vl > dv:
+                vl, slew_limited = p - dv, True
+            if vl < lo:
+                vl = lo
+        else:
+            vl = 0.0
+        out = SideCommand(vr, vl, cr, cl)
+        self._previous = out
+        return SafetyResult(out, saturated, slew_limited, fault)
