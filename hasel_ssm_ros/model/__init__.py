@@ -19,4 +19,5 @@ Data-driven models (plain Python, no ROS).
 ``assm``           the leading-order adiabatic SSM from decaying trajectories
 ``metrics``        NMTE, the slowness measure rho, RMS and maximum error
 ``excitation``     random, slowly varying, bounded input signals
+``alternatives``   RBF, tanh MLP and RBF-network regressors compared with the polynomial SM
 """
