@@ -1,4 +1,5 @@
-# hasel_ssm_ros: `make run` runs the modelling benchmark, `make test` runs the test suite.
+# hasel_ssm_ros: `make run` runs the main job (the modelling benchmark, then the offline
+# record -> train -> control benchmark on the simulated joint), `make test` the test suite.
 # Both first make sure .venv exists and matches requirements.txt (idempotent; a no-op
 # when nothing changed).
 
@@ -21,6 +22,7 @@ export PIP_NO_INPUT := 1
 
 run: venv
 	$(VPY) -m hasel_ssm_ros.bench.modeling --out results/
+	$(VPY) -m hasel_ssm_ros.bench.control --out results/
 
 test: venv
 	$(VPY) -m pytest -q test/

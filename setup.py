@@ -29,6 +29,7 @@ package_name = 'hasel_ssm_ros'
 CONSOLE_SCRIPTS = [
     'bench_modeling = hasel_ssm_ros.bench.modeling:main',
     'bench_inverse = hasel_ssm_ros.bench.inverse:main',
+    'bench_control = hasel_ssm_ros.bench.control:main',
 ]
 
 

@@ -1,0 +1,612 @@
+# Copyright 2026 hasel_ssm_ros contributors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+Three-controller benchmark on the simulated antagonistic joint (paper Section control_section).
+
+The paper's protocol, offline, with the same core code the ROS nodes run:
+
+1. record three forced-response trajectories (random slow signed voltage through the clutch
+   scheduler and the safety stage, ``open_loop`` mode) and fit the 7th-order SM
+   ``theta = g(u)``; report its NMTE on a held-out forced trajectory (paper: 8.13 %), and the
+   Supplementary comparison with RBF, a tanh network and an RBF network on that trajectory;
+2. tune the PI gains separately for 'fb' and 'ff+fb' on a short calibration reference (a log
+   grid, then Nelder-Mead, minimising the RMS error under the same limits); hold them fixed;
+3. run 'ff', 'fb' and 'ff+fb' on distinct randomized references under identical limits and
+   clutch scheduling, for several seeds and plant variants;
+4. report RMS and max ``|e|`` (deg, from the encoder reading, as on the rig), the effort
+   ``|u_right| + |u_left|`` (kV; mean and RMS) and, for 'ff+fb', the ``V_ff`` / ``V_fb``
+   contributions (kV; mean ``|.|`` and RMS).
+
+Writes ``DIR/control.json`` (one row per controller, seed and variant), ``DIR/
+control_summary.json`` (models, gains, aggregates, ratios, simulator speed) and
+``DIR/control.png``.  Run: ``bench_control --out results/`` (``--quick``: fewer seeds,
+shorter references, one variant, under a minute).
+"""
+
+from __future__ import annotations
+
+import argparse
+from dataclasses import replace
+import json
+import math
+import os
+import time
+
+from hasel_ssm_ros.control.pipeline import ControllerConfig, ControlPipeline
+from hasel_ssm_ros.control.safety import SafetyLimits
+from hasel_ssm_ros.control.scheduler import SchedulerParams
+from hasel_ssm_ros.model.alternatives import MlpRegressor, RbfNetworkRegressor, RbfRegressor
+from hasel_ssm_ros.model.excitation import random_excitation
+from hasel_ssm_ros.model.metrics import nmte
+from hasel_ssm_ros.model.slow_manifold import SlowManifold
+from hasel_ssm_ros.plant.joint import AntagonisticJoint, JointParams
+import numpy as np
+from scipy.optimize import minimize
+
+T_S_S = 1e-3
+"""Control period in s (1 kHz, as in the paper)."""
+LIMITS = SafetyLimits(V_min_V=0.0, V_max_V=8000.0, dV_max_V=20.0,
+                      theta_min_rad=-1.2, theta_max_rad=1.2)
+"""
+Identical limits for every controller: 0..8 kV, +-69 deg, and a slew bound of 20 V per sample
+(20 kV/s).  The paper tunes ``dV_max`` "to limit abrupt command changes that can cause
+overshoot"; 20 V is the peak feedforward rate on this reference family (about 17 V per sample
+where ``V_ff`` crosses the muscles' dead band) rounded up, so it never limits the feedforward
+but does limit fast feedback chatter.  ``--dv-max`` changes it.
+"""
+SCHEDULER = SchedulerParams(tau_eng_s=0.03, tau_ramp_s=0.05, tau_cool_s=0.1, T_s_s=T_S_S)
+"""Clutch timing: tau_eng 30 ms (~4 clutch time constants), tau_ramp 50 ms, tau_cool 100 ms."""
+BASE = ControllerConfig(mode='open_loop', ema_alpha=0.05, T_s_s=T_S_S, eps_V=300.0,
+                        eps_theta_rad=math.radians(0.5), scheduler=SCHEDULER, limits=LIMITS)
+"""Settings shared by all runs: EMA alpha 0.05 (the paper's "small alpha"), dead zones 300 V
+and 0.5 deg."""
+REFERENCE_AMPLITUDE_RAD = math.radians(30.0)
+"""Randomized references stay within +-30 deg (the joint reaches ~+-40 deg at 8 kV)."""
+REFERENCE_KNOT_SPACING_S = 2.5
+"""Random reference knots every 2.5 s (slow against the joint's ~0.2 s settling)."""
+FORCING_KNOT_SPACING_S = 2.0
+"""Random forcing knots every 2 s for the forced-response recordings."""
+
+PAPER = {
+    'rms_deg': {'ff+fb': 2.38, 'ff': 3.63, 'fb': 7.63},
+    'max_deg': {'ff+fb': 10.41, 'ff': 16.67, 'fb': 26.00},
+    'nmte_sm': 0.0813,
+    'ratio_fb_over_ffb': 7.63 / 2.38,
+    'ratio_ff_over_ffb': 3.63 / 2.38,
+    'ff_contribution': {'mean': 1.47, 'rms': 1.77},
+    'fb_contribution': {'mean': 1.21, 'rms': 1.32},
+}
+"""The paper's hardware results (its effort values are in the amplifiers' command volts)."""
+
+CONTROLLERS = ('ff', 'fb', 'ff+fb')
+
+
+def record_forced(params: JointParams, duration_s: float, seed: int, base=None):
+    """
+    Record one forced-response trajectory of the simulated joint.
+
+    A random PCHIP voltage in ``[-V_max, V_max]`` (knots every ``FORCING_KNOT_SPACING_S``,
+    starting at 0) goes through the scheduler and the safety stage (``open_loop`` mode); the
+    applied signed input ``u = V_right - V_left`` and the encoder reading are recorded.
+
+    Parameters
+    ----------
+    params : JointParams
+        The plant.
+    duration_s : float
+        Length in s.
+    seed : int
+        Seed of the forcing and of the encoder noise.
+    base : ControllerConfig, optional
+        Shared settings (default :data:`BASE`).
+
+    Returns
+    -------
+    tuple of ndarray
+        ``(u_V, theta_meas_rad)`` sample by sample (the angle after the input was held).
+
+    """
+    base = BASE if base is None else base
+    v_max = base.limits.V_max_V
+    _, u_cmd = random_excitation(duration_s, T_S_S, -v_max, v_max, FORCING_KNOT_SPACING_S,
+                                 seed=seed, u_start=0.0)
+    joint = AntagonisticJoint(params, seed=seed + 1000)
+    pipe = ControlPipeline(base)
+    theta = joint.measure()
+    u_applied = np.empty(u_cmd.size)
+    theta_out = np.empty(u_cmd.size)
+    step, jstep = pipe.step, joint.step
+    for k, u in enumerate(u_cmd.tolist()):
+        r = step(0.0, theta, u)
+        theta = jstep(r.V_right_V, r.V_left_V, r.clutch_right, r.clutch_left)
+        u_applied[k] = r.V_right_V - r.V_left_V
+        theta_out[k] = theta
+    return u_applied, theta_out
+
+
+def fit_models(train, test, V_max_V: float = LIMITS.V_max_V):
+    """
+    Fit the 7th-order SM and the Supplementary alternatives; score them on ``test``.
+
+    Parameters
+    ----------
+    train : list of tuple
+        ``(u_V, theta_rad)`` forced trajectories.
+    test : tuple
+        Held-out ``(u_V, theta_rad)``.
+    V_max_V : float, optional
+        The models cover ``u`` in ``[-V_max, V_max]`` V.
+
+    Returns
+    -------
+    model : SlowManifold
+        The monotone 7th-order polynomial SM (used by the feedforward).
+    scores : dict
+        NMTE (fraction) per model name on the held-out trajectory.
+    predictions : dict
+        Predicted angle on the held-out trajectory per model name.
+
+    """
+    u_range = (-V_max_V, V_max_V)
+    model = SlowManifold.fit(train, order=7, monotone=True, input_unit='V',
+                             output_unit='rad', u_range=u_range)
+    predictions = {'poly7': model.predict(test[0])}
+    for reg in (RbfRegressor(), MlpRegressor(seed=0), RbfNetworkRegressor(seed=0)):
+        reg.fit(train, u_range=u_range)
+        predictions[reg.name] = reg.predict(test[0])
+    scores = {name: nmte(test[1], pred) for name, pred in predictions.items()}
+    return model, scores, predictions
+
+
+def make_reference(duration_s: float, seed: int):
+    """
+    Return a randomized reference ``theta_d`` in rad (PCHIP, starting at 0).
+
+    Parameters
+    ----------
+    duration_s : float
+        Length in s.
+    seed : int
+        Seed of the knots.
+
+    """
+    _, th = random_excitation(duration_s, T_S_S, -REFERENCE_AMPLITUDE_RAD,
+                              REFERENCE_AMPLITUDE_RAD, REFERENCE_KNOT_SPACING_S, seed=seed,
+                              u_start=0.0)
+    return th
+
+
+def make_calibration_reference(duration_s: float, seed: int):
+    """
+    Return the short calibration reference for the gain tuning, in rad.
+
+    Random knots every ``REFERENCE_KNOT_SPACING_S`` whose signs alternate and whose
+    magnitudes are uniform in ``[0.3, 1]`` times the reference amplitude, so that a short
+    record covers both sides, the side switches and large angles (a random reference of a
+    few knots may not).  PCHIP between the knots, starting at 0.
+
+    Parameters
+    ----------
+    duration_s : float
+        Length in s.
+    seed : int
+        Seed of the knot magnitudes.
+
+    """
+    from scipy.interpolate import PchipInterpolator
+
+    n_knots = int(math.ceil(duration_s / REFERENCE_KNOT_SPACING_S)) + 2
+    rng = np.random.default_rng(seed)
+    mags = rng.uniform(0.3, 1.0, n_knots) * REFERENCE_AMPLITUDE_RAD
+    signs = np.where(np.arange(n_knots) % 2 == 0, 1.0, -1.0) * (1.0 if rng.random() < 0.5
+                                                                else -1.0)
+    values = mags * signs
+    values[0] = 0.0
+    t = T_S_S * np.arange(int(round(duration_s / T_S_S)) + 1)
+    return PchipInterpolator(REFERENCE_KNOT_SPACING_S * np.arange(n_knots), values)(t)
+
+
+def run_closed_loop(params: JointParams, mode: str, model, gains, theta_d, seed: int,
+                    base=None):
+    """
+    Run one controller on one reference.
+
+    Parameters
+    ----------
+    params : JointParams
+        The plant.
+    mode : str
+        'ff', 'fb' or 'ff+fb'.
+    model : SlowManifold or None
+        The SM for the feedforward modes.
+    gains : tuple of float
+        ``(kp_V_per_rad, ki_V_per_rad_s)`` (ignored in 'ff').
+    theta_d : ndarray
+        Reference in rad, one sample per ``T_s``.
+    seed : int
+        Encoder noise seed.
+    base : ControllerConfig, optional
+        Shared settings (default :data:`BASE`).
+
+    Returns
+    -------
+    dict of ndarray
+        ``theta_d``, ``theta`` (encoder reading the controller saw), ``V_ff``, ``V_fb``,
+        ``V_right``, ``V_left`` (V), ``clutch_right``, ``clutch_left`` and ``tripped``
+        (True if the safety stage latched).
+
+    """
+    kp, ki = (0.0, 0.0) if mode == 'ff' else gains
+    cfg = replace(BASE if base is None else base, mode=mode, kp_V_per_rad=float(kp),
+                  ki_V_per_rad_s=float(ki))
+    pipe = ControlPipeline(cfg, model if mode != 'fb' else None)
+    joint = AntagonisticJoint(params, seed=seed)
+    n = len(theta_d)
+    out = np.empty((n, 7))
+    theta = joint.measure()
+    step, jstep = pipe.step, joint.step
+    for k, th_d in enumerate(theta_d.tolist()):
+        r = step(th_d, theta)
+        out[k] = (theta, r.V_ff_V, r.V_fb_V, r.V_right_V, r.V_left_V, r.clutch_right,
+                  r.clutch_left)
+        theta = jstep(r.V_right_V, r.V_left_V, r.clutch_right, r.clutch_left)
+    return {'theta_d': np.asarray(theta_d), 'theta': out[:, 0], 'V_ff': out[:, 1],
+            'V_fb': out[:, 2], 'V_right': out[:, 3], 'V_left': out[:, 4],
+            'clutch_right': out[:, 5], 'clutch_left': out[:, 6],
+            'tripped': pipe.safety.tripped is not None}
+
+
+def score(run) -> dict:
+    """
+    Return RMS / max error (deg) and effort / contributions (kV) of one run.
+
+    Parameters
+    ----------
+    run : dict
+        Output of :func:`run_closed_loop`.
+
+    """
+    e = np.degrees(run['theta_d'] - run['theta'])
+    effort = (np.abs(run['V_right']) + np.abs(run['V_left'])) / 1000.0
+    return {
+        'rms_deg': float(np.sqrt(np.mean(e ** 2))), 'max_deg': float(np.max(np.abs(e))),
+        'effort_mean': float(np.mean(effort)), 'effort_rms': float(np.sqrt(np.mean(effort ** 2))),
+        'ff_mean': float(np.mean(np.abs(run['V_ff']))) / 1000.0,
+        'ff_rms': float(np.sqrt(np.mean(run['V_ff'] ** 2))) / 1000.0,
+        'fb_mean': float(np.mean(np.abs(run['V_fb']))) / 1000.0,
+        'fb_rms': float(np.sqrt(np.mean(run['V_fb'] ** 2))) / 1000.0,
+        'tripped': bool(run['tripped']),
+    }
+
+
+def tune_gains(params, mode, model, theta_d, seed, quick=False, base=None):
+    """
+    Tune ``(kp, ki)`` for one mode on a calibration reference (minimal RMS error).
+
+    A log grid (kp 10^3..10^5 V/rad, ki 10^3..10^5.5 V/(rad s)) followed by Nelder-Mead in
+    ``log10`` space.  A run that trips the safety stage costs 10^3 deg.
+
+    Parameters
+    ----------
+    params : JointParams
+        The plant.
+    mode : str
+        'fb' or 'ff+fb'.
+    model : SlowManifold or None
+        The SM (for 'ff+fb').
+    theta_d : ndarray
+        Calibration reference in rad.
+    seed : int
+        Encoder noise seed.
+    quick : bool, optional
+        Coarser grid and fewer Nelder-Mead evaluations.
+    base : ControllerConfig, optional
+        Shared settings (default :data:`BASE`).
+
+    Returns
+    -------
+    gains : tuple of float
+        ``(kp_V_per_rad, ki_V_per_rad_s)``.
+    rms_deg : float
+        Calibration RMS error with these gains.
+    n_runs : int
+        Number of closed-loop runs spent.
+
+    """
+    cache = {}
+
+    def cost(z):
+        key = (round(float(z[0]), 3), round(float(z[1]), 3))
+        if key not in cache:
+            s = score(run_closed_loop(params, mode, model, (10 ** key[0], 10 ** key[1]),
+                                      theta_d, seed, base))
+            cache[key] = 1e3 if s['tripped'] else s['rms_deg']
+        return cache[key]
+
+    kps = np.linspace(3.0, 5.0, 3 if quick else 5)
+    kis = np.linspace(3.0, 5.5, 3 if quick else 6)
+    best = min(((cost((a, b)), (a, b)) for a in kps for b in kis))
+    res = minimize(cost, np.array(best[1]), method='Nelder-Mead',
+                   options={'maxfev': 8 if quick else 30, 'xatol': 0.02, 'fatol': 1e-3,
+                            'initial_simplex': np.array(best[1]) + np.array(
+                                [[0.0, 0.0], [0.25, 0.0], [0.0, 0.25]])})
+    z = res.x if res.fun <= best[0] else np.array(best[1])
+    return (float(10 ** z[0]), float(10 ** z[1])), float(min(res.fun, best[0])), len(cache)
+
+
+def simulator_speed() -> dict:
+    """Measure the real-time factor of the plant alone and of plant + 'ff+fb' pipeline."""
+    joint = AntagonisticJoint()
+    n = 5000
+    t0 = time.perf_counter()
+    for k in range(n):
+        joint.step(5000.0 if k > 10 else 0.0, 0.0, 1, 0)
+    plant = n * T_S_S / (time.perf_counter() - t0)
+    return {'plant_realtime_factor': plant}
+
+
+def run(quick: bool = False, seeds=None, variants=None, base=None):
+    """
+    Run the benchmark; return ``(rows, summary, traces)``.
+
+    Parameters
+    ----------
+    quick : bool, optional
+        Two seeds, one variant, 30 s references (under a minute).
+    seeds : sequence of int, optional
+        Reference seeds (default 5 seeds, 2 with ``quick``).
+    variants : sequence of int, optional
+        Plant variants (default 0 and 1, only 0 with ``quick``).
+    base : ControllerConfig, optional
+        Shared settings (default :data:`BASE`).
+
+    """
+    base = BASE if base is None else base
+    seeds = list(seeds if seeds is not None else (range(2) if quick else range(5)))
+    variants = list(variants if variants is not None else ((0,) if quick else (0, 1)))
+    forced_s = 40.0 if quick else 90.0
+    cal_s = 20.0
+    test_s = 30.0 if quick else 60.0
+    rows, per_variant, traces = [], {}, {}
+    for variant in variants:
+        params = JointParams().variant(variant)
+        forced = [record_forced(params, forced_s, 100 * variant + i, base) for i in range(4)]
+        model, nmte_scores, predictions = fit_models(forced[:3], forced[3],
+                                                     base.limits.V_max_V)
+        cal = make_calibration_reference(cal_s, seed=9000 + variant)
+        gains, cal_rms, n_runs = {}, {}, 0
+        for mode in ('fb', 'ff+fb'):
+            gains[mode], cal_rms[mode], n = tune_gains(params, mode, model, cal, 77, quick, base)
+            n_runs += n
+        for seed in seeds:
+            theta_d = make_reference(test_s, seed=seed)
+            for mode in CONTROLLERS:
+                result = run_closed_loop(params, mode, model, gains.get(mode), theta_d,
+                                         seed + 500, base)
+                s = score(result)
+                rows.append({'controller': mode, 'seed': seed, 'variant': variant, **s})
+                if variant == variants[0] and seed == seeds[0]:
+                    traces[mode] = result
+        per_variant[variant] = {
+            'nmte_models': nmte_scores, 'sm_coefficients': list(model.coefficients),
+            'gains': {m: {'kp_V_per_rad': g[0], 'ki_V_per_rad_s': g[1]}
+                      for m, g in gains.items()},
+            'calibration_rms_deg': cal_rms, 'tuning_runs': n_runs}
+        if variant == variants[0]:
+            traces['forced_test'] = (forced[3], predictions)
+    summary = {'variants': per_variant, 'aggregate': aggregate(rows),
+               'ordering_holds_everywhere': ordering_holds(rows), 'paper': PAPER,
+               'speed': simulator_speed(), 'quick': quick, 'seeds': seeds,
+               'variant_ids': variants, 'dV_max_V': base.limits.dV_max_V,
+               'ema_alpha': base.ema_alpha}
+    return rows, summary, traces
+
+
+def aggregate(rows) -> dict:
+    """
+    Mean and standard deviation per controller, and the error ratios against 'ff+fb'.
+
+    Parameters
+    ----------
+    rows : list of dict
+        Rows of :func:`run`.
+
+    """
+    out = {}
+    for mode in CONTROLLERS:
+        sel = [r for r in rows if r['controller'] == mode]
+        out[mode] = {key: {'mean': float(np.mean([r[key] for r in sel])),
+                           'sd': float(np.std([r[key] for r in sel], ddof=1))
+                           if len(sel) > 1 else 0.0}
+                     for key in ('rms_deg', 'max_deg', 'effort_mean', 'effort_rms',
+                                 'ff_mean', 'ff_rms', 'fb_mean', 'fb_rms')}
+    by_run = {}
+    for r in rows:
+        by_run.setdefault((r['seed'], r['variant']), {})[r['controller']] = r['rms_deg']
+    fb = [v['fb'] / v['ff+fb'] for v in by_run.values()]
+    ff = [v['ff'] / v['ff+fb'] for v in by_run.values()]
+    out['ratio_fb_over_ffb'] = {'mean': float(np.mean(fb)), 'min': float(np.min(fb))}
+    out['ratio_ff_over_ffb'] = {'mean': float(np.mean(ff)), 'min': float(np.min(ff))}
+    return out
+
+
+def ordering_holds(rows) -> bool:
+    """
+    Return True if on every seed and variant RMS('ff+fb') < RMS('ff') < RMS('fb').
+
+    Parameters
+    ----------
+    rows : list of dict
+        Rows of :func:`run`.
+
+    """
+    by_run = {}
+    for r in rows:
+        by_run.setdefault((r['seed'], r['variant']), {})[r['controller']] = r['rms_deg']
+    return all(v['ff+fb'] < v['ff'] < v['fb'] for v in by_run.values())
+
+
+def print_table(rows, summary):
+    """
+    Print the results table.
+
+    Parameters
+    ----------
+    rows : list of dict
+        Rows of :func:`run`.
+    summary : dict
+        Summary of :func:`run`.
+
+    """
+    agg = summary['aggregate']
+    n = len({(r['seed'], r['variant']) for r in rows})
+    print(f'Three-controller benchmark on the simulated joint ({n} reference runs: seeds '
+          f'{summary["seeds"]}, variants {summary["variant_ids"]}; dV_max '
+          f'{summary["dV_max_V"]:g} V/sample, EMA alpha {summary["ema_alpha"]:g}); mean +- sd')
+    print(f'{"controller":<11}{"RMS |e| deg":>15}{"max |e| deg":>15}{"effort mean kV":>17}'
+          f'{"effort RMS kV":>16}{"paper RMS/max deg":>20}')
+    for mode in CONTROLLERS:
+        a = agg[mode]
+        print(f'{mode:<11}{a["rms_deg"]["mean"]:>8.2f} +-{a["rms_deg"]["sd"]:>5.2f}'
+              f'{a["max_deg"]["mean"]:>8.2f} +-{a["max_deg"]["sd"]:>5.2f}'
+              f'{a["effort_mean"]["mean"]:>10.2f} +-{a["effort_mean"]["sd"]:>4.2f}'
+              f'{a["effort_rms"]["mean"]:>9.2f} +-{a["effort_rms"]["sd"]:>4.2f}'
+              f'{PAPER["rms_deg"][mode]:>13.2f} / {PAPER["max_deg"][mode]:.2f}')
+    c = agg['ff+fb']
+    print(f'ff+fb contributions: V_ff mean {c["ff_mean"]["mean"]:.2f} kV, RMS '
+          f'{c["ff_rms"]["mean"]:.2f} kV; V_fb mean {c["fb_mean"]["mean"]:.2f} kV, RMS '
+          f'{c["fb_rms"]["mean"]:.2f} kV (paper, amplifier volts: 1.47/1.77 vs 1.21/1.32)')
+    print(f'RMS ratios: fb/(ff+fb) {agg["ratio_fb_over_ffb"]["mean"]:.2f} (min '
+          f'{agg["ratio_fb_over_ffb"]["min"]:.2f}; paper {PAPER["ratio_fb_over_ffb"]:.2f}), '
+          f'ff/(ff+fb) {agg["ratio_ff_over_ffb"]["mean"]:.2f} (min '
+          f'{agg["ratio_ff_over_ffb"]["min"]:.2f}; paper {PAPER["ratio_ff_over_ffb"]:.2f})')
+    print(f'ordering ff+fb < ff < fb on every seed and variant: '
+          f'{summary["ordering_holds_everywhere"]}')
+    for variant, v in summary['variants'].items():
+        scores = ', '.join(f'{k} {100 * x:.2f} %' for k, x in v['nmte_models'].items())
+        g = v['gains']
+        print(f'variant {variant}: held-out forced NMTE {scores} (paper poly 8.13 %); gains '
+              f'fb kp {g["fb"]["kp_V_per_rad"]:.0f} V/rad ki {g["fb"]["ki_V_per_rad_s"]:.0f} '
+              f'V/(rad s), ff+fb kp {g["ff+fb"]["kp_V_per_rad"]:.0f} ki '
+              f'{g["ff+fb"]["ki_V_per_rad_s"]:.0f}')
+    print(f'simulator: {summary["speed"]["plant_realtime_factor"]:.0f}x faster than real time '
+          f'at 1 kHz (plant alone, one core)')
+
+
+def plot(traces, rows, path):
+    """
+    Write the figure (tracking, FF/FB split with clutch shading, error bars, SM fits).
+
+    Parameters
+    ----------
+    traces : dict
+        Traces of :func:`run`.
+    rows : list of dict
+        Rows of :func:`run`.
+    path : str
+        PNG file to write.
+
+    """
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(2, 2, figsize=(13, 8))
+    first = traces['ff+fb']
+    t = T_S_S * np.arange(len(first['theta_d']))
+    a = ax[0, 0]
+    a.plot(t, np.degrees(first['theta_d']), 'k--', lw=1.2, label='target')
+    for mode, colour in (('fb', 'tab:red'), ('ff', 'tab:orange'), ('ff+fb', 'tab:green')):
+        a.plot(t, np.degrees(traces[mode]['theta']), color=colour, lw=0.9, label=mode)
+    a.set(xlabel='t [s]', ylabel='theta [deg]', title='(a) tracking, unseen reference')
+    a.legend(loc='upper right', fontsize=8)
+    a = ax[0, 1]
+    a.plot(t, first['V_ff'] / 1000.0, color='tab:blue', lw=0.9, label='V_ff')
+    a.plot(t, first['V_fb'] / 1000.0, color='tab:purple', lw=0.9, label='V_fb')
+    a.plot(t, (first['V_right'] - first['V_left']) / 1000.0, 'k', lw=0.6,
+           label='applied u = V_R - V_L')
+    lo, hi = a.get_ylim()
+    a.fill_between(t, lo, hi, where=first['clutch_right'] > 0.5, color='tab:green',
+                   alpha=0.12, lw=0, label='right clutch')
+    a.fill_between(t, lo, hi, where=first['clutch_left'] > 0.5, color='tab:red',
+                   alpha=0.12, lw=0, label='left clutch')
+    a.set(xlabel='t [s]', ylabel='voltage [kV]', title='(b) ff+fb command split')
+    a.legend(loc='upper right', fontsize=8, ncol=2)
+    a = ax[1, 0]
+    x = np.arange(len(CONTROLLERS))
+    for off, key, label in ((-0.2, 'rms_deg', 'RMS |e|'), (0.2, 'max_deg', 'max |e|')):
+        vals = [[r[key] for r in rows if r['controller'] == m] for m in CONTROLLERS]
+        a.bar(x + off, [np.mean(v) for v in vals], 0.4, yerr=[np.std(v) for v in vals],
+              label=label, capsize=3)
+        a.scatter(x + off, [PAPER[key][m] for m in CONTROLLERS], marker='x', color='k',
+                  zorder=3, label=f'paper {label}' if off < 0 else None)
+    a.set_xticks(x, CONTROLLERS)
+    a.set(ylabel='error [deg]', title='(c) error over seeds and variants')
+    a.legend(fontsize=8)
+    a = ax[1, 1]
+    (u, th), predictions = traces['forced_test']
+    tf = T_S_S * np.arange(len(th))
+    a.plot(tf, np.degrees(th), 'k', lw=1.0, label='held-out forced response')
+    for name, pred in predictions.items():
+        a.plot(tf, np.degrees(pred), lw=0.8, label=name)
+    a.set(xlabel='t [s]', ylabel='theta [deg]', title='(d) SM fits (Supplementary)')
+    a.legend(fontsize=8, loc='upper right')
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def main(argv=None):
+    """
+    Run the benchmark from the command line.
+
+    Parameters
+    ----------
+    argv : list of str, optional
+        Command-line arguments (default ``sys.argv[1:]``).
+
+    """
+    parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
+    parser.add_argument('--out', default='results', help='output directory')
+    parser.add_argument('--quick', action='store_true', help='reduced run (< 1 min)')
+    parser.add_argument('--dv-max', type=float, default=LIMITS.dV_max_V,
+                        help='slew bound dV_max in V per sample (default %(default)s)')
+    parser.add_argument('--ema-alpha', type=float, default=BASE.ema_alpha,
+                        help='EMA factor alpha of the measurement filter (default %(default)s)')
+    args = parser.parse_args(argv)
+    try:
+        base = replace(BASE, ema_alpha=args.ema_alpha,
+                       limits=replace(LIMITS, dV_max_V=args.dv_max))
+    except ValueError as exc:
+        parser.exit(2, f'bench_control: {exc}\n')
+    t0 = time.perf_counter()
+    rows, summary, traces = run(quick=args.quick, base=base)
+    summary['wall_time_s'] = time.perf_counter() - t0
+    os.makedirs(args.out, exist_ok=True)
+    with open(os.path.join(args.out, 'control.json'), 'w') as f:
+        json.dump([{k: r[k] for k in ('controller', 'seed', 'variant', 'rms_deg', 'max_deg',
+                                      'effort_mean', 'effort_rms', 'ff_mean', 'ff_rms',
+                                      'fb_mean', 'fb_rms')} for r in rows], f, indent=1)
+    with open(os.path.join(args.out, 'control_summary.json'), 'w') as f:
+        json.dump(summary, f, indent=1, default=str)
+    plot(traces, rows, os.path.join(args.out, 'control.png'))
+    print_table(rows, summary)
+    print(f'wrote {args.out}/control.json, control_summary.json, control.png '
+          f'in {summary["wall_time_s"]:.0f} s')
+    return 0
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())
