@@ -57,6 +57,7 @@ from .ema import EmaFilter
 from .pi import PiController
 from .safety import SafetyLimits, SafetyStage, SideCommand
 from .scheduler import ClutchScheduler, Phase, SchedulerParams
+from .stages import check_joint_model, FeedbackStage, FeedforwardStage, SideMapper
 
 #: Controller modes: feedforward only, feedback only, combined, and open loop (excitation).
 MODES = ('ff', 'fb', 'ff+fb', 'open_loop')
@@ -230,28 +231,22 @@ class ControlPipeline:
             if model is None:
                 raise ValueError(f"mode '{config.mode}' needs a slow-manifold model for the "
                                  'feedforward V_ff = g^-1(theta_d); got model=None')
-            if not callable(getattr(model, 'inverse', None)):
-                raise ValueError(f'model must have an inverse(theta_d) method, got '
-                                 f'{type(model).__name__}')
-            units = (getattr(model, 'input_unit', 'V'), getattr(model, 'output_unit', 'rad'))
-            if units != ('V', 'rad'):
-                raise ValueError(f'the joint model must map V to rad, got {units[0]} -> '
-                                 f'{units[1]}')
+            check_joint_model(model)
         self._config = config
         self._model = model
         self._ff = ff
         self._fb = config.mode in ('fb', 'ff+fb')
         self._open = config.mode == 'open_loop'
-        self._inverse = model.inverse if ff else None
-        self._V_max = config.limits.V_max_V
-        self._dV_max = config.limits.dV_max_V
-        self._eps_V = config.eps_V
-        self._eps_theta = config.eps_theta_rad
-        self._ema = EmaFilter(config.ema_alpha)
-        self._pi = PiController(config.kp_V_per_rad, config.ki_V_per_rad_s, config.T_s_s)
-        self._scheduler = ClutchScheduler(config.scheduler)
+        lim = config.limits
+        self._feedforward = FeedforwardStage(model if ff else None, lim.V_max_V)
+        self._feedback = FeedbackStage(config.kp_V_per_rad, config.ki_V_per_rad_s,
+                                       config.T_s_s, config.ema_alpha, lim.V_max_V,
+                                       lim.dV_max_V)
+        self._mapper = SideMapper(config.scheduler, config.eps_V, config.eps_theta_rad)
+        self._scheduler = self._mapper.scheduler
+        self._pi = self._feedback.pi
+        self._ema = self._feedback.ema
         self._safety = SafetyStage(config.limits)
-        self._sigma = 0
 
     @property
     def config(self) -> ControllerConfig:
@@ -285,19 +280,16 @@ class ControlPipeline:
 
     def reset(self):
         """Reset filter, PI, scheduler (to ``IDLE``) and the safety latch."""
-        self._ema.reset()
-        self._pi.reset()
-        self._scheduler.reset()
+        self._feedback.reset()
+        self._mapper.reset()
         self._safety.reset()
-        self._sigma = 0
 
     def _tripped_step(self, theta_d_rad, theta_meas_rad, reason=None) -> StepResult:
         safety = self._safety
         if reason is not None:
             safety.trip(reason)
-        self._scheduler.reset()
-        self._pi.reset()
-        self._sigma = 0
+        self._mapper.reset()
+        self._feedback.reset_pi()
         if _isfinite(theta_meas_rad):
             self._ema.update(theta_meas_rad)
         res = safety.apply(_SAFE_REQUEST, theta_meas_rad)
@@ -344,69 +336,43 @@ class ControlPipeline:
         if not meas_ok:
             return self._tripped_step(theta_d_rad, theta_meas_rad,
                                       f'non-finite joint angle theta_meas_rad={theta_meas_rad!r}')
-        theta_f = self._ema.update(theta_meas_rad)
-        V_max = self._V_max
+        theta_f = self._feedback.filter_measurement(theta_meas_rad)
+        mapper = self._mapper
         # (2) feedforward and (3) side request
         if self._open:
             if not _finite_arg('u_open_V', u_open_V):
                 return self._tripped_step(theta_d_rad, theta_meas_rad,
                                           f'non-finite open-loop command u_open_V={u_open_V!r}')
             V_ff = 0.0
-            eps = self._eps_V
-            request = (1 if u_open_V > 0.0 and u_open_V >= eps
-                       else -1 if u_open_V < 0.0 and -u_open_V >= eps else 0)
+            request = mapper.request_from_voltage(u_open_V)
         else:
             if not _finite_arg('theta_d_rad', theta_d_rad):
                 return self._tripped_step(theta_d_rad, theta_meas_rad,
                                           f'non-finite reference theta_d_rad={theta_d_rad!r}')
             if self._ff:
-                V_ff = self._inverse(float(theta_d_rad))
-                if V_ff > V_max:
-                    V_ff = V_max
-                elif V_ff < -V_max:
-                    V_ff = -V_max
-                eps = self._eps_V
-                request = (1 if V_ff > 0.0 and V_ff >= eps
-                           else -1 if V_ff < 0.0 and -V_ff >= eps else 0)
+                V_ff = self._feedforward.compute(theta_d_rad)
+                request = mapper.request_from_voltage(V_ff)
             else:
                 V_ff = 0.0
-                eps = self._eps_theta
-                request = (1 if theta_d_rad > 0.0 and theta_d_rad >= eps
-                           else -1 if theta_d_rad < 0.0 and -theta_d_rad >= eps else 0)
-        sched = self._scheduler.step(request)
+                request = mapper.request_from_angle(theta_d_rad)
+        sched = mapper.step(request)
         sigma = sched.active_side
-        if sigma != self._sigma:
-            self._sigma = sigma
-            self._pi.reset()
-        prev = safety._previous
         # (4) PI on the filtered angle, (5) side mapping
         if self._fb:
-            e = theta_d_rad - theta_f
-            if sigma > 0:
-                V_fb = self._pi.update(e, V_ff, 0.0, V_max, prev[0], self._dV_max, sched.hold)
-            elif sigma < 0:
-                V_fb = self._pi.update(e, V_ff, -V_max, 0.0, -prev[1], self._dV_max,
-                                       sched.hold)
-            else:
-                V_fb = self._pi.update(e, V_ff, 0.0, 0.0, None, self._dV_max, True)
+            prev = safety._previous
+            V_fb = self._feedback.update(theta_d_rad, theta_f, V_ff, sigma, sched.hold,
+                                         prev[0] if sigma > 0 else prev[1])
             V_tot = V_ff + V_fb
         else:
             V_fb = 0.0
             V_tot = u_open_V if self._open else V_ff
-        if sigma > 0:
-            m = sched.gain * V_tot if V_tot > 0.0 else 0.0
-            cmd = SideCommand(m, 0.0, sched.clutch_right, sched.clutch_left)
-        elif sigma < 0:
-            m = -sched.gain * V_tot if V_tot < 0.0 else 0.0
-            cmd = SideCommand(0.0, m, sched.clutch_right, sched.clutch_left)
-        else:
-            cmd = SideCommand(0.0, 0.0, sched.clutch_right, sched.clutch_left)
+        cmd = mapper.command(V_tot, sched)
         # (6) safety on the raw measurement
         res = safety.apply(cmd, theta_meas_rad)
         applied = res.command
         if safety._tripped is not None:
-            self._scheduler.reset()
-            self._pi.reset()
-            self._sigma = 0
+            self._mapper.reset()
+            self._feedback.pi.reset()
+            self._feedback._sigma = 0
         return StepResult(theta_d_rad, theta_f, V_ff, V_fb, V_tot, applied[0], applied[1],
                           applied[2], applied[3], sched.phase, sigma, res.fault)

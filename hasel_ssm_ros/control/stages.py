@@ -1,0 +1,300 @@
+# Copyright 2026 hasel_ssm_ros contributors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+The controller's stages, one class per ROS node of the control graph.
+
+:class:`~hasel_ssm_ros.control.pipeline.ControlPipeline` calls them in order within one sample
+(the offline benchmark); the ``feedforward``, ``pi_feedback`` and ``clutch_scheduler`` nodes
+each own one of them and exchange their inputs and outputs on topics.  Same code, so the two
+can be compared.  The fourth stage, the safety supervisor, is
+:class:`~hasel_ssm_ros.control.safety.SafetyStage`.
+"""
+
+from __future__ import annotations
+
+from .ema import EmaFilter
+from .pi import PiController
+from .safety import SideCommand
+from .scheduler import ClutchScheduler, SchedulerOutput, SchedulerParams
+
+
+def check_joint_model(model) -> None:
+    """
+    Refuse a model that cannot serve as the joint feedforward ``V_ff = g^-1(theta_d)``.
+
+    Parameters
+    ----------
+    model : SlowManifold-like
+        Needs an ``inverse`` method and units V -> rad.
+
+    Raises
+    ------
+    ValueError
+        Naming what is wrong.
+
+    """
+    if not callable(getattr(model, 'inverse', None)):
+        raise ValueError(f'model must have an inverse(theta_d) method, got '
+                         f'{type(model).__name__}')
+    units = (getattr(model, 'input_unit', 'V'), getattr(model, 'output_unit', 'rad'))
+    if units != ('V', 'rad'):
+        raise ValueError(f'the joint model must map V to rad, got {units[0]} -> {units[1]}')
+
+
+class FeedforwardStage:
+    """
+    Inverse slow-manifold feedforward ``V_ff = g^-1(theta_d)`` with range protection.
+
+    ``theta_d`` is clipped to the model's calibrated image by the model's dense inverse, and
+    ``V_ff`` to ``[-V_max, V_max]``.  Without a model ``V_ff = 0``.
+
+    Parameters
+    ----------
+    model : SlowManifold or None
+        Signed joint model ``theta = g(V)`` (V -> rad).
+    V_max_V : float
+        Voltage bound in V.
+
+    """
+
+    __slots__ = ('_model', '_inverse', '_V_max')
+
+    def __init__(self, model, V_max_V: float):
+        self._V_max = float(V_max_V)
+        self._model = None
+        self._inverse = None
+        if model is not None:
+            self.set_model(model)
+
+    @property
+    def model(self):
+        """Return the model in force (None if none)."""
+        return self._model
+
+    def set_model(self, model):
+        """
+        Put a new model in force; on a bad one raise ``ValueError`` and keep the old one.
+
+        Parameters
+        ----------
+        model : SlowManifold
+            The new joint model.
+
+        """
+        check_joint_model(model)
+        self._model = model
+        self._inverse = model.inverse
+
+    def compute(self, theta_d_rad: float) -> float:
+        """
+        Return ``V_ff`` in V for a desired angle ``theta_d`` in rad.
+
+        Parameters
+        ----------
+        theta_d_rad : float
+            Desired joint angle in rad (finite; the caller checks).
+
+        """
+        if self._inverse is None:
+            return 0.0
+        v = self._inverse(float(theta_d_rad))
+        vmax = self._V_max
+        return vmax if v > vmax else (-vmax if v < -vmax else v)
+
+
+class FeedbackStage:
+    """
+    EMA-filtered PI feedback ``V_fb`` for the antagonistic joint.
+
+    Parameters
+    ----------
+    kp_V_per_rad, ki_V_per_rad_s : float
+        PI gains.
+    T_s_s : float
+        Sampling period in s.
+    ema_alpha : float
+        EMA factor of the measurement filter.
+    V_max_V : float
+        Voltage bound in V (the active side's signed-frame bounds are ``[0, V_max]`` right
+        and ``[-V_max, 0]`` left).
+    dV_max_V : float
+        Slew bound per sample in V (for the conditional integration).
+
+    Notes
+    -----
+    The PI integrator is reset whenever the active side ``sigma`` changes and held while no
+    side is active or the scheduler holds (see :mod:`hasel_ssm_ros.control.pipeline`).
+
+    """
+
+    __slots__ = ('ema', 'pi', '_V_max', '_dV_max', '_sigma')
+
+    def __init__(self, kp_V_per_rad: float, ki_V_per_rad_s: float, T_s_s: float,
+                 ema_alpha: float, V_max_V: float, dV_max_V: float):
+        self.ema = EmaFilter(ema_alpha)
+        self.pi = PiController(kp_V_per_rad, ki_V_per_rad_s, T_s_s)
+        self._V_max = float(V_max_V)
+        self._dV_max = float(dV_max_V)
+        self._sigma = 0
+
+    def filter_measurement(self, theta_meas_rad: float) -> float:
+        """
+        Feed one measurement to the EMA and return ``theta~`` in rad.
+
+        Parameters
+        ----------
+        theta_meas_rad : float
+            Measured angle in rad (finite).
+
+        """
+        return self.ema.update(theta_meas_rad)
+
+    def update(self, theta_d_rad: float, theta_f_rad: float, V_ff_V: float, sigma: int,
+               hold: bool, V_prev_side_V: float) -> float:
+        """
+        Return ``V_fb`` in V (signed) for one sample.
+
+        Parameters
+        ----------
+        theta_d_rad : float
+            Desired angle in rad.
+        theta_f_rad : float
+            Filtered angle ``theta~`` in rad (from :meth:`filter_measurement`).
+        V_ff_V : float
+            Feedforward in V that the feedback is added to (0 in 'fb').
+        sigma : int
+            Active side: +1 right, -1 left, 0 none.
+        hold : bool
+            The scheduler forces both voltages to zero (freeze the integrator).
+        V_prev_side_V : float
+            Voltage applied to the active side at the previous sample in V (>= 0).
+
+        """
+        if sigma != self._sigma:
+            self._sigma = sigma
+            self.pi.reset()
+        e = theta_d_rad - theta_f_rad
+        if sigma > 0:
+            return self.pi.update(e, V_ff_V, 0.0, self._V_max, V_prev_side_V, self._dV_max,
+                                  hold)
+        if sigma < 0:
+            return self.pi.update(e, V_ff_V, -self._V_max, 0.0, -V_prev_side_V, self._dV_max,
+                                  hold)
+        return self.pi.update(e, V_ff_V, 0.0, 0.0, None, self._dV_max, True)
+
+    def reset_pi(self):
+        """Reset the PI and forget the active side (the filter keeps its state)."""
+        self.pi.reset()
+        self._sigma = 0
+
+    def reset(self):
+        """Reset the filter and the PI (no side active)."""
+        self.ema.reset()
+        self.pi.reset()
+        self._sigma = 0
+
+
+class SideMapper:
+    """
+    The clutch transition and muscle-mapping stage: side request, state machine, side voltages.
+
+    Parameters
+    ----------
+    scheduler : SchedulerParams
+        ``tau_eng``, ``tau_ramp``, ``tau_cool`` and ``T_s``.
+    eps_V : float
+        Dead zone in V on ``|V_ff|`` (ff modes) or ``|u|`` (open loop).
+    eps_theta_rad : float
+        Dead zone in rad on ``|theta_d|`` ('fb' mode).
+
+    """
+
+    __slots__ = ('scheduler', '_eps_V', '_eps_theta')
+
+    def __init__(self, scheduler: SchedulerParams, eps_V: float, eps_theta_rad: float):
+        self.scheduler = ClutchScheduler(scheduler)
+        self._eps_V = float(eps_V)
+        self._eps_theta = float(eps_theta_rad)
+
+    def request_from_voltage(self, V_V: float) -> int:
+        """
+        Return the side requested by a signed voltage (``V_ff`` or open-loop ``u``).
+
+        Parameters
+        ----------
+        V_V : float
+            Signed voltage in V.
+
+        """
+        eps = self._eps_V
+        return 1 if V_V > 0.0 and V_V >= eps else (-1 if V_V < 0.0 and -V_V >= eps else 0)
+
+    def request_from_angle(self, theta_d_rad: float) -> int:
+        """
+        Return the side requested by the sign of ``theta_d`` ('fb' mode).
+
+        Parameters
+        ----------
+        theta_d_rad : float
+            Desired angle in rad.
+
+        """
+        eps = self._eps_theta
+        return (1 if theta_d_rad > 0.0 and theta_d_rad >= eps
+                else (-1 if theta_d_rad < 0.0 and -theta_d_rad >= eps else 0))
+
+    def step(self, request: int) -> SchedulerOutput:
+        """
+        Advance the clutch state machine one sample.
+
+        Parameters
+        ----------
+        request : int
+            Requested side (+1, -1, or 0 for "keep").
+
+        """
+        return self.scheduler.step(request)
+
+    @staticmethod
+    def command(V_tot_V: float, sched: SchedulerOutput) -> SideCommand:
+        """
+        Map the signed total ``V_tot`` onto the active side (muscles only pull).
+
+        Parameters
+        ----------
+        V_tot_V : float
+            Signed total command in V.
+        sched : SchedulerOutput
+            This sample's scheduler output.
+
+        Returns
+        -------
+        SideCommand
+            ``gain * max(0, sigma V_tot)`` on the active side, 0 on the other, and the
+            scheduler's clutch outputs.
+
+        """
+        sigma = sched.active_side
+        if sigma > 0:
+            m = sched.gain * V_tot_V if V_tot_V > 0.0 else 0.0
+            return SideCommand(m, 0.0, sched.clutch_right, sched.clutch_left)
+        if sigma < 0:
+            m = -sched.gain * V_tot_V if V_tot_V < 0.0 else 0.0
+            return SideCommand(0.0, m, sched.clutch_right, sched.clutch_left)
+        return SideCommand(0.0, 0.0, sched.clutch_right, sched.clutch_left)
+
+    def reset(self):
+        """Return the scheduler to ``IDLE``."""
+        self.scheduler.reset()
