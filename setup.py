@@ -30,6 +30,13 @@ CONSOLE_SCRIPTS = [
     'bench_modeling = hasel_ssm_ros.bench.modeling:main',
     'bench_inverse = hasel_ssm_ros.bench.inverse:main',
     'bench_control = hasel_ssm_ros.bench.control:main',
+    'joint_sim = hasel_ssm_ros.nodes.joint_sim:main',
+    'reference = hasel_ssm_ros.nodes.reference:main',
+    'excitation = hasel_ssm_ros.nodes.excitation:main',
+    'feedforward = hasel_ssm_ros.nodes.feedforward:main',
+    'pi_feedback = hasel_ssm_ros.nodes.pi_feedback:main',
+    'clutch_scheduler = hasel_ssm_ros.nodes.clutch_scheduler:main',
+    'safety_supervisor = hasel_ssm_ros.nodes.safety_supervisor:main',
 ]
 
 

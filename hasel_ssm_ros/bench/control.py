@@ -45,6 +45,7 @@ import os
 import time
 
 from hasel_ssm_ros.control.pipeline import ControllerConfig, ControlPipeline
+from hasel_ssm_ros.control.references import reference_signal
 from hasel_ssm_ros.control.safety import SafetyLimits
 from hasel_ssm_ros.control.scheduler import SchedulerParams
 from hasel_ssm_ros.model.alternatives import MlpRegressor, RbfNetworkRegressor, RbfRegressor
@@ -182,20 +183,17 @@ def make_reference(duration_s: float, seed: int):
         Seed of the knots.
 
     """
-    _, th = random_excitation(duration_s, T_S_S, -REFERENCE_AMPLITUDE_RAD,
-                              REFERENCE_AMPLITUDE_RAD, REFERENCE_KNOT_SPACING_S, seed=seed,
-                              u_start=0.0)
-    return th
+    return reference_signal('random', duration_s, T_S_S, REFERENCE_AMPLITUDE_RAD, seed,
+                            REFERENCE_KNOT_SPACING_S)
 
 
 def make_calibration_reference(duration_s: float, seed: int):
     """
     Return the short calibration reference for the gain tuning, in rad.
 
-    Random knots every ``REFERENCE_KNOT_SPACING_S`` whose signs alternate and whose
-    magnitudes are uniform in ``[0.3, 1]`` times the reference amplitude, so that a short
-    record covers both sides, the side switches and large angles (a random reference of a
-    few knots may not).  PCHIP between the knots, starting at 0.
+    The 'calibration' family of :func:`~hasel_ssm_ros.control.references.reference_signal`:
+    knots whose signs alternate, so that a short record covers both sides, the side switches
+    and large angles (a random reference of a few knots may not).
 
     Parameters
     ----------
@@ -205,17 +203,8 @@ def make_calibration_reference(duration_s: float, seed: int):
         Seed of the knot magnitudes.
 
     """
-    from scipy.interpolate import PchipInterpolator
-
-    n_knots = int(math.ceil(duration_s / REFERENCE_KNOT_SPACING_S)) + 2
-    rng = np.random.default_rng(seed)
-    mags = rng.uniform(0.3, 1.0, n_knots) * REFERENCE_AMPLITUDE_RAD
-    signs = np.where(np.arange(n_knots) % 2 == 0, 1.0, -1.0) * (1.0 if rng.random() < 0.5
-                                                                else -1.0)
-    values = mags * signs
-    values[0] = 0.0
-    t = T_S_S * np.arange(int(round(duration_s / T_S_S)) + 1)
-    return PchipInterpolator(REFERENCE_KNOT_SPACING_S * np.arange(n_knots), values)(t)
+    return reference_signal('calibration', duration_s, T_S_S, REFERENCE_AMPLITUDE_RAD, seed,
+                            REFERENCE_KNOT_SPACING_S)
 
 
 def run_closed_loop(params: JointParams, mode: str, model, gains, theta_d, seed: int,

@@ -1,0 +1,90 @@
+# Copyright 2026 hasel_ssm_ros contributors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+``excitation``: the random, slowly varying forcing for forced-response recordings.
+
+A seeded random PCHIP voltage ``u(t)`` in ``[-amplitude_V, amplitude_V]`` (signed: > 0 right
+muscle, < 0 left; :func:`~hasel_ssm_ros.model.excitation.random_excitation`) with knots every
+``knot_spacing_s``, or, when ``target_rho > 0``, with the knot spacing chosen so that the
+signal's normalised rate equals ``target_rho * decay_rate_per_s`` (the slowness measure rho
+against an autonomous decay of that rate; :func:`excitation_for_rate`).  Published on
+``excitation`` once per ``joint_states`` sample, stamped with that sample's stamp (it takes
+the feedforward/feedback place on the control path); the clutch scheduler in ``open_loop`` mode
+turns it into side voltages.
+"""
+
+from hasel_ssm_ros import interfaces as itf
+from hasel_ssm_ros.model.excitation import excitation_for_rate, random_excitation
+from hasel_ssm_ros.nodes.common import CONTROL_QOS, declare, joint_state, run
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+
+
+class Excitation(Node):
+    """The excitation source (see the module docstring)."""
+
+    def __init__(self, **kwargs):
+        """Declare the parameters and build the signal."""
+        super().__init__('excitation', **kwargs)
+        self.joint_name = declare(self, 'joint_name', itf.DEFAULT_JOINT_NAME,
+                                  'joint name in the messages', read_only=True)
+        rate = declare(self, 'rate_hz', 1000.0, 'sample rate of the signal in Hz (the '
+                       'joint_states rate)', 1.0, 5000.0, read_only=True)
+        duration = declare(self, 'duration_s', 90.0, 'signal length in s (then 0 V)', 0.01,
+                           1e5, read_only=True)
+        amp = declare(self, 'amplitude_V', 8000.0, 'amplitude in V', 0.0, 1e4, read_only=True)
+        seed = declare(self, 'seed', 0, 'seed of the random knots', 0, 2 ** 31 - 1,
+                       read_only=True)
+        knots = declare(self, 'knot_spacing_s', 2.0, 'knot spacing in s (if target_rho = 0)',
+                        0.01, 1e4, read_only=True)
+        rho = declare(self, 'target_rho', 0.0, 'slowness rho of the forcing against a decay '
+                      'of rate decay_rate_per_s (0 = use knot_spacing_s)', 0.0, 10.0,
+                      read_only=True)
+        decay = declare(self, 'decay_rate_per_s', 5.6, "normalised rate of the joint's "
+                        'autonomous decay in 1/s (5.6 for the simulated joint)', 1e-3, 1e4,
+                        read_only=True)
+        dt = 1.0 / rate
+        if amp == 0.0:
+            u = [0.0] * (int(round(duration * rate)) + 1)
+        elif rho > 0.0:
+            u = excitation_for_rate(duration, dt, -amp, amp, rho * decay, seed=seed,
+                                    u_start=0.0)[1].tolist()
+        else:
+            u = random_excitation(duration, dt, -amp, amp, knots, seed=seed,
+                                  u_start=0.0)[1].tolist()
+        self.u = u
+        self.k = 0
+        self.finished = False
+        self.pub = self.create_publisher(JointState, itf.TOPIC_EXCITATION, CONTROL_QOS)
+        self.create_subscription(JointState, itf.TOPIC_JOINT_STATES, self._on_joint,
+                                 CONTROL_QOS)
+
+    def _on_joint(self, msg: JointState):
+        if self.k < len(self.u):
+            u = self.u[self.k]
+            self.k += 1
+        else:
+            u = 0.0
+            self.finished = True
+        self.pub.publish(joint_state(msg.header.stamp, [self.joint_name], effort=[u]))
+
+
+def main(args=None):
+    """Run the ``excitation`` node."""
+    return run(Excitation, args)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

@@ -1,0 +1,121 @@
+# Copyright 2026 hasel_ssm_ros contributors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+``joint_sim``: the simulated antagonistic HASEL-clutch joint at 1 kHz.
+
+Subscribes ``muscle_command`` (the safety supervisor's output), steps
+:class:`~hasel_ssm_ros.plant.joint.AntagonisticJoint` once per timer tick with the latest
+valid command (zero-order hold; a released-and-unpowered command until one arrives) and
+publishes the encoder reading on ``joint_states`` (rad, REP 103), stamped with the node clock
+(``use_sim_time`` respected).  A malformed command (wrong names, wrong lengths, non-finite
+values) is ignored and counted; the last good one stays in force.
+"""
+
+from dataclasses import replace
+
+from hasel_ssm_ros import interfaces as itf
+from hasel_ssm_ros.nodes.common import (CONTROL_QOS, declare, finite, joint_state,
+                                        ParamGuard, RejectCounter, run)
+from hasel_ssm_ros.plant.joint import AntagonisticJoint, JointParams
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+import yaml
+
+
+def load_joint_params(path: str, variant: int) -> JointParams:
+    """
+    Return the joint parameters: defaults or a YAML file, then a variant.
+
+    Parameters
+    ----------
+    path : str
+        YAML mapping of :class:`JointParams` fields ('' for the defaults).
+    variant : int
+        :meth:`JointParams.variant` index (0 = as given).
+
+    """
+    params = JointParams()
+    if path:
+        try:
+            with open(path) as f:
+                data = yaml.safe_load(f)
+        except OSError as exc:
+            raise ValueError(f'cannot read joint_params_file {path!r}: {exc.strerror}') from None
+        except yaml.YAMLError as exc:
+            raise ValueError(f'joint_params_file {path!r} is not valid YAML: {exc}') from None
+        params = JointParams.from_dict(data or {})
+    return params.variant(int(variant))
+
+
+class JointSim(Node):
+    """The simulated joint (see the module docstring)."""
+
+    def __init__(self, **kwargs):
+        """Declare the parameters, build the plant, start the 1 kHz timer."""
+        super().__init__('joint_sim', **kwargs)
+        self.joint_name = declare(self, 'joint_name', itf.DEFAULT_JOINT_NAME,
+                                  'joint name in the messages', read_only=True)
+        rate = declare(self, 'rate_hz', 1000.0, 'simulation and publishing rate in Hz '
+                       '(each tick advances the plant by T_s = 1/rate_hz s)', 10.0, 5000.0,
+                       read_only=True)
+        seed = declare(self, 'seed', 0, 'encoder-noise seed', 0, 2 ** 31 - 1, read_only=True)
+        variant = declare(self, 'variant', 0, 'plant variant (JointParams.variant); 0 = '
+                          'nominal', 0, 1000, read_only=True)
+        path = declare(self, 'joint_params_file', '', 'YAML of JointParams fields (see '
+                       'config/antagonistic_joint.yaml); empty = package defaults',
+                       read_only=True)
+        params = replace(load_joint_params(path, variant), T_s_s=1.0 / rate)
+        self.plant = AntagonisticJoint(params, seed=seed)
+        self._names = itf.side_names(self.joint_name)
+        self._command = (0.0, 0.0, 0, 0)
+        self.reject = RejectCounter(self)
+        self.n_commands = 0
+        self._theta = self.plant.measure()
+        self.pub = self.create_publisher(JointState, itf.TOPIC_JOINT_STATES, CONTROL_QOS)
+        self.create_subscription(JointState, itf.TOPIC_MUSCLE_COMMAND, self._on_command,
+                                 CONTROL_QOS)
+        self.timer = self.create_timer(1.0 / rate, self.tick)
+        ParamGuard(self, lambda values: None, lambda values, changed: None)
+
+    def _on_command(self, msg: JointState):
+        if list(msg.name) != list(self._names):
+            self.reject(itf.TOPIC_MUSCLE_COMMAND, f'names {list(msg.name)} != '
+                        f'{list(self._names)}')
+            return
+        if len(msg.effort) != 2 or len(msg.position) != 2:
+            self.reject(itf.TOPIC_MUSCLE_COMMAND, 'need 2 efforts and 2 positions')
+            return
+        v_r, v_l = msg.effort
+        c_r, c_l = msg.position
+        if not finite(v_r, v_l) or c_r not in (0.0, 1.0) or c_l not in (0.0, 1.0):
+            self.reject(itf.TOPIC_MUSCLE_COMMAND, 'non-finite voltage or clutch not 0/1')
+            return
+        self._command = (v_r, v_l, int(c_r), int(c_l))
+        self.n_commands += 1
+
+    def tick(self):
+        """Advance the plant one sample with the latest command; publish the encoder."""
+        self._theta = self.plant.step(*self._command)
+        stamp = self.get_clock().now().to_msg()
+        self.pub.publish(joint_state(stamp, [self.joint_name], [self._theta]))
+
+
+def main(args=None):
+    """Run the ``joint_sim`` node."""
+    return run(JointSim, args)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

@@ -1,0 +1,168 @@
+# Copyright 2026 hasel_ssm_ros contributors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""The control graph's nodes in one process (topics in -> topics out), over the real rclpy."""
+
+import json
+import math
+import time
+
+from hasel_ssm_ros import interfaces as itf
+from hasel_ssm_ros.bench.control import record_forced
+from hasel_ssm_ros.model.slow_manifold import SlowManifold
+from hasel_ssm_ros.nodes.clutch_scheduler import ClutchSchedulerNode
+from hasel_ssm_ros.nodes.common import CONTROL_QOS, make_executor
+from hasel_ssm_ros.nodes.feedforward import Feedforward
+from hasel_ssm_ros.nodes.joint_sim import JointSim
+from hasel_ssm_ros.nodes.pi_feedback import PiFeedback
+from hasel_ssm_ros.nodes.reference import Reference
+from hasel_ssm_ros.nodes.safety_supervisor import SafetySupervisor
+from hasel_ssm_ros.plant.joint import JointParams
+import numpy as np
+import pytest
+import rclpy
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import JointState
+
+
+@pytest.fixture(scope='module')
+def model_json():
+    """Return the JSON of an SM fitted offline on two short forced recordings."""
+    data = [record_forced(JointParams(), 30.0, seed=s) for s in (1, 2)]
+    sm = SlowManifold.fit(data, order=7, monotone=True, input_unit='V', output_unit='rad',
+                          u_range=(-8000.0, 8000.0))
+    return json.dumps(sm.to_dict())
+
+
+@pytest.fixture()
+def ros():
+    """Initialise rclpy on an isolated domain for one test."""
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=77)
+    yield context
+    rclpy.try_shutdown(context=context)
+
+
+class Monitor(Node):
+    """Record what arrives on the joint's topics."""
+
+    def __init__(self, context, namespace):
+        super().__init__('monitor', namespace=namespace, context=context)
+        self.msgs = {t: [] for t in (itf.TOPIC_JOINT_STATES, itf.TOPIC_REFERENCE,
+                                     itf.TOPIC_MUSCLE_COMMAND, itf.TOPIC_FEEDFORWARD)}
+        for topic in self.msgs:
+            self.create_subscription(JointState, topic,
+                                     lambda m, t=topic: self.msgs[t].append(m), CONTROL_QOS)
+
+
+def _graph(context, namespace, mode, model, kp, ki, ref):
+    def p(**kw):
+        return [Parameter(k, value=v) for k, v in kw.items()]
+
+    kw = {'context': context, 'namespace': namespace}
+    nodes = [JointSim(parameter_overrides=p(seed=3), **kw),
+             Reference(parameter_overrides=p(**ref), **kw),
+             ClutchSchedulerNode(parameter_overrides=p(mode=mode), **kw),
+             SafetySupervisor(**kw)]
+    if mode in ('ff', 'ff+fb'):
+        nodes.append(Feedforward(parameter_overrides=p(model=model), **kw))
+    if mode in ('fb', 'ff+fb'):
+        nodes.append(PiFeedback(parameter_overrides=p(mode=mode, kp_V_per_rad=kp,
+                                                      ki_V_per_rad_s=ki), **kw))
+    return nodes
+
+
+def _spin(context, nodes, sims, n_ticks, wall_limit_s=60.0):
+    ex = make_executor(context)
+    for n in nodes:
+        ex.add_node(n)
+    t0 = time.monotonic()
+    while min(s.plant.state.time_s for s in sims) < n_ticks * 1e-3 \
+            and time.monotonic() - t0 < wall_limit_s:
+        ex.spin_once(timeout_sec=0.01)
+    for n in nodes:
+        ex.remove_node(n)
+        n.destroy_node()
+
+
+def _tracking(monitor):
+    """Return RMS error (deg) of joint_states against the latest reference, last 60 %."""
+    refs = [(itf.stamp_to_ns(m.header.stamp.sec, m.header.stamp.nanosec), m.position[0])
+            for m in monitor.msgs[itf.TOPIC_REFERENCE]]
+    js = [(itf.stamp_to_ns(m.header.stamp.sec, m.header.stamp.nanosec), m.position[0])
+          for m in monitor.msgs[itf.TOPIC_JOINT_STATES]]
+    t_ref, v_ref = np.array(refs).T
+    t_js, v_js = np.array(js).T
+    idx = np.searchsorted(t_ref, t_js, side='right') - 1
+    ok = idx >= 0
+    err = np.degrees(v_ref[idx[ok]] - v_js[ok])
+    tail = err[int(0.4 * err.size):]
+    return float(np.sqrt(np.mean(tail ** 2))), float(np.max(np.abs(v_js)))
+
+
+def test_ff_fb_graph_tracks_a_sine_and_carries_the_sensor_stamps(ros, model_json):
+    ref = {'kind': 'sine', 'amplitude_rad': math.radians(20.0), 'frequency_hz': 0.25,
+           'duration_s': 60.0}
+    nodes = _graph(ros, '/arm', 'ff+fb', model_json, 1.5e4, 3e4, ref)
+    mon = Monitor(ros, '/arm')
+    _spin(ros, nodes + [mon], [nodes[0]], 4000)
+    rms, peak = _tracking(mon)
+    assert peak > math.radians(10.0)              # it moved, on both sides of zero ...
+    assert rms < 4.0                              # ... and followed the sine
+    js_stamps = {(m.header.stamp.sec, m.header.stamp.nanosec)
+                 for m in mon.msgs[itf.TOPIC_JOINT_STATES]}
+    cmd = mon.msgs[itf.TOPIC_MUSCLE_COMMAND]
+    carried = [(m.header.stamp.sec, m.header.stamp.nanosec) in js_stamps for m in cmd]
+    assert sum(carried) > 0.9 * len(cmd)          # commands carry their sensor sample's stamp
+    for m in cmd:
+        assert list(m.name) == list(itf.side_names('elbow'))
+        assert not (m.position[0] and m.position[1])          # never both clutches
+        assert all(0.0 <= v <= 8000.0 for v in m.effort)
+        assert m.position[0] or m.effort[0] == 0.0           # no voltage on a released side
+        assert m.position[1] or m.effort[1] == 0.0
+
+
+def test_two_joints_side_by_side_in_namespaces_do_not_cross_talk(ros, model_json):
+    up = {'kind': 'sine', 'amplitude_rad': math.radians(15.0), 'frequency_hz': 0.3}
+    hold = {'kind': 'sine', 'amplitude_rad': 0.0}
+    a = _graph(ros, '/left_arm', 'ff', model_json, 0.0, 0.0, up)
+    b = _graph(ros, '/right_arm', 'ff', model_json, 0.0, 0.0, hold)
+    mon_a, mon_b = Monitor(ros, '/left_arm'), Monitor(ros, '/right_arm')
+    _spin(ros, a + b + [mon_a, mon_b], [a[0], b[0]], 2500)
+    assert _tracking(mon_a)[1] > math.radians(8.0)
+    assert _tracking(mon_b)[1] < math.radians(0.5)   # nothing from /left_arm reached it
+    assert max(abs(m.position[0]) for m in mon_a.msgs[itf.TOPIC_FEEDFORWARD]) > 0.2
+    assert mon_b.msgs[itf.TOPIC_FEEDFORWARD]
+    assert all(m.position[0] == 0.0 for m in mon_b.msgs[itf.TOPIC_FEEDFORWARD])
+
+
+def test_feedforward_refuses_a_malformed_model_and_keeps_the_old_one(ros, model_json):
+    node = Feedforward(parameter_overrides=[Parameter('model', value=model_json)],
+                       context=ros)
+    before = node.stage.model
+    bad = json.loads(model_json)
+    bad['coefficients'] = [0.0, -1e-4] + bad['coefficients'][2:]   # folds back
+    for text, why in ((json.dumps(bad), 'monoton'), ('{"coefficients": [1.0]', 'JSON'),
+                      (json.dumps({**json.loads(model_json), 'u_min': 9000.0}), 'range'),
+                      (json.dumps({**json.loads(model_json), 'output_unit': 'm'}), 'rad')):
+        res = node.set_parameters([Parameter('model', value=text)])[0]
+        assert not res.successful and why in res.reason, res.reason
+        assert node.stage.model is before
+    assert node.get_parameter('model').value == model_json
+    good = SlowManifold.from_dict(json.loads(model_json))
+    assert node.set_parameters([Parameter('model', value=json.dumps(good.to_dict()))])[0] \
+        .successful
+    assert node.stage.model is not before and node.n_model_updates == 1
+    node.destroy_node()
