@@ -37,6 +37,7 @@ CONSOLE_SCRIPTS = [
     'pi_feedback = hasel_ssm_ros.nodes.pi_feedback:main',
     'clutch_scheduler = hasel_ssm_ros.nodes.clutch_scheduler:main',
     'safety_supervisor = hasel_ssm_ros.nodes.safety_supervisor:main',
+    'bringup = hasel_ssm_ros.bringup:main',
 ]
 
 
@@ -55,6 +56,7 @@ setup(
         ('share/' + package_name, ['package.xml']),
         ('share/' + package_name + '/config', _files('config/*.yaml')),
         ('share/' + package_name + '/msg_defs', _files('msg_defs/*.msg')),
+        ('share/' + package_name + '/launch', _files('launch/*.launch.py')),
     ],
     install_requires=['setuptools'],
     zip_safe=True,

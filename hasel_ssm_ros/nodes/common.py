@@ -251,7 +251,9 @@ def run(node_class, args=None) -> int:
     """
     Run one node as a program: ``main()`` of every console script.
 
-    SIGINT and SIGTERM shut down cleanly (the node is destroyed, exit status 0).
+    SIGINT and SIGTERM stop the spin loop; the node is then destroyed and rclpy shut down
+    outside any callback (so no callback publishes on a dead context), exit status 0.  A
+    node that refuses its start-up parameters (``ValueError``) prints one line, status 2.
 
     Parameters
     ----------
@@ -262,16 +264,17 @@ def run(node_class, args=None) -> int:
 
     """
     rclpy.init(args=args, signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
+    stop = []
 
-    def _shutdown(signum, frame):
-        rclpy.try_shutdown()
+    def _stop(signum, frame):
+        stop.append(signum)
 
-    signal.signal(signal.SIGINT, _shutdown)
-    signal.signal(signal.SIGTERM, _shutdown)
+    signal.signal(signal.SIGINT, _stop)
+    signal.signal(signal.SIGTERM, _stop)
     node = None
     try:
         node = node_class()
-        spin_nodes([node])
+        spin_nodes([node], stop=lambda: bool(stop), timeout_s=0.05)
     except ValueError as exc:
         print(f'{node_class.__name__}: {exc}')
         return 2

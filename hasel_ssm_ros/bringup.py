@@ -1,0 +1,375 @@
+# Copyright 2026 hasel_ssm_ros contributors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+``bringup``: start a graph described in a YAML file (``launch`` is not available everywhere).
+
+Two layouts: ``isolated`` (one OS process per node, each ``python -m
+hasel_ssm_ros.nodes.<executable> --ros-args ...`` with the whole environment passed on) or
+``composed`` (all nodes in this process, one EventsExecutor).  The file::
+
+    layout: composed            # or isolated (the command line's --layout wins)
+    nodes:
+      - executable: joint_sim   # a node of this package (see NODES)
+        name: joint_sim         # optional: rename the node
+        namespace: /elbow       # optional
+        parameters: {seed: 3}   # optional: parameter values
+        params_file: sim.yaml   # optional: a --params-file (relative to the graph file)
+        remappings: {joint_states: /elbow/encoder}   # optional: from -> to
+
+Run ``bringup graph.yaml [--layout composed|isolated] [--duration S]``; SIGINT stops it (the
+children get SIGINT, then SIGKILL after a grace period).  A bad file is refused with one line
+naming the problem, before anything starts.
+"""
+
+from __future__ import annotations
+
+import argparse
+from dataclasses import dataclass, field
+import importlib
+import os
+import signal
+import subprocess
+import sys
+import time
+from typing import Dict, List, Optional
+
+import yaml
+
+NODES: Dict[str, tuple] = {
+    'joint_sim': ('hasel_ssm_ros.nodes.joint_sim', 'JointSim'),
+    'reference': ('hasel_ssm_ros.nodes.reference', 'Reference'),
+    'excitation': ('hasel_ssm_ros.nodes.excitation', 'Excitation'),
+    'feedforward': ('hasel_ssm_ros.nodes.feedforward', 'Feedforward'),
+    'pi_feedback': ('hasel_ssm_ros.nodes.pi_feedback', 'PiFeedback'),
+    'clutch_scheduler': ('hasel_ssm_ros.nodes.clutch_scheduler', 'ClutchSchedulerNode'),
+    'safety_supervisor': ('hasel_ssm_ros.nodes.safety_supervisor', 'SafetySupervisor'),
+}
+"""Executables bringup can start: name -> (module, Node class)."""
+
+
+class GraphError(ValueError):
+    """A graph description that cannot be started (the message names the problem)."""
+
+
+@dataclass
+class NodeSpec:
+    """
+    One node of a graph.
+
+    Attributes
+    ----------
+    executable : str
+        Key of :data:`NODES`.
+    name, namespace : str or None
+        Node name and namespace overrides.
+    parameters : dict
+        Parameter values.
+    params_file : str or None
+        Path of a ``--params-file``.
+    remappings : dict
+        Topic remappings ``from -> to``.
+
+    """
+
+    executable: str
+    name: Optional[str] = None
+    namespace: Optional[str] = None
+    parameters: dict = field(default_factory=dict)
+    params_file: Optional[str] = None
+    remappings: dict = field(default_factory=dict)
+
+    def ros_args(self) -> List[str]:
+        """Return the ``--ros-args`` list of this node."""
+        args = ['--ros-args']
+        if self.name:
+            args += ['-r', f'__node:={self.name}']
+        if self.namespace:
+            args += ['-r', f'__ns:={self.namespace}']
+        for src, dst in self.remappings.items():
+            args += ['-r', f'{src}:={dst}']
+        if self.params_file:
+            args += ['--params-file', self.params_file]
+        for key, value in self.parameters.items():
+            args += ['-p', f'{key}:={_ros_value(value)}']
+        return args
+
+
+def _ros_value(value) -> str:
+    """Render a parameter value for ``-p name:=value`` (YAML syntax, as ros2 expects)."""
+    if isinstance(value, str):
+        return yaml.safe_dump(value, default_style="'").strip().replace('\n', ' ')
+    return yaml.safe_dump(value, default_flow_style=True).strip().replace('\n...', '')
+
+
+def load_graph(path: str) -> tuple:
+    """
+    Read a graph file; return ``(layout, [NodeSpec, ...])``.
+
+    Parameters
+    ----------
+    path : str
+        YAML file (see the module docstring).
+
+    Raises
+    ------
+    GraphError
+        Naming the file and the problem.
+
+    """
+    try:
+        with open(path) as f:
+            data = yaml.safe_load(f)
+    except OSError as exc:
+        raise GraphError(f'{path}: cannot read ({exc.strerror})') from None
+    except yaml.YAMLError as exc:
+        raise GraphError(f'{path}: not valid YAML ({exc})') from None
+    return parse_graph(data, os.path.dirname(os.path.abspath(path)), path)
+
+
+def parse_graph(data, base_dir: str = '.', where: str = 'graph') -> tuple:
+    """
+    Validate a graph mapping; return ``(layout, [NodeSpec, ...])``.
+
+    Parameters
+    ----------
+    data : dict
+        The parsed YAML.
+    base_dir : str, optional
+        Folder that relative ``params_file`` paths are relative to.
+    where : str, optional
+        Name used in error messages.
+
+    """
+    if not isinstance(data, dict) or not isinstance(data.get('nodes'), list) \
+            or not data['nodes']:
+        raise GraphError(f'{where}: need a mapping with a non-empty list "nodes"')
+    unknown = set(data) - {'layout', 'nodes'}
+    if unknown:
+        raise GraphError(f'{where}: unknown keys {sorted(unknown)}')
+    layout = data.get('layout', 'isolated')
+    if layout not in ('isolated', 'composed'):
+        raise GraphError(f'{where}: layout must be isolated or composed, got {layout!r}')
+    specs = []
+    keys = {'executable', 'name', 'namespace', 'parameters', 'params_file', 'remappings'}
+    for i, item in enumerate(data['nodes']):
+        if not isinstance(item, dict):
+            raise GraphError(f'{where}: nodes[{i}] must be a mapping')
+        bad = set(item) - keys
+        if bad:
+            raise GraphError(f'{where}: nodes[{i}] has unknown keys {sorted(bad)}')
+        exe = item.get('executable')
+        if exe not in NODES:
+            raise GraphError(f'{where}: nodes[{i}].executable {exe!r} is not one of '
+                             f'{sorted(NODES)}')
+        for key in ('parameters', 'remappings'):
+            if not isinstance(item.get(key, {}), dict):
+                raise GraphError(f'{where}: nodes[{i}].{key} must be a mapping')
+        pfile = item.get('params_file')
+        if pfile is not None:
+            pfile = os.path.join(base_dir, pfile)
+            if not os.path.isfile(pfile):
+                raise GraphError(f'{where}: nodes[{i}].params_file {pfile} does not exist')
+        specs.append(NodeSpec(exe, item.get('name'), item.get('namespace'),
+                              dict(item.get('parameters', {})), pfile,
+                              dict(item.get('remappings', {}))))
+    return layout, specs
+
+
+class IsolatedGraph:
+    """
+    One OS process per node.
+
+    Parameters
+    ----------
+    specs : list of NodeSpec
+        The nodes.
+    env : dict, optional
+        Environment of the children (default: this process's, whole: the ROS wheels'
+        bootstrapper needs ``LD_LIBRARY_PATH`` together with its marker).
+
+    """
+
+    def __init__(self, specs, env=None):
+        """Remember the nodes; nothing starts yet."""
+        self.specs = specs
+        self.env = dict(os.environ if env is None else env)
+        self.procs: List[subprocess.Popen] = []
+
+    def start(self):
+        """Start every node's process."""
+        for spec in self.specs:
+            module = NODES[spec.executable][0]
+            self.procs.append(subprocess.Popen(
+                [sys.executable, '-m', module] + spec.ros_args(), env=self.env))
+
+    def poll(self) -> Optional[str]:
+        """Return a line naming a node process that has exited, or None."""
+        for spec, proc in zip(self.specs, self.procs):
+            if proc.poll() is not None:
+                return f'{spec.executable} exited with status {proc.returncode}'
+        return None
+
+    def stop(self, grace_s: float = 5.0) -> List[int]:
+        """
+        Send SIGINT to every child, wait, SIGKILL the stragglers; return exit statuses.
+
+        Parameters
+        ----------
+        grace_s : float, optional
+            How long to wait for a clean exit.
+
+        """
+        for proc in self.procs:
+            if proc.poll() is None:
+                proc.send_signal(signal.SIGINT)
+        deadline = time.monotonic() + grace_s
+        for proc in self.procs:
+            try:
+                proc.wait(timeout=max(0.0, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
+        return [p.returncode for p in self.procs]
+
+
+class ComposedGraph:
+    """
+    All nodes in this process, spun by one executor.
+
+    Parameters
+    ----------
+    specs : list of NodeSpec
+        The nodes.
+    context : rclpy.Context, optional
+        Context to create the nodes in (default: the global one, initialised by the caller).
+
+    """
+
+    def __init__(self, specs, context=None):
+        """Create the nodes (rclpy must be initialised)."""
+        from hasel_ssm_ros.nodes.common import make_executor
+        self.specs = specs
+        self.context = context
+        self.nodes = []
+        for spec in specs:
+            module, cls_name = NODES[spec.executable]
+            cls = getattr(importlib.import_module(module), cls_name)
+            self.nodes.append(cls(cli_args=spec.ros_args(), context=context))
+        self.executor = make_executor(context)
+        for n in self.nodes:
+            self.executor.add_node(n)
+
+    def node(self, executable: str):
+        """
+        Return the first node started from ``executable``.
+
+        Parameters
+        ----------
+        executable : str
+            Key of :data:`NODES`.
+
+        """
+        for spec, n in zip(self.specs, self.nodes):
+            if spec.executable == executable:
+                return n
+        raise KeyError(executable)
+
+    def spin(self, until=None, duration_s: Optional[float] = None):
+        """
+        Spin until ``until()`` is true, ``duration_s`` has passed, or shutdown.
+
+        Parameters
+        ----------
+        until : callable, optional
+            Stop condition, checked after every ``spin_once``.
+        duration_s : float, optional
+            Wall-clock limit in s.
+
+        """
+        import rclpy
+        t_end = None if duration_s is None else time.monotonic() + duration_s
+        while rclpy.ok(context=self.context):
+            self.executor.spin_once(timeout_sec=0.05)
+            if until is not None and until():
+                break
+            if t_end is not None and time.monotonic() >= t_end:
+                break
+
+    def stop(self):
+        """Destroy every node."""
+        for n in self.nodes:
+            self.executor.remove_node(n)
+            n.destroy_node()
+        self.nodes = []
+
+
+def main(argv=None) -> int:
+    """
+    Run ``bringup``.
+
+    Parameters
+    ----------
+    argv : list of str, optional
+        Command line (default ``sys.argv[1:]``); ``--ros-args`` is not used.
+
+    """
+    parser = argparse.ArgumentParser(description='Start a hasel_ssm_ros graph from YAML.')
+    parser.add_argument('graph', help='graph YAML file')
+    parser.add_argument('--layout', choices=('isolated', 'composed'),
+                        help="override the file's layout")
+    parser.add_argument('--duration', type=float, default=None,
+                        help='stop after this many seconds (default: until SIGINT)')
+    args = parser.parse_args(argv)
+    try:
+        layout, specs = load_graph(args.graph)
+    except GraphError as exc:
+        print(f'bringup: {exc}', file=sys.stderr)
+        return 2
+    layout = args.layout or layout
+    stop = []
+    signal.signal(signal.SIGINT, lambda *a: stop.append(1))
+    signal.signal(signal.SIGTERM, lambda *a: stop.append(1))
+    t_end = None if args.duration is None else time.monotonic() + args.duration
+    if layout == 'isolated':
+        graph = IsolatedGraph(specs)
+        graph.start()
+        status = 0
+        while not stop and (t_end is None or time.monotonic() < t_end):
+            dead = graph.poll()
+            if dead:
+                print(f'bringup: {dead}; stopping the graph', file=sys.stderr)
+                status = 1
+                break
+            time.sleep(0.1)
+        graph.stop()
+        return status
+    import rclpy
+    rclpy.init(signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
+    try:
+        graph = ComposedGraph(specs)
+    except ValueError as exc:
+        print(f'bringup: {exc}', file=sys.stderr)
+        rclpy.try_shutdown()
+        return 2
+    try:
+        graph.spin(until=lambda: bool(stop), duration_s=args.duration)
+    finally:
+        graph.stop()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

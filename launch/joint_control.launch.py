@@ -1,0 +1,67 @@
+# Copyright 2026 hasel_ssm_ros contributors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+Launch the simulated joint and its controller on a real ROS 2 Jazzy install.
+
+    ros2 launch hasel_ssm_ros joint_control.launch.py mode:=ff+fb \
+        model_params:=/path/feedforward_model.yaml namespace:=elbow
+
+``mode`` is ff, fb, ff+fb or open_loop (open_loop starts ``excitation`` instead of the
+controllers, for forced-response recordings); ``model_params`` is the params YAML the trainer
+writes (needed for ff and ff+fb); ``gains_params`` an optional params YAML for pi_feedback.
+The same graph can be started without ``launch`` by ``bringup`` (see config/sim_graph.yaml).
+"""
+
+from launch import LaunchDescription
+from launch.actions import DeclareLaunchArgument, OpaqueFunction
+from launch.substitutions import LaunchConfiguration
+from launch_ros.actions import Node
+
+
+def _nodes(context):
+    mode = LaunchConfiguration('mode').perform(context)
+    ns = LaunchConfiguration('namespace').perform(context)
+    model = LaunchConfiguration('model_params').perform(context)
+    gains = LaunchConfiguration('gains_params').perform(context)
+    common = {'package': 'hasel_ssm_ros', 'namespace': ns, 'output': 'screen'}
+    nodes = [Node(executable='joint_sim', **common),
+             Node(executable='clutch_scheduler', parameters=[{'mode': mode}], **common),
+             Node(executable='safety_supervisor', **common)]
+    if mode == 'open_loop':
+        nodes.append(Node(executable='excitation', **common))
+        return nodes
+    nodes.append(Node(executable='reference', **common))
+    if mode in ('ff', 'ff+fb'):
+        nodes.append(Node(executable='feedforward', parameters=[model] if model else [],
+                          **common))
+    if mode in ('fb', 'ff+fb'):
+        params = [{'mode': mode}] + ([gains] if gains else [])
+        nodes.append(Node(executable='pi_feedback', parameters=params, **common))
+    return nodes
+
+
+def generate_launch_description():
+    """Return the launch description (arguments: mode, namespace, model/gains params)."""
+    return LaunchDescription([
+        DeclareLaunchArgument('mode', default_value='ff+fb',
+                              description='ff, fb, ff+fb or open_loop'),
+        DeclareLaunchArgument('namespace', default_value='',
+                              description='namespace of the whole joint'),
+        DeclareLaunchArgument('model_params', default_value='',
+                              description='trainer params YAML for feedforward'),
+        DeclareLaunchArgument('gains_params', default_value='',
+                              description='params YAML for pi_feedback (gains)'),
+        OpaqueFunction(function=_nodes),
+    ])

@@ -1,0 +1,116 @@
+# Copyright 2026 hasel_ssm_ros contributors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""bringup: graph files, the composed layout in-process, the isolated layout over DDS."""
+
+import math
+import os
+from pathlib import Path
+import time
+
+from hasel_ssm_ros import bringup
+from hasel_ssm_ros import interfaces as itf
+from hasel_ssm_ros.nodes.common import CONTROL_QOS, make_executor
+import pytest
+import rclpy
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+
+GRAPH = Path(__file__).resolve().parents[1] / 'config' / 'sim_graph.yaml'
+
+
+@pytest.mark.parametrize('data, why', [
+    ({'nodes': [{'executable': 'nope'}]}, "executable 'nope' is not one of"),
+    ({'nodes': []}, 'non-empty list "nodes"'),
+    ({'layout': 'mixed', 'nodes': [{'executable': 'joint_sim'}]}, 'layout must be'),
+    ({'nodes': [{'executable': 'joint_sim', 'params_file': 'missing.yaml'}]},
+     'does not exist'),
+    ({'nodes': [{'executable': 'joint_sim', 'parameter': {}}]}, "unknown keys ['parameter']"),
+    ({'nodes': [{'executable': 'joint_sim', 'remappings': ['a']}]}, 'must be a mapping'),
+])
+def test_bad_graph_descriptions_are_refused_naming_the_problem(data, why):
+    with pytest.raises(bringup.GraphError, match=None) as info:
+        bringup.parse_graph(data, '.', 'g.yaml')
+    assert why in str(info.value) and str(info.value).startswith('g.yaml')
+
+
+def test_bringup_cli_refuses_a_bad_file_with_one_line(tmp_path, capsys):
+    bad = tmp_path / 'g.yaml'
+    bad.write_text('nodes: [{executable: warp_drive}]\n')
+    assert bringup.main([str(bad)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and 'warp_drive' in err
+
+
+def test_ros_args_of_a_node_spec():
+    spec = bringup.NodeSpec('reference', name='ref2', namespace='/elbow',
+                            parameters={'kind': 'sine', 'amplitude_rad': 0.2, 'loop': True},
+                            remappings={'reference': 'target'})
+    args = spec.ros_args()
+    assert args[:5] == ['--ros-args', '-r', '__node:=ref2', '-r', '__ns:=/elbow']
+    assert '-r' in args and 'reference:=target' in args
+    assert "kind:='sine'" in args and 'amplitude_rad:=0.2' in args and 'loop:=true' in args
+
+
+def test_composed_layout_runs_the_shipped_graph(tmp_path):
+    layout, specs = bringup.load_graph(str(GRAPH))
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=79)
+    try:
+        graph = bringup.ComposedGraph(specs, context=context)
+        sim = graph.node('joint_sim')
+        peak = [0.0]
+
+        def done():
+            peak[0] = max(peak[0], abs(sim.plant.theta_rad))
+            return sim.plant.state.time_s > 2.5
+
+        graph.spin(until=done, duration_s=60.0)
+        assert peak[0] > math.radians(8.0)     # the PI moved the joint towards the sine
+        graph.stop()
+    finally:
+        rclpy.try_shutdown(context=context)
+
+
+class _Listener(Node):
+    def __init__(self, context):
+        super().__init__('listener', context=context)
+        self.theta = []
+        self.create_subscription(JointState, itf.TOPIC_JOINT_STATES,
+                                 lambda m: self.theta.append(m.position[0]), CONTROL_QOS)
+
+
+def test_isolated_layout_runs_one_process_per_node_over_dds_and_stops_cleanly():
+    _, specs = bringup.load_graph(str(GRAPH))
+    env = dict(os.environ, ROS_DOMAIN_ID='81')
+    graph = bringup.IsolatedGraph(specs, env=env)
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=81)
+    listener = _Listener(context)
+    ex = make_executor(context)
+    ex.add_node(listener)
+    graph.start()
+    try:
+        t0 = time.monotonic()
+        while time.monotonic() - t0 < 90.0 and len(listener.theta) < 4000:
+            ex.spin_once(timeout_sec=0.05)
+            assert graph.poll() is None
+    finally:
+        statuses = graph.stop()
+        ex.remove_node(listener)
+        listener.destroy_node()
+        rclpy.try_shutdown(context=context)
+    assert len(listener.theta) >= 4000                    # joint_sim published over DDS
+    assert max(abs(t) for t in listener.theta) > math.radians(3.0)   # and the loop closed
+    assert statuses == [0] * len(specs)                   # SIGINT: every node exits cleanly
