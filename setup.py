@@ -37,6 +37,7 @@ CONSOLE_SCRIPTS = [
     'pi_feedback = hasel_ssm_ros.nodes.pi_feedback:main',
     'clutch_scheduler = hasel_ssm_ros.nodes.clutch_scheduler:main',
     'safety_supervisor = hasel_ssm_ros.nodes.safety_supervisor:main',
+    'hardware_bridge = hasel_ssm_ros.nodes.hardware_bridge:main',
     'bringup = hasel_ssm_ros.bringup:main',
 ]
 

@@ -55,6 +55,7 @@ NODES: Dict[str, tuple] = {
     'pi_feedback': ('hasel_ssm_ros.nodes.pi_feedback', 'PiFeedback'),
     'clutch_scheduler': ('hasel_ssm_ros.nodes.clutch_scheduler', 'ClutchSchedulerNode'),
     'safety_supervisor': ('hasel_ssm_ros.nodes.safety_supervisor', 'SafetySupervisor'),
+    'hardware_bridge': ('hasel_ssm_ros.nodes.hardware_bridge', 'HardwareBridge'),
 }
 """Executables bringup can start: name -> (module, Node class)."""
 

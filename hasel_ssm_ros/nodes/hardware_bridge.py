@@ -1,0 +1,104 @@
+# Copyright 2026 hasel_ssm_ros contributors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+``hardware_bridge``: the ``joint_sim`` topic interface for a real rig, over UDP.
+
+Speaks the datagram protocol of :mod:`hasel_ssm_ros.io.bridge_protocol` with the DAQ /
+microcontroller that reads the encoder and drives the HV amplifiers and clutches: every
+``muscle_command`` becomes a COMMAND datagram (voltages in V, clutch bits, the stamp of the
+joint sample it answers); every SAMPLE the device sends becomes a ``joint_states`` message
+(angle in rad from the encoder counts and the device's ``counts_per_rev``), stamped with the
+node clock when it was received.  Malformed or out-of-order datagrams are counted and dropped
+by the client; a malformed ``muscle_command`` is ignored and counted.  A sample whose status
+says the device's outputs are off (watchdog, e-stop, over-voltage) is logged; the device
+itself de-energises on a command timeout.
+"""
+
+from hasel_ssm_ros import interfaces as itf
+from hasel_ssm_ros.io.bridge_protocol import (BridgeClient, DEFAULT_COUNTS_PER_REV,
+                                              ProtocolError)
+from hasel_ssm_ros.nodes.common import (CONTROL_QOS, declare, finite, joint_state,
+                                        RejectCounter, run)
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+
+
+class HardwareBridge(Node):
+    """The hardware bridge node (see the module docstring)."""
+
+    def __init__(self, **kwargs):
+        """Declare the parameters, open the socket, greet the device."""
+        super().__init__('hardware_bridge', **kwargs)
+        self.joint_name = declare(self, 'joint_name', itf.DEFAULT_JOINT_NAME,
+                                  'joint name in the messages', read_only=True)
+        host = declare(self, 'device_host', '127.0.0.1', 'IPv4 address of the DAQ',
+                       read_only=True)
+        port = declare(self, 'device_port', 47800, 'UDP port of the DAQ', 1, 65535,
+                       read_only=True)
+        bind_port = declare(self, 'bind_port', 0, 'local UDP port (0 = any)', 0, 65535,
+                            read_only=True)
+        poll = declare(self, 'poll_period_s', 0.0005, 'socket polling period in s', 1e-5, 0.1,
+                       read_only=True)
+        self.counts_per_rev = DEFAULT_COUNTS_PER_REV
+        self.client = BridgeClient((host, port), ('0.0.0.0', bind_port))
+        self._names = itf.side_names(self.joint_name)
+        self.reject = RejectCounter(self)
+        self.n_outputs_off = 0
+        self.pub = self.create_publisher(JointState, itf.TOPIC_JOINT_STATES, CONTROL_QOS)
+        self.create_subscription(JointState, itf.TOPIC_MUSCLE_COMMAND, self._on_command,
+                                 CONTROL_QOS)
+        self.client.send_hello()
+        self.timer = self.create_timer(poll, self._poll)
+
+    def _on_command(self, msg: JointState):
+        if list(msg.name) != list(self._names) or len(msg.effort) != 2 \
+                or len(msg.position) != 2 or not finite(*msg.effort) \
+                or not all(c in (0.0, 1.0) for c in msg.position):
+            self.reject(itf.TOPIC_MUSCLE_COMMAND, 'not a valid two-muscle command')
+            return
+        stamp = itf.stamp_to_ns(msg.header.stamp.sec, msg.header.stamp.nanosec)
+        try:
+            self.client.send_command(msg.effort[0], msg.effort[1], int(msg.position[0]),
+                                     int(msg.position[1]), stamp_ns=stamp)
+        except ProtocolError as exc:
+            self.reject(itf.TOPIC_MUSCLE_COMMAND, str(exc))
+
+    def _poll(self):
+        samples = self.client.poll()
+        info = self.client.device_info
+        if info is not None:
+            self.counts_per_rev = info.counts_per_rev
+        for s in samples:
+            if s.outputs_off:
+                self.n_outputs_off += 1
+                self.get_logger().warning(f'device outputs off: {", ".join(s.status_names)}',
+                                          throttle_duration_sec=2.0)
+            theta = s.angle_rad(self.counts_per_rev)
+            self.pub.publish(joint_state(self.get_clock().now().to_msg(), [self.joint_name],
+                                         [theta]))
+
+    def destroy_node(self):
+        """Close the socket, then destroy the node."""
+        self.client.close()
+        return super().destroy_node()
+
+
+def main(args=None):
+    """Run the ``hardware_bridge`` node."""
+    return run(HardwareBridge, args)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

@@ -1,0 +1,83 @@
+# Copyright 2026 hasel_ssm_ros contributors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""The hardware_bridge node against the fake device on loopback."""
+
+import time
+
+from hasel_ssm_ros import interfaces as itf
+from hasel_ssm_ros.io.fake_device import FakeDevice
+from hasel_ssm_ros.nodes.common import CONTROL_QOS, joint_state, make_executor
+from hasel_ssm_ros.nodes.hardware_bridge import HardwareBridge
+import pytest
+import rclpy
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import JointState
+
+
+@pytest.fixture()
+def context():
+    """Return an rclpy context on an isolated domain."""
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=83)
+    yield ctx
+    rclpy.try_shutdown(context=ctx)
+
+
+class _Rig(Node):
+    def __init__(self, context):
+        super().__init__('rig_test', context=context)
+        self.theta = []
+        self.pub = self.create_publisher(JointState, itf.TOPIC_MUSCLE_COMMAND, CONTROL_QOS)
+        self.create_subscription(JointState, itf.TOPIC_JOINT_STATES,
+                                 self._on_joint, CONTROL_QOS)
+        self.command = ([0.0, 0.0], [0.0, 0.0])
+        self.names = list(itf.side_names('elbow'))
+
+    def _on_joint(self, msg):
+        self.theta.append(msg.position[0])
+        clutch, volts = self.command
+        self.pub.publish(joint_state(msg.header.stamp, self.names, clutch, (0.0, 0.0), volts))
+
+
+def test_bridge_closes_the_loop_with_the_fake_device(context):
+    with FakeDevice(seed=2) as dev:
+        host, port = dev.address
+        bridge = HardwareBridge(context=context, parameter_overrides=[
+            Parameter('device_host', value=host), Parameter('device_port', value=port)])
+        rig = _Rig(context)
+        ex = make_executor(context)
+        ex.add_node(bridge)
+        ex.add_node(rig)
+
+        def spin_until(n, limit_s=60.0):
+            t0 = time.monotonic()
+            while len(rig.theta) < n and time.monotonic() - t0 < limit_s:
+                ex.spin_once(timeout_sec=0.01)
+
+        spin_until(200)                                  # idle: released, 0 V
+        assert max(abs(t) for t in rig.theta) < 0.01
+        rig.command = ([1.0, 0.0], [0.0, 0.0])          # engage at rest ...
+        spin_until(300)
+        rig.command = ([1.0, 0.0], [6000.0, 0.0])       # ... then energise the right muscle
+        spin_until(1800)
+        assert rig.theta[-1] > 0.25                      # the joint rose (static ~0.48 rad)
+        rig.names = ['wrong', 'names']                   # malformed commands: ignored, counted
+        spin_until(1900)
+        assert bridge.reject.total > 0
+        assert bridge.client.n_received >= 1800 and bridge.client.n_malformed == 0
+        for n in (bridge, rig):
+            ex.remove_node(n)
+            n.destroy_node()
