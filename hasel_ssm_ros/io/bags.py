@@ -1,0 +1,783 @@
+# Copyright 2026 hasel_ssm_ros contributors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+Read and write rosbag2 bags (mcap or sqlite3) through rosbags, without rclpy.
+
+A bag is a folder with ``metadata.yaml`` and storage files, or a single ``.mcap`` / ``.db3``
+storage file.  Every failure is a :class:`BagError` whose message is one line naming the
+problem and the path.
+
+Reading never trusts the folder-level reader alone: rosbags (0.11.9) matches the topics of
+``metadata.yaml`` to those of the storage file by QoS as well, and a bag whose two QoS records
+differ (for example the rosbag2 ``talker`` test bags) then yields no messages and no error.
+After reading a topic, the number of messages read is compared with the ``message_count``
+recorded for it; on a mismatch the storage files are read directly, and if the counts still
+differ the bag is refused, naming both counts.
+
+Messages are typestore objects of :func:`typestore` (ROS 2 Jazzy types plus the package's
+``hasel_ssm_ros/msg/ControllerState`` from ``msg_defs/ControllerState.msg``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+import functools
+from pathlib import Path, PurePath
+import sys
+from types import TracebackType
+from typing import Any, Optional, Sequence, Union
+
+from hasel_ssm_ros.interfaces import CONTROLLER_STATE_TYPE, JOINT_STATE_TYPE, ns_to_stamp
+import numpy as np
+from rosbags.interfaces import (Qos, QosDurability, QosHistory, QosLiveliness,
+                                QosReliability, QosTime)
+from rosbags.rosbag2 import Reader, StoragePlugin, Writer
+from rosbags.typesys import get_types_from_msg, get_typestore, Stores
+import yaml
+
+PACKAGE = 'hasel_ssm_ros'
+CONTROLLER_STATE_MSG = 'ControllerState.msg'
+STORAGE_SUFFIXES = {'.mcap': 'mcap', '.db3': 'sqlite3'}
+"""Storage-file suffixes accepted as a bag path, with their storage plugin."""
+STORAGES = {'mcap': StoragePlugin.MCAP, 'sqlite3': StoragePlugin.SQLITE3}
+"""Storage plugins :class:`BagWriter` writes."""
+BAG_VERSION = 9
+"""Metadata version written (what Jazzy's ``ros2 bag record`` writes)."""
+
+_INFINITE = QosTime(sec=9223372036, nsec=854775807)
+DEFAULT_QOS = Qos(history=QosHistory.KEEP_LAST, depth=10, reliability=QosReliability.RELIABLE,
+                  durability=QosDurability.VOLATILE, deadline=_INFINITE, lifespan=_INFINITE,
+                  liveliness=QosLiveliness.AUTOMATIC, liveliness_lease_duration=_INFINITE,
+                  avoid_ros_namespace_conventions=False)
+"""Offered QoS recorded for every topic :class:`BagWriter` adds (rclpy's default, depth 10)."""
+
+PathLike = Union[str, Path]
+
+
+class BagError(ValueError):
+    """A bag could not be read or written; the message is one line naming problem and path."""
+
+
+def _one_line(err: BaseException) -> str:
+    """Return an exception as one line: its message with whitespace runs collapsed."""
+    text = ' '.join(str(err).split())
+    return f'{type(err).__name__}: {text}' if text else type(err).__name__
+
+
+# ---------------------------------------------------------------------------- typestore
+def _msg_def_candidates() -> list[Path]:
+    """Return where ``ControllerState.msg`` may be: source tree, install prefix, ament index."""
+    here = Path(__file__).resolve()
+    found = [here.parents[2] / 'msg_defs' / CONTROLLER_STATE_MSG]
+    if len(here.parents) > 5:  # <prefix>/lib/pythonX.Y/site-packages/hasel_ssm_ros/io/
+        found.append(here.parents[5] / 'share' / PACKAGE / 'msg_defs' / CONTROLLER_STATE_MSG)
+    found.append(Path(sys.prefix) / 'share' / PACKAGE / 'msg_defs' / CONTROLLER_STATE_MSG)
+    try:
+        from ament_index_python.packages import get_package_share_directory
+        share = get_package_share_directory(PACKAGE)
+    except Exception:  # noqa: B902  (not installed, or no ament index at all)
+        share = None
+    if share:
+        found.append(Path(share) / 'msg_defs' / CONTROLLER_STATE_MSG)
+    return found
+
+
+def controller_state_msg_path() -> Path:
+    """
+    Return the path of ``msg_defs/ControllerState.msg``.
+
+    Returns
+    -------
+    pathlib.Path
+        The first existing candidate: the source tree, then the install prefix's
+        ``share/hasel_ssm_ros/msg_defs``, then the ament index.
+
+    Raises
+    ------
+    BagError
+        If none exists (naming the places searched).
+
+    """
+    candidates = _msg_def_candidates()
+    for path in candidates:
+        if path.is_file():
+            return path
+    raise BagError(f'{CONTROLLER_STATE_MSG} not found; looked in '
+                   f'{", ".join(str(p.parent) for p in candidates)}')
+
+
+@functools.lru_cache(maxsize=1)
+def typestore():
+    """
+    Return the package's cached typestore.
+
+    Returns
+    -------
+    rosbags.typesys.store.Typestore
+        ROS 2 Jazzy's types with ``hasel_ssm_ros/msg/ControllerState`` registered.
+
+    Raises
+    ------
+    BagError
+        If the message definition cannot be found or parsed.
+
+    """
+    store = get_typestore(Stores.ROS2_JAZZY)
+    path = controller_state_msg_path()
+    try:
+        store.register(get_types_from_msg(path.read_text(), CONTROLLER_STATE_TYPE))
+    except Exception as err:  # noqa: B902  (rosbags raises several types on a bad .msg)
+        raise BagError(f'cannot register {CONTROLLER_STATE_TYPE} from {path}: '
+                       f'{_one_line(err)}') from None
+    return store
+
+
+# ---------------------------------------------------------------------------- reading
+@dataclass(frozen=True)
+class _Topic:
+    """Raw messages of one topic, as read and checked against the recorded count."""
+
+    name: str
+    msgtype: str
+    log_ns: list
+    raw: list
+
+
+def _bag_path(path: PathLike) -> Path:
+    """Return ``path`` as a readable bag path (folder or storage file), or refuse it."""
+    p = Path(path)
+    if not p.exists():
+        raise BagError(f'bag {p}: no such file or folder')
+    if p.is_file() and p.name == 'metadata.yaml':
+        p = p.parent
+    if p.is_dir():
+        if not (p / 'metadata.yaml').is_file():
+            raise BagError(f'bag {p}: not a rosbag2 bag (the folder has no metadata.yaml)')
+    elif p.suffix not in STORAGE_SUFFIXES:
+        raise BagError(f'bag {p}: not a rosbag2 bag (expected a folder with metadata.yaml or a '
+                       f'{" / ".join(STORAGE_SUFFIXES)} storage file)')
+    return p
+
+
+def _metadata(bag: Path) -> dict:
+    """Return ``rosbag2_bagfile_information`` of a bag folder (refuse bad YAML)."""
+    meta = bag / 'metadata.yaml'
+    try:
+        info = yaml.safe_load(meta.read_text())['rosbag2_bagfile_information']
+        info['relative_file_paths'] = [PurePath(str(x)).name
+                                       for x in info['relative_file_paths']]
+    except Exception as err:  # noqa: B902  (unreadable or malformed metadata)
+        raise BagError(f'bag {bag}: metadata.yaml is unreadable or malformed '
+                       f'({_one_line(err)})') from None
+    return info
+
+
+def _storage_files(bag: Path) -> list[Path]:
+    """Return the storage files ``metadata.yaml`` of a bag folder lists."""
+    return [bag / name for name in _metadata(bag)['relative_file_paths']]
+
+
+def _check_sqlite_size(path: Path, bag: Path) -> None:
+    """
+    Refuse a ``.db3`` shorter than the size its SQLite header records (a truncated copy).
+
+    SQLite opened read-only and immutable reads a truncated file without complaint as long
+    as the queries touch no missing page, so a cut-off bag could otherwise lose messages
+    silently wherever the recorded count is itself stored in the cut-off part.
+    """
+    try:
+        with path.open('rb') as fh:
+            head = fh.read(100)
+        size = path.stat().st_size
+    except OSError as err:
+        raise BagError(f'bag {bag}: cannot read storage file {path.name}: '
+                       f'{_one_line(err)}') from None
+    if len(head) < 100 or not head.startswith(b'SQLite format 3\0'):
+        raise BagError(f'bag {bag}: storage file {path.name} is not an SQLite database '
+                       '(truncated or corrupt?)')
+    page_size = int.from_bytes(head[16:18], 'big')
+    page_size = 65536 if page_size == 1 else page_size
+    pages = int.from_bytes(head[28:32], 'big')
+    header_valid = head[24:28] == head[92:96]
+    if header_valid and size < page_size * pages:
+        raise BagError(f'bag {bag}: storage file {path.name} is truncated ({size} bytes, its '
+                       f'header records {page_size * pages})')
+
+
+def _check_storage(bag: Path) -> None:
+    """Refuse malformed metadata and run the cheap integrity checks on the storage files."""
+    for file in _storage_files(bag) if bag.is_dir() else [bag]:
+        if file.suffix == '.db3' and file.is_file():
+            _check_sqlite_size(file, bag)
+
+
+def _topic_names(topic: str) -> tuple[str, ...]:
+    """Return the recorded names a requested topic may have (``x`` also matches ``/x``)."""
+    return (topic,) if topic.startswith('/') else (topic, '/' + topic)
+
+
+def _list_topics(reader: Reader) -> str:
+    """Return the topics of an open reader as ``name (type), ...``."""
+    types: dict = {}
+    for conn in reader.connections:
+        types.setdefault(conn.topic, set()).add(conn.msgtype)
+    if not types:
+        return 'none'
+    return ', '.join(f'{name} ({"|".join(sorted(t))})' for name, t in sorted(types.items()))
+
+
+def _read_storage(path: Path, bag: Path, topic: str, msgtype: str,
+                  log_ns: list, raw: list) -> None:
+    """Append the messages of ``topic`` in one storage file, opened directly."""
+    try:
+        with Reader(path) as reader:
+            conns = [c for c in reader.connections if c.topic == topic and c.msgtype == msgtype]
+            if conns:
+                for _, stamp, data in reader.messages(connections=conns):
+                    log_ns.append(stamp)
+                    raw.append(bytes(data))
+    except Exception as err:  # noqa: B902  (rosbags, apsw, struct, OS errors on bad files)
+        raise BagError(f'bag {bag}: cannot read storage file {path.name} '
+                       f'(truncated or corrupt?): {_one_line(err)}') from None
+
+
+def _read_topic(path: PathLike, topic: str, msgtype: Optional[str] = None,
+                allow_empty: bool = False) -> _Topic:
+    """
+    Read the raw messages of one topic, checked against the recorded message count.
+
+    Parameters
+    ----------
+    path : str or pathlib.Path
+        Bag folder, its ``metadata.yaml`` or a storage file.
+    topic : str
+        Topic name; a relative name ``x`` also matches the recorded ``/x``.
+    msgtype : str, optional
+        Required message type.
+    allow_empty : bool
+        Return an empty topic (and accept an empty bag) instead of refusing it.
+
+    Raises
+    ------
+    BagError
+        On every problem (see :func:`read_joint_states`).
+
+    """
+    bag = _bag_path(path)
+    _check_storage(bag)
+    log_ns: list = []
+    raw: list = []
+    try:
+        with Reader(bag) as reader:
+            total = reader.message_count
+            names = _topic_names(topic)
+            conns = [c for c in reader.connections if c.topic in names]
+            if not conns and total == 0 and not allow_empty:
+                raise BagError(f'bag {bag}: the bag is empty (0 messages)')
+            if not conns:
+                raise BagError(f'bag {bag}: no topic {topic!r}; the bag has '
+                               f'{_list_topics(reader)}')
+            name = conns[0].topic
+            conns = [c for c in conns if c.topic == name]
+            types = sorted({c.msgtype for c in conns})
+            if len(types) > 1:
+                raise BagError(f'bag {bag}: topic {name} was recorded with several types '
+                               f'({", ".join(types)})')
+            if msgtype is not None and types != [msgtype]:
+                raise BagError(f'bag {bag}: topic {name} is {types[0]}, not {msgtype}')
+            if total == 0 and not allow_empty:
+                raise BagError(f'bag {bag}: the bag is empty (0 messages)')
+            found = types[0]
+            expected = sum(c.msgcount for c in conns)
+            if expected == 0 and not allow_empty:
+                raise BagError(f'bag {bag}: topic {name} ({found}) has no messages')
+            for _, stamp, data in reader.messages(connections=conns):
+                log_ns.append(stamp)
+                raw.append(bytes(data))
+    except BagError:
+        raise
+    except Exception as err:  # noqa: B902  (rosbags, apsw, struct, OS errors on bad files)
+        raise BagError(f'bag {bag}: cannot read (truncated or corrupt?): '
+                       f'{_one_line(err)}') from None
+    if len(raw) != expected and bag.is_dir():
+        # The trap: the folder reader drops connections whose QoS differs between
+        # metadata.yaml and the storage file.  Read the storage files themselves.
+        first = len(raw)
+        log_ns, raw = [], []
+        compression = str(_metadata(bag).get('compression_mode') or 'none').lower()
+        for file in _storage_files(bag):
+            if file.suffix not in STORAGE_SUFFIXES or compression != 'none':
+                raise BagError(f'bag {bag}: read {first} messages of {name} but metadata.yaml '
+                               f'records {expected}, and the compressed storage file '
+                               f'{file.name} cannot be read directly')
+            _read_storage(file, bag, name, found, log_ns, raw)
+    if len(raw) != expected:
+        raise BagError(f'bag {bag}: read {len(raw)} messages of {name} but the bag records '
+                       f'{expected} (truncated storage or edited metadata?)')
+    return _Topic(name, found, log_ns, raw)
+
+
+def count_messages(path: PathLike, topic: str) -> int:
+    """
+    Return the number of messages of a topic, read and checked against the recorded count.
+
+    Unlike ``message_count`` in ``metadata.yaml`` this counts what can actually be read: the
+    messages are read (through the storage files if the folder reader yields fewer, see the
+    module docstring) and the bag is refused if the counts still differ.
+
+    Parameters
+    ----------
+    path : str or pathlib.Path
+        Bag folder, its ``metadata.yaml`` or a ``.mcap`` / ``.db3`` storage file.
+    topic : str
+        Topic name (``x`` also matches ``/x``); any message type.
+
+    Returns
+    -------
+    int
+        Messages read (0 for a topic that was recorded without messages).
+
+    Raises
+    ------
+    BagError
+        If the bag cannot be read, the topic is missing or the counts disagree.
+
+    """
+    return len(_read_topic(path, topic, allow_empty=True).raw)
+
+
+def _decode(bag: Path, data: _Topic) -> list[tuple[int, Any]]:
+    """Deserialise the raw messages of a topic."""
+    store = typestore()
+    out = []
+    for i, (stamp, raw) in enumerate(zip(data.log_ns, data.raw)):
+        try:
+            out.append((stamp, store.deserialize_cdr(raw, data.msgtype)))
+        except Exception as err:  # noqa: B902  (unknown type, corrupt payload)
+            raise BagError(f'bag {bag}: message {i} of {data.name} ({data.msgtype}) cannot be '
+                           f'deserialised: {_one_line(err)}') from None
+    return out
+
+
+def read_messages(path: PathLike, topic: str,
+                  msgtype: Optional[str] = None) -> list[tuple[int, Any]]:
+    """
+    Read and deserialise every message of a topic.
+
+    Parameters
+    ----------
+    path : str or pathlib.Path
+        Bag folder, its ``metadata.yaml`` or a ``.mcap`` / ``.db3`` storage file.
+    topic : str
+        Topic name (``x`` also matches ``/x``).
+    msgtype : str, optional
+        Required message type (for example ``hasel_ssm_ros/msg/ControllerState``); any type
+        if omitted.
+
+    Returns
+    -------
+    list of (int, object)
+        ``(log time in ns, typestore message)`` in storage order.
+
+    Raises
+    ------
+    BagError
+        As :func:`read_joint_states`, or if a message cannot be deserialised.
+
+    """
+    bag = _bag_path(path)
+    return _decode(bag, _read_topic(bag, topic, msgtype))
+
+
+@dataclass(frozen=True)
+class JointSeries:
+    """
+    The messages of one ``sensor_msgs/msg/JointState`` topic as arrays.
+
+    Attributes
+    ----------
+    topic : str
+        Topic name as recorded.
+    stamp_ns : numpy.ndarray of int64, shape (N,)
+        ``header.stamp`` of each message in ns.
+    recv_ns : numpy.ndarray of int64, shape (N,)
+        Bag log time (reception by the recorder) of each message in ns.
+    name : list of str
+        Joint names (the same in every message), or ``[joint_name]`` if one was selected.
+    position, velocity, effort : numpy.ndarray of float, shape (N, len(name)) or (N, 0)
+        One row per message; a field left empty in every message has zero columns.
+
+    """
+
+    topic: str
+    stamp_ns: np.ndarray
+    recv_ns: np.ndarray
+    name: list
+    position: np.ndarray
+    velocity: np.ndarray
+    effort: np.ndarray
+
+    def __len__(self) -> int:
+        """Return the number of messages."""
+        return int(self.stamp_ns.size)
+
+
+def _field_matrix(where: str, field: str, rows: list,
+                  joint_name: Optional[str]) -> np.ndarray:
+    """
+    Stack one JointState field into (N, width) or (N, 0); refuse ragged messages.
+
+    ``rows`` holds ``(names, values)`` per message; ``joint_name`` selects that joint's
+    column (found per message), None keeps all columns.
+    """
+    if all(len(values) == 0 for _, values in rows):
+        return np.empty((len(rows), 0))
+    for i, (names, values) in enumerate(rows):
+        if len(values) != len(names):
+            raise BagError(f'{where}: message {i} has {len(values)} {field} entries for '
+                           f'{len(names)} names (a field must be empty in every message or '
+                           'have one entry per name)')
+    if joint_name is None:
+        return np.array([np.asarray(values, dtype=float) for _, values in rows], dtype=float)
+    return np.array([[float(values[names.index(joint_name)])] for names, values in rows])
+
+
+def read_joint_states(path: PathLike, topic: str,
+                      joint_name: Optional[str] = None) -> JointSeries:
+    """
+    Read a ``sensor_msgs/msg/JointState`` topic of a bag into arrays.
+
+    Parameters
+    ----------
+    path : str or pathlib.Path
+        Bag folder (mcap or sqlite3, metadata version 4..9), its ``metadata.yaml``, or a
+        ``.mcap`` / ``.db3`` storage file.
+    topic : str
+        Topic name; a relative name (``joint_states``) also matches the recorded
+        ``/joint_states``.
+    joint_name : str, optional
+        Keep only this joint's column (it must be in every message's ``name``; the messages
+        may name other joints too).  Without it, every message must have the same ``name``.
+
+    Returns
+    -------
+    JointSeries
+        Stamps, log times, names and the position / velocity / effort matrices.
+
+    Raises
+    ------
+    BagError
+        One line naming the problem and the path: the path does not exist; it is not a bag;
+        the bag is empty; the topic is missing (listing the topics there with their types) or
+        of another type; a storage file is truncated or corrupt; the messages read differ in
+        number from the recorded ``message_count`` even when read from the storage files;
+        names that differ between messages, a missing ``joint_name``, ragged fields.
+
+    """
+    bag = _bag_path(path)
+    data = _read_topic(bag, topic, JOINT_STATE_TYPE)
+    msgs = _decode(bag, data)
+    where = f'bag {bag}: topic {data.name}'
+    names = [list(m.name) for _, m in msgs]
+    if joint_name is None:
+        bad = next((i for i, n in enumerate(names) if n != names[0]), None)
+        if bad is not None:
+            raise BagError(f'{where}: message {bad} names {names[bad]} but message 0 names '
+                           f'{names[0]} (select one joint with joint_name)')
+        name = names[0]
+    else:
+        bad = next((i for i, n in enumerate(names) if joint_name not in n), None)
+        if bad is not None:
+            raise BagError(f'{where}: joint {joint_name!r} is not in message {bad} (names '
+                           f'{names[bad]})')
+        name = [joint_name]
+    fields = {f: _field_matrix(where, f, [(n, getattr(m, f)) for n, (_, m) in
+                                          zip(names, msgs)], joint_name)
+              for f in ('position', 'velocity', 'effort')}
+    stamps = np.array([m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec
+                       for _, m in msgs], dtype=np.int64)
+    recv = np.array([t for t, _ in msgs], dtype=np.int64)
+    return JointSeries(data.name, stamps, recv, name, fields['position'], fields['velocity'],
+                       fields['effort'])
+
+
+# ---------------------------------------------------------------------------- writing
+def _time(stamp_ns: int):
+    """Return a ``builtin_interfaces/msg/Time`` typestore object for ``stamp_ns``."""
+    sec, nanosec = ns_to_stamp(stamp_ns)
+    return typestore().types['builtin_interfaces/msg/Time'](sec=sec, nanosec=nanosec)
+
+
+def joint_state(stamp_ns: int, names: Sequence[str], position: Sequence[float] = (),
+                velocity: Sequence[float] = (), effort: Sequence[float] = (),
+                frame_id: str = ''):
+    """
+    Build a ``sensor_msgs/msg/JointState`` typestore message.
+
+    Parameters
+    ----------
+    stamp_ns : int
+        ``header.stamp`` in ns (>= 0).
+    names : sequence of str
+        ``name[]``.
+    position, velocity, effort : sequence of float
+        The fields; each empty or one entry per name.
+    frame_id : str
+        ``header.frame_id``.
+
+    Returns
+    -------
+    object
+        A message object for :meth:`BagWriter.write`.
+
+    Raises
+    ------
+    BagError
+        If a non-empty field does not have one entry per name.
+
+    """
+    names = [str(n) for n in names]
+    arrays = {}
+    for key, values in (('position', position), ('velocity', velocity), ('effort', effort)):
+        arr = np.asarray(values, dtype=np.float64).ravel()
+        if arr.size not in (0, len(names)):
+            raise BagError(f'joint_state: {key} has {arr.size} entries for {len(names)} names')
+        arrays[key] = arr
+    types = typestore().types
+    header = types['std_msgs/msg/Header'](stamp=_time(stamp_ns), frame_id=frame_id)
+    return types[JOINT_STATE_TYPE](header=header, name=names, **arrays)
+
+
+def controller_state(stamp_ns: int, source_stamp_ns: int, *, theta_d_rad: float = 0.0,
+                     theta_rad: float = 0.0, theta_filtered_rad: float = 0.0,
+                     v_ff_v: float = 0.0, v_fb_v: float = 0.0, v_right_v: float = 0.0,
+                     v_left_v: float = 0.0, clutch_right: int = 0, clutch_left: int = 0,
+                     mode: str = 'ff+fb', frame_id: str = ''):
+    """
+    Build a ``hasel_ssm_ros/msg/ControllerState`` typestore message.
+
+    Parameters
+    ----------
+    stamp_ns : int
+        ``header.stamp`` (this record) in ns.
+    source_stamp_ns : int
+        Stamp of the joint-state sample that caused the record, in ns.
+    theta_d_rad, theta_rad, theta_filtered_rad : float
+        Desired, measured and EMA-filtered joint angle in rad.
+    v_ff_v, v_fb_v : float
+        Feedforward and feedback voltage in V.
+    v_right_v, v_left_v : float
+        Voltages applied to the right and left muscle in V.
+    clutch_right, clutch_left : int
+        Clutch outputs, 0 released or 1 engaged.
+    mode : str
+        Controller mode ('ff', 'fb' or 'ff+fb').
+    frame_id : str
+        ``header.frame_id``.
+
+    Returns
+    -------
+    object
+        A message object for :meth:`BagWriter.write`.
+
+    Raises
+    ------
+    BagError
+        If a clutch output is not 0 or 1.
+
+    """
+    for key, value in (('clutch_right', clutch_right), ('clutch_left', clutch_left)):
+        if value not in (0, 1):
+            raise BagError(f'controller_state: {key} must be 0 or 1, got {value!r}')
+    types = typestore().types
+    header = types['std_msgs/msg/Header'](stamp=_time(stamp_ns), frame_id=frame_id)
+    return types[CONTROLLER_STATE_TYPE](
+        header=header, source_stamp=_time(source_stamp_ns), theta_d_rad=float(theta_d_rad),
+        theta_rad=float(theta_rad), theta_filtered_rad=float(theta_filtered_rad),
+        v_ff_v=float(v_ff_v), v_fb_v=float(v_fb_v), v_right_v=float(v_right_v),
+        v_left_v=float(v_left_v), clutch_right=int(clutch_right), clutch_left=int(clutch_left),
+        mode=str(mode))
+
+
+class BagWriter:
+    """
+    Write a new rosbag2 bag (metadata version 9, as Jazzy's ``ros2 bag record``).
+
+    Use as a context manager; ``metadata.yaml`` is written on a clean exit, and the bag is
+    aborted (left without metadata) if the block raises.
+
+    Parameters
+    ----------
+    path : str or pathlib.Path
+        Bag folder to create; it must not exist.
+    storage : str
+        'mcap' or 'sqlite3'.
+
+    Raises
+    ------
+    BagError
+        If the path exists or the storage is unknown.
+
+    Examples
+    --------
+    >>> with BagWriter(tmp / 'run') as bag:                       # doctest: +SKIP
+    ...     bag.add_topic('/joint_states', JOINT_STATE_TYPE)
+    ...     bag.write('/joint_states', t_ns, joint_state(t_ns, ['elbow'], [0.1]))
+
+    """
+
+    def __init__(self, path: PathLike, storage: str = 'mcap'):
+        self.path = Path(path)
+        if self.path.exists():
+            raise BagError(f'bag {self.path}: the path exists already (a bag is never '
+                           'overwritten)')
+        if storage not in STORAGES:
+            raise BagError(f'bag {self.path}: unknown storage {storage!r} (use one of '
+                           f'{", ".join(STORAGES)})')
+        self.storage = storage
+        self._writer: Optional[Writer] = None
+        self._connections: dict = {}
+        self._counts: dict = {}
+
+    @property
+    def counts(self) -> dict:
+        """Return the number of messages written per topic (a copy)."""
+        return dict(self._counts)
+
+    def _open(self) -> 'BagWriter':
+        """Create the bag folder and its storage file; return ``self``."""
+        if self._writer is not None:
+            raise BagError(f'bag {self.path}: already open')
+        writer = Writer(self.path, version=BAG_VERSION, storage_plugin=STORAGES[self.storage])
+        try:
+            writer.open()
+        except Exception as err:  # noqa: B902  (WriterError, OSError)
+            raise BagError(f'bag {self.path}: cannot create: {_one_line(err)}') from None
+        self._writer = writer
+        return self
+
+    def close(self) -> None:
+        """
+        Close the storage and write ``metadata.yaml``.
+
+        Raises
+        ------
+        BagError
+            If the bag is not open or cannot be finished.
+
+        """
+        writer = self._require_open()
+        self._writer = None
+        try:
+            writer.close()
+        except Exception as err:  # noqa: B902  (WriterError, OSError)
+            raise BagError(f'bag {self.path}: cannot finish: {_one_line(err)}') from None
+
+    def abort(self) -> None:
+        """Close the storage without writing ``metadata.yaml`` (after an error)."""
+        writer, self._writer = self._writer, None
+        if writer is not None:
+            writer.abort()
+
+    def __enter__(self) -> 'BagWriter':
+        """Create the bag folder and its storage file."""
+        return self._open()
+
+    def __exit__(self, exc_type: Optional[type], exc: Optional[BaseException],
+                 tb: Optional[TracebackType]) -> bool:
+        """Close the bag, or abort it if the block raised."""
+        if exc_type is None:
+            self.close()
+        else:
+            self.abort()
+        return False
+
+    def _require_open(self) -> Writer:
+        if self._writer is None:
+            raise BagError(f'bag {self.path}: not open (use BagWriter as a context manager)')
+        return self._writer
+
+    def add_topic(self, name: str, msgtype: str) -> None:
+        """
+        Register a topic.
+
+        Parameters
+        ----------
+        name : str
+            Topic name as ``ros2 bag record`` records it (absolute, such as
+            ``/joint_states``).
+        msgtype : str
+            Message type known to :func:`typestore`, such as ``sensor_msgs/msg/JointState``.
+
+        Raises
+        ------
+        BagError
+            If the topic exists already, the type is unknown or the bag is not open.
+
+        """
+        writer = self._require_open()
+        if name in self._connections:
+            raise BagError(f'bag {self.path}: topic {name} was added already')
+        store = typestore()
+        if msgtype not in store.types:
+            raise BagError(f'bag {self.path}: unknown message type {msgtype!r} for {name}')
+        try:
+            conn = writer.add_connection(name, msgtype, typestore=store,
+                                         offered_qos_profiles=[DEFAULT_QOS])
+        except Exception as err:  # noqa: B902  (WriterError)
+            raise BagError(f'bag {self.path}: cannot add {name}: {_one_line(err)}') from None
+        self._connections[name] = conn
+        self._counts[name] = 0
+
+    def write(self, topic: str, timestamp_ns: int, message: Any) -> None:
+        """
+        Serialise and write one message.
+
+        Parameters
+        ----------
+        topic : str
+            A topic added with :meth:`add_topic`.
+        timestamp_ns : int
+            Log time (the recorder's reception time) in ns.
+        message : object
+            A typestore message of the topic's type (see :func:`joint_state` and
+            :func:`controller_state`).
+
+        Raises
+        ------
+        BagError
+            Unknown topic, wrong message type, bad timestamp, or a message that cannot be
+            serialised.
+
+        """
+        writer = self._require_open()
+        conn = self._connections.get(topic)
+        if conn is None:
+            raise BagError(f'bag {self.path}: topic {topic} was not added (added: '
+                           f'{", ".join(self._connections) or "none"})')
+        got = getattr(message, '__msgtype__', type(message).__name__)
+        if got != conn.msgtype:
+            raise BagError(f'bag {self.path}: topic {topic} is {conn.msgtype}, got a {got}')
+        if isinstance(timestamp_ns, bool) or not isinstance(timestamp_ns, (int, np.integer)) \
+                or timestamp_ns < 0:
+            raise BagError(f'bag {self.path}: timestamp_ns must be an integer >= 0, got '
+                           f'{timestamp_ns!r}')
+        try:
+            data = typestore().serialize_cdr(message, conn.msgtype)
+        except Exception as err:  # noqa: B902  (field type errors from the serializer)
+            raise BagError(f'bag {self.path}: cannot serialise a {conn.msgtype} for {topic}: '
+                           f'{_one_line(err)}') from None
+        writer.write(conn, int(timestamp_ns), data)
+        self._counts[topic] += 1

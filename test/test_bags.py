@@ -1,0 +1,355 @@
+# Copyright 2026 hasel_ssm_ros contributors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""Tests of hasel_ssm_ros.io.bags on bags of the real ros2 bag and on bags it writes."""
+
+import os
+from pathlib import Path
+import shutil
+
+from hasel_ssm_ros.interfaces import CONTROLLER_STATE_TYPE, JOINT_STATE_TYPE
+from hasel_ssm_ros.io import bags
+from hasel_ssm_ros.io.bags import BagError, BagWriter
+import numpy as np
+import pytest
+from rosbags.rosbag2 import Reader, StoragePlugin, Writer
+from rosbags.typesys import get_typestore, Stores
+import yaml
+
+INTEROP = Path(os.environ.get('HASEL_INTEROP_BAGS', '/work/shared/interop_bags'))
+TALKER = {s: INTEROP / f'rosbag2_py_test_resources_{s}_talker' for s in ('mcap', 'sqlite3')}
+CDR_TEST = {s: INTEROP / f'rosbag2_tests_resources_{s}_cdr_test' for s in ('mcap', 'sqlite3')}
+EMPTY = INTEROP / 'ros2bag_test_resources_empty_bag'
+STORAGES = ('mcap', 'sqlite3')
+
+
+def _refused(excinfo, *parts):
+    """Check that a BagError is one line holding every part."""
+    text = str(excinfo.value)
+    assert '\n' not in text, text
+    for part in parts:
+        assert str(part) in text, (part, text)
+
+
+def _copy(src: Path, dst: Path) -> Path:
+    """Copy a read-only bag to a writable place."""
+    shutil.copytree(src, dst)
+    for f in dst.iterdir():
+        f.chmod(0o644)
+    return dst
+
+
+def _storage_file(bag: Path) -> Path:
+    return next(f for f in sorted(bag.iterdir()) if f.suffix in ('.mcap', '.db3'))
+
+
+# ---------------------------------------------------------------------------- foreign bags
+@pytest.mark.parametrize('storage', STORAGES)
+def test_string_topic_of_talker_bag_is_refused_as_not_joint_state(storage):
+    with pytest.raises(BagError) as exc:
+        bags.read_joint_states(TALKER[storage], '/topic')
+    _refused(exc, TALKER[storage], '/topic', 'std_msgs/msg/String',
+             'not sensor_msgs/msg/JointState')
+
+
+@pytest.mark.parametrize('storage', STORAGES)
+def test_missing_topic_is_refused_listing_the_topics_present(storage):
+    with pytest.raises(BagError) as exc:
+        bags.read_joint_states(CDR_TEST[storage], 'joint_states')
+    _refused(exc, CDR_TEST[storage], "'joint_states'", '/array_topic (test_msgs/msg/Arrays)',
+             '/test_topic (test_msgs/msg/BasicTypes)')
+
+
+def test_empty_bag_is_refused_as_empty():
+    with pytest.raises(BagError) as exc:
+        bags.read_joint_states(EMPTY, 'joint_states')
+    _refused(exc, EMPTY, 'empty')
+    with pytest.raises(BagError) as exc:
+        bags.read_joint_states(EMPTY, '/rosout')
+    _refused(exc, 'empty')
+    assert bags.count_messages(EMPTY, '/rosout') == 0      # counting an empty topic is fine
+
+
+def test_path_that_does_not_exist_is_refused(tmp_path):
+    missing = tmp_path / 'no_such_bag'
+    with pytest.raises(BagError) as exc:
+        bags.read_joint_states(missing, 'joint_states')
+    _refused(exc, missing, 'no such file')
+
+
+def test_folder_that_is_not_a_bag_is_refused(tmp_path):
+    (tmp_path / 'notes.txt').write_text('not a bag')
+    with pytest.raises(BagError) as exc:
+        bags.read_joint_states(tmp_path, 'joint_states')
+    _refused(exc, tmp_path, 'not a rosbag2 bag', 'metadata.yaml')
+    with pytest.raises(BagError) as exc:
+        bags.read_joint_states(tmp_path / 'notes.txt', 'joint_states')
+    _refused(exc, tmp_path / 'notes.txt', 'not a rosbag2 bag')
+
+
+def test_unreadable_metadata_is_refused(tmp_path):
+    bag = _copy(CDR_TEST['mcap'], tmp_path / 'bag')
+    (bag / 'metadata.yaml').write_text('rosbag2_bagfile_information: [unclosed\n  - x: :\n')
+    with pytest.raises(BagError) as exc:
+        bags.read_joint_states(bag, '/test_topic')
+    _refused(exc, bag, 'metadata.yaml is unreadable or malformed')
+    (bag / 'metadata.yaml').write_text('some_other_tool: {}\n')
+    with pytest.raises(BagError) as exc:
+        bags.count_messages(bag, '/test_topic')
+    _refused(exc, bag, 'metadata.yaml', 'rosbag2_bagfile_information')
+
+
+@pytest.mark.parametrize('source', ['cdr_test', 'talker'])
+@pytest.mark.parametrize('storage', STORAGES)
+def test_truncated_storage_file_is_refused(tmp_path, storage, source):
+    src = CDR_TEST[storage] if source == 'cdr_test' else TALKER[storage]
+    topic = '/test_topic' if source == 'cdr_test' else '/topic'
+    bag = _copy(src, tmp_path / 'bag')
+    data = _storage_file(bag).read_bytes()
+    for fraction in (0.9, 0.5):
+        _storage_file(bag).write_bytes(data[:int(fraction * len(data))])
+        for path in (bag, _storage_file(bag)):
+            with pytest.raises(BagError) as exc:
+                bags.count_messages(path, topic)
+            _refused(exc, bag)
+            assert 'truncated' in str(exc.value) or 'corrupt' in str(exc.value)
+
+
+@pytest.mark.parametrize('storage', STORAGES)
+def test_metadata_count_that_disagrees_with_the_storage_is_refused(tmp_path, storage):
+    bag = _copy(CDR_TEST[storage], tmp_path / 'bag')
+    meta = yaml.safe_load((bag / 'metadata.yaml').read_text())
+    info = meta['rosbag2_bagfile_information']
+    entry = next(t for t in info['topics_with_message_count']
+                 if t['topic_metadata']['name'] == '/test_topic')
+    assert entry['message_count'] == 3
+    entry['message_count'] = 5
+    info['message_count'] += 2
+    (bag / 'metadata.yaml').write_text(yaml.safe_dump(meta))
+    with pytest.raises(BagError) as exc:
+        bags.count_messages(bag, '/test_topic')
+    _refused(exc, bag, '/test_topic', 'read 3', 'records 5')
+    assert bags.count_messages(bag, '/array_topic') == 4      # the other topic still agrees
+
+
+@pytest.mark.parametrize('storage', STORAGES)
+def test_qos_trap_is_recovered_through_the_storage_file(storage):
+    bag = TALKER[storage]
+    # The trap itself: rosbags on the folder silently yields nothing.
+    with Reader(bag) as reader:
+        assert reader.message_count == 20
+        assert sum(1 for _ in reader.messages()) == 0
+    # count_messages compares with metadata.yaml and reads the storage file instead.
+    assert bags.count_messages(bag, '/topic') == 10
+    assert bags.count_messages(bag, 'topic') == 10          # relative name matches /topic
+    assert bags.count_messages(bag, '/rosout') == 10
+    assert bags.count_messages(bag, '/parameter_events') == 0
+    assert bags.count_messages(_storage_file(bag), '/topic') == 10
+    strings = [m.data for _, m in bags.read_messages(bag, '/topic', 'std_msgs/msg/String')]
+    assert strings == [f'Hello, world! {i}' for i in range(10)]
+    logs = bags.read_messages(bag, '/rosout', 'rcl_interfaces/msg/Log')
+    assert [m.msg for _, m in logs] == [f"Publishing: '{s}'" for s in strings]
+
+
+@pytest.mark.parametrize('storage', STORAGES)
+def test_foreign_bag_of_metadata_version_7_is_counted(storage):
+    assert bags.count_messages(CDR_TEST[storage], '/test_topic') == 3
+    assert bags.count_messages(CDR_TEST[storage], '/array_topic') == 4
+    assert bags.count_messages(_storage_file(CDR_TEST[storage]), '/array_topic') == 4
+
+
+# ---------------------------------------------------------------------------- own bags
+def _write_joint_bag(path, storage, n=25):
+    rng = np.random.default_rng(7)
+    t0 = 1_765_000_000_123_456_789
+    stamps = t0 + 1_000_000 * np.arange(n, dtype=np.int64) + rng.integers(0, 999, n)
+    pos = rng.normal(size=(n, 2))
+    vel = rng.normal(size=(n, 2))
+    eff = rng.normal(size=(n, 2)) * 1e3
+    with BagWriter(path, storage=storage) as bag:
+        bag.add_topic('/muscle_command', JOINT_STATE_TYPE)
+        bag.add_topic('/joint_states', JOINT_STATE_TYPE)
+        for k in range(n):
+            recv = int(stamps[k]) + 20_000
+            bag.write('/muscle_command', recv, bags.joint_state(
+                int(stamps[k]), ['elbow_right', 'elbow_left'], pos[k], vel[k], eff[k]))
+            bag.write('/joint_states', recv + 1, bags.joint_state(
+                int(stamps[k]), ['elbow'], [pos[k, 0]]))
+        counts = bag.counts
+    return stamps, pos, vel, eff, counts
+
+
+@pytest.mark.parametrize('storage', STORAGES)
+def test_joint_states_written_by_bag_writer_read_back_exactly(tmp_path, storage):
+    path = tmp_path / 'bag'
+    stamps, pos, vel, eff, counts = _write_joint_bag(path, storage)
+    assert counts == {'/muscle_command': 25, '/joint_states': 25}
+    for source in (path, _storage_file(path), path / 'metadata.yaml'):
+        cmd = bags.read_joint_states(source, 'muscle_command')
+        assert cmd.topic == '/muscle_command' and len(cmd) == 25
+        assert cmd.name == ['elbow_right', 'elbow_left']
+        assert cmd.stamp_ns.dtype == np.int64
+        np.testing.assert_array_equal(cmd.stamp_ns, stamps)
+        np.testing.assert_array_equal(cmd.recv_ns, stamps + 20_000)
+        np.testing.assert_array_equal(cmd.position, pos)
+        np.testing.assert_array_equal(cmd.velocity, vel)
+        np.testing.assert_array_equal(cmd.effort, eff)
+        js = bags.read_joint_states(source, '/joint_states')
+        assert js.name == ['elbow']
+        np.testing.assert_array_equal(js.position, pos[:, :1])
+        assert js.velocity.shape == js.effort.shape == (25, 0)     # empty columns
+    left = bags.read_joint_states(path, 'muscle_command', joint_name='elbow_left')
+    assert left.name == ['elbow_left']
+    np.testing.assert_array_equal(left.effort, eff[:, 1:])
+    with pytest.raises(BagError) as exc:
+        bags.read_joint_states(path, 'muscle_command', joint_name='knee')
+    _refused(exc, "'knee'", 'elbow_right')
+
+
+@pytest.mark.parametrize('storage', STORAGES)
+def test_bag_writer_metadata_is_version_9_with_the_written_counts(tmp_path, storage):
+    path = tmp_path / 'bag'
+    _, _, _, _, counts = _write_joint_bag(path, storage, n=13)
+    info = yaml.safe_load((path / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    assert info['version'] == 9
+    assert info['storage_identifier'] == storage
+    assert info['message_count'] == 26
+    recorded = {t['topic_metadata']['name']: t['message_count']
+                for t in info['topics_with_message_count']}
+    assert recorded == counts == {'/muscle_command': 13, '/joint_states': 13}
+    assert {t['topic_metadata']['type'] for t in info['topics_with_message_count']} == {
+        JOINT_STATE_TYPE}
+
+
+@pytest.mark.parametrize('storage', STORAGES)
+def test_controller_state_records_read_back(tmp_path, storage):
+    path = tmp_path / 'bag'
+    with BagWriter(path, storage=storage) as bag:
+        bag.add_topic('/controller_state', CONTROLLER_STATE_TYPE)
+        for k in range(4):
+            bag.write('/controller_state', 5_000_000 + k, bags.controller_state(
+                3_000_000_000 + k, 2_999_000_000 + k, theta_d_rad=0.1 * k, theta_rad=-0.2 * k,
+                theta_filtered_rad=0.3, v_ff_v=1000.0 + k, v_fb_v=-50.5, v_right_v=950.5,
+                v_left_v=0.0, clutch_right=1, clutch_left=0, mode='ff+fb'))
+        assert bag.counts == {'/controller_state': 4}
+    records = bags.read_messages(path, 'controller_state', CONTROLLER_STATE_TYPE)
+    assert [t for t, _ in records] == [5_000_000 + k for k in range(4)]
+    for k, (_, m) in enumerate(records):
+        assert (m.header.stamp.sec, m.header.stamp.nanosec) == (3, k)
+        assert (m.source_stamp.sec, m.source_stamp.nanosec) == (2, 999_000_000 + k)
+        assert (m.theta_d_rad, m.theta_rad, m.theta_filtered_rad) == (0.1 * k, -0.2 * k, 0.3)
+        assert (m.v_ff_v, m.v_fb_v, m.v_right_v, m.v_left_v) == (1000.0 + k, -50.5, 950.5, 0.0)
+        assert (m.clutch_right, m.clutch_left, m.mode) == (1, 0, 'ff+fb')
+    with pytest.raises(BagError) as exc:
+        bags.read_joint_states(path, 'controller_state')
+    _refused(exc, CONTROLLER_STATE_TYPE, 'not sensor_msgs/msg/JointState')
+
+
+@pytest.mark.parametrize('storage', STORAGES)
+def test_bag_written_by_rosbags_writer_directly_is_read(tmp_path, storage):
+    store = get_typestore(Stores.ROS2_JAZZY)
+    js_type = store.types[JOINT_STATE_TYPE]
+    header_type = store.types['std_msgs/msg/Header']
+    time_type = store.types['builtin_interfaces/msg/Time']
+    path = tmp_path / 'foreign'
+    plugin = StoragePlugin.MCAP if storage == 'mcap' else StoragePlugin.SQLITE3
+    with Writer(path, version=8, storage_plugin=plugin) as writer:
+        conn = writer.add_connection('/elbow/joint_states', JOINT_STATE_TYPE, typestore=store)
+        for k in range(6):
+            msg = js_type(header=header_type(stamp=time_type(sec=10, nanosec=k), frame_id='base'),
+                          name=['elbow'], position=np.array([0.5 * k]),
+                          velocity=np.array([-k * 1.0]), effort=np.array([], dtype=float))
+            writer.write(conn, 100 + k, store.serialize_cdr(msg, JOINT_STATE_TYPE))
+    js = bags.read_joint_states(path, '/elbow/joint_states', joint_name='elbow')
+    np.testing.assert_array_equal(js.stamp_ns, 10_000_000_000 + np.arange(6))
+    np.testing.assert_array_equal(js.recv_ns, 100 + np.arange(6))
+    np.testing.assert_array_equal(js.position[:, 0], 0.5 * np.arange(6))
+    np.testing.assert_array_equal(js.velocity[:, 0], -np.arange(6.0))
+    assert js.effort.shape == (6, 0)
+
+
+def test_messages_naming_different_joints_need_a_joint_name(tmp_path):
+    path = tmp_path / 'bag'
+    with BagWriter(path) as bag:
+        bag.add_topic('/joint_states', JOINT_STATE_TYPE)
+        bag.write('/joint_states', 1, bags.joint_state(1, ['elbow'], [0.1]))
+        bag.write('/joint_states', 2, bags.joint_state(2, ['wrist', 'elbow'], [0.0, 0.2]))
+        bag.write('/joint_states', 3, bags.joint_state(3, ['elbow', 'wrist'], [0.3, 9.0], [1.0]
+                                                       * 2))
+    with pytest.raises(BagError) as exc:
+        bags.read_joint_states(path, 'joint_states')
+    _refused(exc, 'message 1', "['wrist', 'elbow']")
+    with pytest.raises(BagError) as exc:       # velocity only in the last message: ragged
+        bags.read_joint_states(path, 'joint_states', joint_name='elbow')
+    _refused(exc, 'message 0', 'velocity')
+
+
+def test_bag_writer_refusals(tmp_path):
+    existing = tmp_path / 'exists'
+    existing.mkdir()
+    with pytest.raises(BagError) as exc:
+        BagWriter(existing)
+    _refused(exc, existing, 'exists')
+    with pytest.raises(BagError) as exc:
+        BagWriter(tmp_path / 'x', storage='rosbag1')
+    _refused(exc, "'rosbag1'")
+    with BagWriter(tmp_path / 'bag', storage='sqlite3') as bag:
+        bag.add_topic('/joint_states', JOINT_STATE_TYPE)
+        with pytest.raises(BagError) as exc:
+            bag.add_topic('/joint_states', JOINT_STATE_TYPE)
+        _refused(exc, 'added already')
+        with pytest.raises(BagError) as exc:
+            bag.add_topic('/x', 'no_pkg/msg/Nothing')
+        _refused(exc, 'no_pkg/msg/Nothing')
+        with pytest.raises(BagError) as exc:
+            bag.write('/feedback', 1, bags.joint_state(1, ['elbow'], [0.0]))
+        _refused(exc, '/feedback', 'not added')
+        with pytest.raises(BagError) as exc:
+            bag.write('/joint_states', 1, bags.controller_state(1, 1))
+        _refused(exc, CONTROLLER_STATE_TYPE)
+        with pytest.raises(BagError) as exc:
+            bag.write('/joint_states', -1, bags.joint_state(1, ['elbow'], [0.0]))
+        _refused(exc, 'timestamp_ns')
+        bag.write('/joint_states', 1, bags.joint_state(1, ['elbow'], [0.0]))
+    assert bags.count_messages(tmp_path / 'bag', 'joint_states') == 1
+    with pytest.raises(BagError) as exc:
+        bags.joint_state(1, ['a', 'b'], position=[1.0])
+    _refused(exc, 'position', '1 entries for 2 names')
+    with pytest.raises(BagError):
+        bags.controller_state(1, 1, clutch_left=2)
+
+
+def test_an_aborted_bag_is_not_read_as_a_bag(tmp_path):
+    path = tmp_path / 'bag'
+    with pytest.raises(RuntimeError):
+        with BagWriter(path) as bag:
+            bag.add_topic('/joint_states', JOINT_STATE_TYPE)
+            bag.write('/joint_states', 1, bags.joint_state(1, ['elbow'], [0.0]))
+            raise RuntimeError('recorder died')
+    assert not (path / 'metadata.yaml').exists()
+    with pytest.raises(BagError) as exc:
+        bags.read_joint_states(path, 'joint_states')
+    _refused(exc, 'no metadata.yaml')
+
+
+def test_typestore_has_the_package_record_type():
+    store = bags.typestore()
+    assert store is bags.typestore()
+    assert CONTROLLER_STATE_TYPE in store.types
+    assert bags.controller_state_msg_path().read_text().startswith('#')
+    fields = [f for f in store.types[CONTROLLER_STATE_TYPE].__dataclass_fields__
+              if not f.startswith('__')]
+    assert fields == ['header', 'source_stamp', 'theta_d_rad', 'theta_rad',
+                      'theta_filtered_rad', 'v_ff_v', 'v_fb_v', 'v_right_v', 'v_left_v',
+                      'clutch_right', 'clutch_left', 'mode']

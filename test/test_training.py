@@ -1,0 +1,304 @@
+# Copyright 2026 hasel_ssm_ros contributors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""Tests of the trainer core: forced-response bags, ZOH alignment, fit, params files."""
+
+import os
+
+from hasel_ssm_ros.bench import control
+from hasel_ssm_ros.control.pipeline import ControlPipeline
+from hasel_ssm_ros.interfaces import JOINT_STATE_TYPE
+from hasel_ssm_ros.io import training
+from hasel_ssm_ros.io.bags import BagError, BagWriter, joint_state
+from hasel_ssm_ros.model.excitation import random_excitation
+from hasel_ssm_ros.model.slow_manifold import ModelError, NonMonotoneError, SlowManifold
+from hasel_ssm_ros.plant.joint import AntagonisticJoint, JointParams
+import numpy as np
+import pytest
+import yaml
+
+T0_NS = 1_765_000_000_000_000_000
+"""First joint-state stamp (a realistic epoch time, so int64 stamps matter)."""
+PERIOD_NS = 1_000_000
+DURATION_S = 40.0
+SEED = 3
+RIGHT_LEFT = ['elbow_right', 'elbow_left']
+
+
+def _one_line(excinfo, *parts):
+    text = str(excinfo.value)
+    assert '\n' not in text, text
+    for part in parts:
+        assert str(part) in text, (part, text)
+
+
+def _simulate(duration_s, seed):
+    """
+    Run the open-loop forced response as record_forced does, keeping the node-level stamps.
+
+    Returns the joint samples ``(stamp, theta)`` (one more than the commands: the initial
+    reading) and the commands ``(stamp, V_R, V_L, clutch_R, clutch_L)``, each stamped with the
+    sample it was computed from.
+    """
+    base = control.BASE
+    v_max = base.limits.V_max_V
+    _, u_cmd = random_excitation(duration_s, control.T_S_S, -v_max, v_max,
+                                 control.FORCING_KNOT_SPACING_S, seed=seed, u_start=0.0)
+    joint = AntagonisticJoint(JointParams(), seed=seed + 1000)
+    pipe = ControlPipeline(base)
+    theta = joint.measure()
+    samples, commands = [], []
+    for k, u in enumerate(u_cmd.tolist()):
+        stamp = T0_NS + k * PERIOD_NS
+        samples.append((stamp, theta))
+        r = pipe.step(0.0, theta, u)
+        commands.append((stamp, r.V_right_V, r.V_left_V, r.clutch_right, r.clutch_left))
+        theta = joint.step(r.V_right_V, r.V_left_V, r.clutch_right, r.clutch_left)
+    samples.append((T0_NS + len(u_cmd) * PERIOD_NS, theta))
+    return samples, commands
+
+
+def _write(path, samples, commands, storage='mcap', js_names=('elbow',),
+           cmd_names=RIGHT_LEFT):
+    """Write joint_states and muscle_command as the plant and supervisor nodes publish them."""
+    with BagWriter(path, storage=storage) as bag:
+        bag.add_topic('/joint_states', JOINT_STATE_TYPE)
+        bag.add_topic('/muscle_command', JOINT_STATE_TYPE)
+        events = [(stamp + 150_000, 0, stamp, theta) for stamp, theta in samples]
+        events += [(c[0] + 400_000, 1) + tuple(c) for c in commands]
+        for event in sorted(events, key=lambda e: (e[0], e[1])):
+            if event[1] == 0:
+                _, _, stamp, theta = event
+                bag.write('/joint_states', event[0], joint_state(stamp, list(js_names), [theta]))
+            else:
+                _, _, stamp, v_r, v_l, c_r, c_l = event
+                bag.write('/muscle_command', event[0], joint_state(
+                    stamp, list(cmd_names), position=[c_r, c_l], effort=[v_r, v_l]))
+    return path
+
+
+@pytest.fixture(scope='module')
+def forced(tmp_path_factory):
+    samples, commands = _simulate(DURATION_S, SEED)
+    path = _write(tmp_path_factory.mktemp('forced') / 'bag', samples, commands)
+    return path, samples, commands
+
+
+def test_forced_bag_aligns_to_what_record_forced_records(forced):
+    path, samples, commands = forced
+    t_s, u, theta = training.load_forced_trajectory(path)
+    u_ref, theta_ref = control.record_forced(JointParams(), DURATION_S, seed=SEED)
+    assert u.size == theta.size == t_s.size == len(commands) == u_ref.size
+    np.testing.assert_array_equal(u, u_ref)
+    np.testing.assert_array_equal(theta, theta_ref)
+    np.testing.assert_allclose(t_s, 1e-3 * np.arange(u.size), rtol=0, atol=1e-12)
+
+
+def test_train_on_forced_bag_matches_the_direct_fit_and_generalises(forced):
+    path, _, _ = forced
+    result = training.train(path)
+    _, u, theta = training.load_forced_trajectory(path)
+    n_hold = int(round(0.25 * u.size))
+    assert (result.n_train, result.n_holdout) == (u.size - n_hold, n_hold)
+    assert result.u_range == (-8000.0, 8000.0) and result.source == str(path)
+    assert result.model.order == 7 and result.model.increasing
+    assert (result.model.input_unit, result.model.output_unit) == ('V', 'rad')
+    assert 0.0 < result.nmte_holdout < 0.12
+    direct = SlowManifold.fit([(u[:result.n_train], theta[:result.n_train])], order=7,
+                              monotone=True, input_unit='V', output_unit='rad',
+                              u_range=(-8000.0, 8000.0))
+    grid = np.linspace(-8000.0, 8000.0, 101)
+    np.testing.assert_allclose(result.model.predict(grid), direct.predict(grid), rtol=0,
+                               atol=1e-12)
+    np.testing.assert_allclose(result.model.coefficients, direct.coefficients, rtol=1e-12)
+
+
+def test_zero_order_hold_alignment_on_a_tiny_bag(tmp_path):
+    ms = 1_000_000
+    samples = [(10 * ms, 0.0), (20 * ms, 0.1), (30 * ms, 0.2), (40 * ms, 0.3), (50 * ms, 0.4)]
+    # (stamp, V_R, V_L, clutch_R, clutch_L): u = V_R - V_L = 100, -250, 300
+    commands = [(15 * ms, 100.0, 0.0, 1, 0), (30 * ms, 0.0, 250.0, 0, 1),
+                (31 * ms, 500.0, 200.0, 1, 0)]
+    for storage in ('mcap', 'sqlite3'):
+        path = _write(tmp_path / storage, samples, commands, storage=storage)
+        t_s, u, theta = training.load_forced_trajectory(path)
+        # 10 ms: before the first command, dropped; 20 ms: the 15 ms command; 30 ms: the
+        # command stamped 30 ms acts after this sample, so still the 15 ms one; 40 and 50 ms:
+        # the last command before them (31 ms).
+        np.testing.assert_array_equal(u, [100.0, 100.0, 300.0, 300.0])
+        np.testing.assert_array_equal(theta, [0.1, 0.2, 0.3, 0.4])
+        np.testing.assert_allclose(t_s, [0.0, 0.01, 0.02, 0.03], rtol=0, atol=1e-15)
+
+
+def _ramp_bag(path, n, u_of_k, theta_of_u=lambda u: 1e-4 * u, js_stamps=None,
+              js_names=('elbow',), cmd_names=RIGHT_LEFT):
+    """Bag with n samples; command k (stamped like sample k) applies u_of_k(k)."""
+    stamps = js_stamps if js_stamps is not None else [T0_NS + k * PERIOD_NS for k in range(n)]
+    u = [float(u_of_k(k)) for k in range(n)]
+    samples = [(stamps[0], 0.0)] + [(stamps[k], theta_of_u(u[k - 1])) for k in range(1, n)]
+    commands = [(stamps[k], max(u[k], 0.0), max(-u[k], 0.0), int(u[k] > 0), int(u[k] < 0))
+                for k in range(n)]
+    return _write(path, samples, commands, js_names=js_names, cmd_names=cmd_names)
+
+
+def test_wrong_joint_name_is_refused(tmp_path, forced):
+    path, _, _ = forced
+    with pytest.raises(BagError) as exc:
+        training.train(path, joint_name='knee')
+    _one_line(exc, "['knee_right', 'knee_left']", "['elbow_right', 'elbow_left']")
+    bag = _ramp_bag(tmp_path / 'bag', 50, lambda k: 100.0 * k, js_names=('shoulder',))
+    with pytest.raises(BagError) as exc:
+        training.load_forced_trajectory(bag)
+    _one_line(exc, "'shoulder'", "'elbow'", '/joint_states')
+
+
+def test_wrong_muscle_names_are_refused(tmp_path):
+    bag = _ramp_bag(tmp_path / 'bag', 50, lambda k: 100.0 * k,
+                    cmd_names=['elbow_left', 'elbow_right'])
+    with pytest.raises(BagError) as exc:
+        training.load_forced_trajectory(bag)
+    _one_line(exc, '/muscle_command', "['elbow_left', 'elbow_right']",
+              "['elbow_right', 'elbow_left']")
+
+
+def test_too_few_samples_are_refused(tmp_path):
+    bag = _ramp_bag(tmp_path / 'bag', 150, lambda k: -8000.0 + 107.0 * k)
+    with pytest.raises(BagError) as exc:
+        training.train(bag, order=7)
+    _one_line(exc, 'at least 160')
+    result = training.train(bag, order=3)           # 20 * 4 = 80 training samples suffice
+    assert result.n_train >= 80 and result.model.order == 3
+
+
+def test_too_little_input_range_is_refused(tmp_path):
+    constant = _ramp_bag(tmp_path / 'constant', 400, lambda k: 2000.0)
+    with pytest.raises(BagError) as exc:
+        training.train(constant)
+    _one_line(exc, '1 distinct levels', 'order 7')
+    narrow = _ramp_bag(tmp_path / 'narrow', 400, lambda k: 2000.0 + 0.5 * k)  # 200 V span
+    with pytest.raises(BagError) as exc:
+        training.train(narrow)
+    _one_line(exc, '5 % of u_range')
+    assert training.train(narrow, u_range=(1900.0, 2300.0), order=2).model.order == 2
+
+
+def test_non_increasing_joint_state_stamps_are_refused(tmp_path):
+    stamps = [T0_NS + k * PERIOD_NS for k in range(50)]
+    stamps[17] = stamps[16]
+    bag = _ramp_bag(tmp_path / 'bag', 50, lambda k: 100.0 * k, js_stamps=stamps)
+    with pytest.raises(BagError) as exc:
+        training.load_forced_trajectory(bag)
+    _one_line(exc, '/joint_states', 'message 17')
+
+
+def test_no_overlap_in_time_is_refused(tmp_path):
+    samples = [(T0_NS + k * PERIOD_NS, 0.0) for k in range(10)]
+    late = T0_NS + 100 * PERIOD_NS
+    commands = [(late + k * PERIOD_NS, 100.0, 0.0, 1, 0) for k in range(10)]
+    bag = _write(tmp_path / 'bag', samples, commands)
+    with pytest.raises(BagError) as exc:
+        training.load_forced_trajectory(bag)
+    _one_line(exc, 'do not overlap')
+
+
+def test_a_fit_that_is_not_monotone_is_refused(tmp_path):
+    bag = _ramp_bag(tmp_path / 'bag', 800, lambda k: -8000.0 + 20.0 * k,
+                    theta_of_u=lambda u: (u / 8000.0) ** 2)
+    with pytest.raises(NonMonotoneError) as exc:
+        training.train(bag, monotone=False)
+    _one_line(exc, 'not monotone')
+
+
+def test_bad_arguments_are_refused(forced):
+    path, _, _ = forced
+    for kwargs in ({'order': 0}, {'holdout_fraction': 0.0}, {'holdout_fraction': 1.0},
+                   {'u_range': (1.0, -1.0)}, {'V_max_V': -5.0}):
+        with pytest.raises(ModelError):
+            training.train(path, **kwargs)
+
+
+# ---------------------------------------------------------------------------- params files
+@pytest.fixture
+def model():
+    return SlowManifold([0.1 / 3, 1.1e-4, 3.3e-9, 1.7e-13 / 7, 2.5e-18], -8000.0, 8000.0,
+                        input_unit='V', output_unit='rad', n_grid=2049)
+
+
+def test_params_yaml_round_trip_is_exact(tmp_path, model):
+    path = tmp_path / 'feedforward.yaml'
+    assert training.write_params_yaml(path, 'feedforward', model,
+                                      extra={'joint_name': 'elbow'}) == path
+    doc = yaml.safe_load(path.read_text())
+    params = doc['feedforward']['ros__parameters']
+    assert set(params) == {'model.' + k for k in model.to_dict()} | {'joint_name'}
+    assert params['model.coefficients'] == model.to_dict()['coefficients']
+    assert all(type(c) is float for c in params['model.coefficients'])
+    assert type(params['model.n_grid']) is int and params['joint_name'] == 'elbow'
+    back = training.read_params_yaml(path, 'feedforward')
+    assert back.to_dict() == model.to_dict()
+    np.testing.assert_array_equal(back.coefficients, model.coefficients)
+    assert os.listdir(tmp_path) == ['feedforward.yaml']             # no temporary left
+
+
+def test_a_failing_write_leaves_no_file(tmp_path, model, monkeypatch):
+    path = tmp_path / 'feedforward.yaml'
+    with pytest.raises(ModelError) as exc:                            # cannot be serialised
+        training.write_params_yaml(path, 'feedforward', model, extra={'bad': object()})
+    _one_line(exc, "'bad'")
+    assert os.listdir(tmp_path) == []
+
+    def refuse(src, dst):
+        raise OSError('disk full')
+
+    monkeypatch.setattr(training.os, 'replace', refuse)
+    with pytest.raises(OSError):
+        training.write_params_yaml(path, 'feedforward', model)
+    assert os.listdir(tmp_path) == []
+    monkeypatch.undo()
+    training.write_params_yaml(path, 'feedforward', model)
+    before = path.read_bytes()
+    monkeypatch.setattr(training.os, 'replace', refuse)
+    other = SlowManifold([0.0, 2e-4], -8000.0, 8000.0, input_unit='V', output_unit='rad')
+    with pytest.raises(OSError):
+        training.write_params_yaml(path, 'feedforward', other)
+    assert path.read_bytes() == before and os.listdir(tmp_path) == ['feedforward.yaml']
+
+
+def test_read_params_yaml_refuses_malformed_files(tmp_path, model):
+    path = tmp_path / 'p.yaml'
+    training.write_params_yaml(path, 'feedforward', model)
+    with pytest.raises(ModelError) as exc:
+        training.read_params_yaml(path, 'trainer')
+    _one_line(exc, "'trainer'", 'feedforward')
+    with pytest.raises(ModelError) as exc:
+        training.read_params_yaml(tmp_path / 'missing.yaml', 'feedforward')
+    _one_line(exc, 'missing.yaml')
+    bad = tmp_path / 'bad.yaml'
+    bad.write_text('feedforward: {ros__parameters: [\n')
+    with pytest.raises(ModelError) as exc:
+        training.read_params_yaml(bad, 'feedforward')
+    _one_line(exc, 'bad.yaml')
+    bad.write_text(yaml.safe_dump({'feedforward': {'ros__parameters': {
+        'model.coefficients': 'oops', 'model.u_min': -1.0, 'model.u_max': 1.0}}}))
+    with pytest.raises(ModelError) as exc:
+        training.read_params_yaml(bad, 'feedforward')
+    _one_line(exc, 'bad.yaml', 'coefficients')
+    bad.write_text(yaml.safe_dump({'feedforward': {'ros__parameters': {'joint_name': 'x'}}}))
+    with pytest.raises(ModelError) as exc:
+        training.read_params_yaml(bad, 'feedforward')
+    _one_line(exc, 'no model.*')
+    nested = tmp_path / 'nested.yaml'
+    nested.write_text(yaml.safe_dump({'feedforward': {'ros__parameters': {
+        'model': model.to_dict()}}}))
+    assert training.read_params_yaml(nested, 'feedforward').to_dict() == model.to_dict()
