@@ -38,6 +38,8 @@ CONSOLE_SCRIPTS = [
     'clutch_scheduler = hasel_ssm_ros.nodes.clutch_scheduler:main',
     'safety_supervisor = hasel_ssm_ros.nodes.safety_supervisor:main',
     'hardware_bridge = hasel_ssm_ros.nodes.hardware_bridge:main',
+    'recorder = hasel_ssm_ros.nodes.recorder:main',
+    'trainer = hasel_ssm_ros.nodes.trainer:main',
     'bringup = hasel_ssm_ros.bringup:main',
 ]
 

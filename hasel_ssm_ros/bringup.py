@@ -56,6 +56,8 @@ NODES: Dict[str, tuple] = {
     'clutch_scheduler': ('hasel_ssm_ros.nodes.clutch_scheduler', 'ClutchSchedulerNode'),
     'safety_supervisor': ('hasel_ssm_ros.nodes.safety_supervisor', 'SafetySupervisor'),
     'hardware_bridge': ('hasel_ssm_ros.nodes.hardware_bridge', 'HardwareBridge'),
+    'recorder': ('hasel_ssm_ros.nodes.recorder', 'Recorder'),
+    'trainer': ('hasel_ssm_ros.nodes.trainer', 'Trainer'),
 }
 """Executables bringup can start: name -> (module, Node class)."""
 

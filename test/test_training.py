@@ -14,6 +14,7 @@
 
 """Tests of the trainer core: forced-response bags, ZOH alignment, fit, params files."""
 
+import json
 import os
 
 from hasel_ssm_ros.bench import control
@@ -241,10 +242,9 @@ def test_params_yaml_round_trip_is_exact(tmp_path, model):
                                       extra={'joint_name': 'elbow'}) == path
     doc = yaml.safe_load(path.read_text())
     params = doc['feedforward']['ros__parameters']
-    assert set(params) == {'model.' + k for k in model.to_dict()} | {'joint_name'}
-    assert params['model.coefficients'] == model.to_dict()['coefficients']
-    assert all(type(c) is float for c in params['model.coefficients'])
-    assert type(params['model.n_grid']) is int and params['joint_name'] == 'elbow'
+    assert set(params) == {'model', 'joint_name'}          # the model is ONE parameter
+    assert json.loads(params['model']) == model.to_dict()    # its JSON, exactly
+    assert params['joint_name'] == 'elbow'
     back = training.read_params_yaml(path, 'feedforward')
     assert back.to_dict() == model.to_dict()
     np.testing.assert_array_equal(back.coefficients, model.coefficients)
@@ -297,7 +297,11 @@ def test_read_params_yaml_refuses_malformed_files(tmp_path, model):
     bad.write_text(yaml.safe_dump({'feedforward': {'ros__parameters': {'joint_name': 'x'}}}))
     with pytest.raises(ModelError) as exc:
         training.read_params_yaml(bad, 'feedforward')
-    _one_line(exc, 'no model.*')
+    _one_line(exc, "no 'model' parameter")
+    bad.write_text(yaml.safe_dump({'feedforward': {'ros__parameters': {'model': '{oops'}}}))
+    with pytest.raises(ModelError) as exc:
+        training.read_params_yaml(bad, 'feedforward')
+    _one_line(exc, 'not valid JSON')
     nested = tmp_path / 'nested.yaml'
     nested.write_text(yaml.safe_dump({'feedforward': {'ros__parameters': {
         'model': model.to_dict()}}}))

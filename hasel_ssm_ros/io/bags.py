@@ -741,6 +741,39 @@ class BagWriter:
         self._connections[name] = conn
         self._counts[name] = 0
 
+    def write_raw(self, topic: str, timestamp_ns: int, data: bytes) -> None:
+        """
+        Write one already-serialised (CDR) message, e.g. as an rclpy raw subscription gives it.
+
+        Parameters
+        ----------
+        topic : str
+            A topic added with :meth:`add_topic`.
+        timestamp_ns : int
+            Log time (the recorder's reception time) in ns, >= 0.
+        data : bytes
+            The CDR bytes of one message of the topic's type.
+
+        Raises
+        ------
+        BagError
+            Unknown topic, a bad timestamp, or data that is not bytes.
+
+        """
+        writer = self._require_open()
+        conn = self._connections.get(topic)
+        if conn is None:
+            raise BagError(f'bag {self.path}: topic {topic} was not added (added: '
+                           f'{", ".join(self._connections) or "none"})')
+        if not isinstance(data, (bytes, bytearray, memoryview)) or len(data) < 4:
+            raise BagError(f'bag {self.path}: raw data for {topic} must be CDR bytes')
+        if isinstance(timestamp_ns, bool) or not isinstance(timestamp_ns, (int, np.integer)) \
+                or timestamp_ns < 0:
+            raise BagError(f'bag {self.path}: timestamp_ns must be an integer >= 0, got '
+                           f'{timestamp_ns!r}')
+        writer.write(conn, int(timestamp_ns), bytes(data))
+        self._counts[topic] += 1
+
     def write(self, topic: str, timestamp_ns: int, message: Any) -> None:
         """
         Serialise and write one message.

@@ -27,6 +27,7 @@ fits the model on the first part and scores it (NMTE) on the held-out rest, and
 from __future__ import annotations
 
 from dataclasses import dataclass
+import json
 import math
 import os
 from pathlib import Path
@@ -47,6 +48,8 @@ MIN_SAMPLES_PER_COEFFICIENT = 20
 """Training needs at least this many samples per polynomial coefficient (``order + 1``)."""
 MIN_SPAN_FRACTION = 0.05
 """The training input must span at least this fraction of the requested ``u_range``."""
+MODEL_PARAM = 'model'
+"""Name of the one string parameter holding the model's JSON (the feedforward node's)."""
 PARAM_PREFIX = 'model.'
 """Prefix of the model's ROS parameters (``model.coefficients``, ``model.u_min``, ...)."""
 
@@ -273,8 +276,9 @@ def write_params_yaml(path: PathLike, node_name: str, model: SlowManifold,
     """
     Write a model as a ``--params-file`` YAML, atomically.
 
-    The file is ``{node_name: {ros__parameters: {model.<key>: value, ...}}}`` with one
-    ``model.<key>`` per item of :meth:`SlowManifold.to_dict`, plus ``extra``.  It is written
+    The file is ``{node_name: {ros__parameters: {model: '<JSON>', ...}}}``: the model is ONE
+    string parameter, the JSON of :meth:`SlowManifold.to_dict` (what the ``feedforward``
+    node takes, so that a model is accepted or refused as a whole), plus ``extra``.  It is written
     to a temporary file in the same folder and moved into place with ``os.replace``, so a
     failure leaves neither a partial file nor a changed target (nor a temporary file).
 
@@ -306,11 +310,14 @@ def write_params_yaml(path: PathLike, node_name: str, model: SlowManifold,
     """
     if not isinstance(node_name, str) or not node_name.strip():
         raise ModelError(f'node_name must be a non-empty string, got {node_name!r}')
-    params = {PARAM_PREFIX + k: _plain(PARAM_PREFIX + k, v) for k, v in model.to_dict().items()}
+    for k, v in model.to_dict().items():
+        _plain(PARAM_PREFIX + k, v)
+    params = {MODEL_PARAM: json.dumps(model.to_dict())}
     for key, value in (extra or {}).items():
-        if not isinstance(key, str) or not key or key.startswith(PARAM_PREFIX):
-            raise ModelError(f'extra parameter name {key!r} is empty, not a string or uses '
-                             f'the reserved prefix {PARAM_PREFIX!r}')
+        if not isinstance(key, str) or not key or key == MODEL_PARAM \
+                or key.startswith(PARAM_PREFIX):
+            raise ModelError(f'extra parameter name {key!r} is empty, not a string, or the '
+                             f'reserved {MODEL_PARAM!r} / {PARAM_PREFIX!r}*')
         params[key] = _plain(key, value)
     text = yaml.safe_dump({node_name: {'ros__parameters': params}}, default_flow_style=False,
                           sort_keys=False)
@@ -353,7 +360,7 @@ def read_params_yaml(path: PathLike, node_name: str) -> SlowManifold:
     path : str or pathlib.Path
         The params file.
     node_name : str
-        The node whose ``model.*`` parameters to load.
+        The node whose ``model`` parameter (JSON; or legacy ``model.*`` parameters) to load.
 
     Returns
     -------
@@ -381,11 +388,20 @@ def read_params_yaml(path: PathLike, node_name: str) -> SlowManifold:
     section = doc[node_name]
     if not isinstance(section, dict) or not isinstance(section.get('ros__parameters'), dict):
         raise ModelError(f'params file {path}: node {node_name!r} has no ros__parameters dict')
-    params = _flatten(section['ros__parameters'])
-    model = {k[len(PARAM_PREFIX):]: v for k, v in params.items() if k.startswith(PARAM_PREFIX)}
+    raw = section['ros__parameters']
+    if isinstance(raw.get(MODEL_PARAM), str):
+        try:
+            model = json.loads(raw[MODEL_PARAM])
+        except json.JSONDecodeError as err:
+            raise ModelError(f'params file {path}: node {node_name!r}: parameter '
+                             f'{MODEL_PARAM!r} is not valid JSON ({err.msg})') from None
+    else:
+        params = _flatten(raw)
+        model = {k[len(PARAM_PREFIX):]: v for k, v in params.items()
+                 if k.startswith(PARAM_PREFIX)}
     if not model:
-        raise ModelError(f'params file {path}: node {node_name!r} has no {PARAM_PREFIX}* '
-                         'parameters')
+        raise ModelError(f'params file {path}: node {node_name!r} has no {MODEL_PARAM!r} '
+                         f'parameter (nor {PARAM_PREFIX}* parameters)')
     try:
         return SlowManifold.from_dict(model)
     except ModelError as err:

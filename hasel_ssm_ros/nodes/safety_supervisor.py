@@ -20,11 +20,14 @@ Every ``muscle_request`` goes through :class:`~hasel_ssm_ros.control.safety.Safe
 side, joint-angle bounds on the latest ``joint_states``, latching on a bound violation) and is
 republished with the same stamp.  Until both a joint state and a request have arrived, and
 whenever no request has come for ``command_timeout_s``, it publishes the safe state (0 V,
-clutches released) on its watchdog timer.
+clutches released) on its watchdog timer, stamped with the latest joint-state stamp (or 0
+before the first one).  Stamps on ``muscle_command`` never go back: a request older than the
+last command sent is stale and is ignored and counted.
 """
 
 import math
 
+from builtin_interfaces.msg import Time
 from hasel_ssm_ros import interfaces as itf
 from hasel_ssm_ros.control.safety import SAFE_COMMAND, SafetyLimits, SafetyStage, SideCommand
 from hasel_ssm_ros.nodes.common import (CONTROL_QOS, declare, finite, joint_state,
@@ -60,6 +63,7 @@ class SafetySupervisor(Node):
         self._theta = None
         self._last_request = None
         self._stamp = None
+        self._last_stamp_ns = 0
         self.reject = RejectCounter(self)
         self.pub = self.create_publisher(JointState, itf.TOPIC_MUSCLE_COMMAND, CONTROL_QOS)
         self.create_subscription(JointState, itf.TOPIC_JOINT_STATES, self._on_joint,
@@ -80,6 +84,10 @@ class SafetySupervisor(Node):
                 or len(msg.position) != 2:
             self.reject(itf.TOPIC_MUSCLE_REQUEST, 'not a two-muscle request of this joint')
             return
+        key = itf.stamp_to_ns(msg.header.stamp.sec, msg.header.stamp.nanosec)
+        if key < self._last_stamp_ns:
+            self.reject(itf.TOPIC_MUSCLE_REQUEST, 'stale: older than the last command sent')
+            return
         self._last_request = self.get_clock().now()
         theta = self._theta if self._theta is not None else math.nan
         cmd = SideCommand(msg.effort[0], msg.effort[1], _digital(msg.position[0]),
@@ -97,12 +105,14 @@ class SafetySupervisor(Node):
         stale = self._last_request is None or \
             (now - self._last_request).nanoseconds * 1e-9 > self.timeout_s
         if stale:
-            stamp = self._stamp if self._stamp is not None else now.to_msg()
+            stamp = self._stamp if self._stamp is not None else Time()
             if self._theta is not None:
                 self.stage.apply(SAFE_COMMAND, self._theta)   # the stage's slew memory is 0 V
             self._publish(stamp, SAFE_COMMAND, [0.0, 0.0])
 
     def _publish(self, stamp, cmd, gains):
+        self._last_stamp_ns = max(self._last_stamp_ns,
+                                  itf.stamp_to_ns(stamp.sec, stamp.nanosec))
         self.pub.publish(joint_state(stamp, self._names, (cmd[2], cmd[3]), gains,
                                      (cmd[0], cmd[1])))
 

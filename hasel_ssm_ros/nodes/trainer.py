@@ -1,0 +1,240 @@
+# Copyright 2026 hasel_ssm_ros contributors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+``trainer``: fits the slow manifold from a recorded rosbag2 bag and hands it to ``feedforward``.
+
+Reads a bag (mcap or sqlite3; topic names and the joint name as parameters), aligns input
+``u = V_right - V_left`` (``muscle_command``) and output ``theta`` (``joint_states``) by stamp,
+fits the SM (order 7 by default, monotone), reports the NMTE on the held-out last part, declares
+the model as its own ``model`` parameter (JSON, read-only from outside), writes a params YAML
+that ``--params-file`` accepts (atomically: never a partial file) and pushes the model to the
+running ``feedforward`` node through its standard SetParameters service.
+
+One-shot::
+
+    trainer --ros-args -p bag:=PATH -p one_shot:=true -p output_yaml:=FILE
+
+exits 0 after writing FILE, non-zero with one line naming the problem otherwise (no
+traceback).  Long-running (the default): trains at start-up if ``bag`` is set, then again on
+every ``retrain:=true`` (or a new ``bag``), pushing each accepted model.
+"""
+
+import json
+import sys
+
+from hasel_ssm_ros import interfaces as itf
+from hasel_ssm_ros.io.bags import BagError
+from hasel_ssm_ros.io.training import train, write_params_yaml
+from hasel_ssm_ros.model.slow_manifold import ModelError
+from hasel_ssm_ros.nodes.common import declare, ParamGuard
+from rcl_interfaces.msg import Parameter as ParameterMsg
+from rcl_interfaces.msg import ParameterType, ParameterValue
+from rcl_interfaces.srv import SetParameters
+import rclpy
+from rclpy.node import Node
+
+
+class Trainer(Node):
+    """The trainer node (see the module docstring)."""
+
+    def __init__(self, **kwargs):
+        """Declare the parameters; in long-running mode train once if a bag is given."""
+        super().__init__('trainer', **kwargs)
+        self.bag = declare(self, 'bag', '', 'rosbag2 bag folder or storage file to train from')
+        self.one_shot = declare(self, 'one_shot', False, 'train once, write output_yaml, exit',
+                                read_only=True)
+        self.output_yaml = declare(self, 'output_yaml', '', 'params YAML to write (empty = '
+                                   'none)')
+        self.input_topic = declare(self, 'input_topic', itf.TOPIC_MUSCLE_COMMAND,
+                                   'topic of the applied muscle command in the bag')
+        self.output_topic = declare(self, 'output_topic', itf.TOPIC_JOINT_STATES,
+                                    'topic of the joint states in the bag')
+        self.joint_name = declare(self, 'joint_name', itf.DEFAULT_JOINT_NAME,
+                                  'joint name in the messages')
+        self.order = declare(self, 'order', 7, 'polynomial order of the SM', 1, 15)
+        self.holdout = declare(self, 'holdout_fraction', 0.25, 'held-out last fraction of the '
+                               'recording for the NMTE', 0.05, 0.9)
+        self.V_max = declare(self, 'V_max_V', 8000.0, 'SM input range [-V_max, V_max] in V',
+                             1.0, 1e5)
+        self.target = declare(self, 'target_node', 'feedforward', 'node to push the model to '
+                              '(SetParameters); empty = none')
+        self.params_node = declare(self, 'params_node_name', 'feedforward', 'node name used as '
+                                   'the key of the params YAML')
+        self.push_timeout_s = declare(self, 'push_timeout_s', 5.0, 'wait for the target '
+                                      'node this long, in s', 0.0, 600.0)
+        declare(self, 'retrain', False, 'set true to train again now')
+        declare(self, 'model', '', 'the last trained model (JSON of SlowManifold.to_dict)')
+        self.result = None
+        self.push_result = None
+        self._allow_model = False
+        self._pending = False
+        self._client = None
+        self._client_name = None
+        self._push_text = None
+        self._push_deadline = 0
+        ParamGuard(self, self._check, self._apply)
+        if not self.one_shot and self.bag:
+            self._pending = True
+        self.create_timer(0.1, self._work)
+
+    def _check(self, values):
+        if values['model'] != self.get_parameter('model').value and not self._allow_model:
+            raise ValueError('model is set by the trainer itself (read-only from outside)')
+
+    def _apply(self, values, changed):
+        for name in ('bag', 'output_yaml', 'input_topic', 'output_topic', 'joint_name',
+                     'target_node', 'params_node_name'):
+            setattr(self, {'bag': 'bag', 'output_yaml': 'output_yaml',
+                           'input_topic': 'input_topic', 'output_topic': 'output_topic',
+                           'joint_name': 'joint_name', 'target_node': 'target',
+                           'params_node_name': 'params_node'}[name], values[name])
+        self.order = values['order']
+        self.holdout = values['holdout_fraction']
+        self.V_max = values['V_max_V']
+        self.push_timeout_s = values['push_timeout_s']
+        if not self.one_shot and (('retrain' in changed and values['retrain'])
+                                  or ('bag' in changed and values['bag'])):
+            self._pending = True
+
+    def _work(self):
+        self._try_push()
+        if not self._pending:
+            return
+        self._pending = False
+        try:
+            self.train_once()
+        except (BagError, ModelError, OSError) as exc:
+            self.get_logger().error(f'training failed: {_one_line(exc)}')
+        if self.get_parameter('retrain').value:
+            self.set_parameters([rclpy.parameter.Parameter('retrain', value=False)])
+
+    def train_once(self):
+        """
+        Train from ``bag``, write ``output_yaml``, set ``model``, push to ``target_node``.
+
+        Returns
+        -------
+        TrainResult
+            What :func:`~hasel_ssm_ros.io.training.train` returned.
+
+        Raises
+        ------
+        BagError, ModelError, OSError
+            With one-line messages; nothing is written then.
+
+        """
+        if not self.bag:
+            raise BagError('parameter bag is empty: which bag should I train from?')
+        res = train(self.bag, self.input_topic, self.output_topic, self.joint_name,
+                    order=self.order, holdout_fraction=self.holdout, V_max_V=self.V_max)
+        text = json.dumps(res.model.to_dict())
+        if self.output_yaml:
+            write_params_yaml(self.output_yaml, self.params_node, res.model)
+        self._allow_model = True
+        try:
+            self.set_parameters([rclpy.parameter.Parameter('model', value=text)])
+        finally:
+            self._allow_model = False
+        self.result = res
+        self.get_logger().info(
+            f'trained order-{self.order} SM on {res.n_train} samples of {self.bag}; held-out '
+            f'NMTE {100.0 * res.nmte_holdout:.2f} % on {res.n_holdout} samples'
+            + (f'; wrote {self.output_yaml}' if self.output_yaml else ''))
+        if self.target and not self.one_shot:
+            self.push(text)
+        return res
+
+    def push(self, text: str):
+        """
+        Queue a model JSON for ``target_node``; it is sent through SetParameters when ready.
+
+        The call is asynchronous (the node keeps spinning): the answer lands in
+        :attr:`push_result` (``(successful, reason)``) and the log.
+
+        Parameters
+        ----------
+        text : str
+            The model's JSON.
+
+        """
+        name = self.target if self.target.startswith('/') else \
+            f'{self.get_namespace().rstrip("/")}/{self.target}'
+        if self._client is None or self._client_name != name:
+            if self._client is not None:
+                self.destroy_client(self._client)
+            self._client = self.create_client(SetParameters, f'{name}/set_parameters')
+            self._client_name = name
+        self._push_text = text
+        self._push_deadline = self.get_clock().now().nanoseconds + int(
+            self.push_timeout_s * 1e9)
+        self.push_result = None
+
+    def _try_push(self):
+        if self._push_text is None:
+            return
+        if not self._client.service_is_ready():
+            if self.get_clock().now().nanoseconds > self._push_deadline:
+                self.get_logger().warning(f'{self._client_name} is not running: model not '
+                                          'pushed')
+                self.push_result = (False, 'target not running')
+                self._push_text = None
+            return
+        req = SetParameters.Request()
+        req.parameters = [ParameterMsg(name='model', value=ParameterValue(
+            type=ParameterType.PARAMETER_STRING, string_value=self._push_text))]
+        self._push_text = None
+        self._client.call_async(req).add_done_callback(self._on_pushed)
+
+    def _on_pushed(self, future):
+        result = future.result().results[0]
+        self.push_result = (bool(result.successful), result.reason)
+        if result.successful:
+            self.get_logger().info(f'model pushed to {self._client_name}')
+        else:
+            self.get_logger().error(f'{self._client_name} refused the model: {result.reason}')
+
+
+def _one_line(exc) -> str:
+    return ' '.join(str(exc).split())
+
+
+def main(args=None):
+    """Run the ``trainer`` node (one-shot or long-running)."""
+    from hasel_ssm_ros.nodes.common import run
+    rclpy.init(args=args)
+    try:
+        node = Trainer()
+    except ValueError as exc:
+        print(f'trainer: {_one_line(exc)}', file=sys.stderr)
+        rclpy.try_shutdown()
+        return 2
+    if not node.one_shot:
+        node.destroy_node()
+        rclpy.try_shutdown()
+        return run(Trainer, args)
+    try:
+        node.train_once()
+        status = 0
+    except (BagError, ModelError, OSError) as exc:
+        print(f'trainer: {_one_line(exc)}', file=sys.stderr)
+        status = 1
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return status
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())
