@@ -1,5 +1,5 @@
-# hasel_ssm_ros: `make run` runs the main job (the modelling benchmark, then the offline
-# record -> train -> control benchmark on the simulated joint), `make test` the test suite.
+# hasel_ssm_ros: `make run` runs the main job (the record -> train -> control workflow on the
+# simulated joint, through the ROS 2 node graph), `make test` the test suite.
 # Both first make sure .venv exists and matches requirements.txt (idempotent; a no-op
 # when nothing changed).
 
@@ -22,8 +22,7 @@ export PIP_NO_INPUT := 1
 .PHONY: run test venv clean-venv
 
 run: venv
-	$(VPY) -m hasel_ssm_ros.bench.modeling --out results/
-	$(VPY) -m hasel_ssm_ros.bench.control --out results/
+	$(VPY) -m hasel_ssm_ros.bench.workflow --out results/workflow
 
 test: venv
 	$(VPY) -m pytest -q test/

@@ -30,6 +30,7 @@ CONSOLE_SCRIPTS = [
     'bench_modeling = hasel_ssm_ros.bench.modeling:main',
     'bench_inverse = hasel_ssm_ros.bench.inverse:main',
     'bench_control = hasel_ssm_ros.bench.control:main',
+    'workflow = hasel_ssm_ros.bench.workflow:main',
     'joint_sim = hasel_ssm_ros.nodes.joint_sim:main',
     'reference = hasel_ssm_ros.nodes.reference:main',
     'excitation = hasel_ssm_ros.nodes.excitation:main',

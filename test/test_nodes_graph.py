@@ -67,20 +67,23 @@ class Monitor(Node):
                                      lambda m, t=topic: self.msgs[t].append(m), CONTROL_QOS)
 
 
-def _graph(context, namespace, mode, model, kp, ki, ref):
+def _graph(context, namespace, mode, model, kp, ki, ref, clock=True):
     def p(**kw):
         return [Parameter(k, value=v) for k, v in kw.items()]
 
+    # joint_sim is the time source (/clock); the others follow it, so a loaded machine slows
+    # the whole graph down instead of desynchronising the reference from the plant
     kw = {'context': context, 'namespace': namespace}
-    nodes = [JointSim(parameter_overrides=p(seed=3), **kw),
-             Reference(parameter_overrides=p(**ref), **kw),
-             ClutchSchedulerNode(parameter_overrides=p(mode=mode), **kw),
-             SafetySupervisor(**kw)]
+    sim = p(use_sim_time=True) if clock else []
+    nodes = [JointSim(parameter_overrides=p(seed=3, publish_clock=clock), **kw),
+             Reference(parameter_overrides=p(**ref) + sim, **kw),
+             ClutchSchedulerNode(parameter_overrides=p(mode=mode) + sim, **kw),
+             SafetySupervisor(parameter_overrides=sim, **kw)]
     if mode in ('ff', 'ff+fb'):
-        nodes.append(Feedforward(parameter_overrides=p(model=model), **kw))
+        nodes.append(Feedforward(parameter_overrides=p(model=model) + sim, **kw))
     if mode in ('fb', 'ff+fb'):
         nodes.append(PiFeedback(parameter_overrides=p(mode=mode, kp_V_per_rad=kp,
-                                                      ki_V_per_rad_s=ki), **kw))
+                                                      ki_V_per_rad_s=ki) + sim, **kw))
     return nodes
 
 
@@ -138,7 +141,7 @@ def test_two_joints_side_by_side_in_namespaces_do_not_cross_talk(ros, model_json
     up = {'kind': 'sine', 'amplitude_rad': math.radians(15.0), 'frequency_hz': 0.3}
     hold = {'kind': 'sine', 'amplitude_rad': 0.0}
     a = _graph(ros, '/left_arm', 'ff', model_json, 0.0, 0.0, up)
-    b = _graph(ros, '/right_arm', 'ff', model_json, 0.0, 0.0, hold)
+    b = _graph(ros, '/right_arm', 'ff', model_json, 0.0, 0.0, hold, clock=False)  # one /clock
     mon_a, mon_b = Monitor(ros, '/left_arm'), Monitor(ros, '/right_arm')
     _spin(ros, a + b + [mon_a, mon_b], [a[0], b[0]], 2500)
     assert _tracking(mon_a)[1] > math.radians(8.0)

@@ -27,6 +27,7 @@ with the joint-state stamp.
 """
 
 from collections import OrderedDict
+import math
 
 from hasel_ssm_ros import interfaces as itf
 from hasel_ssm_ros.control.scheduler import SchedulerParams
@@ -63,8 +64,8 @@ class ClutchSchedulerNode(Node):
             T_s_s=T_s)
         eps_V = declare(self, 'eps_V', 300.0, 'dead zone on |V_ff| (or |u|) in V', 0.0, 1e5,
                         read_only=True)
-        eps_theta = declare(self, 'eps_theta_rad', 0.0087, 'dead zone on |theta_d| in rad '
-                            "('fb' mode)", 0.0, 1.0, read_only=True)
+        eps_theta = declare(self, 'eps_theta_rad', math.radians(0.5), 'dead zone on '
+                            "|theta_d| in rad ('fb' mode; 0.5 deg)", 0.0, 1.0, read_only=True)
         self.mapper = SideMapper(params, eps_V, eps_theta)
         self._names = itf.side_names(self.joint_name)
         self._v_ff = OrderedDict()

@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import math
 import signal
+import sys
 from typing import Callable, Dict, Optional
 
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
@@ -242,9 +243,17 @@ def make_executor(context=None):
     """
     try:
         from rclpy.experimental import EventsExecutor
-        return EventsExecutor(context=context)
     except ImportError:  # pragma: no cover - older rclpy
         return SingleThreadedExecutor(context=context)
+    # EventsExecutor calls faulthandler.enable(), which needs a real stderr file descriptor;
+    # under a captured or redirected sys.stderr (pytest, notebooks) give it the process's own.
+    saved = sys.stderr
+    try:
+        if sys.__stderr__ is not None:
+            sys.stderr = sys.__stderr__
+        return EventsExecutor(context=context)
+    finally:
+        sys.stderr = saved
 
 
 def run(node_class, args=None) -> int:

@@ -19,17 +19,26 @@ Subscribes ``muscle_command`` (the safety supervisor's output), steps
 :class:`~hasel_ssm_ros.plant.joint.AntagonisticJoint` once per timer tick with the latest
 valid command (zero-order hold; a released-and-unpowered command until one arrives) and
 publishes the encoder reading on ``joint_states`` (rad, REP 103), stamped with the node clock
-(``use_sim_time`` respected).  A malformed command (wrong names, wrong lengths, non-finite
-values) is ignored and counted; the last good one stays in force.
+(``use_sim_time`` respected).  With ``publish_clock`` it is the graph's time source instead:
+it ticks on a steady wall-clock timer, publishes ``/clock`` (``rosgraph_msgs/Clock``) with
+the simulated time ``k T_s`` of every tick and stamps ``joint_states`` with it, so nodes
+started with ``use_sim_time:=true`` (timers included, e.g. ``reference``) follow the
+simulation even when it runs slower or faster than real time.  A malformed command (wrong
+names, wrong lengths, non-finite values) is ignored and counted; the last good one stays in
+force.
 """
 
 from dataclasses import replace
 
+from builtin_interfaces.msg import Time as TimeMsg
 from hasel_ssm_ros import interfaces as itf
 from hasel_ssm_ros.nodes.common import (CONTROL_QOS, declare, finite, joint_state,
                                         ParamGuard, RejectCounter, run)
 from hasel_ssm_ros.plant.joint import AntagonisticJoint, JointParams
+from rclpy.clock import Clock as RosClock
+from rclpy.clock import ClockType
 from rclpy.node import Node
+from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 import yaml
 
@@ -76,6 +85,9 @@ class JointSim(Node):
         path = declare(self, 'joint_params_file', '', 'YAML of JointParams fields (see '
                        'config/antagonistic_joint.yaml); empty = package defaults',
                        read_only=True)
+        self.publish_clock = declare(self, 'publish_clock', False, 'publish /clock with the '
+                                     'simulated time and stamp joint_states with it',
+                                     read_only=True)
         params = replace(load_joint_params(path, variant), T_s_s=1.0 / rate)
         self.plant = AntagonisticJoint(params, seed=seed)
         self._names = itf.side_names(self.joint_name)
@@ -86,7 +98,14 @@ class JointSim(Node):
         self.pub = self.create_publisher(JointState, itf.TOPIC_JOINT_STATES, CONTROL_QOS)
         self.create_subscription(JointState, itf.TOPIC_MUSCLE_COMMAND, self._on_command,
                                  CONTROL_QOS)
-        self.timer = self.create_timer(1.0 / rate, self.tick)
+        self._ticks = 0
+        self._T_s_ns = int(round(1e9 / rate))
+        if self.publish_clock:
+            self.clock_pub = self.create_publisher(Clock, '/clock', 10)
+            self.timer = self.create_timer(1.0 / rate, self.tick,
+                                           clock=RosClock(clock_type=ClockType.STEADY_TIME))
+        else:
+            self.timer = self.create_timer(1.0 / rate, self.tick)
         ParamGuard(self, lambda values: None, lambda values, changed: None)
 
     def _on_command(self, msg: JointState):
@@ -108,7 +127,13 @@ class JointSim(Node):
     def tick(self):
         """Advance the plant one sample with the latest command; publish the encoder."""
         self._theta = self.plant.step(*self._command)
-        stamp = self.get_clock().now().to_msg()
+        self._ticks += 1
+        if self.publish_clock:
+            sec, nsec = itf.ns_to_stamp(self._ticks * self._T_s_ns)
+            stamp = TimeMsg(sec=sec, nanosec=nsec)
+            self.clock_pub.publish(Clock(clock=stamp))
+        else:
+            stamp = self.get_clock().now().to_msg()
         self.pub.publish(joint_state(stamp, [self.joint_name], [self._theta]))
 
 

@@ -26,9 +26,10 @@ One-shot::
 
     trainer --ros-args -p bag:=PATH -p one_shot:=true -p output_yaml:=FILE
 
-exits 0 after writing FILE, non-zero with one line naming the problem otherwise (no
-traceback).  Long-running (the default): trains at start-up if ``bag`` is set, then again on
-every ``retrain:=true`` (or a new ``bag``), pushing each accepted model.
+exits 0 after writing FILE (and prints one ``trained: ... nmte_holdout=...`` summary line on
+stdout), non-zero with one line naming the problem on stderr otherwise (no traceback).
+Long-running (the default): trains at start-up if ``bag`` is set, then again on every
+``retrain:=true`` (or a new ``bag``), pushing each accepted model.
 """
 
 import json
@@ -225,7 +226,10 @@ def main(args=None):
         rclpy.try_shutdown()
         return run(Trainer, args)
     try:
-        node.train_once()
+        res = node.train_once()
+        print(f'trained: bag={node.bag} order={node.order} n_train={res.n_train} '
+              f'n_holdout={res.n_holdout} nmte_holdout={res.nmte_holdout:.6f} '
+              f'output_yaml={node.output_yaml or "-"}')
         status = 0
     except (BagError, ModelError, OSError) as exc:
         print(f'trainer: {_one_line(exc)}', file=sys.stderr)

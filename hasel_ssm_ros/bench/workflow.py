@@ -1,0 +1,311 @@
+# Copyright 2026 hasel_ssm_ros contributors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+The record -> train -> control workflow on the simulated joint, through the real node graph.
+
+1. **Record**: ``joint_sim``, ``excitation``, ``clutch_scheduler`` (open loop),
+   ``safety_supervisor`` and ``recorder`` run over DDS; the forced response goes to
+   ``OUT/forced`` (mcap).
+2. **Train**: the ``trainer`` executable, one-shot, on that bag, writes
+   ``OUT/feedforward.yaml`` (the model as a ``--params-file``).
+3. **Gains**: the PI gains for ``fb`` and ``ff+fb`` are tuned offline on the trained model
+   with the same core as ``bench_control`` (the graph has no model of its own to tune on).
+4. **Control**: for ``ff``, ``fb`` and ``ff+fb`` the control graph (``joint_sim``,
+   ``reference`` with an unseen randomized reference, ``feedforward`` loading the params file,
+   ``pi_feedback``, ``clutch_scheduler``, ``safety_supervisor``, ``recorder``) runs and
+   records ``OUT/run_<mode>``.
+5. **Evaluate**: RMS / max error, effort and the ``V_ff`` / ``V_fb`` split are computed from the
+   bags' ControllerState records, printed beside the offline pipeline on the same seeds, model
+   and gains, and drawn in ``OUT/workflow.png``; ``OUT/workflow.json`` holds the rows.
+
+``--layout composed`` (default) runs every graph in this process with one executor (DDS all
+the same); ``--layout isolated`` runs one process per node.  ``--quick``: 20 s of recording
+and 12 s runs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import re
+import shutil
+import subprocess
+import sys
+import time
+
+from hasel_ssm_ros import bringup
+from hasel_ssm_ros.bench import control as offline
+from hasel_ssm_ros.control.references import reference_signal
+from hasel_ssm_ros.io.bags import read_messages
+from hasel_ssm_ros.io.training import read_params_yaml
+from hasel_ssm_ros.plant.joint import JointParams
+import numpy as np
+
+RECORD_SEED = 11
+"""Seed of the forcing (and of the simulator's encoder noise while recording)."""
+REFERENCE_SEED = 3
+"""Seed of the unseen randomized reference."""
+SIM_SEED = 500
+"""Encoder-noise seed of the control runs (the offline comparison uses the same)."""
+
+
+def _run_graph(nodes, layout: str, sim_time_s: float, domain_id: int) -> float:
+    """
+    Run one graph for ``sim_time_s`` of simulated time; return the wall time it took.
+
+    ``joint_sim`` is the time source (``publish_clock``); every other node runs on its
+    ``/clock`` (``use_sim_time``), so the reference follows the simulation's samples.
+    """
+    for node in nodes:
+        key = 'publish_clock' if node['executable'] == 'joint_sim' else 'use_sim_time'
+        node.setdefault('parameters', {})[key] = True
+    _, specs = bringup.parse_graph({'nodes': nodes})
+    t0 = time.monotonic()
+    if layout == 'isolated':
+        graph = bringup.IsolatedGraph(specs, env=dict(os.environ,
+                                                      ROS_DOMAIN_ID=str(domain_id)))
+        graph.start()
+        try:
+            time.sleep(sim_time_s + 3.0)     # start-up of the processes, then the run
+            dead = graph.poll()
+            if dead:
+                raise RuntimeError(dead)
+        finally:
+            graph.stop()
+        return time.monotonic() - t0
+    import rclpy
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=domain_id)
+    try:
+        graph = bringup.ComposedGraph(specs, context=context)
+        sim = graph.node('joint_sim')
+        graph.spin(until=lambda: sim.plant.state.time_s >= sim_time_s,
+                   duration_s=10.0 * sim_time_s + 30.0)
+        graph.stop()
+    finally:
+        rclpy.try_shutdown(context=context)
+    return time.monotonic() - t0
+
+
+def _bag_run(bag: str) -> dict:
+    """Read a run's ControllerState records into the arrays :func:`offline.score` takes."""
+    recs = [m for _, m in read_messages(bag, '/controller_state')]
+    if not recs:
+        raise RuntimeError(f'{bag}: no controller_state records')
+
+    def arr(name):
+        return np.array([getattr(m, name) for m in recs], dtype=float)
+
+    return {'theta_d': arr('theta_d_rad'), 'theta': arr('theta_rad'), 'V_ff': arr('v_ff_v'),
+            'V_fb': arr('v_fb_v'), 'V_right': arr('v_right_v'), 'V_left': arr('v_left_v'),
+            'clutch_right': arr('clutch_right'), 'clutch_left': arr('clutch_left'),
+            'tripped': False}
+
+
+def run(out: str, quick: bool = False, layout: str = 'composed', domain_id: int = 42,
+        record_s=None, run_s=None):
+    """
+    Run the whole workflow; return ``(rows, summary, traces)``.
+
+    Parameters
+    ----------
+    out : str
+        Output folder (bags, params file, JSON, PNG); bags of an earlier run are replaced.
+    quick : bool, optional
+        Short recording and runs.
+    layout : str, optional
+        'composed' or 'isolated'.
+    domain_id : int, optional
+        ROS domain of the graphs.
+    record_s, run_s : float, optional
+        Override the recording length and the length of each control run (s).
+
+    """
+    record_s = record_s or (20.0 if quick else 60.0)
+    run_s = run_s or (12.0 if quick else 30.0)
+    os.makedirs(out, exist_ok=True)
+    for name in ('forced', 'run_ff', 'run_fb', 'run_ff+fb'):
+        shutil.rmtree(os.path.join(out, name), ignore_errors=True)
+    timing = {}
+    # 1. record
+    forced = os.path.join(out, 'forced')
+    timing['record'] = _run_graph([
+        {'executable': 'joint_sim', 'parameters': {'seed': RECORD_SEED}},
+        {'executable': 'excitation', 'parameters': {'seed': RECORD_SEED,
+                                                    'duration_s': record_s + 10.0}},
+        {'executable': 'clutch_scheduler', 'parameters': {'mode': 'open_loop'}},
+        {'executable': 'safety_supervisor'},
+        {'executable': 'recorder', 'parameters': {'bag': forced, 'mode': 'open_loop'}},
+    ], layout, record_s, domain_id)
+    # 2. train (the real executable, one-shot)
+    params_yaml = os.path.join(out, 'feedforward.yaml')
+    t0 = time.monotonic()
+    proc = subprocess.run(
+        [sys.executable, '-m', 'hasel_ssm_ros.nodes.trainer', '--ros-args', '-p',
+         f'bag:={forced}', '-p', 'one_shot:=true', '-p', f'output_yaml:={params_yaml}'],
+        env=dict(os.environ, ROS_DOMAIN_ID=str(domain_id)), capture_output=True, text=True)
+    timing['train'] = time.monotonic() - t0
+    if proc.returncode != 0:
+        raise RuntimeError(f'trainer failed: {proc.stderr.strip()}')
+    found = re.search(r'nmte_holdout=([0-9.eE+-]+)', proc.stdout)
+    nmte = float(found.group(1)) if found else math.nan
+    model = read_params_yaml(params_yaml, 'feedforward')
+    # 3. gains, offline, on the trained model
+    params = JointParams()
+    cal = offline.make_calibration_reference(20.0, seed=9000)
+    t0 = time.monotonic()
+    gains = {m: offline.tune_gains(params, m, model, cal, 77, quick=True)[0]
+             for m in ('fb', 'ff+fb')}
+    timing['tune'] = time.monotonic() - t0
+    # 4. control runs through the graph, 5. evaluation
+    theta_ref = reference_signal('random', run_s + 10.0, offline.T_S_S,
+                                 offline.REFERENCE_AMPLITUDE_RAD, REFERENCE_SEED,
+                                 offline.REFERENCE_KNOT_SPACING_S)
+    rows, traces = [], {}
+    for mode in offline.CONTROLLERS:
+        bag = os.path.join(out, f'run_{mode}')
+        nodes = [
+            {'executable': 'joint_sim', 'parameters': {'seed': SIM_SEED}},
+            {'executable': 'reference', 'parameters': {
+                'kind': 'random', 'seed': REFERENCE_SEED, 'duration_s': run_s + 10.0,
+                'amplitude_rad': offline.REFERENCE_AMPLITUDE_RAD,
+                'knot_spacing_s': offline.REFERENCE_KNOT_SPACING_S}},
+            {'executable': 'clutch_scheduler', 'parameters': {'mode': mode}},
+            {'executable': 'safety_supervisor'},
+            {'executable': 'recorder', 'parameters': {'bag': bag, 'mode': mode}},
+        ]
+        if mode in ('ff', 'ff+fb'):
+            nodes.append({'executable': 'feedforward', 'params_file': params_yaml})
+        if mode in ('fb', 'ff+fb'):
+            kp, ki = gains[mode]
+            nodes.append({'executable': 'pi_feedback', 'parameters': {
+                'mode': mode, 'kp_V_per_rad': kp, 'ki_V_per_rad_s': ki}})
+        timing[f'run_{mode}'] = _run_graph(nodes, layout, run_s, domain_id)
+        graph_run = _bag_run(bag)
+        n = min(len(graph_run['theta']), int(run_s / offline.T_S_S))
+        graph_run = {k: (v[:n] if isinstance(v, np.ndarray) else v)
+                     for k, v in graph_run.items()}
+        off = offline.run_closed_loop(params, mode, model, gains.get(mode),
+                                      theta_ref[:int(run_s / offline.T_S_S)], SIM_SEED)
+        g, o = offline.score(graph_run), offline.score(off)
+        rows.append({'controller': mode, 'graph': g, 'offline': o, 'samples': n})
+        traces[mode] = graph_run
+    gain_table = {m: {'kp_V_per_rad': g[0], 'ki_V_per_rad_s': g[1]} for m, g in gains.items()}
+    summary = {'nmte_holdout': nmte, 'gains': gain_table,
+               'layout': layout, 'record_s': record_s, 'run_s': run_s,
+               'wall_time_s': timing, 'model': model.to_dict()}
+    return rows, summary, traces
+
+
+def print_table(rows, summary):
+    """
+    Print the comparison of the graph runs with the offline pipeline.
+
+    Parameters
+    ----------
+    rows : list of dict
+        Rows of :func:`run`.
+    summary : dict
+        Summary of :func:`run`.
+
+    """
+    print(f'record -> train -> control through the ROS graph ({summary["layout"]} layout, '
+          f'{summary["record_s"]:.0f} s recorded, {summary["run_s"]:.0f} s per run)')
+    print(f'trainer: held-out NMTE of the 7th-order SM {100 * summary["nmte_holdout"]:.2f} % '
+          f'(paper, hardware: 8.13 %)')
+    print(f'{"controller":<11}{"graph RMS deg":>14}{"offline RMS":>12}{"graph max":>11}'
+          f'{"offline max":>12}{"effort kV graph/offl.":>23}{"samples":>9}')
+    for r in rows:
+        g, o = r['graph'], r['offline']
+        print(f'{r["controller"]:<11}{g["rms_deg"]:>14.2f}{o["rms_deg"]:>12.2f}'
+              f'{g["max_deg"]:>11.2f}{o["max_deg"]:>12.2f}'
+              f'{g["effort_mean"]:>14.2f} / {o["effort_mean"]:<6.2f}{r["samples"]:>9}')
+    order_g = [r['controller'] for r in sorted(rows, key=lambda r: r['graph']['rms_deg'])]
+    order_o = [r['controller'] for r in sorted(rows, key=lambda r: r['offline']['rms_deg'])]
+    print(f'ranking by RMS: graph {" < ".join(order_g)}; offline {" < ".join(order_o)}')
+    t = summary['wall_time_s']
+    print('wall time: ' + ', '.join(f'{k} {v:.0f} s' for k, v in t.items()))
+
+
+def plot(traces, path):
+    """
+    Draw target vs measured angle of the three graph runs (from the bags).
+
+    Parameters
+    ----------
+    traces : dict
+        Per mode, the arrays read from its bag.
+    path : str
+        PNG file.
+
+    """
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(2, 1, figsize=(12, 7), sharex=True)
+    first = traces['ff+fb']
+    t = offline.T_S_S * np.arange(len(first['theta']))
+    ax[0].plot(t, np.degrees(first['theta_d']), 'k--', lw=1.2, label='target')
+    for mode, colour in (('fb', 'tab:red'), ('ff', 'tab:orange'), ('ff+fb', 'tab:green')):
+        tr = traces[mode]
+        ax[0].plot(offline.T_S_S * np.arange(len(tr['theta'])), np.degrees(tr['theta']),
+                   color=colour, lw=0.9, label=mode)
+    ax[0].set(ylabel='theta [deg]', title='runs through the ROS graph (from the bags)')
+    ax[0].legend(fontsize=8)
+    ax[1].plot(t, first['V_ff'] / 1000.0, label='V_ff')
+    ax[1].plot(t, first['V_fb'] / 1000.0, label='V_fb')
+    ax[1].plot(t, (first['V_right'] - first['V_left']) / 1000.0, 'k', lw=0.6,
+               label='applied u')
+    ax[1].set(xlabel='t [s]', ylabel='voltage [kV]', title='ff+fb command split')
+    ax[1].legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def main(argv=None) -> int:
+    """
+    Run the workflow from the command line.
+
+    Parameters
+    ----------
+    argv : list of str, optional
+        Command-line arguments.
+
+    """
+    parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
+    parser.add_argument('--out', default='results/workflow', help='output folder')
+    parser.add_argument('--quick', action='store_true', help='short recording and runs')
+    parser.add_argument('--layout', choices=('composed', 'isolated'), default='composed')
+    parser.add_argument('--domain-id', type=int, default=42, help='ROS_DOMAIN_ID to use')
+    args = parser.parse_args(argv)
+    try:
+        rows, summary, traces = run(args.out, args.quick, args.layout, args.domain_id)
+    except (RuntimeError, ValueError) as exc:
+        print(f'workflow: {" ".join(str(exc).split())}', file=sys.stderr)
+        return 1
+    with open(os.path.join(args.out, 'workflow.json'), 'w') as f:
+        json.dump({'rows': rows, 'summary': summary}, f, indent=1)
+    plot(traces, os.path.join(args.out, 'workflow.png'))
+    print_table(rows, summary)
+    print(f'wrote {args.out}/workflow.json, workflow.png and the bags forced/, run_*/')
+    return 0
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())
