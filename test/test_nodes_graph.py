@@ -169,3 +169,20 @@ def test_feedforward_refuses_a_malformed_model_and_keeps_the_old_one(ros, model_
         .successful
     assert node.stage.model is not before and node.n_model_updates == 1
     node.destroy_node()
+
+
+def test_parameters_are_validated_and_a_refused_value_leaves_the_old_one(ros):
+    pi = PiFeedback(context=ros, parameter_overrides=[Parameter('mode', value='fb'),
+                                                      Parameter('kp_V_per_rad', value=100.0)])
+    res = pi.set_parameters([Parameter('kp_V_per_rad', value=-5.0)])[0]
+    assert not res.successful and pi.get_parameter('kp_V_per_rad').value == 100.0
+    assert pi.stage.pi.kp_V_per_rad == 100.0
+    assert pi.set_parameters([Parameter('kp_V_per_rad', value=250.0)])[0].successful
+    assert pi.stage.pi.kp_V_per_rad == 250.0                 # an accepted change is applied
+    res = pi.set_parameters([Parameter('dV_max_V', value=5.0)])[0]
+    assert not res.successful                                 # read-only after start-up
+    pi.destroy_node()
+    with pytest.raises(ValueError, match="mode must be 'fb' or 'ff\\+fb'"):
+        PiFeedback(context=ros, parameter_overrides=[Parameter('mode', value='ff')])
+    with pytest.raises(ValueError, match='reference kind must be one of'):
+        Reference(context=ros, parameter_overrides=[Parameter('kind', value='zigzag')])

@@ -306,3 +306,40 @@ def test_read_params_yaml_refuses_malformed_files(tmp_path, model):
     nested.write_text(yaml.safe_dump({'feedforward': {'ros__parameters': {
         'model': model.to_dict()}}}))
     assert training.read_params_yaml(nested, 'feedforward').to_dict() == model.to_dict()
+
+
+@pytest.mark.parametrize('storage', ['mcap', 'sqlite3'])
+def test_train_on_a_bag_written_by_rosbags_writer_directly(tmp_path, forced, storage):
+    """Another tool's bag (rosbags' own Writer, metadata version 8, namespaced topics)."""
+    from rosbags.rosbag2 import StoragePlugin, Writer
+    from rosbags.typesys import get_typestore, Stores
+
+    _, samples, commands = forced
+    store = get_typestore(Stores.ROS2_JAZZY)
+    js, hdr, tm = (store.types[t] for t in (JOINT_STATE_TYPE, 'std_msgs/msg/Header',
+                                            'builtin_interfaces/msg/Time'))
+
+    def msg(stamp, names, position, effort=()):
+        return js(header=hdr(stamp=tm(sec=stamp // 10 ** 9, nanosec=stamp % 10 ** 9),
+                             frame_id=''), name=list(names),
+                  position=np.array(position, dtype=float), velocity=np.array([], dtype=float),
+                  effort=np.array(effort, dtype=float))
+
+    path = tmp_path / 'foreign'
+    plugin = StoragePlugin.MCAP if storage == 'mcap' else StoragePlugin.SQLITE3
+    with Writer(path, version=8, storage_plugin=plugin) as writer:
+        c_js = writer.add_connection('/arm/joint_states', JOINT_STATE_TYPE, typestore=store)
+        c_cmd = writer.add_connection('/arm/muscle_command', JOINT_STATE_TYPE, typestore=store)
+        for stamp, theta in samples:
+            writer.write(c_js, stamp + 100_000, store.serialize_cdr(
+                msg(stamp, ['elbow'], [theta]), JOINT_STATE_TYPE))
+        for cstamp, v_r, v_l, c_r, c_l in commands:
+            writer.write(c_cmd, cstamp + 300_000, store.serialize_cdr(
+                msg(cstamp, RIGHT_LEFT, [c_r, c_l], [v_r, v_l]), JOINT_STATE_TYPE))
+    result = training.train(path, input_topic='/arm/muscle_command',
+                            output_topic='/arm/joint_states')
+    ours = training.train(forced[0])
+    grid = np.linspace(-8000.0, 8000.0, 51)
+    np.testing.assert_allclose(result.model.predict(grid), ours.model.predict(grid), rtol=0,
+                               atol=1e-9)
+    assert result.nmte_holdout == pytest.approx(ours.nmte_holdout, rel=1e-6)
