@@ -186,3 +186,29 @@ def test_parameters_are_validated_and_a_refused_value_leaves_the_old_one(ros):
         PiFeedback(context=ros, parameter_overrides=[Parameter('mode', value='ff')])
     with pytest.raises(ValueError, match='reference kind must be one of'):
         Reference(context=ros, parameter_overrides=[Parameter('kind', value='zigzag')])
+
+
+def test_config_nodes_yaml_holds_every_node_default(ros, tmp_path):
+    """``config/nodes.yaml`` is the list of defaults: it must match what the nodes declare."""
+    import importlib
+    from pathlib import Path
+
+    from hasel_ssm_ros.bringup import NODES
+    import yaml
+
+    path = Path(__file__).resolve().parents[1] / 'config' / 'nodes.yaml'
+    data = yaml.safe_load(path.read_text())
+    seen = set()
+    for exe, (module, cls) in NODES.items():
+        over = [Parameter('bag', value=str(tmp_path / 'b'))] if exe == 'recorder' else []
+        node = getattr(importlib.import_module(module), cls)(context=ros,
+                                                             parameter_overrides=over)
+        section = data[node.get_name()]['ros__parameters']
+        seen.add(node.get_name())
+        declared = {n: node.get_parameter(n).value for n in node._parameters
+                    if n not in ('use_sim_time', 'start_type_description_service')}
+        if exe == 'recorder':
+            declared['bag'] = ''
+        node.destroy_node()
+        assert section == declared, exe
+    assert seen == set(data)
