@@ -1,0 +1,611 @@
+# Copyright 2026 hasel_ssm_ros contributors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+Timing benchmark of the 1 kHz ff+fb control graph over ROS 2, composed and isolated.
+
+The graph: ``joint_sim`` (1 kHz wall timer), ``reference`` (a looped 20 deg, 0.25 Hz sine),
+``feedforward`` (a slow-manifold model fitted offline on two forced recordings, handed over
+as a ``--params-file``), ``pi_feedback`` (ff+fb, k_p 1.5e4 V/rad, k_i 3e4 V/(rad s)),
+``clutch_scheduler`` (ff+fb) and ``safety_supervisor``, so the chain per sample is
+``joint_states -> feedforward -> feedback -> muscle_request -> muscle_command -> joint_sim``.
+Two layouts, one after the other, from the same graph file:
+
+* ``composed``: all six nodes in ONE child process, ``python -m hasel_ssm_ros.bringup FILE
+  --layout composed`` (:class:`~hasel_ssm_ros.bringup.ComposedGraph`, one EventsExecutor);
+* ``isolated``: one child process per node (:class:`~hasel_ssm_ros.bringup.IsolatedGraph`).
+
+In both layouts the probe is a node in THIS (the bench) process, on its own EventsExecutor,
+with raw (undeserialised) subscriptions to every control-path topic: it notes the wall-clock
+arrival time (``time.time_ns()``, the clock the nodes stamp with) and the header stamp of every
+message.  From those, over the measurement window (after the graph is up and a warm-up):
+
+* rate and loop period from consecutive ``joint_states`` stamps;
+* end-to-end latency: ``muscle_command`` arrival minus its stamp (if several commands carry
+  one stamp, e.g. a watchdog's safe state and the real one, the last is taken);
+* per-hop latency: the same for ``feedforward``, ``feedback``, ``muscle_request`` and
+  ``muscle_command`` (each is cumulative from the sensor sample, not a single hop's share);
+* late cycles: ``joint_states`` samples whose ``muscle_command`` did not arrive within one
+  period (1 ms) of the stamp, or never arrived;
+* CPU per process (``utime + stime`` from ``/proc/<pid>/stat``, children included) in % of
+  one core over the window.
+
+Caveats.  Every latency includes the probe's OWN receive latency (DDS delivery into a third
+process and the probe's executor wake-up), so the probe's numbers are an upper bound of what
+``joint_sim`` sees; the probe is not free either: each publisher also delivers to it, and it
+competes for the machine's cores.  Nothing is tuned to meet the targets; they are printed next
+to the measured numbers with the gap.  Writes ``DIR/ros_graph.json`` (one row per layout) and
+``DIR/ros_graph.png`` (end-to-end latency CDFs).  Run: ``bench_ros_graph --out results/``
+(30 s per layout; ``--quick``: 10 s).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import signal
+import struct
+import subprocess
+import sys
+import tempfile
+import time
+
+from hasel_ssm_ros import bringup
+from hasel_ssm_ros import interfaces as itf
+from hasel_ssm_ros.bench.control import record_forced
+from hasel_ssm_ros.io.training import write_params_yaml
+from hasel_ssm_ros.model.slow_manifold import SlowManifold
+from hasel_ssm_ros.plant.joint import JointParams
+import numpy as np
+import yaml
+
+PERIOD_S = 1e-3
+"""Control period in s (``joint_sim`` at 1 kHz); the late threshold."""
+LAYOUTS = ('composed', 'isolated')
+HOPS = (itf.TOPIC_FEEDFORWARD, itf.TOPIC_FEEDBACK, itf.TOPIC_MUSCLE_REQUEST,
+        itf.TOPIC_MUSCLE_COMMAND)
+"""Control-path topics after ``joint_states``, in chain order."""
+TOPICS = (itf.TOPIC_JOINT_STATES,) + HOPS
+TARGETS = {
+    'composed': {'rate_hz': 999.0, 'e2e_p99_ms': 1.0, 'late_fraction': 0.005},
+    'isolated': {'rate_hz': 990.0, 'e2e_p99_ms': 3.0},
+}
+"""
+Targets per layout: composed 1 kHz (read as >= 999 Hz, i.e. < 0.1 % of the ticks missing),
+e2e p99 <= 1 ms, <= 0.5 % late; isolated >= 990 Hz, e2e p99 <= 3 ms (no late target).
+"""
+GAINS = {'kp_V_per_rad': 1.5e4, 'ki_V_per_rad_s': 3e4}
+"""PI gains of the benchmarked graph."""
+GRACE_S = 0.25
+"""After the window, the probe keeps listening this long for the window's last commands."""
+
+
+def fit_model(duration_s: float = 30.0, seeds=(1, 2)) -> SlowManifold:
+    """
+    Fit the feedforward's slow manifold offline on forced recordings of the simulated joint.
+
+    Parameters
+    ----------
+    duration_s : float, optional
+        Length of each recording in s.
+    seeds : sequence of int, optional
+        One recording per seed.
+
+    """
+    data = [record_forced(JointParams(), duration_s, seed=s) for s in seeds]
+    return SlowManifold.fit(data, order=7, monotone=True, input_unit='V', output_unit='rad',
+                            u_range=(-8000.0, 8000.0))
+
+
+def graph_description(params_file: str) -> dict:
+    """
+    Return the bringup graph mapping of the benchmarked ff+fb graph.
+
+    Parameters
+    ----------
+    params_file : str
+        Absolute path of the feedforward's params YAML (holding the model).
+
+    """
+    return {'nodes': [
+        {'executable': 'joint_sim', 'parameters': {'seed': 3}},
+        {'executable': 'reference', 'parameters': {
+            'kind': 'sine', 'amplitude_rad': math.radians(20.0), 'frequency_hz': 0.25,
+            'duration_s': 4.0, 'loop': True}},
+        {'executable': 'feedforward', 'params_file': params_file},
+        {'executable': 'pi_feedback', 'parameters': dict(mode='ff+fb', **GAINS)},
+        {'executable': 'clutch_scheduler', 'parameters': {'mode': 'ff+fb'}},
+        {'executable': 'safety_supervisor'},
+    ]}
+
+
+def write_graph(folder: str, model: SlowManifold) -> str:
+    """
+    Write the model's params YAML and the graph file into ``folder``; return the graph file.
+
+    Parameters
+    ----------
+    folder : str
+        Existing directory.
+    model : SlowManifold
+        The feedforward's model.
+
+    """
+    params = os.path.join(folder, 'feedforward.yaml')
+    write_params_yaml(params, 'feedforward', model)
+    path = os.path.join(folder, 'ros_graph.yaml')
+    with open(path, 'w') as f:
+        yaml.safe_dump(graph_description(params), f)
+    return path
+
+
+def cpu_seconds(pid: int, children: bool = True) -> float:
+    """
+    Return the CPU time (user + system, s) of a process (all threads), 0 if it is gone.
+
+    Parameters
+    ----------
+    pid : int
+        Process id.
+    children : bool, optional
+        Add the CPU time of its living descendants.
+
+    """
+    try:
+        with open(f'/proc/{pid}/stat') as f:
+            fields = f.read().rsplit(')', 1)[1].split()
+        ticks = int(fields[11]) + int(fields[12])       # utime, stime (fields 14, 15)
+        kids = []
+        if children:
+            for tid in os.listdir(f'/proc/{pid}/task'):
+                with open(f'/proc/{pid}/task/{tid}/children') as f:
+                    kids += [int(c) for c in f.read().split()]
+    except (OSError, IndexError, ValueError):
+        return 0.0
+    return ticks / os.sysconf('SC_CLK_TCK') + sum(cpu_seconds(c) for c in kids)
+
+
+def _stamp_ns(data: bytes) -> int:
+    """Return the header stamp (ns) of a serialised ``sensor_msgs/JointState`` (CDR)."""
+    endian = '<' if data[1] & 1 else '>'
+    sec, nanosec = struct.unpack_from(endian + 'iI', data, 4)
+    return sec * 1_000_000_000 + nanosec
+
+
+def make_probe(context):
+    """
+    Create the probe node: raw subscriptions to every control-path topic.
+
+    Parameters
+    ----------
+    context : rclpy.Context
+        Initialised context (on the graph's domain).
+
+    Returns
+    -------
+    node : rclpy.node.Node
+        The probe.
+    log : dict
+        Topic -> list of ``(arrival_ns, serialised message)``, appended as messages arrive.
+
+    """
+    from rclpy.node import Node
+    from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+    from sensor_msgs.msg import JointState
+
+    qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
+                     reliability=ReliabilityPolicy.RELIABLE)
+    node = Node('ros_graph_probe', context=context)
+    log = {t: [] for t in TOPICS}
+    clock = time.time_ns
+    for topic in TOPICS:
+        append = log[topic].append
+        node.create_subscription(JointState, topic,
+                                 lambda data, a=append: a((clock(), data)), qos, raw=True)
+    return node, log
+
+
+def _quantiles(x) -> dict:
+    """Return median, p99 and max of ``x`` (None each if empty)."""
+    if len(x) == 0:
+        return {'p50': None, 'p99': None, 'max': None}
+    p50, p99 = np.percentile(x, [50.0, 99.0])
+    return {'p50': float(p50), 'p99': float(p99), 'max': float(np.max(x))}
+
+
+def analyse(log, t0_ns: int, t1_ns: int, period_s: float = PERIOD_S) -> tuple:
+    """
+    Compute the timing statistics of one measurement window.
+
+    Parameters
+    ----------
+    log : dict
+        Probe log (see :func:`make_probe`).
+    t0_ns, t1_ns : int
+        Window (wall clock, ns): the cycles are the ``joint_states`` stamps within it.
+    period_s : float, optional
+        Nominal period: the late threshold.
+
+    Returns
+    -------
+    stats : dict
+        ``rate_hz``, ``period_*_ms``, ``e2e_*_ms``, ``late_fraction``, ``hop_<topic>_p50_ms``
+        / ``_p99_ms``, ``n_cycles``, ``n_missing`` (no command at all) and
+        ``probe_missed_js`` (stamps seen downstream but not on ``joint_states``).
+    e2e_ms : ndarray
+        End-to-end latency per cycle whose command arrived, in ms.
+
+    """
+    parsed = {}
+    for topic in TOPICS:
+        rows = [(_stamp_ns(data), t) for t, data in log[topic]]
+        parsed[topic] = np.array(rows, dtype=np.int64).reshape(-1, 2)
+    js = parsed[itf.TOPIC_JOINT_STATES]
+    stamps = np.unique(js[(js[:, 0] >= t0_ns) & (js[:, 0] <= t1_ns), 0])
+    window_s = (t1_ns - t0_ns) * 1e-9
+    stats = {'n_cycles': int(stamps.size), 'window_s': window_s,
+             'rate_hz': stamps.size / window_s if window_s > 0 else 0.0}
+    period = _quantiles(np.diff(stamps) * 1e-6)
+    stats.update({f'period_{k}_ms': v for k, v in period.items()})
+    last_arrival = {}
+    for stamp, arrival in parsed[itf.TOPIC_MUSCLE_COMMAND].tolist():
+        last_arrival[stamp] = max(arrival, last_arrival.get(stamp, arrival))
+    e2e = np.array([last_arrival[s] - s for s in stamps.tolist() if s in last_arrival],
+                   dtype=np.int64) * 1e-6
+    stats.update({f'e2e_{k}_ms': v for k, v in _quantiles(e2e).items()})
+    n_late_arrivals = int(np.sum(e2e > period_s * 1e3))
+    stats['n_missing'] = int(stamps.size - e2e.size)
+    stats['late_fraction'] = (n_late_arrivals + stats['n_missing']) / stamps.size \
+        if stamps.size else 1.0
+    in_window = set(stamps.tolist())
+    for topic in HOPS:
+        arr = parsed[topic]
+        sel = np.isin(arr[:, 0], stamps)
+        q = _quantiles((arr[sel, 1] - arr[sel, 0]) * 1e-6)
+        stats[f'hop_{topic}_p50_ms'] = q['p50']
+        stats[f'hop_{topic}_p99_ms'] = q['p99']
+    downstream = parsed[itf.TOPIC_MUSCLE_REQUEST][:, 0]
+    downstream = set(downstream[(downstream >= t0_ns) & (downstream <= t1_ns)].tolist())
+    stats['probe_missed_js'] = len(downstream - in_window)
+    return stats, e2e
+
+
+def _stop_process(proc: subprocess.Popen, grace_s: float = 5.0):
+    """SIGINT a child, wait up to ``grace_s``, then SIGKILL it."""
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGINT)
+    try:
+        proc.wait(timeout=grace_s)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait()
+
+
+def measure_layout(layout: str, graph_file: str, duration_s: float, warmup_s: float = 2.0,
+                   domain_id: int = 94, startup_timeout_s: float = 90.0) -> tuple:
+    """
+    Start the graph in one layout, probe it for a window, stop it; return the statistics.
+
+    Parameters
+    ----------
+    layout : str
+        'composed' or 'isolated'.
+    graph_file : str
+        Bringup graph YAML (see :func:`write_graph`).
+    duration_s : float
+        Measurement window in s.
+    warmup_s : float, optional
+        Time between the first complete cycle seen and the window's start, in s.
+    domain_id : int, optional
+        ``ROS_DOMAIN_ID`` of the graph and the probe.
+    startup_timeout_s : float, optional
+        Give up if no ``muscle_command`` reaches the probe within this long.
+
+    Returns
+    -------
+    row : dict
+        :func:`analyse` statistics plus ``layout``, ``cpu_percent`` (per process, % of one
+        core) and ``cpu_total_percent``.
+    e2e_ms : ndarray
+        End-to-end latencies (ms).
+
+    Raises
+    ------
+    RuntimeError
+        If the graph does not come up or a node process exits during the run.
+
+    """
+    import rclpy
+    from rclpy.signals import SignalHandlerOptions
+    from hasel_ssm_ros.nodes.common import make_executor
+
+    if layout not in LAYOUTS:
+        raise ValueError(f'layout must be one of {LAYOUTS}, got {layout!r}')
+    _, specs = bringup.load_graph(graph_file)
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id))
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=domain_id,
+               signal_handler_options=SignalHandlerOptions.NO)
+    probe, executor, graph, procs = None, None, None, {}
+    try:
+        probe, log = make_probe(context)
+        executor = make_executor(context)
+        executor.add_node(probe)
+        if layout == 'composed':
+            proc = subprocess.Popen([sys.executable, '-m', 'hasel_ssm_ros.bringup', graph_file,
+                                     '--layout', 'composed'], env=env)
+            procs = {'graph': proc}
+
+            def dead():
+                return None if proc.poll() is None else \
+                    f'the composed graph exited with status {proc.returncode}'
+        else:
+            graph = bringup.IsolatedGraph(specs, env=env)
+            try:
+                graph.start()
+            finally:
+                procs = {s.name or s.executable: p for s, p in zip(specs, graph.procs)}
+            dead = graph.poll
+
+        def spin_until(t_end_s, stop=None):
+            while time.monotonic() < t_end_s:
+                executor.spin_once(timeout_sec=0.01)
+                if stop is not None and stop():
+                    return True
+                problem = dead()
+                if problem:
+                    raise RuntimeError(f'{layout}: {problem}')
+            return False
+
+        requests = log[itf.TOPIC_MUSCLE_REQUEST]
+        if not spin_until(time.monotonic() + startup_timeout_s,
+                          lambda: len(requests) >= 100
+                          and bool(log[itf.TOPIC_MUSCLE_COMMAND])):
+            raise RuntimeError(f'{layout}: no muscle_command reached the probe within '
+                               f'{startup_timeout_s:g} s')
+        spin_until(time.monotonic() + warmup_s)
+        for entries in log.values():
+            entries.clear()
+        pids = {name: p.pid for name, p in procs.items()}
+
+        def cpu():
+            times = {name: cpu_seconds(pid) for name, pid in pids.items()}
+            times['probe'] = cpu_seconds(os.getpid(), children=False)   # the graph's parent
+            return times
+
+        cpu0 = cpu()
+        t0_ns, m0 = time.time_ns(), time.monotonic()
+        spin_until(m0 + duration_s)
+        t1_ns, m1 = time.time_ns(), time.monotonic()
+        cpu1 = cpu()
+        spin_until(m1 + GRACE_S)
+    finally:
+        if graph is not None:
+            graph.stop()
+        for proc in procs.values():
+            _stop_process(proc)
+        if executor is not None:
+            executor.remove_node(probe)
+        if probe is not None:
+            probe.destroy_node()
+        rclpy.try_shutdown(context=context)
+    stats, e2e = analyse(log, t0_ns, t1_ns)
+    usage = {name: 100.0 * (cpu1[name] - cpu0[name]) / (m1 - m0) for name in cpu0}
+    row = {'layout': layout, **stats, 'cpu_percent': usage,
+           'cpu_total_percent': float(sum(usage.values())),
+           'probe': 'raw subscriptions in the bench process (its own EventsExecutor)'}
+    return row, e2e
+
+
+def run(duration_s: float = 30.0, warmup_s: float = 2.0, layouts=LAYOUTS,
+        domain_id: int = 94) -> tuple:
+    """
+    Fit the model, then measure each layout in turn; return ``(rows, e2e per layout)``.
+
+    Parameters
+    ----------
+    duration_s : float, optional
+        Measurement window per layout in s.
+    warmup_s : float, optional
+        Warm-up per layout in s.
+    layouts : sequence of str, optional
+        Layouts to measure, in order.
+    domain_id : int, optional
+        ``ROS_DOMAIN_ID`` (use one no other run on the machine uses).
+
+    """
+    model = fit_model()
+    rows, e2e = [], {}
+    with tempfile.TemporaryDirectory(prefix='bench_ros_graph_') as folder:
+        graph_file = write_graph(folder, model)
+        for layout in layouts:
+            row, lat = measure_layout(layout, graph_file, duration_s, warmup_s, domain_id)
+            row['duration_s'] = duration_s
+            row['warmup_s'] = warmup_s
+            row['targets'] = TARGETS[layout]
+            row['target_gaps'] = target_gaps(row)
+            rows.append(row)
+            e2e[layout] = lat
+    return rows, e2e
+
+
+def target_gaps(row) -> dict:
+    """
+    Return, per target of the row's layout, the measured value minus the target (signed).
+
+    A target is met when its gap is <= 0 (for ``rate_hz``: >= 0).
+
+    Parameters
+    ----------
+    row : dict
+        A row of :func:`run`.
+
+    """
+    gaps = {}
+    for key, target in TARGETS[row['layout']].items():
+        value = row.get(key)
+        gaps[key] = None if value is None else float(value - target)
+    return gaps
+
+
+def _verdict(row) -> str:
+    """Return 'met' or the missed targets with their gaps, for the table."""
+    missed = []
+    for key, gap in row['target_gaps'].items():
+        target = TARGETS[row['layout']][key]
+        if gap is None:
+            missed.append(f'{key} not measured')
+        elif key == 'rate_hz' and gap < 0:
+            missed.append(f'rate {-gap:.1f} Hz below {target:g}')
+        elif key == 'e2e_p99_ms' and gap > 0:
+            missed.append(f'p99 {gap:.2f} ms over {target:g}')
+        elif key == 'late_fraction' and gap > 0:
+            missed.append(f'late {100 * gap:.2f} pp over {100 * target:g} %')
+    return 'met' if not missed else 'MISSED: ' + '; '.join(missed)
+
+
+def _fmt(v, spec='.2f') -> str:
+    """Format a number for the table ('-' for None)."""
+    return '-' if v is None else format(v, spec)
+
+
+def print_table(rows):
+    """
+    Print the per-layout table with the targets and the gaps.
+
+    Parameters
+    ----------
+    rows : list of dict
+        Rows of :func:`run`.
+
+    """
+    r0 = rows[0]
+    print(f'ROS 2 graph timing, 1 kHz ff+fb graph (joint_sim, reference, feedforward, '
+          f'pi_feedback, clutch_scheduler, safety_supervisor): {r0["duration_s"]:g} s per '
+          f'layout after {r0["warmup_s"]:g} s warm-up; probe = raw subscriptions in the bench '
+          f'process (latencies include its receive latency)')
+    print(f'{"layout":<10}{"rate Hz":>9}{"period p50/p99/max ms":>24}'
+          f'{"e2e p50/p99/max ms":>22}{"late %":>8}{"missing":>9}  target')
+    for r in rows:
+        t = TARGETS[r['layout']]
+        tgt = f'>= {t["rate_hz"]:g} Hz, p99 <= {t["e2e_p99_ms"]:g} ms'
+        if 'late_fraction' in t:
+            tgt += f', late <= {100 * t["late_fraction"]:g} %'
+        period = '/'.join(_fmt(r[f'period_{k}_ms']) for k in ('p50', 'p99', 'max'))
+        e2e = '/'.join(_fmt(r[f'e2e_{k}_ms']) for k in ('p50', 'p99', 'max'))
+        print(f'{r["layout"]:<10}{r["rate_hz"]:>9.1f}{period:>24}{e2e:>22}'
+              f'{100 * r["late_fraction"]:>8.2f}{r["n_missing"]:>9}  {tgt}: {_verdict(r)}')
+    print('per-hop latency at the probe, arrival - joint_states stamp, p50/p99 ms:')
+    for r in rows:
+        hops = ', '.join(f'{topic} {_fmt(r[f"hop_{topic}_p50_ms"])}/'
+                         f'{_fmt(r[f"hop_{topic}_p99_ms"])}' for topic in HOPS)
+        print(f'  {r["layout"]:<10}{hops}')
+    print('CPU, % of one core over the window (2 cores on this machine: 200 % is all):')
+    for r in rows:
+        cpu = ', '.join(f'{name} {v:.0f}' for name, v in r['cpu_percent'].items())
+        print(f'  {r["layout"]:<10}{cpu}; total {r["cpu_total_percent"]:.0f}')
+    for r in rows:
+        if r['probe_missed_js']:
+            print(f'note: {r["layout"]}: {r["probe_missed_js"]} joint_states samples seen '
+                  f'downstream never reached the probe on joint_states')
+
+
+def plot(e2e, path):
+    """
+    Write the end-to-end latency histograms and tail CDFs of every measured layout.
+
+    Parameters
+    ----------
+    e2e : dict
+        Layout -> end-to-end latencies in ms.
+    path : str
+        PNG file to write.
+
+    """
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(1, 2, figsize=(12, 4.5))
+    colours = {'composed': 'tab:blue', 'isolated': 'tab:orange'}
+    values = [v for v in e2e.values() if len(v)]
+    lo = max(1e-3, min((float(np.min(v)) for v in values), default=0.1))
+    hi = max([3.0] + [float(np.max(v)) for v in values])
+    bins = np.geomspace(lo * 0.9, hi * 1.1, 80)
+    for layout, lat in e2e.items():
+        if len(lat) == 0:
+            continue
+        label = f'{layout} (n={len(lat)})'
+        ax[0].hist(lat, bins=bins, weights=np.full(len(lat), 1.0 / len(lat)),
+                   histtype='step', lw=1.4, color=colours.get(layout), label=label)
+        x = np.sort(lat)
+        survival = (x.size - np.arange(x.size)) / x.size
+        ax[1].step(x, survival, where='post', color=colours.get(layout), label=label)
+    for a in ax:
+        a.axvline(PERIOD_S * 1e3, color='k', ls='--', lw=0.8, label='1 period (1 ms)')
+        a.set_xscale('log')
+        a.set_xlabel('muscle_command arrival - joint_states stamp [ms]')
+        a.legend(fontsize=8)
+        a.grid(alpha=0.3, which='both')
+    ax[0].set(ylabel='fraction of cycles per bin', title='(a) end-to-end latency at the probe')
+    ax[1].set_yscale('log')
+    ax[1].set(ylabel='P(latency >= x)', title='(b) tail (1 - CDF)')
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def main(argv=None):
+    """
+    Run the benchmark from the command line.
+
+    Parameters
+    ----------
+    argv : list of str, optional
+        Command-line arguments (default ``sys.argv[1:]``).
+
+    """
+    parser = argparse.ArgumentParser(description=__doc__.strip().split('\n\n')[0])
+    parser.add_argument('--out', default=None, help='write ros_graph.json and ros_graph.png '
+                        'into this directory')
+    parser.add_argument('--quick', action='store_true', help='10 s per layout instead of 30 s')
+    parser.add_argument('--duration', type=float, default=None,
+                        help='measurement window per layout in s (overrides --quick)')
+    parser.add_argument('--warmup', type=float, default=2.0,
+                        help='warm-up per layout in s (default %(default)s)')
+    parser.add_argument('--layout', choices=LAYOUTS, action='append', default=None,
+                        help='measure only this layout (repeatable; default both)')
+    parser.add_argument('--domain-id', type=int, default=94,
+                        help='ROS_DOMAIN_ID of the graph and the probe (default %(default)s)')
+    args = parser.parse_args(argv)
+    duration = args.duration if args.duration is not None else (10.0 if args.quick else 30.0)
+    if duration <= 0 or args.warmup < 0:
+        parser.exit(2, 'bench_ros_graph: --duration must be > 0 and --warmup >= 0\n')
+    t0 = time.perf_counter()
+    rows, e2e = run(duration, args.warmup, tuple(args.layout or LAYOUTS), args.domain_id)
+    print_table(rows)
+    if args.out:
+        os.makedirs(args.out, exist_ok=True)
+        with open(os.path.join(args.out, 'ros_graph.json'), 'w') as f:
+            json.dump(rows, f, indent=1)
+        plot(e2e, os.path.join(args.out, 'ros_graph.png'))
+        print(f'wrote {args.out}/ros_graph.json, ros_graph.png in '
+              f'{time.perf_counter() - t0:.0f} s')
+    return 0
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())
