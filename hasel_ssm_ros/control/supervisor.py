@@ -1,0 +1,272 @@
+# Copyright 2026 hasel_ssm_ros contributors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+Watchdogs and the fault latch around the safety stage (the ``safety_supervisor``'s core).
+
+:class:`Supervisor` takes the joint-state samples, the controller's requests and a periodic
+``tick``, all with the caller's clock in s (a steady clock on a real rig), and decides what
+the plant gets:
+
+* before it has seen a joint state and a request it outputs the safe state (0 V on both
+  muscles, both clutches released); not a fault, nothing to reset;
+* a joint state older than ``joint_state_timeout_s``, controller requests older than
+  ``command_timeout_s``, a non-finite value, the joint angle outside its bounds, or a reported
+  plant fault **trips** it: the safe state is output from that call on (so within one tick
+  period plus the timeout of the fault), the reason is kept, and it latches;
+* leaving the trip needs :meth:`Supervisor.reset` with fresh, sane inputs;
+* a message whose stamp lies in the future by more than ``max_stamp_lead_s``, or that is
+  older than the newest one already taken, is ignored and counted (not acted on).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+import math
+from typing import Dict, Optional, Tuple
+
+from .safety import SAFE_COMMAND, SafetyLimits, SafetyStage, SideCommand
+
+WAITING = 'WAITING'
+RUNNING = 'RUNNING'
+TRIPPED = 'TRIPPED'
+
+
+@dataclass(frozen=True)
+class WatchdogLimits:
+    """
+    Timeouts of the supervisor (s).
+
+    Attributes
+    ----------
+    joint_state_timeout_s : float
+        Longest gap between two joint-state samples before the supervisor trips.
+    command_timeout_s : float
+        Longest gap between two controller requests before it trips.
+    max_stamp_lead_s : float
+        A message stamped further in the future than this is ignored.
+
+    """
+
+    joint_state_timeout_s: float = 0.01
+    command_timeout_s: float = 0.01
+    max_stamp_lead_s: float = 0.01
+
+    def __post_init__(self):
+        """Refuse non-positive or non-finite timeouts, naming the field."""
+        for name in ('joint_state_timeout_s', 'command_timeout_s', 'max_stamp_lead_s'):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+                raise ValueError(f'{name} must be a finite number > 0 s, got {value!r}')
+
+
+class Supervisor:
+    """
+    Safety stage plus watchdogs and a latch (see the module docstring).
+
+    Parameters
+    ----------
+    limits : SafetyLimits
+        The clamps of :class:`~hasel_ssm_ros.control.safety.SafetyStage`.
+    watchdog : WatchdogLimits
+        Timeouts.
+
+    """
+
+    def __init__(self, limits: SafetyLimits = SafetyLimits(),
+                 watchdog: WatchdogLimits = WatchdogLimits()):
+        """Start in ``WAITING`` (safe output)."""
+        self.limits = limits
+        self.watchdog = watchdog
+        self.stage = SafetyStage(limits)
+        self.ignored: Dict[str, int] = {}
+        self.trip_reason: Optional[str] = None
+        self.trip_time_s: Optional[float] = None
+        self._theta: Optional[float] = None
+        self._joint_rx_s: Optional[float] = None
+        self._joint_stamp_s = -math.inf
+        self._request_rx_s: Optional[float] = None
+        self._request_stamp_s = -math.inf
+
+    # ------------------------------------------------------------------ state
+    @property
+    def state(self) -> str:
+        """Return ``WAITING``, ``RUNNING`` or ``TRIPPED``."""
+        if self.trip_reason is not None:
+            return TRIPPED
+        if self._joint_rx_s is None or self._request_rx_s is None:
+            return WAITING
+        return RUNNING
+
+    def _ignore(self, why: str):
+        self.ignored[why] = self.ignored.get(why, 0) + 1
+
+    def trip(self, reason: str, now_s: float):
+        """
+        Latch the safe state with a reason (the first reason is kept).
+
+        Parameters
+        ----------
+        reason : str
+            What happened.
+        now_s : float
+            Time of the trip in s.
+
+        """
+        if self.trip_reason is None:
+            self.trip_reason = reason
+            self.trip_time_s = now_s
+            self.stage.trip(reason)
+
+    # ------------------------------------------------------------------ inputs
+    def on_joint_state(self, theta_rad: float, stamp_s: float, now_s: float) -> bool:
+        """
+        Take one joint-state sample; return False if it was ignored.
+
+        A non-finite or out-of-bounds angle trips the supervisor (the sample is taken).
+
+        Parameters
+        ----------
+        theta_rad : float
+            Measured angle in rad.
+        stamp_s : float
+            Its stamp in s.
+        now_s : float
+            Reception time in s.
+
+        """
+        if not math.isfinite(stamp_s) or stamp_s > now_s + self.watchdog.max_stamp_lead_s:
+            self._ignore('joint state stamped in the future')
+            return False
+        if stamp_s < self._joint_stamp_s:
+            self._ignore('joint state older than the newest')
+            return False
+        self._joint_stamp_s = stamp_s
+        self._joint_rx_s = now_s
+        self._theta = theta_rad
+        if not math.isfinite(theta_rad):
+            self.trip(f'non-finite joint angle {theta_rad!r}', now_s)
+        elif not self.limits.theta_min_rad <= theta_rad <= self.limits.theta_max_rad:
+            self.trip(f'joint angle {theta_rad:.4f} rad outside [{self.limits.theta_min_rad}, '
+                      f'{self.limits.theta_max_rad}]', now_s)
+        return True
+
+    def on_request(self, cmd: SideCommand, stamp_s: float, now_s: float) -> SideCommand:
+        """
+        Take one controller request and return the command for the plant.
+
+        Parameters
+        ----------
+        cmd : SideCommand
+            Requested voltages and clutch outputs.
+        stamp_s : float
+            Its stamp (the joint sample it answers) in s.
+        now_s : float
+            Reception time in s.
+
+        Returns
+        -------
+        SideCommand
+            The applied command: the safe state while waiting or tripped, else the clamped
+            request.  An ignored request returns the previous applied command.
+
+        """
+        if not math.isfinite(stamp_s) or stamp_s > now_s + self.watchdog.max_stamp_lead_s:
+            self._ignore('request stamped in the future')
+            return self.stage.previous
+        if stamp_s < self._request_stamp_s:
+            self._ignore('request older than the newest')
+            return self.stage.previous
+        self._request_stamp_s = stamp_s
+        self._request_rx_s = now_s
+        self.tick(now_s)
+        if self.state != RUNNING:
+            return self._safe()
+        applied = self.stage.apply(cmd, self._theta).command
+        if self.stage.tripped is not None:
+            self.trip(self.stage.tripped, now_s)
+        return applied
+
+    def report_fault(self, reason: str, now_s: float):
+        """
+        Trip on a fault the plant or the hardware reported.
+
+        Parameters
+        ----------
+        reason : str
+            The plant's fault description.
+        now_s : float
+            Time in s.
+
+        """
+        self.trip(f'plant fault: {reason}', now_s)
+
+    def tick(self, now_s: float) -> Optional[SideCommand]:
+        """
+        Check the watchdogs; return the safe command if the output must be (re)sent as safe.
+
+        Call it periodically (the node's timer, e.g. every 1 ms).
+
+        Parameters
+        ----------
+        now_s : float
+            Time in s.
+
+        Returns
+        -------
+        SideCommand or None
+            ``SAFE_COMMAND`` when waiting or tripped, else None (the last request stands).
+
+        """
+        w = self.watchdog
+        if self.trip_reason is None and self._joint_rx_s is not None \
+                and now_s - self._joint_rx_s > w.joint_state_timeout_s:
+            self.trip(f'joint state stale ({1e3 * (now_s - self._joint_rx_s):.1f} ms > '
+                      f'{1e3 * w.joint_state_timeout_s:.1f} ms)', now_s)
+        if self.trip_reason is None and self._request_rx_s is not None \
+                and now_s - self._request_rx_s > w.command_timeout_s:
+            self.trip(f'controller commands stale ({1e3 * (now_s - self._request_rx_s):.1f} '
+                      f'ms > {1e3 * w.command_timeout_s:.1f} ms)', now_s)
+        return self._safe() if self.state != RUNNING else None
+
+    def _safe(self) -> SideCommand:
+        if self._theta is not None and math.isfinite(self._theta):
+            self.stage.apply(SAFE_COMMAND, self._theta)   # the slew memory becomes 0 V
+        return SAFE_COMMAND
+
+    def reset(self, now_s: float) -> Tuple[bool, str]:
+        """
+        Leave the trip if the inputs are fresh and sane; return ``(done, why)``.
+
+        Parameters
+        ----------
+        now_s : float
+            Time in s.
+
+        """
+        if self.trip_reason is None:
+            return True, 'not tripped'
+        w = self.watchdog
+        if self._joint_rx_s is None or now_s - self._joint_rx_s > w.joint_state_timeout_s:
+            return False, 'no fresh joint state'
+        if self._request_rx_s is None or now_s - self._request_rx_s > w.command_timeout_s:
+            return False, 'no fresh controller request'
+        theta = self._theta
+        if not (math.isfinite(theta) and
+                self.limits.theta_min_rad <= theta <= self.limits.theta_max_rad):
+            return False, f'joint angle {theta!r} rad is not sane'
+        self.trip_reason = None
+        self.trip_time_s = None
+        self.stage.reset()
+        return True, 'reset'

@@ -1,0 +1,135 @@
+# Copyright 2026 hasel_ssm_ros contributors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""Watchdogs and the latch of the safety supervisor's core."""
+
+import math
+
+from hasel_ssm_ros.control.safety import SAFE_COMMAND, SafetyLimits, SideCommand
+from hasel_ssm_ros.control.supervisor import (RUNNING, Supervisor, TRIPPED, WAITING,
+                                              WatchdogLimits)
+from hypothesis import given, settings
+from hypothesis import strategies as st
+import pytest
+
+ON = SideCommand(3000.0, 0.0, 1, 0)
+
+
+def _running(t=0.0):
+    sup = Supervisor(SafetyLimits(dV_max_V=1e4))
+    sup.on_joint_state(0.1, t, t)
+    sup.on_request(ON, t, t)
+    return sup
+
+
+def test_waits_in_the_safe_state_until_both_inputs_arrived():
+    sup = Supervisor()
+    assert sup.state == WAITING and sup.tick(0.0) == SAFE_COMMAND
+    assert sup.on_request(ON, 0.0, 0.0) == SAFE_COMMAND      # no joint state yet
+    sup.on_joint_state(0.0, 0.001, 0.001)
+    assert sup.on_request(ON, 0.001, 0.001) != SAFE_COMMAND and sup.state == RUNNING
+    assert sup.trip_reason is None                            # waiting was not a fault
+
+
+@pytest.mark.parametrize('which', ['joint', 'request'])
+def test_a_stale_input_trips_within_timeout_plus_one_tick(which):
+    sup = _running()
+    t = 0.0
+    while sup.state == RUNNING and t < 1.0:
+        t = round(t + 0.001, 9)                               # 1 kHz ticks
+        if which == 'request':
+            sup.on_joint_state(0.1, t, t)                     # joints keep coming
+        else:
+            sup.on_request(ON, t, t)                          # requests keep coming
+        sup.tick(t)
+    assert sup.state == TRIPPED and 'stale' in sup.trip_reason
+    assert sup.trip_time_s <= 0.01 + 0.001 + 1e-9             # timeout + one tick
+    assert sup.on_request(ON, t, t + 0.0001) == SAFE_COMMAND   # and it stays safe
+    assert sup.tick(t + 0.5) == SAFE_COMMAND
+
+
+@pytest.mark.parametrize('theta, why', [(math.nan, 'non-finite'), (1.3, 'outside'),
+                                        (-2.0, 'outside')])
+def test_bad_angles_trip_at_once(theta, why):
+    sup = _running()
+    sup.on_joint_state(theta, 0.001, 0.001)
+    assert sup.state == TRIPPED and why in sup.trip_reason
+    assert sup.on_request(ON, 0.001, 0.0011) == SAFE_COMMAND
+
+
+def test_plant_fault_latches_and_reset_needs_fresh_sane_inputs():
+    sup = _running()
+    sup.report_fault('over-voltage', 0.002)
+    assert sup.state == TRIPPED and sup.trip_reason == 'plant fault: over-voltage'
+    assert sup.reset(0.5) == (False, 'no fresh joint state')
+    sup.on_joint_state(0.1, 0.5, 0.5)
+    assert sup.reset(0.5) == (False, 'no fresh controller request')
+    assert sup.on_request(ON, 0.5, 0.5) == SAFE_COMMAND      # still latched
+    assert sup.reset(0.5) == (True, 'reset') and sup.state == RUNNING
+    out = sup.on_request(ON, 0.501, 0.501)
+    assert 0.0 < out.V_right_V <= 1e4 and out.clutch_right == 1
+
+
+def test_stamps_from_the_future_or_the_past_are_ignored_and_counted():
+    sup = _running(1.0)
+    assert not sup.on_joint_state(0.2, 5.0, 1.001)                 # 4 s in the future
+    assert not sup.on_joint_state(0.2, 0.5, 1.001)                 # older than the newest
+    assert sup._theta == 0.1 and sum(sup.ignored.values()) == 2
+    before = sup.stage.previous
+    assert sup.on_request(SideCommand(0.0, 0.0, 0, 0), 0.2, 1.002) == before
+    assert sup.ignored['request older than the newest'] == 1
+
+
+def test_watchdog_limits_are_validated():
+    with pytest.raises(ValueError, match='command_timeout_s'):
+        WatchdogLimits(command_timeout_s=0.0)
+
+
+EVENTS = st.lists(st.tuples(st.sampled_from(['joint', 'request', 'tick', 'fault', 'reset',
+                                             'bad_angle']),
+                            st.floats(0.0, 0.02)), min_size=1, max_size=200)
+
+
+@settings(max_examples=200, deadline=None)
+@given(EVENTS)
+def test_invariants_over_random_event_streams(events):
+    sup = Supervisor()
+    t, tick_at = 0.0, 0.0
+    last_joint = None
+    for kind, dt in events:
+        t += dt
+        out = None
+        if kind == 'joint':
+            sup.on_joint_state(0.05, t, t)
+            last_joint = t
+        elif kind == 'bad_angle':
+            sup.on_joint_state(2.0, t, t)
+            last_joint = t
+        elif kind == 'request':
+            out = sup.on_request(SideCommand(5000.0, 0.0, 1, 0), t, t)
+        elif kind == 'tick':
+            out = sup.tick(t)
+            tick_at = t
+        elif kind == 'fault':
+            sup.report_fault('x', t)
+        else:
+            sup.reset(t)
+        if sup.state != RUNNING and out is not None:
+            assert out == SAFE_COMMAND                       # never energised unless running
+        if out is not None and out != SAFE_COMMAND:
+            assert not (out.clutch_right and out.clutch_left)
+            assert out.clutch_right or out.V_right_V == 0.0
+        if kind == 'tick' and last_joint is not None \
+                and tick_at - last_joint > sup.watchdog.joint_state_timeout_s:
+            assert sup.state == TRIPPED                      # a stale joint never passes a tick
