@@ -45,6 +45,7 @@ import sys
 import time
 from typing import Dict, List, Optional
 
+from hasel_ssm_ros.io.files import read_yaml
 import yaml
 
 NODES: Dict[str, tuple] = {
@@ -132,12 +133,9 @@ def load_graph(path: str) -> tuple:
 
     """
     try:
-        with open(path) as f:
-            data = yaml.safe_load(f)
-    except OSError as exc:
-        raise GraphError(f'{path}: cannot read ({exc.strerror})') from None
-    except yaml.YAMLError as exc:
-        raise GraphError(f'{path}: not valid YAML ({exc})') from None
+        data = read_yaml(path, 'graph file')
+    except ValueError as exc:
+        raise GraphError(str(exc)) from None
     return parse_graph(data, os.path.dirname(os.path.abspath(path)), path)
 
 

@@ -114,3 +114,16 @@ def test_isolated_layout_runs_one_process_per_node_over_dds_and_stops_cleanly():
     assert len(listener.theta) >= 4000                    # joint_sim published over DDS
     assert max(abs(t) for t in listener.theta) > math.radians(3.0)   # and the loop closed
     assert statuses == [0] * len(specs)                   # SIGINT: every node exits cleanly
+
+
+def test_read_yaml_names_the_file_in_one_line(tmp_path):
+    from hasel_ssm_ros.io.files import read_yaml
+    with pytest.raises(ValueError, match=r'^graph file /nonexistent\.yaml: cannot read'):
+        read_yaml('/nonexistent.yaml', 'graph file')
+    bad = tmp_path / 'bad.yaml'
+    bad.write_text('nodes: [\n')
+    with pytest.raises(ValueError, match='not valid YAML') as info:
+        read_yaml(str(bad), 'graph file')
+    assert '\n' not in str(info.value)
+    with pytest.raises(bringup.GraphError, match='cannot read'):
+        bringup.load_graph(str(tmp_path / 'missing.yaml'))

@@ -173,10 +173,9 @@ def load_hasel_params(path: str) -> HaselParams:
 
     Raises ``ValueError`` naming the file and the bad key or value.
     """
-    import yaml
+    from hasel_ssm_ros.io.files import read_yaml
 
-    with open(path) as f:
-        data = yaml.safe_load(f)
+    data = read_yaml(path, 'HaselParams file')
     if not isinstance(data, dict):
         raise ValueError(f'{path}: expected a mapping of HaselParams fields')
     for key, value in data.items():

@@ -32,6 +32,7 @@ from dataclasses import replace
 
 from builtin_interfaces.msg import Time as TimeMsg
 from hasel_ssm_ros import interfaces as itf
+from hasel_ssm_ros.io.files import read_yaml
 from hasel_ssm_ros.nodes.common import (CONTROL_QOS, declare, finite, joint_state,
                                         ParamGuard, RejectCounter, run)
 from hasel_ssm_ros.plant.joint import AntagonisticJoint, JointParams
@@ -40,7 +41,6 @@ from rclpy.clock import ClockType
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
-import yaml
 
 
 def load_joint_params(path: str, variant: int) -> JointParams:
@@ -57,14 +57,7 @@ def load_joint_params(path: str, variant: int) -> JointParams:
     """
     params = JointParams()
     if path:
-        try:
-            with open(path) as f:
-                data = yaml.safe_load(f)
-        except OSError as exc:
-            raise ValueError(f'cannot read joint_params_file {path!r}: {exc.strerror}') from None
-        except yaml.YAMLError as exc:
-            raise ValueError(f'joint_params_file {path!r} is not valid YAML: {exc}') from None
-        params = JointParams.from_dict(data or {})
+        params = JointParams.from_dict(read_yaml(path, 'joint_params_file') or {})
     return params.variant(int(variant))
 
 
