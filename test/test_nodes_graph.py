@@ -168,6 +168,8 @@ def test_feedforward_refuses_a_malformed_model_and_keeps_the_old_one(ros, model_
     assert node.set_parameters([Parameter('model', value=json.dumps(good.to_dict()))])[0] \
         .successful
     assert node.stage.model is not before and node.n_model_updates == 1
+    assert node.set_parameters([Parameter('model', value='')])[0].successful
+    assert node.stage.model is None and node.stage.compute(0.3) == 0.0   # cleared: V_ff = 0
     node.destroy_node()
 
 

@@ -97,6 +97,11 @@ class FeedforwardStage:
         self._model = model
         self._inverse = model.inverse
 
+    def clear_model(self):
+        """Drop the model: ``V_ff = 0`` from now on."""
+        self._model = None
+        self._inverse = None
+
     def compute(self, theta_d_rad: float) -> float:
         """
         Return ``V_ff`` in V for a desired angle ``theta_d`` in rad.

@@ -30,7 +30,7 @@ On every ``joint_states`` sample it publishes ``feedforward`` (position ``[theta
 import json
 
 from hasel_ssm_ros import interfaces as itf
-from hasel_ssm_ros.control.stages import FeedforwardStage
+from hasel_ssm_ros.control.stages import check_joint_model, FeedforwardStage
 from hasel_ssm_ros.model.slow_manifold import ModelError, SlowManifold
 from hasel_ssm_ros.nodes.common import (CONTROL_QOS, declare, finite, joint_state,
                                         ParamGuard, RejectCounter, run)
@@ -98,14 +98,14 @@ class Feedforward(Node):
     def _check(self, values):
         model = model_from_json(values['model'])
         if model is not None:
-            FeedforwardStage(model, 1.0)  # V -> rad units
+            check_joint_model(model)
         self._candidate = model
 
     def _apply(self, values, changed):
         if 'model' in changed:
             model = self._candidate
             if model is None:
-                self.stage = FeedforwardStage(None, self.stage._V_max)
+                self.stage.clear_model()
             else:
                 self.stage.set_model(model)
             self.n_model_updates += 1
