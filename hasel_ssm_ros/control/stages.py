@@ -199,6 +199,25 @@ class FeedbackStage:
                                   hold)
         return self.pi.update(e, V_ff_V, 0.0, 0.0, None, self._dV_max, True)
 
+    def retune(self, kp_V_per_rad: float, ki_V_per_rad_s: float, ema_alpha: float):
+        """
+        Change gains and filter factor at run time, keeping the integral and the filter state.
+
+        Parameters
+        ----------
+        kp_V_per_rad, ki_V_per_rad_s : float
+            New PI gains.
+        ema_alpha : float
+            New EMA factor.
+
+        """
+        pi = PiController(kp_V_per_rad, ki_V_per_rad_s, self.pi.T_s_s)
+        ema = EmaFilter(ema_alpha)
+        pi.reset(self.pi.integral_rad_s)
+        if self.ema.value is not None:
+            ema.reset(self.ema.value)
+        self.pi, self.ema = pi, ema
+
     def reset_pi(self):
         """Reset the PI and forget the active side (the filter keeps its state)."""
         self.pi.reset()

@@ -75,16 +75,8 @@ class PiFeedback(Node):
 
     def _apply(self, values, changed):
         if changed & {'kp_V_per_rad', 'ki_V_per_rad_s', 'ema_alpha'}:
-            integral = self.stage.pi.integral_rad_s
-            ema = self.stage.ema.value
-            old_sigma = self.stage._sigma
-            self.stage = FeedbackStage(values['kp_V_per_rad'], values['ki_V_per_rad_s'],
-                                       self.T_s, values['ema_alpha'], self.stage._V_max,
-                                       self.stage._dV_max)
-            self.stage._sigma = old_sigma
-            self.stage.pi.reset(integral)        # bumpless enough: keep the integral state
-            if ema is not None:
-                self.stage.ema.reset(ema)
+            self.stage.retune(values['kp_V_per_rad'], values['ki_V_per_rad_s'],
+                              values['ema_alpha'])
 
     def _single(self, msg, topic):
         if list(msg.name) != [self.joint_name] or len(msg.position) < 1 \
