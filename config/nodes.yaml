@@ -72,8 +72,12 @@ safety_supervisor:
     command_timeout_s: 0.05
     dV_max_V: 20.0
     joint_name: elbow
+    joint_state_timeout_s: 0.05
+    max_stamp_lead_s: 0.05
+    reset: false
     theta_max_rad: 1.2
     theta_min_rad: -1.2
+    tick_period_s: 0.001
 
 hardware_bridge:
   ros__parameters:

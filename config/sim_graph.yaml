@@ -13,3 +13,5 @@ nodes:
   - executable: clutch_scheduler
     parameters: {mode: fb}
   - executable: safety_supervisor
+    # a demo on a shared machine: watchdogs loose enough that a busy CPU does not trip them
+    parameters: {joint_state_timeout_s: 0.5, command_timeout_s: 0.5}

@@ -61,6 +61,9 @@ REFERENCE_SEED = 3
 """Seed of the unseen randomized reference."""
 SIM_SEED = 500
 """Encoder-noise seed of the control runs (the offline comparison uses the same)."""
+WATCHDOG = {'joint_state_timeout_s': 0.25, 'command_timeout_s': 0.25}
+"""The supervisor's watchdogs in the workflow (a benchmark, not a fault test): loose enough
+that a process starved on a busy 2-core machine (``--layout isolated``) does not trip them."""
 
 
 def _run_graph(nodes, layout: str, sim_time_s: float, domain_id: int) -> float:
@@ -148,7 +151,7 @@ def run(out: str, quick: bool = False, layout: str = 'composed', domain_id: int 
         {'executable': 'excitation', 'parameters': {'seed': RECORD_SEED,
                                                     'duration_s': record_s + 10.0}},
         {'executable': 'clutch_scheduler', 'parameters': {'mode': 'open_loop'}},
-        {'executable': 'safety_supervisor'},
+        {'executable': 'safety_supervisor', 'parameters': dict(WATCHDOG)},
         {'executable': 'recorder', 'parameters': {'bag': forced, 'mode': 'open_loop'}},
     ], layout, record_s, domain_id)
     # 2. train (the real executable, one-shot)
@@ -185,7 +188,7 @@ def run(out: str, quick: bool = False, layout: str = 'composed', domain_id: int 
                 'amplitude_rad': offline.REFERENCE_AMPLITUDE_RAD,
                 'knot_spacing_s': offline.REFERENCE_KNOT_SPACING_S}},
             {'executable': 'clutch_scheduler', 'parameters': {'mode': mode}},
-            {'executable': 'safety_supervisor'},
+            {'executable': 'safety_supervisor', 'parameters': dict(WATCHDOG)},
             {'executable': 'recorder', 'parameters': {'bag': bag, 'mode': mode}},
         ]
         if mode in ('ff', 'ff+fb'):

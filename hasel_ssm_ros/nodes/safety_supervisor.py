@@ -13,25 +13,35 @@
 # limitations under the License.
 
 """
-``safety_supervisor``: the final clamps; it alone publishes the plant's ``muscle_command``.
+``safety_supervisor``: the final clamps and the watchdogs; it alone publishes ``muscle_command``.
 
-Every ``muscle_request`` goes through :class:`~hasel_ssm_ros.control.safety.SafetyStage`
-(saturation, slew, digital outputs in {0, 1}, never both clutches, no voltage on a released
-side, joint-angle bounds on the latest ``joint_states``, latching on a bound violation) and is
-republished with the same stamp.  Until both a joint state and a request have arrived, and
-whenever no request has come for ``command_timeout_s``, it publishes the safe state (0 V,
-clutches released) on its watchdog timer, stamped with the latest joint-state stamp (or 0
-before the first one).  Stamps on ``muscle_command`` never go back: a request older than the
-last command sent is stale and is ignored and counted.
+A thin adapter over :class:`~hasel_ssm_ros.control.supervisor.Supervisor` (which wraps
+:class:`~hasel_ssm_ros.control.safety.SafetyStage`: saturation, slew, digital outputs in
+{0, 1}, never both clutches, no voltage on a released side, joint-angle bounds):
+
+* every ``muscle_request`` is clamped and republished with its stamp (a request older than the
+  newest one, or stamped in the future, is ignored and counted);
+* until a joint state and a request have arrived it outputs the safe state (0 V, clutches
+  released), stamped with the latest joint-state stamp (0 before the first);
+* a joint state older than ``joint_state_timeout_s``, requests older than
+  ``command_timeout_s`` (both on the node clock, so ``use_sim_time`` applies), a non-finite
+  value or an angle outside the bounds **trips** it: the safe state goes out on the next tick
+  (every ``tick_period_s``) and on every request, the cause is logged and reported on
+  ``/diagnostics`` (``diagnostic_msgs/DiagnosticArray``, level ERROR, message = the cause),
+  and it latches;
+* ``reset:=true`` (a SetParameters call) leaves the trip if the inputs are fresh and sane;
+  otherwise the call is refused with the reason.
 """
 
 import math
 
 from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from hasel_ssm_ros import interfaces as itf
-from hasel_ssm_ros.control.safety import SAFE_COMMAND, SafetyLimits, SafetyStage, SideCommand
+from hasel_ssm_ros.control.safety import SAFE_COMMAND, SafetyLimits, SideCommand
+from hasel_ssm_ros.control.supervisor import RUNNING, Supervisor, TRIPPED, WatchdogLimits
 from hasel_ssm_ros.nodes.common import (CONTROL_QOS, declare, finite, joint_state,
-                                        RejectCounter, run)
+                                        ParamGuard, RejectCounter, run)
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
@@ -40,7 +50,7 @@ class SafetySupervisor(Node):
     """The safety supervisor node (see the module docstring)."""
 
     def __init__(self, **kwargs):
-        """Declare the limits and subscribe."""
+        """Declare the limits and timeouts, subscribe, start the watchdog tick."""
         super().__init__('safety_supervisor', **kwargs)
         self.joint_name = declare(self, 'joint_name', itf.DEFAULT_JOINT_NAME,
                                   'joint name in the messages', read_only=True)
@@ -55,64 +65,113 @@ class SafetySupervisor(Node):
                                   -math.pi, math.pi, read_only=True),
             theta_max_rad=declare(self, 'theta_max_rad', 1.2, 'upper joint bound in rad',
                                   -math.pi, math.pi, read_only=True))
-        self.timeout_s = declare(self, 'command_timeout_s', 0.05, 'publish the safe state '
-                                 'when no muscle_request came for this long, in s', 1e-3, 10.0,
-                                 read_only=True)
-        self.stage = SafetyStage(limits)
+        watchdog = WatchdogLimits(
+            joint_state_timeout_s=declare(
+                self, 'joint_state_timeout_s', 0.05, 'trip when no joint state came for this '
+                'long, in s (node clock)', 1e-3, 10.0, read_only=True),
+            command_timeout_s=declare(
+                self, 'command_timeout_s', 0.05, 'trip when no muscle_request came for this '
+                'long, in s (node clock)', 1e-3, 10.0, read_only=True),
+            max_stamp_lead_s=declare(
+                self, 'max_stamp_lead_s', 0.05, 'ignore messages stamped further in the '
+                'future than this, in s', 1e-3, 10.0, read_only=True))
+        tick = declare(self, 'tick_period_s', 0.001, 'watchdog period in s', 1e-4, 1.0,
+                       read_only=True)
+        declare(self, 'reset', False, 'set true to leave a trip (refused, with the reason, '
+                'unless the inputs are fresh and sane)')
+        self.sup = Supervisor(limits, watchdog)
         self._names = itf.side_names(self.joint_name)
-        self._theta = None
-        self._last_request = None
-        self._stamp = None
-        self._last_stamp_ns = 0
+        self._stamp = Time()
+        self._reported = None
+        self._safe_sent_ns = None
         self.reject = RejectCounter(self)
         self.pub = self.create_publisher(JointState, itf.TOPIC_MUSCLE_COMMAND, CONTROL_QOS)
+        self.diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self.create_subscription(JointState, itf.TOPIC_JOINT_STATES, self._on_joint,
                                  CONTROL_QOS)
         self.create_subscription(JointState, itf.TOPIC_MUSCLE_REQUEST, self._on_request,
                                  CONTROL_QOS)
-        self.watchdog = self.create_timer(min(self.timeout_s, 0.01), self._on_watchdog)
+        self.watchdog = self.create_timer(tick, self._on_tick)
+        self.create_timer(1.0, self._publish_diagnostics)
+        ParamGuard(self, self._check, lambda values, changed: None)
+
+    def _now(self) -> float:
+        return self.get_clock().now().nanoseconds * 1e-9
+
+    def _check(self, values):
+        if values.get('reset'):
+            done, why = self.sup.reset(self._now())
+            if not done:
+                raise ValueError(f'cannot reset: {why}')
+            self.get_logger().info('reset: commands pass again')
+            self._reported = None
+            self._publish_diagnostics()
 
     def _on_joint(self, msg):
         if list(msg.name) != [self.joint_name] or len(msg.position) != 1:
             self.reject(itf.TOPIC_JOINT_STATES, 'not one position for this joint')
             return
-        self._theta = msg.position[0]
-        self._stamp = msg.header.stamp
+        stamp = itf.stamp_to_ns(msg.header.stamp.sec, msg.header.stamp.nanosec) * 1e-9
+        if self.sup.on_joint_state(msg.position[0], stamp, self._now()):
+            self._stamp = msg.header.stamp
+        self._report()
 
     def _on_request(self, msg):
         if list(msg.name) != list(self._names) or len(msg.effort) != 2 \
                 or len(msg.position) != 2:
             self.reject(itf.TOPIC_MUSCLE_REQUEST, 'not a two-muscle request of this joint')
             return
-        key = itf.stamp_to_ns(msg.header.stamp.sec, msg.header.stamp.nanosec)
-        if key < self._last_stamp_ns:
-            self.reject(itf.TOPIC_MUSCLE_REQUEST, 'stale: older than the last command sent')
-            return
-        self._last_request = self.get_clock().now()
-        theta = self._theta if self._theta is not None else math.nan
+        stamp = itf.stamp_to_ns(msg.header.stamp.sec, msg.header.stamp.nanosec) * 1e-9
+        n_ignored = sum(self.sup.ignored.values())
         cmd = SideCommand(msg.effort[0], msg.effort[1], _digital(msg.position[0]),
                           _digital(msg.position[1]))
-        res = self.stage.apply(cmd, theta) if self._theta is not None else None
-        applied = res.command if res is not None else SAFE_COMMAND
+        applied = self.sup.on_request(cmd, stamp, self._now())
+        if sum(self.sup.ignored.values()) != n_ignored:
+            self.reject(itf.TOPIC_MUSCLE_REQUEST, 'stale or future stamp')
+            return
         gains = list(msg.velocity) if len(msg.velocity) == 2 and finite(*msg.velocity) \
             else [0.0, 0.0]
         if applied == SAFE_COMMAND:
             gains = [0.0, 0.0]
         self._publish(msg.header.stamp, applied, gains)
+        self._report()
 
-    def _on_watchdog(self):
-        now = self.get_clock().now()
-        stale = self._last_request is None or \
-            (now - self._last_request).nanoseconds * 1e-9 > self.timeout_s
-        if stale:
-            stamp = self._stamp if self._stamp is not None else Time()
-            if self._theta is not None:
-                self.stage.apply(SAFE_COMMAND, self._theta)   # the stage's slew memory is 0 V
-            self._publish(stamp, SAFE_COMMAND, [0.0, 0.0])
+    def _on_tick(self):
+        safe = self.sup.tick(self._now())
+        self._report()
+        if safe is not None:
+            now_ns = self.get_clock().now().nanoseconds
+            # the plant holds the last command: while safe, repeat it every 10 ms, no faster
+            if self._safe_sent_ns is None or now_ns - self._safe_sent_ns >= 10_000_000:
+                self._safe_sent_ns = now_ns
+                self._publish(self._stamp, SAFE_COMMAND, [0.0, 0.0])
+        else:
+            self._safe_sent_ns = None
+
+    def _report(self):
+        reason = self.sup.trip_reason
+        if reason is not None and reason != self._reported:
+            self._reported = reason
+            self.get_logger().error(f'safe state: {reason}')
+            self._publish_diagnostics()
+
+    def _publish_diagnostics(self):
+        state = self.sup.state
+        level = {RUNNING: DiagnosticStatus.OK, TRIPPED: DiagnosticStatus.ERROR}.get(
+            state, DiagnosticStatus.WARN)
+        status = DiagnosticStatus(
+            level=level, name=f'{self.get_fully_qualified_name()}: safety',
+            hardware_id=self.joint_name,
+            message=self.sup.trip_reason or ('running' if state == RUNNING
+                                             else 'waiting for inputs (safe state)'),
+            values=[KeyValue(key=k, value=str(v)) for k, v in
+                    (('state', state), *self.sup.ignored.items(),
+                     ('rejected', self.reject.total))])
+        msg = DiagnosticArray(status=[status])
+        msg.header.stamp = self.get_clock().now().to_msg()
+        self.diag_pub.publish(msg)
 
     def _publish(self, stamp, cmd, gains):
-        self._last_stamp_ns = max(self._last_stamp_ns,
-                                  itf.stamp_to_ns(stamp.sec, stamp.nanosec))
         self.pub.publish(joint_state(stamp, self._names, (cmd[2], cmd[3]), gains,
                                      (cmd[0], cmd[1])))
 
