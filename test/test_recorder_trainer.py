@@ -140,3 +140,69 @@ def test_long_running_trainer_pushes_the_model_to_a_running_feedforward(forced_b
             n.destroy_node()
     finally:
         rclpy.try_shutdown(context=context)
+
+
+def _trainer_cli(bag, out, *extra):
+    return subprocess.run(
+        [sys.executable, '-m', 'hasel_ssm_ros.nodes.trainer', '--ros-args', '-p',
+         f'bag:={bag}', '-p', 'one_shot:=true', '-p', f'output_yaml:={out}', *extra],
+        env=_env(), capture_output=True, text=True, timeout=120)
+
+
+def _damaged_copies(src, tmp_path):
+    """Yield (bag path, expected words) for bags damaged in the ways issue 5 lists."""
+    import shutil
+    not_a_bag = tmp_path / 'not_a_bag'
+    not_a_bag.mkdir()
+    (not_a_bag / 'notes.txt').write_text('hello')
+    yield not_a_bag, 'metadata'
+    truncated = tmp_path / 'truncated'
+    shutil.copytree(src, truncated)
+    mcap = next(truncated.glob('*.mcap'))
+    mcap.write_bytes(mcap.read_bytes()[: mcap.stat().st_size // 2])
+    yield truncated, 'truncated'
+    lying = tmp_path / 'lying'
+    shutil.copytree(src, lying)
+    meta = lying / 'metadata.yaml'
+    text = meta.read_text()
+    doc = yaml.safe_load(text)
+    for t in doc['rosbag2_bagfile_information']['topics_with_message_count']:
+        if t['topic_metadata']['name'] == '/joint_states':
+            t['message_count'] += 7
+    meta.write_text(yaml.safe_dump(doc))
+    yield lying, 'but the bag records'
+
+
+def test_trainer_cli_refuses_damaged_bags_with_one_line_and_no_file(forced_bag, tmp_path):
+    bag, _ = forced_bag
+    for i, (path, why) in enumerate(_damaged_copies(bag, tmp_path)):
+        out = tmp_path / f'ff{i}.yaml'
+        proc = _trainer_cli(path, out)
+        lines = [ln for ln in proc.stderr.splitlines() if ln.strip()]
+        assert proc.returncode != 0 and len(lines) == 1, proc.stderr
+        assert 'Traceback' not in proc.stderr and not out.exists()
+        assert why in lines[0], lines[0]
+
+
+def test_trainer_cli_refuses_wrong_types_and_too_few_samples(tmp_path):
+    from hasel_ssm_ros.interfaces import JOINT_STATE_TYPE
+    from hasel_ssm_ros.io.bags import BagWriter, joint_state as bag_joint_state
+
+    talker = '/work/shared/interop_bags/rosbag2_py_test_resources_sqlite3_talker'
+    out = tmp_path / 'ff.yaml'
+    proc = _trainer_cli(talker, out, '-p', 'input_topic:=/topic', '-p',
+                        'output_topic:=/topic')
+    assert proc.returncode != 0 and 'sensor_msgs/msg/JointState' in proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1 and not out.exists()
+    small = tmp_path / 'small'
+    with BagWriter(small, storage='sqlite3') as w:
+        w.add_topic('/joint_states', JOINT_STATE_TYPE)
+        w.add_topic('/muscle_command', JOINT_STATE_TYPE)
+        for k in range(30):
+            t = 10 ** 9 + k * 10 ** 6
+            w.write('/joint_states', t, bag_joint_state(t, ['elbow'], [0.001 * k]))
+            w.write('/muscle_command', t + 1, bag_joint_state(
+                t, ['elbow_right', 'elbow_left'], [1.0, 0.0], effort=[100.0 * k, 0.0]))
+    proc = _trainer_cli(small, out)
+    assert proc.returncode != 0 and 'samples' in proc.stderr, proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1 and not out.exists()
