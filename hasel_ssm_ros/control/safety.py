@@ -170,6 +170,27 @@ def _as_float(x) -> float:
         return math.nan
 
 
+def _clamp_side(v: float, prev: float, lo: float, hi: float, dv: float):
+    """
+    Saturate one engaged side's voltage, then limit its slew from ``prev``.
+
+    Returns ``(v, saturated, slew_limited)``; a rise from 0 V towards a driver minimum
+    ``V_min > dV_max`` steps straight to ``V_min``.
+    """
+    saturated = slew_limited = False
+    if v > hi:
+        v, saturated = hi, True
+    elif v < lo:
+        v, saturated = lo, True
+    if v - prev > dv:
+        v, slew_limited = prev + dv, True
+    elif prev - v > dv:
+        v, slew_limited = prev - dv, True
+    if v < lo:
+        v = lo
+    return v, saturated, slew_limited
+
+
 class SafetyStage:
     """
     Enforce the limits on every command sent to the joint (see the module docstring).
@@ -311,35 +332,9 @@ class SafetyStage:
         # (d) no voltage on a released side (immediate); (f) slew, then (e) saturation
         prev = self._previous
         lo, hi, dv = self._v_lo, self._v_hi, self._dv
-        saturated = slew_limited = False
-        if cr:
-            p = prev[0]
-            if vr > hi:
-                vr, saturated = hi, True
-            elif vr < lo:
-                vr, saturated = lo, True
-            if vr - p > dv:
-                vr, slew_limited = p + dv, True
-            elif p - vr > dv:
-                vr, slew_limited = p - dv, True
-            if vr < lo:  # rising from 0 V towards a driver minimum V_min > dV_max
-                vr = lo
-        else:
-            vr = 0.0
-        if cl:
-            p = prev[1]
-            if vl > hi:
-                vl, saturated = hi, True
-            elif vl < lo:
-                vl, saturated = lo, True
-            if vl - p > dv:
-                vl, slew_limited = p + dv, True
-            elif p - vl > dv:
-                vl, slew_limited = p - dv, True
-            if vl < lo:
-                vl = lo
-        else:
-            vl = 0.0
+        vr, sat_r, slew_r = _clamp_side(vr, prev[0], lo, hi, dv) if cr else (0.0, False, False)
+        vl, sat_l, slew_l = _clamp_side(vl, prev[1], lo, hi, dv) if cl else (0.0, False, False)
+        saturated, slew_limited = sat_r or sat_l, slew_r or slew_l
         out = SideCommand(vr, vl, cr, cl)
         self._previous = out
         return SafetyResult(out, saturated, slew_limited, fault)
