@@ -51,12 +51,18 @@ class _Bench(Node):
 
 @pytest.fixture()
 def rig():
-    """Return (executor, supervisor, bench) on an isolated domain."""
+    """Return (executor, supervisor, bench) on an isolated domain.
+
+    The watchdog timeouts are 0.1 s: the tests here check what a trip does, not how fast
+    (the bound is asserted in the fault-injection tests). A 20 ms timeout made these tests
+    trip or refuse a reset on scheduling gaps of a loaded 2-core machine (seen in CI).
+    """
+    timeout_s = 0.1
     context = rclpy.Context()
     rclpy.init(context=context, domain_id=89)
     sup = SafetySupervisor(context=context, parameter_overrides=[
-        Parameter('joint_state_timeout_s', value=0.02),
-        Parameter('command_timeout_s', value=0.02), Parameter('dV_max_V', value=1e4)])
+        Parameter('joint_state_timeout_s', value=timeout_s),
+        Parameter('command_timeout_s', value=timeout_s), Parameter('dV_max_V', value=1e4)])
     bench = _Bench(context)
     ex = make_executor(context)
     ex.add_node(sup)
@@ -96,7 +102,7 @@ def test_silence_trips_to_the_safe_state_reports_it_and_latches(rig):
 def test_reset_is_refused_without_fresh_inputs_and_works_with_them(rig):
     ex, sup, bench = rig
     _spin(ex, 0.3, bench.sample)
-    _spin(ex, 0.3)
+    _spin(ex, 0.5)
     assert sup.sup.state == 'TRIPPED'
     res = sup.set_parameters([Parameter('reset', value=True)])[0]
     assert not res.successful and 'no fresh joint state' in res.reason
