@@ -73,6 +73,8 @@ safety_supervisor:
     dV_max_V: 20.0
     joint_name: elbow
     joint_state_timeout_s: 0.05
+    max_angle_step_rad: 0.02
+    max_speed_rad_per_s: 10.0
     max_stamp_lead_s: 0.05
     reset: false
     theta_max_rad: 1.2

@@ -17,8 +17,9 @@ import subprocess
 import sys
 
 from hasel_ssm_ros.control.pipeline import ControllerConfig, ControlPipeline, StepResult
-from hasel_ssm_ros.control.safety import SafetyLimits
+from hasel_ssm_ros.control.safety import SAFE_COMMAND, SafetyLimits
 from hasel_ssm_ros.control.scheduler import Phase, SchedulerParams
+from hasel_ssm_ros.control.stages import SideMapper
 from hasel_ssm_ros.model.slow_manifold import SlowManifold
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -366,3 +367,21 @@ def test_pipeline_outputs_respect_the_limits_for_any_input(mode, stream, reps):
             if r.fault is not None and pipe.safety.tripped:
                 pipe.reset()
             prev_r, prev_l = r.V_right_V, r.V_left_V
+
+
+def test_side_mapper_restarts_the_sequence_when_its_clutch_was_released_downstream():
+    # the node graph's counterpart of the re-engagement above: the clutch_scheduler node
+    # sees the supervisor's safe state on muscle_command and restarts from IDLE
+    mapper = SideMapper(SchedulerParams(), eps_V=300.0, eps_theta_rad=0.01)
+    outs = [mapper.step(1) for _ in range(N_ENG + N_RAMP + 10)]
+    assert outs[-1].phase == Phase.ACTIVE
+    requested = mapper.command(2000.0, outs[-1])
+    assert not mapper.observe_applied(requested, requested)      # passed through: no change
+    assert mapper.scheduler.phase == Phase.ACTIVE
+    assert mapper.observe_applied(requested, SAFE_COMMAND)         # released: restart
+    assert mapper.scheduler.phase == Phase.IDLE
+    again = [mapper.step(1) for _ in range(N_ENG + 1)]
+    assert [o.phase for o in again] == [Phase.ENGAGING] * N_ENG + [Phase.RAMPING]
+    assert mapper.command(2000.0, again[-1]).V_right_V == pytest.approx(2000.0 / N_RAMP)
+    idle = mapper.command(0.0, SideMapper(SchedulerParams(), 0.0, 0.0).step(0))
+    assert not mapper.observe_applied(idle, SAFE_COMMAND)          # nothing was engaged

@@ -51,7 +51,8 @@ class _Bench(Node):
 
 @pytest.fixture()
 def rig():
-    """Return (executor, supervisor, bench) on an isolated domain.
+    """
+    Return (executor, supervisor, bench) on an isolated domain.
 
     The watchdog timeouts are 0.1 s: the tests here check what a trip does, not how fast
     (the bound is asserted in the fault-injection tests). A 20 ms timeout made these tests

@@ -19,8 +19,10 @@ import math
 from hasel_ssm_ros.control.safety import SAFE_COMMAND, SafetyLimits, SideCommand
 from hasel_ssm_ros.control.supervisor import (RUNNING, Supervisor, TRIPPED, WAITING,
                                               WatchdogLimits)
+from hasel_ssm_ros.plant.joint import AntagonisticJoint, JointParams
 from hypothesis import given, settings
 from hypothesis import strategies as st
+import numpy as np
 import pytest
 
 ON = SideCommand(3000.0, 0.0, 1, 0)
@@ -84,20 +86,63 @@ def test_plant_fault_latches_and_reset_needs_fresh_sane_inputs():
 def test_stamps_from_the_future_or_the_past_are_ignored_and_counted():
     sup = _running(1.0)
     assert not sup.on_joint_state(0.2, 5.0, 1.001)                 # 4 s in the future
-    assert not sup.on_joint_state(0.2, 0.5, 1.001)                 # older than the newest
-    assert sup._theta == 0.1 and sum(sup.ignored.values()) == 2
+    assert not sup.on_joint_state(0.2, 0.5, 1.001)                 # stale data (0.5 s old)
+    assert not sup.on_joint_state(0.1, 0.9995, 1.001)              # older than the newest
+    assert sup._theta == 0.1 and sum(sup.ignored.values()) == 3
+    assert sup.ignored == {'joint state stamped in the future': 1,
+                           'joint state stamped too far in the past': 1,
+                           'joint state older than the newest': 1}
     before = sup.stage.previous
     assert sup.on_request(SideCommand(0.0, 0.0, 0, 0), 0.2, 1.002) == before
+    assert sup.on_request(SideCommand(0.0, 0.0, 0, 0), 0.9999, 1.002) == before
+    assert sup.ignored['request stamped too far in the past'] == 1
     assert sup.ignored['request older than the newest'] == 1
+    assert sup.state == RUNNING                                    # ignored, not acted on
+
+
+def test_a_source_sending_only_stale_stamps_starves_the_watchdog():
+    sup = _running(1.0)
+    t = 1.0
+    while t < 1.05:
+        t = round(t + 0.001, 9)
+        sup.on_joint_state(0.1, t - 0.5, t)                        # a replay, 0.5 s late
+        sup.on_request(ON, t, t)
+        sup.tick(t)
+    assert sup.state == TRIPPED and 'joint state stale' in sup.trip_reason
+    assert sup.trip_time_s <= 1.0 + 0.01 + 0.001 + 1e-9
+
+
+def test_an_angle_jump_trips_but_encoder_noise_and_fast_motion_do_not():
+    # the simulated joint's encoder under full-voltage steps, alternating sides every 0.5 s
+    # (its fastest motion, about 5 rad/s, plus quantisation and noise)
+    n = 3000
+    on = (np.arange(n) // 500) % 2 == 0
+    traj = AntagonisticJoint(JointParams(), seed=0).simulate(
+        np.where(on, 8000.0, 0.0), np.where(on, 0.0, 8000.0), on.astype(int),
+        (~on).astype(int))
+    assert np.max(np.abs(np.diff(traj.theta_rad))) > 0.004       # it does move fast
+    sup = Supervisor(SafetyLimits(dV_max_V=1e4))
+    for k, theta in enumerate(traj.theta_meas_rad.tolist()):
+        t = 0.001 * (k + 1)
+        sup.on_joint_state(theta, t, t)
+        sup.on_request(ON, t, t)
+    assert sup.state == RUNNING, sup.trip_reason
+    sup.on_joint_state(theta + 0.3, t + 0.001, t + 0.001)          # within bounds, 0.3 rad
+    assert sup.state == TRIPPED and 'jumped' in sup.trip_reason
+    sup2 = _running()
+    sup2.on_joint_state(0.1 + 0.09, 0.008, 0.008)                  # after an 8 ms gap: allowed
+    assert sup2.state == RUNNING
 
 
 def test_watchdog_limits_are_validated():
     with pytest.raises(ValueError, match='command_timeout_s'):
         WatchdogLimits(command_timeout_s=0.0)
+    with pytest.raises(ValueError, match='max_speed_rad_per_s'):
+        WatchdogLimits(max_speed_rad_per_s=math.nan)
 
 
 EVENTS = st.lists(st.tuples(st.sampled_from(['joint', 'request', 'tick', 'fault', 'reset',
-                                             'bad_angle']),
+                                             'bad_angle', 'replay']),
                             st.floats(0.0, 0.02)), min_size=1, max_size=200)
 
 
@@ -116,6 +161,10 @@ def test_invariants_over_random_event_streams(events):
         elif kind == 'bad_angle':
             sup.on_joint_state(2.0, t, t)
             last_joint = t
+        elif kind == 'replay':                               # stale data is never taken
+            theta_before = sup._theta
+            assert not sup.on_joint_state(0.5, t - 0.5, t)
+            assert sup._theta == theta_before
         elif kind == 'request':
             out = sup.on_request(SideCommand(5000.0, 0.0, 1, 0), t, t)
         elif kind == 'tick':

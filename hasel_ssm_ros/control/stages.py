@@ -322,3 +322,32 @@ class SideMapper:
     def reset(self):
         """Return the scheduler to ``IDLE``."""
         self.scheduler.reset()
+
+    def observe_applied(self, requested: SideCommand, applied: SideCommand) -> bool:
+        """
+        Compare what the plant got with what this stage asked for; restart if overridden.
+
+        When a clutch this stage asked to engage was released downstream (the safety
+        supervisor's safe state), the joint is no longer where the state machine thinks it
+        is: the scheduler returns to ``IDLE``, so that the next switch runs the whole
+        sequence again (``tau_eng`` with both voltages at zero, then the ``tau_ramp`` ramp)
+        instead of resuming at full gain.
+
+        Parameters
+        ----------
+        requested : SideCommand
+            The command this stage sent for a sample.
+        applied : SideCommand
+            The command the plant was given for the same sample.
+
+        Returns
+        -------
+        bool
+            True if the scheduler was restarted.
+
+        """
+        if (requested[2] >= 0.5 and applied[2] < 0.5) or \
+                (requested[3] >= 0.5 and applied[3] < 0.5):
+            self.scheduler.reset()
+            return True
+        return False

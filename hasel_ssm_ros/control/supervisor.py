@@ -22,12 +22,16 @@ the plant gets:
 * before it has seen a joint state and a request it outputs the safe state (0 V on both
   muscles, both clutches released); not a fault, nothing to reset;
 * a joint state older than ``joint_state_timeout_s``, controller requests older than
-  ``command_timeout_s``, a non-finite value, the joint angle outside its bounds, or a reported
-  plant fault **trips** it: the safe state is output from that call on (so within one tick
-  period plus the timeout of the fault), the reason is kept, and it latches;
+  ``command_timeout_s``, a non-finite value, the joint angle outside its bounds, an angle jump
+  no joint can make (more than ``max_angle_step_rad + max_speed_rad_per_s * dt`` between two
+  samples ``dt`` apart: an encoder glitch or a wrong source), or a reported plant fault
+  **trips** it: the safe state is output from that call on (so within one tick period plus
+  the timeout of the fault), the reason is kept, and it latches;
 * leaving the trip needs :meth:`Supervisor.reset` with fresh, sane inputs;
-* a message whose stamp lies in the future by more than ``max_stamp_lead_s``, or that is
-  older than the newest one already taken, is ignored and counted (not acted on).
+* a message whose stamp lies in the future by more than ``max_stamp_lead_s``, in the past by
+  more than its timeout (stale data: a replayed or delayed source), or before the newest one
+  already taken, is ignored and counted (not acted on); a source that sends only such
+  messages starves the watchdog, which then trips.
 """
 
 from __future__ import annotations
@@ -56,19 +60,28 @@ class WatchdogLimits:
         Longest gap between two controller requests before it trips.
     max_stamp_lead_s : float
         A message stamped further in the future than this is ignored.
+    max_angle_step_rad : float
+        Largest angle change in rad between two consecutive joint samples at ``dt -> 0``
+        (encoder noise and quantisation must stay below it).
+    max_speed_rad_per_s : float
+        Fastest the joint can move, in rad/s: two samples ``dt`` apart may differ by
+        ``max_angle_step_rad + max_speed_rad_per_s * dt``; more trips the supervisor.
 
     """
 
     joint_state_timeout_s: float = 0.01
     command_timeout_s: float = 0.01
     max_stamp_lead_s: float = 0.01
+    max_angle_step_rad: float = 0.02
+    max_speed_rad_per_s: float = 10.0
 
     def __post_init__(self):
-        """Refuse non-positive or non-finite timeouts, naming the field."""
-        for name in ('joint_state_timeout_s', 'command_timeout_s', 'max_stamp_lead_s'):
+        """Refuse non-positive or non-finite limits, naming the field."""
+        for name in ('joint_state_timeout_s', 'command_timeout_s', 'max_stamp_lead_s',
+                     'max_angle_step_rad', 'max_speed_rad_per_s'):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
-                raise ValueError(f'{name} must be a finite number > 0 s, got {value!r}')
+                raise ValueError(f'{name} must be a finite number > 0, got {value!r}')
 
 
 class Supervisor:
@@ -146,12 +159,18 @@ class Supervisor:
             Reception time in s.
 
         """
-        if not math.isfinite(stamp_s) or stamp_s > now_s + self.watchdog.max_stamp_lead_s:
+        w = self.watchdog
+        if not math.isfinite(stamp_s) or stamp_s > now_s + w.max_stamp_lead_s:
             self._ignore('joint state stamped in the future')
+            return False
+        if stamp_s < now_s - w.joint_state_timeout_s:
+            self._ignore('joint state stamped too far in the past')
             return False
         if stamp_s < self._joint_stamp_s:
             self._ignore('joint state older than the newest')
             return False
+        dt_s = stamp_s - self._joint_stamp_s
+        theta_prev = self._theta
         self._joint_stamp_s = stamp_s
         self._joint_rx_s = now_s
         self._theta = theta_rad
@@ -160,6 +179,12 @@ class Supervisor:
         elif not self.limits.theta_min_rad <= theta_rad <= self.limits.theta_max_rad:
             self.trip(f'joint angle {theta_rad:.4f} rad outside [{self.limits.theta_min_rad}, '
                       f'{self.limits.theta_max_rad}]', now_s)
+        elif theta_prev is not None and math.isfinite(theta_prev):
+            step = abs(theta_rad - theta_prev)
+            allowed = w.max_angle_step_rad + w.max_speed_rad_per_s * dt_s
+            if step > allowed:
+                self.trip(f'joint angle jumped {step:.4f} rad in {1e3 * dt_s:.1f} ms '
+                          f'(> {allowed:.4f} rad)', now_s)
         return True
 
     def on_request(self, cmd: SideCommand, stamp_s: float, now_s: float) -> SideCommand:
@@ -184,6 +209,9 @@ class Supervisor:
         """
         if not math.isfinite(stamp_s) or stamp_s > now_s + self.watchdog.max_stamp_lead_s:
             self._ignore('request stamped in the future')
+            return self.stage.previous
+        if stamp_s < now_s - self.watchdog.command_timeout_s:
+            self._ignore('request stamped too far in the past')
             return self.stage.previous
         if stamp_s < self._request_stamp_s:
             self._ignore('request older than the newest')

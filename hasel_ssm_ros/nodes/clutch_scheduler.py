@@ -24,12 +24,19 @@ ramp ``tau_ramp``, cooldown ``tau_cool``) is
 ``[V_R, V_L]`` (V), position ``[clutch_R, clutch_L]`` (0/1) and velocity ``[gain_R, gain_L]``
 (the ramp gain of the active side, 0 otherwise: 0 on the active side means "held"), stamped
 with the joint-state stamp.
+
+It also listens to ``muscle_command`` (what the safety supervisor let through): when a clutch
+it asked to engage was released there (the supervisor's safe state), the state machine returns
+to ``IDLE`` (:meth:`~hasel_ssm_ros.control.stages.SideMapper.observe_applied`), so after a
+reset the joint re-engages through ``tau_eng`` and ``tau_ramp`` instead of jumping back to full
+gain.
 """
 
 from collections import OrderedDict
 import math
 
 from hasel_ssm_ros import interfaces as itf
+from hasel_ssm_ros.control.safety import SideCommand
 from hasel_ssm_ros.control.scheduler import SchedulerParams
 from hasel_ssm_ros.control.stages import SideMapper
 from hasel_ssm_ros.nodes.common import (CONTROL_QOS, declare, finite, joint_state,
@@ -69,10 +76,13 @@ class ClutchSchedulerNode(Node):
         self.mapper = SideMapper(params, eps_V, eps_theta)
         self._names = itf.side_names(self.joint_name)
         self._v_ff = OrderedDict()
+        self._sent = OrderedDict()        # joint-state stamp in ns -> the request sent for it
         self._theta_d = 0.0
+        self.overrides = 0
         self.reject = RejectCounter(self)
         self.pub = self.create_publisher(JointState, itf.TOPIC_MUSCLE_REQUEST, CONTROL_QOS)
         sub = self.create_subscription
+        sub(JointState, itf.TOPIC_MUSCLE_COMMAND, self._on_applied, CONTROL_QOS)
         if self.mode in ('ff', 'ff+fb'):
             sub(JointState, itf.TOPIC_FEEDFORWARD, self._on_feedforward, CONTROL_QOS)
         if self.mode in ('fb', 'ff+fb'):
@@ -126,9 +136,29 @@ class ClutchSchedulerNode(Node):
         if u is not None:
             self._emit(msg.header.stamp, self.mapper.request_from_voltage(u), u)
 
+    def _on_applied(self, msg):
+        if list(msg.name) != list(self._names) or len(msg.effort) != 2 \
+                or len(msg.position) != 2:
+            self.reject(itf.TOPIC_MUSCLE_COMMAND, 'not a two-muscle command of this joint')
+            return
+        if not self._sent:
+            return
+        key = itf.stamp_to_ns(msg.header.stamp.sec, msg.header.stamp.nanosec)
+        # a safe state repeated on the watchdog's tick may carry a stamp not answered yet
+        requested = self._sent.get(key) or next(reversed(self._sent.values()))
+        applied = SideCommand(msg.effort[0], msg.effort[1], msg.position[0], msg.position[1])
+        if self.mapper.observe_applied(requested, applied):
+            self.overrides += 1
+            self.get_logger().warn('a clutch was released downstream (safe state): the '
+                                   'clutch sequence restarts from IDLE',
+                                   throttle_duration_sec=5.0)
+
     def _emit(self, stamp, request, v_tot):
         sched = self.mapper.step(request)
         cmd = self.mapper.command(v_tot, sched)
+        self._sent[itf.stamp_to_ns(stamp.sec, stamp.nanosec)] = cmd
+        while len(self._sent) > 50:
+            self._sent.popitem(last=False)
         gains = (sched.gain if sched.active_side > 0 else 0.0,
                  sched.gain if sched.active_side < 0 else 0.0)
         self.pub.publish(joint_state(stamp, self._names, (cmd[2], cmd[3]), gains,

@@ -20,12 +20,14 @@ A thin adapter over :class:`~hasel_ssm_ros.control.supervisor.Supervisor` (which
 {0, 1}, never both clutches, no voltage on a released side, joint-angle bounds):
 
 * every ``muscle_request`` is clamped and republished with its stamp (a request older than the
-  newest one, or stamped in the future, is ignored and counted);
+  newest one, stamped in the future, or older than ``command_timeout_s``, is ignored and
+  counted); ``muscle_command`` stamps never go back;
 * until a joint state and a request have arrived it outputs the safe state (0 V, clutches
   released), stamped with the latest joint-state stamp (0 before the first);
 * a joint state older than ``joint_state_timeout_s``, requests older than
   ``command_timeout_s`` (both on the node clock, so ``use_sim_time`` applies), a non-finite
-  value or an angle outside the bounds **trips** it: the safe state goes out on the next tick
+  value, an angle outside the bounds or an angle jump no joint makes (``max_angle_step_rad``,
+  ``max_speed_rad_per_s``) **trips** it: the safe state goes out on the next tick
   (every ``tick_period_s``) and on every request, the cause is logged and reported on
   ``/diagnostics`` (``diagnostic_msgs/DiagnosticArray``, level ERROR, message = the cause),
   and it latches;
@@ -74,7 +76,14 @@ class SafetySupervisor(Node):
                 'long, in s (node clock)', 1e-3, 10.0, read_only=True),
             max_stamp_lead_s=declare(
                 self, 'max_stamp_lead_s', 0.05, 'ignore messages stamped further in the '
-                'future than this, in s', 1e-3, 10.0, read_only=True))
+                'future than this, in s', 1e-3, 10.0, read_only=True),
+            max_angle_step_rad=declare(
+                self, 'max_angle_step_rad', 0.02, 'angle jump in rad between two joint '
+                'samples (plus max_speed_rad_per_s times their spacing) that trips',
+                1e-4, 10.0, read_only=True),
+            max_speed_rad_per_s=declare(
+                self, 'max_speed_rad_per_s', 10.0, 'fastest joint motion in rad/s (the '
+                'angle-jump check)', 1e-3, 1e4, read_only=True))
         tick = declare(self, 'tick_period_s', 0.001, 'watchdog period in s', 1e-4, 1.0,
                        read_only=True)
         declare(self, 'reset', False, 'set true to leave a trip (refused, with the reason, '
@@ -82,6 +91,8 @@ class SafetySupervisor(Node):
         self.sup = Supervisor(limits, watchdog)
         self._names = itf.side_names(self.joint_name)
         self._stamp = Time()
+        self._last_pub_ns = -1
+        self.held_back = 0            # publications skipped so that stamps never go back
         self._reported = None
         self._safe_sent_ns = None
         self.reject = RejectCounter(self)
@@ -121,7 +132,15 @@ class SafetySupervisor(Node):
                 or len(msg.position) != 2:
             self.reject(itf.TOPIC_MUSCLE_REQUEST, 'not a two-muscle request of this joint')
             return
-        stamp = itf.stamp_to_ns(msg.header.stamp.sec, msg.header.stamp.nanosec) * 1e-9
+        stamp_ns = itf.stamp_to_ns(msg.header.stamp.sec, msg.header.stamp.nanosec)
+        if stamp_ns < self._last_pub_ns:
+            # muscle_command stamps never go back (a bag of it trains the SM): a request
+            # answering a sample older than a safe state already sent on the tick (stamped
+            # with the latest joint state) is dropped before it reaches the stage; the plant
+            # holds the safe state meanwhile.
+            self.held_back += 1
+            return
+        stamp = stamp_ns * 1e-9
         n_ignored = sum(self.sup.ignored.values())
         cmd = SideCommand(msg.effort[0], msg.effort[1], _digital(msg.position[0]),
                           _digital(msg.position[1]))
@@ -166,12 +185,13 @@ class SafetySupervisor(Node):
                                              else 'waiting for inputs (safe state)'),
             values=[KeyValue(key=k, value=str(v)) for k, v in
                     (('state', state), *self.sup.ignored.items(),
-                     ('rejected', self.reject.total))])
+                     ('rejected', self.reject.total), ('held back', self.held_back))])
         msg = DiagnosticArray(status=[status])
         msg.header.stamp = self.get_clock().now().to_msg()
         self.diag_pub.publish(msg)
 
     def _publish(self, stamp, cmd, gains):
+        self._last_pub_ns = max(self._last_pub_ns, itf.stamp_to_ns(stamp.sec, stamp.nanosec))
         self.pub.publish(joint_state(stamp, self._names, (cmd[2], cmd[3]), gains,
                                      (cmd[0], cmd[1])))
 
