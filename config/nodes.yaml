@@ -71,6 +71,8 @@ safety_supervisor:
     V_min_V: 0.0
     command_timeout_s: 0.05
     dV_max_V: 20.0
+    flood_margin: 15
+    flood_window_s: 0.02
     joint_name: elbow
     joint_state_timeout_s: 0.05
     max_angle_step_rad: 0.02

@@ -79,6 +79,7 @@ def test_plant_fault_latches_and_reset_needs_fresh_sane_inputs():
     assert sup.reset(0.5) == (False, 'no fresh controller request')
     assert sup.on_request(ON, 0.5, 0.5) == SAFE_COMMAND      # still latched
     assert sup.reset(0.5) == (True, 'reset') and sup.state == RUNNING
+    sup.on_joint_state(0.1, 0.501, 0.501)
     out = sup.on_request(ON, 0.501, 0.501)
     assert 0.0 < out.V_right_V <= 1e4 and out.clutch_right == 1
 
@@ -91,7 +92,7 @@ def test_stamps_from_the_future_or_the_past_are_ignored_and_counted():
     assert sup._theta == 0.1 and sum(sup.ignored.values()) == 3
     assert sup.ignored == {'joint state stamped in the future': 1,
                            'joint state stamped too far in the past': 1,
-                           'joint state older than the newest': 1}
+                           'joint state not newer than the newest': 1}
     before = sup.stage.previous
     assert sup.on_request(SideCommand(0.0, 0.0, 0, 0), 0.2, 1.002) == before
     assert sup.on_request(SideCommand(0.0, 0.0, 0, 0), 0.9999, 1.002) == before
@@ -132,6 +133,28 @@ def test_an_angle_jump_trips_but_encoder_noise_and_fast_motion_do_not():
     sup2 = _running()
     sup2.on_joint_state(0.1 + 0.09, 0.008, 0.008)                  # after an 8 ms gap: allowed
     assert sup2.state == RUNNING
+
+
+def test_a_request_flood_trips_but_one_request_per_sample_in_bursts_does_not():
+    sup = _running()
+    t = 0.0
+    for k in range(300):                            # a stalled process: bursts of 10 + 10
+        if k % 10 == 0:
+            t = round(t + 0.01, 9)
+        sup.on_joint_state(0.1, t - 0.001 * (9 - k % 10), t)
+        sup.on_request(ON, t - 0.001 * (9 - k % 10), t)
+        sup.tick(t)
+    assert sup.state == RUNNING, sup.trip_reason
+    t0 = t
+    for k in range(1, 200):                         # a second controller at 10 kHz
+        t = round(t0 + 0.0001 * k, 9)
+        sup.on_request(ON, t, t)
+        if k % 10 == 0:
+            sup.on_joint_state(0.1, t, t)
+        if sup.state == TRIPPED:
+            break
+    assert sup.state == TRIPPED and 'request flood' in sup.trip_reason
+    assert sup.trip_time_s - t0 < 0.01              # about 4 ms at 10 kHz
 
 
 def test_watchdog_limits_are_validated():

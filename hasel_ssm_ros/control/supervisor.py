@@ -24,18 +24,23 @@ the plant gets:
 * a joint state older than ``joint_state_timeout_s``, controller requests older than
   ``command_timeout_s``, a non-finite value, the joint angle outside its bounds, an angle jump
   no joint can make (more than ``max_angle_step_rad + max_speed_rad_per_s * dt`` between two
-  samples ``dt`` apart: an encoder glitch or a wrong source), or a reported plant fault
-  **trips** it: the safe state is output from that call on (so within one tick period plus
-  the timeout of the fault), the reason is kept, and it latches;
+  samples ``dt`` apart: an encoder glitch or a wrong source), a request flood (within the
+  last ``flood_window_s``, more than ``2 m + flood_margin`` requests while ``m >= 1`` joint
+  samples came: a controller answers each sample once, so this is a second controller on the topic
+  or a runaway one), or a reported plant fault **trips** it: the safe state is output from
+  that call on (so within one tick period plus the timeout of the fault), the reason is kept,
+  and it latches;
 * leaving the trip needs :meth:`Supervisor.reset` with fresh, sane inputs;
 * a message whose stamp lies in the future by more than ``max_stamp_lead_s``, in the past by
   more than its timeout (stale data: a replayed or delayed source), or before the newest one
   already taken, is ignored and counted (not acted on); a source that sends only such
-  messages starves the watchdog, which then trips.
+  messages starves the watchdog, which then trips; a second request with the stamp of the
+  newest one (a second answer to the same joint sample) is ignored too.
 """
 
 from __future__ import annotations
 
+from collections import deque
 from dataclasses import dataclass
 import math
 from typing import Dict, Optional, Tuple
@@ -66,6 +71,11 @@ class WatchdogLimits:
     max_speed_rad_per_s : float
         Fastest the joint can move, in rad/s: two samples ``dt`` apart may differ by
         ``max_angle_step_rad + max_speed_rad_per_s * dt``; more trips the supervisor.
+    flood_window_s : float
+        Window in s of the flood check.
+    flood_margin : int
+        Requests tolerated beyond twice the joint samples within the window (a stalled
+        process delivers its queues, 10 messages each, in a burst).
 
     """
 
@@ -74,14 +84,19 @@ class WatchdogLimits:
     max_stamp_lead_s: float = 0.01
     max_angle_step_rad: float = 0.02
     max_speed_rad_per_s: float = 10.0
+    flood_window_s: float = 0.02
+    flood_margin: int = 15
 
     def __post_init__(self):
         """Refuse non-positive or non-finite limits, naming the field."""
         for name in ('joint_state_timeout_s', 'command_timeout_s', 'max_stamp_lead_s',
-                     'max_angle_step_rad', 'max_speed_rad_per_s'):
+                     'max_angle_step_rad', 'max_speed_rad_per_s', 'flood_window_s'):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
                 raise ValueError(f'{name} must be a finite number > 0, got {value!r}')
+        n = self.flood_margin
+        if isinstance(n, bool) or not isinstance(n, int) or n < 1:
+            raise ValueError(f'flood_margin must be an integer >= 1, got {n!r}')
 
 
 class Supervisor:
@@ -111,6 +126,8 @@ class Supervisor:
         self._joint_stamp_s = -math.inf
         self._request_rx_s: Optional[float] = None
         self._request_stamp_s = -math.inf
+        self._joint_arrivals = deque()       # arrival times (s) within the flood window
+        self._request_arrivals = deque()
 
     # ------------------------------------------------------------------ state
     @property
@@ -166,13 +183,14 @@ class Supervisor:
         if stamp_s < now_s - w.joint_state_timeout_s:
             self._ignore('joint state stamped too far in the past')
             return False
-        if stamp_s < self._joint_stamp_s:
-            self._ignore('joint state older than the newest')
+        if stamp_s <= self._joint_stamp_s:
+            self._ignore('joint state not newer than the newest')
             return False
         dt_s = stamp_s - self._joint_stamp_s
         theta_prev = self._theta
         self._joint_stamp_s = stamp_s
         self._joint_rx_s = now_s
+        _slide(self._joint_arrivals, now_s, w.flood_window_s)
         self._theta = theta_rad
         if not math.isfinite(theta_rad):
             self.trip(f'non-finite joint angle {theta_rad!r}', now_s)
@@ -216,6 +234,10 @@ class Supervisor:
         if stamp_s < self._request_stamp_s:
             self._ignore('request older than the newest')
             return self.stage.previous
+        self._check_flood(now_s)
+        if stamp_s == self._request_stamp_s:
+            self._ignore('second request for one joint sample')
+            return self.stage.previous
         self._request_stamp_s = stamp_s
         self._request_rx_s = now_s
         self.tick(now_s)
@@ -225,6 +247,17 @@ class Supervisor:
         if self.stage.tripped is not None:
             self.trip(self.stage.tripped, now_s)
         return applied
+
+    def _check_flood(self, now_s: float):
+        """Count a request's arrival; trip if requests outnumber joint samples by far."""
+        w = self.watchdog
+        n = _slide(self._request_arrivals, now_s, w.flood_window_s)
+        m = _slide(self._joint_arrivals, None, w.flood_window_s, now_s)
+        # no joint samples in the window is the joint watchdog's case, not a flood (a process
+        # still connecting, or a stalled one delivering its request queue first)
+        if m > 0 and n > 2 * m + w.flood_margin:
+            self.trip(f'request flood: {n} requests for {m} joint samples in '
+                      f'{1e3 * w.flood_window_s:.0f} ms', now_s)
 
     def report_fault(self, reason: str, now_s: float):
         """
@@ -298,3 +331,13 @@ class Supervisor:
         self.trip_time_s = None
         self.stage.reset()
         return True, 'reset'
+
+
+def _slide(arrivals: deque, t_new_s, window_s: float, now_s=None) -> int:
+    """Append ``t_new_s`` (unless None), drop arrivals older than the window; return count."""
+    if t_new_s is not None:
+        arrivals.append(t_new_s)
+        now_s = t_new_s
+    while arrivals and arrivals[0] < now_s - window_s:
+        arrivals.popleft()
+    return len(arrivals)

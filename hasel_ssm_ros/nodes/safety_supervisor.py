@@ -23,11 +23,13 @@ A thin adapter over :class:`~hasel_ssm_ros.control.supervisor.Supervisor` (which
   newest one, stamped in the future, or older than ``command_timeout_s``, is ignored and
   counted); ``muscle_command`` stamps never go back;
 * until a joint state and a request have arrived it outputs the safe state (0 V, clutches
-  released), stamped with the latest joint-state stamp (0 before the first);
+  released); the safe state sent on the tick carries the last request's stamp (0 before the
+  first), so ``muscle_command`` stamps never go back;
 * a joint state older than ``joint_state_timeout_s``, requests older than
   ``command_timeout_s`` (both on the node clock, so ``use_sim_time`` applies), a non-finite
-  value, an angle outside the bounds or an angle jump no joint makes (``max_angle_step_rad``,
-  ``max_speed_rad_per_s``) **trips** it: the safe state goes out on the next tick
+  value, an angle outside the bounds, an angle jump no joint makes (``max_angle_step_rad``,
+  ``max_speed_rad_per_s``) or a request flood (``flood_window_s``, ``flood_margin``)
+  **trips** it: the safe state goes out on the next tick
   (every ``tick_period_s``) and on every request, the cause is logged and reported on
   ``/diagnostics`` (``diagnostic_msgs/DiagnosticArray``, level ERROR, message = the cause),
   and it latches;
@@ -83,16 +85,22 @@ class SafetySupervisor(Node):
                 1e-4, 10.0, read_only=True),
             max_speed_rad_per_s=declare(
                 self, 'max_speed_rad_per_s', 10.0, 'fastest joint motion in rad/s (the '
-                'angle-jump check)', 1e-3, 1e4, read_only=True))
+                'angle-jump check)', 1e-3, 1e4, read_only=True),
+            flood_window_s=declare(
+                self, 'flood_window_s', 0.02, 'window in s of the request-flood check', 1e-3,
+                10.0, read_only=True),
+            flood_margin=declare(
+                self, 'flood_margin', 15, 'requests tolerated beyond twice the joint samples '
+                'within flood_window_s', 1, 100000, read_only=True))
         tick = declare(self, 'tick_period_s', 0.001, 'watchdog period in s', 1e-4, 1.0,
                        read_only=True)
         declare(self, 'reset', False, 'set true to leave a trip (refused, with the reason, '
                 'unless the inputs are fresh and sane)')
         self.sup = Supervisor(limits, watchdog)
         self._names = itf.side_names(self.joint_name)
+        # stamp of the safe state sent on the tick: the last request's (0 before the first),
+        # so that muscle_command stamps never go back (a bag of it trains the SM)
         self._stamp = Time()
-        self._last_pub_ns = -1
-        self.held_back = 0            # publications skipped so that stamps never go back
         self._reported = None
         self._safe_sent_ns = None
         self.reject = RejectCounter(self)
@@ -123,8 +131,7 @@ class SafetySupervisor(Node):
             self.reject(itf.TOPIC_JOINT_STATES, 'not one position for this joint')
             return
         stamp = itf.stamp_to_ns(msg.header.stamp.sec, msg.header.stamp.nanosec) * 1e-9
-        if self.sup.on_joint_state(msg.position[0], stamp, self._now()):
-            self._stamp = msg.header.stamp
+        self.sup.on_joint_state(msg.position[0], stamp, self._now())
         self._report()
 
     def _on_request(self, msg):
@@ -132,15 +139,7 @@ class SafetySupervisor(Node):
                 or len(msg.position) != 2:
             self.reject(itf.TOPIC_MUSCLE_REQUEST, 'not a two-muscle request of this joint')
             return
-        stamp_ns = itf.stamp_to_ns(msg.header.stamp.sec, msg.header.stamp.nanosec)
-        if stamp_ns < self._last_pub_ns:
-            # muscle_command stamps never go back (a bag of it trains the SM): a request
-            # answering a sample older than a safe state already sent on the tick (stamped
-            # with the latest joint state) is dropped before it reaches the stage; the plant
-            # holds the safe state meanwhile.
-            self.held_back += 1
-            return
-        stamp = stamp_ns * 1e-9
+        stamp = itf.stamp_to_ns(msg.header.stamp.sec, msg.header.stamp.nanosec) * 1e-9
         n_ignored = sum(self.sup.ignored.values())
         cmd = SideCommand(msg.effort[0], msg.effort[1], _digital(msg.position[0]),
                           _digital(msg.position[1]))
@@ -152,6 +151,7 @@ class SafetySupervisor(Node):
             else [0.0, 0.0]
         if applied == SAFE_COMMAND:
             gains = [0.0, 0.0]
+        self._stamp = msg.header.stamp
         self._publish(msg.header.stamp, applied, gains)
         self._report()
 
@@ -185,13 +185,12 @@ class SafetySupervisor(Node):
                                              else 'waiting for inputs (safe state)'),
             values=[KeyValue(key=k, value=str(v)) for k, v in
                     (('state', state), *self.sup.ignored.items(),
-                     ('rejected', self.reject.total), ('held back', self.held_back))])
+                     ('rejected', self.reject.total))])
         msg = DiagnosticArray(status=[status])
         msg.header.stamp = self.get_clock().now().to_msg()
         self.diag_pub.publish(msg)
 
     def _publish(self, stamp, cmd, gains):
-        self._last_pub_ns = max(self._last_pub_ns, itf.stamp_to_ns(stamp.sec, stamp.nanosec))
         self.pub.publish(joint_state(stamp, self._names, (cmd[2], cmd[3]), gains,
                                      (cmd[0], cmd[1])))
 
