@@ -35,6 +35,10 @@ muscle_command     [<j>_right, <j>_left]       same layout; the safety superviso
                                                the only topic the plant obeys
 =================  =========================  ==============================================
 
+Beside the control path, ``plant_fault`` (``std_msgs/String``, the fault names, for example
+``ESTOP,OVER_VOLTAGE``) is published by the ``hardware_bridge`` while the device reports a
+fault; the safety supervisor trips on it.
+
 The ``reference`` stamp is the reference's own sample time (it is a set-point stream, not
 caused by a sensor sample); every other topic carries the joint-state stamp.
 """
@@ -52,6 +56,8 @@ TOPIC_EXCITATION = 'excitation'
 TOPIC_MUSCLE_REQUEST = 'muscle_request'
 TOPIC_MUSCLE_COMMAND = 'muscle_command'
 TOPIC_CONTROLLER_STATE = 'controller_state'
+TOPIC_PLANT_FAULT = 'plant_fault'
+"""``std_msgs/String``: a fault the plant reports (hardware_bridge -> safety_supervisor)."""
 """Recorded only (``msg_defs/ControllerState.msg``, written through rosbags' typestore)."""
 
 CONTROLLER_STATE_TYPE = 'hasel_ssm_ros/msg/ControllerState'

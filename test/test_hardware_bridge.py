@@ -81,3 +81,64 @@ def test_bridge_closes_the_loop_with_the_fake_device(context):
         for n in (bridge, rig):
             ex.remove_node(n)
             n.destroy_node()
+
+
+class _Controller(Node):
+    """Answer every joint sample with a request to energise the right muscle; watch the plant."""
+
+    def __init__(self, context):
+        super().__init__('controller_test', context=context)
+        self.names = list(itf.side_names('elbow'))
+        self.req = self.create_publisher(JointState, itf.TOPIC_MUSCLE_REQUEST, CONTROL_QOS)
+        self.cmds = []
+        self.create_subscription(JointState, itf.TOPIC_JOINT_STATES, self._on_joint,
+                                 CONTROL_QOS)
+        self.create_subscription(JointState, itf.TOPIC_MUSCLE_COMMAND,
+                                 lambda m: self.cmds.append((time.monotonic(), m)),
+                                 CONTROL_QOS)
+
+    def _on_joint(self, msg):
+        self.req.publish(joint_state(msg.header.stamp, self.names, (1.0, 0.0), (1.0, 0.0),
+                                     (3000.0, 0.0)))
+
+
+@pytest.mark.parametrize('fault, name', [({'estop': True}, 'ESTOP'),
+                                         ({'over_voltage': True}, 'OVER_VOLTAGE'),
+                                         ({'encoder_fault': True}, 'ENCODER_FAULT')])
+def test_a_fault_the_device_reports_trips_the_supervisor(context, fault, name):
+    from hasel_ssm_ros.nodes.safety_supervisor import SafetySupervisor
+    with FakeDevice(seed=2) as dev:
+        host, port = dev.address
+        nodes = [HardwareBridge(context=context, parameter_overrides=[
+                     Parameter('device_host', value=host), Parameter('device_port', value=port)]),
+                 SafetySupervisor(context=context, parameter_overrides=[
+                     Parameter('joint_state_timeout_s', value=0.5),
+                     Parameter('command_timeout_s', value=0.5)]),
+                 _Controller(context)]
+        bridge, sup, ctl = nodes
+        ex = make_executor(context)
+        for n in nodes:
+            ex.add_node(n)
+
+        def spin(seconds):
+            t_end = time.monotonic() + seconds
+            while time.monotonic() < t_end:
+                ex.spin_once(timeout_sec=0.01)
+
+        spin(1.5)
+        assert sup.sup.state == 'RUNNING'
+        assert any(m.effort[0] > 0.0 for _, m in ctl.cmds[-20:])     # energised
+        t_fault = time.monotonic()
+        dev.inject(**fault)
+        spin(0.5)
+        assert sup.sup.state == 'TRIPPED' and name in sup.sup.trip_reason
+        safe = [t for t, m in ctl.cmds if t > t_fault and m.effort[0] == 0.0
+                and m.position[0] == 0.0]
+        assert safe, 'no safe command after the device fault'
+        print(f'{name}: safe {1e3 * (safe[0] - t_fault):.1f} ms after the injection')
+        assert safe[0] - t_fault < 0.1          # one device period, one poll, one tick
+        late = [m for t, m in ctl.cmds if t > safe[0]]
+        assert late and all(m.effort[0] == 0.0 and m.position[0] == 0.0 for m in late)
+        for n in nodes:
+            ex.remove_node(n)
+            n.destroy_node()

@@ -157,6 +157,17 @@ def test_a_request_flood_trips_but_one_request_per_sample_in_bursts_does_not():
     assert sup.trip_time_s - t0 < 0.01              # about 4 ms at 10 kHz
 
 
+def test_repeated_answers_to_one_sample_trip_as_a_flood():
+    sup = _running()
+    sup.on_joint_state(0.1, 0.001, 0.001)
+    assert sup.on_request(ON, 0.001, 0.001).clutch_right == 1
+    for k in range(5):                               # ignored, counted: not yet a flood
+        sup.on_request(ON, 0.001, 0.0011 + 1e-5 * k)
+    assert sup.state == RUNNING and sup.ignored['second request for one joint sample'] == 5
+    sup.on_request(ON, 0.001, 0.0012)
+    assert sup.state == TRIPPED and 'answer one joint sample' in sup.trip_reason
+
+
 def test_watchdog_limits_are_validated():
     with pytest.raises(ValueError, match='command_timeout_s'):
         WatchdogLimits(command_timeout_s=0.0)

@@ -128,6 +128,7 @@ class Supervisor:
         self._request_stamp_s = -math.inf
         self._joint_arrivals = deque()       # arrival times (s) within the flood window
         self._request_arrivals = deque()
+        self._duplicates = deque()           # arrival times of second answers to a sample
 
     # ------------------------------------------------------------------ state
     @property
@@ -237,6 +238,9 @@ class Supervisor:
         self._check_flood(now_s)
         if stamp_s == self._request_stamp_s:
             self._ignore('second request for one joint sample')
+            n = _slide(self._duplicates, now_s, self.watchdog.flood_window_s)
+            if n > 5:       # one controller answers a sample once: several are at work
+                self.trip(f'request flood: {n + 1} requests answer one joint sample', now_s)
             return self.stage.previous
         self._request_stamp_s = stamp_s
         self._request_rx_s = now_s

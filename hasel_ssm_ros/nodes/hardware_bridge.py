@@ -24,15 +24,26 @@ node clock when it was received.  Malformed or out-of-order datagrams are counte
 by the client; a malformed ``muscle_command`` is ignored and counted.  A sample whose status
 says the device's outputs are off (watchdog, e-stop, over-voltage) is logged; the device
 itself de-energises on a command timeout.
+
+A fault the device reports (ESTOP, OVER_VOLTAGE, ENCODER_FAULT, and WATCHDOG once the device
+had been commanded) goes out on ``plant_fault`` (``std_msgs/String``, the status names joined
+by commas) on the first faulty sample and every 100 ms while it lasts; the safety supervisor
+trips on it.
 """
 
 from hasel_ssm_ros import interfaces as itf
 from hasel_ssm_ros.io.bridge_protocol import (BridgeClient, DEFAULT_COUNTS_PER_REV,
-                                              ProtocolError)
+                                              ProtocolError, STATUS_ENCODER_FAULT,
+                                              STATUS_ESTOP, status_names,
+                                              STATUS_OVER_VOLTAGE, STATUS_WATCHDOG)
 from hasel_ssm_ros.nodes.common import (CONTROL_QOS, declare, finite, joint_state,
                                         RejectCounter, run)
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
+from std_msgs.msg import String
+
+#: Status bits reported on ``plant_fault`` (WATCHDOG only after a sample without it).
+FAULT_BITS = STATUS_ESTOP | STATUS_OVER_VOLTAGE | STATUS_ENCODER_FAULT
 
 
 class HardwareBridge(Node):
@@ -56,7 +67,10 @@ class HardwareBridge(Node):
         self._names = itf.side_names(self.joint_name)
         self.reject = RejectCounter(self)
         self.n_outputs_off = 0
+        self._commanded = False        # a sample without WATCHDOG was seen
+        self._fault_sent_ns = None
         self.pub = self.create_publisher(JointState, itf.TOPIC_JOINT_STATES, CONTROL_QOS)
+        self.fault_pub = self.create_publisher(String, itf.TOPIC_PLANT_FAULT, CONTROL_QOS)
         self.create_subscription(JointState, itf.TOPIC_MUSCLE_COMMAND, self._on_command,
                                  CONTROL_QOS)
         self.client.send_hello()
@@ -85,9 +99,25 @@ class HardwareBridge(Node):
                 self.n_outputs_off += 1
                 self.get_logger().warning(f'device outputs off: {", ".join(s.status_names)}',
                                           throttle_duration_sec=2.0)
+            self._report_fault(s.status)
             theta = s.angle_rad(self.counts_per_rev)
             self.pub.publish(joint_state(self.get_clock().now().to_msg(), [self.joint_name],
                                          [theta]))
+
+    def _report_fault(self, status: int):
+        bits = status & FAULT_BITS
+        if status & STATUS_WATCHDOG:
+            if self._commanded:
+                bits |= STATUS_WATCHDOG
+        else:
+            self._commanded = True
+        if not bits:
+            self._fault_sent_ns = None
+            return
+        now_ns = self.get_clock().now().nanoseconds
+        if self._fault_sent_ns is None or now_ns - self._fault_sent_ns >= 100_000_000:
+            self._fault_sent_ns = now_ns
+            self.fault_pub.publish(String(data=','.join(status_names(bits))))
 
     def destroy_node(self):
         """Close the socket, then destroy the node."""

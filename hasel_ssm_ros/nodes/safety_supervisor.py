@@ -33,6 +33,8 @@ A thin adapter over :class:`~hasel_ssm_ros.control.supervisor.Supervisor` (which
   (every ``tick_period_s``) and on every request, the cause is logged and reported on
   ``/diagnostics`` (``diagnostic_msgs/DiagnosticArray``, level ERROR, message = the cause),
   and it latches;
+* a non-empty ``plant_fault`` (``std_msgs/String`` from the ``hardware_bridge``) trips it
+  at once, the message naming the fault;
 * ``reset:=true`` (a SetParameters call) leaves the trip if the inputs are fresh and sane;
   otherwise the call is refused with the reason.
 """
@@ -48,6 +50,7 @@ from hasel_ssm_ros.nodes.common import (CONTROL_QOS, declare, finite, joint_stat
                                         ParamGuard, RejectCounter, run)
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
+from std_msgs.msg import String
 
 
 class SafetySupervisor(Node):
@@ -110,6 +113,8 @@ class SafetySupervisor(Node):
                                  CONTROL_QOS)
         self.create_subscription(JointState, itf.TOPIC_MUSCLE_REQUEST, self._on_request,
                                  CONTROL_QOS)
+        self.create_subscription(String, itf.TOPIC_PLANT_FAULT, self._on_plant_fault,
+                                 CONTROL_QOS)
         self.watchdog = self.create_timer(tick, self._on_tick)
         self.create_timer(1.0, self._publish_diagnostics)
         ParamGuard(self, self._check, lambda values, changed: None)
@@ -154,6 +159,11 @@ class SafetySupervisor(Node):
         self._stamp = msg.header.stamp
         self._publish(msg.header.stamp, applied, gains)
         self._report()
+
+    def _on_plant_fault(self, msg):
+        if msg.data:
+            self.sup.report_fault(msg.data, self._now())
+            self._on_tick()
 
     def _on_tick(self):
         safe = self.sup.tick(self._now())

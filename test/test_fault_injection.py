@@ -1,0 +1,431 @@
+# Copyright 2026 hasel_ssm_ros contributors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+Fault injection on the ff+fb graph, one OS process per node, on an isolated domain.
+
+The graph: ``joint_sim`` (1 kHz, system time), ``reference`` (a sine), ``feedforward`` (an SM
+fitted offline), ``pi_feedback``, ``clutch_scheduler``, ``safety_supervisor`` (its default
+50 ms watchdogs) and ``recorder`` (a bag of joint_states, muscle_request, muscle_command).
+This process is the fault injector and the probe: it kills or freezes node processes,
+publishes bad joint states or floods the request topic, and watches ``muscle_command``, the
+plant's command topic.  For each fault it asserts that the command reaches the safe state
+(0 V on both muscles, both clutches released) within the bound and stays there until a reset,
+and the last test checks that the recorded bag shows the same.
+
+Bounds, in control cycles of the plant (the simulator steps 1 ms per sample, so the samples
+it took between the fault and the first safe command are its time, and they slow down with
+the rest of a loaded machine): a fault seen on a message (NaN, angle jump) within
+``REACT_S`` = 20 cycles; a fault seen as silence (a killed node, stale stamps only) or a flood
+within the 50 ms timeout plus 20 cycles.  On the wall clock the same bounds hold with
+``WALL_MARGIN_S`` of slack (a frozen simulator has no cycles: wall clock only).  Faults seen
+on a message are also checked sample by sample: no command answering the faulty sample or a
+later one is anything but safe.
+"""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+
+from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticArray
+from hasel_ssm_ros import interfaces as itf
+from hasel_ssm_ros.bench.control import record_forced
+from hasel_ssm_ros.bringup import NODES, NodeSpec
+from hasel_ssm_ros.io.bags import read_joint_states
+from hasel_ssm_ros.io.training import write_params_yaml
+from hasel_ssm_ros.model.slow_manifold import SlowManifold
+from hasel_ssm_ros.nodes.common import CONTROL_QOS, joint_state
+from hasel_ssm_ros.plant.joint import JointParams
+import pytest
+from rcl_interfaces.srv import SetParameters
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import JointState
+
+DOMAIN = 91
+TIMEOUT_S = 0.05          # the safety_supervisor's default watchdog timeouts
+REACT_S = 0.02            # the bound beyond detection
+HOLD_S = 0.3              # how long the safe state is watched after it was reached
+WALL_MARGIN_S = 0.1       # wall-clock slack for a loaded 2-core machine (7 processes here)
+
+
+def _stamp(ns):
+    sec, nanosec = itf.ns_to_stamp(ns)
+    return Time(sec=sec, nanosec=nanosec)
+
+
+def _is_safe(effort, position):
+    return effort[0] == 0.0 and effort[1] == 0.0 and position[0] == 0.0 \
+        and position[1] == 0.0
+
+
+class Probe(Node):
+    """Watch the plant's command, inject bad messages, reset the supervisor."""
+
+    def __init__(self, context):
+        super().__init__('fault_probe', context=context)
+        self.lock = threading.Lock()
+        self.cmds = []            # (rx_ns, stamp_ns, safe)
+        self.joints = []          # (rx_ns, stamp_ns, theta)
+        self.diag = []
+        self.create_subscription(JointState, itf.TOPIC_MUSCLE_COMMAND, self._on_cmd,
+                                 CONTROL_QOS)
+        self.create_subscription(JointState, itf.TOPIC_JOINT_STATES, self._on_joint,
+                                 CONTROL_QOS)
+        self.create_subscription(DiagnosticArray, '/diagnostics', self._on_diag, 10)
+        self.js_pub = self.create_publisher(JointState, itf.TOPIC_JOINT_STATES, CONTROL_QOS)
+        self.req_pub = self.create_publisher(JointState, itf.TOPIC_MUSCLE_REQUEST,
+                                             CONTROL_QOS)
+        self.set_params = self.create_client(SetParameters,
+                                             '/safety_supervisor/set_parameters')
+
+    def _on_cmd(self, msg):
+        rx = time.time_ns()
+        with self.lock:
+            self.cmds.append((rx, itf.stamp_to_ns(msg.header.stamp.sec,
+                                                  msg.header.stamp.nanosec),
+                              _is_safe(msg.effort, msg.position)))
+
+    def _on_joint(self, msg):
+        rx = time.time_ns()
+        with self.lock:
+            self.joints.append((rx, itf.stamp_to_ns(msg.header.stamp.sec,
+                                                    msg.header.stamp.nanosec),
+                                msg.position[0] if len(msg.position) else float('nan')))
+
+    def _on_diag(self, msg):
+        with self.lock:
+            self.diag.extend(msg.status)
+
+    def commands_since(self, t_ns):
+        with self.lock:
+            return [c for c in self.cmds if c[0] >= t_ns]
+
+    def last_fresh_joint(self, before_ns):
+        """Return (rx_ns, stamp_ns, theta) of the newest sim sample received before a time."""
+        with self.lock:
+            for j in reversed(self.joints):
+                if j[0] < before_ns and abs(j[0] - j[1]) < 0.2e9:
+                    return j
+        raise AssertionError('no fresh joint state received')
+
+    def plant_cycles(self, t0_ns, t1_ns):
+        """Return how many simulator samples arrived in ``(t0_ns, t1_ns]`` (receive times)."""
+        with self.lock:
+            return sum(1 for j in self.joints if t0_ns < j[0] <= t1_ns
+                       and abs(j[0] - j[1]) < 0.2e9 and j[2] == j[2])
+
+    def publish_joint(self, stamp_ns, theta):
+        self.js_pub.publish(joint_state(_stamp(stamp_ns), [itf.DEFAULT_JOINT_NAME], [theta]))
+
+    def inject_joint(self, theta):
+        """
+        Publish one bad joint state beside the simulator's; return (t_publish_ns, stamp_ns).
+
+        It is stamped 2 ms ahead (well within the supervisor's 50 ms lead tolerance) so that
+        it is newer than any simulator sample in flight, and taken rather than ignored as
+        older than the newest.
+        """
+        t = time.time_ns()
+        stamp = t + 2_000_000
+        self.publish_joint(stamp, theta)
+        return t, stamp
+
+    def reset_supervisor(self):
+        """Ask for a reset through SetParameters; return (successful, reason)."""
+        if not self.set_params.wait_for_service(timeout_sec=1.0):
+            return False, 'no service'
+        req = SetParameters.Request(parameters=[Parameter('reset', value=True)
+                                                .to_parameter_msg()])
+        future = self.set_params.call_async(req)
+        t_end = time.monotonic() + 2.0
+        while not future.done() and time.monotonic() < t_end:
+            time.sleep(0.01)
+        if not future.done():
+            return False, 'no answer'
+        res = future.result().results[0]
+        return res.successful, res.reason
+
+
+class Rig:
+    """The graph's processes, the probe and the record of the faults injected."""
+
+    def __init__(self, tmp, env):
+        self.tmp = tmp
+        self.env = env
+        self.specs = {}
+        self.procs = {}
+        self.started = {}
+        self.events = []          # (name, t_fault_ns, t_safe_ns, t_reset_ns)
+        self.bag = str(tmp / 'faults_bag')
+
+    def start(self, name):
+        spec = self.specs[name]
+        module = NODES[spec.executable][0]
+        self.procs[name] = subprocess.Popen([sys.executable, '-m', module] +
+                                            spec.ros_args(), env=self.env)
+        self.started[name] = time.monotonic()
+
+    def signal(self, name, sig):
+        self.procs[name].send_signal(sig)
+
+    def restart_dead(self):
+        for name, proc in self.procs.items():
+            if proc.poll() is not None and name != 'recorder':
+                self.start(name)
+
+    def settled(self, s=2.0):
+        """Return True if every node process has been up for ``s`` (imports are done)."""
+        return time.monotonic() - max(self.started.values()) > s
+
+    def running(self, within_s=0.3):
+        """Return True if a non-safe command arrived within the last ``within_s``."""
+        recent = self.probe.commands_since(time.time_ns() - int(within_s * 1e9))
+        return any(not safe for _, _, safe in recent)
+
+    def ensure_running(self, timeout_s=60.0):
+        """Restart what is dead, resume what is stopped, reset the supervisor; wait."""
+        self.signal('joint_sim', signal.SIGCONT)
+        self.restart_dead()
+        t_end = time.monotonic() + timeout_s
+        last_reason = None
+        while time.monotonic() < t_end:
+            if self.running() and self.settled():
+                return time.time_ns()
+            ok, last_reason = self.probe.reset_supervisor()
+            time.sleep(0.3)
+        pytest.fail(f'the graph did not come back within {timeout_s} s (last reset answer: '
+                    f'{last_reason})')
+
+    def stop(self):
+        for proc in self.procs.values():
+            if proc.poll() is None:
+                proc.send_signal(signal.SIGCONT)
+                proc.send_signal(signal.SIGINT)
+        for proc in self.procs.values():
+            try:
+                proc.wait(timeout=10.0)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
+
+
+@pytest.fixture(scope='module')
+def rig(tmp_path_factory):
+    """Start the graph and the probe; stop both after the module."""
+    tmp = tmp_path_factory.mktemp('faults')
+    data = [record_forced(JointParams(), 30.0, seed=s) for s in (1, 2)]
+    sm = SlowManifold.fit(data, order=7, monotone=True, input_unit='V', output_unit='rad',
+                          u_range=(-8000.0, 8000.0))
+    params = write_params_yaml(tmp / 'model.yaml', 'feedforward', sm)
+    env = dict(os.environ, ROS_DOMAIN_ID=str(DOMAIN), FASTDDS_BUILTIN_TRANSPORTS='UDPv4')
+    r = Rig(tmp, env)
+    r.specs = {
+        'joint_sim': NodeSpec('joint_sim', parameters={'seed': 3}),
+        'reference': NodeSpec('reference', parameters={
+            'kind': 'sine', 'amplitude_rad': 0.3, 'frequency_hz': 0.1, 'duration_s': 1e4}),
+        'feedforward': NodeSpec('feedforward', params_file=str(params)),
+        'pi_feedback': NodeSpec('pi_feedback', parameters={
+            'mode': 'ff+fb', 'kp_V_per_rad': 15000.0, 'ki_V_per_rad_s': 30000.0}),
+        'clutch_scheduler': NodeSpec('clutch_scheduler', parameters={'mode': 'ff+fb'}),
+        'safety_supervisor': NodeSpec('safety_supervisor'),
+        'recorder': NodeSpec('recorder', parameters={
+            'bag': r.bag, 'controller_state': False,
+            'topics': [itf.TOPIC_JOINT_STATES, itf.TOPIC_MUSCLE_REQUEST,
+                       itf.TOPIC_MUSCLE_COMMAND]}),
+    }
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=DOMAIN)
+    r.probe = Probe(context)
+    # its own thread spins the probe, so that this one can sleep, kill and publish
+    ex = SingleThreadedExecutor(context=context)
+    ex.add_node(r.probe)
+    spinning = threading.Event()
+    spinning.set()
+
+    def spin():
+        while spinning.is_set() and context.ok():
+            ex.spin_once(timeout_sec=0.01)
+
+    spinner = threading.Thread(target=spin, daemon=True)
+    spinner.start()
+    for name in r.specs:
+        r.start(name)
+    try:
+        r.ensure_running(timeout_s=90.0)
+        yield r
+    finally:
+        r.stop()
+        spinning.clear()
+        spinner.join(timeout=5.0)
+        ex.remove_node(r.probe)
+        r.probe.destroy_node()
+        rclpy.try_shutdown(context=context)
+
+
+def _assert_safe_within(rig, name, t_ref_ns, bound_s, stamp_from_ns=None):
+    """Wait HOLD_S past the first safe command; assert the bound and that it stays safe."""
+    t_end = time.monotonic() + bound_s + HOLD_S + 2.0
+    first = None
+    while time.monotonic() < t_end:
+        cmds = rig.probe.commands_since(t_ref_ns)
+        first = next((c for c in cmds if c[2]), None)
+        if first is not None and time.time_ns() > first[0] + HOLD_S * 1e9:
+            break
+        time.sleep(0.02)
+    assert first is not None, f'{name}: no safe command after the fault'
+    delay_s = (first[0] - t_ref_ns) * 1e-9
+    after = [c for c in rig.probe.commands_since(first[0])
+             if c[0] <= first[0] + HOLD_S * 1e9]
+    print(f'{name}: safe {1e3 * delay_s:.1f} ms after the reference time (bound '
+          f'{1e3 * bound_s:.0f} ms), {len(after)} commands in the next {HOLD_S} s, all safe: '
+          f'{all(c[2] for c in after)}')
+    cycles = rig.probe.plant_cycles(t_ref_ns, first[0])
+    print(f'{name}: {cycles} plant cycles (bound {round(bound_s * 1e3)})')
+    # control cycles: the simulated plant steps 1 ms per sample, so the samples it took between
+    # the fault and the safe command are its time; on a loaded machine it slows with the rest
+    assert cycles <= round(bound_s * 1e3), f'{name}: {cycles} plant cycles'
+    assert delay_s <= bound_s + WALL_MARGIN_S, f'{name}: safe state after {1e3 * delay_s:.1f} ms'
+    assert all(c[2] for c in after), f'{name}: left the safe state without a reset'
+    if stamp_from_ns is not None:             # control cycles: nothing answers it but safe
+        late = [c for c in rig.probe.commands_since(t_ref_ns) if c[1] >= stamp_from_ns]
+        assert all(c[2] for c in late), f'{name}: a command answering the fault was not safe'
+    rig.events.append((name, t_ref_ns, first[0], time.time_ns()))
+    return delay_s
+
+
+def _diag_names(rig, text):
+    with rig.probe.lock:
+        return any(text in s.message for s in rig.probe.diag)
+
+
+@pytest.mark.parametrize('node', ['pi_feedback', 'feedforward', 'clutch_scheduler'])
+def test_killing_a_controller_node_drives_the_safe_state(rig, node):
+    rig.ensure_running()
+    t_kill = time.time_ns()
+    rig.signal(node, signal.SIGKILL)
+    _assert_safe_within(rig, f'kill {node}', t_kill, TIMEOUT_S + REACT_S)
+    assert _diag_names(rig, 'controller commands stale')
+
+
+def test_freezing_the_simulator_drives_the_safe_state(rig):
+    rig.ensure_running()
+    t_stop = time.time_ns()
+    rig.signal('joint_sim', signal.SIGSTOP)
+    last = rig.probe.last_fresh_joint(t_stop)
+    _assert_safe_within(rig, 'SIGSTOP joint_sim', last[1], TIMEOUT_S + REACT_S)
+    assert _diag_names(rig, 'joint state stale')
+    rig.signal('joint_sim', signal.SIGCONT)
+
+
+def test_a_nan_joint_angle_drives_the_safe_state_at_once(rig):
+    rig.ensure_running()
+    t, stamp = rig.probe.inject_joint(float('nan'))
+    _assert_safe_within(rig, 'NaN joint angle', t, REACT_S, stamp_from_ns=stamp)
+    assert _diag_names(rig, 'non-finite joint angle')
+
+
+def test_an_angle_jump_drives_the_safe_state_at_once(rig):
+    rig.ensure_running()
+    theta = rig.probe.last_fresh_joint(time.time_ns())[2]
+    t, stamp = rig.probe.inject_joint(theta + (0.3 if theta < 0.0 else -0.3))  # in bounds
+    _assert_safe_within(rig, 'angle jump 0.3 rad', t, REACT_S, stamp_from_ns=stamp)
+    assert _diag_names(rig, 'jumped')
+
+
+def test_stale_stamps_alone_starve_the_watchdog(rig):
+    # the simulator freezes and a replay of 1 s old joint states takes its place: the
+    # controllers answer them, the supervisor takes neither and trips on the silence
+    rig.ensure_running()
+    t_stop = time.time_ns()
+    rig.signal('joint_sim', signal.SIGSTOP)
+    last = rig.probe.last_fresh_joint(t_stop)
+    for k in range(300):
+        rig.probe.publish_joint(time.time_ns() - 1_000_000_000, last[2])
+        time.sleep(0.001)
+    _assert_safe_within(rig, 'stale stamps only', last[1], TIMEOUT_S + REACT_S)
+    assert _diag_names(rig, 'joint state stale')
+    rig.signal('joint_sim', signal.SIGCONT)
+
+
+FLOOD = """
+import sys, time
+import rclpy
+from hasel_ssm_ros import interfaces as itf
+from hasel_ssm_ros.nodes.common import CONTROL_QOS, joint_state
+from builtin_interfaces.msg import Time
+from sensor_msgs.msg import JointState
+rclpy.init()
+node = rclpy.create_node('runaway_controller')
+pub = node.create_publisher(JointState, itf.TOPIC_MUSCLE_REQUEST, CONTROL_QOS)
+t_end = time.monotonic() + 20.0
+while pub.get_subscription_count() < 2 and time.monotonic() < t_end:   # supervisor, recorder
+    time.sleep(0.05)
+time.sleep(0.5)
+sec, nsec = itf.ns_to_stamp(time.time_ns())
+msg = joint_state(Time(sec=sec, nanosec=nsec), list(itf.side_names(itf.DEFAULT_JOINT_NAME)),
+                  (1.0, 0.0), (1.0, 0.0), (8000.0, 0.0))
+t0 = time.time_ns()
+n = 0
+while time.time_ns() - t0 < float(sys.argv[1]) * 1e9:
+    for _ in range(100):
+        pub.publish(msg)
+    n += 100
+print(t0, n, time.time_ns() - t0)
+node.destroy_node()
+rclpy.shutdown()
+"""
+
+
+def test_a_request_flood_at_ten_times_the_rate_drives_the_safe_state(rig):
+    # a runaway controller in its own process: one message (8 kV on the right, clutch
+    # engaged) as fast as it can send it, for 0.5 s
+    rig.ensure_running()
+    out = subprocess.run([sys.executable, '-c', FLOOD, '0.5'], env=rig.env,
+                         capture_output=True, text=True, timeout=60.0)
+    assert out.returncode == 0, out.stderr
+    t0, n, dt_ns = (int(x) for x in out.stdout.split())
+    rate = n / (dt_ns * 1e-9)
+    print(f'flood: {n} requests in {dt_ns * 1e-9:.2f} s ({rate:.0f} Hz)')
+    assert rate > 10_000.0                         # at least 10x the 1 kHz joint rate
+    # the flood takes a core: it is seen within the watchdog's time, and if it starves the
+    # simulator first, the joint-state watchdog trips instead (safe either way)
+    _assert_safe_within(rig, 'request flood 10x', t0, TIMEOUT_S + REACT_S)
+    assert _diag_names(rig, 'request flood') or _diag_names(rig, 'stale')
+
+
+def test_the_bag_of_the_run_shows_every_safe_state(rig):
+    assert len(rig.events) == 8, [e[0] for e in rig.events]
+    rig.ensure_running()
+    rig.signal('recorder', signal.SIGINT)
+    assert rig.procs['recorder'].wait(timeout=20.0) == 0
+    cmd = read_joint_states(rig.bag, itf.TOPIC_MUSCLE_COMMAND)
+    for name, t_fault, t_safe, t_reset in rig.events:
+        log = cmd.recv_ns
+        window = (log >= t_fault) & (log <= t_reset)
+        safe = (cmd.effort[:, 0] == 0.0) & (cmd.effort[:, 1] == 0.0) & \
+            (cmd.position[:, 0] == 0.0) & (cmd.position[:, 1] == 0.0)
+        first = next((i for i in range(len(log)) if window[i] and safe[i]), None)
+        assert first is not None, f'{name}: the bag has no safe command after the fault'
+        assert abs(log[first] - t_safe) < 0.02e9, name     # the recorder saw it when we did
+        held = window & (log >= log[first]) & (log <= log[first] + HOLD_S * 1e9)
+        assert safe[held].all(), f'{name}: the bag shows a non-safe command in the hold'
+    print(json.dumps([[e[0], round((e[2] - e[1]) * 1e-6, 1)] for e in rig.events]))
