@@ -32,6 +32,7 @@ CONSOLE_SCRIPTS = [
     'bench_control = hasel_ssm_ros.bench.control:main',
     'workflow = hasel_ssm_ros.bench.workflow:main',
     'bench_ros_graph = hasel_ssm_ros.bench.ros_graph:main',
+    'bench_recorder = hasel_ssm_ros.bench.recorder:main',
     'joint_sim = hasel_ssm_ros.nodes.joint_sim:main',
     'reference = hasel_ssm_ros.nodes.reference:main',
     'excitation = hasel_ssm_ros.nodes.excitation:main',

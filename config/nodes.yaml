@@ -5,6 +5,7 @@
 
 joint_sim:
   ros__parameters:
+    command_timeout_samples: 100
     joint_name: elbow
     joint_params_file: ''
     publish_clock: false
@@ -96,6 +97,7 @@ recorder:
     bag: ''
     controller_state: true
     mode: ''
+    queue_depth: 1000
     storage: mcap
     topics:
     - joint_states

@@ -22,7 +22,7 @@ from hasel_ssm_ros import interfaces as itf
 from hasel_ssm_ros.bench.control import record_forced
 from hasel_ssm_ros.model.slow_manifold import SlowManifold
 from hasel_ssm_ros.nodes.clutch_scheduler import ClutchSchedulerNode
-from hasel_ssm_ros.nodes.common import CONTROL_QOS, make_executor
+from hasel_ssm_ros.nodes.common import CONTROL_QOS, joint_state, make_executor
 from hasel_ssm_ros.nodes.feedforward import Feedforward
 from hasel_ssm_ros.nodes.joint_sim import JointSim
 from hasel_ssm_ros.nodes.pi_feedback import PiFeedback
@@ -214,3 +214,31 @@ def test_config_nodes_yaml_holds_every_node_default(ros, tmp_path):
         node.destroy_node()
         assert section == declared, exe
     assert seen == set(data)
+
+
+def test_joint_sim_releases_the_muscles_when_commands_stop(ros):
+    sim = JointSim(context=ros, parameter_overrides=[
+        Parameter('command_timeout_samples', value=50)])
+    cmd = Node('commander', context=ros)
+    pub = cmd.create_publisher(JointState, itf.TOPIC_MUSCLE_COMMAND, CONTROL_QOS)
+    ex = make_executor(ros)
+    for n in (sim, cmd):
+        ex.add_node(n)
+    names = list(itf.side_names(itf.DEFAULT_JOINT_NAME))
+    on = joint_state(sim.get_clock().now().to_msg(), names, (1.0, 0.0), (1.0, 0.0),
+                     (4000.0, 0.0))
+    t_end = time.monotonic() + 1.0
+    while time.monotonic() < t_end:                   # a supervisor commanding 4 kV
+        pub.publish(on)
+        ex.spin_once(timeout_sec=0.001)
+    assert sim._command == (4000.0, 0.0, 1, 0) and sim.n_watchdog == 0
+    ticks = sim._ticks                                # ... that dies
+    while sim._command != (0.0, 0.0, 0, 0) and sim._ticks - ticks < 1000:
+        ex.spin_once(timeout_sec=0.001)
+    assert sim._command == (0.0, 0.0, 0, 0) and sim.n_watchdog == 1
+    # the timeout in samples, counted from the last command taken (a few may still have been
+    # queued when the commander stopped)
+    assert 50 <= sim._ticks - ticks <= 61
+    for n in (sim, cmd):
+        ex.remove_node(n)
+        n.destroy_node()

@@ -25,7 +25,10 @@ the simulated time ``k T_s`` of every tick and stamps ``joint_states`` with it, 
 started with ``use_sim_time:=true`` (timers included, e.g. ``reference``) follow the
 simulation even when it runs slower or faster than real time.  A malformed command (wrong
 names, wrong lengths, non-finite values) is ignored and counted; the last good one stays in
-force.
+force.  Like the hardware's command watchdog, when no valid command came for
+``command_timeout_samples`` ticks (100 ms at 1 kHz by default; 0 turns it off) the plant gets
+the safe state (0 V, both clutches released) until the next command: a dead supervisor does
+not leave the muscles energised.
 """
 
 from dataclasses import replace
@@ -81,12 +84,18 @@ class JointSim(Node):
         self.publish_clock = declare(self, 'publish_clock', False, 'publish /clock with the '
                                      'simulated time and stamp joint_states with it',
                                      read_only=True)
+        self.timeout_ticks = declare(
+            self, 'command_timeout_samples', 100, 'ticks without a valid muscle_command '
+            'after which the plant gets 0 V and released clutches (0 = never)', 0, 10 ** 6,
+            read_only=True)
         params = replace(load_joint_params(path, variant), T_s_s=1.0 / rate)
         self.plant = AntagonisticJoint(params, seed=seed)
         self._names = itf.side_names(self.joint_name)
         self._command = (0.0, 0.0, 0, 0)
         self.reject = RejectCounter(self)
         self.n_commands = 0
+        self.n_watchdog = 0            # ticks run on the safe state for want of commands
+        self._since_command = 0
         self._theta = self.plant.measure()
         self.pub = self.create_publisher(JointState, itf.TOPIC_JOINT_STATES, CONTROL_QOS)
         self.create_subscription(JointState, itf.TOPIC_MUSCLE_COMMAND, self._on_command,
@@ -116,9 +125,17 @@ class JointSim(Node):
             return
         self._command = (v_r, v_l, int(c_r), int(c_l))
         self.n_commands += 1
+        self._since_command = 0
 
     def tick(self):
         """Advance the plant one sample with the latest command; publish the encoder."""
+        self._since_command += 1
+        if self.timeout_ticks and self._since_command > self.timeout_ticks \
+                and self._command != (0.0, 0.0, 0, 0):
+            self._command = (0.0, 0.0, 0, 0)
+            self.n_watchdog += 1
+            self.get_logger().warn(f'no muscle_command for {self.timeout_ticks} samples: '
+                                   '0 V, clutches released', throttle_duration_sec=5.0)
         self._theta = self.plant.step(*self._command)
         self._ticks += 1
         if self.publish_clock:

@@ -22,14 +22,17 @@ is exactly what was received.  With ``controller_state`` (default on) it also wr
 ``hasel_ssm_ros/msg/ControllerState`` record (``msg_defs/ControllerState.msg``) per
 ``muscle_command``, joining the messages that carry the same joint-state stamp.  SIGINT
 closes the bag cleanly (metadata written); the bag opens and reads to its last message.
+Its subscriptions are reliable with a deep queue (``queue_depth``, 1000 by default: one
+second at 1 kHz), so a stalled write loses nothing (``bench_recorder`` measures it).
 """
 
 from collections import OrderedDict
 
 from hasel_ssm_ros import interfaces as itf
 from hasel_ssm_ros.io.bags import BagError, BagWriter, controller_state
-from hasel_ssm_ros.nodes.common import CONTROL_QOS, declare, run
+from hasel_ssm_ros.nodes.common import declare, run
 from rclpy.node import Node
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
 
@@ -57,6 +60,11 @@ class Recorder(Node):
                                   'ControllerState record per muscle_command', read_only=True)
         self.mode = declare(self, 'mode', '', 'mode string stored in the ControllerState '
                             'records', read_only=True)
+        depth = declare(self, 'queue_depth', 1000, 'subscription queue depth (reliable, keep '
+                        'last): messages buffered while a write stalls, 1 s at 1 kHz',
+                        1, 1000000, read_only=True)
+        qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
+                         reliability=ReliabilityPolicy.RELIABLE)
         if not path:
             raise ValueError('parameter bag (the output folder) is required')
         self.bag = BagWriter(path, storage)
@@ -71,7 +79,7 @@ class Recorder(Node):
             self._names[topic] = name
             self.create_subscription(JointState, topic,
                                      lambda data, t=topic, n=name: self._on_raw(t, n, data),
-                                     CONTROL_QOS, raw=True)
+                                     qos, raw=True)
         self._state_topic = None
         if self.with_state:
             self._state_topic = self.resolve_topic_name(itf.TOPIC_CONTROLLER_STATE)
