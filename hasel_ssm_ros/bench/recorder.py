@@ -28,7 +28,8 @@ sequence number k = 0, 1, ...); the ``recorder`` runs as its own OS process
   one gap-free run (the bag reads to its last flushed message).
 
 Prints a table, writes ``DIR/recorder.json`` (one row per run) and ``DIR/recorder.png``
-(messages per second in the bag over the run).  ``--quick``: 20 s and 5 s.
+(messages per second in the bag over the run); the bags are deleted unless ``--keep-bags``.
+``--quick``: 20 s and 5 s.
 Run: ``bench_recorder --out results/``.
 """
 
@@ -37,6 +38,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -188,6 +190,8 @@ def main(argv=None) -> int:
     parser.add_argument('--duration', type=float, default=None, help='full run length in s')
     parser.add_argument('--storage', default='mcap', choices=['mcap', 'sqlite3'])
     parser.add_argument('--domain-id', type=int, default=DOMAIN_ID)
+    parser.add_argument('--keep-bags', action='store_true',
+                        help='keep the bags (10 min at 1 kHz is about 100 MB)')
     args = parser.parse_args(argv)
     duration = args.duration or (20.0 if args.quick else 600.0)
     os.makedirs(args.out, exist_ok=True)
@@ -208,6 +212,8 @@ def main(argv=None) -> int:
     with open(os.path.join(args.out, 'recorder.json'), 'w', encoding='utf-8') as f:
         json.dump([{k: v for k, v in r.items() if not k.startswith('_')} for r in rows], f,
                   indent=1)
+    if not args.keep_bags:
+        shutil.rmtree(work)
     print(f'wrote {args.out}/recorder.json and recorder.png in {time.monotonic() - t0:.0f} s')
     full, cut = rows
     ok = (full['lost'] == 0 and full['in_bag'] == full['published'] == full['in_metadata']
