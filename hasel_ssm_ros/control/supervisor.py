@@ -26,10 +26,10 @@ the plant gets:
   no joint can make (more than ``max_angle_step_rad + max_speed_rad_per_s * dt`` between two
   samples ``dt`` apart: an encoder glitch or a wrong source), a request flood (within the
   last ``flood_window_s``, more than ``2 m + flood_margin`` requests while ``m >= 1`` joint
-  samples came: a controller answers each sample once, so this is a second controller on the topic
-  or a runaway one), or a reported plant fault **trips** it: the safe state is output from
-  that call on (so within one tick period plus the timeout of the fault), the reason is kept,
-  and it latches;
+  samples came, or more than 5 second answers to one sample: a controller answers each
+  sample once, so this is a second controller on the topic or a runaway one), or a reported
+  plant fault **trips** it: the safe state is output from that call on (so within one tick
+  period plus the timeout of the fault), the reason is kept, and it latches;
 * leaving the trip needs :meth:`Supervisor.reset` with fresh, sane inputs;
 * a message whose stamp lies in the future by more than ``max_stamp_lead_s``, in the past by
   more than its timeout (stale data: a replayed or delayed source), or before the newest one
@@ -191,7 +191,7 @@ class Supervisor:
         theta_prev = self._theta
         self._joint_stamp_s = stamp_s
         self._joint_rx_s = now_s
-        _slide(self._joint_arrivals, now_s, w.flood_window_s)
+        _count_recent(self._joint_arrivals, now_s, w.flood_window_s, arrived=True)
         self._theta = theta_rad
         if not math.isfinite(theta_rad):
             self.trip(f'non-finite joint angle {theta_rad!r}', now_s)
@@ -238,7 +238,8 @@ class Supervisor:
         self._check_flood(now_s)
         if stamp_s == self._request_stamp_s:
             self._ignore('second request for one joint sample')
-            n = _slide(self._duplicates, now_s, self.watchdog.flood_window_s)
+            n = _count_recent(self._duplicates, now_s, self.watchdog.flood_window_s,
+                              arrived=True)
             if n > 5:       # one controller answers a sample once: several are at work
                 self.trip(f'request flood: {n + 1} requests answer one joint sample', now_s)
             return self.stage.previous
@@ -255,8 +256,8 @@ class Supervisor:
     def _check_flood(self, now_s: float):
         """Count a request's arrival; trip if requests outnumber joint samples by far."""
         w = self.watchdog
-        n = _slide(self._request_arrivals, now_s, w.flood_window_s)
-        m = _slide(self._joint_arrivals, None, w.flood_window_s, now_s)
+        n = _count_recent(self._request_arrivals, now_s, w.flood_window_s, arrived=True)
+        m = _count_recent(self._joint_arrivals, now_s, w.flood_window_s)
         # no joint samples in the window is the joint watchdog's case, not a flood (a process
         # still connecting, or a stalled one delivering its request queue first)
         if m > 0 and n > 2 * m + w.flood_margin:
@@ -337,11 +338,10 @@ class Supervisor:
         return True, 'reset'
 
 
-def _slide(arrivals: deque, t_new_s, window_s: float, now_s=None) -> int:
-    """Append ``t_new_s`` (unless None), drop arrivals older than the window; return count."""
-    if t_new_s is not None:
-        arrivals.append(t_new_s)
-        now_s = t_new_s
+def _count_recent(arrivals: deque, now_s: float, window_s: float, arrived: bool = False) -> int:
+    """Note an arrival at ``now_s`` if ``arrived``; drop those older than the window; count."""
+    if arrived:
+        arrivals.append(now_s)
     while arrivals and arrivals[0] < now_s - window_s:
         arrivals.popleft()
     return len(arrivals)

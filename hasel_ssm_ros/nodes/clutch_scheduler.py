@@ -40,7 +40,7 @@ from hasel_ssm_ros.control.safety import SideCommand
 from hasel_ssm_ros.control.scheduler import SchedulerParams
 from hasel_ssm_ros.control.stages import SideMapper
 from hasel_ssm_ros.nodes.common import (CONTROL_QOS, declare, finite, joint_state,
-                                        RejectCounter, run)
+                                        RejectCounter, remember_by_stamp, run)
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
@@ -113,10 +113,7 @@ class ClutchSchedulerNode(Node):
         if self.mode == 'ff':
             self._emit(msg.header.stamp, self.mapper.request_from_voltage(v_ff), v_ff)
             return
-        key = itf.stamp_to_ns(msg.header.stamp.sec, msg.header.stamp.nanosec)
-        self._v_ff[key] = v_ff
-        while len(self._v_ff) > 50:
-            self._v_ff.popitem(last=False)
+        remember_by_stamp(self._v_ff, msg.header.stamp, v_ff, 50)
 
     def _on_feedback(self, msg):
         v_fb = self._effort(msg, itf.TOPIC_FEEDBACK)
@@ -156,9 +153,7 @@ class ClutchSchedulerNode(Node):
     def _emit(self, stamp, request, v_tot):
         sched = self.mapper.step(request)
         cmd = self.mapper.command(v_tot, sched)
-        self._sent[itf.stamp_to_ns(stamp.sec, stamp.nanosec)] = cmd
-        while len(self._sent) > 50:
-            self._sent.popitem(last=False)
+        remember_by_stamp(self._sent, stamp, cmd, 50)
         gains = (sched.gain if sched.active_side > 0 else 0.0,
                  sched.gain if sched.active_side < 0 else 0.0)
         self.pub.publish(joint_state(stamp, self._names, (cmd[2], cmd[3]), gains,

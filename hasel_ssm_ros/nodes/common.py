@@ -28,6 +28,7 @@ import signal
 import sys
 from typing import Callable, Dict, Optional
 
+from hasel_ssm_ros.interfaces import stamp_to_ns
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 SetParametersResult)
 import rclpy
@@ -119,6 +120,27 @@ class ParamGuard:
 
     def _on_post_set(self, params):
         self._apply(self.values(), {p.name for p in params})
+
+
+def remember_by_stamp(store, stamp, value, limit: int):
+    """
+    Keep ``value`` in ``store`` (an OrderedDict) under ``stamp`` in ns; drop all but ``limit``.
+
+    Parameters
+    ----------
+    store : collections.OrderedDict
+        Stamp in ns -> value, oldest first.
+    stamp : builtin_interfaces.msg.Time
+        The joint-state stamp the value belongs to.
+    value : object
+        What to keep.
+    limit : int
+        How many of the newest entries stay.
+
+    """
+    store[stamp_to_ns(stamp.sec, stamp.nanosec)] = value
+    while len(store) > limit:
+        store.popitem(last=False)
 
 
 def finite(*values) -> bool:
@@ -295,4 +317,4 @@ def run(node_class, args=None) -> int:
 
 
 __all__ = ['CONTROL_QOS', 'declare', 'finite', 'joint_state', 'make_executor', 'Parameter',
-           'ParamGuard', 'RejectCounter', 'run', 'spin_nodes']
+           'ParamGuard', 'RejectCounter', 'remember_by_stamp', 'run', 'spin_nodes']

@@ -30,7 +30,7 @@ from collections import OrderedDict
 
 from hasel_ssm_ros import interfaces as itf
 from hasel_ssm_ros.io.bags import BagError, BagWriter, controller_state
-from hasel_ssm_ros.nodes.common import declare, run
+from hasel_ssm_ros.nodes.common import declare, remember_by_stamp, run
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
@@ -95,11 +95,7 @@ class Recorder(Node):
             return
         if topic in _JOIN:
             msg = deserialize_message(data, JointState)
-            key = itf.stamp_to_ns(msg.header.stamp.sec, msg.header.stamp.nanosec)
-            store = self._latest[topic]
-            store[key] = msg
-            while len(store) > 200:
-                store.popitem(last=False)
+            remember_by_stamp(self._latest[topic], msg.header.stamp, msg, 200)
         elif topic == itf.TOPIC_MUSCLE_COMMAND:
             self._write_state(now, deserialize_message(data, JointState))
 
