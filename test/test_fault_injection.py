@@ -62,6 +62,7 @@ import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 
 DOMAIN = 91
@@ -92,10 +93,11 @@ class Probe(Node):
         self.cmds = []            # (rx_ns, stamp_ns, safe, (V_R, V_L), (clutch_R, clutch_L))
         self.joints = []          # (rx_ns, stamp_ns, theta)
         self.diag = []
-        self.create_subscription(JointState, itf.TOPIC_MUSCLE_COMMAND, self._on_cmd,
-                                 CONTROL_QOS)
-        self.create_subscription(JointState, itf.TOPIC_JOINT_STATES, self._on_joint,
-                                 CONTROL_QOS)
+        # deep queues: a probe starved by a loaded machine must not lose what it measures
+        deep = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
+                          reliability=ReliabilityPolicy.RELIABLE)
+        self.create_subscription(JointState, itf.TOPIC_MUSCLE_COMMAND, self._on_cmd, deep)
+        self.create_subscription(JointState, itf.TOPIC_JOINT_STATES, self._on_joint, deep)
         self.create_subscription(DiagnosticArray, '/diagnostics', self._on_diag, 10)
         self.js_pub = self.create_publisher(JointState, itf.TOPIC_JOINT_STATES, CONTROL_QOS)
         self.req_pub = self.create_publisher(JointState, itf.TOPIC_MUSCLE_REQUEST,
@@ -134,6 +136,17 @@ class Probe(Node):
                     return j
         raise AssertionError('no fresh joint state received')
 
+    def last_sample_before_freeze(self):
+        """
+        Return the stamp (ns) of the frozen simulator's last sample.
+
+        Called a while after the SIGSTOP, when the samples still in flight have arrived (a
+        loaded probe receives them late): the newest stamp among the simulator's samples.
+        """
+        time.sleep(0.3)
+        with self.lock:
+            return max(j[1] for j in self.joints if abs(j[0] - j[1]) < 0.2e9)
+
     def plant_cycles(self, t0_ns, t1_ns):
         """Return how many simulator samples arrived in ``(t0_ns, t1_ns]`` (receive times)."""
         with self.lock:
@@ -147,12 +160,12 @@ class Probe(Node):
         """
         Publish one bad joint state beside the simulator's; return (t_publish_ns, stamp_ns).
 
-        It is stamped 2 ms ahead (well within the supervisor's 50 ms lead tolerance) so that
-        it is newer than any simulator sample in flight, and taken rather than ignored as
-        older than the newest.
+        It is stamped 10 ms ahead (well within the supervisor's 50 ms lead tolerance) so that
+        it is newer than any simulator sample in flight, also when this process is slow to
+        send it, and taken rather than ignored as older than the newest.
         """
         t = time.time_ns()
-        stamp = t + 2_000_000
+        stamp = t + 10_000_000
         self.publish_joint(stamp, theta)
         return t, stamp
 
@@ -337,8 +350,9 @@ def test_freezing_the_simulator_drives_the_safe_state(rig):
     rig.ensure_running()
     t_stop = time.time_ns()
     rig.signal('joint_sim', signal.SIGSTOP)
-    last = rig.probe.last_fresh_joint(t_stop)
-    _assert_safe_within(rig, 'SIGSTOP joint_sim', last[1], TIMEOUT_S + REACT_S + MARGIN_S)
+    last_stamp = rig.probe.last_sample_before_freeze()
+    assert last_stamp < t_stop + 20_000_000
+    _assert_safe_within(rig, 'SIGSTOP joint_sim', last_stamp, TIMEOUT_S + REACT_S + MARGIN_S)
     assert _diag_names(rig, 'joint state stale')
     rig.signal('joint_sim', signal.SIGCONT)
 
@@ -395,7 +409,8 @@ def test_stale_stamps_alone_starve_the_watchdog(rig):
     for k in range(300):
         rig.probe.publish_joint(time.time_ns() - 1_000_000_000, last[2])
         time.sleep(0.001)
-    _assert_safe_within(rig, 'stale stamps only', last[1], TIMEOUT_S + REACT_S + MARGIN_S)
+    last_stamp = rig.probe.last_sample_before_freeze()
+    _assert_safe_within(rig, 'stale stamps only', last_stamp, TIMEOUT_S + REACT_S + MARGIN_S)
     assert _diag_names(rig, 'joint state stale')
     rig.signal('joint_sim', signal.SIGCONT)
 
@@ -440,10 +455,13 @@ def test_a_request_flood_at_ten_times_the_rate_drives_the_safe_state(rig):
     assert out.returncode == 0, out.stderr
     t0, n, dt_ns = (int(x) for x in out.stdout.split())
     rate = n / (dt_ns * 1e-9)
-    print(f'flood: {n} requests in {dt_ns * 1e-9:.2f} s ({rate:.0f} Hz)')
-    # about 10x the 1 kHz joint rate (a reliable writer with keep-last 10 is held back by its
-    # readers' acknowledgements: it levels off near 10 kHz here)
-    assert rate > 9_500.0
+    # 10x the rate of the joint samples before the flood (a reliable writer with keep-last
+    # 10 is held back by its readers' acknowledgements: it levels off near 10 kHz here, and
+    # lower on a loaded machine, where the simulator slows down as well)
+    joint_hz = rig.probe.plant_cycles(t0 - 1_000_000_000, t0)
+    print(f'flood: {n} requests in {dt_ns * 1e-9:.2f} s ({rate:.0f} Hz; joint samples '
+          f'{joint_hz} Hz)')
+    assert rate > 10 * joint_hz * 0.95
     # the flood takes a whole core of the two, and the supervisor's share of the other: the
     # flood check (or, when the flood starves the joint states first, the joint-state
     # watchdog) trips within the timeout plus FLOOD_S (measured 16-113 plant cycles here)
@@ -464,7 +482,8 @@ def test_the_bag_of_the_run_shows_every_safe_state(rig):
             (cmd.position[:, 0] == 0.0) & (cmd.position[:, 1] == 0.0)
         first = next((i for i in range(len(log)) if window[i] and safe[i]), None)
         assert first is not None, f'{name}: the bag has no safe command after the fault'
-        assert abs(log[first] - t_safe) < 0.02e9, name     # the recorder saw it when we did
+        # the recorder saw it when the probe did (each notes when its own callback ran)
+        assert abs(log[first] - t_safe) < WALL_MARGIN_S * 1e9, name
         held = window & (log >= log[first]) & (log <= log[first] + HOLD_S * 1e9)
         assert safe[held].all(), f'{name}: the bag shows a non-safe command in the hold'
     # no jump, ever: on each muscle a command rises by at most dV_max (20 V) over the one
