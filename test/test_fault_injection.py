@@ -53,7 +53,7 @@ from hasel_ssm_ros.bringup import NODES, NodeSpec
 from hasel_ssm_ros.io.bags import read_joint_states
 from hasel_ssm_ros.io.training import write_params_yaml
 from hasel_ssm_ros.model.slow_manifold import SlowManifold
-from hasel_ssm_ros.nodes.common import CONTROL_QOS, joint_state
+from hasel_ssm_ros.nodes.common import CONTROL_QOS, control_qos, joint_state
 from hasel_ssm_ros.plant.joint import JointParams
 import numpy as np
 import pytest
@@ -62,7 +62,6 @@ import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 
 DOMAIN = 91
@@ -94,8 +93,7 @@ class Probe(Node):
         self.joints = []          # (rx_ns, stamp_ns, theta)
         self.diag = []
         # deep queues: a probe starved by a loaded machine must not lose what it measures
-        deep = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
-                          reliability=ReliabilityPolicy.RELIABLE)
+        deep = control_qos(1000)
         self.create_subscription(JointState, itf.TOPIC_MUSCLE_COMMAND, self._on_cmd, deep)
         self.create_subscription(JointState, itf.TOPIC_JOINT_STATES, self._on_joint, deep)
         self.create_subscription(DiagnosticArray, '/diagnostics', self._on_diag, 10)
@@ -419,7 +417,7 @@ FLOOD = """
 import sys, time
 import rclpy
 from hasel_ssm_ros import interfaces as itf
-from hasel_ssm_ros.nodes.common import CONTROL_QOS, joint_state
+from hasel_ssm_ros.nodes.common import CONTROL_QOS, control_qos, joint_state
 from builtin_interfaces.msg import Time
 from sensor_msgs.msg import JointState
 rclpy.init()

@@ -203,11 +203,11 @@ def make_probe(context):
 
     """
     from rclpy.node import Node
-    from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
     from sensor_msgs.msg import JointState
 
-    qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
-                     reliability=ReliabilityPolicy.RELIABLE)
+    from hasel_ssm_ros.nodes.common import control_qos
+
+    qos = control_qos(1000)
     node = Node('ros_graph_probe', context=context)
     log = {t: [] for t in TOPICS}
     clock = time.time_ns

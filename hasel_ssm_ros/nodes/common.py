@@ -38,8 +38,23 @@ from rclpy.parameter import Parameter
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 
-CONTROL_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
-                         reliability=ReliabilityPolicy.RELIABLE)
+
+def control_qos(depth: int = 10) -> QoSProfile:
+    """
+    Return the control-path QoS (reliable, keep last, volatile) with a queue ``depth``.
+
+    Parameters
+    ----------
+    depth : int
+        Queue depth: 10 on the control path, deeper for observers that must not lose a
+        message while they stall (the recorder, probes).
+
+    """
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
+                      reliability=ReliabilityPolicy.RELIABLE)
+
+
+CONTROL_QOS = control_qos(10)
 """QoS of every control-path topic: reliable, keep last 10, volatile (recorders get it all)."""
 
 
@@ -316,5 +331,5 @@ def run(node_class, args=None) -> int:
     return 0
 
 
-__all__ = ['CONTROL_QOS', 'declare', 'finite', 'joint_state', 'make_executor', 'Parameter',
-           'ParamGuard', 'RejectCounter', 'remember_by_stamp', 'run', 'spin_nodes']
+__all__ = ['CONTROL_QOS', 'control_qos', 'declare', 'finite', 'joint_state', 'make_executor',
+           'Parameter', 'ParamGuard', 'RejectCounter', 'remember_by_stamp', 'run', 'spin_nodes']

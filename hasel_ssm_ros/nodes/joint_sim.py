@@ -35,6 +35,7 @@ from dataclasses import replace
 
 from builtin_interfaces.msg import Time as TimeMsg
 from hasel_ssm_ros import interfaces as itf
+from hasel_ssm_ros.control.safety import SAFE_COMMAND
 from hasel_ssm_ros.io.files import read_yaml
 from hasel_ssm_ros.nodes.common import (CONTROL_QOS, declare, finite, joint_state,
                                         ParamGuard, RejectCounter, run)
@@ -91,7 +92,7 @@ class JointSim(Node):
         params = replace(load_joint_params(path, variant), T_s_s=1.0 / rate)
         self.plant = AntagonisticJoint(params, seed=seed)
         self._names = itf.side_names(self.joint_name)
-        self._command = (0.0, 0.0, 0, 0)
+        self._command = tuple(SAFE_COMMAND)
         self.reject = RejectCounter(self)
         self.n_commands = 0
         self.n_watchdog = 0            # ticks run on the safe state for want of commands
@@ -131,8 +132,8 @@ class JointSim(Node):
         """Advance the plant one sample with the latest command; publish the encoder."""
         self._since_command += 1
         if self.timeout_ticks and self._since_command > self.timeout_ticks \
-                and self._command != (0.0, 0.0, 0, 0):
-            self._command = (0.0, 0.0, 0, 0)
+                and self._command != SAFE_COMMAND:
+            self._command = tuple(SAFE_COMMAND)
             self.n_watchdog += 1
             self.get_logger().warn(f'no muscle_command for {self.timeout_ticks} samples: '
                                    '0 V, clutches released', throttle_duration_sec=5.0)
