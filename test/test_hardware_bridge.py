@@ -107,7 +107,10 @@ class _Controller(Node):
                                          ({'encoder_fault': True}, 'ENCODER_FAULT')])
 def test_a_fault_the_device_reports_trips_the_supervisor(context, fault, name):
     from hasel_ssm_ros.nodes.safety_supervisor import SafetySupervisor
-    with FakeDevice(seed=2) as dev:
+    # the device's own command watchdog at 0.5 s like the supervisor's timeouts here: at its
+    # 20 ms default a scheduling gap of this one-process test on a loaded machine trips the
+    # device (WATCHDOG, a plant fault too) before the fault under test is injected
+    with FakeDevice(seed=2, watchdog_s=0.5) as dev:
         host, port = dev.address
         nodes = [HardwareBridge(context=context, parameter_overrides=[
                      Parameter('device_host', value=host), Parameter('device_port', value=port)]),
