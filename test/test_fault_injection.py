@@ -46,7 +46,7 @@ import threading
 import time
 
 from builtin_interfaces.msg import Time
-from diagnostic_msgs.msg import DiagnosticArray
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from hasel_ssm_ros import interfaces as itf
 from hasel_ssm_ros.bench.control import record_forced
 from hasel_ssm_ros.bringup import NODES, NodeSpec
@@ -92,6 +92,7 @@ class Probe(Node):
         self.cmds = []            # (rx_ns, stamp_ns, safe, (V_R, V_L), (clutch_R, clutch_L))
         self.joints = []          # (rx_ns, stamp_ns, theta)
         self.diag = []
+        self.trips = []           # header stamps (ns) of ERROR diagnostics: when it tripped
         # deep queues: a probe starved by a loaded machine must not lose what it measures
         deep = control_qos(1000)
         self.create_subscription(JointState, itf.TOPIC_MUSCLE_COMMAND, self._on_cmd, deep)
@@ -121,6 +122,8 @@ class Probe(Node):
     def _on_diag(self, msg):
         with self.lock:
             self.diag.extend(msg.status)
+            stamp = itf.stamp_to_ns(msg.header.stamp.sec, msg.header.stamp.nanosec)
+            self.trips.extend(stamp for st in msg.status if st.level == DiagnosticStatus.ERROR)
 
     def commands_since(self, t_ns):
         with self.lock:
@@ -299,8 +302,16 @@ def rig(tmp_path_factory):
         rclpy.try_shutdown(context=context)
 
 
-def _assert_safe_within(rig, name, t_ref_ns, bound_s, stamp_from_ns=None):
-    """Wait HOLD_S past the first safe command; assert the bound and that it stays safe."""
+def _assert_safe_within(rig, name, t_ref_ns, bound_s, stamp_from_ns=None,
+                        probe_clock=True):
+    """
+    Wait HOLD_S past the first safe command; assert the bound and that it stays safe.
+
+    With ``probe_clock`` False the wall-clock bound is taken on the supervisor's own clock
+    (the stamp of its ERROR diagnostics, sent when it tripped) instead of the probe's
+    arrival time: a flood starves this process too, so its arrival times then say more
+    about the probe than about the supervisor.
+    """
     t_end = time.monotonic() + bound_s + HOLD_S + 2.0
     first = None
     while time.monotonic() < t_end:
@@ -321,7 +332,17 @@ def _assert_safe_within(rig, name, t_ref_ns, bound_s, stamp_from_ns=None):
     # control cycles: the simulated plant steps 1 ms per sample, so the samples it took between
     # the fault and the safe command are its time; on a loaded machine it slows with the rest
     assert cycles <= round(bound_s * 1e3), f'{name}: {cycles} plant cycles'
-    assert delay_s <= bound_s + WALL_MARGIN_S, f'{name}: safe state after {1e3 * delay_s:.1f} ms'
+    if probe_clock:
+        assert delay_s <= bound_s + WALL_MARGIN_S, \
+            f'{name}: safe state after {1e3 * delay_s:.1f} ms'
+    else:
+        with rig.probe.lock:
+            trip = min((t for t in rig.probe.trips if t >= t_ref_ns), default=None)
+        assert trip is not None, f'{name}: no ERROR diagnostics after the fault'
+        print(f'{name}: tripped {(trip - t_ref_ns) * 1e-6:.1f} ms after the fault '
+              '(supervisor clock)')
+        assert trip - t_ref_ns <= (bound_s + WALL_MARGIN_S) * 1e9, \
+            f'{name}: tripped after {(trip - t_ref_ns) * 1e-6:.1f} ms'
     assert all(c[2] for c in after), f'{name}: left the safe state without a reset'
     if stamp_from_ns is not None:             # control cycles: nothing answers it but safe
         late = [c for c in rig.probe.commands_since(t_ref_ns) if c[1] >= stamp_from_ns]
@@ -463,7 +484,7 @@ def test_a_request_flood_at_ten_times_the_rate_drives_the_safe_state(rig):
     # the flood takes a whole core of the two, and the supervisor's share of the other: the
     # flood check (or, when the flood starves the joint states first, the joint-state
     # watchdog) trips within the timeout plus FLOOD_S (measured 16-113 plant cycles here)
-    _assert_safe_within(rig, 'request flood 10x', t0, TIMEOUT_S + FLOOD_S)
+    _assert_safe_within(rig, 'request flood 10x', t0, TIMEOUT_S + FLOOD_S, probe_clock=False)
     assert _diag_names(rig, 'request flood') or _diag_names(rig, 'stale')
 
 
@@ -480,8 +501,9 @@ def test_the_bag_of_the_run_shows_every_safe_state(rig):
             (cmd.position[:, 0] == 0.0) & (cmd.position[:, 1] == 0.0)
         first = next((i for i in range(len(log)) if window[i] and safe[i]), None)
         assert first is not None, f'{name}: the bag has no safe command after the fault'
-        # the recorder saw it when the probe did (each notes when its own callback ran)
-        assert abs(log[first] - t_safe) < WALL_MARGIN_S * 1e9, name
+        # the recorder saw it no later than the probe did, give or take WALL_MARGIN_S (each
+        # notes when its own callback ran; a starved probe, in the flood, can be far later)
+        assert log[first] - t_safe < WALL_MARGIN_S * 1e9, name
         held = window & (log >= log[first]) & (log <= log[first] + HOLD_S * 1e9)
         assert safe[held].all(), f'{name}: the bag shows a non-safe command in the hold'
     # no jump, ever: on each muscle a command rises by at most dV_max (20 V) over the one
