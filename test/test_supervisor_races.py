@@ -1,0 +1,205 @@
+# Copyright 2026 hasel_ssm_ros contributors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+A state machine that searches orderings of the supervisor's inputs for a way past it.
+
+``hypothesis.stateful`` interleaves, in random order: sane, non-finite, out-of-bounds and
+jumping joint samples; fresh, stale, future and repeated stamps; requests, sane and
+malformed; watchdog ticks; resets; plant faults; and the clock moving, freezing and jumping.
+The harness publishes what the ``safety_supervisor`` node would publish.  After every
+published command it checks, per muscle: 0 <= V <= V_max; no rise above dV_max over the
+previous *published* command; never both clutches; no voltage on a released side; once a
+fault has tripped the supervisor, nothing but the safe state until a reset took.
+"""
+
+import math
+
+from hasel_ssm_ros.control.safety import SAFE_COMMAND, SafetyLimits, SideCommand
+from hasel_ssm_ros.control.supervisor import Supervisor, TRIPPED, WatchdogLimits
+from hypothesis import settings, strategies as st
+from hypothesis.stateful import initialize, rule, RuleBasedStateMachine
+
+LIMITS = SafetyLimits(V_max_V=8000.0, dV_max_V=20.0)
+WATCHDOG = WatchdogLimits(joint_state_timeout_s=0.05, command_timeout_s=0.05,
+                          max_stamp_lead_s=0.05)
+SAFE_REPEAT_S = 0.01            # the node repeats the safe state every 10 ms while it holds
+
+VOLTS = st.one_of(st.floats(0.0, 8000.0), st.sampled_from([-1.0, 9000.0, 1e12]),
+                  st.floats(allow_nan=True, allow_infinity=True))
+CLUTCH = st.sampled_from([0, 1, 1, 1, 0.5, 2, -1, math.nan, True, False])
+
+
+class Harness:
+    """What the ``safety_supervisor`` node publishes for each call into the core."""
+
+    def __init__(self):
+        self.sup = Supervisor(LIMITS, WATCHDOG)
+        self._safe_sent_s = None
+
+    def joint(self, theta, stamp_s, now_s):
+        self.sup.on_joint_state(theta, stamp_s, now_s)
+        return None
+
+    def request(self, cmd, stamp_s, now_s):
+        n = sum(self.sup.ignored.values())
+        out = self.sup.on_request(cmd, stamp_s, now_s)
+        return None if sum(self.sup.ignored.values()) != n else out
+
+    def tick(self, now_s):
+        safe = self.sup.tick(now_s)
+        if safe is None:
+            self._safe_sent_s = None
+            return None
+        if self._safe_sent_s is None or now_s - self._safe_sent_s >= SAFE_REPEAT_S:
+            self._safe_sent_s = now_s
+            return safe
+        return None
+
+    def reset(self, now_s):
+        return self.sup.reset(now_s)
+
+    def fault(self, reason, now_s):
+        self.sup.report_fault(reason, now_s)
+        return self.tick(now_s)
+
+
+class SupervisorMachine(RuleBasedStateMachine):
+    """Random interleavings of everything the supervisor receives."""
+
+    @initialize()
+    def start(self):
+        self.h = Harness()
+        self.now = 1.0              # node clock, s
+        self.stamp = 0.9            # newest joint stamp sent, s
+        self.theta = 0.1
+        self.last = SAFE_COMMAND    # the last command published
+        self.latched = False        # a trip happened and no reset took since
+        self.log = []
+
+    # ------------------------------------------------------------------ the world
+    @rule(kind=st.sampled_from(['sane', 'sane', 'sane', 'nan', 'inf', 'out', 'jump', 'none']),
+          order=st.permutations(['sample', 'answer', 'tick']),
+          reset_at=st.sampled_from([None, None, 0, 1, 2, 3]),
+          v=st.floats(0.0, 8000.0), side=st.sampled_from([0, 1]))
+    def one_millisecond(self, kind, order, reset_at, v, side):
+        """
+        One control period of the node: the plant's sample, the controller's answer to it
+        and the watchdog tick, in any order, and a reset that may land between any two.
+        """
+        self.now += 0.001
+        steps = list(order)
+        if reset_at is not None:
+            steps.insert(reset_at, 'reset')
+        for step in steps:
+            if step == 'sample' and kind != 'none':
+                theta = {'sane': self.theta, 'nan': math.nan, 'inf': math.inf, 'out': 1.5,
+                         'jump': self.theta + 0.5}[kind]
+                self.stamp = self.now
+                self._published(self.h.joint(theta, self.now, self.now), f'joint {kind}')
+            elif step == 'answer':
+                cmd = SideCommand(v, 0.0, 1, 0) if side == 0 else SideCommand(0.0, v, 0, 1)
+                self._published(self.h.request(cmd, self.stamp, self.now), 'answer')
+            elif step == 'tick':
+                self.tick()
+            elif step == 'reset':
+                self.reset()
+
+    @rule(dt=st.sampled_from([0.02, 0.06, 0.2]))
+    def silence(self, dt):
+        # nothing arrives for dt; the watchdog timer still ticks every ms
+        for _ in range(int(round(dt / 0.001))):
+            self.now += 0.001
+            self.tick()
+
+    @rule(when=st.sampled_from(['stale', 'future', 'same']))
+    def odd_sample(self, when):
+        stamp = {'stale': self.now - 0.5, 'future': self.now + 1.0, 'same': self.stamp}[when]
+        self._published(self.h.joint(0.3, stamp, self.now), f'joint {when}')
+
+    @rule(v=st.floats(0.0, 8000.0), side=st.sampled_from([0, 1]))
+    def controller_answers(self, v, side):
+        # a controller's answer to the newest sample
+        cmd = SideCommand(v, 0.0, 1, 0) if side == 0 else SideCommand(0.0, v, 0, 1)
+        self._published(self.h.request(cmd, self.stamp, self.now), 'answer')
+
+    @rule(v_r=VOLTS, v_l=VOLTS, c_r=CLUTCH, c_l=CLUTCH,
+          when=st.sampled_from(['answer', 'stale', 'future', 'older']))
+    def odd_request(self, v_r, v_l, c_r, c_l, when):
+        stamp = {'answer': self.stamp, 'stale': self.now - 0.5, 'future': self.now + 1.0,
+                 'older': self.stamp - 0.001}[when]
+        out = self.h.request(SideCommand(v_r, v_l, c_r, c_l), stamp, self.now)
+        self._published(out, f'odd request {when}')
+
+    @rule()
+    def tick(self):
+        self._published(self.h.tick(self.now), 'tick')
+
+    @rule()
+    def plant_fault(self):
+        self._published(self.h.fault('OVER_VOLTAGE', self.now), 'plant fault')
+
+    @rule()
+    def reset(self):
+        done, why = self.h.reset(self.now)
+        if done and why == 'reset':
+            self.latched = False
+        self.log.append(f'reset -> {done} ({why})')
+
+    @rule(jump=st.sampled_from([-0.5, -0.001, 0.2, 5.0]))
+    def clock_jumps(self, jump):
+        self.now = max(0.0, self.now + jump)
+
+    # ------------------------------------------------------------------ the checks
+    def _published(self, out, what):
+        if self.h.sup.state == TRIPPED:
+            self.latched = True
+        if out is None:
+            return
+        self.log.append(f'{what} -> {tuple(out)}')
+        v_r, v_l, c_r, c_l = out
+        for name, v, prev in (('right', v_r, self.last.V_right_V),
+                              ('left', v_l, self.last.V_left_V)):
+            assert 0.0 <= v <= LIMITS.V_max_V, (name, v, self.log)
+            assert v - prev <= LIMITS.dV_max_V + 1e-9, \
+                f'{name}: {prev} V -> {v} V in one command: {self.log[-12:]}'
+        assert c_r in (0, 1) and c_l in (0, 1), (out, self.log)
+        assert not (c_r and c_l), (out, self.log)
+        assert c_r or v_r == 0.0, (out, self.log)
+        assert c_l or v_l == 0.0, (out, self.log)
+        if self.latched:
+            assert out == SAFE_COMMAND, f'not safe while tripped: {self.log[-12:]}'
+        self.last = SideCommand(*out)
+
+
+# On 47ebd96 (before the reset-race fix) this machine found finding 1 of issue 9 after
+# 150-730 generated examples (five runs); the shrunk case is the test below it.
+SupervisorMachine.TestCase.settings = settings(max_examples=1000, stateful_step_count=60,
+                                               deadline=None)
+TestSupervisorMachine = SupervisorMachine.TestCase
+
+
+def test_a_reset_between_a_sample_and_the_tick_does_not_jump_from_the_pre_trip_voltage():
+    # what the machine found (issue 9, finding 1): running at 1 V, a NaN angle trips, the
+    # safe state goes out; a sane sample comes and the reset lands before the next tick:
+    # the next answer was slewed from the pre-trip 1 V instead of the published 0 V
+    state = SupervisorMachine()
+    state.start()
+    state.one_millisecond(kind='sane', order=['sample', 'answer', 'tick'], reset_at=None,
+                          side=0, v=1.0)
+    state.one_millisecond(kind='nan', order=['sample', 'answer', 'tick'], reset_at=None,
+                          side=0, v=0.0)
+    state.one_millisecond(kind='sane', order=['sample', 'answer', 'tick'], reset_at=1,
+                          side=0, v=21.0)
+    assert state.last.V_right_V <= LIMITS.dV_max_V
