@@ -57,8 +57,8 @@ def test_a_stale_input_trips_within_timeout_plus_one_tick(which):
         sup.tick(t)
     assert sup.state == TRIPPED and 'stale' in sup.trip_reason
     assert sup.trip_time_s <= 0.01 + 0.001 + 1e-9             # timeout + one tick
-    assert sup.on_request(ON, t, t + 0.0001) == SAFE_COMMAND   # and it stays safe
-    assert sup.tick(t + 0.5) == SAFE_COMMAND
+    assert sup.on_request(ON, t + 0.0001, t + 0.0001) == SAFE_COMMAND   # it stays safe
+    assert sup.tick(t + 0.5) == SAFE_COMMAND                            # and repeats it
 
 
 @pytest.mark.parametrize('theta, why', [(math.nan, 'non-finite'), (1.3, 'outside'),
@@ -74,6 +74,8 @@ def test_plant_fault_latches_and_reset_needs_fresh_sane_inputs():
     sup = _running()
     sup.report_fault('over-voltage', 0.002)
     assert sup.state == TRIPPED and sup.trip_reason == 'plant fault: over-voltage'
+    assert sup.reset(0.002) == (False, 'the safe state has not gone out yet')
+    assert sup.tick(0.002) == SAFE_COMMAND                   # it goes out on the next tick
     assert sup.reset(0.5) == (False, 'no fresh joint state')
     sup.on_joint_state(0.1, 0.5, 0.5)
     assert sup.reset(0.5) == (False, 'no fresh controller request')
@@ -93,9 +95,10 @@ def test_stamps_from_the_future_or_the_past_are_ignored_and_counted():
     assert sup.ignored == {'joint state stamped in the future': 1,
                            'joint state stamped too far in the past': 1,
                            'joint state not newer than the newest': 1}
-    before = sup.stage.previous
-    assert sup.on_request(SideCommand(0.0, 0.0, 0, 0), 0.2, 1.002) == before
-    assert sup.on_request(SideCommand(0.0, 0.0, 0, 0), 0.9999, 1.002) == before
+    before = sup.published
+    assert sup.on_request(SideCommand(0.0, 0.0, 0, 0), 0.2, 1.002) is None   # nothing out
+    assert sup.on_request(SideCommand(0.0, 0.0, 0, 0), 0.9999, 1.002) is None
+    assert sup.published == before
     assert sup.ignored['request stamped too far in the past'] == 1
     assert sup.ignored['request older than the newest'] == 1
     assert sup.state == RUNNING                                    # ignored, not acted on
@@ -166,6 +169,79 @@ def test_repeated_answers_to_one_sample_trip_as_a_flood():
     assert sup.state == RUNNING and sup.ignored['second request for one joint sample'] == 5
     sup.on_request(ON, 0.001, 0.0012)
     assert sup.state == TRIPPED and 'answer one joint sample' in sup.trip_reason
+
+
+def test_every_trip_and_reset_make_the_safe_state_the_slew_reference():
+    # issue 9 finding 1: the slew reference is the last command handed out; a trip while
+    # the angle is NaN (no apply) used to keep the pre-trip voltage as the reference
+    sup = Supervisor(SafetyLimits(dV_max_V=20.0))
+    t = 0.0
+    for _ in range(5):
+        t = round(t + 0.001, 9)
+        sup.on_joint_state(0.1, t, t)
+        out = sup.on_request(ON, t, t)
+    assert out.V_right_V == 100.0                            # five rises of 20 V
+    sup.on_joint_state(math.nan, t + 0.001, t + 0.001)
+    assert sup.tick(t + 0.001) == SAFE_COMMAND and sup.published == SAFE_COMMAND
+    assert sup.stage.previous == SAFE_COMMAND
+    sup.on_joint_state(0.1, t + 0.002, t + 0.002)
+    assert sup.reset(t + 0.002) == (True, 'reset')           # before any tick or request
+    out = sup.on_request(ON, t + 0.002, t + 0.002)
+    assert out == SideCommand(20.0, 0.0, 1, 0)               # from 0 V, not from 100 V
+
+
+def test_the_safe_state_goes_out_once_then_every_safe_repeat_s():
+    sup = _running()
+    sup.report_fault('x', 0.001)
+    assert sup.tick(0.001, 10.0) == SAFE_COMMAND
+    assert sup.tick(0.002, 10.001) is None                   # not again at once
+    assert sup.tick(0.011, 10.0101) == SAFE_COMMAND          # 10 ms later (steady)
+    sup2 = Supervisor()
+    assert sup2.tick(0.0, 1.0) == SAFE_COMMAND               # a (re)started supervisor
+    assert sup2.tick(0.001, 1.001) is None
+
+
+def test_a_node_clock_that_stops_or_goes_back_trips_on_the_steady_clock():
+    # issue 9 finding 2: a frozen /clock (use_sim_time) silenced the node-clock watchdogs
+    sup = _running()
+    steady = 50.0
+    sup.tick(0.0, steady)
+    for k in range(1, 200):                                  # node clock stuck at 0.0 s
+        steady += 0.001
+        if sup.tick(0.0, steady) is not None:                # (the node-clock watchdogs
+            break                                            # see no time pass)
+    assert sup.state == TRIPPED and 'node clock stopped' in sup.trip_reason
+    assert 0.05 < k * 0.001 <= 0.05 + 0.002                  # clock_timeout_s + one tick
+    back = _running(1.0)
+    back.tick(1.0, 5.0)
+    back.tick(0.9, 5.001)                                    # 100 ms back
+    assert back.state == TRIPPED and 'went back' in back.trip_reason
+    blind = _running(1.0)                                    # without the steady clock too
+    blind.tick(0.5)
+    assert blind.state == TRIPPED and 'went back' in blind.trip_reason
+
+
+def test_a_starved_process_is_not_taken_for_a_frozen_clock():
+    # seen in a one-process sim-time graph on a loaded machine: the executor ran nothing for
+    # 110 ms, then the tick came before the /clock messages that had queued up meanwhile
+    sup = _running()
+    sup.tick(0.0, 10.0)
+    sup.tick(0.0, 10.11)                                     # one 110 ms gap between ticks
+    assert sup.state == RUNNING
+    sup.on_joint_state(0.1, 0.001, 0.001)
+    sup.on_request(ON, 0.001, 0.001)
+    assert sup.tick(0.001, 10.111) is None and sup.state == RUNNING
+
+
+def test_a_reset_is_refused_while_the_node_clock_stands_still():
+    sup = _running()
+    for k in range(61):                                      # 60 ms of ticks, no advance
+        sup.tick(0.0, 10.0 + 0.001 * k)
+    assert sup.state == TRIPPED and 'node clock stopped' in sup.trip_reason
+    assert sup.reset(0.0, 10.061) == (False, 'the node clock is not advancing')
+    sup.on_joint_state(0.1, 0.001, 0.001)
+    sup.on_request(ON, 0.001, 0.001)
+    assert sup.reset(0.001, 10.062) == (True, 'reset')       # it moves again
 
 
 def test_watchdog_limits_are_validated():

@@ -27,7 +27,7 @@ fault has tripped the supervisor, nothing but the safe state until a reset took.
 import math
 
 from hasel_ssm_ros.control.safety import SAFE_COMMAND, SafetyLimits, SideCommand
-from hasel_ssm_ros.control.supervisor import Supervisor, TRIPPED, WatchdogLimits
+from hasel_ssm_ros.control.supervisor import RUNNING, Supervisor, TRIPPED, WatchdogLimits
 from hypothesis import settings, strategies as st
 from hypothesis.stateful import initialize, rule, RuleBasedStateMachine
 
@@ -42,37 +42,32 @@ CLUTCH = st.sampled_from([0, 1, 1, 1, 0.5, 2, -1, math.nan, True, False])
 
 
 class Harness:
-    """What the ``safety_supervisor`` node publishes for each call into the core."""
+    """Call the core as the ``safety_supervisor`` node does; return what it publishes."""
 
     def __init__(self):
         self.sup = Supervisor(LIMITS, WATCHDOG)
-        self._safe_sent_s = None
 
-    def joint(self, theta, stamp_s, now_s):
+    def _tick(self, now_s, steady_s):
+        out = self.sup.tick(now_s, steady_s)
+        return [] if out is None else [out]
+
+    def joint(self, theta, stamp_s, now_s, steady_s):
         self.sup.on_joint_state(theta, stamp_s, now_s)
-        return None
+        return self._tick(now_s, steady_s)
 
-    def request(self, cmd, stamp_s, now_s):
-        n = sum(self.sup.ignored.values())
+    def request(self, cmd, stamp_s, now_s, steady_s):
         out = self.sup.on_request(cmd, stamp_s, now_s)
-        return None if sum(self.sup.ignored.values()) != n else out
+        return ([] if out is None else [out]) + self._tick(now_s, steady_s)
 
-    def tick(self, now_s):
-        safe = self.sup.tick(now_s)
-        if safe is None:
-            self._safe_sent_s = None
-            return None
-        if self._safe_sent_s is None or now_s - self._safe_sent_s >= SAFE_REPEAT_S:
-            self._safe_sent_s = now_s
-            return safe
-        return None
+    def tick(self, now_s, steady_s):
+        return self._tick(now_s, steady_s)
 
-    def reset(self, now_s):
-        return self.sup.reset(now_s)
+    def reset(self, now_s, steady_s):
+        return self.sup.reset(now_s, steady_s)
 
-    def fault(self, reason, now_s):
+    def fault(self, reason, now_s, steady_s):
         self.sup.report_fault(reason, now_s)
-        return self.tick(now_s)
+        return self._tick(now_s, steady_s)
 
 
 class SupervisorMachine(RuleBasedStateMachine):
@@ -82,11 +77,16 @@ class SupervisorMachine(RuleBasedStateMachine):
     def start(self):
         self.h = Harness()
         self.now = 1.0              # node clock, s
+        self.steady = 100.0         # steady clock, s
         self.stamp = 0.9            # newest joint stamp sent, s
         self.theta = 0.1
         self.last = SAFE_COMMAND    # the last command published
         self.latched = False        # a trip happened and no reset took since
         self.log = []
+
+    def _advance(self, dt):
+        self.now += dt
+        self.steady += dt
 
     # ------------------------------------------------------------------ the world
     @rule(kind=st.sampled_from(['sane', 'sane', 'sane', 'nan', 'inf', 'out', 'jump', 'none']),
@@ -95,10 +95,12 @@ class SupervisorMachine(RuleBasedStateMachine):
           v=st.floats(0.0, 8000.0), side=st.sampled_from([0, 1]))
     def one_millisecond(self, kind, order, reset_at, v, side):
         """
-        One control period of the node: the plant's sample, the controller's answer to it
-        and the watchdog tick, in any order, and a reset that may land between any two.
+        Run one control period of the node.
+
+        The plant's sample, the controller's answer to it and the watchdog tick come in any
+        order, and a reset may land between any two.
         """
-        self.now += 0.001
+        self._advance(0.001)
         steps = list(order)
         if reset_at is not None:
             steps.insert(reset_at, 'reset')
@@ -107,10 +109,10 @@ class SupervisorMachine(RuleBasedStateMachine):
                 theta = {'sane': self.theta, 'nan': math.nan, 'inf': math.inf, 'out': 1.5,
                          'jump': self.theta + 0.5}[kind]
                 self.stamp = self.now
-                self._published(self.h.joint(theta, self.now, self.now), f'joint {kind}')
+                self._joint(theta, self.now, f'joint {kind}')
             elif step == 'answer':
                 cmd = SideCommand(v, 0.0, 1, 0) if side == 0 else SideCommand(0.0, v, 0, 1)
-                self._published(self.h.request(cmd, self.stamp, self.now), 'answer')
+                self._request(cmd, self.stamp, 'answer')
             elif step == 'tick':
                 self.tick()
             elif step == 'reset':
@@ -118,55 +120,80 @@ class SupervisorMachine(RuleBasedStateMachine):
 
     @rule(dt=st.sampled_from([0.02, 0.06, 0.2]))
     def silence(self, dt):
-        # nothing arrives for dt; the watchdog timer still ticks every ms
+        """Let nothing arrive for dt; the watchdog timer still ticks every ms."""
+        armed = self.h.sup.state == RUNNING
         for _ in range(int(round(dt / 0.001))):
-            self.now += 0.001
+            self._advance(0.001)
             self.tick()
+        if armed and dt > max(WATCHDOG.joint_state_timeout_s, WATCHDOG.command_timeout_s):
+            assert self.h.sup.state == TRIPPED, 'silence did not trip the watchdog'
+
+    @rule(dt=st.sampled_from([0.02, 0.06, 0.2]), inputs=st.booleans())
+    def node_clock_freezes(self, dt, inputs):
+        """Stop the node clock (a frozen /clock) while steady time goes on."""
+        armed = self.h.sup.state == RUNNING
+        for _ in range(int(round(dt / 0.001))):
+            self.steady += 0.001
+            if inputs:                  # a node that is still alive answers the last sample
+                self._joint(self.theta, self.stamp, 'joint (frozen clock)')
+                self._request(SideCommand(4000.0, 0.0, 1, 0), self.stamp, 'answer')
+            self.tick()
+        if armed and dt > WATCHDOG.clock_timeout_s + 0.001:
+            assert self.h.sup.state == TRIPPED, 'a frozen node clock did not trip it'
+
+    @rule(jump=st.sampled_from([-0.5, -0.001, 0.2, 5.0]))
+    def node_clock_jumps(self, jump):
+        self.now = max(0.0, self.now + jump)
 
     @rule(when=st.sampled_from(['stale', 'future', 'same']))
     def odd_sample(self, when):
         stamp = {'stale': self.now - 0.5, 'future': self.now + 1.0, 'same': self.stamp}[when]
-        self._published(self.h.joint(0.3, stamp, self.now), f'joint {when}')
+        self._joint(0.3, stamp, f'joint {when}')
 
     @rule(v=st.floats(0.0, 8000.0), side=st.sampled_from([0, 1]))
     def controller_answers(self, v, side):
-        # a controller's answer to the newest sample
+        """Answer the newest sample (a second answer, if it was answered)."""
         cmd = SideCommand(v, 0.0, 1, 0) if side == 0 else SideCommand(0.0, v, 0, 1)
-        self._published(self.h.request(cmd, self.stamp, self.now), 'answer')
+        self._request(cmd, self.stamp, 'answer')
 
     @rule(v_r=VOLTS, v_l=VOLTS, c_r=CLUTCH, c_l=CLUTCH,
           when=st.sampled_from(['answer', 'stale', 'future', 'older']))
     def odd_request(self, v_r, v_l, c_r, c_l, when):
         stamp = {'answer': self.stamp, 'stale': self.now - 0.5, 'future': self.now + 1.0,
                  'older': self.stamp - 0.001}[when]
-        out = self.h.request(SideCommand(v_r, v_l, c_r, c_l), stamp, self.now)
-        self._published(out, f'odd request {when}')
+        self._request(SideCommand(v_r, v_l, c_r, c_l), stamp, f'odd request {when}')
 
     @rule()
     def tick(self):
-        self._published(self.h.tick(self.now), 'tick')
+        self._published(self.h.tick(self.now, self.steady), 'tick')
 
     @rule()
     def plant_fault(self):
-        self._published(self.h.fault('OVER_VOLTAGE', self.now), 'plant fault')
+        self._published(self.h.fault('OVER_VOLTAGE', self.now, self.steady), 'plant fault')
 
     @rule()
     def reset(self):
-        done, why = self.h.reset(self.now)
+        done, why = self.h.reset(self.now, self.steady)
         if done and why == 'reset':
             self.latched = False
         self.log.append(f'reset -> {done} ({why})')
 
-    @rule(jump=st.sampled_from([-0.5, -0.001, 0.2, 5.0]))
-    def clock_jumps(self, jump):
-        self.now = max(0.0, self.now + jump)
+    def _joint(self, theta, stamp, what):
+        self._published(self.h.joint(theta, stamp, self.now, self.steady), what)
+
+    def _request(self, cmd, stamp, what):
+        self._published(self.h.request(cmd, stamp, self.now, self.steady), what)
 
     # ------------------------------------------------------------------ the checks
-    def _published(self, out, what):
+    def _published(self, outs, what):
         if self.h.sup.state == TRIPPED:
             self.latched = True
-        if out is None:
-            return
+        for out in outs:
+            self._check(out, what)
+        if self.h.sup.state != RUNNING:       # the safe state has gone out, at once
+            assert self.last == SAFE_COMMAND, f'tripped, not safe yet: {self.log[-12:]}'
+
+    def _check(self, out, what):
         self.log.append(f'{what} -> {tuple(out)}')
         v_r, v_l, c_r, c_l = out
         for name, v, prev in (('right', v_r, self.last.V_right_V),

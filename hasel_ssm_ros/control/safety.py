@@ -243,7 +243,9 @@ class SafetyStage:
         """
         Latch the safe state from outside (for example on a non-finite reference).
 
-        The next :meth:`apply` outputs ``SAFE_COMMAND`` until :meth:`reset`. A trip that is
+        The next :meth:`apply` outputs ``SAFE_COMMAND`` until :meth:`reset`, and the slew
+        reference (:attr:`previous`) becomes the safe state at once: it is what goes out from
+        now on, whether or not :meth:`apply` is called again before the reset. A trip that is
         already latched keeps its first reason.
 
         Parameters
@@ -254,10 +256,12 @@ class SafetyStage:
         """
         if self._tripped is None:
             self._tripped = str(reason)
+        self._previous = SAFE_COMMAND
 
     def reset(self):
-        """Clear the latch; :attr:`previous` keeps the last applied (safe) command."""
+        """Clear the latch; the slew reference :attr:`previous` is the safe state (0 V)."""
         self._tripped = None
+        self._previous = SAFE_COMMAND
 
     def _safe(self, reason: str) -> SafetyResult:
         self.trip(reason)

@@ -16,8 +16,12 @@
 Watchdogs and the fault latch around the safety stage (the ``safety_supervisor``'s core).
 
 :class:`Supervisor` takes the joint-state samples, the controller's requests and a periodic
-``tick``, all with the caller's clock in s (a steady clock on a real rig), and decides what
-the plant gets:
+``tick``, all with the caller's node clock in s (``use_sim_time`` may make it the simulated
+time), and the tick also with a steady clock in s.  It decides what goes out to the plant:
+every method that may change the output returns the command to publish now (or None), and
+the caller publishes exactly that.  The last command handed out is the slew reference of
+each muscle (:attr:`Supervisor.published`): every trip, safe-state repeat and reset makes it
+the safe state, so no command rises by more than ``dV_max`` over the previous published one.
 
 * before it has seen a joint state and a request it outputs the safe state (0 V on both
   muscles, both clutches released); not a fault, nothing to reset;
@@ -27,10 +31,15 @@ the plant gets:
   samples ``dt`` apart: an encoder glitch or a wrong source), a request flood (within the
   last ``flood_window_s``, more than ``2 m + flood_margin`` requests while ``m >= 1`` joint
   samples came, or more than 5 second answers to one sample: a controller answers each
-  sample once, so this is a second controller on the topic or a runaway one), or a reported
-  plant fault **trips** it: the safe state is output from that call on (so within one tick
-  period plus the timeout of the fault), the reason is kept, and it latches;
-* leaving the trip needs :meth:`Supervisor.reset` with fresh, sane inputs;
+  sample once, so this is a second controller on the topic or a runaway one), a reported
+  plant fault, or a node clock that stops (no advance for ``clock_timeout_s`` of steady time:
+  a frozen or dead ``/clock``, which would otherwise silence the watchdogs) or goes back,
+  **trips** it: the safe state is output from that call on (the next :meth:`tick` hands it
+  out at once), the reason is kept, and it latches;
+* while it holds the safe state, :meth:`tick` hands it out again every ``safe_repeat_s``
+  (steady time);
+* leaving the trip needs :meth:`Supervisor.reset` with fresh, sane inputs, a running node
+  clock, and the safe state handed out since the trip;
 * a message whose stamp lies in the future by more than ``max_stamp_lead_s``, in the past by
   more than its timeout (stale data: a replayed or delayed source), or before the newest one
   already taken, is ignored and counted (not acted on); a source that sends only such
@@ -76,6 +85,11 @@ class WatchdogLimits:
     flood_margin : int
         Requests tolerated beyond twice the joint samples within the window (a stalled
         process delivers its queues, 10 messages each, in a burst).
+    clock_timeout_s : float
+        Steady time in s the node clock may stand still before the supervisor trips (a
+        frozen or dead ``/clock`` under ``use_sim_time``).
+    safe_repeat_s : float
+        Steady time in s between two repeats of the safe state while it holds.
 
     """
 
@@ -86,11 +100,14 @@ class WatchdogLimits:
     max_speed_rad_per_s: float = 10.0
     flood_window_s: float = 0.02
     flood_margin: int = 15
+    clock_timeout_s: float = 0.05
+    safe_repeat_s: float = 0.01
 
     def __post_init__(self):
         """Refuse non-positive or non-finite limits, naming the field."""
         for name in ('joint_state_timeout_s', 'command_timeout_s', 'max_stamp_lead_s',
-                     'max_angle_step_rad', 'max_speed_rad_per_s', 'flood_window_s'):
+                     'max_angle_step_rad', 'max_speed_rad_per_s', 'flood_window_s',
+                     'clock_timeout_s', 'safe_repeat_s'):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
                 raise ValueError(f'{name} must be a finite number > 0, got {value!r}')
@@ -129,6 +146,10 @@ class Supervisor:
         self._joint_arrivals = deque()       # arrival times (s) within the flood window
         self._request_arrivals = deque()
         self._duplicates = deque()           # arrival times of second answers to a sample
+        self._published: Optional[SideCommand] = None   # the last command handed out
+        self._safe_out_s: Optional[float] = None  # steady time the safe state last went out
+        self._clock: Optional[Tuple[float, float]] = None  # (node s, steady s) at the last tick
+        self._stalled_s = 0.0                # steady time the ticks saw the node clock still
 
     # ------------------------------------------------------------------ state
     @property
@@ -139,6 +160,11 @@ class Supervisor:
         if self._joint_rx_s is None or self._request_rx_s is None:
             return WAITING
         return RUNNING
+
+    @property
+    def published(self) -> SideCommand:
+        """Return the last command handed out for the plant (the slew reference)."""
+        return SAFE_COMMAND if self._published is None else self._published
 
     def _ignore(self, why: str):
         self.ignored[why] = self.ignored.get(why, 0) + 1
@@ -160,12 +186,18 @@ class Supervisor:
             self.trip_time_s = now_s
             self.stage.trip(reason)
 
+    def _out(self, cmd: SideCommand) -> SideCommand:
+        """Hand ``cmd`` out for publication: it becomes the slew reference."""
+        self._published = cmd
+        return cmd
+
     # ------------------------------------------------------------------ inputs
     def on_joint_state(self, theta_rad: float, stamp_s: float, now_s: float) -> bool:
         """
         Take one joint-state sample; return False if it was ignored.
 
-        A non-finite or out-of-bounds angle trips the supervisor (the sample is taken).
+        A non-finite or out-of-bounds angle trips the supervisor (the sample is taken); call
+        :meth:`tick` next so that the safe state goes out at once.
 
         Parameters
         ----------
@@ -206,9 +238,10 @@ class Supervisor:
                           f'(> {allowed:.4f} rad)', now_s)
         return True
 
-    def on_request(self, cmd: SideCommand, stamp_s: float, now_s: float) -> SideCommand:
+    def on_request(self, cmd: SideCommand, stamp_s: float,
+                   now_s: float) -> Optional[SideCommand]:
         """
-        Take one controller request and return the command for the plant.
+        Take one controller request; return the command to publish, or None if ignored.
 
         Parameters
         ----------
@@ -221,20 +254,20 @@ class Supervisor:
 
         Returns
         -------
-        SideCommand
-            The applied command: the safe state while waiting or tripped, else the clamped
-            request.  An ignored request returns the previous applied command.
+        SideCommand or None
+            The safe state while waiting or tripped, else the clamped request (slewed from
+            :attr:`published`); None for an ignored request (nothing to publish).
 
         """
         if not math.isfinite(stamp_s) or stamp_s > now_s + self.watchdog.max_stamp_lead_s:
             self._ignore('request stamped in the future')
-            return self.stage.previous
+            return None
         if stamp_s < now_s - self.watchdog.command_timeout_s:
             self._ignore('request stamped too far in the past')
-            return self.stage.previous
+            return None
         if stamp_s < self._request_stamp_s:
             self._ignore('request older than the newest')
-            return self.stage.previous
+            return None
         self._check_flood(now_s)
         if stamp_s == self._request_stamp_s:
             self._ignore('second request for one joint sample')
@@ -242,16 +275,16 @@ class Supervisor:
                               arrived=True)
             if n > 5:       # one controller answers a sample once: several are at work
                 self.trip(f'request flood: {n + 1} requests answer one joint sample', now_s)
-            return self.stage.previous
+            return None
         self._request_stamp_s = stamp_s
         self._request_rx_s = now_s
-        self.tick(now_s)
+        self._check_watchdogs(now_s)
         if self.state != RUNNING:
-            return self._safe()
+            return self._out(SAFE_COMMAND)
         applied = self.stage.apply(cmd, self._theta).command
         if self.stage.tripped is not None:
             self.trip(self.stage.tripped, now_s)
-        return applied
+        return self._out(applied)
 
     def _check_flood(self, now_s: float):
         """Count a request's arrival; trip if requests outnumber joint samples by far."""
@@ -266,7 +299,7 @@ class Supervisor:
 
     def report_fault(self, reason: str, now_s: float):
         """
-        Trip on a fault the plant or the hardware reported.
+        Trip on a fault the plant or the hardware reported; call :meth:`tick` next.
 
         Parameters
         ----------
@@ -278,55 +311,121 @@ class Supervisor:
         """
         self.trip(f'plant fault: {reason}', now_s)
 
-    def tick(self, now_s: float) -> Optional[SideCommand]:
-        """
-        Check the watchdogs; return the safe command if the output must be (re)sent as safe.
+    def _check_watchdogs(self, now_s: float):
+        w = self.watchdog
+        for rx_s, timeout_s, what in ((self._joint_rx_s, w.joint_state_timeout_s,
+                                       'joint state'),
+                                      (self._request_rx_s, w.command_timeout_s,
+                                       'controller commands')):
+            if self.trip_reason is not None or rx_s is None:
+                continue
+            age_s = now_s - rx_s
+            if age_s > timeout_s:
+                self.trip(f'{what} stale ({1e3 * age_s:.1f} ms > {1e3 * timeout_s:.1f} ms)',
+                          now_s)
+            elif age_s < 0.0:         # the clock went back: the watchdog would be blind
+                self.trip(f'node clock went back by {-1e3 * age_s:.1f} ms before the last '
+                          f'{what}', now_s)
 
-        Call it periodically (the node's timer, e.g. every 1 ms).
+    def _check_clock(self, now_s: float, steady_s: float):
+        """
+        Trip if the node clock goes back, or stands still while the supervisor runs on.
+
+        The stand-still is the steady time of the ticks that saw no advance, each tick
+        counting for at most a fifth of ``clock_timeout_s``: a process that was starved
+        (every clock of the graph paused with it) is not taken for a frozen ``/clock``; a
+        supervisor that runs and ticks while the clock stands still is.
+        """
+        clock = self._clock
+        self._clock = (now_s, steady_s)
+        if clock is None or self.state == WAITING:     # not armed before both inputs came
+            self._stalled_s = 0.0
+            return
+        node0_s, steady0_s = clock
+        if now_s > node0_s:
+            self._stalled_s = 0.0
+        elif now_s < node0_s:
+            self.trip(f'node clock went back by {1e3 * (node0_s - now_s):.1f} ms', now_s)
+        else:
+            cap_s = 0.2 * self.watchdog.clock_timeout_s
+            self._stalled_s += min(max(steady_s - steady0_s, 0.0), cap_s)
+            if self._stalled_s > self.watchdog.clock_timeout_s:
+                self.trip(f'node clock stopped: no advance in {1e3 * self._stalled_s:.1f} ms '
+                          f'of steady time (> {1e3 * self.watchdog.clock_timeout_s:.1f} ms; '
+                          'is /clock frozen or dead?)', now_s)
+
+    def _clock_stopped(self, now_s: float) -> bool:
+        if self._clock is None:
+            return False
+        return now_s <= self._clock[0] and self._stalled_s > self.watchdog.clock_timeout_s
+
+    def tick(self, now_s: float, steady_s: Optional[float] = None) -> Optional[SideCommand]:
+        """
+        Check the watchdogs (and the node clock); return the command to publish now, if any.
+
+        Call it periodically on a steady timer (the node's, e.g. every 1 ms), and right after
+        :meth:`on_joint_state` and :meth:`report_fault`.
 
         Parameters
         ----------
         now_s : float
-            Time in s.
+            Node-clock time in s.
+        steady_s : float, optional
+            Steady-clock time in s: arms the check that the node clock advances, and times
+            the safe-state repeats (node time without it).
 
         Returns
         -------
         SideCommand or None
-            ``SAFE_COMMAND`` when waiting or tripped, else None (the last request stands).
+            ``SAFE_COMMAND`` when waiting or tripped and it was not the last command handed
+            out, or ``safe_repeat_s`` after the last repeat; else None (the last command
+            stands).
 
         """
-        w = self.watchdog
-        if self.trip_reason is None and self._joint_rx_s is not None \
-                and now_s - self._joint_rx_s > w.joint_state_timeout_s:
-            self.trip(f'joint state stale ({1e3 * (now_s - self._joint_rx_s):.1f} ms > '
-                      f'{1e3 * w.joint_state_timeout_s:.1f} ms)', now_s)
-        if self.trip_reason is None and self._request_rx_s is not None \
-                and now_s - self._request_rx_s > w.command_timeout_s:
-            self.trip(f'controller commands stale ({1e3 * (now_s - self._request_rx_s):.1f} '
-                      f'ms > {1e3 * w.command_timeout_s:.1f} ms)', now_s)
-        return self._safe() if self.state != RUNNING else None
+        if steady_s is not None:
+            self._check_clock(now_s, steady_s)
+        self._check_watchdogs(now_s)
+        if self.state == RUNNING:
+            self._safe_out_s = None
+            return None
+        t_s = steady_s if steady_s is not None else now_s
+        if self._published != SAFE_COMMAND:
+            self._safe_out_s = t_s
+            return self._out(SAFE_COMMAND)
+        if self._safe_out_s is None:        # it went out in answer to a request: time repeats
+            self._safe_out_s = t_s
+        elif t_s - self._safe_out_s >= self.watchdog.safe_repeat_s:
+            self._safe_out_s = t_s
+            return self._out(SAFE_COMMAND)
+        return None
 
-    def _safe(self) -> SideCommand:
-        if self._theta is not None and math.isfinite(self._theta):
-            self.stage.apply(SAFE_COMMAND, self._theta)   # the slew memory becomes 0 V
-        return SAFE_COMMAND
-
-    def reset(self, now_s: float) -> Tuple[bool, str]:
+    def reset(self, now_s: float, steady_s: Optional[float] = None) -> Tuple[bool, str]:
         """
         Leave the trip if the inputs are fresh and sane; return ``(done, why)``.
+
+        Refused while the inputs are stale or the angle is not sane, while the node clock
+        stands still, and before the safe state was handed out after the trip.
 
         Parameters
         ----------
         now_s : float
-            Time in s.
+            Node-clock time in s.
+        steady_s : float, optional
+            Steady-clock time in s (refuses a reset while the node clock stands still).
 
         """
         if self.trip_reason is None:
             return True, 'not tripped'
         w = self.watchdog
-        if self._joint_rx_s is None or now_s - self._joint_rx_s > w.joint_state_timeout_s:
+        if self._published != SAFE_COMMAND:
+            return False, 'the safe state has not gone out yet'
+        if steady_s is not None and self._clock_stopped(now_s):
+            return False, 'the node clock is not advancing'
+        if self._joint_rx_s is None or not 0.0 <= now_s - self._joint_rx_s \
+                <= w.joint_state_timeout_s:
             return False, 'no fresh joint state'
-        if self._request_rx_s is None or now_s - self._request_rx_s > w.command_timeout_s:
+        if self._request_rx_s is None or not 0.0 <= now_s - self._request_rx_s \
+                <= w.command_timeout_s:
             return False, 'no fresh controller request'
         theta = self._theta
         if not (math.isfinite(theta) and
