@@ -70,10 +70,12 @@ safety_supervisor:
   ros__parameters:
     V_max_V: 8000.0
     V_min_V: 0.0
+    clock_timeout_s: 0.05
     command_timeout_s: 0.05
     dV_max_V: 20.0
     flood_margin: 15
     flood_window_s: 0.02
+    graph_check_period_s: 0.01
     joint_name: elbow
     joint_state_timeout_s: 0.05
     max_angle_step_rad: 0.02

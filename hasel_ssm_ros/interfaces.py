@@ -41,9 +41,19 @@ fault; the safety supervisor trips on it.
 
 The ``reference`` stamp is the reference's own sample time (it is a set-point stream, not
 caused by a sensor sample); every other topic carries the joint-state stamp.
+
+Each topic has one decoder here (``decode_<topic>``), used by every node that subscribes to
+it: it checks the names and array lengths of the layout above (and, where the receiver needs
+it, that the values are finite and the clutch outputs 0 or 1) and returns the values, or
+raises :class:`BadMessage` naming what is wrong; the node ignores and counts such a message.
+The decoders read the fields by name, so any object with the fields of
+``sensor_msgs/JointState`` will do (no ROS import here).
 """
 
 from __future__ import annotations
+
+import math
+from typing import NamedTuple, Optional
 
 JOINT_STATE_TYPE = 'sensor_msgs/msg/JointState'
 """ROS 2 type name of every control-path message (rosbag2 / rosbags spelling)."""
@@ -112,3 +122,147 @@ def ns_to_stamp(ns: int) -> tuple[int, int]:
     if ns < 0:
         raise ValueError(f'a ROS time stamp cannot be negative, got {ns} ns')
     return ns // 1_000_000_000, ns % 1_000_000_000
+
+
+class BadMessage(ValueError):
+    """A control-path message that does not fit its topic's layout; the text says why."""
+
+
+class Muscles(NamedTuple):
+    """
+    The fields of a ``muscle_request`` or ``muscle_command`` message.
+
+    Attributes
+    ----------
+    V_right_V, V_left_V : float
+        Muscle voltages in V.
+    clutch_right, clutch_left : float or int
+        Clutch outputs (0 released, 1 engaged; an int after a strict decode).
+    gain_right, gain_left : float or None
+        Ramp gains of the clutch scheduler (``velocity``); None when the message does not
+        carry two finite ones.
+
+    """
+
+    V_right_V: float
+    V_left_V: float
+    clutch_right: float
+    clutch_left: float
+    gain_right: Optional[float]
+    gain_left: Optional[float]
+
+
+def _one_entry(msg, joint_name: str, field: str, what: str):
+    names = msg.name
+    if len(names) != 1 or names[0] != joint_name:
+        raise BadMessage(f'names {list(names)} are not [{joint_name!r}]')
+    values = getattr(msg, field)
+    if len(values) != 1:
+        raise BadMessage(f'{len(values)} {field} values, need 1 ({what})')
+    return values[0]
+
+
+def _finite(value: float, what: str) -> float:
+    if not math.isfinite(value):
+        raise BadMessage(f'non-finite {what} {value!r}')
+    return value
+
+
+def decode_joint_state(msg, joint_name: str, allow_non_finite: bool = False) -> float:
+    """
+    Return ``theta`` in rad of a ``joint_states`` message for ``joint_name``.
+
+    Parameters
+    ----------
+    msg : sensor_msgs/JointState
+        The message.
+    joint_name : str
+        The joint's name.
+    allow_non_finite : bool, optional
+        Return a NaN or infinite angle instead of refusing it (the safety supervisor, which
+        trips on it).
+
+    Raises
+    ------
+    BadMessage
+        Other names, not exactly one position, or a non-finite one (unless allowed).
+
+    """
+    theta = _one_entry(msg, joint_name, 'position', 'theta in rad')
+    return theta if allow_non_finite else _finite(theta, 'joint angle')
+
+
+def decode_reference(msg, joint_name: str) -> float:
+    """Return the finite ``theta_d`` in rad of a ``reference`` message (else BadMessage)."""
+    return _finite(_one_entry(msg, joint_name, 'position', 'theta_d in rad'),
+                   'reference angle')
+
+
+def decode_excitation(msg, joint_name: str) -> float:
+    """Return the finite input ``u`` in V of an ``excitation`` message (else BadMessage)."""
+    return _finite(_one_entry(msg, joint_name, 'effort', 'u in V'), 'excitation voltage')
+
+
+def _angle_and_volts(msg, joint_name: str, what: str) -> tuple[float, float]:
+    theta = _one_entry(msg, joint_name, 'position', 'an angle in rad')
+    volts = msg.effort
+    if len(volts) != 1:
+        raise BadMessage(f'{len(volts)} effort values, need 1 ({what} in V)')
+    return _finite(theta, 'angle'), _finite(volts[0], what)
+
+
+def decode_feedforward(msg, joint_name: str) -> tuple[float, float]:
+    """Return ``(theta_d rad, V_ff V)`` of a ``feedforward`` message, both finite."""
+    return _angle_and_volts(msg, joint_name, 'V_ff')
+
+
+def decode_feedback(msg, joint_name: str) -> tuple[float, float]:
+    """Return ``(theta~ rad, V_fb V)`` of a ``feedback`` message, both finite."""
+    return _angle_and_volts(msg, joint_name, 'V_fb')
+
+
+def decode_muscles(msg, names: tuple[str, str], strict: bool = True) -> Muscles:
+    """
+    Return the fields of a ``muscle_request`` / ``muscle_command`` message.
+
+    Parameters
+    ----------
+    msg : sensor_msgs/JointState
+        The message.
+    names : (str, str)
+        ``side_names(joint_name)``.
+    strict : bool, optional
+        Also refuse non-finite voltages and clutch outputs other than 0 / 1 (what a plant
+        or an observer of the applied command needs); the safety supervisor decodes its
+        requests with False and judges the values itself.
+
+    Raises
+    ------
+    BadMessage
+        Other names, not two efforts and two positions, or (strict) bad values.
+
+    """
+    if len(msg.name) != 2 or tuple(msg.name) != tuple(names):
+        raise BadMessage(f'names {list(msg.name)} are not {list(names)}')
+    effort, position, gains = msg.effort, msg.position, msg.velocity
+    if len(effort) != 2 or len(position) != 2:
+        raise BadMessage(f'{len(effort)} efforts and {len(position)} positions, need 2 and 2')
+    v_r, v_l = effort
+    c_r, c_l = position
+    if len(gains) == 2 and math.isfinite(gains[0]) and math.isfinite(gains[1]):
+        g_r, g_l = gains
+    else:
+        g_r = g_l = None
+    if strict:
+        if not (math.isfinite(v_r) and math.isfinite(v_l)):
+            raise BadMessage(f'non-finite voltage ({v_r!r}, {v_l!r}) V')
+        if c_r not in (0.0, 1.0) or c_l not in (0.0, 1.0):
+            raise BadMessage(f'clutch outputs ({c_r!r}, {c_l!r}) are not 0 or 1')
+        c_r, c_l = int(c_r), int(c_l)
+    return Muscles(v_r, v_l, c_r, c_l, g_r, g_l)
+
+
+def stamp_of(msg) -> int:
+    """Return the ``header.stamp`` of a message in integer ns."""
+    stamp = msg.header.stamp
+    return stamp_to_ns(stamp.sec, stamp.nanosec)

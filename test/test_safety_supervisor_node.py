@@ -16,14 +16,16 @@
 
 import time
 
+from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from hasel_ssm_ros import interfaces as itf
-from hasel_ssm_ros.nodes.common import CONTROL_QOS, joint_state, make_executor
+from hasel_ssm_ros.nodes.common import CONTROL_QOS, control_qos, joint_state, make_executor
 from hasel_ssm_ros.nodes.safety_supervisor import SafetySupervisor
 import pytest
 import rclpy
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
 
@@ -37,7 +39,7 @@ class _Bench(Node):
         self.cmds, self.diag = [], []
         self.create_subscription(JointState, itf.TOPIC_MUSCLE_COMMAND,
                                  lambda m: self.cmds.append((time.monotonic(), m)),
-                                 CONTROL_QOS)
+                                 control_qos(1000))      # it must see every command
         self.create_subscription(DiagnosticArray, '/diagnostics',
                                  lambda m: self.diag.append(m), 10)
         self.names = list(itf.side_names('elbow'))
@@ -121,3 +123,114 @@ def test_an_angle_out_of_bounds_trips_at_once(rig):
     bench.sample(theta=1.4)
     _spin(ex, 0.1)
     assert sup.sup.state == 'TRIPPED' and 'outside' in sup.sup.trip_reason
+
+
+@pytest.fixture()
+def ros():
+    """Return ``make(**params) -> (executor, supervisor, bench)`` on an isolated domain."""
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=88)
+    made = []
+
+    def make(**params):
+        sup = SafetySupervisor(context=context, parameter_overrides=[
+            Parameter(k, value=v) for k, v in params.items()])
+        bench = _Bench(context)
+        ex = make_executor(context)
+        for n in (sup, bench):
+            ex.add_node(n)
+            made.append((ex, n))
+        return ex, sup, bench
+
+    make.context = context
+    make.made = made
+    yield make
+    for ex, n in made:
+        ex.remove_node(n)
+        n.destroy_node()
+    rclpy.try_shutdown(context=context)
+
+
+def test_a_reset_right_after_the_first_sane_sample_does_not_jump(ros):
+    # issue 9 finding 1 on the node: a NaN angle trips; the reset is handled after the next
+    # sane sample and before the next tick; the first command after it must rise from the
+    # published 0 V by dV_max (20 V), not from the pre-trip voltage
+    ex, sup, bench = ros(joint_state_timeout_s=0.1, command_timeout_s=0.1)
+    _spin(ex, 0.4, bench.sample)                                    # ramps up to 3 kV
+    assert max(m.effort[0] for _, m in bench.cmds) > 1000.0
+    bench.sample(theta=float('nan'))
+    t_end = time.monotonic() + 2.0
+    while sup.sup.state != 'TRIPPED' and time.monotonic() < t_end:
+        ex.spin_once(timeout_sec=0.001)
+    assert 'non-finite' in sup.sup.trip_reason, sup.sup.trip_reason
+    while bench.cmds[-1][1].effort[0] != 0.0 and time.monotonic() < t_end:
+        ex.spin_once(timeout_sec=0.001)                             # the safe state goes out
+    assert bench.cmds[-1][1].effort[0] == 0.0
+    bench.js.publish(joint_state(bench.get_clock().now().to_msg(), ['elbow'], [0.1]))
+    while not (sup.sup._theta == 0.1) and time.monotonic() < t_end:  # that sample, no more
+        ex.spin_once(timeout_sec=0.001)
+    assert sup.set_parameters([Parameter('reset', value=True)])[0].successful
+    n = len(bench.cmds)
+    _spin(ex, 0.2, bench.sample)
+    after = [m.effort[0] for _, m in bench.cmds[n:]]
+    assert after and max(after) > 0.0
+    rises = [b - a for a, b in zip([0.0] + after, after)]
+    assert max(rises) <= 20.0 + 1e-6, f'rose {max(rises):.0f} V in one command: {after[:8]}'
+
+
+class _SimClock(Node):
+    """Publish /clock, and the plant's and the controller's samples stamped with it."""
+
+    def __init__(self, context):
+        super().__init__('sim_clock', context=context)
+        self.pub = self.create_publisher(Clock, '/clock', 10)
+        self.t_ns = 1_000_000_000
+
+    def advance(self, bench, requests=True):
+        self.t_ns += 1_000_000
+        sec, nsec = itf.ns_to_stamp(self.t_ns)
+        stamp = Time(sec=sec, nanosec=nsec)
+        self.pub.publish(Clock(clock=stamp))
+        bench.js.publish(joint_state(stamp, ['elbow'], [0.1]))
+        if requests:
+            bench.req.publish(joint_state(stamp, bench.names, (1.0, 0.0), (1.0, 0.0),
+                                          (3000.0, 0.0)))
+
+
+def test_a_frozen_clock_trips_it_when_a_controller_dies(ros):
+    # issue 9 finding 2: with use_sim_time and /clock frozen, a killed controller did not trip
+    # it (its timer and watchdogs ran on the frozen node clock)
+    ex, sup, bench = ros(use_sim_time=True)
+    clock = _SimClock(ros.context)
+    ex.add_node(clock)
+    ros.made.append((ex, clock))
+    _spin(ex, 0.5, lambda: clock.advance(bench))
+    assert sup.sup.state == 'RUNNING', sup.sup.trip_reason
+    ticks = []
+    orig = sup._on_tick
+    sup._on_tick = lambda: (ticks.append(1), orig())[1]
+    _spin(ex, 0.5)                          # /clock frozen, the controller dead: silence
+    assert sup.sup.state == 'TRIPPED' and 'node clock stopped' in sup.sup.trip_reason
+    assert bench.cmds[-1][1].effort[0] == 0.0 and bench.cmds[-1][1].position[0] == 0.0
+    errors = [s for d in bench.diag for s in d.status if s.level == DiagnosticStatus.ERROR]
+    assert errors and 'node clock stopped' in errors[-1].message
+    res = sup.set_parameters([Parameter('reset', value=True)])[0]
+    assert not res.successful and 'not advancing' in res.reason
+
+
+def test_a_second_publisher_on_muscle_command_trips_it_and_is_named(ros):
+    # issue 9 finding 6 (b): a rogue publisher beside the supervisor went unnoticed
+    ex, sup, bench = ros(joint_state_timeout_s=0.1, command_timeout_s=0.1)
+    _spin(ex, 0.3, bench.sample)
+    assert sup.sup.state == 'RUNNING', sup.sup.trip_reason
+    rogue = Node('rogue', context=ros.context)
+    rogue.create_publisher(JointState, itf.TOPIC_MUSCLE_COMMAND, CONTROL_QOS)
+    ex.add_node(rogue)
+    ros.made.append((ex, rogue))
+    t_end = time.monotonic() + 5.0
+    while sup.sup.state == 'RUNNING' and time.monotonic() < t_end:
+        bench.sample()
+        ex.spin_once(timeout_sec=0.001)
+    assert sup.sup.state == 'TRIPPED', 'a second publisher went unnoticed'
+    assert 'second publisher on muscle_command' in sup.sup.trip_reason
+    assert '/rogue' in sup.sup.trip_reason

@@ -39,8 +39,8 @@ from hasel_ssm_ros import interfaces as itf
 from hasel_ssm_ros.control.safety import SideCommand
 from hasel_ssm_ros.control.scheduler import SchedulerParams
 from hasel_ssm_ros.control.stages import SideMapper
-from hasel_ssm_ros.nodes.common import (CONTROL_QOS, declare, finite, joint_state,
-                                        RejectCounter, remember_by_stamp, run)
+from hasel_ssm_ros.nodes.common import (CONTROL_QOS, declare, joint_state, RejectCounter,
+                                        remember_by_stamp, run, subscribe)
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
@@ -81,69 +81,54 @@ class ClutchSchedulerNode(Node):
         self.overrides = 0
         self.reject = RejectCounter(self)
         self.pub = self.create_publisher(JointState, itf.TOPIC_MUSCLE_REQUEST, CONTROL_QOS)
-        sub = self.create_subscription
-        sub(JointState, itf.TOPIC_MUSCLE_COMMAND, self._on_applied, CONTROL_QOS)
+        name = self.joint_name
+
+        def sub(topic, decode, callback):
+            subscribe(self, topic, decode, callback, self.reject)
+
+        sub(itf.TOPIC_MUSCLE_COMMAND, lambda m: itf.decode_muscles(m, self._names),
+            self._on_applied)
         if self.mode in ('ff', 'ff+fb'):
-            sub(JointState, itf.TOPIC_FEEDFORWARD, self._on_feedforward, CONTROL_QOS)
+            sub(itf.TOPIC_FEEDFORWARD, lambda m: itf.decode_feedforward(m, name)[1],
+                self._on_feedforward)
         if self.mode in ('fb', 'ff+fb'):
-            sub(JointState, itf.TOPIC_FEEDBACK, self._on_feedback, CONTROL_QOS)
+            sub(itf.TOPIC_FEEDBACK, lambda m: itf.decode_feedback(m, name)[1],
+                self._on_feedback)
         if self.mode == 'fb':
-            sub(JointState, itf.TOPIC_REFERENCE, self._on_reference, CONTROL_QOS)
+            sub(itf.TOPIC_REFERENCE, lambda m: itf.decode_reference(m, name),
+                self._on_reference)
         if self.mode == 'open_loop':
-            sub(JointState, itf.TOPIC_EXCITATION, self._on_excitation, CONTROL_QOS)
+            sub(itf.TOPIC_EXCITATION, lambda m: itf.decode_excitation(m, name),
+                self._on_excitation)
 
-    def _effort(self, msg, topic):
-        if list(msg.name) != [self.joint_name] or len(msg.effort) != 1 \
-                or not finite(msg.effort[0]):
-            self.reject(topic, 'not one finite effort for this joint')
-            return None
-        return msg.effort[0]
+    def _on_reference(self, theta_d, stamp):
+        self._theta_d = theta_d
 
-    def _on_reference(self, msg):
-        if list(msg.name) == [self.joint_name] and len(msg.position) == 1 \
-                and finite(msg.position[0]):
-            self._theta_d = msg.position[0]
-        else:
-            self.reject(itf.TOPIC_REFERENCE, 'not one finite position for this joint')
-
-    def _on_feedforward(self, msg):
-        v_ff = self._effort(msg, itf.TOPIC_FEEDFORWARD)
-        if v_ff is None:
-            return
+    def _on_feedforward(self, v_ff, stamp):
         if self.mode == 'ff':
-            self._emit(msg.header.stamp, self.mapper.request_from_voltage(v_ff), v_ff)
+            self._emit(stamp, self.mapper.request_from_voltage(v_ff), v_ff)
             return
-        remember_by_stamp(self._v_ff, msg.header.stamp, v_ff, 50)
+        remember_by_stamp(self._v_ff, stamp, v_ff, 50)
 
-    def _on_feedback(self, msg):
-        v_fb = self._effort(msg, itf.TOPIC_FEEDBACK)
-        if v_fb is None:
-            return
+    def _on_feedback(self, v_fb, stamp):
         if self.mode == 'fb':
-            self._emit(msg.header.stamp, self.mapper.request_from_angle(self._theta_d), v_fb)
+            self._emit(stamp, self.mapper.request_from_angle(self._theta_d), v_fb)
             return
-        key = itf.stamp_to_ns(msg.header.stamp.sec, msg.header.stamp.nanosec)
-        v_ff = self._v_ff.get(key)
+        v_ff = self._v_ff.get(itf.stamp_to_ns(stamp.sec, stamp.nanosec))
         if v_ff is None:
             v_ff = next(reversed(self._v_ff.values()), 0.0)
-        self._emit(msg.header.stamp, self.mapper.request_from_voltage(v_ff), v_ff + v_fb)
+        self._emit(stamp, self.mapper.request_from_voltage(v_ff), v_ff + v_fb)
 
-    def _on_excitation(self, msg):
-        u = self._effort(msg, itf.TOPIC_EXCITATION)
-        if u is not None:
-            self._emit(msg.header.stamp, self.mapper.request_from_voltage(u), u)
+    def _on_excitation(self, u, stamp):
+        self._emit(stamp, self.mapper.request_from_voltage(u), u)
 
-    def _on_applied(self, msg):
-        if list(msg.name) != list(self._names) or len(msg.effort) != 2 \
-                or len(msg.position) != 2:
-            self.reject(itf.TOPIC_MUSCLE_COMMAND, 'not a two-muscle command of this joint')
-            return
+    def _on_applied(self, cmd, stamp):
         if not self._sent:
             return
-        key = itf.stamp_to_ns(msg.header.stamp.sec, msg.header.stamp.nanosec)
+        key = itf.stamp_to_ns(stamp.sec, stamp.nanosec)
         # a safe state repeated on the watchdog's tick may carry a stamp not answered yet
         requested = self._sent.get(key) or next(reversed(self._sent.values()))
-        applied = SideCommand(msg.effort[0], msg.effort[1], msg.position[0], msg.position[1])
+        applied = SideCommand(cmd.V_right_V, cmd.V_left_V, cmd.clutch_right, cmd.clutch_left)
         if self.mapper.observe_applied(requested, applied):
             self.overrides += 1
             self.get_logger().warn('a clutch was released downstream (safe state): the '

@@ -23,12 +23,11 @@ and the old value stays in force.
 
 from __future__ import annotations
 
-import math
 import signal
 import sys
 from typing import Callable, Dict, Optional
 
-from hasel_ssm_ros.interfaces import stamp_to_ns
+from hasel_ssm_ros.interfaces import BadMessage, stamp_to_ns
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 SetParametersResult)
 import rclpy
@@ -158,12 +157,54 @@ def remember_by_stamp(store, stamp, value, limit: int):
         store.popitem(last=False)
 
 
-def finite(*values) -> bool:
-    """Return True if every value is a finite float."""
-    try:
-        return all(math.isfinite(v) for v in values)
-    except TypeError:
-        return False
+def subscribe(node: Node, topic: str, decode: Callable, callback: Callable,
+              reject: 'RejectCounter', qos: QoSProfile = CONTROL_QOS):
+    """
+    Subscribe a control-path topic through its decoder; bad messages are ignored and counted.
+
+    Parameters
+    ----------
+    node : Node
+        The subscribing node.
+    topic : str
+        Topic name (relative names resolve in the node's namespace).
+    decode : callable
+        ``decode(msg)`` returns the values (one of the ``decode_*`` functions of
+        :mod:`hasel_ssm_ros.interfaces`, bound to the joint name) or raises ``BadMessage``.
+    callback : callable
+        ``callback(values, stamp)`` with the decoded values and the message's
+        ``header.stamp``.
+    reject : RejectCounter
+        Counts and logs the messages ``decode`` refused, with its reason.
+    qos : QoSProfile, optional
+        Default: the control-path QoS.
+
+    """
+    def on_message(msg):
+        try:
+            values = decode(msg)
+        except BadMessage as exc:
+            reject(topic, str(exc))
+            return
+        callback(values, msg.header.stamp)
+
+    return node.create_subscription(JointState, topic, on_message, qos)
+
+
+def publishers_of(node: Node, topic: str) -> list:
+    """
+    Return the fully qualified names of the nodes publishing on ``topic`` (graph API).
+
+    Parameters
+    ----------
+    node : Node
+        Whose graph view to ask.
+    topic : str
+        Topic name (relative names resolve in the node's namespace).
+
+    """
+    infos = node.get_publishers_info_by_topic(node.resolve_topic_name(topic))
+    return sorted(f'{i.node_namespace.rstrip("/")}/{i.node_name}' for i in infos)
 
 
 def joint_state(stamp, names, position=(), velocity=(), effort=()) -> JointState:
@@ -331,5 +372,6 @@ def run(node_class, args=None) -> int:
     return 0
 
 
-__all__ = ['CONTROL_QOS', 'control_qos', 'declare', 'finite', 'joint_state', 'make_executor',
-           'Parameter', 'ParamGuard', 'RejectCounter', 'remember_by_stamp', 'run', 'spin_nodes']
+__all__ = ['CONTROL_QOS', 'control_qos', 'declare', 'joint_state', 'make_executor',
+           'Parameter', 'ParamGuard', 'publishers_of', 'RejectCounter', 'remember_by_stamp',
+           'run', 'spin_nodes', 'subscribe']

@@ -20,14 +20,16 @@ muscle, < 0 left; :func:`~hasel_ssm_ros.model.excitation.random_excitation`) wit
 ``knot_spacing_s``, or, when ``target_rho > 0``, with the knot spacing chosen so that the
 signal's normalised rate equals ``target_rho * decay_rate_per_s`` (the slowness measure rho
 against an autonomous decay of that rate; :func:`excitation_for_rate`).  Published on
-``excitation`` once per ``joint_states`` sample, stamped with that sample's stamp (it takes
+``excitation`` once per ``joint_states`` sample of its joint (other names, other lengths or a
+non-finite angle: ignored and counted), stamped with that sample's stamp (it takes
 the feedforward/feedback place on the control path); the clutch scheduler in ``open_loop`` mode
 turns it into side voltages.
 """
 
 from hasel_ssm_ros import interfaces as itf
 from hasel_ssm_ros.model.excitation import excitation_for_rate, random_excitation
-from hasel_ssm_ros.nodes.common import CONTROL_QOS, declare, joint_state, run
+from hasel_ssm_ros.nodes.common import (CONTROL_QOS, declare, joint_state, RejectCounter,
+                                        run, subscribe)
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
@@ -68,17 +70,19 @@ class Excitation(Node):
         self.k = 0
         self.finished = False
         self.pub = self.create_publisher(JointState, itf.TOPIC_EXCITATION, CONTROL_QOS)
-        self.create_subscription(JointState, itf.TOPIC_JOINT_STATES, self._on_joint,
-                                 CONTROL_QOS)
+        self.reject = RejectCounter(self)
+        subscribe(self, itf.TOPIC_JOINT_STATES,
+                  lambda m: itf.decode_joint_state(m, self.joint_name), self._on_joint,
+                  self.reject)
 
-    def _on_joint(self, msg: JointState):
+    def _on_joint(self, theta, stamp):
         if self.k < len(self.u):
             u = self.u[self.k]
             self.k += 1
         else:
             u = 0.0
             self.finished = True
-        self.pub.publish(joint_state(msg.header.stamp, [self.joint_name], effort=[u]))
+        self.pub.publish(joint_state(stamp, [self.joint_name], effort=[u]))
 
 
 def main(args=None):

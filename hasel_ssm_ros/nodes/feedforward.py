@@ -23,8 +23,9 @@ coefficients, an empty or reversed range, a map that is not monotone on its rang
 than V -> rad) is refused with the reason and the model in force stays.  Empty = no model
 (``V_ff = 0``).
 
-On every ``joint_states`` sample it publishes ``feedforward`` (position ``[theta_d]``, effort
-``[V_ff]``) stamped with that sample's stamp, from the latest ``reference``.
+On every ``joint_states`` sample of its joint (a sample with other names, other lengths or a
+non-finite angle is ignored and counted) it publishes ``feedforward`` (position ``[theta_d]``,
+effort ``[V_ff]``) stamped with that sample's stamp, from the latest ``reference``.
 """
 
 import json
@@ -32,8 +33,8 @@ import json
 from hasel_ssm_ros import interfaces as itf
 from hasel_ssm_ros.control.stages import check_joint_model, FeedforwardStage
 from hasel_ssm_ros.model.slow_manifold import ModelError, SlowManifold
-from hasel_ssm_ros.nodes.common import (CONTROL_QOS, declare, finite, joint_state,
-                                        ParamGuard, RejectCounter, run)
+from hasel_ssm_ros.nodes.common import (CONTROL_QOS, declare, joint_state, ParamGuard,
+                                        RejectCounter, run, subscribe)
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
@@ -88,10 +89,12 @@ class Feedforward(Node):
         self.reject = RejectCounter(self)
         self._theta_d = None
         self.pub = self.create_publisher(JointState, itf.TOPIC_FEEDFORWARD, CONTROL_QOS)
-        self.create_subscription(JointState, itf.TOPIC_REFERENCE, self._on_reference,
-                                 CONTROL_QOS)
-        self.create_subscription(JointState, itf.TOPIC_JOINT_STATES, self._on_joint,
-                                 CONTROL_QOS)
+        subscribe(self, itf.TOPIC_REFERENCE,
+                  lambda m: itf.decode_reference(m, self.joint_name), self._on_reference,
+                  self.reject)
+        subscribe(self, itf.TOPIC_JOINT_STATES,
+                  lambda m: itf.decode_joint_state(m, self.joint_name), self._on_joint,
+                  self.reject)
         self._candidate = None
         ParamGuard(self, self._check, self._apply)
 
@@ -112,19 +115,14 @@ class Feedforward(Node):
             self.get_logger().info('new slow-manifold model in force' if model is not None
                                    else 'model cleared: V_ff = 0')
 
-    def _on_reference(self, msg: JointState):
-        if list(msg.name) != [self.joint_name] or len(msg.position) != 1 \
-                or not finite(msg.position[0]):
-            self.reject(itf.TOPIC_REFERENCE, 'not one finite position for this joint')
-            return
-        self._theta_d = msg.position[0]
+    def _on_reference(self, theta_d, stamp):
+        self._theta_d = theta_d
 
-    def _on_joint(self, msg: JointState):
+    def _on_joint(self, theta, stamp):
         if self._theta_d is None:
             return
         v_ff = self.stage.compute(self._theta_d)
-        self.pub.publish(joint_state(msg.header.stamp, [self.joint_name], [self._theta_d],
-                                     effort=[v_ff]))
+        self.pub.publish(joint_state(stamp, [self.joint_name], [self._theta_d], effort=[v_ff]))
 
 
 def main(args=None):

@@ -36,8 +36,8 @@ from hasel_ssm_ros.io.bridge_protocol import (BridgeClient, DEFAULT_COUNTS_PER_R
                                               ProtocolError, STATUS_ENCODER_FAULT,
                                               STATUS_ESTOP, status_names,
                                               STATUS_OVER_VOLTAGE, STATUS_WATCHDOG)
-from hasel_ssm_ros.nodes.common import (CONTROL_QOS, declare, finite, joint_state,
-                                        RejectCounter, run)
+from hasel_ssm_ros.nodes.common import (CONTROL_QOS, declare, joint_state, RejectCounter,
+                                        run, subscribe)
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
@@ -71,21 +71,16 @@ class HardwareBridge(Node):
         self._fault_sent_ns = None
         self.pub = self.create_publisher(JointState, itf.TOPIC_JOINT_STATES, CONTROL_QOS)
         self.fault_pub = self.create_publisher(String, itf.TOPIC_PLANT_FAULT, CONTROL_QOS)
-        self.create_subscription(JointState, itf.TOPIC_MUSCLE_COMMAND, self._on_command,
-                                 CONTROL_QOS)
+        subscribe(self, itf.TOPIC_MUSCLE_COMMAND, lambda m: itf.decode_muscles(m, self._names),
+                  self._on_command, self.reject)
         self.client.send_hello()
         self.timer = self.create_timer(poll, self._poll)
 
-    def _on_command(self, msg: JointState):
-        if list(msg.name) != list(self._names) or len(msg.effort) != 2 \
-                or len(msg.position) != 2 or not finite(*msg.effort) \
-                or not all(c in (0.0, 1.0) for c in msg.position):
-            self.reject(itf.TOPIC_MUSCLE_COMMAND, 'not a valid two-muscle command')
-            return
-        stamp = itf.stamp_to_ns(msg.header.stamp.sec, msg.header.stamp.nanosec)
+    def _on_command(self, cmd, stamp):
         try:
-            self.client.send_command(msg.effort[0], msg.effort[1], int(msg.position[0]),
-                                     int(msg.position[1]), stamp_ns=stamp)
+            self.client.send_command(cmd.V_right_V, cmd.V_left_V, cmd.clutch_right,
+                                     cmd.clutch_left,
+                                     stamp_ns=itf.stamp_to_ns(stamp.sec, stamp.nanosec))
         except ProtocolError as exc:
             self.reject(itf.TOPIC_MUSCLE_COMMAND, str(exc))
 

@@ -37,14 +37,15 @@ from builtin_interfaces.msg import Time as TimeMsg
 from hasel_ssm_ros import interfaces as itf
 from hasel_ssm_ros.control.safety import SAFE_COMMAND
 from hasel_ssm_ros.io.files import read_yaml
-from hasel_ssm_ros.nodes.common import (CONTROL_QOS, declare, finite, joint_state,
-                                        ParamGuard, RejectCounter, run)
-from hasel_ssm_ros.plant.joint import AntagonisticJoint, JointParams
+from hasel_ssm_ros.nodes.common import (CONTROL_QOS, declare, joint_state, ParamGuard,
+                                        publishers_of, RejectCounter, run, subscribe)
+from hasel_ssm_ros.plant.joint import AntagonisticJoint, command_interlock, JointParams
 from rclpy.clock import Clock as RosClock
 from rclpy.clock import ClockType
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
+from std_msgs.msg import String
 
 
 def load_joint_params(path: str, variant: int) -> JointParams:
@@ -97,10 +98,14 @@ class JointSim(Node):
         self.n_commands = 0
         self.n_watchdog = 0            # ticks run on the safe state for want of commands
         self._since_command = 0
+        self.n_interlock = 0           # commands refused by the plant's interlocks
+        self._fault_sent_ns = None
         self._theta = self.plant.measure()
         self.pub = self.create_publisher(JointState, itf.TOPIC_JOINT_STATES, CONTROL_QOS)
-        self.create_subscription(JointState, itf.TOPIC_MUSCLE_COMMAND, self._on_command,
-                                 CONTROL_QOS)
+        self.fault_pub = self.create_publisher(String, itf.TOPIC_PLANT_FAULT, CONTROL_QOS)
+        self.cmd_sub = subscribe(self, itf.TOPIC_MUSCLE_COMMAND,
+                                 lambda m: itf.decode_muscles(m, self._names), self._on_command,
+                                 self.reject)
         self._ticks = 0
         self._T_s_ns = int(round(1e9 / rate))
         if self.publish_clock:
@@ -111,22 +116,32 @@ class JointSim(Node):
             self.timer = self.create_timer(1.0 / rate, self.tick)
         ParamGuard(self, lambda values: None, lambda values, changed: None)
 
-    def _on_command(self, msg: JointState):
-        if list(msg.name) != list(self._names):
-            self.reject(itf.TOPIC_MUSCLE_COMMAND, f'names {list(msg.name)} != '
-                        f'{list(self._names)}')
+    def _on_command(self, cmd, stamp):
+        n_pub = self.cmd_sub.get_publisher_count()
+        if n_pub > 1:
+            fault = (f'SECOND_PUBLISHER: {n_pub} publishers on muscle_command '
+                     f'({", ".join(publishers_of(self, itf.TOPIC_MUSCLE_COMMAND))})')
+        else:
+            fault = command_interlock(cmd.V_right_V, cmd.V_left_V, cmd.clutch_right,
+                                      cmd.clutch_left, self.plant.params.V_max_V)
+        if fault is not None:
+            self._command = tuple(SAFE_COMMAND)
+            self.n_interlock += 1
+            self._report(fault)
             return
-        if len(msg.effort) != 2 or len(msg.position) != 2:
-            self.reject(itf.TOPIC_MUSCLE_COMMAND, 'need 2 efforts and 2 positions')
-            return
-        v_r, v_l = msg.effort
-        c_r, c_l = msg.position
-        if not finite(v_r, v_l) or c_r not in (0.0, 1.0) or c_l not in (0.0, 1.0):
-            self.reject(itf.TOPIC_MUSCLE_COMMAND, 'non-finite voltage or clutch not 0/1')
-            return
-        self._command = (v_r, v_l, int(c_r), int(c_l))
-        self.n_commands += 1
         self._since_command = 0
+        self._fault_sent_ns = None
+        self._command = (cmd.V_right_V, cmd.V_left_V, cmd.clutch_right, cmd.clutch_left)
+        self.n_commands += 1
+
+    def _report(self, fault: str):
+        now_ns = self.get_clock().now().nanoseconds
+        if self._fault_sent_ns is not None and 0 <= now_ns - self._fault_sent_ns < 100_000_000:
+            return
+        self._fault_sent_ns = now_ns
+        self.fault_pub.publish(String(data=fault))
+        self.get_logger().error(f'command refused, safe state: {fault}',
+                                throttle_duration_sec=2.0)
 
     def tick(self):
         """Advance the plant one sample with the latest command; publish the encoder."""

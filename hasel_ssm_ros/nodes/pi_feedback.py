@@ -26,8 +26,8 @@ one sample older than in the single-process pipeline.  Publishes ``feedback`` (p
 
 from hasel_ssm_ros import interfaces as itf
 from hasel_ssm_ros.control.stages import FeedbackStage
-from hasel_ssm_ros.nodes.common import (CONTROL_QOS, declare, finite, joint_state,
-                                        ParamGuard, RejectCounter, run)
+from hasel_ssm_ros.nodes.common import (CONTROL_QOS, declare, joint_state, ParamGuard,
+                                        RejectCounter, run, subscribe)
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
@@ -61,16 +61,17 @@ class PiFeedback(Node):
         self._sigma, self._hold, self._v_prev = 0, True, 0.0
         self.reject = RejectCounter(self)
         self.pub = self.create_publisher(JointState, itf.TOPIC_FEEDBACK, CONTROL_QOS)
-        self.create_subscription(JointState, itf.TOPIC_JOINT_STATES, self._on_joint,
-                                 CONTROL_QOS)
-        self.create_subscription(JointState, itf.TOPIC_MUSCLE_COMMAND, self._on_command,
-                                 CONTROL_QOS)
+        name = self.joint_name
+        subscribe(self, itf.TOPIC_JOINT_STATES, lambda m: itf.decode_joint_state(m, name),
+                  self._on_joint, self.reject)
+        subscribe(self, itf.TOPIC_MUSCLE_COMMAND, lambda m: itf.decode_muscles(m, self._names),
+                  self._on_command, self.reject)
         if self.mode == 'fb':
-            self.create_subscription(JointState, itf.TOPIC_REFERENCE, self._on_reference,
-                                     CONTROL_QOS)
+            subscribe(self, itf.TOPIC_REFERENCE, lambda m: itf.decode_reference(m, name),
+                      self._on_reference, self.reject)
         else:
-            self.create_subscription(JointState, itf.TOPIC_FEEDFORWARD, self._on_feedforward,
-                                     CONTROL_QOS)
+            subscribe(self, itf.TOPIC_FEEDFORWARD, lambda m: itf.decode_feedforward(m, name),
+                      self._on_feedforward, self.reject)
         ParamGuard(self, lambda values: None, self._apply)
 
     def _apply(self, values, changed):
@@ -78,42 +79,24 @@ class PiFeedback(Node):
             self.stage.retune(values['kp_V_per_rad'], values['ki_V_per_rad_s'],
                               values['ema_alpha'])
 
-    def _single(self, msg, topic):
-        if list(msg.name) != [self.joint_name] or len(msg.position) < 1 \
-                or not finite(msg.position[0]):
-            self.reject(topic, 'not one finite position for this joint')
-            return False
-        return True
+    def _on_reference(self, theta_d, stamp):
+        self._theta_d = theta_d
 
-    def _on_reference(self, msg):
-        if self._single(msg, itf.TOPIC_REFERENCE):
-            self._theta_d = msg.position[0]
-
-    def _on_command(self, msg):
-        if list(msg.name) != list(self._names) or len(msg.effort) != 2 \
-                or len(msg.position) != 2:
-            self.reject(itf.TOPIC_MUSCLE_COMMAND, 'not a two-muscle command of this joint')
-            return
-        c_r, c_l = msg.position
-        gain = list(msg.velocity)
-        self._sigma = 1 if c_r >= 0.5 else (-1 if c_l >= 0.5 else 0)
+    def _on_command(self, cmd, stamp):
+        self._sigma = 1 if cmd.clutch_right else (-1 if cmd.clutch_left else 0)
         side = 0 if self._sigma >= 0 else 1
-        self._hold = self._sigma == 0 or (len(gain) == 2 and gain[side] <= 0.0)
-        self._v_prev = msg.effort[side]
+        gain = (cmd.gain_right, cmd.gain_left)[side]
+        self._hold = self._sigma == 0 or (gain is not None and gain <= 0.0)
+        self._v_prev = (cmd.V_right_V, cmd.V_left_V)[side]
 
-    def _on_joint(self, msg):
-        if not self._single(msg, itf.TOPIC_JOINT_STATES):
-            return
-        self._theta = self.stage.filter_measurement(msg.position[0])
+    def _on_joint(self, theta, stamp):
+        self._theta = self.stage.filter_measurement(theta)
         if self.mode == 'fb' and self._theta_d is not None:
-            self._publish(msg.header.stamp, self._theta_d, 0.0)
+            self._publish(stamp, self._theta_d, 0.0)
 
-    def _on_feedforward(self, msg):
-        if not self._single(msg, itf.TOPIC_FEEDFORWARD) or len(msg.effort) != 1 \
-                or not finite(msg.effort[0]):
-            return
+    def _on_feedforward(self, ff, stamp):
         if self._theta is not None:
-            self._publish(msg.header.stamp, msg.position[0], msg.effort[0])
+            self._publish(stamp, ff[0], ff[1])
 
     def _publish(self, stamp, theta_d, v_ff):
         v_fb = self.stage.update(theta_d, self._theta, v_ff, self._sigma, self._hold,

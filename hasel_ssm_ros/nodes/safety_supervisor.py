@@ -17,26 +17,32 @@
 
 A thin adapter over :class:`~hasel_ssm_ros.control.supervisor.Supervisor` (which wraps
 :class:`~hasel_ssm_ros.control.safety.SafetyStage`: saturation, slew, digital outputs in
-{0, 1}, never both clutches, no voltage on a released side, joint-angle bounds):
+{0, 1}, never both clutches, no voltage on a released side, joint-angle bounds).  It
+publishes exactly the commands the core hands out, so the slew reference of each muscle is
+the last command published:
 
 * every ``muscle_request`` is clamped and republished with its stamp (a request older than the
   newest one, stamped in the future, or older than ``command_timeout_s``, is ignored and
   counted); ``muscle_command`` stamps never go back;
 * until a joint state and a request have arrived it outputs the safe state (0 V, clutches
-  released); the safe state sent on the tick carries the last request's stamp (0 before the
-  first), so ``muscle_command`` stamps never go back;
+  released); the safe state carries the last request's stamp (0 before the first), so
+  ``muscle_command`` stamps never go back;
 * a joint state older than ``joint_state_timeout_s``, requests older than
-  ``command_timeout_s`` (both on the node clock, so ``use_sim_time`` applies), a non-finite
-  value, an angle outside the bounds, an angle jump no joint makes (``max_angle_step_rad``,
-  ``max_speed_rad_per_s``) or a request flood (``flood_window_s``, ``flood_margin``)
-  **trips** it: the safe state goes out on the next tick
-  (every ``tick_period_s``) and on every request, the cause is logged and reported on
-  ``/diagnostics`` (``diagnostic_msgs/DiagnosticArray``, level ERROR, message = the cause),
-  and it latches;
-* a non-empty ``plant_fault`` (``std_msgs/String`` from the ``hardware_bridge``) trips it
-  at once, the message naming the fault;
-* ``reset:=true`` (a SetParameters call) leaves the trip if the inputs are fresh and sane;
-  otherwise the call is refused with the reason.
+  ``command_timeout_s`` (both on the node clock, so ``use_sim_time`` applies), a node clock
+  that stands still for ``clock_timeout_s`` of steady time or goes back (a frozen or dead
+  ``/clock``), a non-finite value, an angle outside the bounds, an angle jump no joint makes
+  (``max_angle_step_rad``, ``max_speed_rad_per_s``), a request flood (``flood_window_s``,
+  ``flood_margin``), a second publisher on ``muscle_command`` (the graph is checked every
+  ``graph_check_period_s``) or a non-empty ``plant_fault`` (``std_msgs/String`` from the
+  ``hardware_bridge`` or ``joint_sim``) **trips** it: the safe state goes out at once (in the
+  callback that saw the fault, or on the next tick for a timeout) and is repeated every
+  10 ms, the cause is logged and reported on ``/diagnostics``
+  (``diagnostic_msgs/DiagnosticArray``, level ERROR, message = the cause), and it latches;
+* the watchdog tick (every ``tick_period_s``) runs on the steady clock, so it goes on when
+  ``/clock`` stops; ``use_sim_time`` is fixed at start-up;
+* ``reset:=true`` (a SetParameters call) leaves the trip if the inputs are fresh and sane,
+  the node clock runs and the safe state went out; otherwise the call is refused with the
+  reason.
 """
 
 import math
@@ -46,8 +52,9 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from hasel_ssm_ros import interfaces as itf
 from hasel_ssm_ros.control.safety import SAFE_COMMAND, SafetyLimits, SideCommand
 from hasel_ssm_ros.control.supervisor import RUNNING, Supervisor, TRIPPED, WatchdogLimits
-from hasel_ssm_ros.nodes.common import (CONTROL_QOS, declare, finite, joint_state,
-                                        ParamGuard, RejectCounter, run)
+from hasel_ssm_ros.nodes.common import (CONTROL_QOS, declare, joint_state, ParamGuard,
+                                        publishers_of, RejectCounter, run, subscribe)
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
@@ -94,9 +101,16 @@ class SafetySupervisor(Node):
                 10.0, read_only=True),
             flood_margin=declare(
                 self, 'flood_margin', 15, 'requests tolerated beyond twice the joint samples '
-                'within flood_window_s', 1, 100000, read_only=True))
-        tick = declare(self, 'tick_period_s', 0.001, 'watchdog period in s', 1e-4, 1.0,
-                       read_only=True)
+                'within flood_window_s', 1, 100000, read_only=True),
+            clock_timeout_s=declare(
+                self, 'clock_timeout_s', 0.05, 'trip when the node clock stands still for '
+                'this long in s of steady time (a frozen or dead /clock)', 1e-3, 10.0,
+                read_only=True))
+        tick = declare(self, 'tick_period_s', 0.001, 'watchdog period in s (steady clock)',
+                       1e-4, 1.0, read_only=True)
+        graph = declare(self, 'graph_check_period_s', 0.01, 'period in s of the check for a '
+                        'second publisher on muscle_command (steady clock)', 1e-3, 10.0,
+                        read_only=True)
         declare(self, 'reset', False, 'set true to leave a trip (refused, with the reason, '
                 'unless the inputs are fresh and sane)')
         self.sup = Supervisor(limits, watchdog)
@@ -105,77 +119,76 @@ class SafetySupervisor(Node):
         # so that muscle_command stamps never go back (a bag of it trains the SM)
         self._stamp = Time()
         self._reported = None
-        self._safe_sent_ns = None
+        self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.reject = RejectCounter(self)
         self.pub = self.create_publisher(JointState, itf.TOPIC_MUSCLE_COMMAND, CONTROL_QOS)
         self.diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
-        self.create_subscription(JointState, itf.TOPIC_JOINT_STATES, self._on_joint,
-                                 CONTROL_QOS)
-        self.create_subscription(JointState, itf.TOPIC_MUSCLE_REQUEST, self._on_request,
-                                 CONTROL_QOS)
+        subscribe(self, itf.TOPIC_JOINT_STATES,
+                  lambda m: itf.decode_joint_state(m, self.joint_name, allow_non_finite=True),
+                  self._on_joint, self.reject)
+        subscribe(self, itf.TOPIC_MUSCLE_REQUEST,
+                  lambda m: itf.decode_muscles(m, self._names, strict=False),
+                  self._on_request, self.reject)
         self.create_subscription(String, itf.TOPIC_PLANT_FAULT, self._on_plant_fault,
                                  CONTROL_QOS)
-        self.watchdog = self.create_timer(tick, self._on_tick)
-        self.create_timer(1.0, self._publish_diagnostics)
+        self._command_topic = self.resolve_topic_name(itf.TOPIC_MUSCLE_COMMAND)
+        self.watchdog = self.create_timer(tick, self._on_tick, clock=self._steady)
+        self.create_timer(graph, self._check_graph, clock=self._steady)
+        self.create_timer(1.0, self._publish_diagnostics, clock=self._steady)
         ParamGuard(self, self._check, lambda values, changed: None)
 
     def _now(self) -> float:
         return self.get_clock().now().nanoseconds * 1e-9
 
+    def _steady_s(self) -> float:
+        return self._steady.now().nanoseconds * 1e-9
+
     def _check(self, values):
         if values.get('reset'):
-            done, why = self.sup.reset(self._now())
+            done, why = self.sup.reset(self._now(), self._steady_s())
             if not done:
                 raise ValueError(f'cannot reset: {why}')
             self.get_logger().info('reset: commands pass again')
             self._reported = None
             self._publish_diagnostics()
 
-    def _on_joint(self, msg):
-        if list(msg.name) != [self.joint_name] or len(msg.position) != 1:
-            self.reject(itf.TOPIC_JOINT_STATES, 'not one position for this joint')
-            return
-        stamp = itf.stamp_to_ns(msg.header.stamp.sec, msg.header.stamp.nanosec) * 1e-9
-        self.sup.on_joint_state(msg.position[0], stamp, self._now())
-        self._report()
+    def _on_joint(self, theta, stamp):
+        self.sup.on_joint_state(theta, itf.stamp_to_ns(stamp.sec, stamp.nanosec) * 1e-9,
+                                self._now())
+        self._on_tick()
 
-    def _on_request(self, msg):
-        if list(msg.name) != list(self._names) or len(msg.effort) != 2 \
-                or len(msg.position) != 2:
-            self.reject(itf.TOPIC_MUSCLE_REQUEST, 'not a two-muscle request of this joint')
-            return
-        stamp = itf.stamp_to_ns(msg.header.stamp.sec, msg.header.stamp.nanosec) * 1e-9
+    def _on_request(self, req, stamp):
+        stamp_s = itf.stamp_to_ns(stamp.sec, stamp.nanosec) * 1e-9
         n_ignored = sum(self.sup.ignored.values())
-        cmd = SideCommand(msg.effort[0], msg.effort[1], _digital(msg.position[0]),
-                          _digital(msg.position[1]))
-        applied = self.sup.on_request(cmd, stamp, self._now())
+        cmd = SideCommand(req.V_right_V, req.V_left_V, _digital(req.clutch_right),
+                          _digital(req.clutch_left))
+        applied = self.sup.on_request(cmd, stamp_s, self._now())
         if sum(self.sup.ignored.values()) != n_ignored:
-            self.reject(itf.TOPIC_MUSCLE_REQUEST, 'stale or future stamp')
-            return
-        gains = list(msg.velocity) if len(msg.velocity) == 2 and finite(*msg.velocity) \
-            else [0.0, 0.0]
-        if applied == SAFE_COMMAND:
-            gains = [0.0, 0.0]
-        self._stamp = msg.header.stamp
-        self._publish(msg.header.stamp, applied, gains)
-        self._report()
+            self.reject(itf.TOPIC_MUSCLE_REQUEST, 'stale or future stamp, or a second answer')
+        if applied is not None:
+            gains = (0.0, 0.0) if applied == SAFE_COMMAND or req.gain_right is None \
+                else (req.gain_right, req.gain_left)
+            self._stamp = stamp
+            self._publish(stamp, applied, gains)
+        self._on_tick()
 
     def _on_plant_fault(self, msg):
         if msg.data:
             self.sup.report_fault(msg.data, self._now())
             self._on_tick()
 
+    def _check_graph(self):
+        if self.count_publishers(self._command_topic) > 1:
+            others = publishers_of(self, self._command_topic)
+            self.sup.trip(f'second publisher on muscle_command ({", ".join(others)}): only the '
+                          'safety supervisor may command the plant', self._now())
+            self._on_tick()
+
     def _on_tick(self):
-        safe = self.sup.tick(self._now())
+        out = self.sup.tick(self._now(), self._steady_s())
         self._report()
-        if safe is not None:
-            now_ns = self.get_clock().now().nanoseconds
-            # the plant holds the last command: while safe, repeat it every 10 ms, no faster
-            if self._safe_sent_ns is None or now_ns - self._safe_sent_ns >= 10_000_000:
-                self._safe_sent_ns = now_ns
-                self._publish(self._stamp, SAFE_COMMAND, [0.0, 0.0])
-        else:
-            self._safe_sent_ns = None
+        if out is not None:
+            self._publish(self._stamp, out, (0.0, 0.0))
 
     def _report(self):
         reason = self.sup.trip_reason

@@ -386,6 +386,43 @@ class JointTrajectory:
         return self.V_right_V - self.V_left_V
 
 
+def command_interlock(V_right_V: float, V_left_V: float, clutch_right: int,
+                      clutch_left: int, V_max_V: float) -> Optional[str]:
+    """
+    Return why the plant refuses a command, or None: its own interlocks, whoever sent it.
+
+    The safety supervisor never sends such a command; a plant that gets one has a second
+    commander (or a broken one), so it drives the safe state instead (0 V on both muscles,
+    both clutches released) and reports the fault.  The same checks the device firmware's
+    protocol makes (:mod:`hasel_ssm_ros.io.bridge_protocol`).
+
+    Parameters
+    ----------
+    V_right_V, V_left_V : float
+        Commanded muscle voltages in V.
+    clutch_right, clutch_left : int
+        Clutch outputs, 0 released / 1 engaged.
+    V_max_V : float
+        Highest voltage the plant takes, in V.
+
+    Returns
+    -------
+    str or None
+        ``'BOTH_CLUTCHES: ...'``, ``'OVER_VOLTAGE: ...'`` (outside ``[0, V_max]``) or
+        ``'VOLTAGE_ON_RELEASED_SIDE: ...'``, naming the values; None for an admissible command.
+
+    """
+    if clutch_right and clutch_left:
+        return 'BOTH_CLUTCHES: both clutches commanded engaged'
+    for side, v, engaged in (('right', V_right_V, clutch_right), ('left', V_left_V,
+                                                                  clutch_left)):
+        if not 0.0 <= v <= V_max_V:
+            return f'OVER_VOLTAGE: {v:.6g} V on the {side} muscle, outside [0, {V_max_V:g}] V'
+        if v > 0.0 and not engaged:
+            return f'VOLTAGE_ON_RELEASED_SIDE: {v:.6g} V on the released {side} muscle'
+    return None
+
+
 class _Side:
     """Mutable state and constants of one muscle-clutch side (scalar floats, hot path)."""
 

@@ -1,0 +1,182 @@
+# Copyright 2026 hasel_ssm_ros contributors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+Rogue and careless publishers against the nodes, in one process over the real rclpy.
+
+Issue 9: a second publisher on ``muscle_command`` drove the plant (finding 6), and
+``feedforward`` answered joint states of another joint (finding 5).  Here the plant's own
+interlocks, its second-publisher check and every node's one decoder per topic are tried.
+"""
+
+import time
+
+from hasel_ssm_ros import interfaces as itf
+from hasel_ssm_ros.nodes.common import CONTROL_QOS, joint_state, make_executor
+from hasel_ssm_ros.nodes.excitation import Excitation
+from hasel_ssm_ros.nodes.feedforward import Feedforward
+from hasel_ssm_ros.nodes.joint_sim import JointSim
+from hasel_ssm_ros.nodes.pi_feedback import PiFeedback
+import pytest
+import rclpy
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import JointState
+from std_msgs.msg import String
+
+NAMES = list(itf.side_names(itf.DEFAULT_JOINT_NAME))
+SAFE = (0.0, 0.0, 0, 0)
+
+
+@pytest.fixture()
+def ros():
+    """Initialise rclpy on an isolated domain for one test."""
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=78)
+    yield context
+    rclpy.try_shutdown(context=context)
+
+
+class Commander(Node):
+    """Publish on muscle_command; record the plant's faults."""
+
+    def __init__(self, context, name='commander'):
+        super().__init__(name, context=context)
+        self.pub = self.create_publisher(JointState, itf.TOPIC_MUSCLE_COMMAND, CONTROL_QOS)
+        self.faults = []
+        self.create_subscription(String, itf.TOPIC_PLANT_FAULT,
+                                 lambda m: self.faults.append(m.data), CONTROL_QOS)
+
+    def command(self, v_r, v_l, c_r, c_l):
+        self.pub.publish(joint_state(self.get_clock().now().to_msg(), NAMES, (c_r, c_l),
+                                     (1.0, 0.0), (v_r, v_l)))
+
+
+def _spin_until(ex, done, timeout_s=3.0, each=None):
+    t_end = time.monotonic() + timeout_s
+    while time.monotonic() < t_end and not done():
+        if each is not None:
+            each()
+        ex.spin_once(timeout_sec=0.001)
+    return done()
+
+
+def _rig(ros, *nodes):
+    ex = make_executor(ros)
+    for n in nodes:
+        ex.add_node(n)
+    return ex
+
+
+def _teardown(ex, *nodes):
+    for n in nodes:
+        ex.remove_node(n)
+        n.destroy_node()
+
+
+@pytest.mark.parametrize('command, fault', [
+    ((4000.0, 4000.0, 1, 1), 'BOTH_CLUTCHES'),
+    ((9000.0, 0.0, 1, 0), 'OVER_VOLTAGE'),
+    ((0.0, 3000.0, 1, 0), 'VOLTAGE_ON_RELEASED_SIDE'),
+])
+def test_the_plant_refuses_what_no_supervisor_sends_and_reports_it(ros, command, fault):
+    # issue 9 finding 6 (a): the joint_sim took 8 kV on both sides with both clutches
+    sim = JointSim(context=ros)
+    cmd = Commander(ros)
+    ex = _rig(ros, sim, cmd)
+    on = (3000.0, 0.0, 1, 0)
+    assert _spin_until(ex, lambda: sim._command == on, each=lambda: cmd.command(*on))
+    assert _spin_until(ex, lambda: cmd.faults, each=lambda: cmd.command(*command))
+    assert sim._command == SAFE and sim.n_interlock > 0
+    assert cmd.faults[0].startswith(fault), cmd.faults
+    n_faults = len(cmd.faults)
+    _spin_until(ex, lambda: False, timeout_s=0.3, each=lambda: cmd.command(*command))
+    assert sim._command == SAFE                              # it holds while they come
+    assert 1 < len(cmd.faults) - n_faults + 1 <= 5           # reported every 100 ms
+    assert _spin_until(ex, lambda: sim._command == on, each=lambda: cmd.command(*on))
+    _teardown(ex, sim, cmd)
+
+
+def test_the_plant_refuses_every_command_while_a_second_publisher_is_on_the_topic(ros):
+    # issue 9 finding 6 (b): a rogue publisher beside the supervisor, with plausible commands
+    sim = JointSim(context=ros)
+    good = Commander(ros, 'safety_supervisor')
+    ex = _rig(ros, sim, good)
+    on = (3000.0, 0.0, 1, 0)
+    assert _spin_until(ex, lambda: sim._command == on, each=lambda: good.command(*on))
+    rogue = Commander(ros, 'rogue')
+    ex.add_node(rogue)
+    assert _spin_until(ex, lambda: good.faults, each=lambda: good.command(*on))
+    assert sim._command == SAFE
+    assert good.faults[0].startswith('SECOND_PUBLISHER: 2 publishers on muscle_command')
+    _spin_until(ex, lambda: False, timeout_s=0.2, each=lambda: rogue.command(2000.0, 0, 1, 0))
+    assert sim._command == SAFE                              # the rogue's commands too
+    ex.remove_node(rogue)
+    rogue.destroy_node()                                     # the rogue leaves
+    assert _spin_until(ex, lambda: sim._command == on, each=lambda: good.command(*on))
+    _teardown(ex, sim, good)
+
+
+class Player(Node):
+    """Publish joint states and references; record what comes back."""
+
+    def __init__(self, context):
+        super().__init__('player', context=context)
+        self.js = self.create_publisher(JointState, itf.TOPIC_JOINT_STATES, CONTROL_QOS)
+        self.ref = self.create_publisher(JointState, itf.TOPIC_REFERENCE, CONTROL_QOS)
+        self.ff = self.create_publisher(JointState, itf.TOPIC_FEEDFORWARD, CONTROL_QOS)
+        self.out = {t: [] for t in (itf.TOPIC_FEEDFORWARD, itf.TOPIC_EXCITATION,
+                                    itf.TOPIC_FEEDBACK)}
+        for topic in self.out:
+            self.create_subscription(JointState, topic,
+                                     lambda m, t=topic: self.out[t].append(m), CONTROL_QOS)
+
+    def stamp(self):
+        return self.get_clock().now().to_msg()
+
+
+BAD_JOINT_STATES = [
+    (['knee'], [0.1]),                      # another joint
+    (['elbow', 'knee'], [0.1, 0.2]),        # two joints
+    (['elbow'], []),                        # no position
+    (['elbow'], [float('nan')]),            # a non-finite angle
+]
+
+
+def test_every_node_ignores_and_counts_joint_states_that_are_not_its_joints(ros):
+    # issue 9 finding 5: feedforward answered joint states of another joint
+    ff = Feedforward(context=ros)
+    exc = Excitation(context=ros)
+    pi = PiFeedback(context=ros, parameter_overrides=[Parameter('mode', value='ff+fb')])
+    player = Player(ros)
+    nodes = (ff, exc, pi, player)
+    ex = _rig(ros, *nodes)
+    _spin_until(ex, lambda: ff.count_subscribers(itf.TOPIC_JOINT_STATES) >= 3, 2.0)
+    player.ref.publish(joint_state(player.stamp(), ['elbow'], [0.1]))
+    _spin_until(ex, lambda: ff._theta_d is not None)
+    for names, position in BAD_JOINT_STATES:
+        player.js.publish(joint_state(player.stamp(), names, position))
+    player.ff.publish(joint_state(player.stamp(), ['knee'], [0.1], effort=[100.0]))
+    bad = len(BAD_JOINT_STATES)
+    assert _spin_until(ex, lambda: ff.reject.total == bad and exc.reject.total == bad
+                       and pi.reject.total == bad + 1)
+    _spin_until(ex, lambda: False, timeout_s=0.2)
+    answered = [m for m in player.out[itf.TOPIC_FEEDFORWARD] if list(m.name) != ['knee']]
+    assert answered == []                                    # nothing answered them
+    assert player.out[itf.TOPIC_EXCITATION] == []
+    assert pi._theta is None                                 # the filter never saw them
+    player.js.publish(joint_state(player.stamp(), ['elbow'], [0.1]))   # a good one is answered
+    assert _spin_until(ex, lambda: player.out[itf.TOPIC_FEEDFORWARD]
+                       and player.out[itf.TOPIC_EXCITATION])
+    _teardown(ex, *nodes)
