@@ -63,6 +63,7 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
+from std_msgs.msg import String
 
 DOMAIN = 91
 TIMEOUT_S = 0.05          # the safety_supervisor's default watchdog timeouts
@@ -71,6 +72,7 @@ MARGIN_S = 0.03           # asserted on top of it, for a loaded 2-core machine
 HOLD_S = 0.3              # how long the safe state is watched after it was reached
 WALL_MARGIN_S = 0.1       # wall-clock slack for a loaded 2-core machine (7 processes here)
 FLOOD_S = 0.15            # a flood saturates the machine: its own, wider reaction bound
+ROGUE_GAIN = 0.77         # the ramp gain a rogue commander marks its commands with
 
 
 def _stamp(ns):
@@ -93,11 +95,14 @@ class Probe(Node):
         self.joints = []          # (rx_ns, stamp_ns, theta)
         self.diag = []
         self.trips = []           # header stamps (ns) of ERROR diagnostics: when it tripped
+        self.plant_faults = []    # (rx_ns, text) of plant_fault
+        self.rogue = []           # rx_ns of the rogue commander's own muscle_command messages
         # deep queues: a probe starved by a loaded machine must not lose what it measures
         deep = control_qos(1000)
         self.create_subscription(JointState, itf.TOPIC_MUSCLE_COMMAND, self._on_cmd, deep)
         self.create_subscription(JointState, itf.TOPIC_JOINT_STATES, self._on_joint, deep)
         self.create_subscription(DiagnosticArray, '/diagnostics', self._on_diag, 10)
+        self.create_subscription(String, itf.TOPIC_PLANT_FAULT, self._on_plant_fault, deep)
         self.js_pub = self.create_publisher(JointState, itf.TOPIC_JOINT_STATES, CONTROL_QOS)
         self.req_pub = self.create_publisher(JointState, itf.TOPIC_MUSCLE_REQUEST,
                                              CONTROL_QOS)
@@ -107,6 +112,9 @@ class Probe(Node):
     def _on_cmd(self, msg):
         rx = time.time_ns()
         with self.lock:
+            if len(msg.velocity) == 2 and msg.velocity[0] == ROGUE_GAIN:
+                self.rogue.append(rx)             # not the supervisor's output
+                return
             self.cmds.append((rx, itf.stamp_to_ns(msg.header.stamp.sec,
                                                   msg.header.stamp.nanosec),
                               _is_safe(msg.effort, msg.position), tuple(msg.effort),
@@ -124,6 +132,10 @@ class Probe(Node):
             self.diag.extend(msg.status)
             stamp = itf.stamp_to_ns(msg.header.stamp.sec, msg.header.stamp.nanosec)
             self.trips.extend(stamp for st in msg.status if st.level == DiagnosticStatus.ERROR)
+
+    def _on_plant_fault(self, msg):
+        with self.lock:
+            self.plant_faults.append((time.time_ns(), msg.data))
 
     def commands_since(self, t_ns):
         with self.lock:
@@ -511,3 +523,86 @@ def test_the_bag_of_the_run_shows_every_safe_state(rig):
     rises = np.diff(cmd.effort, axis=0)
     assert rises.max() <= 20.0 + 1e-6, f'a rise of {rises.max():.1f} V in one command'
     print(json.dumps([[e[0], round((e[2] - e[1]) * 1e-6, 1)] for e in rig.events]))
+
+
+ROGUE = """
+import sys, time
+import rclpy
+from hasel_ssm_ros import interfaces as itf
+from hasel_ssm_ros.nodes.common import CONTROL_QOS, joint_state
+from builtin_interfaces.msg import Time
+from sensor_msgs.msg import JointState
+rclpy.init()
+node = rclpy.create_node('rogue_commander')
+pub = node.create_publisher(JointState, itf.TOPIC_MUSCLE_COMMAND, CONTROL_QOS)
+v_r, v_l, c_r, c_l, seconds, gain = (float(a) for a in sys.argv[1:7])
+t_end = time.monotonic() + 20.0
+while pub.get_subscription_count() < 4 and time.monotonic() < t_end:   # sim, pi, sched, probe
+    time.sleep(0.01)
+time.sleep(0.2)
+names = list(itf.side_names(itf.DEFAULT_JOINT_NAME))
+t0 = time.time_ns()
+n = 0
+while time.time_ns() - t0 < seconds * 1e9:
+    sec, nsec = itf.ns_to_stamp(time.time_ns())
+    pub.publish(joint_state(Time(sec=sec, nanosec=nsec), names, (c_r, c_l), (gain, 0.0),
+                            (v_r, v_l)))
+    n += 1
+    time.sleep(0.001)
+print(t0, n)
+node.destroy_node()
+rclpy.shutdown()
+"""
+
+
+def _rogue(rig, v_r, v_l, c_r, c_l, seconds=0.5):
+    out = subprocess.run([sys.executable, '-c', ROGUE, str(v_r), str(v_l), str(c_r), str(c_l),
+                          str(seconds), str(ROGUE_GAIN)], env=rig.env, capture_output=True,
+                         text=True, timeout=60.0)
+    assert out.returncode == 0, out.stderr
+    t0, n = (int(x) for x in out.stdout.split())
+    return t0, n
+
+
+def _first_plant_fault(rig, t0, text):
+    with rig.probe.lock:
+        return next((rx for rx, data in rig.probe.plant_faults if rx >= t0 and text in data),
+                    None)
+
+
+def test_a_second_publisher_on_muscle_command_drives_the_safe_state(rig):
+    # issue 9 finding 6: a rogue commander beside the supervisor with plausible commands
+    # (2 kV on the right, clutch engaged): the plant refuses every command while muscle_command
+    # has two publishers and reports it; the supervisor trips on that report or on its own
+    # graph check, naming the rogue
+    rig.ensure_running()
+    t0, n = _rogue(rig, 2000.0, 0.0, 1.0, 0.0)
+    _assert_safe_within(rig, 'second publisher', t0, REACT_S + MARGIN_S)
+    fault = _first_plant_fault(rig, t0, 'SECOND_PUBLISHER')
+    assert fault is not None, 'the plant did not report the second publisher'
+    print(f'second publisher: plant_fault {(fault - t0) * 1e-6:.1f} ms after the rogue\'s '
+          f'first command ({n} sent)')
+    assert _diag_names(rig, 'SECOND_PUBLISHER') or _diag_names(rig, 'second publisher')
+
+
+def test_a_command_no_supervisor_sends_is_refused_by_the_plant(rig):
+    # the supervisor stops (cleanly: no ghost publisher is left in the graph) and a rogue takes
+    # its place as the only publisher: both clutches, 8 kV on both sides; the plant's
+    # interlock refuses it and reports it, the restarted supervisor stays in the safe state
+    rig.ensure_running()
+    rig.signal('safety_supervisor', signal.SIGINT)
+    assert rig.procs['safety_supervisor'].wait(timeout=20.0) == 0
+    t_end = time.monotonic() + 10.0
+    while rig.probe.count_publishers('/' + itf.TOPIC_MUSCLE_COMMAND) and \
+            time.monotonic() < t_end:
+        time.sleep(0.05)
+    t0, n = _rogue(rig, 8000.0, 8000.0, 1.0, 1.0, seconds=0.3)
+    time.sleep(0.3)
+    fault = _first_plant_fault(rig, t0, 'BOTH_CLUTCHES')
+    assert fault is not None, 'the plant did not refuse both clutches'
+    delay_ms = (fault - t0) * 1e-6
+    print(f'interlock: plant_fault BOTH_CLUTCHES {delay_ms:.1f} ms after the rogue\'s first '
+          f'command ({n} sent)')
+    assert delay_ms <= (REACT_S + MARGIN_S + WALL_MARGIN_S) * 1e3
+    rig.start('safety_supervisor')
+    rig.ensure_running()

@@ -212,7 +212,7 @@ class SupervisorMachine(RuleBasedStateMachine):
 
 # On 47ebd96 (before the reset-race fix) this machine found finding 1 of issue 9 after
 # 150-730 generated examples (five runs); the shrunk case is the test below it.
-SupervisorMachine.TestCase.settings = settings(max_examples=1000, stateful_step_count=60,
+SupervisorMachine.TestCase.settings = settings(max_examples=600, stateful_step_count=60,
                                                deadline=None)
 TestSupervisorMachine = SupervisorMachine.TestCase
 

@@ -204,7 +204,9 @@ def publishers_of(node: Node, topic: str) -> list:
 
     """
     infos = node.get_publishers_info_by_topic(node.resolve_topic_name(topic))
-    return sorted(f'{i.node_namespace.rstrip("/")}/{i.node_name}' for i in infos)
+    # an endpoint discovered before its node's name is: rmw says _NODE_NAME_UNKNOWN_
+    return sorted('(a node not yet named)' if i.node_name == '_NODE_NAME_UNKNOWN_' else
+                  f'{i.node_namespace.rstrip("/")}/{i.node_name}' for i in infos)
 
 
 def joint_state(stamp, names, position=(), velocity=(), effort=()) -> JointState:
