@@ -92,8 +92,11 @@ def test_networks_are_deterministic_given_the_seed(cls):
     u = np.linspace(-1.0, 1.0, 101)
     a = cls(seed=7, n_restarts=2).fit(data)
     b = cls(seed=7, n_restarts=2).fit(data)
-    # equal to rounding only: scipy's MINPACK is not bit-reproducible across memory layouts
-    np.testing.assert_allclose(a.params, b.params, rtol=1e-6, atol=1e-9)
+    # equal to rounding only: scipy's MINPACK is not bit-reproducible across memory layouts,
+    # and a weight near zero on a flat direction of the objective moved by 2e-6 of itself
+    # (4.7e-8 absolute, on a loaded machine): compare to the scale of the weight vector
+    scale = float(np.max(np.abs(a.params)))
+    np.testing.assert_allclose(a.params, b.params, rtol=1e-6, atol=1e-7 * scale)
     np.testing.assert_allclose(a.predict(u), b.predict(u), rtol=0, atol=1e-8)
     np.testing.assert_allclose(a.fit_info['objective_per_start'],
                                b.fit_info['objective_per_start'], rtol=1e-8)
