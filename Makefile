@@ -12,7 +12,8 @@ PKG_STAMP  := $(VENV)/.editable.stamp
 # The editable install copies data_files (package.xml, config/*.yaml, msg_defs/*.msg)
 # into .venv/share, so re-run it when any of them changes.
 PKG_INPUTS := setup.py setup.cfg package.xml resource/hasel_ssm_ros \
-              $(wildcard config/*.yaml) $(wildcard msg_defs/*.msg) \
+              $(wildcard config/*.yaml) $(wildcard config/sros2/*.xml) \
+              $(wildcard msg_defs/*.msg) \
               $(wildcard launch/*.launch.py)
 
 export MPLBACKEND := Agg

@@ -152,10 +152,16 @@ class Muscles(NamedTuple):
     gain_left: Optional[float]
 
 
+def _names(names) -> str:
+    """Return ``names`` for a reason: at most three, each cut to 40 characters."""
+    shown = ', '.join(repr(str(n)[:40]) for n in list(names[:3]))
+    return f'[{shown}{", ..." if len(names) > 3 else ""}] ({len(names)} names)'
+
+
 def _one_entry(msg, joint_name: str, field: str, what: str):
     names = msg.name
     if len(names) != 1 or names[0] != joint_name:
-        raise BadMessage(f'names {list(names)} are not [{joint_name!r}]')
+        raise BadMessage(f'names {_names(names)} are not [{joint_name!r}]')
     values = getattr(msg, field)
     if len(values) != 1:
         raise BadMessage(f'{len(values)} {field} values, need 1 ({what})')
@@ -243,7 +249,7 @@ def decode_muscles(msg, names: tuple[str, str], strict: bool = True) -> Muscles:
 
     """
     if len(msg.name) != 2 or tuple(msg.name) != tuple(names):
-        raise BadMessage(f'names {list(msg.name)} are not {list(names)}')
+        raise BadMessage(f'names {_names(msg.name)} are not {list(names)}')
     effort, position, gains = msg.effort, msg.position, msg.velocity
     if len(effort) != 2 or len(position) != 2:
         raise BadMessage(f'{len(effort)} efforts and {len(position)} positions, need 2 and 2')

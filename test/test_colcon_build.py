@@ -130,8 +130,8 @@ def test_colcon_build_installs_everything(tmp_path, symlink_install):
     assert (prefix / 'share' / 'ament_index' / 'resource_index' / 'packages' / PACKAGE).is_file()
     share = prefix / 'share' / PACKAGE
     assert (share / 'package.xml').is_file()
-    for pattern, subdir in (('config/*.yaml', 'config'), ('msg_defs/*.msg', 'msg_defs'),
-                            ('launch/*.launch.py', 'launch')):
+    for pattern, subdir in (('config/*.yaml', 'config'), ('config/sros2/*.xml', 'config/sros2'),
+                            ('msg_defs/*.msg', 'msg_defs'), ('launch/*.launch.py', 'launch')):
         for source in sorted(glob.glob(os.path.join(PACKAGE_ROOT, pattern))):
             installed = share / subdir / os.path.basename(source)
             assert installed.is_file(), '%s not installed\n%s' % (installed, output)

@@ -48,7 +48,7 @@ def test_each_topic_layout_is_decoded():
 
 
 @pytest.mark.parametrize('msg, why', [
-    (_msg(['knee'], [0.1]), r"names \['knee'\] are not"),
+    (_msg(['knee'], [0.1]), r"names \['knee'\] \(1 names\) are not"),
     (_msg(['elbow', 'knee'], [0.1, 0.2]), 'are not'),
     (_msg(['elbow'], []), '0 position values'),
     (_msg(['elbow'], [math.nan]), 'non-finite joint angle'),
@@ -111,3 +111,9 @@ def test_any_message_is_decoded_or_refused_never_an_other_exception(names, posit
     values = out if isinstance(out, tuple) else (out,)
     if k in (0, 2, 3, 4, 5, 6):                                  # the strict decoders
         assert all(v is None or math.isfinite(v) for v in values)
+
+
+def test_a_reason_shows_at_most_three_names_each_cut_short():
+    with pytest.raises(itf.BadMessage) as err:
+        itf.decode_joint_state(_msg(['x' * 10000] * 5000, [0.1] * 5000), 'elbow')
+    assert len(str(err.value)) < 300 and '(5000 names)' in str(err.value)

@@ -180,3 +180,39 @@ def test_every_node_ignores_and_counts_joint_states_that_are_not_its_joints(ros)
     assert _spin_until(ex, lambda: player.out[itf.TOPIC_FEEDFORWARD]
                        and player.out[itf.TOPIC_EXCITATION])
     _teardown(ex, *nodes)
+
+
+def test_the_sros2_policy_lets_only_the_supervisor_publish_muscle_command():
+    # README "Security": the policy the keystore's permissions are made from (SROS2 is not
+    # tested here: the PyPI Fast DDS has no security libraries)
+    import os
+    import xml.etree.ElementTree as ET
+    root = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))),
+                        'config', 'sros2')
+    policy = ET.parse(os.path.join(root, 'hasel_joint.policy.xml')).getroot()
+    ET.parse(os.path.join(root, 'node_common.xml'))                # well-formed too
+    publishers, subscribers = set(), set()
+    for context in policy.iter('context'):
+        node = context.get('path').rsplit('/', 1)[-1]
+        for topics in context.iter('topics'):
+            names = {t.text for t in topics.iter('topic')}
+            if itf.TOPIC_MUSCLE_COMMAND in names and topics.get('publish') == 'ALLOW':
+                publishers.add(node)
+            if itf.TOPIC_MUSCLE_COMMAND in names and topics.get('subscribe') == 'ALLOW':
+                subscribers.add(node)
+    assert publishers == {'safety_supervisor'}
+    assert {'joint_sim', 'hardware_bridge', 'pi_feedback', 'clutch_scheduler'} <= subscribers
+
+
+def test_a_flood_of_distinct_bad_messages_is_counted_in_a_bounded_table(ros):
+    # every reason names the message's fields: a rogue must not grow the table without end
+    ff = Feedforward(context=ros)
+    player = Player(ros)
+    ex = _rig(ros, ff, player)
+    _spin_until(ex, lambda: player.js.get_subscription_count() >= 1, 2.0)
+    for k in range(300):
+        player.js.publish(joint_state(player.stamp(), [f'joint_{k}'], [0.1]))
+        ex.spin_once(timeout_sec=0.0)
+    assert _spin_until(ex, lambda: ff.reject.total == 300, 5.0), ff.reject.total
+    assert len(ff.reject.counts) <= 33 and 'joint_states: other reasons' in ff.reject.counts
+    _teardown(ex, ff, player)

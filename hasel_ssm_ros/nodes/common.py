@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import signal
 import sys
+import time
 from typing import Callable, Dict, Optional
 
 from hasel_ssm_ros.interfaces import BadMessage, stamp_to_ns
@@ -236,19 +237,28 @@ class RejectCounter:
     """
     Count ignored messages per reason and log each reason at most once per period.
 
+    Cheap on the control path: the throttle is checked here before the logger is called
+    (an rclpy log call costs about 0.6 ms even when it throttles), and at most ``max_reasons``
+    reasons are kept apart (a message's fields are in its reason; a rogue publisher must not
+    grow the table): later ones are counted under ``'<topic>: other reasons'``.
+
     Parameters
     ----------
     node : Node
-        For the logger and clock.
+        For the logger.
     period_s : float, optional
-        Minimum time between two log lines of the same reason.
+        Minimum time in s between two log lines of the same reason (steady clock).
+    max_reasons : int, optional
+        Distinct reasons counted apart.
 
     """
 
-    def __init__(self, node: Node, period_s: float = 5.0):
+    def __init__(self, node: Node, period_s: float = 5.0, max_reasons: int = 32):
         """Start with no rejections."""
         self._node = node
         self._period_s = period_s
+        self._max = max_reasons
+        self._logged: Dict[str, float] = {}
         self.counts: Dict[str, int] = {}
 
     def __call__(self, topic: str, reason: str):
@@ -264,11 +274,16 @@ class RejectCounter:
 
         """
         key = f'{topic}: {reason}'
+        if key not in self.counts and len(self.counts) >= self._max:
+            key = f'{topic}: other reasons'
         n = self.counts.get(key, 0) + 1
         self.counts[key] = n
-        self._node.get_logger().warning(
-            f'ignored a message on {topic} ({reason}); {n} so far',
-            throttle_duration_sec=self._period_s)
+        now = time.monotonic()
+        last = self._logged.get(key)
+        if last is None or now - last >= self._period_s:
+            self._logged[key] = now
+            self._node.get_logger().warning(f'ignored a message on {topic} ({reason}); '
+                                            f'{n} so far')
 
     @property
     def total(self) -> int:
