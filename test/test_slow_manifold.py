@@ -12,8 +12,10 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
+import json
 import math
 
+from hasel_ssm_ros.model import slow_manifold as sm_mod
 from hasel_ssm_ros.model.slow_manifold import ModelError, NonMonotoneError, SlowManifold
 import numpy as np
 import pytest
@@ -154,3 +156,90 @@ def test_fit_refuses_too_little_data():
         SlowManifold.fit([(np.array([0.0, 1.0, 2.0]), np.array([0.0, 1.0, 2.0]))], order=3)
     with pytest.raises(ModelError, match='non-finite'):
         SlowManifold.fit([(np.array([0.0, np.nan]), np.array([0.0, 1.0]))])
+
+
+# ---------------------------------------------------------------- the codec's bounds (issue 9)
+def _json(**change):
+    d = SlowManifold(np.array([0.0, 1.0, 0.0, 0.3]), -1.0, 1.0, output_unit='rad').to_dict()
+    d.update(change)
+    return json.dumps(d)
+
+
+def test_to_json_round_trip_is_exact_and_small():
+    sm = SlowManifold.fit(_trajectories(np.array([0.1, 0.7, 0.05, 0.1]), -1, 1, 0.01),
+                          order=3, output_unit='rad')
+    text = sm.to_json()
+    assert json.loads(text) == sm.to_dict() and len(text) < 400
+    back = SlowManifold.from_json(text)
+    assert back.to_dict() == sm.to_dict()
+    u = np.linspace(-1, 1, 333)
+    assert np.array_equal(back.inverse(sm.predict(u)), sm.inverse(sm.predict(u)))
+    widest = SlowManifold([0.0, 1.0] + [-1.2345678901234567e-123] * (sm_mod.MAX_COEFFICIENTS - 2),
+                          -8000.123456789012, 8000.123456789012, n_grid=sm_mod.MAX_N_GRID)
+    pretty = json.dumps(widest.to_dict(), indent=4)        # the largest the schema allows
+    assert len(pretty) < sm_mod.MAX_JSON_CHARS / 10
+    assert SlowManifold.from_json(pretty).to_dict() == widest.to_dict()
+
+
+@pytest.mark.parametrize('text, message', [
+    ('[' * 8000 + ']' * 8000, "'\\['"),                                 # RecursionError before
+    (_json(coefficients=[[[[0.0]]], 1.0]), "'\\['"),
+    (_json(u_min=-10 ** 400), 'u_min must be a finite number.*401-digit integer'),
+    (_json(u_max=1e120), 'not finite over the calibrated range'),
+    (_json()[:-1] + ', "n_grid": ' + '7' * 5000 + '}', 'n_grid must be an integer in'),
+    (_json(n_grid=10 ** 13), 'n_grid must be an integer in'),          # MemoryError before
+    (_json(n_grid=sm_mod.MAX_N_GRID + 1), 'n_grid must be an integer in'),
+    (_json(n_grid=15), 'n_grid'),
+    (_json(n_grid=True), 'n_grid'),
+    (_json(n_grid=4097.0), 'n_grid'),
+    (_json(coefficients=[0.0, 1.0] + [0.0] * 31), 'at most 32'),
+    (_json(coefficients=[0.0, 1.0, 1e308], u_min=-1e300, u_max=1e300), 'not finite'),
+    (_json(coefficients=[0.0, 1.0], u_min=-1.7e308, u_max=1.7e308), 'too wide'),
+    (_json(u_min=float('inf')), 'u_min must be a finite number'),
+    (_json(u_min=True), 'u_min must be a number'),
+    (_json(input_unit='V' * 33), 'input_unit'),
+    (_json(output_unit=None), 'output_unit'),
+    (' ' * (sm_mod.MAX_JSON_CHARS + 1), 'characters long'),
+    (_json() + ' ' * 10_000_000, 'characters long'),
+    ('{' + ', '.join(f'"k{i}": 1' for i in range(60)) + '}', "','"),
+    ('[]', 'must be a dict'),
+    ('"model"', 'must be a dict'),
+    ('{"coefficients": [0, 1], "u_min": 0, "u_max": 1', 'not valid JSON'),
+    ('', 'not valid JSON'),
+])
+def test_from_json_refuses_malformed_and_oversized_text_naming_the_problem(text, message):
+    with pytest.raises(ModelError, match=message):
+        SlowManifold.from_json(text)
+
+
+def test_from_dict_refuses_python_values_json_cannot_hold_without_other_exceptions():
+    d = SlowManifold(np.array([0.0, 1.0]), 0.0, 1.0).to_dict()
+    for change, message in (({'u_min': -10 ** 5000}, 'u_min'),        # no OverflowError
+                            ({'coefficients': [0.0, 10 ** 400]}, r'coefficients\[1\]'),
+                            ({'coefficients': list(range(300_000))}, 'at most 32'),
+                            ({'coefficients': {'a': 1}}, 'list of numbers'),
+                            ({'n_grid': np.int64(10 ** 13)}, 'n_grid'),
+                            ({10 ** 5000: 1, 'x': 2}, 'unknown keys')):
+        with pytest.raises(ModelError, match=message):
+            SlowManifold.from_dict({**d, **change})
+
+
+def test_the_constructor_bounds_n_grid_and_the_order_too():
+    with pytest.raises(ModelError, match='n_grid'):                     # MemoryError before
+        SlowManifold(np.array([0.0, 1.0]), 0.0, 1.0, n_grid=10 ** 13)
+    with pytest.raises(ModelError, match='at most 32'):
+        SlowManifold(np.r_[0.0, 1.0, np.zeros(300_000)], -1.0, 1.0)
+
+
+def test_the_inverse_table_can_be_built_later_and_gives_the_same_inverse():
+    eager = SlowManifold(np.array([0.0, 1.0, 0.0, 0.3]), -1.0, 1.0, n_grid=5000)
+    late = SlowManifold(np.array([0.0, 1.0, 0.0, 0.3]), -1.0, 1.0, n_grid=5000, build=False)
+    assert eager.inverse_built and not late.inverse_built
+    late.build_inverse(pause_s=1e-5)
+    assert late.inverse_built and late.s_min == eager.s_min and late.s_max == eager.s_max
+    s = np.linspace(eager.s_min - 0.1, eager.s_max + 0.1, 101)
+    assert np.array_equal(late.inverse(s), eager.inverse(s))
+    lazy = SlowManifold(np.array([0.0, 1.0, 0.0, 0.3]), -1.0, 1.0, n_grid=5000, build=False)
+    assert lazy.inverse(0.5) == eager.inverse(0.5) and lazy.inverse_built   # built on first use
+    with pytest.raises(NonMonotoneError):                  # validated without the table
+        SlowManifold(np.array([0.0, 0.0, 1.0]), -1.0, 1.0, build=False)

@@ -27,7 +27,6 @@ fits the model on the first part and scores it (NMTE) on the held-out rest, and
 from __future__ import annotations
 
 from dataclasses import dataclass
-import json
 import math
 import os
 from pathlib import Path
@@ -312,7 +311,7 @@ def write_params_yaml(path: PathLike, node_name: str, model: SlowManifold,
         raise ModelError(f'node_name must be a non-empty string, got {node_name!r}')
     for k, v in model.to_dict().items():
         _plain(PARAM_PREFIX + k, v)
-    params = {MODEL_PARAM: json.dumps(model.to_dict())}
+    params = {MODEL_PARAM: model.to_json()}
     for key, value in (extra or {}).items():
         if not isinstance(key, str) or not key or key == MODEL_PARAM \
                 or key.startswith(PARAM_PREFIX):
@@ -391,10 +390,10 @@ def read_params_yaml(path: PathLike, node_name: str) -> SlowManifold:
     raw = section['ros__parameters']
     if isinstance(raw.get(MODEL_PARAM), str):
         try:
-            model = json.loads(raw[MODEL_PARAM])
-        except json.JSONDecodeError as err:
+            return SlowManifold.from_json(raw[MODEL_PARAM])
+        except ModelError as err:
             raise ModelError(f'params file {path}: node {node_name!r}: parameter '
-                             f'{MODEL_PARAM!r} is not valid JSON ({err.msg})') from None
+                             f'{MODEL_PARAM!r}: {err}') from None
     else:
         params = _flatten(raw)
         model = {k[len(PARAM_PREFIX):]: v for k, v in params.items()

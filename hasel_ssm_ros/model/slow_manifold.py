@@ -29,8 +29,11 @@ selecting the side, and ``s`` is the joint angle in rad. The units are carried a
 from __future__ import annotations
 
 import bisect
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, InitVar
+import json
 import math
+import reprlib
+import time
 from typing import Optional, Sequence
 
 import numpy as np
@@ -44,6 +47,31 @@ _MONOTONE_GRID = 2001
 #: Largest fold of ``g``, as a fraction of its image span, accepted as monotone.
 MONOTONE_TOLERANCE = 1e-3
 
+# Bounds of a model (the schema of :meth:`SlowManifold.from_dict` / :meth:`from_json`).  A
+# real order-7 model is about 230 characters of JSON; the largest the schema allows (32
+# coefficients of 24 characters, pretty-printed) about 1.3 k.
+MAX_COEFFICIENTS = 32
+"""Most polynomial coefficients ``S_0 .. S_31`` (order 31; the paper uses up to 7)."""
+MIN_N_GRID = 16
+MAX_N_GRID = 65537
+"""Most points of the dense inverse table (its build takes a few ms; 4097 is the default)."""
+MAX_UNIT_CHARS = 32
+"""Longest ``input_unit`` / ``output_unit`` string."""
+MAX_IMAGE = 1e300
+"""Refuse a ``g`` whose bound ``sum_i |S_i| u_scale^i`` exceeds this (it cannot be evaluated
+without overflow; ``u_scale = max(|u_min|, |u_max|)``)."""
+MAX_JSON_CHARS = 16384
+"""Longest model JSON accepted (about 12 times the largest the schema allows)."""
+MAX_JSON_CONTAINERS = 4
+"""Most ``[`` and ``{`` characters in a model JSON (it holds one object and one list): this
+bounds the nesting depth before the text is parsed."""
+MAX_JSON_COMMAS = MAX_COEFFICIENTS + 16
+"""Most ``,`` characters in a model JSON (32 coefficients and 7 keys need 38)."""
+_MAX_INT_DIGITS = 30
+_KEYS_REQUIRED = ('coefficients', 'u_min', 'u_max')
+_KEYS = _KEYS_REQUIRED + ('model_type', 'input_unit', 'output_unit', 'n_grid')
+_TABLE_CHUNK = 4096
+
 
 class ModelError(ValueError):
     """A model could not be fitted or loaded; the message names the problem."""
@@ -51,6 +79,79 @@ class ModelError(ValueError):
 
 class NonMonotoneError(ModelError):
     """The fitted ``g`` is not monotone over the calibrated range, so it has no inverse."""
+
+
+class _LongInteger:
+    """Placeholder for a JSON integer of more than ``_MAX_INT_DIGITS`` digits (not converted)."""
+
+    __slots__ = ('digits',)
+
+    def __init__(self, text: str):
+        self.digits = len(text.lstrip('-'))
+
+
+def _parse_int(text: str):
+    return int(text) if len(text) <= _MAX_INT_DIGITS else _LongInteger(text)
+
+
+class _ShortRepr(reprlib.Repr):
+    """
+    A ``reprlib`` with short limits that never calls ``repr()`` on a huge integer.
+
+    Beyond ``sys.get_int_max_str_digits()`` digits that ``repr()`` raises ValueError.
+    """
+
+    def repr_int(self, x, level):
+        if abs(x) < 10 ** 18:
+            return repr(x)
+        return f'<an integer of about {int(x.bit_length() * math.log10(2)) + 1} digits>'
+
+    def repr__LongInteger(self, x, level):
+        return f'<a {x.digits}-digit integer>'
+
+
+_REPR = _ShortRepr()
+_REPR.maxlevel, _REPR.maxstring, _REPR.maxother, _REPR.maxlist, _REPR.maxdict = 2, 30, 30, 4, 4
+
+
+def _describe(value) -> str:
+    """Return a short description of a refused value (never its whole text)."""
+    if isinstance(value, np.integer):
+        value = int(value)
+    return _REPR.repr(value)
+
+
+def _finite_number(key: str, value) -> float:
+    """Return ``value`` as a finite float, or refuse it naming ``key``."""
+    if isinstance(value, _LongInteger):
+        raise ModelError(f'{key} must be a finite number of at most {_MAX_INT_DIGITS} digits, '
+                         f'got {_describe(value)}')
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.integer,
+                                                                     np.floating)):
+        raise ModelError(f'{key} must be a number, got {_describe(value)}')
+    try:
+        out = float(value)
+    except OverflowError:
+        raise ModelError(f'{key} must be a finite number, got {_describe(value)}') from None
+    if not math.isfinite(out):
+        raise ModelError(f'{key} must be a finite number (non-finite values are refused), '
+                         f'got {out}')
+    return out
+
+
+def _check_n_grid(value) -> int:
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)) \
+            or not MIN_N_GRID <= value <= MAX_N_GRID:
+        raise ModelError(f'n_grid must be an integer in [{MIN_N_GRID}, {MAX_N_GRID}], got '
+                         f'{_describe(value)}')
+    return int(value)
+
+
+def _check_unit(key: str, value) -> str:
+    if not isinstance(value, str) or len(value) > MAX_UNIT_CHARS:
+        raise ModelError(f'{key} must be a string of at most {MAX_UNIT_CHARS} characters, got '
+                         f'{_describe(value)}')
+    return value
 
 
 def _scale_of(u_min: float, u_max: float) -> float:
@@ -136,9 +237,17 @@ class SlowManifold:
     """
     Polynomial slow manifold ``s = g(u) = sum_i S_i u^i`` with a dense inverse.
 
-    Build one with :meth:`fit` (from forced trajectories) or :meth:`from_dict` (from ROS
-    parameters or YAML). ``coefficients[i]`` is ``S_i`` in ``output_unit / input_unit**i``.
-    ``[u_min, u_max]`` is the calibrated input range; the inverse is confined to its image.
+    Build one with :meth:`fit` (from forced trajectories), :meth:`from_dict` (from YAML) or
+    :meth:`from_json` (from the ``model`` ROS parameter). ``coefficients[i]`` is ``S_i`` in
+    ``output_unit / input_unit**i``. ``[u_min, u_max]`` is the calibrated input range; the
+    inverse is confined to its image.
+
+    Construction validates the model (at most ``MAX_COEFFICIENTS`` coefficients, finite
+    numbers, a range on which ``g`` is finite and monotone, ``MIN_N_GRID <= n_grid <=
+    MAX_N_GRID``) at a bounded cost (about 0.2 ms at order 31) and then builds the dense
+    inverse table of ``n_grid`` points (a few ms at ``MAX_N_GRID``).  With ``build=False`` the
+    table is left for :meth:`build_inverse` (for example in a worker thread); :meth:`inverse`
+    builds it on first use otherwise.
     """
 
     coefficients: np.ndarray
@@ -148,43 +257,94 @@ class SlowManifold:
     output_unit: str = 'm'
     n_grid: int = DEFAULT_N_GRID
     fit_info: dict = field(default_factory=dict, compare=False, repr=False)
+    build: InitVar[bool] = True
 
-    def __post_init__(self):
-        """Validate, check monotonicity and precompute the inverse table."""
-        coef = np.asarray(self.coefficients, dtype=float).ravel()
-        if coef.size < 2:
-            raise ModelError(f'coefficients must hold at least S_0 and S_1, got {coef.size}')
+    def __post_init__(self, build: bool = True):
+        """Validate, check monotonicity and (unless ``build`` is False) build the table."""
+        coef = self.coefficients
+        if isinstance(coef, (str, bytes)) or not hasattr(coef, '__len__'):
+            raise ModelError(f'coefficients must be a list of numbers, got {_describe(coef)}')
+        if len(coef) < 2:
+            raise ModelError(f'coefficients must hold at least S_0 and S_1, got {len(coef)}')
+        if len(coef) > MAX_COEFFICIENTS:
+            raise ModelError(f'coefficients hold {len(coef)} values; at most '
+                             f'{MAX_COEFFICIENTS} (order {MAX_COEFFICIENTS - 1}) are accepted')
+        try:
+            coef = np.array(coef, dtype=float).ravel()
+        except (TypeError, ValueError, OverflowError):
+            raise ModelError('coefficients must all be numbers') from None
+        if coef.size < 2 or coef.size > MAX_COEFFICIENTS:
+            raise ModelError(f'coefficients must be a flat list of 2 to {MAX_COEFFICIENTS} '
+                             'numbers')
         if not np.all(np.isfinite(coef)):
             raise ModelError('coefficients contain non-finite values')
-        if not (math.isfinite(self.u_min) and math.isfinite(self.u_max)):
-            raise ModelError(f'u_min/u_max must be finite, got [{self.u_min}, {self.u_max}]')
-        if not self.u_max > self.u_min:
+        u_min = _finite_number('u_min', self.u_min)
+        u_max = _finite_number('u_max', self.u_max)
+        if not u_max > u_min:
             raise ModelError(f'the calibrated range is empty or reversed: '
-                             f'u_min={self.u_min} >= u_max={self.u_max}')
-        if not (isinstance(self.n_grid, int) and self.n_grid >= 16):
-            raise ModelError(f'n_grid must be an integer >= 16, got {self.n_grid!r}')
+                             f'u_min={u_min} >= u_max={u_max}')
+        if not math.isfinite(u_max - u_min):
+            raise ModelError(f'the calibrated range [{u_min}, {u_max}] is too wide to compute '
+                             'with')
+        self.n_grid = _check_n_grid(self.n_grid)
+        self.input_unit = _check_unit('input_unit', self.input_unit)
+        self.output_unit = _check_unit('output_unit', self.output_unit)
         self.coefficients = coef
-        self.u_min = float(self.u_min)
-        self.u_max = float(self.u_max)
-        self._scale = _scale_of(self.u_min, self.u_max)
-        self._scaled = coef * self._scale ** np.arange(coef.size)
-        u_grid = np.linspace(self.u_min, self.u_max, self.n_grid)
-        s_grid = self.predict(u_grid)
-        if not np.all(np.isfinite(s_grid)):
-            raise ModelError('g(u) is not finite over the calibrated range')
+        self.u_min = u_min
+        self.u_max = u_max
+        self._scale = _scale_of(u_min, u_max)
+        with np.errstate(all='ignore'):
+            self._scaled = coef * self._scale ** np.arange(coef.size)
+            # |u| <= u_scale on the range, so every Horner partial sum is bounded by this
+            bound = float(np.sum(np.abs(self._scaled)))
+        if not bound <= MAX_IMAGE:
+            raise ModelError(f'g(u) is not finite over the calibrated range (sum |S_i| '
+                             f'u_scale^i = {bound:.3g} exceeds {MAX_IMAGE:g})')
         self._check_monotone()
-        if s_grid[-1] < s_grid[0]:
-            u_grid, s_grid = u_grid[::-1], s_grid[::-1]
-        # Numerical flat spots (|g'| ~ 0) must not break the interpolation order.
-        s_grid = np.maximum.accumulate(s_grid)
-        if not s_grid[-1] > s_grid[0]:
-            raise ModelError('g(u) is constant over the calibrated range; it cannot be inverted')
-        self._u_grid = u_grid
-        self._s_grid = s_grid
-        self._u_list = u_grid.tolist()
-        self._s_list = s_grid.tolist()
-        self.s_min = float(s_grid[0])
-        self.s_max = float(s_grid[-1])
+        self._increasing = self.predict(u_max) >= self.predict(u_min)
+        self._table = None
+        if build:
+            self.build_inverse()
+
+    def build_inverse(self, pause_s: float = 0.0) -> None:
+        """
+        Build the dense inverse table over ``n_grid`` points (nothing if it is built).
+
+        Parameters
+        ----------
+        pause_s : float, optional
+            Sleep this long, in s, between chunks of the build (4096 points each).  The
+            numpy steps release the GIL, the conversions to Python lists do not: in a worker
+            thread a pause of a few tens of microseconds hands the GIL to a waiting control
+            thread at least once per chunk (about 0.1 ms) instead of once per switch interval
+            (5 ms).  0 (the default) builds in one go.
+
+        """
+        if self._table is not None:
+            return
+
+        def pause():
+            if pause_s > 0.0:
+                time.sleep(pause_s)
+
+        with np.errstate(all='ignore'):
+            u_grid = np.linspace(self.u_min, self.u_max, self.n_grid)
+            pause()
+            s_grid = self.predict(u_grid)
+            pause()
+            if not self._increasing:
+                u_grid, s_grid = u_grid[::-1], s_grid[::-1]
+            # Numerical flat spots (|g'| ~ 0) must not break the interpolation order.
+            s_grid = np.maximum.accumulate(s_grid)
+        if not (np.all(np.isfinite(s_grid)) and s_grid[-1] > s_grid[0]):  # excluded above
+            raise ModelError('g(u) cannot be inverted over the calibrated range')
+        u_list, s_list = [], []
+        for start in range(0, self.n_grid, _TABLE_CHUNK):
+            u_list.extend(u_grid[start:start + _TABLE_CHUNK].tolist())
+            s_list.extend(s_grid[start:start + _TABLE_CHUNK].tolist())
+            pause()
+        # one assignment: a reader sees no table or the whole table
+        self._table = (u_grid, s_grid, u_list, s_list)
 
     # ------------------------------------------------------------------ evaluation
     @property
@@ -195,7 +355,27 @@ class SlowManifold:
     @property
     def increasing(self) -> bool:
         """Tell whether ``g`` increases with ``u`` over the calibrated range."""
-        return self._u_grid[-1] > self._u_grid[0]
+        return bool(self._increasing)
+
+    @property
+    def inverse_built(self) -> bool:
+        """Tell whether the dense inverse table is built."""
+        return self._table is not None
+
+    def _tables(self):
+        if self._table is None:
+            self.build_inverse()
+        return self._table
+
+    @property
+    def s_min(self) -> float:
+        """Lower end of the calibrated image in ``output_unit``."""
+        return self._tables()[3][0]
+
+    @property
+    def s_max(self) -> float:
+        """Upper end of the calibrated image in ``output_unit``."""
+        return self._tables()[3][-1]
 
     def predict(self, u):
         """Evaluate ``s = g(u)`` (vectorised; a scalar in gives a float out). No clipping."""
@@ -222,17 +402,21 @@ class SlowManifold:
         arr = np.asarray(s, dtype=float)
         if arr.ndim == 0:
             return self._inverse_scalar(float(arr))
-        return np.interp(np.clip(arr, self.s_min, self.s_max), self._s_grid, self._u_grid)
+        u_grid, s_grid, _, s_list = self._tables()
+        return np.interp(np.clip(arr, s_list[0], s_list[-1]), s_grid, u_grid)
 
     def _inverse_scalar(self, s: float) -> float:
-        sl = self._s_list
+        table = self._table
+        if table is None:
+            table = self._tables()
+        ul, sl = table[2], table[3]
         if not s > sl[0]:  # also catches NaN: a NaN target maps to the range end, never NaN
-            return self._u_list[0]
+            return ul[0]
         if s >= sl[-1]:
-            return self._u_list[-1]
+            return ul[-1]
         i = bisect.bisect_right(sl, s)
         s0, s1 = sl[i - 1], sl[i]
-        u0, u1 = self._u_list[i - 1], self._u_list[i]
+        u0, u1 = ul[i - 1], ul[i]
         return u0 + (u1 - u0) * (s - s0) / (s1 - s0) if s1 > s0 else u0
 
     def _check_monotone(self):
@@ -373,44 +557,109 @@ class SlowManifold:
             'n_grid': int(self.n_grid),
         }
 
+    def to_json(self) -> str:
+        """Return the model as one JSON object (the ``model`` ROS parameter); see from_json."""
+        return json.dumps(self.to_dict())
+
     @classmethod
-    def from_dict(cls, d: dict) -> 'SlowManifold':
+    def from_dict(cls, d, build: bool = True) -> 'SlowManifold':
         """
         Build a model from :meth:`to_dict` output, refusing anything malformed.
+
+        Any value (every JSON value, every YAML document) either gives a model or raises
+        :class:`ModelError`; nothing else escapes.
+
+        Parameters
+        ----------
+        d : dict
+            ``model_type`` (optional), ``coefficients`` (2 to ``MAX_COEFFICIENTS`` finite
+            numbers), ``u_min`` < ``u_max`` (finite, in ``input_unit``), ``input_unit`` and
+            ``output_unit`` (optional strings), ``n_grid`` (optional integer in
+            ``[MIN_N_GRID, MAX_N_GRID]``).
+        build : bool, optional
+            Build the dense inverse table now (see the class docstring).
 
         Raises
         ------
         ModelError
-            Missing or unknown keys, wrong types, non-finite values, an empty or reversed
-            range, or a map that is not monotone on the range (NonMonotoneError).
+            Missing or unknown keys, wrong types, non-finite or out-of-range values, too many
+            coefficients, an empty or reversed range, or a map that is not monotone on the
+            range (NonMonotoneError).
 
         """
         if not isinstance(d, dict):
             raise ModelError(f'a slow-manifold model must be a dict, got {type(d).__name__}')
-        required = {'coefficients', 'u_min', 'u_max'}
-        allowed = required | {'model_type', 'input_unit', 'output_unit', 'n_grid'}
-        missing = required - d.keys()
+        missing = [k for k in _KEYS_REQUIRED if k not in d]
         if missing:
-            raise ModelError(f'model is missing {sorted(missing)}')
-        unknown = set(d) - allowed
+            raise ModelError(f'model is missing {missing}')
+        unknown = [k for k in d if k not in _KEYS]
         if unknown:
-            raise ModelError(f'model has unknown keys {sorted(unknown)}')
+            raise ModelError(f'model has unknown keys {_describe(unknown)}')
         if d.get('model_type', MODEL_TYPE) != MODEL_TYPE:
-            raise ModelError(f"model_type must be '{MODEL_TYPE}', got {d['model_type']!r}")
+            raise ModelError(f"model_type must be '{MODEL_TYPE}', got "
+                             f"{_describe(d['model_type'])}")
         coef = d['coefficients']
-        if isinstance(coef, (str, bytes)) or not hasattr(coef, '__len__'):
-            raise ModelError(f'coefficients must be a list of numbers, got {type(coef).__name__}')
-        if not all(isinstance(c, (int, float)) and not isinstance(c, bool) for c in coef):
-            raise ModelError('coefficients must all be numbers')
-        for key in ('u_min', 'u_max'):
-            if not isinstance(d[key], (int, float)) or isinstance(d[key], bool):
-                raise ModelError(f'{key} must be a number, got {type(d[key]).__name__}')
-        for key in ('input_unit', 'output_unit'):
-            if key in d and not isinstance(d[key], str):
-                raise ModelError(f'{key} must be a string, got {type(d[key]).__name__}')
-        n_grid = d.get('n_grid', DEFAULT_N_GRID)
-        if isinstance(n_grid, bool) or not isinstance(n_grid, int):
-            raise ModelError(f'n_grid must be an integer, got {n_grid!r}')
-        return cls(np.array(coef, dtype=float), float(d['u_min']), float(d['u_max']),
-                   input_unit=d.get('input_unit', 'V'), output_unit=d.get('output_unit', 'm'),
-                   n_grid=n_grid)
+        if not isinstance(coef, (list, tuple)):
+            raise ModelError(f'coefficients must be a list of numbers, got {_describe(coef)}')
+        if not 2 <= len(coef) <= MAX_COEFFICIENTS:
+            raise ModelError(f'coefficients must hold at least S_0 and S_1 and at most '
+                             f'{MAX_COEFFICIENTS} values, got {len(coef)}')
+        try:
+            coef = [_finite_number(f'coefficients[{i}]', c) for i, c in enumerate(coef)]
+        except ModelError as exc:
+            raise ModelError(f'coefficients must all be finite numbers: {exc}') from None
+        u_min = _finite_number('u_min', d['u_min'])
+        u_max = _finite_number('u_max', d['u_max'])
+        input_unit = _check_unit('input_unit', d.get('input_unit', 'V'))
+        output_unit = _check_unit('output_unit', d.get('output_unit', 'm'))
+        n_grid = _check_n_grid(d.get('n_grid', DEFAULT_N_GRID))
+        return cls(np.array(coef, dtype=float), u_min, u_max, input_unit=input_unit,
+                   output_unit=output_unit, n_grid=n_grid, build=build)
+
+    @classmethod
+    def from_json(cls, text: str, build: bool = True) -> 'SlowManifold':
+        """
+        Build a model from :meth:`to_json` text, refusing anything malformed.
+
+        The text is bounded BEFORE it is parsed: at most ``MAX_JSON_CHARS`` characters (O(1)
+        check), at most ``MAX_JSON_CONTAINERS`` brackets ``[`` / ``{`` (so no nesting can
+        exhaust the parser's recursion) and ``MAX_JSON_COMMAS`` commas (so the parse is a
+        few tens of microseconds).  Integers of more than 30 digits are not converted (no
+        ``int`` digit limit, no float overflow): they are refused naming their key.  Then
+        :meth:`from_dict`.  Every string either gives a model or raises :class:`ModelError`.
+
+        Parameters
+        ----------
+        text : str
+            One JSON object (see :meth:`from_dict`).
+        build : bool, optional
+            Build the dense inverse table now (see the class docstring).
+
+        Raises
+        ------
+        ModelError
+            One line naming what is wrong.
+
+        """
+        if not isinstance(text, str):
+            raise ModelError(f'a model JSON must be a string, got {type(text).__name__}')
+        if len(text) > MAX_JSON_CHARS:
+            raise ModelError(f'model JSON is {len(text)} characters long; at most '
+                             f'{MAX_JSON_CHARS} are accepted (a model of {MAX_COEFFICIENTS} '
+                             'coefficients needs about 1300)')
+        containers = text.count('[') + text.count('{')
+        if containers > MAX_JSON_CONTAINERS:
+            raise ModelError(f"model JSON has {containers} '[' or '{{' (at most "
+                             f'{MAX_JSON_CONTAINERS}): a model is one flat object with one '
+                             'list of numbers')
+        commas = text.count(',')
+        if commas > MAX_JSON_COMMAS:
+            raise ModelError(f"model JSON has {commas} ',' (at most {MAX_JSON_COMMAS}): a model "
+                             f'has at most {MAX_COEFFICIENTS} coefficients and 7 keys')
+        try:
+            data = json.loads(text, parse_int=_parse_int)
+        except json.JSONDecodeError as exc:
+            raise ModelError(f'model is not valid JSON ({exc.msg} at char {exc.pos})') from None
+        except (ValueError, RecursionError) as exc:   # not reachable within the bounds above
+            raise ModelError(f'model is not valid JSON ({_describe(str(exc))})') from None
+        return cls.from_dict(data, build=build)
