@@ -167,6 +167,7 @@ def test_feedforward_refuses_a_malformed_model_and_keeps_the_old_one(ros, model_
     good = SlowManifold.from_dict(json.loads(model_json))
     assert node.set_parameters([Parameter('model', value=json.dumps(good.to_dict()))])[0] \
         .successful
+    assert node.wait_for_model(10.0)           # its inverse table is built off the control path
     assert node.stage.model is not before and node.n_model_updates == 1
     assert node.set_parameters([Parameter('model', value='')])[0].successful
     assert node.stage.model is None and node.stage.compute(0.3) == 0.0   # cleared: V_ff = 0

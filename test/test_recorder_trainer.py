@@ -132,6 +132,7 @@ def test_long_running_trainer_pushes_the_model_to_a_running_feedforward(forced_b
         while trainer.push_result is None and time.monotonic() - t0 < 60.0:
             ex.spin_once(timeout_sec=0.05)
         assert trainer.push_result == (True, '')
+        assert ff.wait_for_model(10.0)    # accepted; in force once its table is built
         assert ff.stage.model.to_dict() == json.loads(trainer.get_parameter('model').value)
         refused = trainer.set_parameters([Parameter('model', value='{}')])[0]
         assert not refused.successful and 'read-only' in refused.reason

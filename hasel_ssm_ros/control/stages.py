@@ -24,6 +24,9 @@ can be compared.  The fourth stage, the safety supervisor, is
 
 from __future__ import annotations
 
+import threading
+import time
+
 from .ema import EmaFilter
 from .pi import PiController
 from .safety import SideCommand
@@ -87,6 +90,9 @@ class FeedforwardStage:
         """
         Put a new model in force; on a bad one raise ``ValueError`` and keep the old one.
 
+        A model whose dense inverse table is not built yet (``build_inverse``) is built
+        first, in the caller's thread; :class:`ModelLoader` does that off the control path.
+
         Parameters
         ----------
         model : SlowManifold
@@ -94,13 +100,16 @@ class FeedforwardStage:
 
         """
         check_joint_model(model)
+        build = getattr(model, 'build_inverse', None)
+        if build is not None:
+            build()            # never leave the table to the first compute() (control path)
+        self._inverse = model.inverse      # compute() reads only this: one atomic swap
         self._model = model
-        self._inverse = model.inverse
 
     def clear_model(self):
         """Drop the model: ``V_ff = 0`` from now on."""
-        self._model = None
         self._inverse = None
+        self._model = None
 
     def compute(self, theta_d_rad: float) -> float:
         """
@@ -112,11 +121,117 @@ class FeedforwardStage:
             Desired joint angle in rad (finite; the caller checks).
 
         """
-        if self._inverse is None:
+        inverse = self._inverse            # read once: another thread may swap it
+        if inverse is None:
             return 0.0
-        v = self._inverse(float(theta_d_rad))
+        v = inverse(float(theta_d_rad))
         vmax = self._V_max
         return vmax if v > vmax else (-vmax if v < -vmax else v)
+
+
+class ModelLoader:
+    """
+    Put new models in force in a :class:`FeedforwardStage` from a worker thread.
+
+    The caller (a parameter callback on the control thread) validates a model cheaply and
+    :meth:`submit` s it; the worker builds its dense inverse table (``build_inverse``, a few
+    ms at most, paused every chunk so that the control thread gets the GIL) and swaps it into
+    the stage in one assignment.  The latest submission wins: a model submitted while an
+    older one is being built replaces it, and :meth:`submit` of None clears the stage at once
+    (so no older build can come in force after it).
+
+    Parameters
+    ----------
+    stage : FeedforwardStage
+        Where the models go.
+    on_swap : callable, optional
+        ``on_swap(model, build_s)`` after a model came in force, ``on_swap(None, exc)`` if its
+        build failed (the old model stays); called in the worker thread.
+    pause_s : float, optional
+        Pause between chunks of the table build in s (see ``SlowManifold.build_inverse``).
+
+    """
+
+    def __init__(self, stage: FeedforwardStage, on_swap=None, pause_s: float = 5e-5):
+        self._stage = stage
+        self._on_swap = on_swap
+        self._pause_s = float(pause_s)
+        self._cv = threading.Condition()
+        self._generation = 0
+        self._pending = None
+        self._busy = False
+        self._closed = False
+        self._thread = threading.Thread(target=self._run, name='feedforward-model-loader',
+                                        daemon=True)
+        self._thread.start()
+
+    def submit(self, model) -> None:
+        """
+        Queue ``model`` for the stage (built in the worker), or clear the stage now (None).
+
+        Parameters
+        ----------
+        model : SlowManifold or None
+            An already validated joint model (``check_joint_model``), its table built or not.
+
+        """
+        with self._cv:
+            self._generation += 1
+            if model is None:
+                self._pending = None
+                self._stage.clear_model()
+            else:
+                self._pending = (self._generation, model)
+            self._cv.notify_all()
+
+    def wait_idle(self, timeout_s: float) -> bool:
+        """Wait up to ``timeout_s`` s until no model is waiting or being built; tell if so."""
+        with self._cv:
+            return self._cv.wait_for(lambda: self._pending is None and not self._busy,
+                                     timeout_s)
+
+    def close(self, timeout_s: float = 2.0) -> None:
+        """Stop the worker (a build in progress is finished, not swapped in)."""
+        with self._cv:
+            self._closed = True
+            self._pending = None
+            self._cv.notify_all()
+        if self._thread is not threading.current_thread():
+            self._thread.join(timeout_s)
+
+    def _run(self):
+        while True:
+            with self._cv:
+                while self._pending is None and not self._closed:
+                    self._cv.wait()
+                if self._closed:
+                    return
+                generation, model = self._pending
+                self._pending = None
+                self._busy = True
+            t0 = time.monotonic()
+            error = None
+            try:
+                model.build_inverse(pause_s=self._pause_s)
+            except Exception as exc:   # noqa: B902 - a worker must not die; reported below
+                error = exc
+            with self._cv:
+                current = generation == self._generation and not self._closed
+                if current and error is None:
+                    try:
+                        self._stage.set_model(model)
+                    except Exception as exc:   # noqa: B902 - as above
+                        error = exc
+                self._busy = False
+                self._cv.notify_all()
+            if current and self._on_swap is not None:
+                try:
+                    if error is None:
+                        self._on_swap(model, time.monotonic() - t0)
+                    else:
+                        self._on_swap(None, error)
+                except Exception:   # noqa: B902 - a failing report must not stop the worker
+                    pass
 
 
 class FeedbackStage:

@@ -40,7 +40,7 @@ from hasel_ssm_ros.control.safety import SideCommand
 from hasel_ssm_ros.control.scheduler import SchedulerParams
 from hasel_ssm_ros.control.stages import SideMapper
 from hasel_ssm_ros.nodes.common import (CONTROL_QOS, declare, finite, joint_state,
-                                        RejectCounter, remember_by_stamp, run)
+                                        ParamGuard, RejectCounter, remember_by_stamp, run)
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
@@ -73,6 +73,7 @@ class ClutchSchedulerNode(Node):
                         read_only=True)
         eps_theta = declare(self, 'eps_theta_rad', math.radians(0.5), 'dead zone on '
                             "|theta_d| in rad ('fb' mode; 0.5 deg)", 0.0, 1.0, read_only=True)
+        ParamGuard(self)                  # every parameter is read-only; use_sim_time too
         self.mapper = SideMapper(params, eps_V, eps_theta)
         self._names = itf.side_names(self.joint_name)
         self._v_ff = OrderedDict()

@@ -23,15 +23,19 @@ and the old value stays in force.
 
 from __future__ import annotations
 
+import inspect
 import math
+import os
 import signal
 import sys
+import tempfile
 from typing import Callable, Dict, Optional
 
 from hasel_ssm_ros.interfaces import stamp_to_ns
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 SetParametersResult)
 import rclpy
+from rclpy.exceptions import InvalidParameterTypeException, ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -57,11 +61,60 @@ def control_qos(depth: int = 10) -> QoSProfile:
 CONTROL_QOS = control_qos(10)
 """QoS of every control-path topic: reliable, keep last 10, volatile (recorders get it all)."""
 
+USE_SIM_TIME = 'use_sim_time'
+USE_SIM_TIME_REASON = ('use_sim_time cannot change while the node runs (its clock, and the '
+                       'watchdogs on it, would switch under it); set it at start: '
+                       '--ros-args -p use_sim_time:=true')
+
+
+_TYPE_NAMES = {
+    Parameter.Type.BOOL: 'a bool (true or false)',
+    Parameter.Type.INTEGER: 'an integer',
+    Parameter.Type.DOUBLE: 'a double (with a decimal point, e.g. 4000.0)',
+    Parameter.Type.STRING: 'a string',
+    Parameter.Type.BYTE_ARRAY: 'a byte array',
+    Parameter.Type.BOOL_ARRAY: 'a list of bools',
+    Parameter.Type.INTEGER_ARRAY: 'a list of integers',
+    Parameter.Type.DOUBLE_ARRAY: 'a list of doubles',
+    Parameter.Type.STRING_ARRAY: 'a list of strings',
+}
+MAX_REASON_CHARS = 300
+"""Longest refusal reason or start-up error line (a value is never echoed in full)."""
+
+
+class ParameterError(ValueError):
+    """A start-up parameter is refused; the one-line message names it, its value and why."""
+
+
+def _short(value) -> str:
+    text = repr(value) if not isinstance(value, str) else repr(value[:60])
+    if isinstance(value, str) and len(value) > 60:
+        text = text[:-1] + f"...' ({len(value)} characters)"
+    return text if len(text) <= 80 else text[:77] + '...'
+
+
+def _one_line(text: str, limit: int = MAX_REASON_CHARS) -> str:
+    """Return ``text`` on one line, at most ``limit`` characters, encodable as UTF-8."""
+    text = ' '.join(str(text).split())
+    text = text if len(text) <= limit else text[:limit - 3] + '...'
+    return text.encode('utf-8', 'backslashreplace').decode('utf-8')
+
+
+def _range_text(lo, hi, default) -> str:
+    if isinstance(default, int) and not isinstance(default, bool):
+        return f'[{int(lo)}, {int(hi)}]'
+    return f'[{float(lo)!r}, {float(hi)!r}]'
+
 
 def declare(node: Node, name: str, default, description: str, lo=None, hi=None,
             read_only: bool = False):
     """
     Declare one parameter with a descriptor and return its current value.
+
+    A start-up value (``--ros-args -p``, ``--params-file``, ``parameter_overrides``) of the
+    wrong type or outside the range raises :class:`ParameterError` with one line naming the
+    parameter, the value and the expected type or the allowed range (rclpy's own exceptions,
+    which are not ``ValueError`` and print a traceback, do not escape).
 
     Parameters
     ----------
@@ -78,6 +131,11 @@ def declare(node: Node, name: str, default, description: str, lo=None, hi=None,
     read_only : bool, optional
         Refuse changes after start-up.
 
+    Raises
+    ------
+    ParameterError
+        The start-up value is refused.
+
     """
     desc = ParameterDescriptor(description=description, read_only=read_only)
     if lo is not None or hi is not None:
@@ -88,29 +146,61 @@ def declare(node: Node, name: str, default, description: str, lo=None, hi=None,
         else:
             desc.floating_point_range = [FloatingPointRange(
                 from_value=float(lo), to_value=float(hi), step=0.0)]
-    return node.declare_parameter(name, default, desc).value
+    try:
+        return node.declare_parameter(name, default, desc).value
+    except ParameterException as exc:
+        override = getattr(node, '_parameter_overrides', {}).get(name)
+        value = override.value if override is not None else None
+        if isinstance(exc, InvalidParameterTypeException) or (
+                override is not None
+                and override.type_ != Parameter.Type.from_parameter_value(default)):
+            got = _TYPE_NAMES.get(override.type_, 'another type') if override is not None \
+                else 'another type'
+            want = _TYPE_NAMES.get(Parameter.Type.from_parameter_value(default), 'its type')
+            raise ParameterError(_one_line(
+                f'parameter {name}: {_short(value)} is {got}, expected {want}')) from None
+        if lo is not None or hi is not None:
+            raise ParameterError(_one_line(
+                f'parameter {name}: {_short(value)} is outside the allowed range '
+                f'{_range_text(lo, hi, default)}')) from None
+        raise ParameterError(_one_line(f'parameter {name}: {_short(value)} is refused: '
+                                       f'{exc}')) from None
 
 
 class ParamGuard:
     """
     Validate parameter changes as a whole and apply the accepted ones.
 
+    Every exception of ``check`` becomes a refusal (``successful=False`` and a one-line
+    reason, at most ``MAX_REASON_CHARS``), so no parameter value can kill the node; an
+    exception of ``apply`` is logged and never propagates.  ``use_sim_time`` cannot change
+    after start-up: the node's clock (its watchdogs, timers and stamps) would switch under it;
+    the refusal tells how to set it at start.  rclpy's own ``use_sim_time`` callback (the
+    TimeSource's, which switches the clock as a side effect) was registered when the node was
+    made, and rclpy calls on-set callbacks newest first and stops at the first refusal, so on
+    a refused change the clock stays as it is.
+
     Parameters
     ----------
     node : Node
         The node whose parameters are guarded.
-    check : callable
+    check : callable, optional
         ``check(values: dict) -> None`` gets every declared parameter's value with the
-        proposed changes merged in and raises ``ValueError`` (its message becomes the refusal
-        reason) if the combination is not acceptable.
-    apply : callable
+        proposed changes merged in and raises (``ValueError`` with a message that becomes the
+        refusal reason) if the combination is not acceptable.
+    apply : callable, optional
         ``apply(values: dict, changed: set)`` puts an accepted change in force (called after
         the parameters are set).
 
     """
 
-    def __init__(self, node: Node, check: Callable, apply: Callable):
-        """Register the callbacks."""
+    def __init__(self, node: Node, check: Optional[Callable] = None,
+                 apply: Optional[Callable] = None):
+        """Register the callbacks (create it after the node's last ``declare``)."""
+        # rclpy's logger finds its caller with inspect.getframeinfo(), whose first call maps
+        # every loaded module to its file (0.2 s with ~1000 modules loaded): do it now, at
+        # start-up, not in the first refusal (or any first log line) on the control thread
+        inspect.getframeinfo(inspect.currentframe())
         self._node = node
         self._check = check
         self._apply = apply
@@ -121,20 +211,36 @@ class ParamGuard:
         """Return every parameter's current value."""
         return {name: p.value for name, p in self._node._parameters.items()}
 
+    def _refuse(self, params, why: str) -> SetParametersResult:
+        names = ', '.join(p.name for p in params)
+        reason = _one_line(f'refused {names}: {why}')
+        self._node.get_logger().warning(reason)
+        return SetParametersResult(successful=False, reason=reason)
+
     def _on_set(self, params) -> SetParametersResult:
-        values = self.values()
-        for p in params:
-            values[p.name] = p.value
         try:
-            self._check(values)
+            values = self.values()
+            for p in params:
+                if p.name == USE_SIM_TIME and p.value != values.get(USE_SIM_TIME):
+                    return self._refuse(params, USE_SIM_TIME_REASON)
+                values[p.name] = p.value
+            if self._check is not None:
+                self._check(values)
         except ValueError as exc:
-            reason = f'refused {", ".join(p.name for p in params)}: {exc}'
-            self._node.get_logger().warning(reason)
-            return SetParametersResult(successful=False, reason=reason)
+            return self._refuse(params, str(exc))
+        except Exception as exc:   # noqa: B902 - no parameter value may kill the node
+            return self._refuse(params, f'{type(exc).__name__}: {exc}')
         return SetParametersResult(successful=True)
 
     def _on_post_set(self, params):
-        self._apply(self.values(), {p.name for p in params})
+        if self._apply is None:
+            return
+        try:
+            self._apply(self.values(), {p.name for p in params})
+        except Exception as exc:   # noqa: B902 - the value is set; log, never propagate
+            self._node.get_logger().error(_one_line(
+                f'applying {", ".join(p.name for p in params)} failed: '
+                f'{type(exc).__name__}: {exc}'))
 
 
 def remember_by_stamp(store, stamp, value, limit: int):
@@ -293,13 +399,55 @@ def make_executor(context=None):
         sys.stderr = saved
 
 
+def init_or_explain(prog: str, args=None, **kwargs) -> bool:
+    """
+    Call ``rclpy.init``; on a malformed command line print one line to stderr, return False.
+
+    Parameters
+    ----------
+    prog : str
+        Program name for the message.
+    args : list of str, optional
+        Command-line arguments.
+    **kwargs
+        Passed to ``rclpy.init``.
+
+    """
+    # rcl logs its own "Failed to parse global arguments" line on the process's stderr (fd 2)
+    # before it raises; hold fd 2 while it parses and pass on what it wrote only on success
+    with tempfile.TemporaryFile() as held:
+        sys.stderr.flush()
+        saved = os.dup(2)
+        os.dup2(held.fileno(), 2)
+        try:
+            rclpy.init(args=args, **kwargs)
+            error = None
+        except RuntimeError as exc:        # rclpy's RCLError: rcl refused the arguments
+            error = exc
+        finally:
+            os.dup2(saved, 2)
+            os.close(saved)
+        if error is None:
+            held.seek(0)
+            text = held.read()
+            if text:
+                sys.stderr.write(text.decode(errors='replace'))
+            return True
+    detail = str(error).split(', at ')[0]          # drop rcl's source locations
+    print(_one_line(f'{prog}: bad command line: {detail}'), file=sys.stderr)
+    rclpy.try_shutdown()
+    return False
+
+
 def run(node_class, args=None) -> int:
     """
     Run one node as a program: ``main()`` of every console script.
 
     SIGINT and SIGTERM stop the spin loop; the node is then destroyed and rclpy shut down
     outside any callback (so no callback publishes on a dead context), exit status 0.  A
-    node that refuses its start-up parameters (``ValueError``) prints one line, status 2.
+    node that refuses its start-up parameters (``ValueError``, including the
+    :class:`ParameterError` of :func:`declare` for a wrong type or a value out of range) or a
+    malformed ``--ros-args`` line prints one line on stderr (no traceback), status 2.
 
     Parameters
     ----------
@@ -309,7 +457,10 @@ def run(node_class, args=None) -> int:
         Command-line arguments (``--ros-args ...``).
 
     """
-    rclpy.init(args=args, signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
+    prog = node_class.__name__
+    if not init_or_explain(prog, args,
+                           signal_handler_options=rclpy.signals.SignalHandlerOptions.NO):
+        return 2
     stop = []
 
     def _stop(signum, frame):
@@ -321,8 +472,8 @@ def run(node_class, args=None) -> int:
     try:
         node = node_class()
         spin_nodes([node], stop=lambda: bool(stop), timeout_s=0.05)
-    except ValueError as exc:
-        print(f'{node_class.__name__}: {exc}')
+    except (ValueError, ParameterException) as exc:
+        print(_one_line(f'{prog}: {exc}'), file=sys.stderr)
         return 2
     finally:
         if node is not None:
@@ -331,5 +482,6 @@ def run(node_class, args=None) -> int:
     return 0
 
 
-__all__ = ['CONTROL_QOS', 'control_qos', 'declare', 'finite', 'joint_state', 'make_executor',
-           'Parameter', 'ParamGuard', 'RejectCounter', 'remember_by_stamp', 'run', 'spin_nodes']
+__all__ = ['CONTROL_QOS', 'control_qos', 'declare', 'finite', 'init_or_explain', 'joint_state',
+           'make_executor', 'Parameter', 'ParameterError', 'ParamGuard', 'RejectCounter',
+           'remember_by_stamp', 'run', 'spin_nodes', 'USE_SIM_TIME']

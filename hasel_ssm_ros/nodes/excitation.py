@@ -27,7 +27,7 @@ turns it into side voltages.
 
 from hasel_ssm_ros import interfaces as itf
 from hasel_ssm_ros.model.excitation import excitation_for_rate, random_excitation
-from hasel_ssm_ros.nodes.common import CONTROL_QOS, declare, joint_state, run
+from hasel_ssm_ros.nodes.common import CONTROL_QOS, declare, joint_state, ParamGuard, run
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
@@ -55,6 +55,7 @@ class Excitation(Node):
         decay = declare(self, 'decay_rate_per_s', 5.6, "normalised rate of the joint's "
                         'autonomous decay in 1/s (5.6 for the simulated joint)', 1e-3, 1e4,
                         read_only=True)
+        ParamGuard(self)                  # every parameter is read-only; use_sim_time too
         dt = 1.0 / rate
         if amp == 0.0:
             u = [0.0] * (int(round(duration * rate)) + 1)

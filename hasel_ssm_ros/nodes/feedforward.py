@@ -16,53 +16,58 @@
 ``feedforward``: ``V_ff = g^-1(theta_d)`` from the slow-manifold model held in its parameter.
 
 The model is ONE string parameter, ``model``: the JSON of
-:meth:`~hasel_ssm_ros.model.slow_manifold.SlowManifold.to_dict` (what the trainer writes into
+:meth:`~hasel_ssm_ros.model.slow_manifold.SlowManifold.to_json` (what the trainer writes into
 its params YAML and pushes with SetParameters).  One parameter, so a new model is taken or
-refused as a whole: a malformed one (bad JSON, wrong lengths or types, non-finite
-coefficients, an empty or reversed range, a map that is not monotone on its range, units other
-than V -> rad) is refused with the reason and the model in force stays.  Empty = no model
-(``V_ff = 0``).
+refused as a whole: a malformed one (longer than ``MAX_JSON_CHARS``, nested, bad JSON, wrong
+keys, lengths or types, more than ``MAX_COEFFICIENTS`` coefficients, non-finite or huge
+numbers, ``n_grid`` outside ``[MIN_N_GRID, MAX_N_GRID]``, an empty or reversed range, a map
+that is not monotone on its range, units other than V -> rad) is refused with the reason and
+the model in force stays.  Empty = no model (``V_ff = 0``, at once).
+
+The checks run in the parameter callback, on the control thread, and are bounded (the length
+first, in O(1); then at most ``MAX_JSON_CHARS`` characters parsed and a fixed 2001-point
+monotonicity check; about 0.3 ms in all).  An accepted model's dense inverse table is built
+in a worker thread (:class:`~hasel_ssm_ros.control.stages.ModelLoader`) and swapped into the
+stage in one assignment; until then the old model answers.  The node logs and counts
+(``n_model_updates``) each model when it comes in force.
 
 On every ``joint_states`` sample it publishes ``feedforward`` (position ``[theta_d]``, effort
 ``[V_ff]``) stamped with that sample's stamp, from the latest ``reference``.
 """
 
-import json
+import threading
 
 from hasel_ssm_ros import interfaces as itf
-from hasel_ssm_ros.control.stages import check_joint_model, FeedforwardStage
-from hasel_ssm_ros.model.slow_manifold import ModelError, SlowManifold
+from hasel_ssm_ros.control.stages import check_joint_model, FeedforwardStage, ModelLoader
+from hasel_ssm_ros.model.slow_manifold import MAX_JSON_CHARS, SlowManifold
 from hasel_ssm_ros.nodes.common import (CONTROL_QOS, declare, finite, joint_state,
                                         ParamGuard, RejectCounter, run)
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
+_UNCHANGED = object()
 
-def model_from_json(text: str):
+
+def model_from_json(text: str, build: bool = True):
     """
     Parse the ``model`` parameter; return a SlowManifold or None for ''.
 
     Parameters
     ----------
     text : str
-        JSON object of :meth:`SlowManifold.to_dict`.
+        JSON object of :meth:`SlowManifold.to_json`.
+    build : bool, optional
+        Build the model's dense inverse table now (False: leave it to a worker).
 
     Raises
     ------
-    ValueError
-        Naming what is wrong.
+    ModelError
+        A ``ValueError`` naming what is wrong (and nothing else, for any string).
 
     """
-    if not text.strip():
+    if len(text) <= MAX_JSON_CHARS and not text.strip():
         return None
-    try:
-        data = json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise ValueError(f'model is not valid JSON ({exc.msg} at char {exc.pos})') from None
-    try:
-        return SlowManifold.from_dict(data)
-    except ModelError as exc:
-        raise ValueError(str(exc)) from None
+    return SlowManifold.from_json(text, build=build)
 
 
 class Feedforward(Node):
@@ -76,15 +81,16 @@ class Feedforward(Node):
         v_max = declare(self, 'V_max_V', 8000.0, 'V_ff is clipped to [-V_max, V_max] V',
                         1.0, 1e5, read_only=True)
         text = declare(self, 'model', '', 'slow-manifold model theta = g(V) (V -> rad) as the '
-                       'JSON of SlowManifold.to_dict(); empty = none (V_ff = 0)')
+                       'JSON of SlowManifold.to_json(); empty = none (V_ff = 0)')
         self.stage = FeedforwardStage(None, v_max)
         try:
             model = model_from_json(text)
+            if model is not None:
+                self.stage.set_model(model)
         except ValueError as exc:
             raise ValueError(f'parameter model: {exc}') from None
-        if model is not None:
-            self.stage.set_model(model)
         self.n_model_updates = 0
+        self.n_model_failures = 0
         self.reject = RejectCounter(self)
         self._theta_d = None
         self.pub = self.create_publisher(JointState, itf.TOPIC_FEEDFORWARD, CONTROL_QOS)
@@ -92,25 +98,60 @@ class Feedforward(Node):
                                  CONTROL_QOS)
         self.create_subscription(JointState, itf.TOPIC_JOINT_STATES, self._on_joint,
                                  CONTROL_QOS)
-        self._candidate = None
+        self._candidate = _UNCHANGED
+        self._count_lock = threading.Lock()
+        self._loader = ModelLoader(self.stage, self._on_model_swapped)
         ParamGuard(self, self._check, self._apply)
 
     def _check(self, values):
-        model = model_from_json(values['model'])
+        model = model_from_json(values['model'], build=False)
         if model is not None:
             check_joint_model(model)
         self._candidate = model
 
     def _apply(self, values, changed):
-        if 'model' in changed:
-            model = self._candidate
-            if model is None:
-                self.stage.clear_model()
-            else:
-                self.stage.set_model(model)
+        if 'model' not in changed:
+            return
+        model, self._candidate = self._candidate, _UNCHANGED
+        if model is _UNCHANGED:
+            return
+        self._loader.submit(model)
+        if model is None:
+            self._count_update()
+            self.get_logger().info('model cleared: V_ff = 0')
+
+    def _count_update(self):
+        with self._count_lock:
             self.n_model_updates += 1
-            self.get_logger().info('new slow-manifold model in force' if model is not None
-                                   else 'model cleared: V_ff = 0')
+
+    def _on_model_swapped(self, model, detail):
+        # in the loader's worker thread
+        if model is None:
+            self.n_model_failures += 1
+            self.get_logger().error(f'the accepted model could not be built, the old one stays: '
+                                    f'{detail}')
+            return
+        self._count_update()
+        self.get_logger().info(f'new slow-manifold model in force (order {model.order}, '
+                               f'n_grid {model.n_grid}; inverse table built in '
+                               f'{1e3 * detail:.1f} ms off the control path)')
+
+    def wait_for_model(self, timeout_s: float = 5.0) -> bool:
+        """
+        Wait until the last accepted model is in force (or cleared); tell if it is.
+
+        Parameters
+        ----------
+        timeout_s : float, optional
+            Longest wait in s.
+
+        """
+        return self._loader.wait_idle(timeout_s)
+
+    def destroy_node(self):
+        """Stop the model loader, then destroy the node."""
+        self._loader.close()
+        return super().destroy_node()
 
     def _on_reference(self, msg: JointState):
         if list(msg.name) != [self.joint_name] or len(msg.position) != 1 \

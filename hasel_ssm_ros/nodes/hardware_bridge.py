@@ -37,7 +37,7 @@ from hasel_ssm_ros.io.bridge_protocol import (BridgeClient, DEFAULT_COUNTS_PER_R
                                               STATUS_ESTOP, status_names,
                                               STATUS_OVER_VOLTAGE, STATUS_WATCHDOG)
 from hasel_ssm_ros.nodes.common import (CONTROL_QOS, declare, finite, joint_state,
-                                        RejectCounter, run)
+                                        ParamGuard, RejectCounter, run)
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
@@ -62,6 +62,7 @@ class HardwareBridge(Node):
                             read_only=True)
         poll = declare(self, 'poll_period_s', 0.0005, 'socket polling period in s', 1e-5, 0.1,
                        read_only=True)
+        ParamGuard(self)                  # every parameter is read-only; use_sim_time too
         self.counts_per_rev = DEFAULT_COUNTS_PER_REV
         self.client = BridgeClient((host, port), ('0.0.0.0', bind_port))
         self._names = itf.side_names(self.joint_name)

@@ -30,7 +30,8 @@ from collections import OrderedDict
 
 from hasel_ssm_ros import interfaces as itf
 from hasel_ssm_ros.io.bags import BagError, BagWriter, controller_state
-from hasel_ssm_ros.nodes.common import control_qos, declare, remember_by_stamp, run
+from hasel_ssm_ros.nodes.common import (control_qos, declare, ParamGuard, remember_by_stamp,
+                                        run)
 from rclpy.node import Node
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
@@ -62,6 +63,7 @@ class Recorder(Node):
         depth = declare(self, 'queue_depth', 1000, 'subscription queue depth (reliable, keep '
                         'last): messages buffered while a write stalls, 1 s at 1 kHz',
                         1, 1000000, read_only=True)
+        ParamGuard(self)                  # every parameter is read-only; use_sim_time too
         qos = control_qos(depth)
         if not path:
             raise ValueError('parameter bag (the output folder) is required')

@@ -32,7 +32,6 @@ Long-running (the default): trains at start-up if ``bag`` is set, then again on 
 ``retrain:=true`` (or a new ``bag``), pushing each accepted model.
 """
 
-import json
 import sys
 
 from hasel_ssm_ros import interfaces as itf
@@ -76,7 +75,7 @@ class Trainer(Node):
         self.push_timeout_s = declare(self, 'push_timeout_s', 5.0, 'wait for the target '
                                       'node this long, in s', 0.0, 600.0)
         declare(self, 'retrain', False, 'set true to train again now')
-        declare(self, 'model', '', 'the last trained model (JSON of SlowManifold.to_dict)')
+        declare(self, 'model', '', 'the last trained model (SlowManifold.to_json)')
         self.result = None
         self.push_result = None
         self._allow_model = False
@@ -140,7 +139,7 @@ class Trainer(Node):
             raise BagError('parameter bag is empty: which bag should I train from?')
         res = train(self.bag, self.input_topic, self.output_topic, self.joint_name,
                     order=self.order, holdout_fraction=self.holdout, V_max_V=self.V_max)
-        text = json.dumps(res.model.to_dict())
+        text = res.model.to_json()
         if self.output_yaml:
             write_params_yaml(self.output_yaml, self.params_node, res.model)
         self._allow_model = True
@@ -213,11 +212,12 @@ def _one_line(exc) -> str:
 
 def main(args=None):
     """Run the ``trainer`` node (one-shot or long-running)."""
-    from hasel_ssm_ros.nodes.common import run
-    rclpy.init(args=args)
+    from hasel_ssm_ros.nodes.common import init_or_explain, run
+    if not init_or_explain('trainer', args):
+        return 2
     try:
         node = Trainer()
-    except ValueError as exc:
+    except ValueError as exc:          # a start-up parameter (declare: ParameterError)
         print(f'trainer: {_one_line(exc)}', file=sys.stderr)
         rclpy.try_shutdown()
         return 2
