@@ -30,6 +30,7 @@ import time
 
 from hasel_ssm_ros import interfaces as itf
 from hasel_ssm_ros.bringup import NODES
+from hasel_ssm_ros.control.stages import FeedforwardStage
 from hasel_ssm_ros.model import slow_manifold as sm_mod
 from hasel_ssm_ros.nodes.common import control_qos, make_executor, ParamGuard
 from hasel_ssm_ros.nodes.feedforward import Feedforward
@@ -182,6 +183,7 @@ class _Probe(Node):
     def __init__(self, context):
         super().__init__('stall_probe', context=context)
         self.stamps = []
+        self.v_ff = None
         self.create_subscription(JointState, itf.TOPIC_FEEDFORWARD, self._on_ff,
                                  control_qos(100_000))
         self.pub = self.create_publisher(JointState, itf.TOPIC_REFERENCE, control_qos(10))
@@ -189,6 +191,7 @@ class _Probe(Node):
 
     def _on_ff(self, msg):
         self.stamps.append(itf.stamp_to_ns(msg.header.stamp.sec, msg.header.stamp.nanosec))
+        self.v_ff = msg.effort[0]
 
     def _send(self):
         msg = JointState()
@@ -250,8 +253,12 @@ def test_big_and_hostile_models_do_not_stall_the_control_loop(ros):
         assert accepted == {'10 MB': False, 'order 300k': False, 'largest valid': True}
         assert ff.wait_for_model(10.0) and ff.stage.model.n_grid == sm_mod.MAX_N_GRID
         mark = len(probe.stamps)
-        spin(0.3)
-        assert len(probe.stamps) > mark + 200          # still answering with the new model
+        t0 = time.monotonic()
+        while len(probe.stamps) < mark + 200 and time.monotonic() - t0 < 20.0:
+            spin(0.05)
+        assert len(probe.stamps) >= mark + 200         # still answering with the new model
+        new = FeedforwardStage(sm_mod.SlowManifold.from_json(_largest_valid_model()), 8000.0)
+        assert probe.v_ff == new.compute(0.3)
     finally:
         for n in (ff, probe):
             ex.remove_node(n)

@@ -28,6 +28,7 @@ selecting the side, and ``s`` is the joint angle in rad. The units are carried a
 
 from __future__ import annotations
 
+from array import array
 import bisect
 from dataclasses import dataclass, field, InitVar
 import json
@@ -338,10 +339,13 @@ class SlowManifold:
             s_grid = np.maximum.accumulate(s_grid)
         if not (np.all(np.isfinite(s_grid)) and s_grid[-1] > s_grid[0]):  # excluded above
             raise ModelError('g(u) cannot be inverted over the calibrated range')
-        u_list, s_list = [], []
+        # array('d') for the scalar path (bisect on it: ~1 us): filled by memory copies of
+        # 4096 points (~10 us each, with the GIL), not tolist() (~130 us per 4096 points)
+        u_list, s_list = array('d'), array('d')
+        u_grid = np.ascontiguousarray(u_grid)
         for start in range(0, self.n_grid, _TABLE_CHUNK):
-            u_list.extend(u_grid[start:start + _TABLE_CHUNK].tolist())
-            s_list.extend(s_grid[start:start + _TABLE_CHUNK].tolist())
+            u_list.frombytes(u_grid[start:start + _TABLE_CHUNK].tobytes())
+            s_list.frombytes(s_grid[start:start + _TABLE_CHUNK].tobytes())
             pause()
         # one assignment: a reader sees no table or the whole table
         self._table = (u_grid, s_grid, u_list, s_list)

@@ -18,7 +18,10 @@ What every node of the package shares: parameters with descriptors, validation, 
 Parameters are declared with a descriptor (description with the unit, a range where one
 applies).  rclpy itself refuses values outside a declared range; :class:`ParamGuard` adds the
 node's own checks: a refused value gets ``SetParametersResult(successful=False, reason=...)``
-and the old value stays in force.
+and the old value stays in force; no exception of a check or of applying a value escapes, and
+``use_sim_time`` cannot change after start-up.  At start-up, :func:`declare` turns a value of
+the wrong type or out of range into one line naming the parameter, the value and what is
+allowed, and :func:`run` prints that line (no traceback) and exits with status 2.
 """
 
 from __future__ import annotations
@@ -29,6 +32,7 @@ import os
 import signal
 import sys
 import tempfile
+import time
 from typing import Callable, Dict, Optional
 
 from hasel_ssm_ros.interfaces import stamp_to_ns
@@ -78,6 +82,8 @@ _TYPE_NAMES = {
     Parameter.Type.DOUBLE_ARRAY: 'a list of doubles',
     Parameter.Type.STRING_ARRAY: 'a list of strings',
 }
+REFUSAL_LOG_PERIOD_S = 1.0
+"""ParamGuard logs at most one refusal line per this period in s (each reason is returned)."""
 MAX_REASON_CHARS = 300
 """Longest refusal reason or start-up error line (a value is never echoed in full)."""
 
@@ -204,6 +210,8 @@ class ParamGuard:
         self._node = node
         self._check = check
         self._apply = apply
+        self._last_log = -math.inf
+        self._unlogged = 0
         node.add_on_set_parameters_callback(self._on_set)
         node.add_post_set_parameters_callback(self._on_post_set)
 
@@ -214,7 +222,16 @@ class ParamGuard:
     def _refuse(self, params, why: str) -> SetParametersResult:
         names = ', '.join(p.name for p in params)
         reason = _one_line(f'refused {names}: {why}')
-        self._node.get_logger().warning(reason)
+        # rclpy's logger costs about 0.6 ms a call (it inspects the caller's frame, even for a
+        # throttled line): log at most one refusal per REFUSAL_LOG_PERIOD_S, with a count
+        now = time.monotonic()
+        if now - self._last_log >= REFUSAL_LOG_PERIOD_S:
+            more = f' ({self._unlogged} more refused since the last line)' \
+                if self._unlogged else ''
+            self._node.get_logger().warning(reason + more)
+            self._last_log, self._unlogged = now, 0
+        else:
+            self._unlogged += 1
         return SetParametersResult(successful=False, reason=reason)
 
     def _on_set(self, params) -> SetParametersResult:

@@ -24,12 +24,18 @@ numbers, ``n_grid`` outside ``[MIN_N_GRID, MAX_N_GRID]``, an empty or reversed r
 that is not monotone on its range, units other than V -> rad) is refused with the reason and
 the model in force stays.  Empty = no model (``V_ff = 0``, at once).
 
-The checks run in the parameter callback, on the control thread, and are bounded (the length
-first, in O(1); then at most ``MAX_JSON_CHARS`` characters parsed and a fixed 2001-point
-monotonicity check; about 0.3 ms in all).  An accepted model's dense inverse table is built
-in a worker thread (:class:`~hasel_ssm_ros.control.stages.ModelLoader`) and swapped into the
-stage in one assignment; until then the old model answers.  The node logs and counts
-(``n_model_updates``) each model when it comes in force.
+The checks run in the parameter callback, on the control thread, and are bounded: the length
+first, in O(1) (an oversized value is refused in about 0.05 ms), then at most
+``MAX_JSON_CHARS`` characters parsed and a fixed 2001-point monotonicity check (under 1 ms
+for the largest valid model; rclpy's log line of a refusal adds about 0.6 ms, at most once a
+second).  An accepted model's dense inverse table is built in a worker thread
+(:class:`~hasel_ssm_ros.control.stages.ModelLoader`) and swapped into the stage in one
+assignment; until then the old model answers.  The node logs and counts each model when it
+comes in force (``n_model_updates``; a build that fails, which the checks exclude, would be
+logged and counted in ``n_model_failures`` with the old model kept).  What the node cannot
+bound is rclpy's own work on a request before any callback: taking and converting a 10 MB
+``SetParameters`` request (rclpy deserialising it) costs the executor about 7 ms
+(``bench_model_update``).
 
 On every ``joint_states`` sample it publishes ``feedforward`` (position ``[theta_d]``, effort
 ``[V_ff]``) stamped with that sample's stamp, from the latest ``reference``.
