@@ -28,7 +28,6 @@ selecting the side, and ``s`` is the joint angle in rad. The units are carried a
 
 from __future__ import annotations
 
-from array import array
 import bisect
 from dataclasses import dataclass, field, InitVar
 import json
@@ -71,7 +70,7 @@ MAX_JSON_COMMAS = MAX_COEFFICIENTS + 16
 _MAX_INT_DIGITS = 30
 _KEYS_REQUIRED = ('coefficients', 'u_min', 'u_max')
 _KEYS = _KEYS_REQUIRED + ('model_type', 'input_unit', 'output_unit', 'n_grid')
-_TABLE_CHUNK = 4096
+_TABLE_CHUNK = 2048
 
 
 class ModelError(ValueError):
@@ -314,10 +313,10 @@ class SlowManifold:
         Parameters
         ----------
         pause_s : float, optional
-            Sleep this long, in s, between chunks of the build (4096 points each).  The
+            Sleep this long, in s, between chunks of the build (2048 points each).  The
             numpy steps release the GIL, the conversions to Python lists do not: in a worker
             thread a pause of a few tens of microseconds hands the GIL to a waiting control
-            thread at least once per chunk (about 0.1 ms) instead of once per switch interval
+            thread at least once per chunk (tens of us) instead of once per switch interval
             (5 ms).  0 (the default) builds in one go.
 
         """
@@ -339,13 +338,12 @@ class SlowManifold:
             s_grid = np.maximum.accumulate(s_grid)
         if not (np.all(np.isfinite(s_grid)) and s_grid[-1] > s_grid[0]):  # excluded above
             raise ModelError('g(u) cannot be inverted over the calibrated range')
-        # array('d') for the scalar path (bisect on it: ~1 us): filled by memory copies of
-        # 4096 points (~10 us each, with the GIL), not tolist() (~130 us per 4096 points)
-        u_list, s_list = array('d'), array('d')
-        u_grid = np.ascontiguousarray(u_grid)
+        # Python lists for the scalar path (bisect on a list is the fastest, ~1 us); tolist()
+        # holds the GIL, some tens of microseconds per chunk of 2048 points
+        u_list, s_list = [], []
         for start in range(0, self.n_grid, _TABLE_CHUNK):
-            u_list.frombytes(u_grid[start:start + _TABLE_CHUNK].tobytes())
-            s_list.frombytes(s_grid[start:start + _TABLE_CHUNK].tobytes())
+            u_list.extend(u_grid[start:start + _TABLE_CHUNK].tolist())
+            s_list.extend(s_grid[start:start + _TABLE_CHUNK].tolist())
             pause()
         # one assignment: a reader sees no table or the whole table
         self._table = (u_grid, s_grid, u_list, s_list)
