@@ -87,7 +87,7 @@ class Feedforward(Node):
         v_max = declare(self, 'V_max_V', 8000.0, 'V_ff is clipped to [-V_max, V_max] V',
                         1.0, 1e5, read_only=True)
         text = declare(self, 'model', '', 'slow-manifold model theta = g(V) (V -> rad) as the '
-                       'JSON of SlowManifold.to_json(); empty = none (V_ff = 0)')
+                       'JSON of SlowManifold.to_dict(); empty = none (V_ff = 0)')
         self.stage = FeedforwardStage(None, v_max)
         try:
             model = model_from_json(text)

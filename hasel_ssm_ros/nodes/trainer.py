@@ -75,7 +75,7 @@ class Trainer(Node):
         self.push_timeout_s = declare(self, 'push_timeout_s', 5.0, 'wait for the target '
                                       'node this long, in s', 0.0, 600.0)
         declare(self, 'retrain', False, 'set true to train again now')
-        declare(self, 'model', '', 'the last trained model (SlowManifold.to_json)')
+        declare(self, 'model', '', 'the last trained model (JSON of SlowManifold.to_dict)')
         self.result = None
         self.push_result = None
         self._allow_model = False
