@@ -47,7 +47,8 @@ def test_quick_run_refuses_the_hostile_models_accepts_the_valid_and_writes_its_f
         assert r['accepted'] is True and r['in_force_ms'] is not None, r
         assert r['build_ms'] is not None
     for r in rows:
-        assert r['missed_max'] is not None and r['missed_max'] >= 0 and r['n'] == 3
+        assert r['missed_max'] is not None and r['missed_max'] >= 0
+        assert r['n'] == (2 * 7 if r['case'].startswith('baseline') else 2)
         assert r['load'] == 'quiet' and r['busy_loops'] == 0
     assert by_case['10 MB string']['deser_ms'] > by_case['deep nesting']['deser_ms']
     assert (out / 'model_update.png').stat().st_size > 10_000

@@ -30,9 +30,11 @@ nesting (8000 levels, within the length bound), a 400-digit integer for ``u_min`
 * on the running graph (``joint_sim`` at 1 kHz with simulated-time stamps ``k`` ms and
   ``feedforward`` in their own processes; a probe in this process records both streams):
   ``missed``, the longest run of ``joint_states`` samples without a ``feedforward`` answer
-  from 20 ms before the request to 0.5 s after the response, and ``late_max_ms``, the largest
-  ``feedforward`` arrival minus the arrival of its ``joint_states`` sample in that window
-  (the baseline row: the same over 2 s with no request);
+  from 20 ms before the request to 0.5 s (``--quick``: 0.3 s) after the response, and
+  ``late_max_ms``, the largest ``feedforward`` arrival minus the arrival of its
+  ``joint_states`` sample in that window (the baseline row: the same over as many windows
+  with no request as all the cases have, so that a loaded machine's own hiccups show there
+  too);
 * ``in_force_ms``: for an accepted model, response -> first ``feedforward`` output with the
   new model's ``V_ff`` (its inverse table is built off the control path).
 
@@ -46,6 +48,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import signal
 import subprocess
 import sys
 import tempfile
@@ -261,6 +264,7 @@ def _row(name, windows, answers, in_force) -> dict:
     late = [w[1] for w in windows if w[1] is not None]
     row = {'case': name, 'n': len(windows),
            'missed_max': int(max(missed)) if missed else None,
+           'missed_median': float(np.median(missed)) if missed else None,
            'late_max_ms': float(max(late)) if late else None,
            'late_median_of_max_ms': float(np.median(late)) if late else None}
     if answers:
@@ -287,7 +291,8 @@ def graph_run(case_list, busy: int, repeats: int, settle_s: float = 0.5) -> list
     busy : int
         Extra busy-loop processes started for the run.
     repeats : int
-        Baseline windows (of ``settle_s``) to compare with.
+        Requests per case; the baseline has as many windows (of ``settle_s``) as all the
+        cases together, so that its tail compares with theirs.
     settle_s : float, optional
         Time after each response that counts to its window, in s.
 
@@ -301,8 +306,11 @@ def graph_run(case_list, busy: int, repeats: int, settle_s: float = 0.5) -> list
     from hasel_ssm_ros.nodes.common import control_qos, make_executor
 
     env = dict(os.environ, ROS_DOMAIN_ID=str(DOMAIN_ID))
-    procs = [subprocess.Popen(['timeout', '900', 'sh', '-c', 'while :; do :; done'])
-             for _ in range(busy)]
+    # each busy loop in its own process group (timeout and its shell), killed as a group
+    busy_loops = [subprocess.Popen(['timeout', '900', 'sh', '-c', 'while :; do :; done'],
+                                   stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                                   start_new_session=True) for _ in range(busy)]
+    procs = []
     tmp = tempfile.mkdtemp(prefix='bench_model_update_')
     context = rclpy.Context()
     rclpy.init(context=context, domain_id=DOMAIN_ID)
@@ -375,9 +383,9 @@ def graph_run(case_list, busy: int, repeats: int, settle_s: float = 0.5) -> list
             raise RuntimeError(f'setter: {ready.strip()}')
         lines = _Lines(setter.stdout.fileno())
         windows = []
-        for _ in range(repeats):
+        for _ in range(repeats * len(plan)):      # as many windows as the cases have
             t0 = clock()
-            spin_for(settle_s + 0.02)
+            spin_for(settle_s + 0.02)              # the length of a case's window
             windows.append(_runs(js, ff, t0, clock()))
         rows.append(_row('baseline (no request)', windows, [], []))
         for name, prepared in plan:
@@ -408,7 +416,10 @@ def graph_run(case_list, busy: int, repeats: int, settle_s: float = 0.5) -> list
         ex.remove_node(probe)
         probe.destroy_node()
     finally:
-        if len(procs) > busy + 2 and procs[-1].stdin:
+        for p in busy_loops:
+            os.killpg(p.pid, signal.SIGKILL)
+            p.wait()
+        if len(procs) > 2 and procs[-1].stdin:
             procs[-1].stdin.close()                    # the setter ends with its input
             try:
                 procs[-1].wait(10)
@@ -416,11 +427,7 @@ def graph_run(case_list, busy: int, repeats: int, settle_s: float = 0.5) -> list
                 pass
         for p in reversed(procs):
             if p.poll() is None:
-                if p.args[0] == 'timeout':
-                    p.kill()
-                    p.wait()
-                else:
-                    _stop_process(p)
+                _stop_process(p)
         rclpy.try_shutdown(context=context)
         for name in os.listdir(tmp):
             os.unlink(os.path.join(tmp, name))
@@ -431,14 +438,14 @@ def graph_run(case_list, busy: int, repeats: int, settle_s: float = 0.5) -> list
 # ---------------------------------------------------------------------------- report
 def run(quick: bool = False) -> list:
     """Measure every case (node side once, the graph quiet and, unless quick, loaded)."""
-    repeats = 3 if quick else 8
+    repeats, settle_s = (2, 0.3) if quick else (8, 0.5)
     case_list = cases(repeats)
     side = node_side(case_list)
     rows = []
     for load, busy in (('quiet', 0),) + ((() if quick else (('loaded', 2),))):
         with open('/proc/loadavg') as f:
             loadavg = float(f.read().split()[0])
-        for r in graph_run(case_list, busy, repeats):
+        for r in graph_run(case_list, busy, repeats, settle_s):
             r.update(side.get(r['case'], {}))
             r['load'], r['busy_loops'], r['loadavg_1min_at_start'] = load, busy, loadavg
             rows.append(r)
@@ -531,7 +538,8 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.strip().split('\n\n')[0])
     parser.add_argument('--out', default=None, help='write model_update.json and '
                         'model_update.png into this directory')
-    parser.add_argument('--quick', action='store_true', help='quiet run only, 3 repetitions')
+    parser.add_argument('--quick', action='store_true', help='quiet run only, 2 repetitions, '
+                        '0.3 s windows')
     parser.add_argument('--setter', nargs=2, metavar=('NODE', 'DIR'), default=None,
                         help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
