@@ -48,7 +48,7 @@ _MONOTONE_GRID = 2001
 MONOTONE_TOLERANCE = 1e-3
 
 # Bounds of a model (the schema of :meth:`SlowManifold.from_dict` / :meth:`from_json`).  A
-# real order-7 model is about 230 characters of JSON; the largest the schema allows (32
+# fitted order-7 model is about 340 characters of JSON; the largest the schema allows (32
 # coefficients of 24 characters, pretty-printed) about 1.3 k.
 MAX_COEFFICIENTS = 32
 """Most polynomial coefficients ``S_0 .. S_31`` (order 31; the paper uses up to 7)."""
