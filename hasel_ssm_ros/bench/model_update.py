@@ -458,10 +458,11 @@ def _fmt(v, spec='.1f'):
 
 def print_table(rows):
     """Print one line per run and case."""
-    print('model updates on a running feedforward (joint_sim 1 kHz): times in ms (median / max '
-          'over n), missed = longest run of unanswered control samples (1 ms)')
+    print('model updates on a running feedforward (joint_sim 1 kHz): median / max over n '
+          'requests (windows); times in ms, missed = longest run of unanswered control samples '
+          '(1 ms) per window')
     print(f'{"load":6} {"case":20} {"n":>2} {"result":8} {"callback":>13} {"deser":>6} '
-          f'{"service":>13} {"missed":>6} {"ff late":>11} {"in force":>11}')
+          f'{"service":>13} {"missed":>9} {"ff late":>11} {"in force":>11}')
     for r in rows:
         result = '-' if 'accepted' not in r else {True: 'accepted', False: 'refused'}.get(
             r['accepted'], 'mixed')
@@ -472,7 +473,7 @@ def print_table(rows):
         print(f'{r["load"]:6} {r["case"]:20} {r["n"]:>2} {result:8} '
               f'{pair("callback_ms", "callback_max_ms", ".2f"):>13} '
               f'{_fmt(r.get("deser_ms")):>6} {pair("service_ms", "service_max_ms"):>13} '
-              f'{_fmt(r.get("missed_max"), "d"):>6} '
+              f'{pair("missed_median", "missed_max", ".0f"):>9} '
               f'{pair("late_median_of_max_ms", "late_max_ms"):>11} '
               f'{pair("in_force_ms", "in_force_max_ms"):>11}')
     loads = sorted({(r['load'], r['busy_loops'], r['loadavg_1min_at_start']) for r in rows})
