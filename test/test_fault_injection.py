@@ -580,8 +580,8 @@ def test_a_second_publisher_on_muscle_command_drives_the_safe_state(rig):
     _assert_safe_within(rig, 'second publisher', t0, REACT_S + MARGIN_S)
     fault = _first_plant_fault(rig, t0, 'SECOND_PUBLISHER')
     assert fault is not None, 'the plant did not report the second publisher'
-    print(f'second publisher: plant_fault {(fault - t0) * 1e-6:.1f} ms after the rogue\'s '
-          f'first command ({n} sent)')
+    print(f'second publisher: plant_fault {(fault - t0) * 1e-6:.1f} ms after the first '
+          f'command of the rogue ({n} sent)')
     assert _diag_names(rig, 'SECOND_PUBLISHER') or _diag_names(rig, 'second publisher')
 
 
@@ -601,8 +601,8 @@ def test_a_command_no_supervisor_sends_is_refused_by_the_plant(rig):
     fault = _first_plant_fault(rig, t0, 'BOTH_CLUTCHES')
     assert fault is not None, 'the plant did not refuse both clutches'
     delay_ms = (fault - t0) * 1e-6
-    print(f'interlock: plant_fault BOTH_CLUTCHES {delay_ms:.1f} ms after the rogue\'s first '
-          f'command ({n} sent)')
+    print(f'interlock: plant_fault BOTH_CLUTCHES {delay_ms:.1f} ms after the first command '
+          f'of the rogue ({n} sent)')
     assert delay_ms <= (REACT_S + MARGIN_S + WALL_MARGIN_S) * 1e3
     rig.start('safety_supervisor')
     rig.ensure_running()

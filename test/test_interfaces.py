@@ -28,8 +28,8 @@ NAMES = itf.side_names('elbow')
 def _msg(name=(), position=(), velocity=(), effort=(), sec=1, nanosec=0):
     return SimpleNamespace(name=list(name), position=list(position), velocity=list(velocity),
                            effort=list(effort),
-                           header=SimpleNamespace(stamp=SimpleNamespace(sec=sec,
-                                                                         nanosec=nanosec)))
+                           header=SimpleNamespace(
+                               stamp=SimpleNamespace(sec=sec, nanosec=nanosec)))
 
 
 def test_each_topic_layout_is_decoded():
@@ -100,8 +100,8 @@ DECODERS = [lambda m: itf.decode_joint_state(m, 'elbow'),
 
 @settings(max_examples=200, deadline=None)
 @given(NAME_LISTS, ARRAYS, ARRAYS, ARRAYS, st.sampled_from(range(len(DECODERS))))
-def test_any_message_is_decoded_or_refused_never_an_other_exception(names, position,
-                                                                     velocity, effort, k):
+def test_any_message_is_decoded_or_refused_never_an_other_exception(
+        names, position, velocity, effort, k):
     msg = _msg(names, position, velocity, effort)
     try:
         out = DECODERS[k](msg)
