@@ -21,6 +21,8 @@ import shutil
 from hasel_ssm_ros.interfaces import CONTROLLER_STATE_TYPE, JOINT_STATE_TYPE
 from hasel_ssm_ros.io import bags
 from hasel_ssm_ros.io.bags import BagError, BagWriter
+from hasel_ssm_ros.io.loss import encode_loss_record, LOSS_RECORD_KEY
+from hypothesis import given, settings, strategies as st
 import numpy as np
 import pytest
 from rosbags.rosbag2 import Reader, StoragePlugin, Writer
@@ -353,3 +355,121 @@ def test_typestore_has_the_package_record_type():
     assert fields == ['header', 'source_stamp', 'theta_d_rad', 'theta_rad',
                       'theta_filtered_rad', 'v_ff_v', 'v_fb_v', 'v_right_v', 'v_left_v',
                       'clutch_right', 'clutch_left', 'mode']
+
+
+# ---------------------------------------------------------------------------- loss records
+def _loss(received=10, lost=0, exact=True):
+    return {'received': received, 'lost': lost, 'message_lost': lost, 'sequence_gaps': lost,
+            'publishers_max': 1, 'publication_runs': 1, 'unnumbered': 0, 'exact': exact}
+
+
+def _bag_with_record(path, record, storage='mcap', custom=None):
+    with BagWriter(path, storage=storage) as bag:
+        for topic in record:
+            bag.add_topic(topic, JOINT_STATE_TYPE)
+            bag.write(topic, 5, bags.joint_state(5, ['elbow'], [0.0]))
+        bag.set_custom_data(LOSS_RECORD_KEY, encode_loss_record(record))
+        for key, value in (custom or {}).items():
+            bag.set_custom_data(key, value)
+    return path
+
+
+@pytest.mark.parametrize('storage', STORAGES)
+def test_the_loss_record_round_trips_through_metadata_custom_data(tmp_path, storage):
+    record = {'/joint_states': _loss(), '/muscle_command': _loss(lost=3, exact=False)}
+    path = _bag_with_record(tmp_path / 'bag', record, storage, {'operator': 'lab 2'})
+    assert bags.read_loss_record(path) == bags.read_loss_record(path / 'metadata.yaml') \
+        == record
+    info = yaml.safe_load((path / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    # rosbag2 (metadata version >= 6) reads custom_data as a map of strings: nothing else
+    custom = info['custom_data']
+    assert isinstance(custom, dict) and custom['operator'] == 'lab 2'
+    assert all(isinstance(k, str) and isinstance(v, str) for k, v in custom.items())
+    with Reader(path) as reader:                              # and rosbags still reads it
+        assert reader.message_count == 2
+    assert bags.count_messages(path, 'joint_states') == 1
+    assert bags.read_custom_data(_storage_file(path)) == {}   # a bare storage file: none
+    assert bags.read_loss_record(_storage_file(path)) is None
+
+
+@pytest.mark.parametrize('bag', [CDR_TEST['mcap'], CDR_TEST['sqlite3'], TALKER['mcap'], EMPTY])
+def test_bags_of_other_recorders_have_no_loss_record_and_are_not_taken_as_gap_free(bag):
+    assert bags.read_loss_record(bag) is None                 # custom_data: ~, or none at all
+    with pytest.raises(BagError) as exc:
+        bags.require_no_loss(bag, ['/topic'])
+    _refused(exc, bag, 'no loss record')
+
+
+def test_require_no_loss_refuses_a_bag_that_lost_samples_naming_topic_and_counts(tmp_path):
+    record = {'/joint_states': _loss(received=990, lost=7), '/muscle_command': _loss()}
+    path = _bag_with_record(tmp_path / 'bag', record)
+    assert bags.require_no_loss(path, ['muscle_command']) == {'/muscle_command': _loss()}
+    with pytest.raises(BagError) as exc:
+        bags.require_no_loss(path, ['muscle_command', 'joint_states'])
+    _refused(exc, path, 'lost 7 samples of /joint_states', '990 received')
+    with pytest.raises(BagError) as exc:
+        bags.require_no_loss(path, ['feedback'])
+    _refused(exc, "no topic 'feedback'", '/joint_states, /muscle_command')
+
+
+def test_malformed_custom_data_and_loss_records_are_refused_with_one_line(tmp_path):
+    path = _bag_with_record(tmp_path / 'bag', {'/joint_states': _loss()})
+    meta = path / 'metadata.yaml'
+    text = meta.read_text()
+    for bad, why in [(encode_loss_record({'/joint_states': _loss()})[:-5], 'not JSON'),
+                     ('{"/joint_states": {"lost": -1}}', 'lacks')]:
+        info = yaml.safe_load(text)
+        info['rosbag2_bagfile_information']['custom_data'][LOSS_RECORD_KEY] = bad
+        meta.write_text(yaml.safe_dump(info))
+        with pytest.raises(BagError) as exc:
+            bags.read_loss_record(path)
+        _refused(exc, path, why)
+    info = yaml.safe_load(text)
+    info['rosbag2_bagfile_information']['custom_data'] = {'nested': {'a': 1}}
+    meta.write_text(yaml.safe_dump(info))
+    with pytest.raises(BagError) as exc:
+        bags.read_loss_record(path)
+    _refused(exc, 'custom_data', 'not a map of strings')
+    with BagWriter(tmp_path / 'other') as bag:
+        for key, value in [('', 'x'), ('k', 3), (None, 'x')]:
+            with pytest.raises(BagError) as exc:
+                bag.set_custom_data(key, value)
+            _refused(exc, 'custom_data needs a non-empty str key and a str value')
+
+
+# ---------------------------------------------------------------------------- raw JointState
+_finite = st.floats(allow_nan=False, width=64)
+
+
+@settings(max_examples=200, deadline=None)
+@given(stamp=st.integers(0, 2 ** 31 * 10 ** 9 - 1), frame=st.text(max_size=9),
+       names=st.lists(st.text(max_size=7), max_size=4),
+       fields=st.tuples(*[st.lists(_finite, max_size=3)] * 3), little=st.booleans())
+def test_parse_joint_state_cdr_reads_what_the_serialiser_wrote(stamp, frame, names, fields,
+                                                               little):
+    position, velocity, effort = fields
+    msg = bags.joint_state(stamp, ['j'] * len(names), position if len(position) == len(names)
+                           else (), velocity if len(velocity) == len(names) else (),
+                           effort if len(effort) == len(names) else (), frame_id=frame)
+    msg.name[:] = names                           # any names, any (even non-ASCII) text
+    data = bytes(bags.typestore().serialize_cdr(msg, JOINT_STATE_TYPE, little_endian=little))
+    got = bags.parse_joint_state_cdr(data)
+    sec, nanosec = msg.header.stamp.sec, msg.header.stamp.nanosec
+    assert got.stamp_ns == sec * 1_000_000_000 + nanosec and got.n_names == len(names)
+    assert got.position == tuple(msg.position) and got.velocity == tuple(msg.velocity)
+    assert got.effort == tuple(msg.effort)
+    for cut in range(0, len(data), max(1, len(data) // 7)):      # truncated: refused
+        if cut < len(data) - 3:
+            with pytest.raises(ValueError, match='not a serialised JointState'):
+                bags.parse_joint_state_cdr(data[:cut])
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.binary(max_size=200))
+def test_parse_joint_state_cdr_of_garbage_returns_or_refuses_never_crashes(data):
+    try:
+        got = bags.parse_joint_state_cdr(data)
+    except ValueError as err:
+        assert 'not a serialised JointState' in str(err) and '\n' not in str(err)
+    else:
+        assert len(got.position) * 8 <= len(data)

@@ -28,6 +28,12 @@ differ the bag is refused, naming both counts.
 
 Messages are typestore objects of :func:`typestore` (ROS 2 Jazzy types plus the package's
 ``hasel_ssm_ros/msg/ControllerState`` from ``msg_defs/ControllerState.msg``).
+
+Bags of the package's ``recorder`` carry its loss record (per topic: samples received, and
+lost as counted from message-lost events and sequence gaps, :mod:`hasel_ssm_ros.io.loss`) in
+``metadata.yaml``'s ``custom_data`` (a map of strings, as rosbag2 reads it);
+:func:`read_loss_record` reads it and :func:`require_no_loss` refuses a bag that lost
+samples, for analyses that take differences between consecutive messages.
 """
 
 from __future__ import annotations
@@ -35,11 +41,13 @@ from __future__ import annotations
 from dataclasses import dataclass
 import functools
 from pathlib import Path, PurePath
+import struct
 import sys
 from types import TracebackType
-from typing import Any, Optional, Sequence, Union
+from typing import Any, NamedTuple, Optional, Sequence, Union
 
 from hasel_ssm_ros.interfaces import CONTROLLER_STATE_TYPE, JOINT_STATE_TYPE, ns_to_stamp
+from hasel_ssm_ros.io.loss import decode_loss_record, LOSS_RECORD_KEY
 import numpy as np
 from rosbags.interfaces import (Qos, QosDurability, QosHistory, QosLiveliness,
                                 QosReliability, QosTime)
@@ -401,6 +409,118 @@ def read_messages(path: PathLike, topic: str,
     return _decode(bag, _read_topic(bag, topic, msgtype))
 
 
+def read_custom_data(path: PathLike) -> dict:
+    """
+    Return the ``custom_data`` of a bag folder's ``metadata.yaml`` (metadata version >= 6).
+
+    Parameters
+    ----------
+    path : str or pathlib.Path
+        Bag folder or its ``metadata.yaml``; a bare storage file has no metadata: ``{}``.
+
+    Returns
+    -------
+    dict
+        Key -> value, both str (empty if the bag has none, ``custom_data: ~``).
+
+    Raises
+    ------
+    BagError
+        If the bag cannot be read or ``custom_data`` is not a map of strings.
+
+    """
+    bag = _bag_path(path)
+    if not bag.is_dir():
+        return {}
+    custom = _metadata(bag).get('custom_data')
+    if custom is None:
+        return {}
+    if not isinstance(custom, dict) or not all(isinstance(k, str) and isinstance(v, str)
+                                               for k, v in custom.items()):
+        raise BagError(f'bag {bag}: custom_data in metadata.yaml is not a map of strings')
+    return dict(custom)
+
+
+def read_loss_record(path: PathLike) -> Optional[dict]:
+    """
+    Return the recorder's loss record of a bag, or None if the bag has none.
+
+    Parameters
+    ----------
+    path : str or pathlib.Path
+        Bag folder or its ``metadata.yaml``.
+
+    Returns
+    -------
+    dict or None
+        Topic name -> ``{'received', 'lost', 'message_lost', 'sequence_gaps',
+        'publishers_max', 'publication_runs', 'unnumbered', 'exact'}`` (see
+        :mod:`hasel_ssm_ros.io.loss`); None for a bag written by something else (``ros2 bag
+        record``, an older recorder) or a bare storage file.
+
+    Raises
+    ------
+    BagError
+        If the bag cannot be read or its loss record is malformed.
+
+    """
+    bag = _bag_path(path)
+    text = read_custom_data(bag).get(LOSS_RECORD_KEY)
+    if text is None:
+        return None
+    try:
+        return decode_loss_record(text)
+    except ValueError as err:
+        raise BagError(f'bag {bag}: {err}') from None
+
+
+def require_no_loss(path: PathLike, topics: Sequence[str]) -> dict:
+    """
+    Refuse a bag whose recorder lost samples of the given topics; return their loss records.
+
+    Call it before taking differences between consecutive messages (a lost sample turns two
+    steps into one).
+
+    Parameters
+    ----------
+    path : str or pathlib.Path
+        Bag folder or its ``metadata.yaml``.
+    topics : sequence of str
+        Topic names (``x`` also matches ``/x``).
+
+    Returns
+    -------
+    dict
+        Recorded topic name -> its loss record (``lost`` 0 in each).
+
+    Raises
+    ------
+    BagError
+        If the bag has no loss record, a topic is not in it, or a topic lost samples (naming
+        the topic and the counts).
+
+    """
+    bag = _bag_path(path)
+    record = read_loss_record(bag)
+    if record is None:
+        raise BagError(f'bag {bag}: no loss record (not written by the hasel_ssm_ros '
+                       'recorder?), so gaps cannot be ruled out')
+    out = {}
+    for topic in topics:
+        name = next((n for n in _topic_names(topic) if n in record), None)
+        if name is None:
+            raise BagError(f'bag {bag}: the loss record has no topic {topic!r} (it has '
+                           f'{", ".join(sorted(record)) or "none"})')
+        rec = record[name]
+        if rec['lost']:
+            raise BagError(f'bag {bag}: the recorder lost {rec["lost"]} samples of {name} '
+                           f'({rec["message_lost"]} message-lost events, '
+                           f'{rec["sequence_gaps"]} in sequence gaps, {rec["received"]} '
+                           'received)')
+        out[name] = rec
+    return out
+
+
 @dataclass(frozen=True)
 class JointSeries:
     """
@@ -511,6 +631,77 @@ def read_joint_states(path: PathLike, topic: str,
     recv = np.array([t for t, _ in msgs], dtype=np.int64)
     return JointSeries(data.name, stamps, recv, name, fields['position'], fields['velocity'],
                        fields['effort'])
+
+
+class JointStateCdr(NamedTuple):
+    """Stamp and arrays of one serialised ``sensor_msgs/JointState`` (see below)."""
+
+    stamp_ns: int
+    n_names: int
+    position: tuple
+    velocity: tuple
+    effort: tuple
+
+
+def parse_joint_state_cdr(data) -> JointStateCdr:
+    """
+    Read stamp and arrays of a CDR-serialised ``sensor_msgs/JointState``, without rclpy.
+
+    About twenty times cheaper than deserialising a message object (the recorder joins four
+    topics per control sample with it).  XCDR1 (``CDR_LE`` / ``CDR_BE``), as rmw sends it.
+
+    Parameters
+    ----------
+    data : bytes-like
+        The serialised message, encapsulation header included.
+
+    Returns
+    -------
+    JointStateCdr
+        ``header.stamp`` in ns, the number of names, and position / velocity / effort.
+
+    Raises
+    ------
+    ValueError
+        If the data is truncated or not a JointState (one line).
+
+    """
+    try:
+        if len(data) < 16 or data[0] != 0 or data[1] > 1:
+            raise ValueError('not XCDR1 data')
+        end = '<' if data[1] else '>'
+        u32 = struct.Struct(end + 'I').unpack_from
+        sec, nanosec = struct.unpack_from(end + 'iI', data, 4)
+        size = len(data) - 4
+        off = 8 + 4 + u32(data, 12)[0]                       # frame_id (length with NUL)
+        off = (off + 3) & ~3
+        n_names = u32(data, 4 + off)[0]
+        if n_names * 4 > size:
+            raise ValueError(f'{n_names} names')
+        off += 4
+        for _ in range(n_names):
+            off = (off + 3) & ~3
+            off += 4 + u32(data, 4 + off)[0]
+        arrays = []
+        for _ in range(3):
+            off = (off + 3) & ~3
+            count = u32(data, 4 + off)[0]
+            off += 4
+            if count:
+                off = (off + 7) & ~7
+                if off + 8 * count > size:
+                    raise ValueError(f'{count} values')
+                arrays.append(struct.unpack_from(f'{end}{count}d', data, 4 + off))
+                off += 8 * count
+            else:
+                arrays.append(())
+        if off > size:
+            raise ValueError('truncated')
+    except (struct.error, TypeError, IndexError) as err:
+        raise ValueError(f'not a serialised JointState ({_one_line(err)})') from None
+    except ValueError as err:
+        raise ValueError(f'not a serialised JointState ({err})') from None
+    return JointStateCdr(sec * 1_000_000_000 + nanosec, n_names, *arrays)
 
 
 # ---------------------------------------------------------------------------- writing
@@ -703,6 +894,27 @@ class BagWriter:
         else:
             self.abort()
         return False
+
+    def set_custom_data(self, key: str, value: str) -> None:
+        """
+        Set one ``custom_data`` entry of ``metadata.yaml`` (written when the bag closes).
+
+        Parameters
+        ----------
+        key, value : str
+            rosbag2 reads ``custom_data`` as a map of strings.
+
+        Raises
+        ------
+        BagError
+            If key or value is not a string (or the key is empty), or the bag is not open.
+
+        """
+        writer = self._require_open()
+        if not isinstance(key, str) or not key or not isinstance(value, str):
+            raise BagError(f'bag {self.path}: custom_data needs a non-empty str key and a str '
+                           f'value, got {type(key).__name__} -> {type(value).__name__}')
+        writer.set_custom_data(key, value)
 
     def _require_open(self) -> Writer:
         if self._writer is None:
