@@ -39,8 +39,8 @@ from hasel_ssm_ros import interfaces as itf
 from hasel_ssm_ros.control.safety import SideCommand
 from hasel_ssm_ros.control.scheduler import SchedulerParams
 from hasel_ssm_ros.control.stages import SideMapper
-from hasel_ssm_ros.nodes.common import (CONTROL_QOS, declare, finite, joint_state,
-                                        RejectCounter, remember_by_stamp, run)
+from hasel_ssm_ros.nodes.common import (CONTROL_PUBLISHER_QOS, CONTROL_QOS, declare, finite,
+                                        joint_state, RejectCounter, remember_by_stamp, run)
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
@@ -80,7 +80,8 @@ class ClutchSchedulerNode(Node):
         self._theta_d = 0.0
         self.overrides = 0
         self.reject = RejectCounter(self)
-        self.pub = self.create_publisher(JointState, itf.TOPIC_MUSCLE_REQUEST, CONTROL_QOS)
+        self.pub = self.create_publisher(JointState, itf.TOPIC_MUSCLE_REQUEST,
+                                         CONTROL_PUBLISHER_QOS)
         sub = self.create_subscription
         sub(JointState, itf.TOPIC_MUSCLE_COMMAND, self._on_applied, CONTROL_QOS)
         if self.mode in ('ff', 'ff+fb'):

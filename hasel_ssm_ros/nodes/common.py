@@ -55,7 +55,18 @@ def control_qos(depth: int = 10) -> QoSProfile:
 
 
 CONTROL_QOS = control_qos(10)
-"""QoS of every control-path topic: reliable, keep last 10, volatile (recorders get it all)."""
+"""QoS of every control-path subscription: reliable, keep last 10, volatile (fresh data)."""
+
+CONTROL_PUBLISHER_QOS = control_qos(1000)
+"""
+QoS of every control-path publisher: reliable, keep last 1000 (1 s at 1 kHz), volatile.
+
+A reliable publisher can resend a sample only while its own history holds it: with 10, a
+subscriber whose process is starved for more than 10 samples (the recorder, a probe) loses
+them whatever its own queue depth.  A deep publisher history costs memory only while a
+subscriber lags; the controllers subscribe with :data:`CONTROL_QOS` (depth 10) and always act
+on the newest samples.
+"""
 
 
 def declare(node: Node, name: str, default, description: str, lo=None, hi=None,
@@ -331,5 +342,6 @@ def run(node_class, args=None) -> int:
     return 0
 
 
-__all__ = ['CONTROL_QOS', 'control_qos', 'declare', 'finite', 'joint_state', 'make_executor',
-           'Parameter', 'ParamGuard', 'RejectCounter', 'remember_by_stamp', 'run', 'spin_nodes']
+__all__ = ['CONTROL_PUBLISHER_QOS', 'CONTROL_QOS', 'control_qos', 'declare', 'finite',
+           'joint_state', 'make_executor', 'Parameter', 'ParamGuard', 'RejectCounter',
+           'remember_by_stamp', 'run', 'spin_nodes']

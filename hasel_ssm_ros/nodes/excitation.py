@@ -27,7 +27,8 @@ turns it into side voltages.
 
 from hasel_ssm_ros import interfaces as itf
 from hasel_ssm_ros.model.excitation import excitation_for_rate, random_excitation
-from hasel_ssm_ros.nodes.common import CONTROL_QOS, declare, joint_state, run
+from hasel_ssm_ros.nodes.common import (CONTROL_PUBLISHER_QOS, CONTROL_QOS, declare, joint_state,
+                                        run)
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
@@ -67,7 +68,7 @@ class Excitation(Node):
         self.u = u
         self.k = 0
         self.finished = False
-        self.pub = self.create_publisher(JointState, itf.TOPIC_EXCITATION, CONTROL_QOS)
+        self.pub = self.create_publisher(JointState, itf.TOPIC_EXCITATION, CONTROL_PUBLISHER_QOS)
         self.create_subscription(JointState, itf.TOPIC_JOINT_STATES, self._on_joint,
                                  CONTROL_QOS)
 

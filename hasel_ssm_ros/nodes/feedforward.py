@@ -32,8 +32,8 @@ import json
 from hasel_ssm_ros import interfaces as itf
 from hasel_ssm_ros.control.stages import check_joint_model, FeedforwardStage
 from hasel_ssm_ros.model.slow_manifold import ModelError, SlowManifold
-from hasel_ssm_ros.nodes.common import (CONTROL_QOS, declare, finite, joint_state,
-                                        ParamGuard, RejectCounter, run)
+from hasel_ssm_ros.nodes.common import (CONTROL_PUBLISHER_QOS, CONTROL_QOS, declare, finite,
+                                        joint_state, ParamGuard, RejectCounter, run)
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
@@ -87,7 +87,7 @@ class Feedforward(Node):
         self.n_model_updates = 0
         self.reject = RejectCounter(self)
         self._theta_d = None
-        self.pub = self.create_publisher(JointState, itf.TOPIC_FEEDFORWARD, CONTROL_QOS)
+        self.pub = self.create_publisher(JointState, itf.TOPIC_FEEDFORWARD, CONTROL_PUBLISHER_QOS)
         self.create_subscription(JointState, itf.TOPIC_REFERENCE, self._on_reference,
                                  CONTROL_QOS)
         self.create_subscription(JointState, itf.TOPIC_JOINT_STATES, self._on_joint,

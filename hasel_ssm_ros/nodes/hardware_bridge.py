@@ -36,8 +36,8 @@ from hasel_ssm_ros.io.bridge_protocol import (BridgeClient, DEFAULT_COUNTS_PER_R
                                               ProtocolError, STATUS_ENCODER_FAULT,
                                               STATUS_ESTOP, status_names,
                                               STATUS_OVER_VOLTAGE, STATUS_WATCHDOG)
-from hasel_ssm_ros.nodes.common import (CONTROL_QOS, declare, finite, joint_state,
-                                        RejectCounter, run)
+from hasel_ssm_ros.nodes.common import (CONTROL_PUBLISHER_QOS, CONTROL_QOS, declare, finite,
+                                        joint_state, RejectCounter, run)
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
@@ -69,8 +69,9 @@ class HardwareBridge(Node):
         self.n_outputs_off = 0
         self._commanded = False        # a sample without WATCHDOG was seen
         self._fault_sent_ns = None
-        self.pub = self.create_publisher(JointState, itf.TOPIC_JOINT_STATES, CONTROL_QOS)
-        self.fault_pub = self.create_publisher(String, itf.TOPIC_PLANT_FAULT, CONTROL_QOS)
+        self.pub = self.create_publisher(JointState, itf.TOPIC_JOINT_STATES, CONTROL_PUBLISHER_QOS)
+        self.fault_pub = self.create_publisher(String, itf.TOPIC_PLANT_FAULT,
+                                               CONTROL_PUBLISHER_QOS)
         self.create_subscription(JointState, itf.TOPIC_MUSCLE_COMMAND, self._on_command,
                                  CONTROL_QOS)
         self.client.send_hello()

@@ -37,8 +37,8 @@ from builtin_interfaces.msg import Time as TimeMsg
 from hasel_ssm_ros import interfaces as itf
 from hasel_ssm_ros.control.safety import SAFE_COMMAND
 from hasel_ssm_ros.io.files import read_yaml
-from hasel_ssm_ros.nodes.common import (CONTROL_QOS, declare, finite, joint_state,
-                                        ParamGuard, RejectCounter, run)
+from hasel_ssm_ros.nodes.common import (CONTROL_PUBLISHER_QOS, CONTROL_QOS, declare, finite,
+                                        joint_state, ParamGuard, RejectCounter, run)
 from hasel_ssm_ros.plant.joint import AntagonisticJoint, JointParams
 from rclpy.clock import Clock as RosClock
 from rclpy.clock import ClockType
@@ -98,7 +98,7 @@ class JointSim(Node):
         self.n_watchdog = 0            # ticks run on the safe state for want of commands
         self._since_command = 0
         self._theta = self.plant.measure()
-        self.pub = self.create_publisher(JointState, itf.TOPIC_JOINT_STATES, CONTROL_QOS)
+        self.pub = self.create_publisher(JointState, itf.TOPIC_JOINT_STATES, CONTROL_PUBLISHER_QOS)
         self.create_subscription(JointState, itf.TOPIC_MUSCLE_COMMAND, self._on_command,
                                  CONTROL_QOS)
         self._ticks = 0

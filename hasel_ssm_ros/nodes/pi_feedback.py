@@ -26,8 +26,8 @@ one sample older than in the single-process pipeline.  Publishes ``feedback`` (p
 
 from hasel_ssm_ros import interfaces as itf
 from hasel_ssm_ros.control.stages import FeedbackStage
-from hasel_ssm_ros.nodes.common import (CONTROL_QOS, declare, finite, joint_state,
-                                        ParamGuard, RejectCounter, run)
+from hasel_ssm_ros.nodes.common import (CONTROL_PUBLISHER_QOS, CONTROL_QOS, declare, finite,
+                                        joint_state, ParamGuard, RejectCounter, run)
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
@@ -60,7 +60,7 @@ class PiFeedback(Node):
         self._theta_d = None
         self._sigma, self._hold, self._v_prev = 0, True, 0.0
         self.reject = RejectCounter(self)
-        self.pub = self.create_publisher(JointState, itf.TOPIC_FEEDBACK, CONTROL_QOS)
+        self.pub = self.create_publisher(JointState, itf.TOPIC_FEEDBACK, CONTROL_PUBLISHER_QOS)
         self.create_subscription(JointState, itf.TOPIC_JOINT_STATES, self._on_joint,
                                  CONTROL_QOS)
         self.create_subscription(JointState, itf.TOPIC_MUSCLE_COMMAND, self._on_command,

@@ -25,7 +25,7 @@ import math
 
 from hasel_ssm_ros import interfaces as itf
 from hasel_ssm_ros.control.references import KINDS, reference_signal
-from hasel_ssm_ros.nodes.common import CONTROL_QOS, declare, joint_state, ParamGuard, run
+from hasel_ssm_ros.nodes.common import CONTROL_PUBLISHER_QOS, declare, joint_state, ParamGuard, run
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
@@ -60,7 +60,7 @@ class Reference(Node):
                             'its last value')
         self.theta_d = reference_signal(kind, duration, 1.0 / self.rate_hz, amplitude, seed,
                                         knots, freq, step, csv).tolist()
-        self.pub = self.create_publisher(JointState, itf.TOPIC_REFERENCE, CONTROL_QOS)
+        self.pub = self.create_publisher(JointState, itf.TOPIC_REFERENCE, CONTROL_PUBLISHER_QOS)
         self._t0 = None
         self.finished = False
         self.timer = self.create_timer(1.0 / self.rate_hz, self.tick)
