@@ -50,8 +50,9 @@ def forced_bag(tmp_path_factory):
         graph = bringup.ComposedGraph(specs, context=context)
         sim = graph.node('joint_sim')
         graph.spin(until=lambda: sim.plant.state.time_s >= 14.0, duration_s=120.0)
-        received = dict(graph.node('recorder').received)
+        recorder = graph.node('recorder')
         graph.stop()                                  # destroys the recorder: bag closed
+        received = dict(recorder.received)            # final: it writes what it still held
     finally:
         rclpy.try_shutdown(context=context)
     return bag, received

@@ -17,22 +17,45 @@
 
 mcap (default) or sqlite3, metadata version 9 as Jazzy's ``ros2 bag record`` writes it.  The
 control-path topics (all ``sensor_msgs/JointState``) are taken as raw CDR and written
-unchanged, stamped with the reception time; the message count per topic in ``metadata.yaml``
-is exactly what was received.  With ``controller_state`` (default on) it also writes one
-``hasel_ssm_ros/msg/ControllerState`` record (``msg_defs/ControllerState.msg``) per
-``muscle_command``, joining the messages that carry the same joint-state stamp.  SIGINT
-closes the bag cleanly (metadata written); the bag opens and reads to its last message.
-Its subscriptions are reliable with a deep queue (``queue_depth``, 1000 by default: one
-second at 1 kHz), so a stalled write loses nothing (``bench_recorder`` measures it).
+unchanged, stamped with the reception time (the middleware's, on the system clock; the node's
+clock under sim time; strictly increasing per topic); the message count per topic in
+``metadata.yaml`` is exactly what was received.  With ``controller_state`` (default on) it
+also writes one ``hasel_ssm_ros/msg/ControllerState`` record (``msg_defs/ControllerState.msg``)
+per ``muscle_command``, joining the messages that carry the same joint-state stamp (the last
+2000 stamps of each joined topic are kept, 2 s at 1 kHz; a command waits up to 1 s for them).
+SIGINT closes the bag cleanly: what the subscriptions still hold is written first (up to
+``queue_depth`` per topic), then ``metadata.yaml``; the bag opens and reads to its last
+message.
+
+Its subscriptions are reliable, keep last ``queue_depth`` (10000 by default: 10 s at 1 kHz,
+shared by all publishers of a topic, so that a request flood does not push out the real
+controller's samples).  That alone does not make a stall harmless: a reliable publisher can
+only resend what its own history still holds, so the package's control-path publishers keep
+1000 samples (``CONTROL_PUBLISHER_QOS``).  The subscriptions are taken every 5 ms by a timer
+(they live on a second node, ``<name>_tap``, that no executor spins), not one executor
+dispatch per message: that costs a third less CPU at 7 kHz, and the recorder's CPU is what
+decides whether it keeps up on a loaded machine (``bench_recorder --load 2 --flood``).
+
+**Loss accounting.**  Every topic's loss is counted (:mod:`hasel_ssm_ros.io.loss`) from the
+middleware's message-lost events and from gaps in the publishers' sequence numbers (exact with
+one publisher on a topic, an estimate with several, flagged ``exact: false``).  A loss is
+logged as it is seen (a warning, at most every 5 s) and at close (one line per topic that lost
+samples, else one line saying nothing was lost); the per-topic record is written into the bag
+(``custom_data`` key ``hasel_ssm_ros.loss_record`` of ``metadata.yaml``, read with
+:func:`hasel_ssm_ros.io.bags.read_loss_record`).  Not counted: samples published before the
+recorder matched the publisher, and samples still in flight at the SIGINT.
 """
 
-from collections import OrderedDict
+from collections import deque, OrderedDict
+import time
 
 from hasel_ssm_ros import interfaces as itf
-from hasel_ssm_ros.io.bags import BagError, BagWriter, controller_state
-from hasel_ssm_ros.nodes.common import control_qos, declare, remember_by_stamp, run
+from hasel_ssm_ros.io.bags import BagError, BagWriter, controller_state, parse_joint_state_cdr
+from hasel_ssm_ros.io.loss import encode_loss_record, LOSS_RECORD_KEY, TopicLoss
+from hasel_ssm_ros.nodes.common import control_qos, declare, run
+from rclpy.clock import Clock, ClockType
+from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.node import Node
-from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
 
 DEFAULT_TOPICS = [itf.TOPIC_JOINT_STATES, itf.TOPIC_REFERENCE, itf.TOPIC_FEEDFORWARD,
@@ -42,6 +65,18 @@ DEFAULT_TOPICS = [itf.TOPIC_JOINT_STATES, itf.TOPIC_REFERENCE, itf.TOPIC_FEEDFOR
 
 _JOIN = (itf.TOPIC_JOINT_STATES, itf.TOPIC_FEEDFORWARD, itf.TOPIC_FEEDBACK,
          itf.TOPIC_REFERENCE)
+JOIN_DEPTH = 2000
+"""Stamps kept per joined topic for the ControllerState records (2 s at 1 kHz)."""
+JOIN_WAIT_S = 1.0
+"""How long a command waits for the samples it answers (its ControllerState record), in s."""
+POLL_PERIOD_S = 0.005
+"""Period of the steady-clock timer that takes every queued message, in s."""
+WARN_PERIOD_S = 5.0
+"""At most one loss warning per this period, in s (the count goes on)."""
+
+
+def _noop(_msg):
+    """Stand in for a subscription callback the executor never calls (the tap is not spun)."""
 
 
 class Recorder(Node):
@@ -59,78 +94,219 @@ class Recorder(Node):
                                   'ControllerState record per muscle_command', read_only=True)
         self.mode = declare(self, 'mode', '', 'mode string stored in the ControllerState '
                             'records', read_only=True)
-        depth = declare(self, 'queue_depth', 1000, 'subscription queue depth (reliable, keep '
-                        'last): messages buffered while a write stalls, 1 s at 1 kHz',
-                        1, 1000000, read_only=True)
-        qos = control_qos(depth)
+        self.depth = declare(self, 'queue_depth', 10000, 'subscription queue depth (reliable, '
+                             'keep last): messages buffered while the recorder lags, 10 s at '
+                             '1 kHz', 1, 1000000, read_only=True)
         if not path:
             raise ValueError('parameter bag (the output folder) is required')
+        names = [self.resolve_topic_name(t) for t in topics]
         self.bag = BagWriter(path, storage)
         self.bag.__enter__()
         self.received = {}
+        self.loss = {}
+        self.undecodable = 0
+        self._clock = self.get_clock()
         self._latest = {t: OrderedDict() for t in _JOIN}
-        self._names = {}
-        for topic in topics:
-            name = self.resolve_topic_name(topic)
+        self._last_log = {}
+        self._next_warning = 0.0
+        self._pending = deque()
+        self._closed = False
+        # The subscriptions live on a second node that no executor spins: a timer takes
+        # everything queued every POLL_PERIOD_S, instead of one executor dispatch per message
+        # (a third of the recorder's CPU at 7 kHz); their events run on this node.
+        self._tap = Node(f'{self.get_name()}_tap', namespace=self.get_namespace(),
+                         context=self.context, use_global_arguments=False,
+                         enable_rosout=False, start_parameter_services=False)
+        qos = control_qos(self.depth)
+        taps = []
+        for topic, name in zip(topics, names):
             self.bag.add_topic(name, itf.JOINT_STATE_TYPE)
             self.received[name] = 0
-            self._names[topic] = name
-            self.create_subscription(JointState, topic,
-                                     lambda data, t=topic, n=name: self._on_raw(t, n, data),
-                                     qos, raw=True)
+            self._last_log[name] = -1
+            loss = self.loss[name] = TopicLoss()
+            events = SubscriptionEventCallbacks(
+                message_lost=lambda e, n=name: self._on_lost(n, e.total_count_change),
+                matched=lambda e, c=loss: c.on_matched(e.current_count,
+                                                       e.current_count_change))
+            sub = self._tap.create_subscription(JointState, name, _noop, qos, raw=True,
+                                                event_callbacks=events)
+            for handler in sub.event_handlers:
+                self._tap.remove_waitable(handler)
+                self.add_waitable(handler)
+            taps.append((topic, name, sub))
+        # muscle_command first: the samples its commands answer are taken after them
+        self._subs = sorted(taps, key=lambda x: x[0] != itf.TOPIC_MUSCLE_COMMAND)
+        self._ff_recorded = itf.TOPIC_FEEDFORWARD in topics
+        self._fb_recorded = itf.TOPIC_FEEDBACK in topics
         self._state_topic = None
         if self.with_state:
             self._state_topic = self.resolve_topic_name(itf.TOPIC_CONTROLLER_STATE)
             self.bag.add_topic(self._state_topic, itf.CONTROLLER_STATE_TYPE)
             self.received[self._state_topic] = 0
-        self._closed = False
+        self.create_timer(POLL_PERIOD_S, self._take_all,
+                          clock=Clock(clock_type=ClockType.STEADY_TIME))
 
-    def _on_raw(self, topic, name, data):
-        now = self.get_clock().now().nanoseconds
+    def _take_all(self):
+        """Take and write every queued message (at most ``queue_depth`` per topic)."""
+        sim = self._clock.ros_time_is_active
+        commands = []
+        for topic, name, sub in self._subs:
+            handle = sub.handle
+            with handle:
+                for _ in range(self.depth):
+                    taken = handle.take_message(JointState, True)
+                    if taken is None:
+                        break
+                    cmd = self._on_raw(topic, name, taken[0], taken[1], sim)
+                    if cmd is not None:
+                        commands.append(cmd)
+        # after the other topics were taken, the samples a command answers are in, or they
+        # come a little later (a repair under load): a command waits up to JOIN_WAIT_S for
+        # them, and the records are written in the commands' order
+        t = time.monotonic()
+        self._pending.extend((t, now, cmd) for now, cmd in commands)
+        pending = self._pending
+        while pending:
+            t_taken, now, cmd = pending[0]
+            if not self._write_state(now, cmd, final=t - t_taken >= JOIN_WAIT_S):
+                break
+            pending.popleft()
+
+    def _log_time(self, name, info, sim) -> int:
+        """
+        Return the log time of a message in ns: its reception, strictly increasing per topic.
+
+        The middleware's reception time (system clock) unless sim time is active (then the
+        node's clock); never earlier than the previous message's, so that readers that sort by
+        log time keep every topic in its received order.
+        """
+        t = self._clock.now().nanoseconds if sim else info.get('received_timestamp') or 0
+        if t <= 0:
+            t = time.time_ns()
+        last = self._last_log[name]
+        if t <= last:
+            t = last + 1
+        self._last_log[name] = t
+        return t
+
+    def _on_raw(self, topic, name, data, info, sim=False):
+        """Write one message and account it; return ``(log time, command)`` to join, or None."""
+        now = self._log_time(name, info, sim)
         self.bag.write_raw(name, now, data)
         self.received[name] += 1
-        if self._state_topic is None:
-            return
-        if topic in _JOIN:
-            msg = deserialize_message(data, JointState)
-            remember_by_stamp(self._latest[topic], msg.header.stamp, msg, 200)
-        elif topic == itf.TOPIC_MUSCLE_COMMAND:
-            self._write_state(now, deserialize_message(data, JointState))
+        gap = self.loss[name].on_sample(info.get('publication_sequence_number'))
+        if gap:
+            self._warn_loss(name, gap, 'a sequence gap')
+        if self._state_topic is None or not (topic in _JOIN
+                                             or topic == itf.TOPIC_MUSCLE_COMMAND):
+            return None
+        try:
+            msg = parse_joint_state_cdr(data)
+        except ValueError:
+            self.undecodable += 1
+            return None
+        if topic == itf.TOPIC_MUSCLE_COMMAND:
+            return now, msg
+        store = self._latest[topic]
+        store[msg.stamp_ns] = msg
+        if len(store) > JOIN_DEPTH:
+            store.popitem(last=False)
+        return None
 
-    def _write_state(self, now, cmd):
-        key = itf.stamp_to_ns(cmd.header.stamp.sec, cmd.header.stamp.nanosec)
-        js = self._latest[itf.TOPIC_JOINT_STATES].get(key)
-        if js is None or len(cmd.effort) != 2 or len(cmd.position) != 2:
+    def _on_lost(self, name, count_change):
+        self.loss[name].on_message_lost(count_change)
+        if count_change > 0:
+            self._warn_loss(name, count_change, 'message-lost events')
+
+    def _warn_loss(self, name, n, how):
+        # throttled here: rclpy's own throttle inspects the caller's frame on every call
+        # (milliseconds), which a starved recorder losing samples cannot afford
+        t = time.monotonic()
+        if t < self._next_warning:
             return
+        self._next_warning = t + WARN_PERIOD_S
+        self.get_logger().warning(
+            f'lost {n} samples of {name} ({how}); {self.loss[name].lost} lost so far')
+
+    def _write_state(self, now, cmd, final=True) -> bool:
+        """
+        Write the ControllerState record of one command; return False to try it again later.
+
+        Not final, a command whose joint state (or recorded feedforward / feedback) is not in
+        yet is left for a later tick; final, it is written with what is there (the joint
+        state is required) or dropped.
+        """
+        key = cmd.stamp_ns
+        js = self._latest[itf.TOPIC_JOINT_STATES].get(key)
         ff = self._latest[itf.TOPIC_FEEDFORWARD].get(key)
         fb = self._latest[itf.TOPIC_FEEDBACK].get(key)
+        if not final and (js is None or (ff is None and self._ff_recorded)
+                          or (fb is None and self._fb_recorded)):
+            return False
+        if js is None or len(cmd.effort) != 2 or len(cmd.position) != 2 \
+                or not js.position:
+            return True
         refs = self._latest[itf.TOPIC_REFERENCE]
-        if ff is not None:
+        ref = next(reversed(refs.values())) if refs else None
+        if ff is not None and ff.position:
             theta_d = ff.position[0]
-        elif refs:
-            theta_d = next(reversed(refs.values())).position[0]
+        elif ref is not None and ref.position:
+            theta_d = ref.position[0]
         else:
             theta_d = float('nan')
+        clutches = tuple(int(c) if c in (0.0, 1.0) else -1 for c in cmd.position)
+        if -1 in clutches:
+            return True
         rec = controller_state(
             now, key, theta_d_rad=theta_d, theta_rad=js.position[0],
-            theta_filtered_rad=fb.position[0] if fb is not None else float('nan'),
-            v_ff_v=ff.effort[0] if ff is not None else 0.0,
-            v_fb_v=fb.effort[0] if fb is not None else 0.0,
+            theta_filtered_rad=fb.position[0] if fb is not None and fb.position
+            else float('nan'),
+            v_ff_v=ff.effort[0] if ff is not None and ff.effort else 0.0,
+            v_fb_v=fb.effort[0] if fb is not None and fb.effort else 0.0,
             v_right_v=cmd.effort[0], v_left_v=cmd.effort[1],
-            clutch_right=int(cmd.position[0]), clutch_left=int(cmd.position[1]),
-            mode=self.mode)
+            clutch_right=clutches[0], clutch_left=clutches[1], mode=self.mode)
         self.bag.write(self._state_topic, now, rec)
         self.received[self._state_topic] += 1
+        return True
+
+    def loss_records(self) -> dict:
+        """Return the loss record per recorded topic (see :mod:`hasel_ssm_ros.io.loss`)."""
+        return {name: loss.record() for name, loss in self.loss.items()}
 
     def close(self):
-        """Close the bag (write metadata.yaml); idempotent."""
-        if not self._closed:
-            self._closed = True
-            self.bag.__exit__(None, None, None)
+        """Write what is still queued, the loss record and metadata.yaml; idempotent."""
+        if self._closed:
+            return
+        self._closed = True
+        try:
+            self._take_all()
+        except Exception:  # noqa: B902  (the context is gone: nothing more to take)
+            pass
+        for _, now, cmd in self._pending:
+            self._write_state(now, cmd, final=True)
+        records = self.loss_records()
+        self.bag.set_custom_data(LOSS_RECORD_KEY, encode_loss_record(records))
+        self.bag.__exit__(None, None, None)
+        lost = {n: r for n, r in records.items() if r['lost']}
+        log = self.get_logger()
+        total = sum(self.received.values())
+        if not lost:
+            log.info(f'closed {self.bag.path}: {total} messages, no sample lost on '
+                     f'{len(records)} topics')
+        for name, rec in lost.items():
+            log.warning(f'closed {self.bag.path}: LOST {rec["lost"]} samples of {name} '
+                        f'({rec["received"]} received; {rec["message_lost"]} message-lost '
+                        f'events, {rec["sequence_gaps"]} in sequence gaps'
+                        f'{"" if rec["exact"] else ", several publishers: an estimate"})')
 
     def destroy_node(self):
-        """Close the bag, then destroy the node."""
+        """Close the bag, then destroy the node and its tap."""
         self.close()
+        for _, _, sub in self._subs:
+            for handler in sub.event_handlers:          # back to the tap, which owns them
+                self.remove_waitable(handler)
+                self._tap.add_waitable(handler)
+        self._tap.destroy_node()
         return super().destroy_node()
 
 
