@@ -50,7 +50,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from hasel_ssm_ros import interfaces as itf
 from hasel_ssm_ros.bench.control import record_forced
 from hasel_ssm_ros.bringup import NODES, NodeSpec
-from hasel_ssm_ros.io.bags import read_joint_states
+from hasel_ssm_ros.io.bags import read_joint_states, require_no_loss
 from hasel_ssm_ros.io.training import write_params_yaml
 from hasel_ssm_ros.model.slow_manifold import SlowManifold
 from hasel_ssm_ros.nodes.common import CONTROL_QOS, control_qos, joint_state
@@ -493,6 +493,8 @@ def test_the_bag_of_the_run_shows_every_safe_state(rig):
     rig.ensure_running()
     rig.signal('recorder', signal.SIGINT)
     assert rig.procs['recorder'].wait(timeout=20.0) == 0
+    # differences over the bag need every sample: its loss record must show none lost
+    require_no_loss(rig.bag, [itf.TOPIC_MUSCLE_COMMAND, itf.TOPIC_JOINT_STATES])
     cmd = read_joint_states(rig.bag, itf.TOPIC_MUSCLE_COMMAND)
     for name, t_fault, t_safe, t_reset in rig.events:
         log = cmd.recv_ns
