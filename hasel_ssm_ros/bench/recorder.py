@@ -216,8 +216,9 @@ while start + burst_s <= duration_s:
             msg.velocity = (-float(n), -float(n))
             pub.publish(msg)
         nxt += 0.001
-        if nxt > time.monotonic():
-            time.sleep(nxt - time.monotonic())
+        ahead = nxt - time.monotonic()
+        if ahead > 0:
+            time.sleep(ahead)
     bursts.append([round(b0 - t0, 3), round(time.monotonic() - b0, 4)])
     start += every_s
 pub.wait_for_all_acked(Duration(seconds=10))     # what it sent is delivered, then it quits
@@ -364,7 +365,8 @@ def run_loaded(out_dir: str, duration_s: float, load: int = 0, flood: bool = Fal
     if flood:
         rogue = subprocess.Popen([sys.executable, '-c', ROGUE, '10', str(flood_s),
                                   str(flood_every_s), str(duration_s)], env=env,
-                                 stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+                                 stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                                 stderr=subprocess.PIPE, text=True)
         started.append(rogue)
     context = rclpy.Context()
     rclpy.init(context=context, domain_id=domain_id)
@@ -417,8 +419,12 @@ def run_loaded(out_dir: str, duration_s: float, load: int = 0, flood: bool = Fal
         for pub in pubs.values():
             pub.wait_for_all_acked(Duration(seconds=10))
         if rogue is not None:
-            out, _ = rogue.communicate(timeout=60.0)
-            rogue_out = json.loads(out.strip().splitlines()[-1])
+            out, err = rogue.communicate(timeout=60.0)
+            lines = out.strip().splitlines()
+            if rogue.returncode != 0 or not lines:
+                raise RuntimeError(f'the rogue publisher failed (status {rogue.returncode}): '
+                                   f'{" | ".join(err.strip().splitlines()[-3:])}')
+            rogue_out = json.loads(lines[-1])
         t_wait = time.monotonic() + drain_s
         while time.monotonic() < t_wait:
             ex.spin_once(timeout_sec=0.01)
@@ -503,7 +509,7 @@ def _figure(rows, path):
                 t = (r['_recv_ns'] - r['_recv_ns'].min()) * 1e-9
                 ax.plot(t, r['_lag_ns'] * 1e-6, '.', ms=1, label=r['topic'])
         ax.set_xlabel('time in the run (s)')
-        ax.set_ylabel('bag log time - stamp (ms)')
+        ax.set_ylabel('reception (bag log time) - stamp (ms)')
         ax.set_yscale('symlog', linthresh=1.0)
         ax.legend(fontsize=7, markerscale=8)
         ax.set_title(f"{loaded[0]['load']} busy loops, flood {loaded[0]['flood']}", fontsize=9)
