@@ -97,7 +97,7 @@ recorder:
     bag: ''
     controller_state: true
     mode: ''
-    queue_depth: 1000
+    queue_depth: 10000
     storage: mcap
     topics:
     - joint_states

@@ -34,7 +34,9 @@ only resend what its own history still holds, so the package's control-path publ
 1000 samples (``CONTROL_PUBLISHER_QOS``).  The subscriptions are taken every 5 ms by a timer
 (they live on a second node, ``<name>_tap``, that no executor spins), not one executor
 dispatch per message: that costs a third less CPU at 7 kHz, and the recorder's CPU is what
-decides whether it keeps up on a loaded machine (``bench_recorder --load 2 --flood``).
+decides whether it keeps up on a loaded machine (``bench_recorder --load 2 --flood``).  A
+tick takes the topics round robin and stops after 4 ms of CPU, so that an executor shared
+with other nodes (a composed graph) is never held longer, whatever the backlog.
 
 **Loss accounting.**  Every topic's loss is counted (:mod:`hasel_ssm_ros.io.loss`) from the
 middleware's message-lost events and from gaps in the publishers' sequence numbers (exact with
@@ -70,7 +72,11 @@ JOIN_DEPTH = 2000
 JOIN_WAIT_S = 1.0
 """How long a command waits for the samples it answers (its ControllerState record), in s."""
 POLL_PERIOD_S = 0.005
-"""Period of the steady-clock timer that takes every queued message, in s."""
+"""Period of the steady-clock timer that takes the queued messages, in s."""
+TICK_BUDGET_S = 0.004
+"""CPU time one tick may take, in s (a composed graph's executor is held no longer)."""
+TAKE_BATCH = 20
+"""Messages taken from one topic before the next topic's turn (and a look at the budget)."""
 WARN_PERIOD_S = 5.0
 """At most one loss warning per this period, in s (the count goes on)."""
 
@@ -136,8 +142,6 @@ class Recorder(Node):
             taps.append((topic, name, sub))
         # muscle_command first: the samples its commands answer are taken after them
         self._subs = sorted(taps, key=lambda x: x[0] != itf.TOPIC_MUSCLE_COMMAND)
-        self._ff_recorded = itf.TOPIC_FEEDFORWARD in topics
-        self._fb_recorded = itf.TOPIC_FEEDBACK in topics
         self._state_topic = None
         if self.with_state:
             self._state_topic = self.resolve_topic_name(itf.TOPIC_CONTROLLER_STATE)
@@ -146,20 +150,42 @@ class Recorder(Node):
         self.create_timer(POLL_PERIOD_S, self._take_all,
                           clock=Clock(clock_type=ClockType.STEADY_TIME))
 
-    def _take_all(self):
-        """Take and write every queued message (at most ``queue_depth`` per topic)."""
+    def _take_all(self, budget_s=TICK_BUDGET_S):
+        """
+        Take and write the queued messages, round robin in batches, for at most ``budget_s``.
+
+        The budget is the thread's CPU time: an executor this node shares with others (a
+        composed graph) is never held for longer, whatever the backlog.  None (the final
+        drain at close): everything queued, at most ``queue_depth`` per topic.
+        """
         sim = self._clock.ros_time_is_active
+        stop = None if budget_s is None else time.thread_time() + budget_s
+        rounds = -(-self.depth // TAKE_BATCH)
         commands = []
-        for topic, name, sub in self._subs:
-            handle = sub.handle
-            with handle:
-                for _ in range(self.depth):
-                    taken = handle.take_message(JointState, True)
-                    if taken is None:
-                        break
-                    cmd = self._on_raw(topic, name, taken[0], taken[1], sim)
-                    if cmd is not None:
-                        commands.append(cmd)
+        active = self._subs
+        spent = False
+        while active and rounds > 0 and not spent:
+            rounds -= 1
+            still = []
+            for entry in active:
+                if spent:
+                    break
+                topic, name, sub = entry
+                handle = sub.handle
+                n = 0
+                with handle:
+                    while n < TAKE_BATCH:
+                        taken = handle.take_message(JointState, True)
+                        if taken is None:
+                            break
+                        n += 1
+                        cmd = self._on_raw(topic, name, taken[0], taken[1], sim)
+                        if cmd is not None:
+                            commands.append(cmd)
+                if n == TAKE_BATCH:
+                    still.append(entry)
+                spent = stop is not None and time.thread_time() > stop
+            active = still
         # after the other topics were taken, the samples a command answers are in, or they
         # come a little later (a repair under load): a command waits up to JOIN_WAIT_S for
         # them, and the records are written in the commands' order
@@ -232,22 +258,32 @@ class Recorder(Node):
         """
         Write the ControllerState record of one command; return False to try it again later.
 
-        Not final, a command whose joint state (or recorded feedforward / feedback) is not in
-        yet is left for a later tick; final, it is written with what is there (the joint
-        state is required) or dropped.
+        Not final, a command whose joint state (or feedforward / feedback, once that topic
+        has been seen) is not in yet is left for a later tick; final, it is written with what
+        is there (the joint state is required) or dropped.  The reference is the newest one
+        stamped no later than the command's joint-state sample (its own clock's stamp; among
+        the last 64, else the newest).
         """
         key = cmd.stamp_ns
-        js = self._latest[itf.TOPIC_JOINT_STATES].get(key)
-        ff = self._latest[itf.TOPIC_FEEDFORWARD].get(key)
-        fb = self._latest[itf.TOPIC_FEEDBACK].get(key)
-        if not final and (js is None or (ff is None and self._ff_recorded)
-                          or (fb is None and self._fb_recorded)):
+        latest = self._latest
+        js = latest[itf.TOPIC_JOINT_STATES].get(key)
+        ff = latest[itf.TOPIC_FEEDFORWARD].get(key)
+        fb = latest[itf.TOPIC_FEEDBACK].get(key)
+        if not final and (js is None or (ff is None and latest[itf.TOPIC_FEEDFORWARD])
+                          or (fb is None and latest[itf.TOPIC_FEEDBACK])):
             return False
         if js is None or len(cmd.effort) != 2 or len(cmd.position) != 2 \
                 or not js.position:
             return True
-        refs = self._latest[itf.TOPIC_REFERENCE]
-        ref = next(reversed(refs.values())) if refs else None
+        ref = None
+        for i, (stamp, msg) in enumerate(reversed(latest[itf.TOPIC_REFERENCE].items())):
+            if ref is None:
+                ref = msg                   # the newest, if none of the last few is older
+            if stamp <= key:
+                ref = msg
+                break
+            if i == 64:
+                break
         if ff is not None and ff.position:
             theta_d = ff.position[0]
         elif ref is not None and ref.position:
@@ -279,7 +315,7 @@ class Recorder(Node):
             return
         self._closed = True
         try:
-            self._take_all()
+            self._take_all(budget_s=None)
         except Exception:  # noqa: B902  (the context is gone: nothing more to take)
             pass
         for _, now, cmd in self._pending:
