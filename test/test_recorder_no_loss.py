@@ -123,8 +123,10 @@ def test_a_recorder_frozen_while_a_shallow_publisher_bursts_counts_what_it_lost(
     # a publisher that keeps 10 samples (rclpy's default depth) sends 2 s at 1 kHz while the
     # recorder process is stopped: the writer drops what it cannot hold and tells the reader
     # (GAP): message-lost events and sequence gaps, and every loss is in the record
+    # (the first sample must arrive: nothing before the first one received can be counted)
     def script(publish, rec):
-        publish(200, 0.001)
+        publish(20, 0.02)
+        publish(180, 0.001)
         rec.send_signal(signal.SIGSTOP)
         publish(2000, 0.001)
         rec.send_signal(signal.SIGCONT)
@@ -149,7 +151,7 @@ def test_a_recorder_queue_too_short_for_a_burst_counts_what_its_own_queue_droppe
     # reports none of that (the writer got every acknowledgement), the sequence gaps do
     # (the first sample must arrive: nothing before the first one received can be counted)
     def script(publish, rec):
-        publish(20, 0.01)
+        publish(20, 0.02)
         for _ in range(5):
             publish(300, 0.0)
             time.sleep(0.1)

@@ -432,12 +432,20 @@ def run_loaded(out_dir: str, duration_s: float, load: int = 0, flood: bool = Fal
         ex.remove_node(node)
         node.destroy_node()
         rclpy.try_shutdown(context=context)
+        t_sigint = time.monotonic()
         if rec.poll() is None:
             rec.send_signal(signal.SIGINT)
         try:
-            status = rec.wait(timeout=60.0)
+            # a recorder that lags writes its whole queue before it exits (up to 10 s of the
+            # seven topics at 1 kHz: seconds of CPU, minutes on a saturated machine)
+            status = rec.wait(timeout=300.0)
+        except subprocess.TimeoutExpired:
+            rec.send_signal(signal.SIGUSR1)         # its threads' tracebacks, to its stderr
+            time.sleep(2.0)
+            raise
         finally:
             stop_all(started + [rec])
+        exit_s = time.monotonic() - t_sigint
     published = {t: state['k'] for t in LOADED_TOPICS}
     topics = _topic_rows(bag, published, rogue_out['published'])
     flood_time = sum(b[1] for b in rogue_out['bursts'])
@@ -447,7 +455,8 @@ def run_loaded(out_dir: str, duration_s: float, load: int = 0, flood: bool = Fal
             'flood_rate_hz': round(rogue_out['published'] / flood_time, 1) if flood_time else None,
             'flood_bursts': rogue_out['bursts'],
             'recorder_cpu_percent': round(100 * cpu / elapsed),
-            'recorder_status': status, 'bag': bag, 'topics': topics,
+            'recorder_status': status, 'recorder_exit_s': round(exit_s, 2), 'bag': bag,
+            'topics': topics,
             'accounted': all(r['accounted'] for r in topics),
             'lost': sum(r['missing'] for r in topics if r['missing'] is not None)}
 

@@ -49,6 +49,9 @@ recorder matched the publisher, and samples still in flight at the SIGINT.
 """
 
 from collections import deque, OrderedDict
+import faulthandler
+import signal
+import sys
 import time
 
 from hasel_ssm_ros import interfaces as itf
@@ -347,7 +350,11 @@ class Recorder(Node):
 
 
 def main(args=None):
-    """Run the ``recorder`` node."""
+    """Run the ``recorder`` node (SIGUSR1 prints every thread's traceback to stderr)."""
+    try:
+        faulthandler.register(signal.SIGUSR1, file=sys.__stderr__, all_threads=True)
+    except (AttributeError, OSError, RuntimeError, ValueError):   # no real stderr: no dump
+        pass
     try:
         return run(Recorder, args)
     except BagError as exc:
