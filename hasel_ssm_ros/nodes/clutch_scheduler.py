@@ -39,7 +39,7 @@ from hasel_ssm_ros import interfaces as itf
 from hasel_ssm_ros.control.safety import SideCommand
 from hasel_ssm_ros.control.scheduler import SchedulerParams
 from hasel_ssm_ros.control.stages import SideMapper
-from hasel_ssm_ros.nodes.common import (CONTROL_QOS, declare, joint_state, ParamGuard,
+from hasel_ssm_ros.nodes.common import (CONTROL_PUBLISHER_QOS, declare, joint_state, ParamGuard,
                                         RejectCounter, remember_by_stamp, run, subscribe)
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
@@ -81,7 +81,8 @@ class ClutchSchedulerNode(Node):
         self._theta_d = 0.0
         self.overrides = 0
         self.reject = RejectCounter(self)
-        self.pub = self.create_publisher(JointState, itf.TOPIC_MUSCLE_REQUEST, CONTROL_QOS)
+        self.pub = self.create_publisher(JointState, itf.TOPIC_MUSCLE_REQUEST,
+                                         CONTROL_PUBLISHER_QOS)
         name = self.joint_name
 
         def sub(topic, decode, callback):

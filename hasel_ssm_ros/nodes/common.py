@@ -63,7 +63,18 @@ def control_qos(depth: int = 10) -> QoSProfile:
 
 
 CONTROL_QOS = control_qos(10)
-"""QoS of every control-path topic: reliable, keep last 10, volatile (recorders get it all)."""
+"""QoS of every control-path subscription: reliable, keep last 10, volatile (fresh data)."""
+
+CONTROL_PUBLISHER_QOS = control_qos(1000)
+"""
+QoS of every control-path publisher: reliable, keep last 1000 (1 s at 1 kHz), volatile.
+
+A reliable publisher can resend a sample only while its own history holds it: with 10, a
+subscriber whose process is starved for more than 10 samples (the recorder, a probe) loses
+them whatever its own queue depth.  A deep publisher history costs memory only while a
+subscriber lags; the controllers subscribe with :data:`CONTROL_QOS` (depth 10) and always act
+on the newest samples.
+"""
 
 USE_SIM_TIME = 'use_sim_time'
 USE_SIM_TIME_REASON = ('use_sim_time cannot change while the node runs (its clock, and the '
@@ -557,7 +568,7 @@ def run(node_class, args=None) -> int:
     return 0
 
 
-__all__ = ['CONTROL_QOS', 'control_qos', 'declare', 'init_or_explain', 'joint_state',
-           'make_executor', 'Parameter', 'ParameterError', 'ParamGuard', 'publishers_of',
-           'RejectCounter', 'remember_by_stamp', 'run', 'spin_nodes', 'subscribe',
-           'USE_SIM_TIME']
+__all__ = ['CONTROL_PUBLISHER_QOS', 'CONTROL_QOS', 'control_qos', 'declare', 'init_or_explain',
+           'joint_state', 'make_executor', 'Parameter', 'ParameterError', 'ParamGuard',
+           'publishers_of', 'RejectCounter', 'remember_by_stamp', 'run', 'spin_nodes',
+           'subscribe', 'USE_SIM_TIME']

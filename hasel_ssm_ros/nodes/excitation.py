@@ -28,7 +28,7 @@ turns it into side voltages.
 
 from hasel_ssm_ros import interfaces as itf
 from hasel_ssm_ros.model.excitation import excitation_for_rate, random_excitation
-from hasel_ssm_ros.nodes.common import (CONTROL_QOS, declare, joint_state, ParamGuard,
+from hasel_ssm_ros.nodes.common import (CONTROL_PUBLISHER_QOS, declare, joint_state, ParamGuard,
                                         RejectCounter, run, subscribe)
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
@@ -70,7 +70,7 @@ class Excitation(Node):
         self.u = u
         self.k = 0
         self.finished = False
-        self.pub = self.create_publisher(JointState, itf.TOPIC_EXCITATION, CONTROL_QOS)
+        self.pub = self.create_publisher(JointState, itf.TOPIC_EXCITATION, CONTROL_PUBLISHER_QOS)
         self.reject = RejectCounter(self)
         subscribe(self, itf.TOPIC_JOINT_STATES,
                   lambda m: itf.decode_joint_state(m, self.joint_name), self._on_joint,

@@ -47,7 +47,7 @@ import threading
 from hasel_ssm_ros import interfaces as itf
 from hasel_ssm_ros.control.stages import check_joint_model, FeedforwardStage, ModelLoader
 from hasel_ssm_ros.model.slow_manifold import MAX_JSON_CHARS, SlowManifold
-from hasel_ssm_ros.nodes.common import (CONTROL_QOS, declare, joint_state, ParamGuard,
+from hasel_ssm_ros.nodes.common import (CONTROL_PUBLISHER_QOS, declare, joint_state, ParamGuard,
                                         RejectCounter, run, subscribe)
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
@@ -100,7 +100,7 @@ class Feedforward(Node):
         self.n_model_failures = 0
         self.reject = RejectCounter(self)
         self._theta_d = None
-        self.pub = self.create_publisher(JointState, itf.TOPIC_FEEDFORWARD, CONTROL_QOS)
+        self.pub = self.create_publisher(JointState, itf.TOPIC_FEEDFORWARD, CONTROL_PUBLISHER_QOS)
         subscribe(self, itf.TOPIC_REFERENCE,
                   lambda m: itf.decode_reference(m, self.joint_name), self._on_reference,
                   self.reject)

@@ -37,7 +37,7 @@ from builtin_interfaces.msg import Time as TimeMsg
 from hasel_ssm_ros import interfaces as itf
 from hasel_ssm_ros.control.safety import SAFE_COMMAND
 from hasel_ssm_ros.io.files import read_yaml
-from hasel_ssm_ros.nodes.common import (CONTROL_QOS, declare, joint_state, ParamGuard,
+from hasel_ssm_ros.nodes.common import (CONTROL_PUBLISHER_QOS, declare, joint_state, ParamGuard,
                                         publishers_of, RejectCounter, run, subscribe)
 from hasel_ssm_ros.plant.joint import AntagonisticJoint, command_interlock, JointParams
 from rclpy.clock import Clock as RosClock
@@ -101,8 +101,9 @@ class JointSim(Node):
         self.n_interlock = 0           # commands refused by the plant's interlocks
         self._fault_sent_ns = None
         self._theta = self.plant.measure()
-        self.pub = self.create_publisher(JointState, itf.TOPIC_JOINT_STATES, CONTROL_QOS)
-        self.fault_pub = self.create_publisher(String, itf.TOPIC_PLANT_FAULT, CONTROL_QOS)
+        self.pub = self.create_publisher(JointState, itf.TOPIC_JOINT_STATES, CONTROL_PUBLISHER_QOS)
+        self.fault_pub = self.create_publisher(String, itf.TOPIC_PLANT_FAULT,
+                                               CONTROL_PUBLISHER_QOS)
         self.cmd_sub = subscribe(self, itf.TOPIC_MUSCLE_COMMAND,
                                  lambda m: itf.decode_muscles(m, self._names), self._on_command,
                                  self.reject)

@@ -52,8 +52,8 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from hasel_ssm_ros import interfaces as itf
 from hasel_ssm_ros.control.safety import SAFE_COMMAND, SafetyLimits, SideCommand
 from hasel_ssm_ros.control.supervisor import RUNNING, Supervisor, TRIPPED, WatchdogLimits
-from hasel_ssm_ros.nodes.common import (CONTROL_QOS, declare, joint_state, ParamGuard,
-                                        publishers_of, RejectCounter, run, subscribe)
+from hasel_ssm_ros.nodes.common import (CONTROL_PUBLISHER_QOS, CONTROL_QOS, declare, joint_state,
+                                        ParamGuard, publishers_of, RejectCounter, run, subscribe)
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
@@ -121,7 +121,8 @@ class SafetySupervisor(Node):
         self._reported = None
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.reject = RejectCounter(self)
-        self.pub = self.create_publisher(JointState, itf.TOPIC_MUSCLE_COMMAND, CONTROL_QOS)
+        self.pub = self.create_publisher(JointState, itf.TOPIC_MUSCLE_COMMAND,
+                                         CONTROL_PUBLISHER_QOS)
         self.diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         subscribe(self, itf.TOPIC_JOINT_STATES,
                   lambda m: itf.decode_joint_state(m, self.joint_name, allow_non_finite=True),
