@@ -29,8 +29,9 @@ it took between the fault and the first safe command are its time, and they slow
 the rest of a loaded machine).  The target is ``REACT_S`` = 20 cycles after the fault is
 detectable: at once for a fault seen on a message (NaN, angle jump), after the 50 ms timeout
 for a fault seen as silence (a killed node, stale stamps only); asserted with ``MARGIN_S`` =
-30 more cycles for a loaded 2-core machine (measured values are printed with ``-s``).  A 10x
-request flood, which saturates the two cores, within the timeout plus ``FLOOD_S`` = 150
+30 more cycles for a loaded 2-core machine (measured values are printed with ``-s``).  A
+request flood (one process sending as fast as it can, at least 5x the joint rate), which
+saturates the two cores, within the timeout plus ``FLOOD_S`` = 150
 cycles.  On the wall clock the same bounds hold with
 ``WALL_MARGIN_S`` of slack (a frozen simulator has no cycles: wall clock only).  Faults seen
 on a message are also checked sample by sample: no command answering the faulty sample or a
@@ -50,7 +51,8 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from hasel_ssm_ros import interfaces as itf
 from hasel_ssm_ros.bench.control import record_forced
 from hasel_ssm_ros.bringup import NODES, NodeSpec
-from hasel_ssm_ros.io.bags import read_joint_states, require_no_loss
+from hasel_ssm_ros.io.bags import (parse_joint_state_cdr, read_joint_states,
+                                  require_no_loss)
 from hasel_ssm_ros.io.training import write_params_yaml
 from hasel_ssm_ros.model.slow_manifold import SlowManifold
 from hasel_ssm_ros.nodes.common import CONTROL_QOS, control_qos, joint_state
@@ -80,27 +82,52 @@ def _stamp(ns):
     return Time(sec=sec, nanosec=nanosec)
 
 
+def _from_sim(joint):
+    """
+    Tell a simulator sample: stamped just before it was sent, with a finite angle.
+
+    The probe's own injections are stamped 30 ms ahead of their sending, its replays 1 s
+    behind.
+    """
+    sent_ns, stamp_ns, theta = joint
+    return 0 <= sent_ns - stamp_ns < 50_000_000 and theta == theta
+
+
 def _is_safe(effort, position):
     return effort[0] == 0.0 and effort[1] == 0.0 and position[0] == 0.0 \
         and position[1] == 0.0
 
 
 class Probe(Node):
-    """Watch the plant's command, inject bad messages, reset the supervisor."""
+    """
+    Watch the plant's command, inject bad messages, reset the supervisor.
+
+    Every time it keeps of a message is the publisher's send time (the middleware's source
+    timestamp, on this machine's clock), not when this process got to it: a probe that lags
+    on a loaded machine (it receives every sample in order, from the publishers' deep
+    history) would otherwise measure its own lag.  The 1 kHz topics are taken in batches
+    every 2 ms from subscriptions on a node no executor spins (raw CDR, parsed without
+    rclpy), like the recorder's: an executor dispatch per message made the probe the
+    slowest process of the graph, seconds behind it on a busy machine.
+    """
 
     def __init__(self, context):
         super().__init__('fault_probe', context=context)
         self.lock = threading.Lock()
-        self.cmds = []            # (rx_ns, stamp_ns, safe, (V_R, V_L), (clutch_R, clutch_L))
-        self.joints = []          # (rx_ns, stamp_ns, theta)
+        self.cmds = []            # (sent_ns, stamp_ns, safe, (V_R, V_L), (clutch_R, clutch_L))
+        self.joints = []          # (sent_ns, stamp_ns, theta)
         self.diag = []
         self.trips = []           # header stamps (ns) of ERROR diagnostics: when it tripped
-        self.plant_faults = []    # (rx_ns, text) of plant_fault
-        self.rogue = []           # rx_ns of the rogue commander's own muscle_command messages
+        self.plant_faults = []    # (sent_ns, text) of plant_fault
+        self.rogue = []           # sent_ns of the rogue commander's own muscle_command messages
         # deep queues: a probe starved by a loaded machine must not lose what it measures
         deep = control_qos(1000)
-        self.create_subscription(JointState, itf.TOPIC_MUSCLE_COMMAND, self._on_cmd, deep)
-        self.create_subscription(JointState, itf.TOPIC_JOINT_STATES, self._on_joint, deep)
+        self.tap = Node('fault_probe_tap', context=context, start_parameter_services=False,
+                        enable_rosout=False)
+        self.taps = [(self.tap.create_subscription(JointState, topic, lambda m: None, deep,
+                                                   raw=True), handle)
+                     for topic, handle in ((itf.TOPIC_MUSCLE_COMMAND, self._on_cmd),
+                                           (itf.TOPIC_JOINT_STATES, self._on_joint))]
         self.create_subscription(DiagnosticArray, '/diagnostics', self._on_diag, 10)
         self.create_subscription(String, itf.TOPIC_PLANT_FAULT, self._on_plant_fault, deep)
         self.js_pub = self.create_publisher(JointState, itf.TOPIC_JOINT_STATES, CONTROL_QOS)
@@ -109,22 +136,27 @@ class Probe(Node):
         self.set_params = self.create_client(SetParameters,
                                              '/safety_supervisor/set_parameters')
 
-    def _on_cmd(self, msg):
-        rx = time.time_ns()
+    def take(self):
+        """Take everything the 1 kHz subscriptions hold (call it every few ms)."""
+        for sub, handle in self.taps:
+            with sub.handle:
+                while True:
+                    taken = sub.handle.take_message(JointState, True)
+                    if taken is None:
+                        break
+                    handle(parse_joint_state_cdr(taken[0]), taken[1]['source_timestamp'])
+
+    def _on_cmd(self, msg, sent):
         with self.lock:
             if len(msg.velocity) == 2 and msg.velocity[0] == ROGUE_GAIN:
-                self.rogue.append(rx)             # not the supervisor's output
+                self.rogue.append(sent)           # not the supervisor's output
                 return
-            self.cmds.append((rx, itf.stamp_to_ns(msg.header.stamp.sec,
-                                                  msg.header.stamp.nanosec),
-                              _is_safe(msg.effort, msg.position), tuple(msg.effort),
-                              tuple(msg.position)))
+            self.cmds.append((sent, msg.stamp_ns, _is_safe(msg.effort, msg.position),
+                              tuple(msg.effort), tuple(msg.position)))
 
-    def _on_joint(self, msg):
-        rx = time.time_ns()
+    def _on_joint(self, msg, sent):
         with self.lock:
-            self.joints.append((rx, itf.stamp_to_ns(msg.header.stamp.sec,
-                                                    msg.header.stamp.nanosec),
+            self.joints.append((sent, msg.stamp_ns,
                                 msg.position[0] if len(msg.position) else float('nan')))
 
     def _on_diag(self, msg):
@@ -133,19 +165,42 @@ class Probe(Node):
             stamp = itf.stamp_to_ns(msg.header.stamp.sec, msg.header.stamp.nanosec)
             self.trips.extend(stamp for st in msg.status if st.level == DiagnosticStatus.ERROR)
 
-    def _on_plant_fault(self, msg):
+    def _on_plant_fault(self, msg, info):
         with self.lock:
-            self.plant_faults.append((time.time_ns(), msg.data))
+            self.plant_faults.append((info['source_timestamp'], msg.data))
+
+    def newest_sent(self):
+        """Return the send time (ns) of the newest muscle_command received (0 if none)."""
+        with self.lock:
+            return self.cmds[-1][0] if self.cmds else 0
+
+    def wait_received(self, t_ns, joints=False, timeout_s=20.0):
+        """
+        Wait until a command (and, with ``joints``, a sim sample) sent after ``t_ns`` arrived.
+
+        The supervisor sends a command at least every 10 ms, so this is how the probe knows
+        it has caught up with everything sent before ``t_ns``; return True if it did.
+        """
+        t_end = time.monotonic() + timeout_s
+        while time.monotonic() < t_end:
+            with self.lock:
+                done = bool(self.cmds) and self.cmds[-1][0] > t_ns and (
+                    not joints or any(_from_sim(j) and j[0] > t_ns
+                                      for j in self.joints[-50:]))
+            if done:
+                return True
+            time.sleep(0.01)
+        return False
 
     def commands_since(self, t_ns):
         with self.lock:
             return [c for c in self.cmds if c[0] >= t_ns]
 
     def last_fresh_joint(self, before_ns):
-        """Return (rx_ns, stamp_ns, theta) of the newest sim sample received before a time."""
+        """Return (sent_ns, stamp_ns, theta) of the newest sim sample sent before a time."""
         with self.lock:
             for j in reversed(self.joints):
-                if j[0] < before_ns and abs(j[0] - j[1]) < 0.2e9:
+                if j[0] < before_ns and _from_sim(j):
                     return j
         raise AssertionError('no fresh joint state received')
 
@@ -153,34 +208,41 @@ class Probe(Node):
         """
         Return the stamp (ns) of the frozen simulator's last sample.
 
-        Called a while after the SIGSTOP, when the samples still in flight have arrived (a
-        loaded probe receives them late): the newest stamp among the simulator's samples.
+        Called right after the SIGSTOP: once the probe has received what was sent up to 0.3 s
+        after the call (it may lag), the newest stamp among the simulator's samples.
         """
-        time.sleep(0.3)
+        self.wait_received(time.time_ns() + 300_000_000)
         with self.lock:
-            return max(j[1] for j in self.joints if abs(j[0] - j[1]) < 0.2e9)
+            return max(j[1] for j in self.joints if _from_sim(j))
 
     def plant_cycles(self, t0_ns, t1_ns):
-        """Return how many simulator samples arrived in ``(t0_ns, t1_ns]`` (receive times)."""
+        """Return how many simulator samples were sent in ``(t0_ns, t1_ns]``."""
         with self.lock:
-            return sum(1 for j in self.joints if t0_ns < j[0] <= t1_ns
-                       and abs(j[0] - j[1]) < 0.2e9 and j[2] == j[2])
+            return sum(1 for j in self.joints if t0_ns < j[0] <= t1_ns and _from_sim(j))
 
     def publish_joint(self, stamp_ns, theta):
         self.js_pub.publish(joint_state(_stamp(stamp_ns), [itf.DEFAULT_JOINT_NAME], [theta]))
 
-    def inject_joint(self, theta):
+    def inject_joint(self, theta, n=10, every_s=0.002):
         """
-        Publish one bad joint state beside the simulator's; return (t_publish_ns, stamp_ns).
+        Publish a bad sensor beside the simulator: ``n`` joint states of angle ``theta``
+        every ``every_s``; return (t_publish_ns, stamp_ns) of the first.
 
-        It is stamped 10 ms ahead (well within the supervisor's 50 ms lead tolerance) so that
-        it is newer than any simulator sample in flight, also when this process is slow to
-        send it, and taken rather than ignored as older than the newest.
+        Each is stamped 30 ms ahead (within the supervisor's 50 ms lead tolerance) so that it
+        is newer than any simulator sample in flight, and taken rather than ignored as older
+        than the newest.  It is a burst (a failed sensor goes on sending, 20 ms here) and the
+        bounds are measured from its first sample: a single sample can be overtaken by a
+        simulator sample when this process is descheduled for more than 30 ms, or dropped
+        from the supervisor's keep-last-10 queue while it lags (it acts on the newest).
         """
-        t = time.time_ns()
-        stamp = t + 10_000_000
-        self.publish_joint(stamp, theta)
-        return t, stamp
+        first = None
+        for _ in range(n):
+            t = time.time_ns()
+            stamp = t + 30_000_000
+            self.publish_joint(stamp, theta)
+            first = first or (t, stamp)
+            time.sleep(every_s)
+        return first
 
     def reset_supervisor(self):
         """Ask for a reset through SetParameters; return (successful, reason)."""
@@ -230,7 +292,7 @@ class Rig:
         return time.monotonic() - max(self.started.values()) > s
 
     def running(self, within_s=0.3):
-        """Return True if a non-safe command arrived within the last ``within_s``."""
+        """Return True if a non-safe command was sent within the last ``within_s``."""
         recent = self.probe.commands_since(time.time_ns() - int(within_s * 1e9))
         return any(not c[2] for c in recent)
 
@@ -296,7 +358,8 @@ def rig(tmp_path_factory):
 
     def spin():
         while spinning.is_set() and context.ok():
-            ex.spin_once(timeout_sec=0.01)
+            ex.spin_once(timeout_sec=0.002)
+            r.probe.take()
 
     spinner = threading.Thread(target=spin, daemon=True)
     spinner.start()
@@ -310,37 +373,56 @@ def rig(tmp_path_factory):
         spinning.clear()
         spinner.join(timeout=5.0)
         ex.remove_node(r.probe)
+        r.probe.tap.destroy_node()
         r.probe.destroy_node()
         rclpy.try_shutdown(context=context)
+
+
+def _held_safe(cmds, hold_ns, received_to_ns):
+    """
+    Return the first safe command that the next ``hold_ns`` of commands all stay with.
+
+    Only a command whose hold window the probe has received in full (up to
+    ``received_to_ns``) is judged.  An all-zero command of the running controller (the
+    clutch scheduler idle between sides) is not the safe state unless it is held.
+    """
+    for i, c in enumerate(cmds):
+        if not c[2]:
+            continue
+        if c[0] + hold_ns > received_to_ns:
+            return None
+        if all(d[2] for d in cmds[i:] if d[0] <= c[0] + hold_ns):
+            return c
+    return None
 
 
 def _assert_safe_within(rig, name, t_ref_ns, bound_s, stamp_from_ns=None,
                         probe_clock=True):
     """
-    Wait HOLD_S past the first safe command; assert the bound and that it stays safe.
+    Find the safe state held for HOLD_S after ``t_ref_ns``; assert the bounds.
 
-    With ``probe_clock`` False the wall-clock bound is taken on the supervisor's own clock
-    (the stamp of its ERROR diagnostics, sent when it tripped) instead of the probe's
-    arrival time: a flood starves this process too, so its arrival times then say more
-    about the probe than about the supervisor.
+    Times are the supervisor's send times (the probe may lag).  With ``probe_clock`` False
+    the wall-clock bound is taken on the supervisor's own clock (the stamp of its ERROR
+    diagnostics, sent when it tripped) instead: a flood starves the whole machine, and
+    the supervisor may send its first safe command later than it decided to trip.
     """
-    t_end = time.monotonic() + bound_s + HOLD_S + 2.0
+    hold_ns = int(HOLD_S * 1e9)
+    t_end = time.monotonic() + bound_s + HOLD_S + 20.0
     first = None
     while time.monotonic() < t_end:
-        cmds = rig.probe.commands_since(t_ref_ns)
-        first = next((c for c in cmds if c[2]), None)
-        if first is not None and time.time_ns() > first[0] + HOLD_S * 1e9:
+        first = _held_safe(rig.probe.commands_since(t_ref_ns), hold_ns,
+                           rig.probe.newest_sent())
+        if first is not None:
             break
         time.sleep(0.02)
-    assert first is not None, f'{name}: no safe command after the fault'
+    assert first is not None, f'{name}: no safe state held for {HOLD_S} s after the fault'
     delay_s = (first[0] - t_ref_ns) * 1e-9
-    after = [c for c in rig.probe.commands_since(first[0])
-             if c[0] <= first[0] + HOLD_S * 1e9]
-    print(f'{name}: safe {1e3 * delay_s:.1f} ms after the reference time (bound '
-          f'{1e3 * bound_s:.0f} ms), {len(after)} commands in the next {HOLD_S} s, all safe: '
-          f'{all(c[2] for c in after)}')
+    after = [c for c in rig.probe.commands_since(first[0]) if c[0] <= first[0] + hold_ns]
+    rig.probe.wait_received(first[0], joints=True, timeout_s=2.0)   # a frozen sim sends none
     cycles = rig.probe.plant_cycles(t_ref_ns, first[0])
-    print(f'{name}: {cycles} plant cycles (bound {round(bound_s * 1e3)})')
+    print(f'{name}: safe {1e3 * delay_s:.1f} ms after the reference time (bound '
+          f'{1e3 * bound_s:.0f} ms), {cycles} plant cycles (bound {round(bound_s * 1e3)}), '
+          f'held over the next {len(after)} commands ({HOLD_S} s)')
     # control cycles: the simulated plant steps 1 ms per sample, so the samples it took between
     # the fault and the safe command are its time; on a loaded machine it slows with the rest
     assert cycles <= round(bound_s * 1e3), f'{name}: {cycles} plant cycles'
@@ -355,11 +437,10 @@ def _assert_safe_within(rig, name, t_ref_ns, bound_s, stamp_from_ns=None,
               '(supervisor clock)')
         assert trip - t_ref_ns <= (bound_s + WALL_MARGIN_S) * 1e9, \
             f'{name}: tripped after {(trip - t_ref_ns) * 1e-6:.1f} ms'
-    assert all(c[2] for c in after), f'{name}: left the safe state without a reset'
     if stamp_from_ns is not None:             # control cycles: nothing answers it but safe
         late = [c for c in rig.probe.commands_since(t_ref_ns) if c[1] >= stamp_from_ns]
         assert all(c[2] for c in late), f'{name}: a command answering the fault was not safe'
-    rig.events.append((name, t_ref_ns, first[0], time.time_ns()))
+    rig.events.append((name, t_ref_ns, first[0], time.time_ns(), first[1]))
     return delay_s
 
 
@@ -397,9 +478,14 @@ def test_a_nan_joint_angle_drives_the_safe_state_at_once(rig):
 
 def test_an_angle_jump_drives_the_safe_state_at_once(rig):
     rig.ensure_running()
+    now = time.time_ns()
+    rig.probe.wait_received(now, joints=True)         # the angle of now, not of the probe's lag
     theta = rig.probe.last_fresh_joint(time.time_ns())[2]
-    t, stamp = rig.probe.inject_joint(theta + (0.3 if theta < 0.0 else -0.3))  # in bounds
-    _assert_safe_within(rig, 'angle jump 0.3 rad', t, REACT_S + MARGIN_S, stamp_from_ns=stamp)
+    # 0.6 rad within the bounds, beyond the 0.02 + 10 rad/s x 30 ms the check allows a sample
+    # stamped 30 ms after the last one
+    theta += 0.6 if theta < 0.0 else -0.6
+    t, stamp = rig.probe.inject_joint(theta)
+    _assert_safe_within(rig, 'angle jump 0.6 rad', t, REACT_S + MARGIN_S, stamp_from_ns=stamp)
     assert _diag_names(rig, 'jumped')
 
 
@@ -452,14 +538,16 @@ import rclpy
 from hasel_ssm_ros import interfaces as itf
 from hasel_ssm_ros.nodes.common import CONTROL_QOS, control_qos, joint_state
 from builtin_interfaces.msg import Time
+from rclpy.serialization import serialize_message
 from sensor_msgs.msg import JointState
 rclpy.init()
 node = rclpy.create_node('runaway_controller')
-pub = node.create_publisher(JointState, itf.TOPIC_MUSCLE_REQUEST, CONTROL_QOS)
+pub = node.create_publisher(JointState, itf.TOPIC_MUSCLE_REQUEST, control_qos(1000))
 t_end = time.monotonic() + 20.0
 while pub.get_subscription_count() < 2 and time.monotonic() < t_end:   # supervisor, recorder
     time.sleep(0.05)
-time.sleep(0.5)
+print('ready', flush=True)
+sys.stdin.readline()                                  # go: the graph runs again
 sec, nsec = itf.ns_to_stamp(time.time_ns())
 msg = joint_state(Time(sec=sec, nanosec=nsec), list(itf.side_names(itf.DEFAULT_JOINT_NAME)),
                   (1.0, 0.0), (1.0, 0.0), (8000.0, 0.0))
@@ -468,8 +556,9 @@ t0 = time.time_ns()
 n = 0
 while time.time_ns() - t0 < float(sys.argv[1]) * 1e9:
     stamp.sec, stamp.nanosec = itf.ns_to_stamp(time.time_ns())   # fresh every 10
+    data = serialize_message(msg)                                # published as is: faster
     for _ in range(10):
-        pub.publish(msg)
+        pub.publish(data)
     n += 10
 print(t0, n, time.time_ns() - t0)
 node.destroy_node()
@@ -477,48 +566,77 @@ rclpy.shutdown()
 """
 
 
-def test_a_request_flood_at_ten_times_the_rate_drives_the_safe_state(rig):
+def _run_injector(rig, script, args, running=True):
+    """
+    Run an injecting process; return its stdout after ``ready``.
+
+    It starts, matches the graph and prints ``ready``; a process starting on a busy 2-core
+    machine stalls the graph for tens of ms, so the graph is brought back to running (with
+    ``running``) before the process is told to go.
+    """
+    proc = subprocess.Popen([sys.executable, '-c', script] + [str(a) for a in args],
+                            env=rig.env, stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    try:
+        assert proc.stdout.readline().strip() == 'ready', proc.stderr.read()
+        if running:
+            rig.ensure_running()
+        out, err = proc.communicate('go\n', timeout=60.0)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0, err
+    return out
+
+
+def test_a_request_flood_drives_the_safe_state(rig):
     # a runaway controller in its own process: 8 kV on the right, clutch engaged, freshly
     # stamped, as fast as it can send it, for 0.5 s
     rig.ensure_running()
-    out = subprocess.run([sys.executable, '-c', FLOOD, '0.5'], env=rig.env,
-                         capture_output=True, text=True, timeout=60.0)
-    assert out.returncode == 0, out.stderr
-    t0, n, dt_ns = (int(x) for x in out.stdout.split())
+    t0, n, dt_ns = (int(x) for x in _run_injector(rig, FLOOD, [0.5]).split())
     rate = n / (dt_ns * 1e-9)
-    # 10x the rate of the joint samples before the flood (a reliable writer with keep-last
-    # 10 is held back by its readers' acknowledgements: it levels off near 10 kHz here, and
-    # lower on a loaded machine, where the simulator slows down as well)
+    # far beyond the 2x + 15 per 20 ms the flood check allows: at least 5x the rate of the
+    # joint samples before the flood (one Python process sending pre-serialised messages
+    # to three reliable readers reaches 5-10 kHz on these 2-core machines, with the plant at
+    # 0.6-1 kHz; 10x was the design figure on a faster machine)
+    rig.probe.wait_received(t0, joints=True)          # the probe may lag the graph
     joint_hz = rig.probe.plant_cycles(t0 - 1_000_000_000, t0)
-    print(f'flood: {n} requests in {dt_ns * 1e-9:.2f} s ({rate:.0f} Hz; joint samples '
-          f'{joint_hz} Hz)')
-    assert rate > 10 * joint_hz * 0.95
+    print(f'flood: {n} requests in {dt_ns * 1e-9:.2f} s ({rate:.0f} Hz, '
+          f'{rate / max(joint_hz, 1):.1f}x the joint samples at {joint_hz} Hz)')
+    assert rate >= 5 * joint_hz
     # the flood takes a whole core of the two, and the supervisor's share of the other: the
     # flood check (or, when the flood starves the joint states first, the joint-state
     # watchdog) trips within the timeout plus FLOOD_S (measured 16-113 plant cycles here)
-    _assert_safe_within(rig, 'request flood 10x', t0, TIMEOUT_S + FLOOD_S, probe_clock=False)
+    _assert_safe_within(rig, 'request flood', t0, TIMEOUT_S + FLOOD_S, probe_clock=False)
     assert _diag_names(rig, 'request flood') or _diag_names(rig, 'stale')
 
 
 def test_the_bag_of_the_run_shows_every_safe_state(rig):
     assert len(rig.events) == 8, [e[0] for e in rig.events]
     rig.ensure_running()
+    t_int = time.monotonic()
     rig.signal('recorder', signal.SIGINT)
-    assert rig.procs['recorder'].wait(timeout=20.0) == 0
+    # it writes its whole queue first (a recorder that lagged the flood by seconds catches up)
+    try:
+        assert rig.procs['recorder'].wait(timeout=180.0) == 0
+    except subprocess.TimeoutExpired:
+        rig.signal('recorder', signal.SIGUSR1)     # its threads' tracebacks, on stderr
+        time.sleep(2.0)
+        raise
+    print(f'the recorder closed the bag {time.monotonic() - t_int:.1f} s after SIGINT')
     # differences over the bag need every sample: its loss record must show none lost
     require_no_loss(rig.bag, [itf.TOPIC_MUSCLE_COMMAND, itf.TOPIC_JOINT_STATES])
     cmd = read_joint_states(rig.bag, itf.TOPIC_MUSCLE_COMMAND)
-    for name, t_fault, t_safe, t_reset in rig.events:
-        log = cmd.recv_ns
-        window = (log >= t_fault) & (log <= t_reset)
-        safe = (cmd.effort[:, 0] == 0.0) & (cmd.effort[:, 1] == 0.0) & \
-            (cmd.position[:, 0] == 0.0) & (cmd.position[:, 1] == 0.0)
-        first = next((i for i in range(len(log)) if window[i] and safe[i]), None)
-        assert first is not None, f'{name}: the bag has no safe command after the fault'
-        # the recorder saw it no later than the probe did, give or take WALL_MARGIN_S (each
-        # notes when its own callback ran; a starved probe, in the flood, can be far later)
-        assert log[first] - t_safe < WALL_MARGIN_S * 1e9, name
-        held = window & (log >= log[first]) & (log <= log[first] + HOLD_S * 1e9)
+    log = cmd.recv_ns
+    safe = (cmd.effort[:, 0] == 0.0) & (cmd.effort[:, 1] == 0.0) & \
+        (cmd.position[:, 0] == 0.0) & (cmd.position[:, 1] == 0.0)
+    for name, t_fault, t_safe, t_reset, stamp in rig.events:
+        # the safe command the probe found held, in the bag: the first safe one with its
+        # stamp received after the fault (the recorder gets the supervisor's commands in order)
+        first = next((i for i in range(len(log)) if t_fault <= log[i] and safe[i]
+                      and cmd.stamp_ns[i] == stamp), None)
+        assert first is not None, f'{name}: the bag does not hold the safe state the probe saw'
+        held = (log >= log[first]) & (log <= log[first] + HOLD_S * 1e9)
         assert safe[held].all(), f'{name}: the bag shows a non-safe command in the hold'
     # no jump, ever: on each muscle a command rises by at most dV_max (20 V) over the one
     # before, after every reset included (drops to the safe state are immediate)
@@ -541,7 +659,8 @@ v_r, v_l, c_r, c_l, seconds, gain = (float(a) for a in sys.argv[1:7])
 t_end = time.monotonic() + 20.0
 while pub.get_subscription_count() < 4 and time.monotonic() < t_end:   # sim, pi, sched, probe
     time.sleep(0.01)
-time.sleep(0.2)
+print('ready', flush=True)
+sys.stdin.readline()                                  # go: the graph runs again
 names = list(itf.side_names(itf.DEFAULT_JOINT_NAME))
 t0 = time.time_ns()
 n = 0
@@ -557,12 +676,9 @@ rclpy.shutdown()
 """
 
 
-def _rogue(rig, v_r, v_l, c_r, c_l, seconds=0.5):
-    out = subprocess.run([sys.executable, '-c', ROGUE, str(v_r), str(v_l), str(c_r), str(c_l),
-                          str(seconds), str(ROGUE_GAIN)], env=rig.env, capture_output=True,
-                         text=True, timeout=60.0)
-    assert out.returncode == 0, out.stderr
-    t0, n = (int(x) for x in out.stdout.split())
+def _rogue(rig, v_r, v_l, c_r, c_l, seconds=0.5, running=True):
+    out = _run_injector(rig, ROGUE, [v_r, v_l, c_r, c_l, seconds, ROGUE_GAIN], running)
+    t0, n = (int(x) for x in out.split())
     return t0, n
 
 
@@ -598,7 +714,7 @@ def test_a_command_no_supervisor_sends_is_refused_by_the_plant(rig):
     while rig.probe.count_publishers('/' + itf.TOPIC_MUSCLE_COMMAND) and \
             time.monotonic() < t_end:
         time.sleep(0.05)
-    t0, n = _rogue(rig, 8000.0, 8000.0, 1.0, 1.0, seconds=0.3)
+    t0, n = _rogue(rig, 8000.0, 8000.0, 1.0, 1.0, seconds=0.3, running=False)
     time.sleep(0.3)
     fault = _first_plant_fault(rig, t0, 'BOTH_CLUTCHES')
     assert fault is not None, 'the plant did not refuse both clutches'
