@@ -52,7 +52,7 @@ from hasel_ssm_ros import interfaces as itf
 from hasel_ssm_ros.bench.control import record_forced
 from hasel_ssm_ros.bringup import NODES, NodeSpec
 from hasel_ssm_ros.io.bags import (parse_joint_state_cdr, read_joint_states,
-                                  require_no_loss)
+                                   require_no_loss)
 from hasel_ssm_ros.io.training import write_params_yaml
 from hasel_ssm_ros.model.slow_manifold import SlowManifold
 from hasel_ssm_ros.nodes.common import CONTROL_QOS, control_qos, joint_state
@@ -225,8 +225,9 @@ class Probe(Node):
 
     def inject_joint(self, theta, n=10, every_s=0.002):
         """
-        Publish a bad sensor beside the simulator: ``n`` joint states of angle ``theta``
-        every ``every_s``; return (t_publish_ns, stamp_ns) of the first.
+        Publish a bad sensor beside the simulator; return (t_publish_ns, stamp_ns) of its first.
+
+        It sends ``n`` joint states of angle ``theta``, one every ``every_s``.
 
         Each is stamped 30 ms ahead (within the supervisor's 50 ms lead tolerance) so that it
         is newer than any simulator sample in flight, and taken rather than ignored as older
