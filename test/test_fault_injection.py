@@ -116,7 +116,7 @@ class Probe(Node):
         self.lock = threading.Lock()
         self.cmds = []            # (sent_ns, stamp_ns, safe, (V_R, V_L), (clutch_R, clutch_L))
         self.joints = []          # (sent_ns, stamp_ns, theta)
-        self.diag = []
+        self.diag = []            # (stamp_ns, DiagnosticStatus)
         self.trips = []           # header stamps (ns) of ERROR diagnostics: when it tripped
         self.plant_faults = []    # (sent_ns, text) of plant_fault
         self.rogue = []           # sent_ns of the rogue commander's own muscle_command messages
@@ -161,8 +161,8 @@ class Probe(Node):
 
     def _on_diag(self, msg):
         with self.lock:
-            self.diag.extend(msg.status)
             stamp = itf.stamp_to_ns(msg.header.stamp.sec, msg.header.stamp.nanosec)
+            self.diag.extend((stamp, st) for st in msg.status)
             self.trips.extend(stamp for st in msg.status if st.level == DiagnosticStatus.ERROR)
 
     def _on_plant_fault(self, msg, info):
@@ -445,9 +445,22 @@ def _assert_safe_within(rig, name, t_ref_ns, bound_s, stamp_from_ns=None,
     return delay_s
 
 
-def _diag_names(rig, text):
-    with rig.probe.lock:
-        return any(text in s.message for s in rig.probe.diag)
+def _diag_names(rig, *texts):
+    """
+    Return True if the trip of the last fault checked names one of ``texts``.
+
+    Its cause is the message of the first ERROR diagnostics stamped after that fault.
+    """
+    t_fault = rig.events[-1][1]
+    t_end = time.monotonic() + 5.0
+    while time.monotonic() < t_end:
+        with rig.probe.lock:
+            cause = next((st.message for t, st in rig.probe.diag
+                          if t >= t_fault and st.level == DiagnosticStatus.ERROR), None)
+        if cause is not None:
+            return any(text in cause for text in texts)
+        time.sleep(0.05)
+    raise AssertionError('no ERROR diagnostics after the fault')
 
 
 @pytest.mark.parametrize('node', ['pi_feedback', 'feedforward', 'clutch_scheduler'])
@@ -466,7 +479,10 @@ def test_freezing_the_simulator_drives_the_safe_state(rig):
     last_stamp = rig.probe.last_sample_before_freeze()
     assert last_stamp < t_stop + 20_000_000
     _assert_safe_within(rig, 'SIGSTOP joint_sim', last_stamp, TIMEOUT_S + REACT_S + MARGIN_S)
-    assert _diag_names(rig, 'joint state stale')
+    # the controllers answer joint states: a frozen plant silences them as well, and on a
+    # loaded machine, where their answers lag the plant by up to 40 ms, their watchdog may
+    # be the first to see it
+    assert _diag_names(rig, 'joint state stale', 'controller commands stale')
     rig.signal('joint_sim', signal.SIGCONT)
 
 
@@ -529,7 +545,8 @@ def test_stale_stamps_alone_starve_the_watchdog(rig):
         time.sleep(0.001)
     last_stamp = rig.probe.last_sample_before_freeze()
     _assert_safe_within(rig, 'stale stamps only', last_stamp, TIMEOUT_S + REACT_S + MARGIN_S)
-    assert _diag_names(rig, 'joint state stale')
+    # the answers to the replay carry its stale stamps: either watchdog may see it first
+    assert _diag_names(rig, 'joint state stale', 'controller commands stale')
     rig.signal('joint_sim', signal.SIGCONT)
 
 
@@ -609,7 +626,7 @@ def test_a_request_flood_drives_the_safe_state(rig):
     # flood check (or, when the flood starves the joint states first, the joint-state
     # watchdog) trips within the timeout plus FLOOD_S (measured 16-113 plant cycles here)
     _assert_safe_within(rig, 'request flood', t0, TIMEOUT_S + FLOOD_S, probe_clock=False)
-    assert _diag_names(rig, 'request flood') or _diag_names(rig, 'stale')
+    assert _diag_names(rig, 'request flood', 'stale')
 
 
 def test_the_bag_of_the_run_shows_every_safe_state(rig):
@@ -701,7 +718,7 @@ def test_a_second_publisher_on_muscle_command_drives_the_safe_state(rig):
     assert fault is not None, 'the plant did not report the second publisher'
     print(f'second publisher: plant_fault {(fault - t0) * 1e-6:.1f} ms after the first '
           f'command of the rogue ({n} sent)')
-    assert _diag_names(rig, 'SECOND_PUBLISHER') or _diag_names(rig, 'second publisher')
+    assert _diag_names(rig, 'SECOND_PUBLISHER', 'second publisher')
 
 
 def test_a_command_no_supervisor_sends_is_refused_by_the_plant(rig):
