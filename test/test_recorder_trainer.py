@@ -41,7 +41,11 @@ def forced_bag(tmp_path_factory):
         {'executable': 'excitation', 'parameters': {'seed': 4, 'knot_spacing_s': 0.8,
                                                     'duration_s': 60.0}},
         {'executable': 'clutch_scheduler', 'parameters': {'mode': 'open_loop'}},
-        {'executable': 'safety_supervisor'},
+        # one process runs the whole graph here: on a loaded machine its executor can stall
+        # past the 50 ms watchdogs, and a trip would leave the bag without forcing (safe
+        # state only); the fault tests check the default timeouts, this one records data
+        {'executable': 'safety_supervisor', 'parameters': {'joint_state_timeout_s': 0.5,
+                                                           'command_timeout_s': 0.5}},
         {'executable': 'recorder', 'parameters': {'bag': str(bag), 'mode': 'open_loop'}},
     ]})[1]
     context = rclpy.Context()
@@ -51,6 +55,8 @@ def forced_bag(tmp_path_factory):
         sim = graph.node('joint_sim')
         graph.spin(until=lambda: sim.plant.state.time_s >= 14.0, duration_s=120.0)
         recorder = graph.node('recorder')
+        tripped = graph.node('safety_supervisor').sup.trip_reason
+        assert tripped is None, f'the supervisor tripped while recording: {tripped}'
         graph.stop()                                  # destroys the recorder: bag closed
         received = dict(recorder.received)            # final: it writes what it still held
     finally:
