@@ -125,7 +125,7 @@ def test_trainer_one_shot_refuses_bad_bags_with_one_line_and_no_file(bag_arg, wh
 def test_long_running_trainer_pushes_the_model_to_a_running_feedforward(forced_bag):
     bag, _ = forced_bag
     context = rclpy.Context()
-    rclpy.init(context=context, domain_id=87)
+    rclpy.init(context=context, domain_id=84)
     try:
         ff = Feedforward(context=context)
         trainer = Trainer(context=context)

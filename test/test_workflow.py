@@ -20,7 +20,7 @@ from hasel_ssm_ros.bench import workflow
 
 
 def test_workflow_runs_end_to_end_and_agrees_with_the_offline_pipeline(tmp_path, capsys):
-    rows, summary, traces = workflow.run(str(tmp_path), quick=True, domain_id=88,
+    rows, summary, traces = workflow.run(str(tmp_path), quick=True, domain_id=82,
                                          record_s=16.0, run_s=8.0)
     assert [r['controller'] for r in rows] == ['ff', 'fb', 'ff+fb']
     assert (tmp_path / 'forced' / 'metadata.yaml').exists()
