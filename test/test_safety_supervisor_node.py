@@ -206,11 +206,13 @@ def test_a_frozen_clock_trips_it_when_a_controller_dies(ros):
     ros.made.append((ex, clock))
     _spin(ex, 0.5, lambda: clock.advance(bench))
     assert sup.sup.state == 'RUNNING', sup.sup.trip_reason
-    ticks = []
-    orig = sup._on_tick
-    sup._on_tick = lambda: (ticks.append(1), orig())[1]
-    _spin(ex, 0.5)                          # /clock frozen, the controller dead: silence
+    t_freeze = time.monotonic()             # /clock frozen, the controller dead: silence
+    while sup.sup.state != 'TRIPPED' and time.monotonic() - t_freeze < 0.5:
+        ex.spin_once(timeout_sec=0.001)
+    print(f'frozen /clock: tripped {1e3 * (time.monotonic() - t_freeze):.1f} ms after the '
+          'last /clock message (clock_timeout_s 50 ms of steady time)')
     assert sup.sup.state == 'TRIPPED' and 'node clock stopped' in sup.sup.trip_reason
+    _spin(ex, 0.05)                         # the safe state and its diagnostics go out
     assert bench.cmds[-1][1].effort[0] == 0.0 and bench.cmds[-1][1].position[0] == 0.0
     errors = [s for d in bench.diag for s in d.status if s.level == DiagnosticStatus.ERROR]
     assert errors and 'node clock stopped' in errors[-1].message
