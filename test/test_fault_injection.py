@@ -300,10 +300,11 @@ class Rig:
     def ensure_running(self, timeout_s=60.0):
         """Restart what is dead, resume what is stopped, reset the supervisor; wait."""
         self.signal('joint_sim', signal.SIGCONT)
-        self.restart_dead()
         t_end = time.monotonic() + timeout_s
         last_reason = None
         while time.monotonic() < t_end:
+            # on a loaded machine a SIGKILLed process may not be reaped yet at the first look
+            self.restart_dead()
             if self.running() and self.settled():
                 return time.time_ns()
             ok, last_reason = self.probe.reset_supervisor()
@@ -468,6 +469,7 @@ def test_killing_a_controller_node_drives_the_safe_state(rig, node):
     rig.ensure_running()
     t_kill = time.time_ns()
     rig.signal(node, signal.SIGKILL)
+    rig.procs[node].wait(timeout=20.0)
     _assert_safe_within(rig, f'kill {node}', t_kill, TIMEOUT_S + REACT_S + MARGIN_S)
     assert _diag_names(rig, 'controller commands stale')
 
