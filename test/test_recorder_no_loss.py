@@ -145,6 +145,29 @@ def test_a_recorder_frozen_while_a_shallow_publisher_bursts_counts_what_it_lost(
     assert 'lost so far' in out                                 # warned as it happened
 
 
+def test_a_storm_of_lost_samples_neither_holds_the_recorder_nor_hides_from_its_count(tmp_path):
+    # a frozen recorder misses a back-to-back burst of a keep-last-10 publisher (20000
+    # samples per topic): every loss is counted, and after SIGCONT the SIGINT closes the bag
+    # (a full-suite run under load once saw a recorder deaf to SIGINT for over 300 s inside
+    # the EventsExecutor's dispatch of its event waitables; this does not reproduce that,
+    # with the old dispatch or with the polling that replaced it)
+    def script(publish, rec):
+        publish(20, 0.02)
+        rec.send_signal(signal.SIGSTOP)
+        publish(20000, 0)
+        rec.send_signal(signal.SIGCONT)
+        publish(20, 0.001)
+
+    t0 = time.monotonic()
+    bag, published, record, out = _record_with_losses(tmp_path, 98, 10, 10000, script)
+    print(f'published {published} per topic, closed {time.monotonic() - t0:.1f} s after the '
+          'start; lost ' + ', '.join(f'{t}: {r["lost"]}' for t, r in record.items()))
+    for topic in LOSS_TOPICS:
+        rec = record['/' + topic]
+        assert rec['lost'] > 1000, rec
+        assert len(_numbers(bag, topic)) + rec['lost'] == published
+
+
 def test_a_recorder_queue_too_short_for_a_burst_counts_what_its_own_queue_dropped(tmp_path):
     # a deep publisher (the package's 1000) but a recorder queue of 5: bursts of 300 back to
     # back overflow the reader's own queue before the recorder takes them; the middleware

@@ -59,7 +59,7 @@ from hasel_ssm_ros.io.bags import BagError, BagWriter, controller_state, parse_j
 from hasel_ssm_ros.io.loss import encode_loss_record, LOSS_RECORD_KEY, TopicLoss
 from hasel_ssm_ros.nodes.common import control_qos, declare, ParamGuard, run
 from rclpy.clock import Clock, ClockType
-from rclpy.event_handler import SubscriptionEventCallbacks
+from rclpy.event_handler import QoSSubscriptionEventType, SubscriptionEventCallbacks
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
@@ -80,6 +80,8 @@ TICK_BUDGET_S = 0.004
 """CPU time one tick may take, in s (a composed graph's executor is held no longer)."""
 TAKE_BATCH = 20
 """Messages taken from one topic before the next topic's turn (and a look at the budget)."""
+COLD_EVENT_TICKS = 200
+"""The incompatible QoS and type events are polled every this many ticks (1 s)."""
 WARN_PERIOD_S = 5.0
 """At most one loss warning per this period, in s (the count goes on)."""
 
@@ -123,7 +125,7 @@ class Recorder(Node):
         self._closed = False
         # The subscriptions live on a second node that no executor spins: a timer takes
         # everything queued every POLL_PERIOD_S, instead of one executor dispatch per message
-        # (a third of the recorder's CPU at 7 kHz); their events run on this node.
+        # (a third of the recorder's CPU at 7 kHz); their events are polled by the same timer.
         self._tap = Node(f'{self.get_name()}_tap', namespace=self.get_namespace(),
                          context=self.context, use_global_arguments=False,
                          enable_rosout=False, start_parameter_services=False)
@@ -138,14 +140,17 @@ class Recorder(Node):
                 message_lost=lambda e, n=name: self._on_lost(n, e.total_count_change),
                 matched=lambda e, c=loss: c.on_matched(e.current_count,
                                                        e.current_count_change))
+            # the events stay on the tap too, polled by the timer (see _poll_events)
             sub = self._tap.create_subscription(JointState, name, _noop, qos, raw=True,
                                                 event_callbacks=events)
-            for handler in sub.event_handlers:
-                self._tap.remove_waitable(handler)
-                self.add_waitable(handler)
             taps.append((topic, name, sub))
         # muscle_command first: the samples its commands answer are taken after them
         self._subs = sorted(taps, key=lambda x: x[0] != itf.TOPIC_MUSCLE_COMMAND)
+        hot = (QoSSubscriptionEventType.RCL_SUBSCRIPTION_MESSAGE_LOST,
+               QoSSubscriptionEventType.RCL_SUBSCRIPTION_MATCHED)
+        self._events_all = [h for _, _, sub in self._subs for h in sub.event_handlers]
+        self._events = [h for h in self._events_all if h.event_type in hot]
+        self._ticks = 0
         self._state_topic = None
         if self.with_state:
             self._state_topic = self.resolve_topic_name(itf.TOPIC_CONTROLLER_STATE)
@@ -153,6 +158,29 @@ class Recorder(Node):
             self.received[self._state_topic] = 0
         self.create_timer(POLL_PERIOD_S, self._take_all,
                           clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+    def _poll_events(self):
+        """
+        Take each subscription's events (message lost, matched, incompatible QoS or type).
+
+        Polled every tick rather than dispatched by the executor: the EventsExecutor of these
+        rclpy wheels runs an event waitable once per event it is told of, each in a new
+        asyncio loop, inside one ``spin_once``, and a full-suite run under two busy loops
+        and a request flood once found a recorder inside that dispatch, deaf to SIGINT, after
+        300 s (not reproduced since; the cause is not proven).  Polling keeps every event off
+        the executor.  A take returns the status and its change since the last take (it
+        sets ``_ready_to_take_data`` as a wait set's ``is_ready`` would); a callback runs
+        only on a change.  Message lost and matched are taken every tick (3.7 us each), the
+        incompatible QoS and type events every ``COLD_EVENT_TICKS`` ticks.
+        """
+        self._ticks += 1
+        handlers = self._events if self._ticks % COLD_EVENT_TICKS else self._events_all
+        for handler in handlers:
+            handler._ready_to_take_data = True     # what a wait set's is_ready would set
+            info = handler.take_data()
+            if info is not None and (getattr(info, 'total_count_change', 0)
+                                     or getattr(info, 'current_count_change', 0)):
+                handler.callback(info)
 
     def _take_all(self, budget_s=TICK_BUDGET_S):
         """
@@ -162,6 +190,7 @@ class Recorder(Node):
         composed graph) is never held for longer, whatever the backlog.  None (the final
         drain at close): everything queued, at most ``queue_depth`` per topic.
         """
+        self._poll_events()
         sim = self._clock.ros_time_is_active
         stop = None if budget_s is None else time.thread_time() + budget_s
         rounds = -(-self.depth // TAKE_BATCH)
@@ -342,10 +371,6 @@ class Recorder(Node):
     def destroy_node(self):
         """Close the bag, then destroy the node and its tap."""
         self.close()
-        for _, _, sub in self._subs:
-            for handler in sub.event_handlers:          # back to the tap, which owns them
-                self.remove_waitable(handler)
-                self._tap.add_waitable(handler)
         self._tap.destroy_node()
         return super().destroy_node()
 
