@@ -40,10 +40,10 @@ SAFE = (0.0, 0.0, 0, 0)
 
 
 @pytest.fixture()
-def ros():
-    """Initialise rclpy on an isolated domain for one test."""
+def ros(fresh_domain):
+    """Initialise rclpy on a domain of its own for one test."""
     context = rclpy.Context()
-    rclpy.init(context=context, domain_id=78)
+    rclpy.init(context=context, domain_id=fresh_domain)
     yield context
     rclpy.try_shutdown(context=context)
 

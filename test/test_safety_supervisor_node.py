@@ -52,7 +52,7 @@ class _Bench(Node):
 
 
 @pytest.fixture()
-def rig():
+def rig(fresh_domain):
     """
     Return (executor, supervisor, bench) on an isolated domain.
 
@@ -62,7 +62,7 @@ def rig():
     """
     timeout_s = 0.1
     context = rclpy.Context()
-    rclpy.init(context=context, domain_id=89)
+    rclpy.init(context=context, domain_id=fresh_domain)
     sup = SafetySupervisor(context=context, parameter_overrides=[
         Parameter('joint_state_timeout_s', value=timeout_s),
         Parameter('command_timeout_s', value=timeout_s), Parameter('dV_max_V', value=1e4)])
@@ -126,10 +126,10 @@ def test_an_angle_out_of_bounds_trips_at_once(rig):
 
 
 @pytest.fixture()
-def ros():
+def ros(fresh_domain):
     """Return ``make(**params) -> (executor, supervisor, bench)`` on an isolated domain."""
     context = rclpy.Context()
-    rclpy.init(context=context, domain_id=88)
+    rclpy.init(context=context, domain_id=fresh_domain)
     made = []
 
     def make(**params):

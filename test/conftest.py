@@ -1,0 +1,35 @@
+# Copyright 2026 hasel_ssm_ros contributors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""Fixtures shared by the test files."""
+
+import itertools
+
+import pytest
+
+_DOMAINS = itertools.count(100)
+
+
+@pytest.fixture()
+def fresh_domain():
+    """
+    Return a ROS domain id that no earlier test of the session took (100, 101, ...).
+
+    For tests that start nodes which look at the graph (the supervisor's and the plant's
+    second-publisher checks): on the domain of the test before, that test's publisher can
+    still be in the graph (a participant shut down before the new one discovered it stays
+    until its lease ends, about 20 s), and the check rightly trips (seen in a full-suite run).
+    Ids 100 and up are used by no fixed-id test or bench.
+    """
+    return next(_DOMAINS)
