@@ -154,8 +154,10 @@ def ros(fresh_domain):
 def test_a_reset_right_after_the_first_sane_sample_does_not_jump(ros):
     # issue 9 finding 1 on the node: a NaN angle trips; the reset is handled after the next
     # sane sample and before the next tick; the first command after it must rise from the
-    # published 0 V by dV_max (20 V), not from the pre-trip voltage
-    ex, sup, bench = ros(joint_state_timeout_s=0.1, command_timeout_s=0.1)
+    # published 0 V by dV_max (20 V), not from the pre-trip voltage (0.5 s timeouts: the
+    # reset needs the request of the NaN sample still fresh, and waiting for the trip, the
+    # safe state and the sane sample took over 0.1 s once in a full-suite run)
+    ex, sup, bench = ros(joint_state_timeout_s=0.5, command_timeout_s=0.5)
     _spin(ex, 0.4, bench.sample)                                    # ramps up to 3 kV
     assert max(m.effort[0] for _, m in bench.cmds) > 1000.0
     bench.sample(theta=float('nan'))
