@@ -43,9 +43,10 @@ class _Bench(Node):
         self.create_subscription(DiagnosticArray, '/diagnostics',
                                  lambda m: self.diag.append(m), 10)
         self.names = list(itf.side_names('elbow'))
+        self.last_stamp = None
 
     def sample(self, theta=0.1, volts=3000.0):
-        stamp = self.get_clock().now().to_msg()
+        stamp = self.last_stamp = self.get_clock().now().to_msg()
         self.js.publish(joint_state(stamp, ['elbow'], [theta]))
         self.req.publish(joint_state(stamp, self.names, (1.0, 0.0), (1.0, 0.0),
                                      (volts, 0.0)))
@@ -85,6 +86,21 @@ def _spin(ex, seconds, each=None):
         ex.spin_once(timeout_sec=0.001)
 
 
+def _drain(ex, bench, timeout_s=10.0):
+    """
+    Spin without publishing until the bench has the answer to its last sample.
+
+    The bench keeps 1000 commands and gets each in order, one executor event at a time,
+    while every loop of ``_spin`` publishes two messages: it can lag the supervisor by
+    hundreds of commands (all of them safe answers before a reset, in one failed run).  The
+    supervisor answers each request it takes with a command of the same stamp.
+    """
+    t_end = time.monotonic() + timeout_s
+    while time.monotonic() < t_end and not any(m.header.stamp == bench.last_stamp
+                                               for _, m in bench.cmds[-5:]):
+        ex.spin_once(timeout_sec=0.001)
+
+
 def test_silence_trips_to_the_safe_state_reports_it_and_latches(rig):
     ex, sup, bench = rig
     _spin(ex, 0.5, bench.sample)
@@ -114,6 +130,7 @@ def test_reset_is_refused_without_fresh_inputs_and_works_with_them(rig):
     n = len(bench.cmds)
     _spin(ex, 0.3, bench.sample)
     assert sup.sup.state == 'RUNNING'
+    _drain(ex, bench)
     assert any(m.effort[0] > 0.0 for _, m in bench.cmds[n:])        # commands pass again
 
 
@@ -174,6 +191,7 @@ def test_a_reset_right_after_the_first_sane_sample_does_not_jump(ros):
     assert sup.set_parameters([Parameter('reset', value=True)])[0].successful
     n = len(bench.cmds)
     _spin(ex, 0.2, bench.sample)
+    _drain(ex, bench)
     after = [m.effort[0] for _, m in bench.cmds[n:]]
     assert after and max(after) > 0.0
     rises = [b - a for a, b in zip([0.0] + after, after)]
