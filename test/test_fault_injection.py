@@ -612,14 +612,22 @@ def _run_injector(rig, script, args, running=True):
 def test_a_request_flood_drives_the_safe_state(rig):
     # a runaway controller in its own process: 8 kV on the right, clutch engaged, freshly
     # stamped, as fast as it can send it, for 0.5 s
-    rig.ensure_running()
-    t0, n, dt_ns = (int(x) for x in _run_injector(rig, FLOOD, [0.5]).split())
+    for attempt in range(3):
+        rig.ensure_running()
+        t0, n, dt_ns = (int(x) for x in _run_injector(rig, FLOOD, [0.5]).split())
+        rig.probe.wait_received(t0, joints=True)      # the probe may lag the graph
+        # it must have been running when the flood began: a loaded machine's own watchdog
+        # trip just before it (seen once) leaves nothing to measure
+        if any(not c[2] for c in rig.probe.commands_since(t0 - 50_000_000) if c[0] <= t0):
+            break
+        print(f'flood {attempt + 1}: the graph had tripped before the flood began; again')
+    else:
+        pytest.fail('the graph tripped before each of 3 floods')
     rate = n / (dt_ns * 1e-9)
     # far beyond the 2x + 15 per 20 ms the flood check allows: at least 5x the rate of the
     # joint samples before the flood (one Python process sending pre-serialised messages
     # to three reliable readers reaches 5-10 kHz on these 2-core machines, with the plant at
     # 0.6-1 kHz; 10x was the design figure on a faster machine)
-    rig.probe.wait_received(t0, joints=True)          # the probe may lag the graph
     joint_hz = rig.probe.plant_cycles(t0 - 1_000_000_000, t0)
     print(f'flood: {n} requests in {dt_ns * 1e-9:.2f} s ({rate:.0f} Hz, '
           f'{rate / max(joint_hz, 1):.1f}x the joint samples at {joint_hz} Hz)')
