@@ -14,12 +14,14 @@
 
 """The hardware_bridge node against the fake device on loopback."""
 
+from dataclasses import replace
 import time
 
 from hasel_ssm_ros import interfaces as itf
 from hasel_ssm_ros.io.fake_device import FakeDevice
 from hasel_ssm_ros.nodes.common import CONTROL_QOS, joint_state, make_executor
 from hasel_ssm_ros.nodes.hardware_bridge import HardwareBridge
+from hasel_ssm_ros.plant.joint import JointParams
 import pytest
 import rclpy
 from rclpy.node import Node
@@ -27,11 +29,25 @@ from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 
 
+#: Device period in s of these tests (the product's default is 1 ms): the device thread, the
+#: bridge, the supervisor and the test's controller share one process and one GIL here, and
+#: with two extra busy loops on this 2-core machine that process answered only about 500 of
+#: the 1000 samples a second; the samples queued up (up to 93 per poll) and a fault reached the
+#: safe state after 38-107 ms of wall time.  At 5 ms it keeps up under the same load (204
+#: commands a second, at most 2 samples per poll; the safe state 6-14 ms after the fault).
+PERIOD_S = 0.005
+
+
 @pytest.fixture()
-def context():
-    """Return an rclpy context on an isolated domain."""
+def context(fresh_domain):
+    """
+    Return an rclpy context on a domain no earlier test used.
+
+    The supervisor's graph check would rightly trip on the previous test's muscle_command
+    publisher if it were still in the graph of a shared domain.
+    """
     ctx = rclpy.Context()
-    rclpy.init(context=ctx, domain_id=83)
+    rclpy.init(context=ctx, domain_id=fresh_domain)
     yield ctx
     rclpy.try_shutdown(context=ctx)
 
@@ -52,8 +68,15 @@ class _Rig(Node):
         self.pub.publish(joint_state(msg.header.stamp, self.names, clutch, (0.0, 0.0), volts))
 
 
+def _device(**kwargs):
+    """Return the fake device at PERIOD_S, integrating in the default 0.5 ms steps."""
+    params = replace(JointParams(), T_s_s=PERIOD_S, substeps=round(PERIOD_S / 0.0005))
+    return FakeDevice(seed=2, period_s=PERIOD_S, params=params, **kwargs)
+
+
 def test_bridge_closes_the_loop_with_the_fake_device(context):
-    with FakeDevice(seed=2) as dev:
+    # the device's command watchdog at 0.5 s: this test checks the loop, not the watchdog
+    with _device(watchdog_s=0.5) as dev:
         host, port = dev.address
         bridge = HardwareBridge(context=context, parameter_overrides=[
             Parameter('device_host', value=host), Parameter('device_port', value=port)])
@@ -62,22 +85,24 @@ def test_bridge_closes_the_loop_with_the_fake_device(context):
         ex.add_node(bridge)
         ex.add_node(rig)
 
-        def spin_until(n, limit_s=60.0):
+        def spin_for(seconds, limit_s=60.0):
+            n = len(rig.theta) + round(seconds / PERIOD_S)
             t0 = time.monotonic()
             while len(rig.theta) < n and time.monotonic() - t0 < limit_s:
                 ex.spin_once(timeout_sec=0.01)
 
-        spin_until(200)                                  # idle: released, 0 V
+        spin_for(0.2)                                    # idle: released, 0 V
         assert max(abs(t) for t in rig.theta) < 0.01
         rig.command = ([1.0, 0.0], [0.0, 0.0])          # engage at rest ...
-        spin_until(300)
+        spin_for(0.1)
         rig.command = ([1.0, 0.0], [6000.0, 0.0])       # ... then energise the right muscle
-        spin_until(1800)
+        spin_for(1.5)
         assert rig.theta[-1] > 0.25                      # the joint rose (static ~0.48 rad)
+        n_answered = len(rig.theta)
         rig.names = ['wrong', 'names']                   # malformed commands: ignored, counted
-        spin_until(1900)
+        spin_for(0.1)
         assert bridge.reject.total > 0
-        assert bridge.client.n_received >= 1800 and bridge.client.n_malformed == 0
+        assert bridge.client.n_received >= n_answered and bridge.client.n_malformed == 0
         for n in (bridge, rig):
             ex.remove_node(n)
             n.destroy_node()
@@ -110,7 +135,7 @@ def test_a_fault_the_device_reports_trips_the_supervisor(context, fault, name):
     # the device's own command watchdog at 0.5 s like the supervisor's timeouts here: at its
     # 20 ms default a scheduling gap of this one-process test on a loaded machine trips the
     # device (WATCHDOG, a plant fault too) before the fault under test is injected
-    with FakeDevice(seed=2, watchdog_s=0.5) as dev:
+    with _device(watchdog_s=0.5) as dev:
         host, port = dev.address
         nodes = [HardwareBridge(context=context, parameter_overrides=[
                      Parameter('device_host', value=host), Parameter('device_port', value=port)]),
@@ -139,7 +164,11 @@ def test_a_fault_the_device_reports_trips_the_supervisor(context, fault, name):
                 and m.position[0] == 0.0]
         assert safe, 'no safe command after the device fault'
         print(f'{name}: safe {1e3 * (safe[0] - t_fault):.1f} ms after the injection')
-        assert safe[0] - t_fault < 0.1          # one device period, one poll, one tick
+        # one device period for the device to report it, then the 20 ms target and the 30 ms
+        # margin for a loaded 2-core machine that test_fault_injection asserts too: on wall
+        # time here, the device being a thread that catches up its periods (measured 3-22 ms
+        # with two extra busy loops, 3-11 ms quiet)
+        assert safe[0] - t_fault < PERIOD_S + 0.02 + 0.03
         late = [m for t, m in ctl.cmds if t > safe[0]]
         assert late and all(m.effort[0] == 0.0 and m.position[0] == 0.0 for m in late)
         for n in nodes:

@@ -187,9 +187,9 @@ class SafetySupervisor(Node):
 
     def _on_tick(self):
         out = self.sup.tick(self._now(), self._steady_s())
-        self._report()
-        if out is not None:
+        if out is not None:          # the safe state goes out before the log and diagnostics
             self._publish(self._stamp, out, (0.0, 0.0))
+        self._report()
 
     def _report(self):
         reason = self.sup.trip_reason
