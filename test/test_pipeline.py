@@ -12,6 +12,7 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
+from collections import deque
 import math
 import subprocess
 import sys
@@ -379,9 +380,72 @@ def test_side_mapper_restarts_the_sequence_when_its_clutch_was_released_downstre
     assert not mapper.observe_applied(requested, requested)      # passed through: no change
     assert mapper.scheduler.phase == Phase.ACTIVE
     assert mapper.observe_applied(requested, SAFE_COMMAND)         # released: restart
-    assert mapper.scheduler.phase == Phase.IDLE
+    assert mapper.scheduler.phase == Phase.IDLE and mapper.awaiting_engagement
+    # tau_eng waits for the plant to be seen with the clutch engaged: held until then
+    held = [mapper.step(1) for _ in range(2 * N_ENG)]
+    assert [o.phase for o in held] == [Phase.ENGAGING] * (2 * N_ENG)
+    engaged = mapper.command(2000.0, held[0])
+    assert engaged.clutch_right == 1 and engaged.V_right_V == 0.0
+    assert not mapper.observe_applied(engaged, engaged)           # the plant got it: count
+    assert not mapper.awaiting_engagement
     again = [mapper.step(1) for _ in range(N_ENG + 1)]
     assert [o.phase for o in again] == [Phase.ENGAGING] * N_ENG + [Phase.RAMPING]
     assert mapper.command(2000.0, again[-1]).V_right_V == pytest.approx(2000.0 / N_RAMP)
     idle = mapper.command(0.0, SideMapper(SchedulerParams(), 0.0, 0.0).step(0))
     assert not mapper.observe_applied(idle, SAFE_COMMAND)          # nothing was engaged
+
+
+@settings(max_examples=300, deadline=None)
+@given(lag=st.integers(0, 30), batch=st.integers(1, 15), feedback_first=st.booleans(),
+       trips=st.lists(st.tuples(st.integers(0, 150), st.integers(1, 150)), max_size=3),
+       side=st.sampled_from([1, -1]))
+def test_the_plant_gets_the_whole_engagement_wait_when_the_applied_commands_are_seen_late(
+        lag, batch, feedback_first, trips, side):
+    # the clutch_scheduler node's view, as a lagging executor gives it: the node runs every
+    # `batch` samples; its feedback and muscle_command subscriptions keep the last 10 messages
+    # each (the oldest are dropped), one queue taken before the other; what the supervisor
+    # applied arrives `lag` samples after it was sent.  The supervisor answers every request:
+    # the safe state during each trip (a gap before it, then its length beyond the time the
+    # scheduler needs to see it: a reset within that lag is not covered, see the README) and
+    # at the start (waiting for its inputs), the request itself otherwise.  Every time the
+    # plant gets a clutch engaged it gets it at 0 V for at least n_eng samples before any
+    # voltage on that side (on 85abb1f: 19 of 30 after a reset, in a loaded full-suite run)
+    mapper = SideMapper(SchedulerParams(), eps_V=300.0, eps_theta_rad=0.01,
+                        confirm_engagement=True)
+    tripped = set(range(0, lag + batch + 1))
+    t = len(tripped)
+    for gap, extra in trips:
+        t += gap
+        length = lag + batch + extra
+        tripped.update(range(t, t + length))
+        t += length
+    feedback, seen = deque(maxlen=10), deque(maxlen=10)
+    in_flight, plant = deque(), []
+    for k in range(t + 2 * (lag + batch) + N_ENG + N_RAMP + 20):
+        feedback.append(k)
+        if k % batch != batch - 1:
+            continue
+        while in_flight and in_flight[0][0] <= k:
+            seen.append(in_flight.popleft()[1])
+        for queue in ((feedback, seen) if feedback_first else (seen, feedback)):
+            while queue:
+                item = queue.popleft()
+                if queue is seen:
+                    mapper.observe_applied(*item)
+                    continue
+                req = mapper.command(2000.0 * side, mapper.step(side))
+                app = SAFE_COMMAND if k in tripped else req
+                plant.append(app)
+                in_flight.append((k + lag, (req, app)))
+    clutch, volts = (2, 0) if side > 0 else (3, 1)
+    run = 0              # commands the plant got with this side's clutch engaged at 0 V
+    for i, c in enumerate(plant):
+        if c[clutch] < 0.5:
+            assert c[volts] == 0.0
+            run = 0
+        elif c[volts] == 0.0 and run >= 0:
+            run += 1
+        elif run >= 0:
+            assert run >= N_ENG, f'voltage after {run} engaged commands at 0 V (command {i})'
+            run = -1     # energised: the wait is over until the clutch is released again
+    assert plant[-1][volts] > 0.0, 'the joint never got voltage after the last trip'
