@@ -512,14 +512,28 @@ def test_after_a_reset_the_joint_re_engages_and_ramps_without_a_jump(rig):
     # while tripped the controllers hold (pi_feedback sees the clutches released, the
     # clutch_scheduler returns to IDLE); after the reset the plant sees the whole sequence:
     # a clutch engaged at 0 V for tau_eng, then voltages rising at most dV_max per sample
-    rig.ensure_running()
-    rig.probe.inject_joint(float('nan'))
-    time.sleep(1.0)                                  # held in the safe state for 1 s
-    t_reset = time.time_ns()
-    ok, why = rig.probe.reset_supervisor()
-    assert ok, why
-    time.sleep(1.0)
-    after = [c for c in rig.probe.commands_since(t_reset) if not c[2]]
+    tries = []
+    for attempt in range(3):
+        rig.ensure_running()
+        rig.probe.inject_joint(float('nan'))
+        time.sleep(1.0)                              # held in the safe state for 1 s
+        t_reset = time.time_ns()
+        ok, why = rig.probe.reset_supervisor()
+        time.sleep(1.0)
+        # a graph on a loaded machine can trip on its own (its 50 ms watchdogs; seen when
+        # this test ran first, the graph just started, and then a reset can also be refused
+        # for want of fresh inputs): if that came before the ramp began, look again
+        cmds = rig.probe.commands_since(t_reset)
+        passed = next((k for k, c in enumerate(cmds) if not c[2]), None)
+        ramp = None if passed is None else \
+            next((k for k in range(passed, len(cmds)) if cmds[k][3] != (0.0, 0.0)), None)
+        if ok and ramp is not None and not any(c[2] for c in cmds[passed:ramp]):
+            break
+        tries.append(why if not ok else 'nothing passed' if passed is None else
+                     'no ramp' if ramp is None else 'tripped again before the ramp')
+        print(f'attempt {attempt + 1}: {tries[-1]}')
+    assert len(tries) < 3, f'no undisturbed reset in 3 attempts: {tries}'
+    after = [c for c in cmds if not c[2]]
     assert after, 'nothing passed after the reset'
     assert after[0][3] == (0.0, 0.0)                 # engaged first, no voltage yet
     engaged_at_zero = 0
@@ -527,12 +541,19 @@ def test_after_a_reset_the_joint_re_engages_and_ramps_without_a_jump(rig):
         if c[3] != (0.0, 0.0):
             break
         engaged_at_zero += 1
-    assert engaged_at_zero >= 20                     # tau_eng = 30 samples (some not seen)
-    first_volts = next(max(c[3]) for c in after if c[3] != (0.0, 0.0))
+    first = next(c for c in after if c[3] != (0.0, 0.0))
+    first_volts = max(first[3])
     assert 0.0 < first_volts <= 20.0 + 1e-6          # the ramp starts from 0 V
+    # tau_eng = 30 samples of the plant: between the joint samples the first engaged command
+    # and the first energised one answer, the simulator sent at least 30 (the commands
+    # themselves can be fewer: a lagging scheduler or supervisor acts on its newest samples)
+    with rig.probe.lock:
+        waited = sum(1 for j in rig.probe.joints
+                     if after[0][1] <= j[1] < first[1] and _from_sim(j))
+    assert waited >= 30, f'{waited} plant samples engaged at 0 V after the reset'
     # (every rise on muscle_command is checked against dV_max in the recorder's bag below)
-    print(f'after the reset: {engaged_at_zero} commands engaged at 0 V, then '
-          f'{first_volts:.1f} V, up to {max(max(c[3]) for c in after):.0f} V')
+    print(f'after the reset: {engaged_at_zero} commands engaged at 0 V over {waited} plant '
+          f'samples, then {first_volts:.1f} V, up to {max(max(c[3]) for c in after):.0f} V')
 
 
 def test_stale_stamps_alone_starve_the_watchdog(rig):
@@ -710,10 +731,22 @@ def _rogue(rig, v_r, v_l, c_r, c_l, seconds=0.5, running=True):
     return t0, n
 
 
-def _first_plant_fault(rig, t0, text):
-    with rig.probe.lock:
-        return next((rx for rx, data in rig.probe.plant_faults if rx >= t0 and text in data),
-                    None)
+def _first_plant_fault(rig, t0, text, wait_s=5.0):
+    """
+    Return when the probe received the first ``plant_fault`` naming ``text`` after ``t0``.
+
+    Waits up to ``wait_s`` for it: the probe spins its subscriptions in its own executor,
+    which can lag the supervisor's trip (once in a full-suite run it had not yet taken the
+    report when the supervisor's safe state was already seen).
+    """
+    t_end = time.monotonic() + wait_s
+    while True:
+        with rig.probe.lock:
+            rx = next((rx for rx, data in rig.probe.plant_faults if rx >= t0 and text in data),
+                      None)
+        if rx is not None or time.monotonic() >= t_end:
+            return rx
+        time.sleep(0.02)
 
 
 def test_a_second_publisher_on_muscle_command_drives_the_safe_state(rig):
