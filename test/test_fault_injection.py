@@ -159,6 +159,23 @@ class Probe(Node):
             self.joints.append((sent, msg.stamp_ns,
                                 msg.position[0] if len(msg.position) else float('nan')))
 
+    def supervisor_level(self, at_ns=None, timeout_s=5.0):
+        """
+        Return the level of the supervisor's diagnostics in force at ``at_ns`` (default: now).
+
+        It sends them every second and at every trip and reset: with ``at_ns`` this waits
+        (up to ``timeout_s``) for one stamped after it.  None if there is none before it.
+        """
+        t_end = time.monotonic() + timeout_s
+        while True:
+            with self.lock:
+                ours = [(t, st.level) for t, st in self.diag if st.name.endswith(': safety')]
+            if at_ns is None or (ours and ours[-1][0] > at_ns) or time.monotonic() > t_end:
+                break
+            time.sleep(0.02)
+        levels = [level for t, level in ours if at_ns is None or t <= at_ns]
+        return levels[-1] if levels else None
+
     def _on_diag(self, msg):
         with self.lock:
             stamp = itf.stamp_to_ns(msg.header.stamp.sec, msg.header.stamp.nanosec)
@@ -292,12 +309,21 @@ class Rig:
         """Return True if every node process has been up for ``s`` (imports are done)."""
         return time.monotonic() - max(self.started.values()) > s
 
-    def running(self, within_s=0.3):
-        """Return True if a non-safe command was sent within the last ``within_s``."""
-        recent = self.probe.commands_since(time.time_ns() - int(within_s * 1e9))
-        return any(not c[2] for c in recent)
+    def running(self, within_s=0.3, strict=True):
+        """
+        Return True if the supervisor passed a non-safe command lately and is RUNNING.
 
-    def ensure_running(self, timeout_s=60.0):
+        Lately: within the last ``within_s`` (a running joint may idle: 0 V, clutches
+        released).  RUNNING (with ``strict``): its newest diagnostics is OK (it sends them at
+        every trip and reset); a non-safe command alone was taken for a running graph before,
+        and right after a trip the next fault went into a graph already in its safe state.
+        Not strict: while a rogue publisher is in the graph, which trips it again at once.
+        """
+        recent = self.probe.commands_since(time.time_ns() - int(within_s * 1e9))
+        return any(not c[2] for c in recent) and \
+            (not strict or self.probe.supervisor_level() == DiagnosticStatus.OK)
+
+    def ensure_running(self, timeout_s=60.0, strict=True):
         """Restart what is dead, resume what is stopped, reset the supervisor; wait."""
         self.signal('joint_sim', signal.SIGCONT)
         t_end = time.monotonic() + timeout_s
@@ -305,12 +331,15 @@ class Rig:
         while time.monotonic() < t_end:
             # on a loaded machine a SIGKILLed process may not be reaped yet at the first look
             self.restart_dead()
-            if self.running() and self.settled():
+            if self.running(strict=strict) and self.settled():
                 return time.time_ns()
             ok, last_reason = self.probe.reset_supervisor()
             time.sleep(0.3)
+        recent = self.probe.commands_since(time.time_ns() - 300_000_000)
         pytest.fail(f'the graph did not come back within {timeout_s} s (last reset answer: '
-                    f'{last_reason})')
+                    f'{last_reason}; supervisor diagnostics level '
+                    f'{self.probe.supervisor_level()}; {len(recent)} commands in the last '
+                    f'0.3 s, {sum(not c[2] for c in recent)} not safe)')
 
     def stop(self):
         for proc in self.procs.values():
@@ -464,21 +493,48 @@ def _diag_names(rig, *texts):
     raise AssertionError('no ERROR diagnostics after the fault')
 
 
+def _fault_while_running(rig, name, inject, attempts=3):
+    """
+    Inject a fault into the running graph; return what ``inject`` returned.
+
+    ``inject()`` injects it and returns its reference time in ns (or a tuple that starts
+    with it).  The graph trips on its own now and then (its 50 ms watchdogs: seen even on a
+    quiet machine, 90 ms after a reset); when the last command the supervisor sent before
+    the fault was already the safe state there is nothing to measure (the NaN test once
+    found that trip's safe state and cause), and the graph is brought back and the fault
+    injected again.
+    """
+    for attempt in range(attempts):
+        rig.ensure_running()
+        out = inject()
+        t_ns = out[0] if isinstance(out, tuple) else out
+        if rig.probe.supervisor_level(at_ns=t_ns) == DiagnosticStatus.OK:
+            return out
+        print(f'{name} {attempt + 1}: the graph was in its safe state when the fault came; '
+              'again')
+    pytest.fail(f'{name}: the graph was in its safe state at each of {attempts} faults')
+
+
 @pytest.mark.parametrize('node', ['pi_feedback', 'feedforward', 'clutch_scheduler'])
 def test_killing_a_controller_node_drives_the_safe_state(rig, node):
-    rig.ensure_running()
-    t_kill = time.time_ns()
-    rig.signal(node, signal.SIGKILL)
-    rig.procs[node].wait(timeout=20.0)
+    def kill():
+        t_kill = time.time_ns()
+        rig.signal(node, signal.SIGKILL)
+        rig.procs[node].wait(timeout=20.0)
+        return t_kill
+
+    t_kill = _fault_while_running(rig, f'kill {node}', kill)
     _assert_safe_within(rig, f'kill {node}', t_kill, TIMEOUT_S + REACT_S + MARGIN_S)
     assert _diag_names(rig, 'controller commands stale')
 
 
 def test_freezing_the_simulator_drives_the_safe_state(rig):
-    rig.ensure_running()
-    t_stop = time.time_ns()
-    rig.signal('joint_sim', signal.SIGSTOP)
-    last_stamp = rig.probe.last_sample_before_freeze()
+    def freeze():
+        t_stop = time.time_ns()
+        rig.signal('joint_sim', signal.SIGSTOP)
+        return t_stop, rig.probe.last_sample_before_freeze()
+
+    t_stop, last_stamp = _fault_while_running(rig, 'SIGSTOP joint_sim', freeze)
     assert last_stamp < t_stop + 20_000_000
     _assert_safe_within(rig, 'SIGSTOP joint_sim', last_stamp, TIMEOUT_S + REACT_S + MARGIN_S)
     # the controllers answer joint states: a frozen plant silences them as well, and on a
@@ -489,21 +545,23 @@ def test_freezing_the_simulator_drives_the_safe_state(rig):
 
 
 def test_a_nan_joint_angle_drives_the_safe_state_at_once(rig):
-    rig.ensure_running()
-    t, stamp = rig.probe.inject_joint(float('nan'))
+    t, stamp = _fault_while_running(rig, 'NaN joint angle',
+                                    lambda: rig.probe.inject_joint(float('nan')))
     _assert_safe_within(rig, 'NaN joint angle', t, REACT_S + MARGIN_S, stamp_from_ns=stamp)
     assert _diag_names(rig, 'non-finite joint angle')
 
 
 def test_an_angle_jump_drives_the_safe_state_at_once(rig):
-    rig.ensure_running()
-    now = time.time_ns()
-    rig.probe.wait_received(now, joints=True)         # the angle of now, not of the probe's lag
-    theta = rig.probe.last_fresh_joint(time.time_ns())[2]
-    # 0.6 rad within the bounds, beyond the 0.02 + 10 rad/s x 30 ms the check allows a sample
-    # stamped 30 ms after the last one
-    theta += 0.6 if theta < 0.0 else -0.6
-    t, stamp = rig.probe.inject_joint(theta)
+    def jump():
+        now = time.time_ns()
+        rig.probe.wait_received(now, joints=True)     # the angle of now, not of the probe's lag
+        theta = rig.probe.last_fresh_joint(time.time_ns())[2]
+        # 0.6 rad within the bounds, beyond the 0.02 + 10 rad/s x 30 ms the check allows a
+        # sample stamped 30 ms after the last one
+        theta += 0.6 if theta < 0.0 else -0.6
+        return rig.probe.inject_joint(theta)
+
+    t, stamp = _fault_while_running(rig, 'angle jump', jump)
     _assert_safe_within(rig, 'angle jump 0.6 rad', t, REACT_S + MARGIN_S, stamp_from_ns=stamp)
     assert _diag_names(rig, 'jumped')
 
@@ -559,14 +617,16 @@ def test_after_a_reset_the_joint_re_engages_and_ramps_without_a_jump(rig):
 def test_stale_stamps_alone_starve_the_watchdog(rig):
     # the simulator freezes and a replay of 1 s old joint states takes its place: the
     # controllers answer them, the supervisor takes neither and trips on the silence
-    rig.ensure_running()
-    t_stop = time.time_ns()
-    rig.signal('joint_sim', signal.SIGSTOP)
-    last = rig.probe.last_fresh_joint(t_stop)
-    for k in range(300):
-        rig.probe.publish_joint(time.time_ns() - 1_000_000_000, last[2])
-        time.sleep(0.001)
-    last_stamp = rig.probe.last_sample_before_freeze()
+    def replay():
+        t_stop = time.time_ns()
+        rig.signal('joint_sim', signal.SIGSTOP)
+        last = rig.probe.last_fresh_joint(t_stop)
+        for k in range(300):
+            rig.probe.publish_joint(time.time_ns() - 1_000_000_000, last[2])
+            time.sleep(0.001)
+        return t_stop, rig.probe.last_sample_before_freeze()
+
+    _, last_stamp = _fault_while_running(rig, 'stale stamps only', replay)
     _assert_safe_within(rig, 'stale stamps only', last_stamp, TIMEOUT_S + REACT_S + MARGIN_S)
     # the answers to the replay carry its stale stamps: either watchdog may see it first
     assert _diag_names(rig, 'joint state stale', 'controller commands stale')
@@ -607,13 +667,13 @@ rclpy.shutdown()
 """
 
 
-def _run_injector(rig, script, args, running=True):
+def _run_injector(rig, script, args, running=True, strict=True):
     """
     Run an injecting process; return its stdout after ``ready``.
 
     It starts, matches the graph and prints ``ready``; a process starting on a busy 2-core
     machine stalls the graph for tens of ms, so the graph is brought back to running (with
-    ``running``) before the process is told to go.
+    ``running``; ``strict`` as in :meth:`Rig.running`) before the process is told to go.
     """
     proc = subprocess.Popen([sys.executable, '-c', script] + [str(a) for a in args],
                             env=rig.env, stdin=subprocess.PIPE, stdout=subprocess.PIPE,
@@ -621,7 +681,7 @@ def _run_injector(rig, script, args, running=True):
     try:
         assert proc.stdout.readline().strip() == 'ready', proc.stderr.read()
         if running:
-            rig.ensure_running()
+            rig.ensure_running(strict=strict)
         out, err = proc.communicate('go\n', timeout=60.0)
     finally:
         if proc.poll() is None:
@@ -726,7 +786,8 @@ rclpy.shutdown()
 
 
 def _rogue(rig, v_r, v_l, c_r, c_l, seconds=0.5, running=True):
-    out = _run_injector(rig, ROGUE, [v_r, v_l, c_r, c_l, seconds, ROGUE_GAIN], running)
+    out = _run_injector(rig, ROGUE, [v_r, v_l, c_r, c_l, seconds, ROGUE_GAIN], running,
+                        strict=False)      # its publisher in the graph trips it again at once
     t0, n = (int(x) for x in out.split())
     return t0, n
 
@@ -754,6 +815,9 @@ def test_a_second_publisher_on_muscle_command_drives_the_safe_state(rig):
     # (2 kV on the right, clutch engaged): the plant refuses every command while muscle_command
     # has two publishers and reports it; the supervisor trips on that report or on its own
     # graph check, naming the rogue
+    # the fault begins when the rogue's publisher joins the graph: the supervisor's graph
+    # check may trip before the rogue's first command (so not _fault_while_running); the
+    # bound is taken from that first command
     rig.ensure_running()
     t0, n = _rogue(rig, 2000.0, 0.0, 1.0, 0.0)
     _assert_safe_within(rig, 'second publisher', t0, REACT_S + MARGIN_S)
