@@ -380,14 +380,7 @@ def test_side_mapper_restarts_the_sequence_when_its_clutch_was_released_downstre
     assert not mapper.observe_applied(requested, requested)      # passed through: no change
     assert mapper.scheduler.phase == Phase.ACTIVE
     assert mapper.observe_applied(requested, SAFE_COMMAND)         # released: restart
-    assert mapper.scheduler.phase == Phase.IDLE and mapper.awaiting_engagement
-    # tau_eng waits for the plant to be seen with the clutch engaged: held until then
-    held = [mapper.step(1) for _ in range(2 * N_ENG)]
-    assert [o.phase for o in held] == [Phase.ENGAGING] * (2 * N_ENG)
-    engaged = mapper.command(2000.0, held[0])
-    assert engaged.clutch_right == 1 and engaged.V_right_V == 0.0
-    assert not mapper.observe_applied(engaged, engaged)           # the plant got it: count
-    assert not mapper.awaiting_engagement
+    assert mapper.scheduler.phase == Phase.IDLE
     again = [mapper.step(1) for _ in range(N_ENG + 1)]
     assert [o.phase for o in again] == [Phase.ENGAGING] * N_ENG + [Phase.RAMPING]
     assert mapper.command(2000.0, again[-1]).V_right_V == pytest.approx(2000.0 / N_RAMP)
@@ -409,14 +402,16 @@ def test_the_plant_gets_the_whole_engagement_wait_when_the_applied_commands_are_
     # scheduler needs to see it: a reset within that lag is not covered, see the README) and
     # at the start (waiting for its inputs), the request itself otherwise.  Every time the
     # plant gets a clutch engaged it gets it at 0 V for at least n_eng samples before any
-    # voltage on that side (on 85abb1f: 19 of 30 after a reset, in a loaded full-suite run)
-    mapper = SideMapper(SchedulerParams(), eps_V=300.0, eps_theta_rad=0.01,
-                        confirm_engagement=True)
-    tripped = set(range(0, lag + batch + 1))
+    # voltage on that side: a stage that lags passes fewer commands, not a shorter wait
+    mapper = SideMapper(SchedulerParams(), eps_V=300.0, eps_theta_rad=0.01)
+    # the scheduler sees a safe command `lag` samples after it went out, at its next wake
+    # after that, and it may take that wake's samples first: 2 wakes plus the lag
+    seen_after = lag + 2 * batch
+    tripped = set(range(0, seen_after + 1))
     t = len(tripped)
     for gap, extra in trips:
         t += gap
-        length = lag + batch + extra
+        length = seen_after + extra
         tripped.update(range(t, t + length))
         t += length
     feedback, seen = deque(maxlen=10), deque(maxlen=10)

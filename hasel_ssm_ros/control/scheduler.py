@@ -232,7 +232,7 @@ class ClutchScheduler:
             self._phase = _ACTIVE
             self._cool_left = self._n_cool
 
-    def step(self, request_side: int, hold_engagement: bool = False) -> SchedulerOutput:
+    def step(self, request_side: int) -> SchedulerOutput:
         """
         Advance one sample.
 
@@ -240,10 +240,6 @@ class ClutchScheduler:
         ----------
         request_side : int
             Requested side: +1 right, -1 left, 0 no preference (keep the current state).
-        hold_engagement : bool, optional
-            True: an ``ENGAGING`` sample does not count towards ``n_eng`` (the plant has not
-            been seen to receive the engaged clutch yet; see
-            :meth:`~hasel_ssm_ros.control.stages.SideMapper.observe_applied`).
 
         Returns
         -------
@@ -273,8 +269,7 @@ class ClutchScheduler:
                 self._settle()
                 phase = self._phase
         if phase is _ENGAGING:
-            if not hold_engagement:
-                self._k += 1
+            self._k += 1
             return _OUT_ENGAGING[self._side]
         if phase is _RAMPING:
             k = self._k = self._k + 1

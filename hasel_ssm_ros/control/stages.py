@@ -357,28 +357,15 @@ class SideMapper:
         Dead zone in V on ``|V_ff|`` (ff modes) or ``|u|`` (open loop).
     eps_theta_rad : float
         Dead zone in rad on ``|theta_d|`` ('fb' mode).
-    confirm_engagement : bool, optional
-        True where the applied commands are seen (:meth:`observe_applied`, the
-        ``clutch_scheduler`` node): from the start and after every :meth:`reset`, ``tau_eng``
-        counts only once the plant is seen with the clutch engaged.  False (the default, the
-        offline pipeline, which applies its requests itself): from the start it counts at once.
 
     """
 
-    __slots__ = ('scheduler', '_eps_V', '_eps_theta', '_confirm', '_unconfirmed')
+    __slots__ = ('scheduler', '_eps_V', '_eps_theta')
 
-    def __init__(self, scheduler: SchedulerParams, eps_V: float, eps_theta_rad: float,
-                 confirm_engagement: bool = False):
+    def __init__(self, scheduler: SchedulerParams, eps_V: float, eps_theta_rad: float):
         self.scheduler = ClutchScheduler(scheduler)
         self._eps_V = float(eps_V)
         self._eps_theta = float(eps_theta_rad)
-        self._confirm = bool(confirm_engagement)
-        self._unconfirmed = self._confirm
-
-    @property
-    def awaiting_engagement(self) -> bool:
-        """Return True while ``tau_eng`` waits for the plant to be seen with the clutch engaged."""
-        return self._unconfirmed
 
     def request_from_voltage(self, V_V: float) -> int:
         """
@@ -417,7 +404,7 @@ class SideMapper:
             Requested side (+1, -1, or 0 for "keep").
 
         """
-        return self.scheduler.step(request, hold_engagement=self._unconfirmed)
+        return self.scheduler.step(request)
 
     @staticmethod
     def command(V_tot_V: float, sched: SchedulerOutput) -> SideCommand:
@@ -450,7 +437,6 @@ class SideMapper:
     def reset(self):
         """Return the scheduler to ``IDLE``."""
         self.scheduler.reset()
-        self._unconfirmed = self._confirm
 
     def observe_applied(self, requested: SideCommand, applied: SideCommand) -> bool:
         """
@@ -461,13 +447,6 @@ class SideMapper:
         is: the scheduler returns to ``IDLE``, so that the next switch runs the whole
         sequence again (``tau_eng`` with both voltages at zero, then the ``tau_ramp`` ramp)
         instead of resuming at full gain.
-
-        After such a restart the engagement wait ``tau_eng`` counts only from the first
-        sample whose applied command is seen with a clutch this stage asked to engage: what
-        is applied is seen some samples after it was requested, and engagement samples
-        counted while the plant still got the safe state (or until the supervisor's reset)
-        would shorten the wait the plant sees.  The plant then gets the clutch engaged at
-        0 V for ``n_eng`` samples plus that lag.
 
         Parameters
         ----------
@@ -485,9 +464,5 @@ class SideMapper:
         if (requested[2] >= 0.5 and applied[2] < 0.5) or \
                 (requested[3] >= 0.5 and applied[3] < 0.5):
             self.scheduler.reset()
-            self._unconfirmed = True
             return True
-        if self._unconfirmed and ((requested[2] >= 0.5 and applied[2] >= 0.5) or
-                                  (requested[3] >= 0.5 and applied[3] >= 0.5)):
-            self._unconfirmed = False
         return False

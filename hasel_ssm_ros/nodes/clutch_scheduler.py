@@ -29,9 +29,7 @@ It also listens to ``muscle_command`` (what the safety supervisor let through): 
 it asked to engage was released there (the supervisor's safe state), the state machine returns
 to ``IDLE`` (:meth:`~hasel_ssm_ros.control.stages.SideMapper.observe_applied`), so after a
 reset the joint re-engages through ``tau_eng`` and ``tau_ramp`` instead of jumping back to full
-gain.  ``tau_eng`` counts from the first ``muscle_command`` seen with the requested clutch
-engaged (at the start and after every such restart), so the plant gets the whole wait even
-though what the supervisor applied is seen some samples late.
+gain.
 """
 
 from collections import OrderedDict
@@ -76,7 +74,7 @@ class ClutchSchedulerNode(Node):
         eps_theta = declare(self, 'eps_theta_rad', math.radians(0.5), 'dead zone on '
                             "|theta_d| in rad ('fb' mode; 0.5 deg)", 0.0, 1.0, read_only=True)
         ParamGuard(self)                  # every parameter is read-only; use_sim_time too
-        self.mapper = SideMapper(params, eps_V, eps_theta, confirm_engagement=True)
+        self.mapper = SideMapper(params, eps_V, eps_theta)
         self._names = itf.side_names(self.joint_name)
         self._v_ff = OrderedDict()
         self._sent = OrderedDict()        # joint-state stamp in ns -> the request sent for it
