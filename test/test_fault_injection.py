@@ -499,10 +499,10 @@ def _fault_while_running(rig, name, inject, attempts=3):
 
     ``inject()`` injects it and returns its reference time in ns (or a tuple that starts
     with it).  The graph trips on its own now and then (its 50 ms watchdogs: seen even on a
-    quiet machine, 90 ms after a reset); when the last command the supervisor sent before
-    the fault was already the safe state there is nothing to measure (the NaN test once
-    found that trip's safe state and cause), and the graph is brought back and the fault
-    injected again.
+    quiet machine, 90 ms after a reset); when the supervisor was not RUNNING at the fault
+    (the level of its diagnostics in force then) there is nothing to measure (the NaN test
+    once found that trip's safe state and cause), and the graph is brought back and the
+    fault injected again.
     """
     for attempt in range(attempts):
         rig.ensure_running()
@@ -693,17 +693,11 @@ def _run_injector(rig, script, args, running=True, strict=True):
 def test_a_request_flood_drives_the_safe_state(rig):
     # a runaway controller in its own process: 8 kV on the right, clutch engaged, freshly
     # stamped, as fast as it can send it, for 0.5 s
-    for attempt in range(3):
-        rig.ensure_running()
-        t0, n, dt_ns = (int(x) for x in _run_injector(rig, FLOOD, [0.5]).split())
-        rig.probe.wait_received(t0, joints=True)      # the probe may lag the graph
-        # it must have been running when the flood began: a loaded machine's own watchdog
-        # trip just before it (seen once) leaves nothing to measure
-        if any(not c[2] for c in rig.probe.commands_since(t0 - 50_000_000) if c[0] <= t0):
-            break
-        print(f'flood {attempt + 1}: the graph had tripped before the flood began; again')
-    else:
-        pytest.fail('the graph tripped before each of 3 floods')
+    # it must be running when the flood begins: a loaded machine's own watchdog trip just
+    # before it (seen once) leaves nothing to measure
+    t0, n, dt_ns = _fault_while_running(
+        rig, 'flood', lambda: tuple(int(x) for x in _run_injector(rig, FLOOD, [0.5]).split()))
+    rig.probe.wait_received(t0, joints=True)          # the probe may lag the graph
     rate = n / (dt_ns * 1e-9)
     # far beyond the 2x + 15 per 20 ms the flood check allows: at least 5x the rate of the
     # joint samples before the flood (one Python process sending pre-serialised messages

@@ -34,7 +34,7 @@ from sensor_msgs.msg import JointState
 #: with two extra busy loops on this 2-core machine that process answered only about 500 of
 #: the 1000 samples a second; the samples queued up (up to 93 per poll) and a fault reached the
 #: safe state after 38-107 ms of wall time.  At 5 ms it keeps up under the same load (204
-#: commands a second, at most 2 samples per poll; the safe state 6-14 ms after the fault).
+#: commands a second, at most 2 samples per poll; the safe state 4-22 ms after the fault).
 PERIOD_S = 0.005
 
 
@@ -69,8 +69,10 @@ class _Rig(Node):
 
 
 def _device(**kwargs):
-    """Return the fake device at PERIOD_S, integrating in the default 0.5 ms steps."""
-    params = replace(JointParams(), T_s_s=PERIOD_S, substeps=round(PERIOD_S / 0.0005))
+    """Return the fake device at PERIOD_S, integrating in the default steps (0.5 ms)."""
+    default = JointParams()
+    step_s = default.T_s_s / default.substeps
+    params = replace(default, T_s_s=PERIOD_S, substeps=round(PERIOD_S / step_s))
     return FakeDevice(seed=2, period_s=PERIOD_S, params=params, **kwargs)
 
 
