@@ -18,7 +18,7 @@ from dataclasses import replace
 import time
 
 from hasel_ssm_ros import interfaces as itf
-from hasel_ssm_ros.io.fake_device import FakeDevice
+from hasel_ssm_ros.device.fake_device import FakeDevice
 from hasel_ssm_ros.nodes.common import CONTROL_QOS, joint_state, make_executor
 from hasel_ssm_ros.nodes.hardware_bridge import HardwareBridge
 from hasel_ssm_ros.plant.joint import JointParams

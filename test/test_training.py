@@ -17,10 +17,10 @@
 import json
 import os
 
+from hasel_ssm_ros import training
 from hasel_ssm_ros.bench import control
 from hasel_ssm_ros.control.pipeline import ControlPipeline
 from hasel_ssm_ros.interfaces import JOINT_STATE_TYPE
-from hasel_ssm_ros.io import training
 from hasel_ssm_ros.io.bags import BagError, BagWriter, joint_state
 from hasel_ssm_ros.model.excitation import random_excitation
 from hasel_ssm_ros.model.slow_manifold import ModelError, NonMonotoneError, SlowManifold

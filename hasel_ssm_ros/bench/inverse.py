@@ -28,9 +28,8 @@ import os
 import sys
 import timeit
 
+from hasel_ssm_ros.model.slow_manifold import SlowManifold
 import numpy as np
-
-from ..model.slow_manifold import SlowManifold
 
 
 def _model() -> SlowManifold:

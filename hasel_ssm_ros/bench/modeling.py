@@ -48,14 +48,13 @@ import os
 import sys
 import time
 
+from hasel_ssm_ros.model.assm import AdiabaticSSM, DecayTrajectory
+from hasel_ssm_ros.model.excitation import excitation_for_rate
+from hasel_ssm_ros.model.metrics import nmte, rate_ratio, slowness_rho
+from hasel_ssm_ros.model.slow_manifold import SlowManifold
+from hasel_ssm_ros.plant.hasel import HaselActuator, HaselParams
+from hasel_ssm_ros.plant.sdof import SdofOscillator
 import numpy as np
-
-from ..model.assm import AdiabaticSSM, DecayTrajectory
-from ..model.excitation import excitation_for_rate
-from ..model.metrics import nmte, rate_ratio, slowness_rho
-from ..model.slow_manifold import SlowManifold
-from ..plant.hasel import HaselActuator, HaselParams
-from ..plant.sdof import SdofOscillator
 
 #: The paper's values, for the table.
 PAPER = {

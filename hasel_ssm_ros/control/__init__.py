@@ -22,11 +22,13 @@ Controller core of the antagonistic HASEL joint (plain Python, no ROS).
 ``pipeline``   one controller sample: EMA, ``V_ff = g^{-1}(theta_d)``, PI, scheduler, safety
 """
 
-from .ema import EmaFilter
-from .pi import PiController
-from .pipeline import ControllerConfig, ControlPipeline, MODES, StepResult
-from .safety import SAFE_COMMAND, SafetyLimits, SafetyResult, SafetyStage, SideCommand
-from .scheduler import ClutchScheduler, Phase, SchedulerOutput, SchedulerParams
+from hasel_ssm_ros.control.ema import EmaFilter
+from hasel_ssm_ros.control.pi import PiController
+from hasel_ssm_ros.control.pipeline import ControllerConfig, ControlPipeline, MODES, StepResult
+from hasel_ssm_ros.control.safety import (SAFE_COMMAND, SafetyLimits, SafetyResult, SafetyStage,
+                                          SideCommand)
+from hasel_ssm_ros.control.scheduler import (ClutchScheduler, Phase, SchedulerOutput,
+                                             SchedulerParams)
 
 __all__ = [
     'ClutchScheduler', 'ControlPipeline', 'ControllerConfig', 'EmaFilter', 'MODES', 'Phase',

@@ -53,11 +53,12 @@ import math
 import numbers
 from typing import Optional
 
-from .ema import EmaFilter
-from .pi import PiController
-from .safety import SafetyLimits, SafetyStage, SideCommand
-from .scheduler import ClutchScheduler, Phase, SchedulerParams
-from .stages import check_joint_model, FeedbackStage, FeedforwardStage, SideMapper
+from hasel_ssm_ros.control.ema import EmaFilter
+from hasel_ssm_ros.control.pi import PiController
+from hasel_ssm_ros.control.safety import SafetyLimits, SafetyStage, SideCommand
+from hasel_ssm_ros.control.scheduler import ClutchScheduler, Phase, SchedulerParams
+from hasel_ssm_ros.control.stages import (check_joint_model, FeedbackStage, FeedforwardStage,
+                                          SideMapper)
 
 #: Controller modes: feedforward only, feedback only, combined, and open loop (excitation).
 MODES = ('ff', 'fb', 'ff+fb', 'open_loop')

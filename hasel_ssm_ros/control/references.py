@@ -23,10 +23,9 @@ from __future__ import annotations
 
 import math
 
+from hasel_ssm_ros.model.excitation import random_excitation
 import numpy as np
 from scipy.interpolate import PchipInterpolator
-
-from ..model.excitation import random_excitation
 
 KINDS = ('random', 'calibration', 'sine', 'steps', 'csv')
 """Reference families: randomized PCHIP (the paper's), alternating-sign calibration, sine,

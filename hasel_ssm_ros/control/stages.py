@@ -27,10 +27,10 @@ from __future__ import annotations
 import threading
 import time
 
-from .ema import EmaFilter
-from .pi import PiController
-from .safety import SideCommand
-from .scheduler import ClutchScheduler, SchedulerOutput, SchedulerParams
+from hasel_ssm_ros.control.ema import EmaFilter
+from hasel_ssm_ros.control.pi import PiController
+from hasel_ssm_ros.control.safety import SideCommand
+from hasel_ssm_ros.control.scheduler import ClutchScheduler, SchedulerOutput, SchedulerParams
 
 
 def check_joint_model(model) -> None:

@@ -54,7 +54,7 @@ from dataclasses import dataclass
 import math
 from typing import Dict, Optional, Tuple
 
-from .safety import SAFE_COMMAND, SafetyLimits, SafetyStage, SideCommand
+from hasel_ssm_ros.control.safety import SAFE_COMMAND, SafetyLimits, SafetyStage, SideCommand
 
 WAITING = 'WAITING'
 RUNNING = 'RUNNING'

@@ -12,4 +12,4 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""File and device I/O (plain Python, no ROS)."""
+"""Bag and file I/O: rosbag2 bags, the recorder's loss record, YAML files (no ROS)."""

@@ -43,10 +43,9 @@ from dataclasses import dataclass
 import itertools
 from typing import Callable, Optional, Sequence
 
+from hasel_ssm_ros.model.slow_manifold import ModelError
 import numpy as np
 from scipy.interpolate import PchipInterpolator
-
-from .slow_manifold import ModelError
 
 
 def monomial_exponents(dim: int, order: int) -> np.ndarray:

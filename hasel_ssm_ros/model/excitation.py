@@ -27,10 +27,9 @@ from __future__ import annotations
 import math
 from typing import Optional
 
+from hasel_ssm_ros.model.metrics import rate_ratio
 import numpy as np
 from scipy.interpolate import PchipInterpolator
-
-from .metrics import rate_ratio
 
 
 def random_excitation(duration_s: float, dt_s: float, u_min: float, u_max: float,

@@ -15,7 +15,7 @@
 """
 ``hardware_bridge``: the ``joint_sim`` topic interface for a real rig, over UDP.
 
-Speaks the datagram protocol of :mod:`hasel_ssm_ros.io.bridge_protocol` with the DAQ /
+Speaks the datagram protocol of :mod:`hasel_ssm_ros.device.protocol` with the DAQ /
 microcontroller that reads the encoder and drives the HV amplifiers and clutches: every
 ``muscle_command`` becomes a COMMAND datagram (voltages in V, clutch bits, the stamp of the
 joint sample it answers); every SAMPLE the device sends becomes a ``joint_states`` message
@@ -32,10 +32,10 @@ trips on it.
 """
 
 from hasel_ssm_ros import interfaces as itf
-from hasel_ssm_ros.io.bridge_protocol import (BridgeClient, DEFAULT_COUNTS_PER_REV,
-                                              ProtocolError, STATUS_ENCODER_FAULT,
-                                              STATUS_ESTOP, status_names,
-                                              STATUS_OVER_VOLTAGE, STATUS_WATCHDOG)
+from hasel_ssm_ros.device.client import BridgeClient
+from hasel_ssm_ros.device.protocol import (DEFAULT_COUNTS_PER_REV, ProtocolError,
+                                           STATUS_ENCODER_FAULT, STATUS_ESTOP, status_names,
+                                           STATUS_OVER_VOLTAGE, STATUS_WATCHDOG)
 from hasel_ssm_ros.nodes.common import (CONTROL_PUBLISHER_QOS, declare, joint_state, ParamGuard,
                                         RejectCounter, run, subscribe)
 from rclpy.node import Node

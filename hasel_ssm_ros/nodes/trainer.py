@@ -36,9 +36,9 @@ import sys
 
 from hasel_ssm_ros import interfaces as itf
 from hasel_ssm_ros.io.bags import BagError
-from hasel_ssm_ros.io.training import train, write_params_yaml
 from hasel_ssm_ros.model.slow_manifold import ModelError
 from hasel_ssm_ros.nodes.common import declare, ParamGuard
+from hasel_ssm_ros.training import train, write_params_yaml
 from rcl_interfaces.msg import Parameter as ParameterMsg
 from rcl_interfaces.msg import ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
@@ -127,7 +127,7 @@ class Trainer(Node):
         Returns
         -------
         TrainResult
-            What :func:`~hasel_ssm_ros.io.training.train` returned.
+            What :func:`~hasel_ssm_ros.training.train` returned.
 
         Raises
         ------

@@ -65,10 +65,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Tuple
 
+from hasel_ssm_ros.plant.base import sampled_input, Trajectory
 import numpy as np
 from scipy.interpolate import CubicHermiteSpline, CubicSpline
-
-from .base import sampled_input, Trajectory
 
 EPS_0_F_PER_M = 8.8541878128e-12
 """Vacuum permittivity in F/m (CODATA 2018)."""

@@ -68,10 +68,9 @@ from dataclasses import dataclass, field, fields, replace
 import math
 from typing import Optional
 
+from hasel_ssm_ros.plant.base import sampled_input
+from hasel_ssm_ros.plant.hasel import HaselActuator, HaselParams
 import numpy as np
-
-from .base import sampled_input
-from .hasel import HaselActuator, HaselParams
 
 RIGHT = 1
 """Side index value of the right muscle (raises ``theta``)."""
@@ -394,7 +393,7 @@ def command_interlock(V_right_V: float, V_left_V: float, clutch_right: int,
     The safety supervisor never sends such a command; a plant that gets one has a second
     commander (or a broken one), so it drives the safe state instead (0 V on both muscles,
     both clutches released) and reports the fault.  The same checks the device firmware's
-    protocol makes (:mod:`hasel_ssm_ros.io.bridge_protocol`).
+    protocol makes (:mod:`hasel_ssm_ros.device.protocol`).
 
     Parameters
     ----------

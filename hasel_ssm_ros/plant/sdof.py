@@ -26,9 +26,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Optional
 
+from hasel_ssm_ros.plant.base import sampled_input, Trajectory
 import numpy as np
-
-from .base import sampled_input, Trajectory
 
 
 @dataclass(frozen=True)

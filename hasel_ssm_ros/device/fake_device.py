@@ -13,7 +13,7 @@
 # limitations under the License.
 
 """
-Simulated DAQ of the joint on a UDP socket: the device end of :mod:`.bridge_protocol`.
+Simulated DAQ of the joint on a UDP socket: the device end of ``doc/protocol.md``.
 
 A background thread runs the device's period loop.  Every period ``k`` (deadline
 ``t0 + k period_s`` on the monotonic clock) it
@@ -30,11 +30,12 @@ A background thread runs the device's period loop.  Every period ``k`` (deadline
 
 A command received before period ``k`` is computed is applied in period ``k``; the last
 valid one received in period ``c`` stays in force up to period ``c + watchdog_ticks``, and
-period ``c + watchdog_ticks + 1`` reports :data:`~.bridge_protocol.STATUS_WATCHDOG` with 0 V
-and both clutches released.  The watchdog is not latched.
+period ``c + watchdog_ticks + 1`` reports
+:data:`~hasel_ssm_ros.device.protocol.STATUS_WATCHDOG` with 0 V and both clutches released.
+The watchdog is not latched.
 
 The device's clock is its period counter.  A period computed more than one period late
-sets :data:`~.bridge_protocol.STATUS_OVERRUN` (late periods are caught up, one SAMPLE
+sets :data:`~hasel_ssm_ros.device.protocol.STATUS_OVERRUN` (late periods are caught up, one SAMPLE
 each); when the thread falls behind by more than ``max_backlog_s`` (CPU starvation) the
 missed time is dropped: physics and device clock pause, as if the device had been
 suspended.  The joint model's own command delay (``command_delay_samples``, 2 periods by
@@ -55,15 +56,15 @@ import threading
 import time
 from typing import Optional
 
-from . import bridge_protocol as bp
-from ..plant.joint import AntagonisticJoint, JointParams
+from hasel_ssm_ros.device import protocol as bp
+from hasel_ssm_ros.plant.joint import AntagonisticJoint, JointParams
 
 _SAFE = (0.0, 0.0, 0, 0)
 
 
 class FakeDevice:
     """
-    Simulated DAQ + antagonistic joint answering :class:`~.bridge_protocol.BridgeClient`.
+    Simulated DAQ + antagonistic joint answering a :class:`~.client.BridgeClient`.
 
     Parameters
     ----------

@@ -25,8 +25,9 @@ import struct
 import time
 import zlib
 
-from hasel_ssm_ros.io import bridge_protocol as bp
-from hasel_ssm_ros.io.fake_device import FakeDevice
+from hasel_ssm_ros.device import protocol as bp
+from hasel_ssm_ros.device.client import BridgeClient
+from hasel_ssm_ros.device.fake_device import FakeDevice
 from hasel_ssm_ros.plant.joint import JointParams
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -244,7 +245,7 @@ def test_fake_device_validates_arguments():
 
 
 def test_no_samples_before_a_host_is_heard_then_info_and_samples():
-    with FakeDevice() as dev, bp.BridgeClient(dev.address, timeout_s=0.002) as client:
+    with FakeDevice() as dev, BridgeClient(dev.address, timeout_s=0.002) as client:
         assert client.poll(0.05) == [] and dev.host is None
         hello = client.send_hello()
         samples = _collect(client, lambda s: len(s) >= 20)
@@ -260,7 +261,7 @@ def test_no_samples_before_a_host_is_heard_then_info_and_samples():
 
 def test_loopback_right_muscle_raises_the_joint():
     # a generous watchdog: a stalled test thread must not interrupt the 1 s of drive
-    with FakeDevice(watchdog_s=0.5) as dev, bp.BridgeClient(dev.address) as client:
+    with FakeDevice(watchdog_s=0.5) as dev, BridgeClient(dev.address) as client:
         stamps = {}
 
         def send():
@@ -294,7 +295,7 @@ def test_loopback_right_muscle_raises_the_joint():
 
 
 def test_watchdog_releases_everything_then_recovers():
-    with FakeDevice(watchdog_s=0.02) as dev, bp.BridgeClient(dev.address) as client:
+    with FakeDevice(watchdog_s=0.02) as dev, BridgeClient(dev.address) as client:
         wd = dev.watchdog_ticks
         assert wd == 20
 
@@ -332,7 +333,7 @@ def test_watchdog_releases_everything_then_recovers():
 
 
 def test_malformed_datagrams_to_device_are_counted_and_ignored():
-    with FakeDevice(watchdog_s=30.0) as dev, bp.BridgeClient(dev.address) as client:
+    with FakeDevice(watchdog_s=30.0) as dev, BridgeClient(dev.address) as client:
         good = client.send_command(6000.0, 0.0, 1, 0, stamp_ns=77)
         _collect(client, lambda s: any(x.command_sequence == good for x in s))
         bad = [
@@ -367,7 +368,7 @@ def test_malformed_datagrams_to_device_are_counted_and_ignored():
 
 
 def test_malformed_datagrams_do_not_feed_the_watchdog():
-    with FakeDevice(watchdog_s=0.02) as dev, bp.BridgeClient(dev.address) as client:
+    with FakeDevice(watchdog_s=0.02) as dev, BridgeClient(dev.address) as client:
         good = client.send_command(6000.0, 0.0, 1, 0)
         garbage = _flip_crc(bp.encode_command(good + 1, 0, 6000.0, 0.0, 1, 0))
         # garbage keeps arriving all along, yet the watchdog expires and stays expired
@@ -379,7 +380,7 @@ def test_malformed_datagrams_do_not_feed_the_watchdog():
 
 
 def test_client_counts_and_drops_bad_samples():
-    with FakeDevice(watchdog_s=30.0) as dev, bp.BridgeClient(dev.address) as client:
+    with FakeDevice(watchdog_s=30.0) as dev, BridgeClient(dev.address) as client:
         client.send_command(0.0, 0.0, 0, 0)
         _collect(client, lambda s: len(s) >= 10)
         dev.inject(corrupt_next_n=3, garbage_n=2, duplicate_next_n=4, drop_next_n=5)
@@ -401,7 +402,7 @@ def test_client_counts_and_drops_bad_samples():
 
 
 def test_client_refuses_an_invalid_command_before_sending():
-    with FakeDevice() as dev, bp.BridgeClient(dev.address) as client:
+    with FakeDevice() as dev, BridgeClient(dev.address) as client:
         with pytest.raises(bp.ProtocolError, match='both clutches'):
             client.send_command(100.0, 0.0, 1, 1)
         with pytest.raises(bp.ProtocolError, match='outside'):
@@ -411,7 +412,7 @@ def test_client_refuses_an_invalid_command_before_sending():
 
 
 def test_injected_estop_and_over_voltage_hold_outputs_off_until_cleared():
-    with FakeDevice(watchdog_s=30.0) as dev, bp.BridgeClient(dev.address) as client:
+    with FakeDevice(watchdog_s=30.0) as dev, BridgeClient(dev.address) as client:
         def send(flags=0):
             return lambda: client.send_command(3000.0, 0.0, 1, 0, flags=flags)
 
@@ -441,7 +442,7 @@ def test_injected_estop_and_over_voltage_hold_outputs_off_until_cleared():
 
 
 def test_frozen_device_sends_nothing_then_resumes_with_a_gap():
-    with FakeDevice(watchdog_s=30.0) as dev, bp.BridgeClient(dev.address) as client:
+    with FakeDevice(watchdog_s=30.0) as dev, BridgeClient(dev.address) as client:
         client.send_command(0.0, 0.0, 0, 0)
         before = _collect(client, lambda s: len(s) >= 10)
         tick = dev.tick
