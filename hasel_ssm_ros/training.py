@@ -20,17 +20,15 @@ A forced-response bag holds ``joint_states`` (the encoder, ``position[0]`` in ra
 the joint-state sample they belong to: a command stamped ``t_k`` was computed from sample
 ``k`` and acts after it.  :func:`load_forced_trajectory` pairs each sample with the signed
 input ``u = V_R - V_L`` that was held while it was reached (zero-order hold), :func:`train`
-fits the model on the first part and scores it (NMTE) on the held-out rest, and
-:func:`write_params_yaml` / :func:`read_params_yaml` store it as a ``--params-file``.
+fits the model on the first part and scores it (NMTE) on the held-out rest;
+:func:`hasel_ssm_ros.io.params.write_params_yaml` stores it as a ``--params-file``.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 import math
-import os
 from pathlib import Path
-import tempfile
 from typing import Optional, Union
 
 from hasel_ssm_ros.interfaces import (DEFAULT_JOINT_NAME, side_names, TOPIC_JOINT_STATES,
@@ -39,7 +37,6 @@ from hasel_ssm_ros.io.bags import BagError, read_joint_states
 from hasel_ssm_ros.model.metrics import nmte
 from hasel_ssm_ros.model.slow_manifold import ModelError, SlowManifold
 import numpy as np
-import yaml
 
 PathLike = Union[str, Path]
 
@@ -47,10 +44,6 @@ MIN_SAMPLES_PER_COEFFICIENT = 20
 """Training needs at least this many samples per polynomial coefficient (``order + 1``)."""
 MIN_SPAN_FRACTION = 0.05
 """The training input must span at least this fraction of the requested ``u_range``."""
-MODEL_PARAM = 'model'
-"""Name of the one string parameter holding the model's JSON (the feedforward node's)."""
-PARAM_PREFIX = 'model.'
-"""Prefix of the model's ROS parameters (``model.coefficients``, ``model.u_min``, ...)."""
 
 
 def _strictly_increasing(stamps: np.ndarray, bag: PathLike, topic: str) -> None:
@@ -245,163 +238,3 @@ def train(path: PathLike, input_topic: str = TOPIC_MUSCLE_COMMAND,
     except ValueError as err:
         raise ModelError(f'bag {path}: the held-out NMTE is undefined: {err}') from None
     return TrainResult(model, score, n_train, n_hold, (lo, hi), str(path))
-
-
-# ---------------------------------------------------------------------------- params files
-def _plain(key: str, value):
-    """Return ``value`` as a plain YAML/ROS-parameter type, or refuse it naming ``key``."""
-    if isinstance(value, (bool, np.bool_)):
-        return bool(value)
-    if isinstance(value, (int, np.integer)):
-        return int(value)
-    if isinstance(value, (float, np.floating)):
-        if not math.isfinite(value):
-            raise ModelError(f'parameter {key!r} is not finite: {value!r}')
-        return float(value)
-    if isinstance(value, str):
-        return value
-    if isinstance(value, (list, tuple, np.ndarray)):
-        items = [_plain(key, v) for v in value]
-        if len({type(v) for v in items}) > 1 or any(isinstance(v, list) for v in items):
-            raise ModelError(f'parameter {key!r} must be a flat list of one type (a ROS '
-                             'parameter array)')
-        return items
-    raise ModelError(f'parameter {key!r} cannot be written to a params file: '
-                     f'{type(value).__name__} {value!r}')
-
-
-def write_params_yaml(path: PathLike, node_name: str, model: SlowManifold,
-                      extra: Optional[dict] = None) -> Path:
-    """
-    Write a model as a ``--params-file`` YAML, atomically.
-
-    The file is ``{node_name: {ros__parameters: {model: '<JSON>', ...}}}``: the model is ONE
-    string parameter, the JSON of :meth:`SlowManifold.to_dict` (what the ``feedforward``
-    node takes, so that a model is accepted or refused as a whole), plus ``extra``.  It is written
-    to a temporary file in the same folder and moved into place with ``os.replace``, so a
-    failure leaves neither a partial file nor a changed target (nor a temporary file).
-
-    Parameters
-    ----------
-    path : str or pathlib.Path
-        Target file.
-    node_name : str
-        Node whose parameters these are (as in the params file, e.g. ``feedforward`` or
-        ``/**``).
-    model : SlowManifold
-        The model.
-    extra : dict, optional
-        Further parameters (plain numbers, strings, bools or flat lists) next to the model's;
-        they may not use the ``model.`` prefix.
-
-    Returns
-    -------
-    pathlib.Path
-        The written file.
-
-    Raises
-    ------
-    ModelError
-        A value that is not a plain ROS parameter type, a key clash, a bad node name.
-    OSError
-        If the file cannot be written (nothing is left behind).
-
-    """
-    if not isinstance(node_name, str) or not node_name.strip():
-        raise ModelError(f'node_name must be a non-empty string, got {node_name!r}')
-    for k, v in model.to_dict().items():
-        _plain(PARAM_PREFIX + k, v)
-    params = {MODEL_PARAM: model.to_json()}
-    for key, value in (extra or {}).items():
-        if not isinstance(key, str) or not key or key == MODEL_PARAM \
-                or key.startswith(PARAM_PREFIX):
-            raise ModelError(f'extra parameter name {key!r} is empty, not a string, or the '
-                             f'reserved {MODEL_PARAM!r} / {PARAM_PREFIX!r}*')
-        params[key] = _plain(key, value)
-    text = yaml.safe_dump({node_name: {'ros__parameters': params}}, default_flow_style=False,
-                          sort_keys=False)
-    target = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=f'.{target.name}.', suffix='.tmp', dir=target.parent)
-    try:
-        os.chmod(tmp, 0o644)  # mkstemp makes it 0600; a params file is read by other users
-        with os.fdopen(fd, 'w', encoding='utf-8') as fh:
-            fh.write(text)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, target)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
-    return target
-
-
-def _flatten(tree: dict, prefix: str = '') -> dict:
-    """Join nested parameter dicts with '.' (a params file may nest ``model: {...}``)."""
-    out = {}
-    for key, value in tree.items():
-        name = f'{prefix}{key}'
-        if isinstance(value, dict):
-            out.update(_flatten(value, name + '.'))
-        else:
-            out[name] = value
-    return out
-
-
-def read_params_yaml(path: PathLike, node_name: str) -> SlowManifold:
-    """
-    Load a model from a ``--params-file`` YAML (the inverse of :func:`write_params_yaml`).
-
-    Parameters
-    ----------
-    path : str or pathlib.Path
-        The params file.
-    node_name : str
-        The node whose ``model`` parameter (JSON; or legacy ``model.*`` parameters) to load.
-
-    Returns
-    -------
-    SlowManifold
-        The model.
-
-    Raises
-    ------
-    ModelError
-        One line naming the file: unreadable or not YAML, no such node, no
-        ``ros__parameters``, no ``model.*`` parameters, or anything
-        :meth:`SlowManifold.from_dict` refuses.
-
-    """
-    try:
-        doc = yaml.safe_load(Path(path).read_text(encoding='utf-8'))
-    except (OSError, UnicodeDecodeError, yaml.YAMLError) as err:
-        detail = ' '.join(str(err).split())
-        raise ModelError(f'params file {path}: cannot read: {type(err).__name__}: '
-                         f'{detail}') from None
-    if not isinstance(doc, dict) or node_name not in doc:
-        nodes = sorted(str(k) for k in doc) if isinstance(doc, dict) else []
-        raise ModelError(f'params file {path}: no node {node_name!r} (nodes: '
-                         f'{", ".join(nodes) or "none"})')
-    section = doc[node_name]
-    if not isinstance(section, dict) or not isinstance(section.get('ros__parameters'), dict):
-        raise ModelError(f'params file {path}: node {node_name!r} has no ros__parameters dict')
-    raw = section['ros__parameters']
-    if isinstance(raw.get(MODEL_PARAM), str):
-        try:
-            return SlowManifold.from_json(raw[MODEL_PARAM])
-        except ModelError as err:
-            raise ModelError(f'params file {path}: node {node_name!r}: parameter '
-                             f'{MODEL_PARAM!r}: {err}') from None
-    else:
-        params = _flatten(raw)
-        model = {k[len(PARAM_PREFIX):]: v for k, v in params.items()
-                 if k.startswith(PARAM_PREFIX)}
-    if not model:
-        raise ModelError(f'params file {path}: node {node_name!r} has no {MODEL_PARAM!r} '
-                         f'parameter (nor {PARAM_PREFIX}* parameters)')
-    try:
-        return SlowManifold.from_dict(model)
-    except ModelError as err:
-        raise ModelError(f'params file {path}: node {node_name!r}: {err}') from None

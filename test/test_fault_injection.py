@@ -52,10 +52,10 @@ from hasel_ssm_ros import interfaces as itf
 from hasel_ssm_ros.bench.control import record_forced
 from hasel_ssm_ros.bringup import NODES, NodeSpec
 from hasel_ssm_ros.io.bags import parse_joint_state_cdr, read_joint_states, require_no_loss
+from hasel_ssm_ros.io.params import write_params_yaml
 from hasel_ssm_ros.model.slow_manifold import SlowManifold
 from hasel_ssm_ros.nodes.common import CONTROL_QOS, control_qos, joint_state
 from hasel_ssm_ros.plant.joint import JointParams
-from hasel_ssm_ros.training import write_params_yaml
 import numpy as np
 import pytest
 from rcl_interfaces.srv import SetParameters

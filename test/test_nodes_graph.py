@@ -43,7 +43,7 @@ def model_json():
     data = [record_forced(JointParams(), 30.0, seed=s) for s in (1, 2)]
     sm = SlowManifold.fit(data, order=7, monotone=True, input_unit='V', output_unit='rad',
                           u_range=(-8000.0, 8000.0))
-    return json.dumps(sm.to_dict())
+    return sm.to_json()
 
 
 @pytest.fixture()
@@ -165,7 +165,7 @@ def test_feedforward_refuses_a_malformed_model_and_keeps_the_old_one(ros, model_
         assert node.stage.model is before
     assert node.get_parameter('model').value == model_json
     good = SlowManifold.from_dict(json.loads(model_json))
-    assert node.set_parameters([Parameter('model', value=json.dumps(good.to_dict()))])[0] \
+    assert node.set_parameters([Parameter('model', value=good.to_json())])[0] \
         .successful
     assert node.wait_for_model(10.0)           # its inverse table is built off the control path
     assert node.stage.model is not before and node.n_model_updates == 1

@@ -22,10 +22,10 @@ import time
 
 from hasel_ssm_ros import bringup
 from hasel_ssm_ros.io.bags import count_messages, read_joint_states, read_messages
+from hasel_ssm_ros.io.params import read_params_yaml
 from hasel_ssm_ros.nodes.common import make_executor
 from hasel_ssm_ros.nodes.feedforward import Feedforward
 from hasel_ssm_ros.nodes.trainer import Trainer
-from hasel_ssm_ros.training import read_params_yaml
 import pytest
 import rclpy
 from rclpy.parameter import Parameter

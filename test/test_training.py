@@ -14,13 +14,13 @@
 
 """Tests of the trainer core: forced-response bags, ZOH alignment, fit, params files."""
 
-import json
 import os
 
 from hasel_ssm_ros import training
 from hasel_ssm_ros.bench import control
 from hasel_ssm_ros.control.pipeline import ControlPipeline
 from hasel_ssm_ros.interfaces import JOINT_STATE_TYPE
+from hasel_ssm_ros.io import params
 from hasel_ssm_ros.io.bags import BagError, BagWriter, joint_state
 from hasel_ssm_ros.model.excitation import random_excitation
 from hasel_ssm_ros.model.slow_manifold import ModelError, NonMonotoneError, SlowManifold
@@ -238,14 +238,14 @@ def model():
 
 def test_params_yaml_round_trip_is_exact(tmp_path, model):
     path = tmp_path / 'feedforward.yaml'
-    assert training.write_params_yaml(path, 'feedforward', model,
-                                      extra={'joint_name': 'elbow'}) == path
+    assert params.write_params_yaml(path, 'feedforward', model,
+                                    extra={'joint_name': 'elbow'}) == path
     doc = yaml.safe_load(path.read_text())
-    params = doc['feedforward']['ros__parameters']
-    assert set(params) == {'model', 'joint_name'}          # the model is ONE parameter
-    assert json.loads(params['model']) == model.to_dict()    # its JSON, exactly
-    assert params['joint_name'] == 'elbow'
-    back = training.read_params_yaml(path, 'feedforward')
+    written = doc['feedforward']['ros__parameters']
+    assert set(written) == {'model', 'joint_name'}          # the model is ONE parameter
+    assert written['model'] == model.to_json()              # the model's own codec, exactly
+    assert written['joint_name'] == 'elbow'
+    back = params.read_params_yaml(path, 'feedforward')
     assert back.to_dict() == model.to_dict()
     np.testing.assert_array_equal(back.coefficients, model.coefficients)
     assert os.listdir(tmp_path) == ['feedforward.yaml']             # no temporary left
@@ -254,58 +254,60 @@ def test_params_yaml_round_trip_is_exact(tmp_path, model):
 def test_a_failing_write_leaves_no_file(tmp_path, model, monkeypatch):
     path = tmp_path / 'feedforward.yaml'
     with pytest.raises(ModelError) as exc:                            # cannot be serialised
-        training.write_params_yaml(path, 'feedforward', model, extra={'bad': object()})
+        params.write_params_yaml(path, 'feedforward', model, extra={'bad': object()})
     _one_line(exc, "'bad'")
     assert os.listdir(tmp_path) == []
 
     def refuse(src, dst):
         raise OSError('disk full')
 
-    monkeypatch.setattr(training.os, 'replace', refuse)
+    monkeypatch.setattr(params.os, 'replace', refuse)
     with pytest.raises(OSError):
-        training.write_params_yaml(path, 'feedforward', model)
+        params.write_params_yaml(path, 'feedforward', model)
     assert os.listdir(tmp_path) == []
     monkeypatch.undo()
-    training.write_params_yaml(path, 'feedforward', model)
+    params.write_params_yaml(path, 'feedforward', model)
     before = path.read_bytes()
-    monkeypatch.setattr(training.os, 'replace', refuse)
+    monkeypatch.setattr(params.os, 'replace', refuse)
     other = SlowManifold([0.0, 2e-4], -8000.0, 8000.0, input_unit='V', output_unit='rad')
     with pytest.raises(OSError):
-        training.write_params_yaml(path, 'feedforward', other)
+        params.write_params_yaml(path, 'feedforward', other)
     assert path.read_bytes() == before and os.listdir(tmp_path) == ['feedforward.yaml']
 
 
 def test_read_params_yaml_refuses_malformed_files(tmp_path, model):
     path = tmp_path / 'p.yaml'
-    training.write_params_yaml(path, 'feedforward', model)
+    params.write_params_yaml(path, 'feedforward', model)
     with pytest.raises(ModelError) as exc:
-        training.read_params_yaml(path, 'trainer')
+        params.read_params_yaml(path, 'trainer')
     _one_line(exc, "'trainer'", 'feedforward')
     with pytest.raises(ModelError) as exc:
-        training.read_params_yaml(tmp_path / 'missing.yaml', 'feedforward')
+        params.read_params_yaml(tmp_path / 'missing.yaml', 'feedforward')
     _one_line(exc, 'missing.yaml')
     bad = tmp_path / 'bad.yaml'
     bad.write_text('feedforward: {ros__parameters: [\n')
     with pytest.raises(ModelError) as exc:
-        training.read_params_yaml(bad, 'feedforward')
+        params.read_params_yaml(bad, 'feedforward')
     _one_line(exc, 'bad.yaml')
-    bad.write_text(yaml.safe_dump({'feedforward': {'ros__parameters': {
-        'model.coefficients': 'oops', 'model.u_min': -1.0, 'model.u_max': 1.0}}}))
+    bad.write_text(yaml.safe_dump({'feedforward': {'ros__parameters': {      # no model.* form
+        'model.coefficients': [0.0, 1e-4], 'model.u_min': -1.0, 'model.u_max': 1.0}}}))
     with pytest.raises(ModelError) as exc:
-        training.read_params_yaml(bad, 'feedforward')
-    _one_line(exc, 'bad.yaml', 'coefficients')
+        params.read_params_yaml(bad, 'feedforward')
+    _one_line(exc, 'bad.yaml', "no 'model' string parameter")
     bad.write_text(yaml.safe_dump({'feedforward': {'ros__parameters': {'joint_name': 'x'}}}))
     with pytest.raises(ModelError) as exc:
-        training.read_params_yaml(bad, 'feedforward')
-    _one_line(exc, "no 'model' parameter")
+        params.read_params_yaml(bad, 'feedforward')
+    _one_line(exc, "no 'model' string parameter")
     bad.write_text(yaml.safe_dump({'feedforward': {'ros__parameters': {'model': '{oops'}}}))
     with pytest.raises(ModelError) as exc:
-        training.read_params_yaml(bad, 'feedforward')
+        params.read_params_yaml(bad, 'feedforward')
     _one_line(exc, 'not valid JSON')
-    nested = tmp_path / 'nested.yaml'
+    nested = tmp_path / 'nested.yaml'                                      # nor a nested dict
     nested.write_text(yaml.safe_dump({'feedforward': {'ros__parameters': {
         'model': model.to_dict()}}}))
-    assert training.read_params_yaml(nested, 'feedforward').to_dict() == model.to_dict()
+    with pytest.raises(ModelError) as exc:
+        params.read_params_yaml(nested, 'feedforward')
+    _one_line(exc, 'nested.yaml', 'found dict')
 
 
 @pytest.mark.parametrize('storage', ['mcap', 'sqlite3'])

@@ -302,7 +302,7 @@ def graph_run(case_list, busy: int, repeats: int, settle_s: float = 0.5) -> list
     from sensor_msgs.msg import JointState
 
     from hasel_ssm_ros.bench.ros_graph import _stamp_ns, _stop_process
-    from hasel_ssm_ros.training import write_params_yaml
+    from hasel_ssm_ros.io.params import write_params_yaml
     from hasel_ssm_ros.nodes.common import control_qos, make_executor
 
     env = dict(os.environ, ROS_DOMAIN_ID=str(DOMAIN_ID))

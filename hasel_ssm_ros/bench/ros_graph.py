@@ -66,9 +66,9 @@ import time
 from hasel_ssm_ros import bringup
 from hasel_ssm_ros import interfaces as itf
 from hasel_ssm_ros.bench.control import record_forced
+from hasel_ssm_ros.io.params import write_params_yaml
 from hasel_ssm_ros.model.slow_manifold import SlowManifold
 from hasel_ssm_ros.plant.joint import JointParams
-from hasel_ssm_ros.training import write_params_yaml
 import numpy as np
 import yaml
 

@@ -51,8 +51,8 @@ from hasel_ssm_ros import bringup
 from hasel_ssm_ros.bench import control as offline
 from hasel_ssm_ros.control.references import reference_signal
 from hasel_ssm_ros.io.bags import read_messages
+from hasel_ssm_ros.io.params import read_params_yaml
 from hasel_ssm_ros.plant.joint import JointParams
-from hasel_ssm_ros.training import read_params_yaml
 import numpy as np
 
 RECORD_SEED = 11

@@ -46,35 +46,13 @@ import threading
 
 from hasel_ssm_ros import interfaces as itf
 from hasel_ssm_ros.control.stages import check_joint_model, FeedforwardStage, ModelLoader
-from hasel_ssm_ros.model.slow_manifold import MAX_JSON_CHARS, SlowManifold
+from hasel_ssm_ros.model.slow_manifold import SlowManifold
 from hasel_ssm_ros.nodes.common import (CONTROL_PUBLISHER_QOS, declare, joint_state, ParamGuard,
                                         RejectCounter, run, subscribe)
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
 _UNCHANGED = object()
-
-
-def model_from_json(text: str, build: bool = True):
-    """
-    Parse the ``model`` parameter; return a SlowManifold or None for ''.
-
-    Parameters
-    ----------
-    text : str
-        JSON object of :meth:`SlowManifold.to_json`.
-    build : bool, optional
-        Build the model's dense inverse table now (False: leave it to a worker).
-
-    Raises
-    ------
-    ModelError
-        A ``ValueError`` naming what is wrong (and nothing else, for any string).
-
-    """
-    if len(text) <= MAX_JSON_CHARS and not text.strip():
-        return None
-    return SlowManifold.from_json(text, build=build)
 
 
 class Feedforward(Node):
@@ -88,10 +66,10 @@ class Feedforward(Node):
         v_max = declare(self, 'V_max_V', 8000.0, 'V_ff is clipped to [-V_max, V_max] V',
                         1.0, 1e5, read_only=True)
         text = declare(self, 'model', '', 'slow-manifold model theta = g(V) (V -> rad) as the '
-                       'JSON of SlowManifold.to_dict(); empty = none (V_ff = 0)')
+                       'JSON of SlowManifold.to_json(); empty = none (V_ff = 0)')
         self.stage = FeedforwardStage(None, v_max)
         try:
-            model = model_from_json(text)
+            model = SlowManifold.from_parameter(text)
             if model is not None:
                 self.stage.set_model(model)
         except ValueError as exc:
@@ -113,7 +91,7 @@ class Feedforward(Node):
         ParamGuard(self, self._check, self._apply)
 
     def _check(self, values):
-        model = model_from_json(values['model'], build=False)
+        model = SlowManifold.from_parameter(values['model'], build=False)
         if model is not None:
             check_joint_model(model)
         self._candidate = model

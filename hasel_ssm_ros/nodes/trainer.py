@@ -36,9 +36,10 @@ import sys
 
 from hasel_ssm_ros import interfaces as itf
 from hasel_ssm_ros.io.bags import BagError
+from hasel_ssm_ros.io.params import write_params_yaml
 from hasel_ssm_ros.model.slow_manifold import ModelError
 from hasel_ssm_ros.nodes.common import declare, ParamGuard
-from hasel_ssm_ros.training import train, write_params_yaml
+from hasel_ssm_ros.training import train
 from rcl_interfaces.msg import Parameter as ParameterMsg
 from rcl_interfaces.msg import ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
@@ -75,7 +76,7 @@ class Trainer(Node):
         self.push_timeout_s = declare(self, 'push_timeout_s', 5.0, 'wait for the target '
                                       'node this long, in s', 0.0, 600.0)
         declare(self, 'retrain', False, 'set true to train again now')
-        declare(self, 'model', '', 'the last trained model (JSON of SlowManifold.to_dict)')
+        declare(self, 'model', '', 'the last trained model (JSON of SlowManifold.to_json)')
         self.result = None
         self.push_result = None
         self._allow_model = False
