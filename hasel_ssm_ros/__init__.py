@@ -15,13 +15,16 @@
 """
 hasel_ssm_ros: slow-manifold modelling and control of HASEL artificial muscles.
 
-Layers (each imports only from the ones below it)::
+Layers, lowest first; a module imports only from its own layer and the ones below
+(``test/test_layering.py`` checks it, and that nothing below ``nodes`` imports rclpy)::
 
-    bench/       offline benchmarks (console scripts, ``python -m hasel_ssm_ros.bench.<name>``)
-    plant/       analytic plants: SDOF oscillator, N-pouch HASEL actuator
-    model/       slow manifold (SM), adiabatic SSM (aSSM), metrics (NMTE, rho), excitation
-
-Nothing outside a future ``nodes/`` layer imports rclpy.
+    interfaces, model, plant   topic names and message layouts; SM, aSSM, NMTE, rho;
+                               the analytic plants (SDOF, HASEL, antagonistic joint)
+    io, control, device        bags and files; controllers, scheduler, safety; the DAQ link
+    training                   the trainer's core (bag -> fitted SM, held-out NMTE)
+    nodes                      the ROS 2 nodes (thin adapters around the core)
+    bringup                    the whole graph, composed in one process or as processes
+    bench                      offline and graph benchmarks (console scripts)
 """
 
 __version__ = '0.1.0'
