@@ -36,6 +36,7 @@ from typing import Optional, Union
 from hasel_ssm_ros.interfaces import (DEFAULT_JOINT_NAME, side_names, TOPIC_JOINT_STATES,
                                       TOPIC_MUSCLE_COMMAND)
 from hasel_ssm_ros.io.bags import BagError, read_joint_states
+from hasel_ssm_ros.limits import V_MAX_V
 from hasel_ssm_ros.model.metrics import nmte
 from hasel_ssm_ros.model.slow_manifold import ModelError, SlowManifold
 import numpy as np
@@ -171,7 +172,7 @@ class TrainResult:
 def train(path: PathLike, input_topic: str = TOPIC_MUSCLE_COMMAND,
           output_topic: str = TOPIC_JOINT_STATES, joint_name: str = DEFAULT_JOINT_NAME,
           order: int = 7, monotone: bool = True, holdout_fraction: float = 0.25,
-          u_range: Optional[tuple] = None, V_max_V: float = 8000.0) -> TrainResult:
+          u_range: Optional[tuple] = None, V_max_V: float = V_MAX_V) -> TrainResult:
     """
     Fit the slow manifold to a forced-response bag and score it on its held-out end.
 

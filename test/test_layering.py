@@ -15,7 +15,7 @@
 """
 The layering rules: the core never imports rclpy, imports point down, no cycles.
 
-The core is interfaces, model, plant, control, io, device and training.
+The core is limits, interfaces, model, plant, control, io, device and training.
 """
 
 import ast
@@ -32,7 +32,7 @@ CORE = ['model', 'plant', 'control', 'io', 'device']
 
 def _core_modules():
     root = os.path.dirname(hasel_ssm_ros.__file__)
-    names = ['hasel_ssm_ros.interfaces', 'hasel_ssm_ros.training']
+    names = ['hasel_ssm_ros.interfaces', 'hasel_ssm_ros.limits', 'hasel_ssm_ros.training']
     for pkg in CORE:
         names.append(f'hasel_ssm_ros.{pkg}')
         for info in pkgutil.iter_modules([os.path.join(root, pkg)]):
@@ -53,6 +53,7 @@ def test_core_module_imports_without_rclpy(module):
 
 #: The layers, lowest first: a module imports only from its own layer and the ones below.
 LAYERS = [
+    {'limits'},
     {'interfaces', 'model', 'plant'},
     {'io', 'control', 'device'},
     {'training'},

@@ -21,6 +21,7 @@ from hasel_ssm_ros.control.pipeline import ControllerConfig, ControlPipeline, St
 from hasel_ssm_ros.control.safety import SAFE_COMMAND, SafetyLimits
 from hasel_ssm_ros.control.scheduler import Phase, SchedulerParams
 from hasel_ssm_ros.control.stages import SideMapper
+from hasel_ssm_ros.limits import DV_MAX_V
 from hasel_ssm_ros.model.slow_manifold import SlowManifold
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -102,13 +103,14 @@ def test_open_loop_dead_zone_and_cooldown():
 
 
 def test_open_loop_is_slew_limited_by_default():
-    pipe = ControlPipeline(ControllerConfig(mode='open_loop'))     # dV_max = 40 V per sample
+    pipe = ControlPipeline(ControllerConfig(mode='open_loop'))     # dV_max = 20 V per sample
+    assert DV_MAX_V == 20.0                    # the default of hasel_ssm_ros.limits
     res = [pipe.step(0.0, 0.0, 8000.0) for _ in range(N_ENG + 400)]
     v = [r.V_right_V for r in res]
     assert v[:N_ENG] == [0.0] * N_ENG
-    # the ramp asks for 160 V per sample; the safety stage allows 40
-    assert v[N_ENG:N_ENG + 5] == pytest.approx([40.0, 80.0, 120.0, 160.0, 200.0])
-    assert v[N_ENG + 199] == pytest.approx(8000.0)
+    # the ramp asks for 160 V per sample; the safety stage allows 20
+    assert v[N_ENG:N_ENG + 5] == pytest.approx([20.0, 40.0, 60.0, 80.0, 100.0])
+    assert v[N_ENG + 398] == pytest.approx(7980.0) and v[N_ENG + 399] == pytest.approx(8000.0)
     assert max(v) == 8000.0
 
 
@@ -126,12 +128,12 @@ def test_ff_constant_reference_gives_the_inverse_voltage_after_ramp(theta_d, sid
     other = [r.V_left_V if side > 0 else r.V_right_V for r in res]
     assert other == [0.0] * 400
     assert mag[:N_ENG] == [0.0] * N_ENG
-    # ramp gain j / n_ramp on 3000 V, subject to the 40 V per sample slew bound
+    # ramp gain j / n_ramp on 3000 V, subject to the default slew bound (20 V per sample)
     prev = 0.0
     for k in range(N_ENG, 400):
         j = k - N_ENG + 1
         wanted = V_target * min(1.0, j / N_RAMP)
-        expected = min(wanted, prev + 40.0)
+        expected = min(wanted, prev + DV_MAX_V)
         assert mag[k] == pytest.approx(expected)
         prev = mag[k]
     assert mag[-1] == pytest.approx(V_target)

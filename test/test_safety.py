@@ -21,7 +21,7 @@ from hypothesis import strategies as st
 import numpy as np
 import pytest
 
-LIM = SafetyLimits()            # 0..8000 V, 40 V per sample, +-1.2 rad
+LIM = SafetyLimits(dV_max_V=40.0)   # 0..8000 V, 40 V per sample, +-1.2 rad
 TOL = 1e-9
 
 

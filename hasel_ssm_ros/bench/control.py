@@ -44,6 +44,7 @@ import math
 import os
 import time
 
+from hasel_ssm_ros import limits as lim
 from hasel_ssm_ros.control.pipeline import ControllerConfig, ControlPipeline
 from hasel_ssm_ros.control.references import reference_signal
 from hasel_ssm_ros.control.safety import SafetyLimits
@@ -56,14 +57,14 @@ from hasel_ssm_ros.plant.joint import AntagonisticJoint, JointParams
 import numpy as np
 from scipy.optimize import minimize
 
-T_S_S = 1e-3
-"""Control period in s (1 kHz, as in the paper)."""
-LIMITS = SafetyLimits(V_min_V=0.0, V_max_V=8000.0, dV_max_V=20.0,
-                      theta_min_rad=-1.2, theta_max_rad=1.2)
+T_S_S = lim.T_S_S
+"""Control period in s (1 kHz, as in the paper; :data:`hasel_ssm_ros.limits.T_S_S`)."""
+LIMITS = SafetyLimits(V_min_V=lim.V_MIN_V, V_max_V=lim.V_MAX_V, dV_max_V=lim.DV_MAX_V,
+                      theta_min_rad=lim.THETA_MIN_RAD, theta_max_rad=lim.THETA_MAX_RAD)
 """
-Identical limits for every controller: 0..8 kV, +-69 deg, and a slew bound of 20 V per sample
-(20 kV/s).  The paper tunes ``dV_max`` "to limit abrupt command changes that can cause
-overshoot"; 20 V is the peak feedforward rate on this reference family (about 17 V per sample
+Identical limits for every controller, those of the node graph (:mod:`hasel_ssm_ros.limits`):
+0..8 kV, +-69 deg, and a slew bound of 20 V per sample (20 kV/s).  The paper tunes ``dV_max``
+"to limit abrupt command changes that can cause overshoot"; 20 V is the peak feedforward rate on this reference family (about 17 V per sample
 where ``V_ff`` crosses the muscles' dead band) rounded up, so it never limits the feedforward
 but does limit fast feedback chatter.  ``--dv-max`` changes it.
 """

@@ -28,12 +28,13 @@ import os
 import sys
 import timeit
 
+from hasel_ssm_ros.limits import V_MAX_V
 from hasel_ssm_ros.model.slow_manifold import SlowManifold
 import numpy as np
 
 
 def _model() -> SlowManifold:
-    u = np.linspace(-8000.0, 8000.0, 4001)
+    u = np.linspace(-V_MAX_V, V_MAX_V, 4001)
     s = 0.6 * np.tanh(u / 5000.0) + 0.02 * np.sin(u / 3000.0)
     return SlowManifold.fit([(u, s)], order=7, output_unit='rad', monotone=True)
 

@@ -55,6 +55,7 @@ import tempfile
 import time
 
 from hasel_ssm_ros import interfaces as itf
+from hasel_ssm_ros.limits import V_MAX_V
 from hasel_ssm_ros.model import slow_manifold as sm_mod
 import numpy as np
 
@@ -101,7 +102,7 @@ def cases(repeats: int = 1) -> list:
 
 def _v_ff(text: str) -> float:
     from hasel_ssm_ros.control.stages import FeedforwardStage
-    return FeedforwardStage(sm_mod.SlowManifold.from_json(text), 8000.0).compute(THETA_D_RAD)
+    return FeedforwardStage(sm_mod.SlowManifold.from_json(text), V_MAX_V).compute(THETA_D_RAD)
 
 
 # ---------------------------------------------------------------------------- in-process

@@ -66,6 +66,7 @@ import time
 from hasel_ssm_ros import bringup
 from hasel_ssm_ros import interfaces as itf
 from hasel_ssm_ros.bench.control import record_forced
+from hasel_ssm_ros.limits import V_MAX_V
 from hasel_ssm_ros.model.slow_manifold import SlowManifold
 from hasel_ssm_ros.plant.joint import JointParams
 from hasel_ssm_ros.training import write_params_yaml
@@ -107,7 +108,7 @@ def fit_model(duration_s: float = 30.0, seeds=(1, 2)) -> SlowManifold:
     """
     data = [record_forced(JointParams(), duration_s, seed=s) for s in seeds]
     return SlowManifold.fit(data, order=7, monotone=True, input_unit='V', output_unit='rad',
-                            u_range=(-8000.0, 8000.0))
+                            u_range=(-V_MAX_V, V_MAX_V))
 
 
 def graph_description(params_file: str) -> dict:

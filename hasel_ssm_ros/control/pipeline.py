@@ -59,6 +59,7 @@ from hasel_ssm_ros.control.safety import SafetyLimits, SafetyStage, SideCommand
 from hasel_ssm_ros.control.scheduler import ClutchScheduler, Phase, SchedulerParams
 from hasel_ssm_ros.control.stages import (check_joint_model, FeedbackStage, FeedforwardStage,
                                           SideMapper)
+from hasel_ssm_ros.limits import T_S_S
 
 #: Controller modes: feedforward only, feedback only, combined, and open loop (excitation).
 MODES = ('ff', 'fb', 'ff+fb', 'open_loop')
@@ -126,7 +127,7 @@ class ControllerConfig:
     kp_V_per_rad: float = 0.0
     ki_V_per_rad_s: float = 0.0
     ema_alpha: float = 0.2
-    T_s_s: float = 1e-3
+    T_s_s: float = T_S_S
     eps_V: float = 300.0
     eps_theta_rad: float = 0.01
     scheduler: SchedulerParams = field(default_factory=SchedulerParams)

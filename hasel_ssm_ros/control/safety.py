@@ -42,11 +42,13 @@ import math
 import numbers
 from typing import NamedTuple, Optional
 
+from hasel_ssm_ros import limits as lim
+
 
 @dataclass(frozen=True)
 class SafetyLimits:
     """
-    Hardware limits enforced by :class:`SafetyStage`.
+    Hardware limits enforced by :class:`SafetyStage` (defaults: :mod:`hasel_ssm_ros.limits`).
 
     Parameters
     ----------
@@ -68,11 +70,11 @@ class SafetyLimits:
 
     """
 
-    V_min_V: float = 0.0
-    V_max_V: float = 8000.0
-    dV_max_V: float = 40.0
-    theta_min_rad: float = -1.2
-    theta_max_rad: float = 1.2
+    V_min_V: float = lim.V_MIN_V
+    V_max_V: float = lim.V_MAX_V
+    dV_max_V: float = lim.DV_MAX_V
+    theta_min_rad: float = lim.THETA_MIN_RAD
+    theta_max_rad: float = lim.THETA_MAX_RAD
 
     def __post_init__(self):
         """Validate the fields."""

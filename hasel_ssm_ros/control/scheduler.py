@@ -44,6 +44,8 @@ import math
 import numbers
 from typing import NamedTuple
 
+from hasel_ssm_ros.limits import T_S_S
+
 
 class Phase(str, enum.Enum):
     """Phase of the clutch scheduler (compares equal to its name as a string)."""
@@ -94,7 +96,7 @@ class SchedulerParams:
     tau_eng_s: float = 0.03
     tau_ramp_s: float = 0.05
     tau_cool_s: float = 0.1
-    T_s_s: float = 1e-3
+    T_s_s: float = T_S_S
 
     def __post_init__(self):
         """Validate the fields."""

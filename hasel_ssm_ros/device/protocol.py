@@ -30,6 +30,8 @@ import struct
 from typing import Iterable, Optional, Union
 import zlib
 
+from hasel_ssm_ros import limits
+
 MAGIC = b'HS'
 """First two bytes of every datagram."""
 VERSION = 1
@@ -46,8 +48,9 @@ INFO = 0x82
 TYPE_NAMES = {COMMAND: 'COMMAND', HELLO: 'HELLO', SAMPLE: 'SAMPLE', INFO: 'INFO'}
 """Name of each message type (for error messages and logs)."""
 
-V_MAX_V = 8000.0
-"""Highest muscle voltage the protocol carries in V (the HV amplifiers' range)."""
+V_MAX_V = limits.V_MAX_V
+"""Highest muscle voltage the protocol carries in V (the HV amplifiers' range, 8000 V: the
+wire format's range in doc/protocol.md; :data:`hasel_ssm_ros.limits.V_MAX_V`)."""
 DEFAULT_COUNTS_PER_REV = 4096
 """Encoder counts per revolution of the rig's 12-bit magnetic encoder."""
 SEQUENCE_MAX = 0xFFFFFFFF

@@ -65,6 +65,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Tuple
 
+from hasel_ssm_ros.limits import V_MAX_V
 from hasel_ssm_ros.plant.base import sampled_input, Trajectory
 import numpy as np
 from scipy.interpolate import CubicHermiteSpline, CubicSpline
@@ -138,7 +139,8 @@ class HaselParams:
     g_m_per_s2 : float
         Gravitational acceleration in m/s^2.
     V_max_V : float
-        Maximum admissible voltage in V (8 kV); used by the benchmarks as the input range.
+        Maximum admissible voltage in V (8 kV, :data:`hasel_ssm_ros.limits.V_MAX_V`); used by
+        the benchmarks as the input range.
     pouch_spread : float
         Relative manufacturing spread: pouch ``i`` gets ``L_p (1 + s a_i)`` and ``k (1 + s b_i)``
         with ``a_i, b_i`` uniform in ``[-1, 1]`` (seeded).  0.0 gives identical pouches.
@@ -162,7 +164,7 @@ class HaselParams:
     R_ohm: float = 5.6e7
     C_par_F: float = 10e-12
     g_m_per_s2: float = 9.81
-    V_max_V: float = 8000.0
+    V_max_V: float = V_MAX_V
     pouch_spread: float = 0.0
     pouch_seed: int = 0
 

@@ -68,6 +68,7 @@ from dataclasses import dataclass, field, fields, replace
 import math
 from typing import Optional
 
+from hasel_ssm_ros.limits import T_S_S
 from hasel_ssm_ros.plant.base import sampled_input
 from hasel_ssm_ros.plant.hasel import HaselActuator, HaselParams
 import numpy as np
@@ -176,7 +177,7 @@ class JointParams:
     encoder_counts_per_rev: int = 4096
     encoder_noise_rad: float = 5e-4
     g_m_per_s2: float = 9.81
-    T_s_s: float = 1e-3
+    T_s_s: float = T_S_S
     substeps: int = 2
 
     def __post_init__(self):

@@ -1,0 +1,99 @@
+# Copyright 2026 hasel_ssm_ros contributors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+The one definition of the values that several parts of the graph must agree on.
+
+Every default below is used by the core (:class:`~hasel_ssm_ros.control.safety.SafetyLimits`,
+the plant, the device protocol, the trainer's core, the benchmarks) and by the nodes, which
+declare the shared ones (``joint_name``, ``V_max_V``, ``dV_max_V``, ``T_s_s``) through one
+helper and read them from the ``/**:`` section of ``config/nodes.yaml``.  The PI feedback's
+conditional-integration anti-windup only works if its ``V_max`` and ``dV_max`` are the safety
+supervisor's: :func:`disagreements` names the differences between two nodes' values.
+
+No rclpy here (lowest layer).
+"""
+
+from __future__ import annotations
+
+from typing import Dict, List, Mapping
+
+V_MAX_V = 8000.0
+"""
+Highest muscle voltage ``V_max`` in V: the HV amplifiers' range (dielectric breakdown of the
+muscle), the saturation of ``V_ff`` and of the PI, and the range of the device protocol's
+voltage fields (doc/protocol.md).
+"""
+
+V_MIN_V = 0.0
+"""Lowest voltage ``V_min`` of an energised side in V (the driver's minimum; 0 = none)."""
+
+DV_MAX_V = 20.0
+"""
+Slew bound ``dV_max`` in V per sample (20 V at ``T_s`` = 1 ms: ``S_max`` = 20 kV/s), applied by
+the safety supervisor and assumed by the PI's conditional integration.
+"""
+
+T_S_S = 1e-3
+"""Sampling period ``T_s`` in s of ``joint_states`` and the control loop (1 kHz)."""
+
+THETA_MIN_RAD = -1.2
+"""Lowest admissible joint angle ``theta_min`` in rad (about -69 deg); below it trips."""
+
+THETA_MAX_RAD = 1.2
+"""Highest admissible joint angle ``theta_max`` in rad (about +69 deg); above it trips."""
+
+SHARED_PARAMETERS = ('joint_name', 'V_max_V', 'dV_max_V', 'T_s_s')
+"""
+Node parameters that must be equal in every node of one joint's graph that declares them
+(they sit in the ``/**:`` section of ``config/nodes.yaml``).
+"""
+
+
+def disagreements(mine: Mapping[str, object], theirs: Mapping[str, object],
+                  names=SHARED_PARAMETERS) -> List[str]:
+    """
+    Return one ``'name: a here, b there'`` text per shared parameter whose values differ.
+
+    Only names present in both mappings are compared (a node declares the shared parameters
+    it uses).
+
+    Parameters
+    ----------
+    mine, theirs : mapping
+        Parameter name -> value of two nodes.
+    names : sequence of str, optional
+        The names to compare (default :data:`SHARED_PARAMETERS`).
+
+    """
+    out = []
+    for name in names:
+        if name in mine and name in theirs and mine[name] != theirs[name]:
+            out.append(f'{name}: {mine[name]!r} here, {theirs[name]!r} there')
+    return out
+
+
+def shared_values(values: Mapping[str, object], names=SHARED_PARAMETERS) -> Dict[str, object]:
+    """
+    Return the shared parameters among ``values``.
+
+    Parameters
+    ----------
+    values : mapping
+        Parameter name -> value of one node.
+    names : sequence of str, optional
+        The shared names (default :data:`SHARED_PARAMETERS`).
+
+    """
+    return {n: values[n] for n in names if n in values}
