@@ -64,9 +64,10 @@ LIMITS = SafetyLimits(V_min_V=lim.V_MIN_V, V_max_V=lim.V_MAX_V, dV_max_V=lim.DV_
 """
 Identical limits for every controller, those of the node graph (:mod:`hasel_ssm_ros.limits`):
 0..8 kV, +-69 deg, and a slew bound of 20 V per sample (20 kV/s).  The paper tunes ``dV_max``
-"to limit abrupt command changes that can cause overshoot"; 20 V is the peak feedforward rate on this reference family (about 17 V per sample
-where ``V_ff`` crosses the muscles' dead band) rounded up, so it never limits the feedforward
-but does limit fast feedback chatter.  ``--dv-max`` changes it.
+"to limit abrupt command changes that can cause overshoot"; 20 V is the peak feedforward rate
+on this reference family (about 17 V per sample where ``V_ff`` crosses the muscles' dead band)
+rounded up, so it never limits the feedforward but does limit fast feedback chatter.
+``--dv-max`` changes it.
 """
 SCHEDULER = SchedulerParams(tau_eng_s=0.03, tau_ramp_s=0.05, tau_cool_s=0.1, T_s_s=T_S_S)
 """Clutch timing: tau_eng 30 ms (~4 clutch time constants), tau_ramp 50 ms, tau_cool 100 ms."""
