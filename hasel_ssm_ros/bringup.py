@@ -20,6 +20,9 @@ hasel_ssm_ros.nodes.<executable> --ros-args ...`` with the whole environment pas
 ``composed`` (all nodes in this process, one EventsExecutor).  The file::
 
     layout: composed            # or isolated (the command line's --layout wins)
+    params_file: limits.yaml    # optional: a --params-file every node gets first, e.g. a
+                                # /**: section with the shared limits (a node-name section
+                                # there would beat the nodes' `parameters`: rcl precedence)
     nodes:
       - executable: joint_sim   # a node of this package (see NODES)
         name: joint_sim         # optional: rename the node
@@ -30,7 +33,8 @@ hasel_ssm_ros.nodes.<executable> --ros-args ...`` with the whole environment pas
 
 Run ``bringup graph.yaml [--layout composed|isolated] [--duration S]``; SIGINT stops it (the
 children get SIGINT, then SIGKILL after a grace period).  A bad file is refused with one line
-naming the problem, before anything starts.
+naming the problem, before anything starts; so is a composed graph whose nodes of one namespace
+disagree on a shared parameter (``V_max_V``, ``dV_max_V``, ``T_s_s``, ``joint_name``).
 """
 
 from __future__ import annotations
@@ -84,6 +88,8 @@ class NodeSpec:
         Path of a ``--params-file``.
     remappings : dict
         Topic remappings ``from -> to``.
+    graph_params_file : str or None
+        Path of the graph's ``--params-file``, given before the node's own.
 
     """
 
@@ -93,6 +99,7 @@ class NodeSpec:
     parameters: dict = field(default_factory=dict)
     params_file: Optional[str] = None
     remappings: dict = field(default_factory=dict)
+    graph_params_file: Optional[str] = None
 
     def ros_args(self) -> List[str]:
         """Return the ``--ros-args`` list of this node."""
@@ -103,8 +110,9 @@ class NodeSpec:
             args += ['-r', f'__ns:={self.namespace}']
         for src, dst in self.remappings.items():
             args += ['-r', f'{src}:={dst}']
-        if self.params_file:
-            args += ['--params-file', self.params_file]
+        for path in (self.graph_params_file, self.params_file):
+            if path:
+                args += ['--params-file', path]
         for key, value in self.parameters.items():
             args += ['-p', f'{key}:={_ros_value(value)}']
         return args
@@ -156,12 +164,19 @@ def parse_graph(data, base_dir: str = '.', where: str = 'graph') -> tuple:
     if not isinstance(data, dict) or not isinstance(data.get('nodes'), list) \
             or not data['nodes']:
         raise GraphError(f'{where}: need a mapping with a non-empty list "nodes"')
-    unknown = set(data) - {'layout', 'nodes'}
+    unknown = set(data) - {'layout', 'nodes', 'params_file'}
     if unknown:
         raise GraphError(f'{where}: unknown keys {sorted(unknown)}')
     layout = data.get('layout', 'isolated')
     if layout not in ('isolated', 'composed'):
         raise GraphError(f'{where}: layout must be isolated or composed, got {layout!r}')
+    graph_pfile = data.get('params_file')
+    if graph_pfile is not None:
+        if not isinstance(graph_pfile, str):
+            raise GraphError(f'{where}: params_file must be a path')
+        graph_pfile = os.path.join(base_dir, graph_pfile)
+        if not os.path.isfile(graph_pfile):
+            raise GraphError(f'{where}: params_file {graph_pfile} does not exist')
     specs = []
     keys = {'executable', 'name', 'namespace', 'parameters', 'params_file', 'remappings'}
     for i, item in enumerate(data['nodes']):
@@ -184,7 +199,7 @@ def parse_graph(data, base_dir: str = '.', where: str = 'graph') -> tuple:
                 raise GraphError(f'{where}: nodes[{i}].params_file {pfile} does not exist')
         specs.append(NodeSpec(exe, item.get('name'), item.get('namespace'),
                               dict(item.get('parameters', {})), pfile,
-                              dict(item.get('remappings', {}))))
+                              dict(item.get('remappings', {})), graph_pfile))
     return layout, specs
 
 
@@ -249,6 +264,9 @@ class ComposedGraph:
     """
     All nodes in this process, spun by one executor.
 
+    The nodes of one namespace must agree on the shared parameters (they are compared
+    directly, see :func:`~hasel_ssm_ros.nodes.shared_limits.graph_disagreements`).
+
     Parameters
     ----------
     specs : list of NodeSpec
@@ -259,15 +277,26 @@ class ComposedGraph:
     """
 
     def __init__(self, specs, context=None):
-        """Create the nodes (rclpy must be initialised)."""
+        """Create the nodes (rclpy must be initialised); GraphError if limits disagree."""
         from hasel_ssm_ros.nodes.common import make_executor
+        from hasel_ssm_ros.nodes.shared_limits import graph_disagreements
         self.specs = specs
         self.context = context
         self.nodes = []
-        for spec in specs:
-            module, cls_name = NODES[spec.executable]
-            cls = getattr(importlib.import_module(module), cls_name)
-            self.nodes.append(cls(cli_args=spec.ros_args(), context=context))
+        try:
+            for spec in specs:
+                module, cls_name = NODES[spec.executable]
+                cls = getattr(importlib.import_module(module), cls_name)
+                self.nodes.append(cls(cli_args=spec.ros_args(), context=context))
+            bad = graph_disagreements(self.nodes)
+            if bad:
+                raise GraphError('shared limits disagree: ' + '; '.join(bad)
+                                 + ' (set them once, in the /**: section of the params file)')
+        except BaseException:
+            for n in self.nodes:
+                n.destroy_node()
+            self.nodes = []
+            raise
         self.executor = make_executor(context)
         for n in self.nodes:
             self.executor.add_node(n)

@@ -27,7 +27,7 @@ No rclpy here (lowest layer).
 
 from __future__ import annotations
 
-from typing import Dict, List, Mapping
+from typing import List, Mapping
 
 V_MAX_V = 8000.0
 """
@@ -62,9 +62,10 @@ Node parameters that must be equal in every node of one joint's graph that decla
 
 
 def disagreements(mine: Mapping[str, object], theirs: Mapping[str, object],
+                  mine_label: str = 'here', their_label: str = 'there',
                   names=SHARED_PARAMETERS) -> List[str]:
     """
-    Return one ``'name: a here, b there'`` text per shared parameter whose values differ.
+    Return one ``'name a in <mine_label>, b in <their_label>'`` text per differing parameter.
 
     Only names present in both mappings are compared (a node declares the shared parameters
     it uses).
@@ -73,6 +74,8 @@ def disagreements(mine: Mapping[str, object], theirs: Mapping[str, object],
     ----------
     mine, theirs : mapping
         Parameter name -> value of two nodes.
+    mine_label, their_label : str, optional
+        How the two nodes are named in the text.
     names : sequence of str, optional
         The names to compare (default :data:`SHARED_PARAMETERS`).
 
@@ -80,20 +83,6 @@ def disagreements(mine: Mapping[str, object], theirs: Mapping[str, object],
     out = []
     for name in names:
         if name in mine and name in theirs and mine[name] != theirs[name]:
-            out.append(f'{name}: {mine[name]!r} here, {theirs[name]!r} there')
+            out.append(f'{name} {mine[name]!r} in {mine_label}, {theirs[name]!r} in '
+                       f'{their_label}')
     return out
-
-
-def shared_values(values: Mapping[str, object], names=SHARED_PARAMETERS) -> Dict[str, object]:
-    """
-    Return the shared parameters among ``values``.
-
-    Parameters
-    ----------
-    values : mapping
-        Parameter name -> value of one node.
-    names : sequence of str, optional
-        The shared names (default :data:`SHARED_PARAMETERS`).
-
-    """
-    return {n: values[n] for n in names if n in values}

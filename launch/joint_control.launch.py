@@ -20,7 +20,10 @@ Launch the simulated joint and its controller on a real ROS 2 Jazzy install.
 
 ``mode`` is ff, fb, ff+fb or open_loop (open_loop starts ``excitation`` instead of the
 controllers, for forced-response recordings); ``model_params`` is the params YAML the trainer
-writes (needed for ff and ff+fb); ``gains_params`` an optional params YAML for pi_feedback.
+writes (needed for ff and ff+fb); ``gains_params`` an optional params YAML for pi_feedback;
+``params_file`` (optional) is given to every node first: a ``/**:`` section there (the shared
+limits, see config/nodes.yaml) is the same in all of them.  Keep node-name sections out of it:
+they would beat the launch's own parameter dicts (rcl precedence).
 The same graph can be started without ``launch`` by ``bringup`` (see config/sim_graph.yaml).
 """
 
@@ -35,19 +38,24 @@ def _nodes(context):
     ns = LaunchConfiguration('namespace').perform(context)
     model = LaunchConfiguration('model_params').perform(context)
     gains = LaunchConfiguration('gains_params').perform(context)
+    shared = LaunchConfiguration('params_file').perform(context)
+    first = [shared] if shared else []
     common = {'package': 'hasel_ssm_ros', 'namespace': ns, 'output': 'screen'}
-    nodes = [Node(executable='joint_sim', **common),
-             Node(executable='clutch_scheduler', parameters=[{'mode': mode}], **common),
-             Node(executable='safety_supervisor', **common)]
+    nodes = [Node(executable='joint_sim', parameters=first, **common),
+             Node(executable='clutch_scheduler', parameters=first + [{'mode': mode}],
+                  **common),
+             # the supervisor checks pi_feedback's limits when there is one
+             Node(executable='safety_supervisor', parameters=first + [
+                 {'limits_peer': 'pi_feedback' if mode in ('fb', 'ff+fb') else ''}], **common)]
     if mode == 'open_loop':
-        nodes.append(Node(executable='excitation', **common))
+        nodes.append(Node(executable='excitation', parameters=first, **common))
         return nodes
-    nodes.append(Node(executable='reference', **common))
+    nodes.append(Node(executable='reference', parameters=first, **common))
     if mode in ('ff', 'ff+fb'):
-        nodes.append(Node(executable='feedforward', parameters=[model] if model else [],
-                          **common))
+        nodes.append(Node(executable='feedforward', parameters=first + ([model] if model
+                                                                        else []), **common))
     if mode in ('fb', 'ff+fb'):
-        params = [{'mode': mode}] + ([gains] if gains else [])
+        params = first + [{'mode': mode}] + ([gains] if gains else [])
         nodes.append(Node(executable='pi_feedback', parameters=params, **common))
     return nodes
 
@@ -63,5 +71,8 @@ def generate_launch_description():
                               description='trainer params YAML for feedforward'),
         DeclareLaunchArgument('gains_params', default_value='',
                               description='params YAML for pi_feedback (gains)'),
+        DeclareLaunchArgument('params_file', default_value='',
+                              description='params YAML given to every node first (a /**: '
+                              'section: the shared limits); empty = the nodes defaults'),
         OpaqueFunction(function=_nodes),
     ])

@@ -192,16 +192,25 @@ def test_parameters_are_validated_and_a_refused_value_leaves_the_old_one(ros):
 
 
 def test_config_nodes_yaml_holds_every_node_default(ros, tmp_path):
-    """``config/nodes.yaml`` is the list of defaults: it must match what the nodes declare."""
+    """
+    ``config/nodes.yaml`` is the list of defaults: it must match what the nodes declare.
+
+    The shared parameters are in its ``/**:`` section only (with the defaults of
+    ``hasel_ssm_ros.limits``), never repeated in a node's section; each node's section and the
+    shared ones it declares are exactly its declarations.
+    """
     import importlib
     from pathlib import Path
 
     from hasel_ssm_ros.bringup import NODES
+    from hasel_ssm_ros.nodes.shared_limits import SHARED
     import yaml
 
     path = Path(__file__).resolve().parents[1] / 'config' / 'nodes.yaml'
     data = yaml.safe_load(path.read_text())
-    seen = set()
+    shared = data.pop('/**')['ros__parameters']
+    assert shared == {name: spec[0] for name, spec in SHARED.items()}
+    seen, users = set(), {name: [] for name in SHARED}
     for exe, (module, cls) in NODES.items():
         over = [Parameter('bag', value=str(tmp_path / 'b'))] if exe == 'recorder' else []
         node = getattr(importlib.import_module(module), cls)(context=ros,
@@ -212,9 +221,19 @@ def test_config_nodes_yaml_holds_every_node_default(ros, tmp_path):
                     if n not in ('use_sim_time', 'start_type_description_service')}
         if exe == 'recorder':
             declared['bag'] = ''
+        for name in SHARED:
+            if name in declared:
+                users[name].append(exe)
+                assert node.describe_parameter(name).read_only, (exe, name)
+                assert node.describe_parameter(name).description == SHARED[name][1], (exe, name)
         node.destroy_node()
-        assert section == declared, exe
+        assert not set(section) & set(shared), (exe, 'repeats a shared parameter')
+        assert dict(section, **{k: v for k, v in shared.items() if k in declared}) == declared, \
+            exe
     assert seen == set(data)
+    # the limits the anti-windup depends on are declared by both ends
+    assert {'pi_feedback', 'safety_supervisor'} <= set(users['dV_max_V'])
+    assert {'pi_feedback', 'safety_supervisor', 'feedforward', 'trainer'} <= set(users['V_max_V'])
 
 
 def test_joint_sim_releases_the_muscles_when_commands_stop(ros):

@@ -41,6 +41,7 @@ from hasel_ssm_ros.control.scheduler import SchedulerParams
 from hasel_ssm_ros.control.stages import SideMapper
 from hasel_ssm_ros.nodes.common import (CONTROL_PUBLISHER_QOS, declare, joint_state, ParamGuard,
                                         RejectCounter, remember_by_stamp, run, subscribe)
+from hasel_ssm_ros.nodes.shared_limits import declare_shared_limits
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
@@ -53,14 +54,13 @@ class ClutchSchedulerNode(Node):
     def __init__(self, **kwargs):
         """Declare the parameters and subscribe for the mode."""
         super().__init__('clutch_scheduler', **kwargs)
-        self.joint_name = declare(self, 'joint_name', itf.DEFAULT_JOINT_NAME,
-                                  'joint name in the messages', read_only=True)
+        shared = declare_shared_limits(self, 'joint_name', 'T_s_s')
+        self.joint_name = shared['joint_name']
         self.mode = declare(self, 'mode', 'ff+fb', f'controller mode, one of {list(MODES)}',
                             read_only=True)
         if self.mode not in MODES:
             raise ValueError(f'parameter mode must be one of {MODES}, got {self.mode!r}')
-        T_s = declare(self, 'T_s_s', 1e-3, 'sampling period T_s in s (the joint_states '
-                      'period; the state machine counts samples)', 1e-5, 1.0, read_only=True)
+        T_s = shared['T_s_s']
         params = SchedulerParams(
             tau_eng_s=declare(self, 'tau_eng_s', 0.03, 'engagement wait tau_eng in s', 0.0,
                               10.0, read_only=True),

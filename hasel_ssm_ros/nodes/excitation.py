@@ -27,9 +27,11 @@ turns it into side voltages.
 """
 
 from hasel_ssm_ros import interfaces as itf
+from hasel_ssm_ros.limits import V_MAX_V
 from hasel_ssm_ros.model.excitation import excitation_for_rate, random_excitation
 from hasel_ssm_ros.nodes.common import (CONTROL_PUBLISHER_QOS, declare, joint_state, ParamGuard,
                                         RejectCounter, run, subscribe)
+from hasel_ssm_ros.nodes.shared_limits import declare_shared_limits
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
@@ -40,13 +42,12 @@ class Excitation(Node):
     def __init__(self, **kwargs):
         """Declare the parameters and build the signal."""
         super().__init__('excitation', **kwargs)
-        self.joint_name = declare(self, 'joint_name', itf.DEFAULT_JOINT_NAME,
-                                  'joint name in the messages', read_only=True)
+        self.joint_name = declare_shared_limits(self, 'joint_name')['joint_name']
         rate = declare(self, 'rate_hz', 1000.0, 'sample rate of the signal in Hz (the '
                        'joint_states rate)', 1.0, 5000.0, read_only=True)
         duration = declare(self, 'duration_s', 90.0, 'signal length in s (then 0 V)', 0.01,
                            1e5, read_only=True)
-        amp = declare(self, 'amplitude_V', 8000.0, 'amplitude in V', 0.0, 1e4, read_only=True)
+        amp = declare(self, 'amplitude_V', V_MAX_V, 'amplitude in V', 0.0, 1e4, read_only=True)
         seed = declare(self, 'seed', 0, 'seed of the random knots', 0, 2 ** 31 - 1,
                        read_only=True)
         knots = declare(self, 'knot_spacing_s', 2.0, 'knot spacing in s (if target_rho = 0)',

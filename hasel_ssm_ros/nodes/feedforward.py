@@ -49,6 +49,7 @@ from hasel_ssm_ros.control.stages import check_joint_model, FeedforwardStage, Mo
 from hasel_ssm_ros.model.slow_manifold import MAX_JSON_CHARS, SlowManifold
 from hasel_ssm_ros.nodes.common import (CONTROL_PUBLISHER_QOS, declare, joint_state, ParamGuard,
                                         RejectCounter, run, subscribe)
+from hasel_ssm_ros.nodes.shared_limits import declare_shared_limits
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
@@ -83,10 +84,9 @@ class Feedforward(Node):
     def __init__(self, **kwargs):
         """Declare the parameters and load the model given at start-up."""
         super().__init__('feedforward', **kwargs)
-        self.joint_name = declare(self, 'joint_name', itf.DEFAULT_JOINT_NAME,
-                                  'joint name in the messages', read_only=True)
-        v_max = declare(self, 'V_max_V', 8000.0, 'V_ff is clipped to [-V_max, V_max] V',
-                        1.0, 1e5, read_only=True)
+        shared = declare_shared_limits(self, 'joint_name', 'V_max_V')
+        self.joint_name = shared['joint_name']
+        v_max = shared['V_max_V']
         text = declare(self, 'model', '', 'slow-manifold model theta = g(V) (V -> rad) as the '
                        'JSON of SlowManifold.to_dict(); empty = none (V_ff = 0)')
         self.stage = FeedforwardStage(None, v_max)

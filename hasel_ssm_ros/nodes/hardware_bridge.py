@@ -38,6 +38,7 @@ from hasel_ssm_ros.device.protocol import (DEFAULT_COUNTS_PER_REV, ProtocolError
                                            STATUS_OVER_VOLTAGE, STATUS_WATCHDOG)
 from hasel_ssm_ros.nodes.common import (CONTROL_PUBLISHER_QOS, declare, joint_state, ParamGuard,
                                         RejectCounter, run, subscribe)
+from hasel_ssm_ros.nodes.shared_limits import declare_shared_limits
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
@@ -52,8 +53,7 @@ class HardwareBridge(Node):
     def __init__(self, **kwargs):
         """Declare the parameters, open the socket, greet the device."""
         super().__init__('hardware_bridge', **kwargs)
-        self.joint_name = declare(self, 'joint_name', itf.DEFAULT_JOINT_NAME,
-                                  'joint name in the messages', read_only=True)
+        self.joint_name = declare_shared_limits(self, 'joint_name')['joint_name']
         host = declare(self, 'device_host', '127.0.0.1', 'IPv4 address of the DAQ',
                        read_only=True)
         port = declare(self, 'device_port', 47800, 'UDP port of the DAQ', 1, 65535,

@@ -39,6 +39,7 @@ from hasel_ssm_ros.control.safety import SAFE_COMMAND
 from hasel_ssm_ros.io.files import read_yaml
 from hasel_ssm_ros.nodes.common import (CONTROL_PUBLISHER_QOS, declare, joint_state, ParamGuard,
                                         publishers_of, RejectCounter, run, subscribe)
+from hasel_ssm_ros.nodes.shared_limits import declare_shared_limits
 from hasel_ssm_ros.plant.joint import AntagonisticJoint, command_interlock, JointParams
 from rclpy.clock import Clock as RosClock
 from rclpy.clock import ClockType
@@ -72,8 +73,7 @@ class JointSim(Node):
     def __init__(self, **kwargs):
         """Declare the parameters, build the plant, start the 1 kHz timer."""
         super().__init__('joint_sim', **kwargs)
-        self.joint_name = declare(self, 'joint_name', itf.DEFAULT_JOINT_NAME,
-                                  'joint name in the messages', read_only=True)
+        self.joint_name = declare_shared_limits(self, 'joint_name')['joint_name']
         rate = declare(self, 'rate_hz', 1000.0, 'simulation and publishing rate in Hz '
                        '(each tick advances the plant by T_s = 1/rate_hz s)', 10.0, 5000.0,
                        read_only=True)

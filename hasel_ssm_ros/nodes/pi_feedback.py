@@ -28,6 +28,7 @@ from hasel_ssm_ros import interfaces as itf
 from hasel_ssm_ros.control.stages import FeedbackStage
 from hasel_ssm_ros.nodes.common import (CONTROL_PUBLISHER_QOS, declare, joint_state, ParamGuard,
                                         RejectCounter, run, subscribe)
+from hasel_ssm_ros.nodes.shared_limits import declare_shared_limits
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
@@ -38,8 +39,8 @@ class PiFeedback(Node):
     def __init__(self, **kwargs):
         """Declare the parameters and subscribe."""
         super().__init__('pi_feedback', **kwargs)
-        self.joint_name = declare(self, 'joint_name', itf.DEFAULT_JOINT_NAME,
-                                  'joint name in the messages', read_only=True)
+        shared = declare_shared_limits(self, 'joint_name', 'T_s_s', 'V_max_V', 'dV_max_V')
+        self.joint_name = shared['joint_name']
         self.mode = declare(self, 'mode', 'ff+fb', "'fb' (runs on joint_states) or 'ff+fb' "
                             '(runs on feedforward)', read_only=True)
         if self.mode not in ('fb', 'ff+fb'):
@@ -48,13 +49,9 @@ class PiFeedback(Node):
         ki = declare(self, 'ki_V_per_rad_s', 0.0, 'integral gain k_i in V/(rad s)', 0.0, 1e9)
         alpha = declare(self, 'ema_alpha', 0.05, 'EMA factor alpha of the measurement filter',
                         1e-6, 1.0)
-        self.T_s = declare(self, 'T_s_s', 1e-3, 'sampling period T_s in s (the joint_states '
-                           'period)', 1e-5, 1.0, read_only=True)
-        v_max = declare(self, 'V_max_V', 8000.0, 'voltage bound V_max in V', 1.0, 1e5,
-                        read_only=True)
-        dv = declare(self, 'dV_max_V', 20.0, 'slew bound dV_max in V per sample (conditional '
-                     'integration)', 1e-3, 1e5, read_only=True)
-        self.stage = FeedbackStage(kp, ki, self.T_s, alpha, v_max, dv)
+        self.T_s = shared['T_s_s']
+        self.stage = FeedbackStage(kp, ki, self.T_s, alpha, shared['V_max_V'],
+                                   shared['dV_max_V'])
         self._names = itf.side_names(self.joint_name)
         self._theta = None
         self._theta_d = None

@@ -26,6 +26,7 @@ import math
 from hasel_ssm_ros import interfaces as itf
 from hasel_ssm_ros.control.references import KINDS, reference_signal
 from hasel_ssm_ros.nodes.common import CONTROL_PUBLISHER_QOS, declare, joint_state, ParamGuard, run
+from hasel_ssm_ros.nodes.shared_limits import declare_shared_limits
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
@@ -36,8 +37,7 @@ class Reference(Node):
     def __init__(self, **kwargs):
         """Declare the parameters, build the trajectory, start the timer."""
         super().__init__('reference', **kwargs)
-        self.joint_name = declare(self, 'joint_name', itf.DEFAULT_JOINT_NAME,
-                                  'joint name in the messages', read_only=True)
+        self.joint_name = declare_shared_limits(self, 'joint_name')['joint_name']
         self.rate_hz = declare(self, 'rate_hz', 1000.0, 'publishing rate in Hz', 1.0, 5000.0,
                                read_only=True)
         kind = declare(self, 'kind', 'random', f'trajectory family, one of {list(KINDS)}',

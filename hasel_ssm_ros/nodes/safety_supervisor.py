@@ -42,7 +42,12 @@ the last command published:
   ``/clock`` stops; ``use_sim_time`` is fixed at start-up;
 * ``reset:=true`` (a SetParameters call) leaves the trip if the inputs are fresh and sane,
   the node clock runs and the safe state went out; otherwise the call is refused with the
-  reason.
+  reason;
+* the shared limits (``V_max_V``, ``dV_max_V``, ``joint_name``, from the ``/**:`` section of
+  the params file) are compared with those of ``limits_peer`` (``pi_feedback`` in this
+  namespace, whose anti-windup assumes them) through its GetParameters service, off the
+  control path: a mismatch trips with one line naming both values and no reset is accepted
+  while it lasts; a peer that is not there is reported once at WARN.
 """
 
 import math
@@ -50,10 +55,12 @@ import math
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from hasel_ssm_ros import interfaces as itf
+from hasel_ssm_ros import limits as lim
 from hasel_ssm_ros.control.safety import SAFE_COMMAND, SafetyLimits, SideCommand
 from hasel_ssm_ros.control.supervisor import RUNNING, Supervisor, TRIPPED, WatchdogLimits
 from hasel_ssm_ros.nodes.common import (CONTROL_PUBLISHER_QOS, CONTROL_QOS, declare, joint_state,
                                         ParamGuard, publishers_of, RejectCounter, run, subscribe)
+from hasel_ssm_ros.nodes.shared_limits import declare_shared_limits, PeerLimitsCheck
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
@@ -66,19 +73,16 @@ class SafetySupervisor(Node):
     def __init__(self, **kwargs):
         """Declare the limits and timeouts, subscribe, start the watchdog tick."""
         super().__init__('safety_supervisor', **kwargs)
-        self.joint_name = declare(self, 'joint_name', itf.DEFAULT_JOINT_NAME,
-                                  'joint name in the messages', read_only=True)
+        shared = declare_shared_limits(self, 'joint_name', 'V_max_V', 'dV_max_V')
+        self.joint_name = shared['joint_name']
         limits = SafetyLimits(
-            V_min_V=declare(self, 'V_min_V', 0.0, 'lowest muscle voltage in V', 0.0, 1e5,
-                            read_only=True),
-            V_max_V=declare(self, 'V_max_V', 8000.0, 'highest muscle voltage in V', 1.0, 1e5,
-                            read_only=True),
-            dV_max_V=declare(self, 'dV_max_V', 20.0, 'slew bound dV_max in V per command',
-                             1e-3, 1e5, read_only=True),
-            theta_min_rad=declare(self, 'theta_min_rad', -1.2, 'lower joint bound in rad',
-                                  -math.pi, math.pi, read_only=True),
-            theta_max_rad=declare(self, 'theta_max_rad', 1.2, 'upper joint bound in rad',
-                                  -math.pi, math.pi, read_only=True))
+            V_min_V=declare(self, 'V_min_V', lim.V_MIN_V, 'lowest muscle voltage V_min in V',
+                            0.0, 1e5, read_only=True),
+            V_max_V=shared['V_max_V'], dV_max_V=shared['dV_max_V'],
+            theta_min_rad=declare(self, 'theta_min_rad', lim.THETA_MIN_RAD, 'lower joint bound '
+                                  'theta_min in rad', -math.pi, math.pi, read_only=True),
+            theta_max_rad=declare(self, 'theta_max_rad', lim.THETA_MAX_RAD, 'upper joint bound '
+                                  'theta_max in rad', -math.pi, math.pi, read_only=True))
         watchdog = WatchdogLimits(
             joint_state_timeout_s=declare(
                 self, 'joint_state_timeout_s', 0.05, 'trip when no joint state came for this '
@@ -113,6 +117,10 @@ class SafetySupervisor(Node):
                         read_only=True)
         declare(self, 'reset', False, 'set true to leave a trip (refused, with the reason, '
                 'unless the inputs are fresh and sane)')
+        peer = declare(self, 'limits_peer', 'pi_feedback', 'node (name in this namespace, or '
+                       '/ns/name) whose shared limits V_max_V, dV_max_V, joint_name must equal '
+                       'these (its anti-windup assumes them): a mismatch trips; empty = no check',
+                       read_only=True)
         self.sup = Supervisor(limits, watchdog)
         self._names = itf.side_names(self.joint_name)
         # stamp of the safe state sent on the tick: the last request's (0 before the first),
@@ -137,6 +145,8 @@ class SafetySupervisor(Node):
         self.create_timer(graph, self._check_graph, clock=self._steady)
         self.create_timer(1.0, self._publish_diagnostics, clock=self._steady)
         ParamGuard(self, self._check, lambda values, changed: None)
+        self._limits_mismatch = None
+        self.peer_check = PeerLimitsCheck(self, peer, self._on_peer_limits) if peer else None
 
     def _now(self) -> float:
         return self.get_clock().now().nanoseconds * 1e-9
@@ -146,12 +156,23 @@ class SafetySupervisor(Node):
 
     def _check(self, values):
         if values.get('reset'):
+            if self._limits_mismatch is not None:
+                raise ValueError(f'cannot reset: {self._limits_mismatch}')
             done, why = self.sup.reset(self._now(), self._steady_s())
             if not done:
                 raise ValueError(f'cannot reset: {why}')
             self.get_logger().info('reset: commands pass again')
             self._reported = None
             self._publish_diagnostics()
+
+    def _on_peer_limits(self, mismatch):
+        """Trip on a mismatch with the peer's shared limits (a reset is refused while it lasts)."""
+        self._limits_mismatch = mismatch
+        if mismatch is not None:
+            self.sup.trip(mismatch, self._now())
+            self._on_tick()
+            if self.sup.trip_reason != mismatch:      # tripped before: say it anyway
+                self.get_logger().error(mismatch)
 
     def _on_joint(self, theta, stamp):
         self.sup.on_joint_state(theta, itf.stamp_to_ns(stamp.sec, stamp.nanosec) * 1e-9,

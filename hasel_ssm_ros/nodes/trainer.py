@@ -38,6 +38,7 @@ from hasel_ssm_ros import interfaces as itf
 from hasel_ssm_ros.io.bags import BagError
 from hasel_ssm_ros.model.slow_manifold import ModelError
 from hasel_ssm_ros.nodes.common import declare, ParamGuard
+from hasel_ssm_ros.nodes.shared_limits import declare_shared_limits
 from hasel_ssm_ros.training import train, write_params_yaml
 from rcl_interfaces.msg import Parameter as ParameterMsg
 from rcl_interfaces.msg import ParameterType, ParameterValue
@@ -61,13 +62,12 @@ class Trainer(Node):
                                    'topic of the applied muscle command in the bag')
         self.output_topic = declare(self, 'output_topic', itf.TOPIC_JOINT_STATES,
                                     'topic of the joint states in the bag')
-        self.joint_name = declare(self, 'joint_name', itf.DEFAULT_JOINT_NAME,
-                                  'joint name in the messages')
+        shared = declare_shared_limits(self, 'joint_name', 'V_max_V')
+        self.joint_name = shared['joint_name']
         self.order = declare(self, 'order', 7, 'polynomial order of the SM', 1, 15)
         self.holdout = declare(self, 'holdout_fraction', 0.25, 'held-out last fraction of the '
                                'recording for the NMTE', 0.05, 0.9)
-        self.V_max = declare(self, 'V_max_V', 8000.0, 'SM input range [-V_max, V_max] in V',
-                             1.0, 1e5)
+        self.V_max = shared['V_max_V']
         self.target = declare(self, 'target_node', 'feedforward', 'node to push the model to '
                               '(SetParameters); empty = none')
         self.params_node = declare(self, 'params_node_name', 'feedforward', 'node name used as '
