@@ -58,7 +58,7 @@ LAYERS = [
     {'io', 'control', 'device'},
     {'training'},
     {'nodes'},
-    {'bringup'},
+    {'bringup', 'params_doc'},
     {'bench'},
 ]
 
