@@ -16,7 +16,7 @@ import math
 
 from hasel_ssm_ros.control.safety import (SAFE_COMMAND, SafetyLimits, SafetyResult, SafetyStage,
                                           SideCommand)
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 import numpy as np
 import pytest
@@ -205,6 +205,13 @@ def _expected_clutches(d_r, d_l):
 
 @settings(max_examples=300, deadline=None)
 @given(limits=_limits, stream=st.lists(_commands, min_size=1, max_size=60))
+# found by this test: a reset while running dropped the slew reference to 0 V, so the next
+# sample stepped down by more than dV_max (or a ramp restarted from 0 V)
+@example(limits=SafetyLimits(V_min_V=0.5, V_max_V=600.0, dV_max_V=1.0),
+         stream=[(0.0, 0.0, 0, 0, 0.0, 0), (1.0, 0.0, 1, 0, 0.0, 0), (2.0, 0.0, 1, 0, 0.0, 1),
+                 (0.0, 0.0, 1, 0, 0.0, 0)])
+@example(limits=SafetyLimits(V_min_V=0.0, V_max_V=600.0, dV_max_V=1.0),
+         stream=[(0.0, 0.0, 0, 0, 0.0, 0), (1.0, 0.0, 1, 0, 0.0, 0), (2.0, 0.0, 1, 0, 0.0, 0)])
 def test_safety_invariants_over_random_command_streams(limits, stream):
     stage = SafetyStage(limits)
     prev = SAFE_COMMAND

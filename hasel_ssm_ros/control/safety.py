@@ -261,9 +261,15 @@ class SafetyStage:
         self._previous = SAFE_COMMAND
 
     def reset(self):
-        """Clear the latch; the slew reference :attr:`previous` is the safe state (0 V)."""
+        """
+        Clear the latch; the slew reference :attr:`previous` stays what went out last.
+
+        After a trip that is the safe state (0 V, :meth:`trip` made it so), so the muscles
+        ramp up from 0 V again.  A reset without a trip changes nothing: it does not make
+        the output jump (a slew reference dropped to 0 V under an energised muscle would let
+        the next sample step down by more than ``dV_max``).
+        """
         self._tripped = None
-        self._previous = SAFE_COMMAND
 
     def _safe(self, reason: str) -> SafetyResult:
         self.trip(reason)
