@@ -1,5 +1,5 @@
 # Analytic N-pouch HASEL actuator (hasel_ssm_ros.plant.hasel.HaselParams), SI units in every
-# key. These are the package defaults; each value's source is in the HaselParams docstring.
+# key. These are the package defaults; each value's source is in doc/hasel_model.md.
 # Load with: bench_modeling --hasel-params config/hasel_actuator.yaml
 n_pouches: 15          # pouches in series, as the paper's experimental actuator
 L_p_m: 9.9e-3          # pouch film length L_p [m]

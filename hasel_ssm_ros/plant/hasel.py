@@ -15,49 +15,17 @@
 """
 Analytic N-pouch Peano-HASEL actuator (paper section ``model_literature``).
 
-Each of the ``N`` pouches in series follows the Kellaris (2019) geometry: two inextensible
-films of length ``L_p`` bonded at their edges and filled with an incompressible liquid whose
-cross-section is two circular segments of half-angle ``alpha`` and constant area
-
-    A = 1/2 L_p^2 (alpha0 - sin alpha0 cos alpha0) / alpha0^2,
-
-fixed by the unzipped half-angle ``alpha0``.  When the electrodes zip over ``l_e`` the
-liquid region keeps the segment shape with arc length ``l_p = L_p - l_e``::
-
-    l_p(alpha) = sqrt(2 A alpha^2 / (alpha - sin alpha cos alpha))
-    h          = L_p sin(alpha0) / alpha0
-    x(alpha)   = h - (l_p sin(alpha) / alpha + l_e)          (contraction, >= 0)
-    C(x)       = C_par + eps_r eps_0 w l_e(alpha(x)) / (2 t)
-
-and the state of pouch ``i`` obeys (``x`` = contraction, positive when the pouch shortens)::
+Per pouch ``i`` (``x`` contraction in m, ``v`` in m/s, charge ``Q`` in C, voltage ``u`` in V)::
 
     m x_i'' + c x_i' + k x_i = -m g + 1/2 Q_i^2 C_x(x_i) / C(x_i)^2
     Q_i' = -Q_i / (R C(x_i)) + u / R
+    C(x) = C_par + eps_r eps_0 w l_e(alpha(x)) / (2 t)          (F)
 
-Sign convention.  The Lagrangian of the paper's Supplementary Material,
-``L = 1/2 m x'^2 - 1/2 k x^2 - m g x - 1/2 Q^2 / C(x)``, gives exactly the equation above:
-the electrostatic force ``1/2 Q^2 C_x / C^2`` (``C_x > 0``) pulls towards more zipping and
-the payload weight ``m g`` opposes the contraction.  The main text prints
-``m g - 1/2 Q^2 C_x / C^2`` on the right-hand side, which is the same model written for the
-opposite orientation of ``x`` (elongation positive); the two forms are equivalent.
-
-Deviations from / additions to the paper (all documented in :class:`HaselParams`):
-
-* a parasitic capacitance ``C_par`` (fringe field of the unzipped electrodes) is added to
-  ``C``.  The paper neglects it; without it ``C(0) = 0`` and the charge equation is singular
-  at the rest state.  It does not change ``C_x`` and hence not the threshold voltage;
-* the stroke is bounded by two one-sided stops: ``x = 0`` (a loaded pouch cannot become longer
-  than its flat, unzipped shape) and ``x = x_max``, where either the electrodes are fully
-  zipped (``l_e = L_e``) or the liquid region has become a full circle (``alpha = pi / 2``,
-  the largest area an arc of given length can enclose), whichever comes first.  The stops are
-  inelastic contacts: when a pouch reaches a stop its velocity is set to zero and it stays
-  there for as long as the net force pushes into the stop.  The stop at ``x = 0`` produces
-  the zipping threshold voltage ``sqrt(2 m g / C_x(0))``;
-* the unzipped half-angle ``alpha0`` (liquid fill) is not given in the paper; see
-  :class:`HaselParams` for the choice.
-
-The state vector of the whole actuator is stored block-wise,
-``[x_1 .. x_N, v_1 .. v_N, Q_1 .. Q_N]`` (m, m/s, C), see :meth:`HaselActuator.split_state`.
+with the Kellaris (2019) zipping geometry ``l_e(alpha)``, ``x(alpha)`` (:class:`PouchGeometry`)
+and inelastic stops at ``x = 0`` and ``x = x_max``.  The state is stored block-wise,
+``[x_1 .. x_N, v_1 .. v_N, Q_1 .. Q_N]`` (m, m/s, C); the output is the total stroke in m.
+The derivation, the sign convention, the deviations from the paper and the reasoning behind
+each constant are in ``doc/hasel_model.md``.
 """
 
 from __future__ import annotations
@@ -81,69 +49,44 @@ class HaselParams:
     """
     Physical parameters of the N-pouch HASEL actuator (SI units in every name).
 
+    The defaults describe the paper's 15-pouch actuator; where each value comes from (and
+    why ``alpha0_rad``, ``c_N_s_per_m`` and ``C_par_F``, which the paper does not give, are
+    chosen as they are) is in ``doc/hasel_model.md``.
+
     Attributes
     ----------
     n_pouches : int
-        Number of pouches in series.  15, as the experimental actuator of the paper
-        (section "Data-driven modeling of experimental artificial muscles").
+        Number of pouches in series.
     L_p_m : float
-        Pouch (film) length ``L_p`` in m; 9.9 mm, a Kellaris (2019)-type Peano-HASEL pouch.
+        Pouch (film) length ``L_p`` in m.
     L_e_m : float
-        Electrode length ``L_e`` in m; 4.9 mm, i.e. the electrode covers ~50 % of the
-        pouch as recommended by Kellaris (2019).  Must be smaller than ``L_p_m``.
+        Electrode length ``L_e`` in m; smaller than ``L_p_m``.
     w_m : float
-        Pouch and electrode width ``w`` in m (90 mm).
+        Pouch and electrode width ``w`` in m.
     t_m : float
-        Film thickness ``t`` in m (15 um, BOPP-like film as in Kellaris 2019); the zipped
-        electrodes are separated by ``2 t``.
+        Film thickness ``t`` in m; the zipped electrodes are ``2 t`` apart.
     eps_r : float
-        Relative permittivity of the film (dimensionless; 3.15 for BOPP-like film,
-        Kellaris 2019).
+        Relative permittivity of the film (dimensionless).
     alpha0_rad : float
-        Half-angle of the circular segments of the unzipped, liquid-filled pouch; it fixes the
-        liquid cross-section ``A``.  Not given in the paper.  0.7 rad corresponds to a fill
-        fraction ``A / A_circle = (pi/2) (alpha0 - sin alpha0 cos alpha0) / alpha0^2`` of
-        66 %.  With the other defaults it gives a threshold voltage of about 3.3 kV, a static
-        stroke at 8 kV of about 43 % of ``x_max`` per pouch and about 13.7 mm in total, close
-        to the paper's experimental slow manifold ``1.56e-3 u`` (12.5 mm at 8 kV if read as
-        m per kV; the paper states no units).  With this fill the liquid region becomes a
-        full circle (``alpha = pi/2``) after zipping 1.83 mm, before the 4.9 mm electrodes
-        are fully zipped, so ``x_max`` = 2.14 mm per pouch is set by the circle; there
-        ``C_x -> 0``, so ``x_max`` is only approached asymptotically.
-        Larger fills (e.g. 1.0 rad) push the threshold above 5 kV and leave only ~25 % of
-        ``x_max`` at 8 kV; much smaller fills (below ~0.25 rad) let the electrodes zip
-        completely before 8 kV.  Must lie in ``(0, pi/2)``.
+        Half-angle of the unzipped pouch's circular segments in rad, in ``(0, pi/2)``; fixes
+        the liquid cross-section ``A``.
     load_kg : float
-        Payload mass ``m`` in kg (155 g); the same load is carried by every pouch and is also
-        the moving mass of each pouch equation, as in the paper.
+        Payload mass ``m`` in kg, carried by every pouch and the moving mass of each.
     k_N_per_m : float
-        Linear stiffness ``k`` per pouch in N/m (458 N/m, the paper's value tuned "to mimic
-        the experimental actuator").
+        Linear stiffness ``k`` per pouch in N/m.
     c_N_s_per_m : float
-        Viscous damping ``c`` per pouch in N s/m.  The paper gives no value; 60 N s/m makes
-        every pouch strongly overdamped: the bare spring-mass is critically damped at
-        ``2 sqrt(k m) = 16.9`` N s/m, and above threshold the electrostatic stiffness
-        ``-1/2 u^2 C_xx`` raises the effective stiffness to ~2-3 kN/m, giving a real slowest
-        eigenvalue of -35 to -47 1/s (time constant 21-28 ms; an 8 kV step reaches 63 % of
-        its stroke in 26 ms and 95 % in 70 ms, without overshoot).  That is within the
-        10-100 ms response of HASELs, and the remaining (charge / inertial) modes are at
-        least 5 times faster, i.e. the time-scale separation described in the paper.
+        Viscous damping ``c`` per pouch in N s/m.
     R_ohm : float
-        Series resistance ``R`` in ohm (5.6e7, the paper's tuned value).
+        Series resistance ``R`` in ohm.
     C_par_F : float
-        Parasitic capacitance in F added to the zipped-region capacitance (10 pF, about
-        2.4 % of the fully zipped capacitance ``eps_r eps_0 w L_e / (2 t)`` = 410 pF; the order
-        of the capacitance of the unzipped electrodes across a few mm of liquid).  The paper
-        neglects it; it regularises the RC equation at ``x = 0`` (RC = 0.56 ms there).
+        Parasitic capacitance ``C_par`` in F, added to the zipped-region capacitance.
     g_m_per_s2 : float
         Gravitational acceleration in m/s^2.
     V_max_V : float
-        Maximum admissible voltage in V (8 kV); used by the benchmarks as the input range.
+        Maximum admissible voltage in V; the benchmarks' input range.
     pouch_spread : float
-        Relative manufacturing spread: pouch ``i`` gets ``L_p (1 + s a_i)`` and ``k (1 + s b_i)``
-        with ``a_i, b_i`` uniform in ``[-1, 1]`` (seeded).  0.0 gives identical pouches.
-        Scaling ``L_p`` at fixed ``alpha0`` scales ``l_e`` and ``x`` alike, so ``C_x(0)`` and
-        the threshold voltage stay the same; ``x_max`` and the stroke above threshold change.
+        Relative manufacturing spread ``s`` in ``[0, 0.5)``: pouch ``i`` gets
+        ``L_p (1 + s a_i)`` and ``k (1 + s b_i)``, ``a_i, b_i`` uniform in ``[-1, 1]``.
     pouch_seed : int
         Seed of the random generator drawing the spread.
 
@@ -313,12 +256,9 @@ class HaselActuator:
 
     Notes
     -----
-    The inverse map ``alpha(x)`` is computed once at construction on a dense grid in
-    ``alpha`` (``x(alpha)`` is strictly increasing on ``[alpha0, alpha_max]``).  ``C(x)`` is
-    represented by a cubic Hermite spline through the exact values and slopes ``C_x``, and
-    ``C_x(x)`` by a cubic spline, used for the static and linear analysis; the time integrator
-    uses uniform-grid linear interpolation tables of ``C``, ``C_x`` and ``C_xx`` sampled from
-    these splines.
+    ``C(x)`` and ``C_x(x)`` are splines through the exact geometry (static and linear
+    analysis); the integrator uses uniform-grid tables sampled from them (see
+    ``doc/hasel_model.md``).
 
     """
 
@@ -503,16 +443,9 @@ class HaselActuator:
         """
         Equilibrium stroke of every pouch for constant voltages.
 
-        Solves ``k x + m g = 1/2 u^2 C_x(x)`` (``Q = C(x) u`` at equilibrium) for the
-        smallest stroke at which the net force stops pulling (zipping).  This is the stable
-        branch reached from ``x = 0`` by a quasi-static increase of ``u``: the pouch stops at
-        the first ``x`` where the holding voltage ``U(x)^2 = 2 (k x + m g) / C_x(x)`` reaches
-        ``u^2``; as ``u`` grows this point moves monotonically to the right, and where a fold
-        of the equilibrium curve (a local maximum of ``U``) is passed the pouch snaps to the
-        next such point (computed with the running maximum of ``U``).  For the default
-        geometry ``C_xx < 0`` everywhere, so ``U`` is increasing, the root is unique and no
-        snap-through occurs.  Below (and at) the threshold the stroke is 0; if the net force
-        still pulls at ``x_max`` the stroke is ``x_max``.
+        Solves ``k x + m g = 1/2 u^2 C_x(x)`` on the stable branch reached from ``x = 0`` by
+        a quasi-static increase of ``u`` (0 at and below the threshold, ``x_max`` if the net
+        force still pulls there; the branch selection is in ``doc/hasel_model.md``).
 
         Parameters
         ----------
@@ -608,9 +541,8 @@ class HaselActuator:
         """
         Unconstrained vector field of Eq. ``governing_eq_analytic_HASEL``.
 
-        The stops at ``x = 0`` and ``x = x_max`` are not part of this function (they are
-        enforced by :meth:`simulate`); ``C`` and ``C_x`` are extrapolated smoothly by their
-        splines just outside ``[0, x_max]`` so that finite differences work on the stops.
+        The stops are not part of it (:meth:`simulate` enforces them); ``C`` and ``C_x``
+        are extrapolated smoothly just outside ``[0, x_max]``.
 
         Parameters
         ----------
@@ -643,11 +575,8 @@ class HaselActuator:
         """
         Eigenvalues of the Jacobian of :meth:`rhs` at :meth:`equilibrium_state`.
 
-        Central finite differences of the unconstrained vector field.  Above the threshold
-        the equilibrium is interior and these are the true local rates.  At or below the
-        threshold the equilibrium lies on the ``x = 0`` stop; the eigenvalues then describe
-        the free motion just off the stop (e.g. the return of a pouch towards ``x = 0``),
-        since on the stop itself only the charge mode ``-1/(R C_par)`` is left.
+        Central finite differences of the unconstrained vector field; at or below the
+        threshold they describe the motion just off the ``x = 0`` stop.
 
         Parameters
         ----------
@@ -718,18 +647,10 @@ class HaselActuator:
         """
         Simulate the actuator with zero-order-hold input.
 
-        Each output interval ``[t_k, t_{k+1})`` (input ``u_k`` held constant) is split into
-        ``ceil((t_{k+1} - t_k) / h_max)`` equal substeps, ``h_max = min(max_step_s,
-        2 R C_par)``.  Every substep is one linearly implicit trapezoidal (Rosenbrock,
-        ``gamma = 1/2``) step of the coupled ``(x_i, v_i, Q_i)`` equations of a pouch with the
-        exact Jacobian: second order and A-stable, hence safe for the stiff RC mode near
-        ``x = 0`` (time constant ``R C_par``).  A pouch whose step crosses a stop is put on
-        it with zero velocity (inelastic contact) and its charge update uses the constrained
-        displacement; it leaves the stop as soon as the net force pulls it away.  The pouches
-        are uncoupled (same voltage, same load), so each distinct pouch is integrated on its
-        own; identical pouches with identical initial states are integrated once.  With the
-        default 0.25 ms substep, halving the step changes the stroke by less than 0.1 % of its
-        maximum.
+        Each output interval is split into equal substeps of at most ``min(max_step_s,
+        2 R C_par)``, each one linearly implicit trapezoidal (Rosenbrock) step of a pouch's
+        ``(x, v, Q)`` equations; a pouch crossing a stop is put on it with zero velocity.
+        The scheme and its accuracy are in ``doc/hasel_model.md``.
 
         Parameters
         ----------
