@@ -25,7 +25,7 @@ remapping moves a whole joint.  Layouts (``<j>`` is the joint name parameter, de
 =================  =========================  ==============================================
 topic              name[]                      fields used
 =================  =========================  ==============================================
-joint_states       [<j>]                       position [theta rad], velocity [rad/s]
+joint_states       [<j>]                       position [theta rad]
 reference          [<j>]                       position [theta_d rad]
 feedforward        [<j>]                       position [theta_d rad], effort [V_ff V]
 feedback           [<j>]                       position [theta~ rad], effort [V_fb V]
