@@ -18,12 +18,13 @@ hasel_ssm_ros: slow-manifold modelling and control of HASEL artificial muscles.
 Layers, lowest first; a module imports only from its own layer and the ones below
 (``test/test_layering.py`` checks it, and that nothing below ``nodes`` imports rclpy)::
 
+    limits                     the limits every node must agree on (V_max, dV_max, T_s, ...)
     interfaces, model, plant   topic names and message layouts; SM, aSSM, NMTE, rho;
                                the analytic plants (SDOF, HASEL, antagonistic joint)
     io, control, device        bags and files; controllers, scheduler, safety; the DAQ link
     training                   the trainer's core (bag -> fitted SM, held-out NMTE)
     nodes                      the ROS 2 nodes (thin adapters around the core)
-    bringup                    the whole graph, composed in one process or as processes
+    bringup, params_doc        the whole graph, composed or as processes; doc/parameters.md
     bench                      offline and graph benchmarks (console scripts)
 """
 
