@@ -315,7 +315,7 @@ class JointParams:
 
 
 @dataclass(frozen=True)
-class JointState:
+class JointSnapshot:
     """
     Snapshot of the true joint state (for evaluation; a controller sees only the encoder).
 
@@ -505,12 +505,12 @@ class AntagonisticJoint:
         return self._theta
 
     @property
-    def state(self) -> JointState:
+    def state(self) -> JointSnapshot:
         """Return a snapshot of the true state."""
         r, left = self._sides
-        return JointState(self._theta, self._omega, (r.n * r.x, left.n * left.x),
-                          (r.Q, left.Q), (r.e, left.e), (r.F, left.F), (r.d, left.d),
-                          (r.V, left.V), self._time)
+        return JointSnapshot(self._theta, self._omega, (r.n * r.x, left.n * left.x),
+                             (r.Q, left.Q), (r.e, left.e), (r.F, left.F), (r.d, left.d),
+                             (r.V, left.V), self._time)
 
     def measure(self) -> float:
         """Return an encoder reading of the present angle (noise, then quantisation) in rad."""
