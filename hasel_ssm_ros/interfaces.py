@@ -66,9 +66,9 @@ TOPIC_EXCITATION = 'excitation'
 TOPIC_MUSCLE_REQUEST = 'muscle_request'
 TOPIC_MUSCLE_COMMAND = 'muscle_command'
 TOPIC_CONTROLLER_STATE = 'controller_state'
+"""Recorded only (``msg_defs/ControllerState.msg``, written through rosbags' typestore)."""
 TOPIC_PLANT_FAULT = 'plant_fault'
 """``std_msgs/String``: a fault the plant reports (hardware_bridge -> safety_supervisor)."""
-"""Recorded only (``msg_defs/ControllerState.msg``, written through rosbags' typestore)."""
 
 CONTROLLER_STATE_TYPE = 'hasel_ssm_ros/msg/ControllerState'
 """Type name under which ``msg_defs/ControllerState.msg`` is registered in bags."""
