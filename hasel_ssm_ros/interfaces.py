@@ -95,6 +95,32 @@ def side_names(joint_name: str) -> tuple[str, str]:
     return f'{joint_name}_right', f'{joint_name}_left'
 
 
+def joint_state_fields(names, position=(), velocity=(), effort=()) -> dict:
+    """
+    Return the ``name[]`` and the arrays of a ``sensor_msgs/JointState`` as plain lists.
+
+    The one place of the message's field layout: ``nodes.common.joint_state`` (an rclpy
+    message) and ``io.bags.joint_state`` (a rosbags one, for bags) build from it.
+
+    Parameters
+    ----------
+    names : sequence of str
+        ``name[]``.
+    position, velocity, effort : sequence of float, optional
+        The arrays (each topic's use of them: the table of the module docstring); not
+        checked against ``names`` here.
+
+    Returns
+    -------
+    dict
+        ``{'name': list, 'position': list of float, 'velocity': ..., 'effort': ...}``, the
+        keyword arguments of the message's constructor.
+
+    """
+    return {'name': list(names), 'position': [float(v) for v in position],
+            'velocity': [float(v) for v in velocity], 'effort': [float(v) for v in effort]}
+
+
 def stamp_to_ns(sec: int, nanosec: int) -> int:
     """
     Convert a ``builtin_interfaces/Time`` to integer nanoseconds.

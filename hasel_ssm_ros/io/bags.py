@@ -46,7 +46,8 @@ import sys
 from types import TracebackType
 from typing import Any, NamedTuple, Optional, Sequence, Union
 
-from hasel_ssm_ros.interfaces import CONTROLLER_STATE_TYPE, JOINT_STATE_TYPE, ns_to_stamp
+from hasel_ssm_ros.interfaces import (CONTROLLER_STATE_TYPE, joint_state_fields,
+                                      JOINT_STATE_TYPE, ns_to_stamp)
 from hasel_ssm_ros.io.loss import decode_loss_record, LOSS_RECORD_KEY
 import numpy as np
 from rosbags.interfaces import (Qos, QosDurability, QosHistory, QosLiveliness,
@@ -739,16 +740,15 @@ def joint_state(stamp_ns: int, names: Sequence[str], position: Sequence[float] =
         If a non-empty field does not have one entry per name.
 
     """
-    names = [str(n) for n in names]
-    arrays = {}
-    for key, values in (('position', position), ('velocity', velocity), ('effort', effort)):
-        arr = np.asarray(values, dtype=np.float64).ravel()
-        if arr.size not in (0, len(names)):
-            raise BagError(f'joint_state: {key} has {arr.size} entries for {len(names)} names')
-        arrays[key] = arr
+    fields = joint_state_fields([str(n) for n in names], position, velocity, effort)
+    for key in ('position', 'velocity', 'effort'):
+        size = len(fields[key])
+        if size not in (0, len(names)):
+            raise BagError(f'joint_state: {key} has {size} entries for {len(names)} names')
+        fields[key] = np.array(fields[key], dtype=np.float64)
     types = typestore().types
     header = types['std_msgs/msg/Header'](stamp=_time(stamp_ns), frame_id=frame_id)
-    return types[JOINT_STATE_TYPE](header=header, name=names, **arrays)
+    return types[JOINT_STATE_TYPE](header=header, **fields)
 
 
 def controller_state(stamp_ns: int, source_stamp_ns: int, *, theta_d_rad: float = 0.0,

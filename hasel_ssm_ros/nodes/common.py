@@ -35,7 +35,7 @@ import tempfile
 import time
 from typing import Callable, Dict, Optional
 
-from hasel_ssm_ros.interfaces import BadMessage, stamp_to_ns
+from hasel_ssm_ros.interfaces import BadMessage, joint_state_fields, stamp_to_ns
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 SetParametersResult)
 import rclpy
@@ -358,12 +358,8 @@ def joint_state(stamp, names, position=(), velocity=(), effort=()) -> JointState
         Fields (see :mod:`hasel_ssm_ros.interfaces` for each topic's layout).
 
     """
-    msg = JointState()
+    msg = JointState(**joint_state_fields(names, position, velocity, effort))
     msg.header.stamp = stamp
-    msg.name = list(names)
-    msg.position = [float(v) for v in position]
-    msg.velocity = [float(v) for v in velocity]
-    msg.effort = [float(v) for v in effort]
     return msg
 
 
