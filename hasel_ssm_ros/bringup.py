@@ -260,6 +260,7 @@ class ComposedGraph:
 
     def __init__(self, specs, context=None):
         """Create the nodes (rclpy must be initialised)."""
+        # lazy: rclpy only where the composed layout needs it (the isolated one runs no ROS here)
         from hasel_ssm_ros.nodes.common import make_executor
         self.specs = specs
         self.context = context
@@ -299,7 +300,7 @@ class ComposedGraph:
             Wall-clock limit in s.
 
         """
-        import rclpy
+        import rclpy  # lazy: as in __init__
         t_end = None if duration_s is None else time.monotonic() + duration_s
         while rclpy.ok(context=self.context):
             self.executor.spin_once(timeout_sec=0.05)
@@ -356,7 +357,7 @@ def main(argv=None) -> int:
             time.sleep(0.1)
         graph.stop()
         return status
-    import rclpy
+    import rclpy  # lazy: only the composed layout runs ROS in this process
     rclpy.init(signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
     try:
         graph = ComposedGraph(specs)

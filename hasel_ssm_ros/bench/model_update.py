@@ -55,8 +55,21 @@ import tempfile
 import time
 
 from hasel_ssm_ros import interfaces as itf
+from hasel_ssm_ros.bench.ros_graph import _stamp_ns, _stop_process
+from hasel_ssm_ros.control.stages import FeedforwardStage
 from hasel_ssm_ros.model import slow_manifold as sm_mod
+from hasel_ssm_ros.nodes.common import control_qos, make_executor
+from hasel_ssm_ros.nodes.feedforward import Feedforward
+from hasel_ssm_ros.training import write_params_yaml
 import numpy as np
+from rcl_interfaces.msg import Parameter as ParameterMsg, ParameterType, ParameterValue
+from rcl_interfaces.srv import SetParameters
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.serialization import deserialize_message, serialize_message
+from sensor_msgs.msg import JointState
 
 DOMAIN_ID = 74
 THETA_D_RAD = 0.3
@@ -100,7 +113,6 @@ def cases(repeats: int = 1) -> list:
 
 
 def _v_ff(text: str) -> float:
-    from hasel_ssm_ros.control.stages import FeedforwardStage
     return FeedforwardStage(sm_mod.SlowManifold.from_json(text), 8000.0).compute(THETA_D_RAD)
 
 
@@ -124,15 +136,6 @@ def node_side(case_list) -> dict:
         over the texts; ``build_ms``: the table build after an acceptance, off the callback).
 
     """
-    import rclpy
-    from rclpy.parameter import Parameter
-    from rclpy.serialization import deserialize_message, serialize_message
-
-    from rcl_interfaces.msg import Parameter as ParameterMsg, ParameterType, ParameterValue
-    from rcl_interfaces.srv import SetParameters
-
-    from hasel_ssm_ros.nodes.feedforward import Feedforward
-
     out = {}
     context = rclpy.Context()
     rclpy.init(context=context, domain_id=DOMAIN_ID + 1)
@@ -178,13 +181,6 @@ def setter_main(target: str, folder: str) -> int:
     machine).  Prints one JSON line per request: ``{"t_send_ns", "t_done_ns", "successful",
     "reason"}`` (``time.time_ns()``, the probe's clock).
     """
-    import rclpy
-    from rclpy.executors import SingleThreadedExecutor
-    from rclpy.node import Node
-
-    from rcl_interfaces.msg import Parameter as ParameterMsg, ParameterType, ParameterValue
-    from rcl_interfaces.srv import SetParameters
-
     requests = {}
     for name in os.listdir(folder):
         if name.startswith('case') and name.endswith('.json'):
@@ -297,14 +293,6 @@ def graph_run(case_list, busy: int, repeats: int, settle_s: float = 0.5) -> list
         Time after each response that counts to its window, in s.
 
     """
-    import rclpy
-    from rclpy.node import Node
-    from sensor_msgs.msg import JointState
-
-    from hasel_ssm_ros.bench.ros_graph import _stamp_ns, _stop_process
-    from hasel_ssm_ros.training import write_params_yaml
-    from hasel_ssm_ros.nodes.common import control_qos, make_executor
-
     env = dict(os.environ, ROS_DOMAIN_ID=str(DOMAIN_ID))
     # each busy loop in its own process group (timeout and its shell), killed as a group
     busy_loops = [subprocess.Popen(['timeout', '900', 'sh', '-c', 'while :; do :; done'],

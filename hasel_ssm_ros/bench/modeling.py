@@ -48,6 +48,7 @@ import os
 import sys
 import time
 
+from hasel_ssm_ros.io.files import read_yaml
 from hasel_ssm_ros.model.assm import AdiabaticSSM, DecayTrajectory
 from hasel_ssm_ros.model.excitation import excitation_for_rate
 from hasel_ssm_ros.model.metrics import nmte, rate_ratio, slowness_rho
@@ -172,8 +173,6 @@ def load_hasel_params(path: str) -> HaselParams:
 
     Raises ``ValueError`` naming the file and the bad key or value.
     """
-    from hasel_ssm_ros.io.files import read_yaml
-
     data = read_yaml(path, 'HaselParams file')
     if not isinstance(data, dict):
         raise ValueError(f'{path}: expected a mapping of HaselParams fields')

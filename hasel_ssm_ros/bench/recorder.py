@@ -59,17 +59,23 @@ import subprocess
 import sys
 import time
 
+from hasel_ssm_ros import interfaces as itf
+from hasel_ssm_ros.bench.ros_graph import cpu_seconds
+from hasel_ssm_ros.io.bags import read_joint_states, read_loss_record, read_messages
+from hasel_ssm_ros.nodes.common import (CONTROL_PUBLISHER_QOS, control_qos, joint_state,
+                                        make_executor)
 import numpy as np
+import rclpy
+from rclpy.duration import Duration
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+import yaml
 
 DOMAIN_ID = 93
 
 
 def _bag_stats(bag: str, topic: str) -> dict:
     """Read a bag's topic; return counts and the sequence numbers found."""
-    import yaml
-
-    from hasel_ssm_ros.io.bags import read_joint_states
-
     series = read_joint_states(bag, topic)
     seq = np.rint(series.position[:, 0]).astype(np.int64)
     with open(os.path.join(bag, 'metadata.yaml'), encoding='utf-8') as f:
@@ -100,13 +106,6 @@ def run(out_dir: str, duration_s: float, interrupt_after_s=None,
         ``mcap`` or ``sqlite3``.
 
     """
-    import rclpy
-    from rclpy.node import Node
-    from sensor_msgs.msg import JointState
-
-    from hasel_ssm_ros import interfaces as itf
-    from hasel_ssm_ros.nodes.common import CONTROL_PUBLISHER_QOS, joint_state, make_executor
-
     kind = 'full' if interrupt_after_s is None else 'interrupted'
     bag = os.path.join(out_dir, f'bag_{kind}_{storage}')
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id))
@@ -261,10 +260,6 @@ def stop_all(procs) -> None:
 
 def _topic_rows(bag: str, published: dict, rogue_published: int) -> list:
     """Read every topic of the loaded run's bag; return one table row per topic."""
-    import yaml
-
-    from hasel_ssm_ros.io.bags import read_joint_states, read_loss_record, read_messages
-
     with open(os.path.join(bag, 'metadata.yaml'), encoding='utf-8') as f:
         meta = yaml.safe_load(f)['rosbag2_bagfile_information']
     in_meta = {t['topic_metadata']['name']: t['message_count']
@@ -342,17 +337,7 @@ def run_loaded(out_dir: str, duration_s: float, load: int = 0, flood: bool = Fal
         ``counted_lost``, ``missing``, ``gap_free``, ``accounted``) and the run's figures.
 
     """
-    import rclpy
-    from rclpy.duration import Duration
-    from rclpy.node import Node
-    from sensor_msgs.msg import JointState
-
-    from hasel_ssm_ros import interfaces as itf
-    from hasel_ssm_ros.bench.ros_graph import cpu_seconds
-    from hasel_ssm_ros.nodes.common import control_qos, joint_state, make_executor
-
     if publisher_depth is None:
-        from hasel_ssm_ros.nodes.common import CONTROL_PUBLISHER_QOS
         publisher_depth = CONTROL_PUBLISHER_QOS.depth
     bag = os.path.join(out_dir, f'bag_loaded_{storage}')
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id))

@@ -67,9 +67,14 @@ from hasel_ssm_ros import bringup
 from hasel_ssm_ros import interfaces as itf
 from hasel_ssm_ros.bench.control import record_forced
 from hasel_ssm_ros.model.slow_manifold import SlowManifold
+from hasel_ssm_ros.nodes.common import control_qos, make_executor
 from hasel_ssm_ros.plant.joint import JointParams
 from hasel_ssm_ros.training import write_params_yaml
 import numpy as np
+import rclpy
+from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
+from sensor_msgs.msg import JointState
 import yaml
 
 PERIOD_S = 1e-3
@@ -202,11 +207,6 @@ def make_probe(context):
         Topic -> list of ``(arrival_ns, serialised message)``, appended as messages arrive.
 
     """
-    from rclpy.node import Node
-    from sensor_msgs.msg import JointState
-
-    from hasel_ssm_ros.nodes.common import control_qos
-
     qos = control_qos(1000)
     node = Node('ros_graph_probe', context=context)
     log = {t: [] for t in TOPICS}
@@ -328,10 +328,6 @@ def measure_layout(layout: str, graph_file: str, duration_s: float, warmup_s: fl
         If the graph does not come up or a node process exits during the run.
 
     """
-    import rclpy
-    from rclpy.signals import SignalHandlerOptions
-    from hasel_ssm_ros.nodes.common import make_executor
-
     if layout not in LAYOUTS:
         raise ValueError(f'layout must be one of {LAYOUTS}, got {layout!r}')
     _, specs = bringup.load_graph(graph_file)

@@ -54,6 +54,7 @@ from hasel_ssm_ros.io.bags import read_messages
 from hasel_ssm_ros.plant.joint import JointParams
 from hasel_ssm_ros.training import read_params_yaml
 import numpy as np
+import rclpy
 
 RECORD_SEED = 11
 """Seed of the forcing (and of the simulator's encoder noise while recording)."""
@@ -90,7 +91,6 @@ def _run_graph(nodes, layout: str, sim_time_s: float, domain_id: int) -> float:
         finally:
             graph.stop()
         return time.monotonic() - t0
-    import rclpy
     context = rclpy.Context()
     rclpy.init(context=context, domain_id=domain_id)
     try:

@@ -94,6 +94,7 @@ def _msg_def_candidates() -> list[Path]:
         found.append(here.parents[5] / 'share' / PACKAGE / 'msg_defs' / CONTROLLER_STATE_MSG)
     found.append(Path(sys.prefix) / 'share' / PACKAGE / 'msg_defs' / CONTROLLER_STATE_MSG)
     try:
+        # lazy: optional (an ament index is there only in a ROS install)
         from ament_index_python.packages import get_package_share_directory
         share = get_package_share_directory(PACKAGE)
     except Exception:  # noqa: B902  (not installed, or no ament index at all)

@@ -46,6 +46,11 @@ from rclpy.parameter import Parameter
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 
+try:
+    from rclpy.experimental import EventsExecutor
+except ImportError:  # pragma: no cover - older rclpy
+    EventsExecutor = None
+
 
 def control_qos(depth: int = 10) -> QoSProfile:
     """
@@ -466,9 +471,7 @@ def make_executor(context=None):
         Default: the global context.
 
     """
-    try:
-        from rclpy.experimental import EventsExecutor
-    except ImportError:  # pragma: no cover - older rclpy
+    if EventsExecutor is None:  # pragma: no cover - older rclpy
         return SingleThreadedExecutor(context=context)
     # EventsExecutor calls faulthandler.enable(), which needs a real stderr file descriptor;
     # under a captured or redirected sys.stderr (pytest, notebooks) give it the process's own.

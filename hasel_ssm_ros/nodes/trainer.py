@@ -37,7 +37,7 @@ import sys
 from hasel_ssm_ros import interfaces as itf
 from hasel_ssm_ros.io.bags import BagError
 from hasel_ssm_ros.model.slow_manifold import ModelError
-from hasel_ssm_ros.nodes.common import declare, ParamGuard
+from hasel_ssm_ros.nodes.common import declare, init_or_explain, ParamGuard, run
 from hasel_ssm_ros.training import train, write_params_yaml
 from rcl_interfaces.msg import Parameter as ParameterMsg
 from rcl_interfaces.msg import ParameterType, ParameterValue
@@ -212,7 +212,6 @@ def _one_line(exc) -> str:
 
 def main(args=None):
     """Run the ``trainer`` node (one-shot or long-running)."""
-    from hasel_ssm_ros.nodes.common import init_or_explain, run
     if not init_or_explain('trainer', args):
         return 2
     try:
