@@ -37,13 +37,12 @@ shorter references, one variant, under a minute).
 
 from __future__ import annotations
 
-import argparse
 from dataclasses import replace
-import json
 import math
 import os
 import time
 
+from hasel_ssm_ros.bench import common
 from hasel_ssm_ros.control.pipeline import ControllerConfig, ControlPipeline
 from hasel_ssm_ros.control.references import reference_signal
 from hasel_ssm_ros.control.safety import SafetyLimits
@@ -508,9 +507,7 @@ def plot(traces, rows, path):
         PNG file to write.
 
     """
-    import matplotlib
-    matplotlib.use('Agg')
-    import matplotlib.pyplot as plt
+    plt = common.pyplot()
 
     fig, ax = plt.subplots(2, 2, figsize=(13, 8))
     first = traces['ff+fb']
@@ -552,24 +549,12 @@ def plot(traces, rows, path):
         a.plot(tf, np.degrees(pred), lw=0.8, label=name)
     a.set(xlabel='t [s]', ylabel='theta [deg]', title='(d) SM fits (Supplementary)')
     a.legend(fontsize=8, loc='upper right')
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    common.save_figure(fig, path, dpi=110)
 
 
 def main(argv=None):
-    """
-    Run the benchmark from the command line.
-
-    Parameters
-    ----------
-    argv : list of str, optional
-        Command-line arguments (default ``sys.argv[1:]``).
-
-    """
-    parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
-    parser.add_argument('--out', default='results', help='output directory')
-    parser.add_argument('--quick', action='store_true', help='reduced run (< 1 min)')
+    """Run the benchmark from the command line (``argv``: default ``sys.argv[1:]``)."""
+    parser = common.parser(__doc__, 'results', 'output directory', 'reduced run (< 1 min)')
     parser.add_argument('--dv-max', type=float, default=LIMITS.dV_max_V,
                         help='slew bound dV_max in V per sample (default %(default)s)')
     parser.add_argument('--ema-alpha', type=float, default=BASE.ema_alpha,
@@ -584,12 +569,11 @@ def main(argv=None):
     rows, summary, traces = run(quick=args.quick, base=base)
     summary['wall_time_s'] = time.perf_counter() - t0
     os.makedirs(args.out, exist_ok=True)
-    with open(os.path.join(args.out, 'control.json'), 'w') as f:
-        json.dump([{k: r[k] for k in ('controller', 'seed', 'variant', 'rms_deg', 'max_deg',
-                                      'effort_mean', 'effort_rms', 'ff_mean', 'ff_rms',
-                                      'fb_mean', 'fb_rms')} for r in rows], f, indent=1)
-    with open(os.path.join(args.out, 'control_summary.json'), 'w') as f:
-        json.dump(summary, f, indent=1, default=str)
+    common.write_json(os.path.join(args.out, 'control.json'), [
+        {k: r[k] for k in ('controller', 'seed', 'variant', 'rms_deg', 'max_deg', 'effort_mean',
+                           'effort_rms', 'ff_mean', 'ff_rms', 'fb_mean', 'fb_rms')}
+        for r in rows])
+    common.write_json(os.path.join(args.out, 'control_summary.json'), summary, default=str)
     plot(traces, rows, os.path.join(args.out, 'control.png'))
     print_table(rows, summary)
     print(f'wrote {args.out}/control.json, control_summary.json, control.png '

@@ -22,12 +22,11 @@ the time per call / per sample in microseconds, median and 99th percentile over 
 Usage: ``python -m hasel_ssm_ros.bench.inverse --out results [--quick]``.
 """
 
-import argparse
-import json
 import os
 import sys
 import timeit
 
+from hasel_ssm_ros.bench import common
 from hasel_ssm_ros.model.slow_manifold import SlowManifold
 import numpy as np
 
@@ -62,27 +61,20 @@ def run(quick: bool = False):
 
 def main(argv=None) -> int:
     """Console entry point: ``bench_inverse [--out DIR] [--quick]``."""
-    parser = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
-    parser.add_argument('--out', default='results', help='folder for inverse.json/.png')
-    parser.add_argument('--quick', action='store_true', help='fewer repeats')
+    parser = common.parser(__doc__, 'results', 'folder for inverse.json/.png', 'fewer repeats')
     args = parser.parse_args(argv)
     rows, calls = run(args.quick)
     print(f"{'path':<7} {'samples/call':>12} {'median us/sample':>17} {'p99 us/sample':>14}")
     for r in rows:
         print(f"{r['path']:<7} {r['n']:>12d} {r['median_us']:>17.3f} {r['p99_us']:>14.3f}")
     os.makedirs(args.out, exist_ok=True)
-    with open(os.path.join(args.out, 'inverse.json'), 'w') as f:
-        json.dump(rows, f, indent=2)
-    import matplotlib
-    matplotlib.use('Agg')
-    import matplotlib.pyplot as plt
+    common.write_json(os.path.join(args.out, 'inverse.json'), rows, indent=2)
+    plt = common.pyplot()
     fig, ax = plt.subplots(figsize=(6, 3))
     ax.hist(calls, bins=30)
     ax.set_xlabel('scalar inverse, mean us per call (one repeat of 1000 calls)')
     ax.set_ylabel('repeats')
-    fig.tight_layout()
-    fig.savefig(os.path.join(args.out, 'inverse.png'), dpi=100)
-    plt.close(fig)
+    common.save_figure(fig, os.path.join(args.out, 'inverse.png'), dpi=100)
     print(f'wrote {args.out}/inverse.json and {args.out}/inverse.png')
     return 0
 

@@ -55,6 +55,7 @@ import tempfile
 import time
 
 from hasel_ssm_ros import interfaces as itf
+from hasel_ssm_ros.bench import common
 from hasel_ssm_ros.bench.ros_graph import _stamp_ns, _stop_process
 from hasel_ssm_ros.control.stages import FeedforwardStage
 from hasel_ssm_ros.model import slow_manifold as sm_mod
@@ -473,9 +474,7 @@ def print_table(rows):
 
 def plot(rows, path):
     """Write the per-case times (node callback vs service round trip) and missed samples."""
-    import matplotlib
-    matplotlib.use('Agg')
-    import matplotlib.pyplot as plt
+    plt = common.pyplot()
 
     names = [r['case'] for r in rows if r['load'] == 'quiet']
     x = np.arange(len(names))
@@ -509,26 +508,13 @@ def plot(rows, path):
         a.set_xticks(x, names, rotation=25, ha='right', fontsize=8)
         a.legend(fontsize=7)
         a.grid(alpha=0.3, axis='y', which='both')
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    common.save_figure(fig, path, dpi=110)
 
 
 def main(argv=None) -> int:
-    """
-    Run the benchmark from the command line.
-
-    Parameters
-    ----------
-    argv : list of str, optional
-        Command-line arguments (default ``sys.argv[1:]``).
-
-    """
-    parser = argparse.ArgumentParser(description=__doc__.strip().split('\n\n')[0])
-    parser.add_argument('--out', default=None, help='write model_update.json and '
-                        'model_update.png into this directory')
-    parser.add_argument('--quick', action='store_true', help='quiet run only, 2 repetitions, '
-                        '0.3 s windows')
+    """Run the benchmark from the command line (``argv``: default ``sys.argv[1:]``)."""
+    parser = common.parser(__doc__, None, 'write model_update.json and model_update.png into '
+                           'this directory', 'quiet run only, 2 repetitions, 0.3 s windows')
     parser.add_argument('--setter', nargs=2, metavar=('NODE', 'DIR'), default=None,
                         help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
@@ -538,12 +524,7 @@ def main(argv=None) -> int:
     rows = run(args.quick)
     print_table(rows)
     if args.out:
-        os.makedirs(args.out, exist_ok=True)
-        with open(os.path.join(args.out, 'model_update.json'), 'w') as f:
-            json.dump(rows, f, indent=1)
-        plot(rows, os.path.join(args.out, 'model_update.png'))
-        print(f'wrote {args.out}/model_update.json, model_update.png in '
-              f'{time.perf_counter() - t0:.0f} s')
+        common.write_results(args.out, 'model_update', rows, lambda png: plot(rows, png), t0)
     return 0
 
 

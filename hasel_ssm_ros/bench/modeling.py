@@ -41,13 +41,12 @@ Usage: ``python -m hasel_ssm_ros.bench.modeling --out results [--quick]``.
 
 from __future__ import annotations
 
-import argparse
 from dataclasses import dataclass
-import json
 import os
 import sys
 import time
 
+from hasel_ssm_ros.bench import common
 from hasel_ssm_ros.io.files import read_yaml
 from hasel_ssm_ros.model.assm import AdiabaticSSM, DecayTrajectory
 from hasel_ssm_ros.model.excitation import excitation_for_rate
@@ -219,9 +218,7 @@ def format_table(rows) -> str:
 
 def plot(rows, traces, path: str):
     """Predicted vs true trajectories, one panel per case, like the paper's figures."""
-    import matplotlib
-    matplotlib.use('Agg')
-    import matplotlib.pyplot as plt
+    plt = common.pyplot()
 
     fig, axes = plt.subplots(len(rows), 1, figsize=(9, 2.6 * len(rows)))
     for ax, r, tr in zip(np.atleast_1d(axes), rows, traces):
@@ -238,16 +235,13 @@ def plot(rows, traces, path: str):
         ax.set_ylabel('stroke [mm]' if r['case'] == 'hasel' else 'x [-]')
         ax.legend(fontsize=7, loc='upper right')
     np.atleast_1d(axes)[-1].set_xlabel('t [s] (nondimensional for the SDOF)')
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    common.save_figure(fig, path, dpi=110)
 
 
 def main(argv=None) -> int:
     """Console entry point: ``bench_modeling [--out DIR] [--quick] [--seed N]``."""
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument('--out', default='results', help='folder for modeling.json/.png')
-    parser.add_argument('--quick', action='store_true', help='shorter trajectories (< 1 min)')
+    parser = common.parser(__doc__, 'results', 'folder for modeling.json/.png',
+                           'shorter trajectories (< 1 min)')
     parser.add_argument('--seed', type=int, default=0, help='seed of the random forcing')
     parser.add_argument('--hasel-params', metavar='YAML',
                         help='HaselParams overrides (see config/hasel_actuator.yaml)')
@@ -261,8 +255,7 @@ def main(argv=None) -> int:
     rows, traces = run(quick=args.quick, seed=args.seed, hasel_params=params)
     print(format_table(rows))
     os.makedirs(args.out, exist_ok=True)
-    with open(os.path.join(args.out, 'modeling.json'), 'w') as f:
-        json.dump(rows, f, indent=2)
+    common.write_json(os.path.join(args.out, 'modeling.json'), rows, indent=2)
     plot(rows, traces, os.path.join(args.out, 'modeling.png'))
     print(f'wrote {args.out}/modeling.json and {args.out}/modeling.png '
           f'in {time.perf_counter() - t0:.1f} s')

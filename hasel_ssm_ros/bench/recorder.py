@@ -50,7 +50,6 @@ results/``.
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import shutil
@@ -60,6 +59,7 @@ import sys
 import time
 
 from hasel_ssm_ros import interfaces as itf
+from hasel_ssm_ros.bench import common
 from hasel_ssm_ros.bench.ros_graph import cpu_seconds
 from hasel_ssm_ros.io.bags import read_joint_states, read_loss_record, read_messages
 from hasel_ssm_ros.nodes.common import (CONTROL_PUBLISHER_QOS, control_qos, joint_state,
@@ -479,9 +479,7 @@ def _per_second(recv) -> tuple:
 
 
 def _figure(rows, path):
-    import matplotlib
-    matplotlib.use('Agg')
-    import matplotlib.pyplot as plt
+    plt = common.pyplot()
 
     loaded = [r for r in rows if r['run'] == 'loaded']
     fig, axes = plt.subplots(1, 2 if loaded else 1, figsize=(12 if loaded else 7, 3.4),
@@ -507,9 +505,7 @@ def _figure(rows, path):
         ax.set_yscale('symlog', linthresh=1.0)
         ax.legend(fontsize=7, markerscale=8)
         ax.set_title(f"{loaded[0]['load']} busy loops, flood {loaded[0]['flood']}", fontsize=9)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    common.save_figure(fig, path, dpi=120)
 
 
 def _jsonable(row) -> dict:
@@ -522,9 +518,7 @@ def _jsonable(row) -> dict:
 
 def main(argv=None) -> int:
     """Run the checks; print the table; write the JSON and the PNG."""
-    parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
-    parser.add_argument('--out', default='results', help='output folder')
-    parser.add_argument('--quick', action='store_true', help='20 s and 5 s instead of 600 s')
+    parser = common.parser(__doc__, 'results', 'output folder', '20 s and 5 s instead of 600 s')
     parser.add_argument('--duration', type=float, default=None, help='full run length in s')
     parser.add_argument('--storage', default='mcap', choices=['mcap', 'sqlite3'])
     parser.add_argument('--domain-id', type=int, default=DOMAIN_ID)
@@ -567,8 +561,7 @@ def main(argv=None) -> int:
         ok = (full['lost'] == 0 and full['in_bag'] == full['published'] == full['in_metadata']
               and cut['gap_free'] and cut['in_bag'] == cut['in_metadata'])
     _figure(rows, os.path.join(args.out, 'recorder.png'))
-    with open(os.path.join(args.out, 'recorder.json'), 'w', encoding='utf-8') as f:
-        json.dump([_jsonable(r) for r in rows], f, indent=1)
+    common.write_json(os.path.join(args.out, 'recorder.json'), [_jsonable(r) for r in rows])
     if not args.keep_bags:
         shutil.rmtree(work)
     print(f'wrote {args.out}/recorder.json and recorder.png in {time.monotonic() - t0:.0f} s')

@@ -52,8 +52,6 @@ to the measured numbers with the gap.  Writes ``DIR/ros_graph.json`` (one row pe
 
 from __future__ import annotations
 
-import argparse
-import json
 import math
 import os
 import signal
@@ -65,6 +63,7 @@ import time
 
 from hasel_ssm_ros import bringup
 from hasel_ssm_ros import interfaces as itf
+from hasel_ssm_ros.bench import common
 from hasel_ssm_ros.bench.control import record_forced
 from hasel_ssm_ros.model.slow_manifold import SlowManifold
 from hasel_ssm_ros.nodes.common import control_qos, make_executor
@@ -531,9 +530,7 @@ def plot(e2e, path):
         PNG file to write.
 
     """
-    import matplotlib
-    matplotlib.use('Agg')
-    import matplotlib.pyplot as plt
+    plt = common.pyplot()
 
     fig, ax = plt.subplots(1, 2, figsize=(12, 4.5))
     colours = {'composed': 'tab:blue', 'isolated': 'tab:orange'}
@@ -559,25 +556,13 @@ def plot(e2e, path):
     ax[0].set(ylabel='fraction of cycles per bin', title='(a) end-to-end latency at the probe')
     ax[1].set_yscale('log')
     ax[1].set(ylabel='P(latency >= x)', title='(b) tail (1 - CDF)')
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    common.save_figure(fig, path, dpi=110)
 
 
 def main(argv=None):
-    """
-    Run the benchmark from the command line.
-
-    Parameters
-    ----------
-    argv : list of str, optional
-        Command-line arguments (default ``sys.argv[1:]``).
-
-    """
-    parser = argparse.ArgumentParser(description=__doc__.strip().split('\n\n')[0])
-    parser.add_argument('--out', default=None, help='write ros_graph.json and ros_graph.png '
-                        'into this directory')
-    parser.add_argument('--quick', action='store_true', help='10 s per layout instead of 30 s')
+    """Run the benchmark from the command line (``argv``: default ``sys.argv[1:]``)."""
+    parser = common.parser(__doc__, None, 'write ros_graph.json and ros_graph.png into this '
+                           'directory', '10 s per layout instead of 30 s')
     parser.add_argument('--duration', type=float, default=None,
                         help='measurement window per layout in s (overrides --quick)')
     parser.add_argument('--warmup', type=float, default=2.0,
@@ -594,12 +579,7 @@ def main(argv=None):
     rows, e2e = run(duration, args.warmup, tuple(args.layout or LAYOUTS), args.domain_id)
     print_table(rows)
     if args.out:
-        os.makedirs(args.out, exist_ok=True)
-        with open(os.path.join(args.out, 'ros_graph.json'), 'w') as f:
-            json.dump(rows, f, indent=1)
-        plot(e2e, os.path.join(args.out, 'ros_graph.png'))
-        print(f'wrote {args.out}/ros_graph.json, ros_graph.png in '
-              f'{time.perf_counter() - t0:.0f} s')
+        common.write_results(args.out, 'ros_graph', rows, lambda png: plot(e2e, png), t0)
     return 0
 
 

@@ -37,8 +37,6 @@ and 12 s runs.
 
 from __future__ import annotations
 
-import argparse
-import json
 import math
 import os
 import re
@@ -48,7 +46,7 @@ import sys
 import time
 
 from hasel_ssm_ros import bringup
-from hasel_ssm_ros.bench import control as offline
+from hasel_ssm_ros.bench import common, control as offline
 from hasel_ssm_ros.control.references import reference_signal
 from hasel_ssm_ros.io.bags import read_messages
 from hasel_ssm_ros.plant.joint import JointParams
@@ -215,17 +213,7 @@ def run(out: str, quick: bool = False, layout: str = 'composed', domain_id: int 
 
 
 def print_table(rows, summary):
-    """
-    Print the comparison of the graph runs with the offline pipeline.
-
-    Parameters
-    ----------
-    rows : list of dict
-        Rows of :func:`run`.
-    summary : dict
-        Summary of :func:`run`.
-
-    """
+    """Print the comparison of the graph runs with the offline pipeline (``run``'s results)."""
     print(f'record -> train -> control through the ROS graph ({summary["layout"]} layout, '
           f'{summary["record_s"]:.0f} s recorded, {summary["run_s"]:.0f} s per run)')
     print(f'trainer: held-out NMTE of the 7th-order SM {100 * summary["nmte_holdout"]:.2f} % '
@@ -256,9 +244,7 @@ def plot(traces, path):
         PNG file.
 
     """
-    import matplotlib
-    matplotlib.use('Agg')
-    import matplotlib.pyplot as plt
+    plt = common.pyplot()
 
     fig, ax = plt.subplots(2, 1, figsize=(12, 7), sharex=True)
     first = traces['ff+fb']
@@ -276,24 +262,13 @@ def plot(traces, path):
                label='applied u')
     ax[1].set(xlabel='t [s]', ylabel='voltage [kV]', title='ff+fb command split')
     ax[1].legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
+    common.save_figure(fig, path, dpi=100)
 
 
 def main(argv=None) -> int:
-    """
-    Run the workflow from the command line.
-
-    Parameters
-    ----------
-    argv : list of str, optional
-        Command-line arguments.
-
-    """
-    parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
-    parser.add_argument('--out', default='results/workflow', help='output folder')
-    parser.add_argument('--quick', action='store_true', help='short recording and runs')
+    """Run the workflow from the command line (``argv``: default ``sys.argv[1:]``)."""
+    parser = common.parser(__doc__, 'results/workflow', 'output folder',
+                           'short recording and runs')
     parser.add_argument('--layout', choices=('composed', 'isolated'), default='composed')
     parser.add_argument('--domain-id', type=int, default=42, help='ROS_DOMAIN_ID to use')
     args = parser.parse_args(argv)
@@ -302,8 +277,7 @@ def main(argv=None) -> int:
     except (RuntimeError, ValueError) as exc:
         print(f'workflow: {" ".join(str(exc).split())}', file=sys.stderr)
         return 1
-    with open(os.path.join(args.out, 'workflow.json'), 'w') as f:
-        json.dump({'rows': rows, 'summary': summary}, f, indent=1)
+    common.write_json(os.path.join(args.out, 'workflow.json'), {'rows': rows, 'summary': summary})
     plot(traces, os.path.join(args.out, 'workflow.png'))
     print_table(rows, summary)
     print(f'wrote {args.out}/workflow.json, workflow.png and the bags forced/, run_*/')

@@ -1,0 +1,85 @@
+# Copyright 2026 hasel_ssm_ros contributors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""What every benchmark's ``main`` does alike: its command line, its JSON and PNG, its plot."""
+
+import argparse
+import json
+import os
+import time
+
+
+def parser(doc: str, out_default, out_help: str, quick_help: str) -> argparse.ArgumentParser:
+    """
+    Return a benchmark's argument parser with the ``--out`` and ``--quick`` options.
+
+    Parameters
+    ----------
+    doc : str
+        The benchmark module's docstring: its first paragraph is the description.
+    out_default : str or None
+        Default output folder (None: write nothing unless ``--out`` is given).
+    out_help, quick_help : str
+        Help texts of ``--out`` and ``--quick``.
+
+    """
+    parser = argparse.ArgumentParser(description=doc.strip().split('\n\n')[0])
+    parser.add_argument('--out', default=out_default, help=out_help)
+    parser.add_argument('--quick', action='store_true', help=quick_help)
+    return parser
+
+
+def write_json(path: str, data, indent: int = 1, **kwargs) -> None:
+    """Write ``data`` to the JSON file ``path`` (``kwargs``: more of ``json.dump``'s)."""
+    with open(path, 'w', encoding='utf-8') as f:
+        json.dump(data, f, indent=indent, **kwargs)
+
+
+def write_results(out: str, name: str, data, plot, t0: float) -> None:
+    """
+    Write ``OUT/<name>.json`` and ``OUT/<name>.png``; print that, and the time since ``t0``.
+
+    Parameters
+    ----------
+    out : str
+        Output folder (made if missing).
+    name : str
+        Base name of both files.
+    data : object
+        What the JSON holds.
+    plot : callable
+        ``plot(png_path)`` draws the PNG.
+    t0 : float
+        ``time.perf_counter()`` at the benchmark's start.
+
+    """
+    os.makedirs(out, exist_ok=True)
+    write_json(os.path.join(out, f'{name}.json'), data)
+    plot(os.path.join(out, f'{name}.png'))
+    print(f'wrote {out}/{name}.json, {name}.png in {time.perf_counter() - t0:.0f} s')
+
+
+def save_figure(fig, path: str, dpi: int) -> None:
+    """Lay out ``fig``, write it to the PNG ``path`` at ``dpi`` and close it."""
+    fig.tight_layout()
+    fig.savefig(path, dpi=dpi)
+    pyplot().close(fig)
+
+
+def pyplot():
+    """Return ``matplotlib.pyplot`` on the non-interactive Agg backend."""
+    import matplotlib  # lazy: slow to import; only a plot needs it (not --help, not a run)
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt  # lazy: as matplotlib
+    return plt
