@@ -402,6 +402,14 @@ def run(quick: bool = False, seeds=None, variants=None, base=None):
     return rows, summary, traces
 
 
+def _rms_by_run(rows) -> dict:
+    """Return ``{(seed, variant): {controller: RMS error in deg}}`` of the rows of ``run``."""
+    by_run = {}
+    for r in rows:
+        by_run.setdefault((r['seed'], r['variant']), {})[r['controller']] = r['rms_deg']
+    return by_run
+
+
 def aggregate(rows) -> dict:
     """
     Mean and standard deviation per controller, and the error ratios against 'ff+fb'.
@@ -420,9 +428,7 @@ def aggregate(rows) -> dict:
                            if len(sel) > 1 else 0.0}
                      for key in ('rms_deg', 'max_deg', 'effort_mean', 'effort_rms',
                                  'ff_mean', 'ff_rms', 'fb_mean', 'fb_rms')}
-    by_run = {}
-    for r in rows:
-        by_run.setdefault((r['seed'], r['variant']), {})[r['controller']] = r['rms_deg']
+    by_run = _rms_by_run(rows)
     fb = [v['fb'] / v['ff+fb'] for v in by_run.values()]
     ff = [v['ff'] / v['ff+fb'] for v in by_run.values()]
     out['ratio_fb_over_ffb'] = {'mean': float(np.mean(fb)), 'min': float(np.min(fb))}
@@ -431,19 +437,8 @@ def aggregate(rows) -> dict:
 
 
 def ordering_holds(rows) -> bool:
-    """
-    Return True if on every seed and variant RMS('ff+fb') < RMS('ff') < RMS('fb').
-
-    Parameters
-    ----------
-    rows : list of dict
-        Rows of :func:`run`.
-
-    """
-    by_run = {}
-    for r in rows:
-        by_run.setdefault((r['seed'], r['variant']), {})[r['controller']] = r['rms_deg']
-    return all(v['ff+fb'] < v['ff'] < v['fb'] for v in by_run.values())
+    """Return True if on every seed and variant RMS('ff+fb') < RMS('ff') < RMS('fb')."""
+    return all(v['ff+fb'] < v['ff'] < v['fb'] for v in _rms_by_run(rows).values())
 
 
 def print_table(rows, summary):
