@@ -86,6 +86,43 @@ def _bag_stats(bag: str, topic: str) -> dict:
             'recv_ns': series.recv_ns}
 
 
+def _publisher_node(name: str, domain_id: int) -> tuple:
+    """Return ``(context, node, executor)``: a node ``name`` on its own context and domain."""
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=domain_id)
+    node = Node(name, context=context)
+    ex = make_executor(context)
+    ex.add_node(node)
+    return context, node, ex
+
+
+def _wait_for_recorder(ex, pubs) -> None:
+    """Spin until the recorder subscribes to every publisher of ``pubs`` (at most 60 s)."""
+    t_end = time.monotonic() + 60.0
+    while min(p.get_subscription_count() for p in pubs) < 1 and time.monotonic() < t_end:
+        ex.spin_once(timeout_sec=0.05)
+    if min(p.get_subscription_count() for p in pubs) < 1:
+        raise RuntimeError('the recorder did not subscribe within 60 s')
+
+
+def _spin_for(ex, seconds: float) -> None:
+    """Spin ``ex`` for ``seconds`` of wall time."""
+    t_wait = time.monotonic() + seconds
+    while time.monotonic() < t_wait:
+        ex.spin_once(timeout_sec=0.01)
+
+
+def _close(context, node, ex, rec) -> float:
+    """Destroy the publisher node and its context; SIGINT the recorder; return when (monotonic)."""
+    ex.remove_node(node)
+    node.destroy_node()
+    rclpy.try_shutdown(context=context)
+    t_sigint = time.monotonic()
+    if rec.poll() is None:
+        rec.send_signal(signal.SIGINT)
+    return t_sigint
+
+
 def run(out_dir: str, duration_s: float, interrupt_after_s=None,
         domain_id: int = DOMAIN_ID, storage: str = 'mcap') -> dict:
     """
@@ -113,12 +150,8 @@ def run(out_dir: str, duration_s: float, interrupt_after_s=None,
                             '-p', f'bag:={bag}', '-p', f'storage:={storage}',
                             '-p', 'controller_state:=false',
                             '-p', f'topics:=[{itf.TOPIC_JOINT_STATES}]'], env=env)
-    context = rclpy.Context()
-    rclpy.init(context=context, domain_id=domain_id)
-    node = Node('numbered_publisher', context=context)
+    context, node, ex = _publisher_node('numbered_publisher', domain_id)
     pub = node.create_publisher(JointState, itf.TOPIC_JOINT_STATES, CONTROL_PUBLISHER_QOS)
-    ex = make_executor(context)
-    ex.add_node(node)
     state = {'k': 0, 'on': False}
 
     def tick():
@@ -129,14 +162,8 @@ def run(out_dir: str, duration_s: float, interrupt_after_s=None,
 
     node.create_timer(0.001, tick)
     try:
-        t_end = time.monotonic() + 60.0
-        while pub.get_subscription_count() < 1 and time.monotonic() < t_end:
-            ex.spin_once(timeout_sec=0.05)
-        if pub.get_subscription_count() < 1:
-            raise RuntimeError('the recorder did not subscribe within 60 s')
-        t_wait = time.monotonic() + 1.0
-        while time.monotonic() < t_wait:
-            ex.spin_once(timeout_sec=0.01)
+        _wait_for_recorder(ex, [pub])
+        _spin_for(ex, 1.0)
         state['on'] = True
         t0 = time.monotonic()
         interrupted = False
@@ -149,15 +176,9 @@ def run(out_dir: str, duration_s: float, interrupt_after_s=None,
         state['on'] = False
         published = state['k']
         elapsed = time.monotonic() - t0
-        t_wait = time.monotonic() + 1.0
-        while time.monotonic() < t_wait:
-            ex.spin_once(timeout_sec=0.01)
+        _spin_for(ex, 1.0)
     finally:
-        ex.remove_node(node)
-        node.destroy_node()
-        rclpy.try_shutdown(context=context)
-        if rec.poll() is None:
-            rec.send_signal(signal.SIGINT)
+        _close(context, node, ex, rec)
         status = rec.wait(timeout=60.0)
     stats = _bag_stats(bag, '/' + itf.TOPIC_JOINT_STATES)
     seq = stats['seq']
@@ -353,15 +374,11 @@ def run_loaded(out_dir: str, duration_s: float, load: int = 0, flood: bool = Fal
                                  stdin=subprocess.PIPE, stdout=subprocess.PIPE,
                                  stderr=subprocess.PIPE, text=True)
         started.append(rogue)
-    context = rclpy.Context()
-    rclpy.init(context=context, domain_id=domain_id)
-    node = Node('graph_stand_in', context=context)
+    context, node, ex = _publisher_node('graph_stand_in', domain_id)
     qos = control_qos(publisher_depth)
     pubs = {t: node.create_publisher(JointState, t, qos) for t in LOADED_TOPICS}
     one = [itf.DEFAULT_JOINT_NAME]
     two = list(itf.side_names(itf.DEFAULT_JOINT_NAME))
-    ex = make_executor(context)
-    ex.add_node(node)
     state = {'k': 0, 'on': False}
 
     def tick():
@@ -379,17 +396,10 @@ def run_loaded(out_dir: str, duration_s: float, load: int = 0, flood: bool = Fal
     node.create_timer(0.001, tick)
     rogue_out = {'published': 0, 'bursts': []}
     try:
-        t_end = time.monotonic() + 60.0
-        while min(p.get_subscription_count() for p in pubs.values()) < 1 \
-                and time.monotonic() < t_end:
-            ex.spin_once(timeout_sec=0.05)
-        if min(p.get_subscription_count() for p in pubs.values()) < 1:
-            raise RuntimeError('the recorder did not subscribe within 60 s')
+        _wait_for_recorder(ex, pubs.values())
         if rogue is not None and rogue.stdout.readline().strip() != 'ready':
             raise RuntimeError('the rogue publisher did not start')
-        t_wait = time.monotonic() + 1.0
-        while time.monotonic() < t_wait:
-            ex.spin_once(timeout_sec=0.01)
+        _spin_for(ex, 1.0)
         cpu0 = cpu_seconds(rec.pid)
         state['on'] = True
         t0 = time.monotonic()
@@ -410,16 +420,9 @@ def run_loaded(out_dir: str, duration_s: float, load: int = 0, flood: bool = Fal
                 raise RuntimeError(f'the rogue publisher failed (status {rogue.returncode}): '
                                    f'{" | ".join(err.strip().splitlines()[-3:])}')
             rogue_out = json.loads(lines[-1])
-        t_wait = time.monotonic() + drain_s
-        while time.monotonic() < t_wait:
-            ex.spin_once(timeout_sec=0.01)
+        _spin_for(ex, drain_s)
     finally:
-        ex.remove_node(node)
-        node.destroy_node()
-        rclpy.try_shutdown(context=context)
-        t_sigint = time.monotonic()
-        if rec.poll() is None:
-            rec.send_signal(signal.SIGINT)
+        t_sigint = _close(context, node, ex, rec)
         try:
             # a recorder that lags writes its whole queue before it exits (up to 10 s of the
             # seven topics at 1 kHz: seconds of CPU, minutes on a saturated machine)
