@@ -336,10 +336,7 @@ def _voltage(name: str, value) -> float:
         v = float(value)
     except (TypeError, ValueError, OverflowError):
         raise ProtocolError(f'voltage {name} must be a number, got {value!r}') from None
-    if not math.isfinite(v):
-        raise ProtocolError(f'non-finite voltage {name}={v!r}')
-    if not 0.0 <= v <= V_MAX_V:
-        raise ProtocolError(f'voltage {name}={v!r} outside [0, {V_MAX_V:g}] V')
+    _check_voltage_field(name, v)
     return v
 
 
@@ -368,6 +365,30 @@ def _clutch_bits(clutch_right, clutch_left) -> int:
             bits |= bit
     _check_clutch_bits(bits)
     return bits
+
+
+def _clutches(bits: int) -> tuple:
+    """Return ``(clutch_right, clutch_left)``, 0 or 1 each, of a checked clutch byte."""
+    return bits & CLUTCH_RIGHT, (bits & CLUTCH_LEFT) >> 1
+
+
+def _check_reserved(value: int, defined: int, what: str) -> None:
+    """Raise ProtocolError if ``value`` sets a bit outside ``defined`` (``what``: the byte)."""
+    if value & ~defined:
+        raise ProtocolError(f'reserved {what} bits 0x{value & ~defined:02x} set')
+
+
+def _check_command_sequence(sequence: int) -> None:
+    """Raise ProtocolError for the reserved COMMAND sequence 0."""
+    if sequence == 0:
+        raise ProtocolError('COMMAND sequence 0 is reserved (it means "no command")')
+
+
+def _check_v_max(v_max: float) -> None:
+    """Raise ProtocolError unless ``V_max_V`` is a voltage > 0."""
+    _check_voltage_field('V_max_V', v_max)
+    if v_max == 0.0:
+        raise ProtocolError('V_max_V must be > 0, got 0.0')
 
 
 def _frame(body: bytes) -> bytes:
@@ -412,7 +433,7 @@ def _check_frame(data, types: Optional[Iterable[int]] = None) -> tuple:
 
 
 def _check_voltage_field(name: str, v: float) -> None:
-    """Raise ProtocolError for a decoded voltage that is not finite or out of range."""
+    """Raise ProtocolError for a voltage that is not finite or out of range."""
     if not math.isfinite(v):
         raise ProtocolError(f'non-finite voltage {name}={v!r}')
     if not 0.0 <= v <= V_MAX_V:
@@ -450,53 +471,30 @@ def encode_command(sequence: int, stamp_ns: int, V_right_V: float, V_left_V: flo
 
     """
     sequence = _uint('sequence', sequence, 32)
-    if sequence == 0:
-        raise ProtocolError('COMMAND sequence 0 is reserved (it means "no command")')
+    _check_command_sequence(sequence)
     stamp_ns = _uint('stamp_ns', stamp_ns, 64)
     vr = _voltage('V_right_V', V_right_V)
     vl = _voltage('V_left_V', V_left_V)
     bits = _clutch_bits(clutch_right, clutch_left)
     flags = _uint('flags', flags, 8)
-    if flags & ~FLAGS_DEFINED:
-        raise ProtocolError(f'reserved flag bits 0x{flags & ~FLAGS_DEFINED:02x} set')
+    _check_reserved(flags, FLAGS_DEFINED, 'flag')
     return _frame(_COMMAND.pack(MAGIC, VERSION, COMMAND, sequence, stamp_ns, vr, vl, bits,
                                 flags))
 
 
 def _decode_command(data: bytes) -> Command:
     _, _, _, seq, stamp, vr, vl, bits, flags = _COMMAND.unpack_from(data)
-    if seq == 0:
-        raise ProtocolError('COMMAND sequence 0 is reserved (it means "no command")')
+    _check_command_sequence(seq)
     _check_voltage_field('V_right_V', vr)
     _check_voltage_field('V_left_V', vl)
     _check_clutch_bits(bits)
-    if flags & ~FLAGS_DEFINED:
-        raise ProtocolError(f'reserved flag bits 0x{flags & ~FLAGS_DEFINED:02x} set')
-    return Command(seq, stamp, vr, vl, bits & CLUTCH_RIGHT, (bits & CLUTCH_LEFT) >> 1, flags)
+    _check_reserved(flags, FLAGS_DEFINED, 'flag')
+    return Command(seq, stamp, vr, vl, *_clutches(bits), flags)
 
 
 def decode_command(data) -> Command:
-    """
-    Decode and validate a COMMAND datagram.
-
-    Parameters
-    ----------
-    data : bytes-like
-        The datagram.
-
-    Returns
-    -------
-    Command
-        Its fields.
-
-    Raises
-    ------
-    ProtocolError
-        If the datagram is malformed or not a COMMAND (the message says why).
-
-    """
-    _, data = _check_frame(data, (COMMAND,))
-    return _decode_command(data)
+    """Decode and validate a COMMAND datagram: :func:`decode` accepting COMMAND only."""
+    return decode(data, (COMMAND,))
 
 
 # ---------------------------------------------------------------------------- SAMPLE
@@ -550,8 +548,7 @@ def encode_sample(sequence: int, device_time_us: int, command_sequence: int,
     vl = _voltage('V_left_V', V_left_V)
     bits = _clutch_bits(clutch_right, clutch_left)
     status = _uint('status', status, 8)
-    if status & ~STATUS_DEFINED:
-        raise ProtocolError(f'reserved status bits 0x{status & ~STATUS_DEFINED:02x} set')
+    _check_reserved(status, STATUS_DEFINED, 'status')
     return _frame(_SAMPLE.pack(MAGIC, VERSION, SAMPLE, sequence, device_time_us,
                                command_sequence, command_stamp_ns, encoder_counts, vr, vl,
                                bits, status))
@@ -563,34 +560,13 @@ def _decode_sample(data: bytes) -> Sample:
     _check_voltage_field('V_right_V', vr)
     _check_voltage_field('V_left_V', vl)
     _check_clutch_bits(bits)
-    if status & ~STATUS_DEFINED:
-        raise ProtocolError(f'reserved status bits 0x{status & ~STATUS_DEFINED:02x} set')
-    return Sample(seq, t_us, cmd_seq, cmd_stamp, counts, vr, vl, bits & CLUTCH_RIGHT,
-                  (bits & CLUTCH_LEFT) >> 1, status)
+    _check_reserved(status, STATUS_DEFINED, 'status')
+    return Sample(seq, t_us, cmd_seq, cmd_stamp, counts, vr, vl, *_clutches(bits), status)
 
 
 def decode_sample(data) -> Sample:
-    """
-    Decode and validate a SAMPLE datagram.
-
-    Parameters
-    ----------
-    data : bytes-like
-        The datagram.
-
-    Returns
-    -------
-    Sample
-        Its fields.
-
-    Raises
-    ------
-    ProtocolError
-        If the datagram is malformed or not a SAMPLE (the message says why).
-
-    """
-    _, data = _check_frame(data, (SAMPLE,))
-    return _decode_sample(data)
+    """Decode and validate a SAMPLE datagram: :func:`decode` accepting SAMPLE only."""
+    return decode(data, (SAMPLE,))
 
 
 # ---------------------------------------------------------------------------- HELLO / INFO
@@ -651,8 +627,7 @@ def encode_info(sequence: int, counts_per_rev: int, period_us: int, watchdog_us:
         ('watchdog_us', watchdog_us))]
     _check_info(*values)
     v_max = _voltage('V_max_V', V_max_V)
-    if v_max == 0.0:
-        raise ProtocolError('V_max_V must be > 0, got 0.0')
+    _check_v_max(v_max)
     return _frame(_INFO.pack(MAGIC, VERSION, INFO, sequence, *values, v_max))
 
 
@@ -666,9 +641,7 @@ def _check_info(counts_per_rev: int, period_us: int, watchdog_us: int) -> None:
 def _decode_info(data: bytes) -> Info:
     _, _, _, seq, cpr, period_us, watchdog_us, v_max = _INFO.unpack_from(data)
     _check_info(cpr, period_us, watchdog_us)
-    _check_voltage_field('V_max_V', v_max)
-    if v_max == 0.0:
-        raise ProtocolError('V_max_V must be > 0, got 0.0')
+    _check_v_max(v_max)
     return Info(seq, cpr, period_us, watchdog_us, v_max)
 
 
