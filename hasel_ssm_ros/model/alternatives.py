@@ -308,9 +308,18 @@ class RbfRegressor(_Regressor):
 
 
 class _Network(_Regressor):
-    """Shared training of the two networks: weighted points, penalty rows, restarts."""
+    """
+    Shared training of the two networks: weighted points, penalty rows, restarts.
 
-    def _check_network_args(self, seed, n_restarts, max_nfev, max_points, regularization):
+    The parameters are three blocks of one value per neuron, the output weights third, and
+    the output bias; the penalty acts on the two blocks ``_PENALISED`` names, in that order.
+    """
+
+    _PENALISED = (0, 2)
+
+    def __init__(self, n_neurons, seed, n_restarts, max_nfev, max_points, regularization):
+        super().__init__()
+        self._n = n_neurons
         self.seed = _check_seed(seed)
         self.n_restarts = _check_int('n_restarts', n_restarts, 1)
         self.max_nfev = _check_int('max_nfev', max_nfev, 1)
@@ -366,6 +375,28 @@ class _Network(_Regressor):
         x = self._features(z)
         return self._ym + self._ys * (self._hidden(self.params, x)[0] @ self._output(self.params))
 
+    @property
+    def n_parameters(self) -> int:
+        """Return the number of trained values: three per neuron and the output bias."""
+        return 3 * self._n + 1
+
+    @property
+    def _min_levels(self) -> int:
+        return self._n + 1
+
+    def _output(self, p):
+        return p[2 * self._n:]
+
+    def _with_output(self, p, out):
+        return np.concatenate([p[:2 * self._n], out])
+
+    def _penalty_jacobian(self, p):
+        n = self._n
+        rows = np.zeros((2 * n, p.size))
+        for i, block in enumerate(self._PENALISED):
+            rows[i * n + np.arange(n), block * n + np.arange(n)] = 1.0
+        return rows
+
 
 class MlpRegressor(_Network):
     """
@@ -412,18 +443,8 @@ class MlpRegressor(_Network):
     def __init__(self, n_hidden: int = 10, seed: Optional[int] = 0, n_restarts: int = 3,
                  max_nfev: int = 2000, max_points: int = MAX_FIT_POINTS,
                  regularization: float = DEFAULT_REGULARIZATION):
-        super().__init__()
         self.n_hidden = _check_int('n_hidden', n_hidden, 1)
-        self._check_network_args(seed, n_restarts, max_nfev, max_points, regularization)
-
-    @property
-    def n_parameters(self) -> int:
-        """Return the number of trained weights: ``W1``, ``b1``, ``w2`` and ``b2``."""
-        return 3 * self.n_hidden + 1
-
-    @property
-    def _min_levels(self) -> int:
-        return self.n_hidden + 1
+        super().__init__(self.n_hidden, seed, n_restarts, max_nfev, max_points, regularization)
 
     def _fit_scaled(self, z, s, rng):
         self._xm, self._xs = float(np.mean(z)), float(np.std(z))
@@ -444,12 +465,6 @@ class MlpRegressor(_Network):
         act = np.tanh(x[:, None] * p[None, :h] + p[None, h:2 * h])
         return np.hstack([act, np.ones((x.size, 1))]), act
 
-    def _output(self, p):
-        return p[2 * self.n_hidden:]
-
-    def _with_output(self, p, out):
-        return np.concatenate([p[:2 * self.n_hidden], out])
-
     def _jacobian(self, p, x):
         h = self.n_hidden
         design, act = self._hidden(p, x)
@@ -459,13 +474,6 @@ class MlpRegressor(_Network):
     def _penalised(self, p):
         h = self.n_hidden
         return np.concatenate([p[:h], p[2 * h:3 * h]])
-
-    def _penalty_jacobian(self, p):
-        h = self.n_hidden
-        rows = np.zeros((2 * h, p.size))
-        rows[np.arange(h), np.arange(h)] = 1.0
-        rows[h + np.arange(h), 2 * h + np.arange(h)] = 1.0
-        return rows
 
 
 class RbfNetworkRegressor(_Network):
@@ -512,22 +520,13 @@ class RbfNetworkRegressor(_Network):
     """
 
     name = 'rbf_net'
+    _PENALISED = (2, 1)
 
     def __init__(self, n_centres: int = 15, seed: Optional[int] = 0, max_nfev: int = 2000,
                  n_restarts: int = 1, max_points: int = MAX_FIT_POINTS,
                  regularization: float = DEFAULT_REGULARIZATION):
-        super().__init__()
         self.n_centres = _check_int('n_centres', n_centres, 2)
-        self._check_network_args(seed, n_restarts, max_nfev, max_points, regularization)
-
-    @property
-    def n_parameters(self) -> int:
-        """Return the number of trained values: centre, log-width, weight per neuron, bias."""
-        return 3 * self.n_centres + 1
-
-    @property
-    def _min_levels(self) -> int:
-        return self.n_centres + 1
+        super().__init__(self.n_centres, seed, n_restarts, max_nfev, max_points, regularization)
 
     @property
     def centres(self) -> np.ndarray:
@@ -563,12 +562,6 @@ class RbfNetworkRegressor(_Network):
         phi = _gaussians(x, p[:m], np.exp(p[m:2 * m]))
         return np.hstack([phi, np.ones((x.size, 1))]), phi
 
-    def _output(self, p):
-        return p[2 * self.n_centres:]
-
-    def _with_output(self, p, out):
-        return np.concatenate([p[:2 * self.n_centres], out])
-
     def _jacobian(self, p, x):
         m = self.n_centres
         design, phi = self._hidden(p, x)
@@ -580,10 +573,3 @@ class RbfNetworkRegressor(_Network):
     def _penalised(self, p):
         m = self.n_centres
         return np.concatenate([p[2 * m:3 * m], p[m:2 * m] - self._l0])
-
-    def _penalty_jacobian(self, p):
-        m = self.n_centres
-        rows = np.zeros((2 * m, p.size))
-        rows[np.arange(m), 2 * m + np.arange(m)] = 1.0
-        rows[m + np.arange(m), m + np.arange(m)] = 1.0
-        return rows
