@@ -92,6 +92,21 @@ def _from_sim(joint):
     return 0 <= sent_ns - stamp_ns < 50_000_000 and theta == theta
 
 
+def _poll(attempt, timeout_s, period_s):
+    """
+    Call ``attempt()`` every ``period_s`` until it returns other than None; return that.
+
+    Return None if ``timeout_s`` passed first (checked before each call).
+    """
+    t_end = time.monotonic() + timeout_s
+    while time.monotonic() < t_end:
+        result = attempt()
+        if result is not None:
+            return result
+        time.sleep(period_s)
+    return None
+
+
 def _is_safe(effort, position):
     return effort[0] == 0.0 and effort[1] == 0.0 and position[0] == 0.0 \
         and position[1] == 0.0
@@ -197,16 +212,14 @@ class Probe(Node):
         The supervisor sends a command at least every 10 ms, so this is how the probe knows
         it has caught up with everything sent before ``t_ns``; return True if it did.
         """
-        t_end = time.monotonic() + timeout_s
-        while time.monotonic() < t_end:
+        def caught_up():
             with self.lock:
                 done = bool(self.cmds) and self.cmds[-1][0] > t_ns and (
                     not joints or any(_from_sim(j) and j[0] > t_ns
                                       for j in self.joints[-50:]))
-            if done:
-                return True
-            time.sleep(0.01)
-        return False
+            return True if done else None
+
+        return _poll(caught_up, timeout_s, 0.01) is not None
 
     def commands_since(self, t_ns):
         with self.lock:
@@ -325,15 +338,20 @@ class Rig:
     def ensure_running(self, timeout_s=60.0, strict=True):
         """Restart what is dead, resume what is stopped, reset the supervisor; wait."""
         self.signal('joint_sim', signal.SIGCONT)
-        t_end = time.monotonic() + timeout_s
         last_reason = None
-        while time.monotonic() < t_end:
+
+        def attempt():
+            nonlocal last_reason
             # on a loaded machine a SIGKILLed process may not be reaped yet at the first look
             self.restart_dead()
             if self.running(strict=strict) and self.settled():
                 return time.time_ns()
             ok, last_reason = self.probe.reset_supervisor()
-            time.sleep(0.3)
+            return None
+
+        t_running = _poll(attempt, timeout_s, 0.3)
+        if t_running is not None:
+            return t_running
         recent = self.probe.commands_since(time.time_ns() - 300_000_000)
         pytest.fail(f'the graph did not come back within {timeout_s} s (last reset answer: '
                     f'{last_reason}; supervisor diagnostics level '
@@ -437,14 +455,8 @@ def _assert_safe_within(rig, name, t_ref_ns, bound_s, stamp_from_ns=None,
     the supervisor may send its first safe command later than it decided to trip.
     """
     hold_ns = int(HOLD_S * 1e9)
-    t_end = time.monotonic() + bound_s + HOLD_S + 20.0
-    first = None
-    while time.monotonic() < t_end:
-        first = _held_safe(rig.probe.commands_since(t_ref_ns), hold_ns,
-                           rig.probe.newest_sent())
-        if first is not None:
-            break
-        time.sleep(0.02)
+    first = _poll(lambda: _held_safe(rig.probe.commands_since(t_ref_ns), hold_ns,
+                                     rig.probe.newest_sent()), bound_s + HOLD_S + 20.0, 0.02)
     assert first is not None, f'{name}: no safe state held for {HOLD_S} s after the fault'
     delay_s = (first[0] - t_ref_ns) * 1e-9
     after = [c for c in rig.probe.commands_since(first[0]) if c[0] <= first[0] + hold_ns]
@@ -481,15 +493,16 @@ def _diag_names(rig, *texts):
     Its cause is the message of the first ERROR diagnostics stamped after that fault.
     """
     t_fault = rig.events[-1][1]
-    t_end = time.monotonic() + 5.0
-    while time.monotonic() < t_end:
+
+    def first_cause():
         with rig.probe.lock:
-            cause = next((st.message for t, st in rig.probe.diag
-                          if t >= t_fault and st.level == DiagnosticStatus.ERROR), None)
-        if cause is not None:
-            return any(text in cause for text in texts)
-        time.sleep(0.05)
-    raise AssertionError('no ERROR diagnostics after the fault')
+            return next((st.message for t, st in rig.probe.diag
+                         if t >= t_fault and st.level == DiagnosticStatus.ERROR), None)
+
+    cause = _poll(first_cause, 5.0, 0.05)
+    if cause is None:
+        raise AssertionError('no ERROR diagnostics after the fault')
+    return any(text in cause for text in texts)
 
 
 def _fault_while_running(rig, name, inject, attempts=3):
