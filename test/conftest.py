@@ -15,6 +15,7 @@
 """Fixtures shared by the test files."""
 
 import itertools
+import os
 
 import pytest
 
@@ -33,3 +34,19 @@ def fresh_domain():
     Ids 100 and up are used by no fixed-id test or bench.
     """
     return next(_DOMAINS)
+
+
+def _is_our_child(pid):
+    """Return True if ``pid`` is a living child of this process."""
+    try:
+        with open(f'/proc/{pid}/stat') as f:
+            fields = f.read().rsplit(')', 1)[1].split()
+    except OSError:
+        return False
+    return int(fields[1]) == os.getpid() and fields[0] != 'Z'
+
+
+@pytest.fixture()
+def living_children():
+    """Return a function that lists the pids of this process's living (not zombie) children."""
+    return lambda: [p for p in os.listdir('/proc') if p.isdigit() and _is_our_child(int(p))]

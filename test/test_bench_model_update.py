@@ -15,7 +15,6 @@
 """Smoke test of bench_model_update: its window analysis, and a quick run on a real graph."""
 
 import json
-import os
 
 from hasel_ssm_ros.bench import model_update
 
@@ -32,7 +31,7 @@ def test_window_analysis_counts_the_longest_unanswered_run_and_the_lateness():
 
 
 def test_quick_run_refuses_the_hostile_models_accepts_the_valid_and_writes_its_files(
-        tmp_path, capfd):
+        tmp_path, capfd, living_children):
     out = tmp_path / 'out'
     assert model_update.main(['--quick', '--out', str(out)]) == 0
     printed = capfd.readouterr().out
@@ -52,14 +51,4 @@ def test_quick_run_refuses_the_hostile_models_accepts_the_valid_and_writes_its_f
         assert r['load'] == 'quiet' and r['busy_loops'] == 0
     assert by_case['10 MB string']['deser_ms'] > by_case['deep nesting']['deser_ms']
     assert (out / 'model_update.png').stat().st_size > 10_000
-    assert not [p for p in os.listdir('/proc') if p.isdigit() and _is_our_child(int(p))]
-
-
-def _is_our_child(pid):
-    """Return True if ``pid`` is a living child of this process."""
-    try:
-        with open(f'/proc/{pid}/stat') as f:
-            fields = f.read().rsplit(')', 1)[1].split()
-    except OSError:
-        return False
-    return int(fields[1]) == os.getpid() and fields[0] != 'Z'
+    assert not living_children()

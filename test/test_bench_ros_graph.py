@@ -15,7 +15,6 @@
 """Tests of the ROS 2 graph timing benchmark: a short run of both layouts, and its analysis."""
 
 import json
-import os
 import struct
 
 from hasel_ssm_ros import interfaces as itf
@@ -49,7 +48,7 @@ def test_analysis_of_a_synthetic_log_counts_late_and_missing_cycles():
     assert stats['probe_missed_js'] == 0
 
 
-def test_quick_run_of_both_layouts_writes_rows_and_figure(tmp_path, capfd):
+def test_quick_run_of_both_layouts_writes_rows_and_figure(tmp_path, capfd, living_children):
     out = tmp_path / 'out'
     assert ros_graph.main(['--duration', '5', '--warmup', '1', '--domain-id', '97',
                            '--out', str(out)]) == 0
@@ -69,24 +68,14 @@ def test_quick_run_of_both_layouts_writes_rows_and_figure(tmp_path, capfd):
     assert len(rows[1]['cpu_percent']) == 7                  # six node processes + the probe
     assert (out / 'ros_graph.png').stat().st_size > 10_000
     # every node process is gone
-    assert not [p for p in os.listdir('/proc') if p.isdigit() and _is_our_child(int(p))]
+    assert not living_children()
 
 
-def test_a_node_that_dies_stops_the_run_and_every_process(tmp_path):
+def test_a_node_that_dies_stops_the_run_and_every_process(tmp_path, living_children):
     graph = tmp_path / 'bad.yaml'
     graph.write_text('nodes:\n  - executable: joint_sim\n  - executable: pi_feedback\n'
                      '    parameters: {mode: bogus}\n')
     with pytest.raises(RuntimeError, match='pi_feedback exited with status 2'):
         ros_graph.measure_layout('isolated', str(graph), 1.0, 0.0, domain_id=97,
                                  startup_timeout_s=60.0)
-    assert not [p for p in os.listdir('/proc') if p.isdigit() and _is_our_child(int(p))]
-
-
-def _is_our_child(pid):
-    """Return True if ``pid`` is a living child of this process."""
-    try:
-        with open(f'/proc/{pid}/stat') as f:
-            fields = f.read().rsplit(')', 1)[1].split()
-    except OSError:
-        return False
-    return int(fields[1]) == os.getpid() and fields[0] != 'Z'
+    assert not living_children()
