@@ -158,8 +158,13 @@ MALFORMED_COMMANDS = [
 @pytest.mark.parametrize('data, problem', MALFORMED_COMMANDS,
                          ids=[problem for _, problem in MALFORMED_COMMANDS])
 def test_malformed_command_is_refused_naming_the_problem(data, problem):
+    _refused_naming(bp.decode_command, data, problem)
+
+
+def _refused_naming(decode, data, problem):
+    """Assert that ``decode(data)`` raises a one-line ProtocolError (a ValueError) naming it."""
     with pytest.raises(bp.ProtocolError) as info:
-        bp.decode_command(data)
+        decode(data)
     assert problem in str(info.value)
     assert '\n' not in str(info.value)
     assert isinstance(info.value, ValueError)
@@ -178,9 +183,7 @@ MALFORMED_SAMPLES = [
 @pytest.mark.parametrize('data, problem', MALFORMED_SAMPLES,
                          ids=[problem for _, problem in MALFORMED_SAMPLES])
 def test_malformed_sample_is_refused_naming_the_problem(data, problem):
-    with pytest.raises(bp.ProtocolError) as info:
-        bp.decode_sample(data)
-    assert problem in str(info.value)
+    _refused_naming(bp.decode_sample, data, problem)
 
 
 @pytest.mark.parametrize('kwargs, problem', [
