@@ -278,6 +278,7 @@ class ComposedGraph:
 
     def __init__(self, specs, context=None):
         """Create the nodes (rclpy must be initialised); GraphError if limits disagree."""
+        # lazy: rclpy only where the composed layout needs it (the isolated one runs no ROS here)
         from hasel_ssm_ros.nodes.common import make_executor
         from hasel_ssm_ros.nodes.shared_limits import graph_disagreements
         self.specs = specs
@@ -328,7 +329,7 @@ class ComposedGraph:
             Wall-clock limit in s.
 
         """
-        import rclpy
+        import rclpy  # lazy: as in __init__
         t_end = None if duration_s is None else time.monotonic() + duration_s
         while rclpy.ok(context=self.context):
             self.executor.spin_once(timeout_sec=0.05)
@@ -385,7 +386,7 @@ def main(argv=None) -> int:
             time.sleep(0.1)
         graph.stop()
         return status
-    import rclpy
+    import rclpy  # lazy: only the composed layout runs ROS in this process
     rclpy.init(signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
     try:
         graph = ComposedGraph(specs)

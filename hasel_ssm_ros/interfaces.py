@@ -66,9 +66,9 @@ TOPIC_EXCITATION = 'excitation'
 TOPIC_MUSCLE_REQUEST = 'muscle_request'
 TOPIC_MUSCLE_COMMAND = 'muscle_command'
 TOPIC_CONTROLLER_STATE = 'controller_state'
+"""Recorded only (``msg_defs/ControllerState.msg``, written through rosbags' typestore)."""
 TOPIC_PLANT_FAULT = 'plant_fault'
 """``std_msgs/String``: a fault the plant reports (hardware_bridge -> safety_supervisor)."""
-"""Recorded only (``msg_defs/ControllerState.msg``, written through rosbags' typestore)."""
 
 CONTROLLER_STATE_TYPE = 'hasel_ssm_ros/msg/ControllerState'
 """Type name under which ``msg_defs/ControllerState.msg`` is registered in bags."""
@@ -93,6 +93,32 @@ def side_names(joint_name: str) -> tuple[str, str]:
 
     """
     return f'{joint_name}_right', f'{joint_name}_left'
+
+
+def joint_state_fields(names, position=(), velocity=(), effort=()) -> dict:
+    """
+    Return the ``name[]`` and the arrays of a ``sensor_msgs/JointState`` as plain lists.
+
+    The one place of the message's field layout: ``nodes.common.joint_state`` (an rclpy
+    message) and ``io.bags.joint_state`` (a rosbags one, for bags) build from it.
+
+    Parameters
+    ----------
+    names : sequence of str
+        ``name[]``.
+    position, velocity, effort : sequence of float, optional
+        The arrays (each topic's use of them: the table of the module docstring); not
+        checked against ``names`` here.
+
+    Returns
+    -------
+    dict
+        ``{'name': list, 'position': list of float, 'velocity': ..., 'effort': ...}``, the
+        keyword arguments of the message's constructor.
+
+    """
+    return {'name': list(names), 'position': [float(v) for v in position],
+            'velocity': [float(v) for v in velocity], 'effort': [float(v) for v in effort]}
 
 
 def stamp_to_ns(sec: int, nanosec: int) -> int:

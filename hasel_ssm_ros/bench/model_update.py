@@ -55,9 +55,23 @@ import tempfile
 import time
 
 from hasel_ssm_ros import interfaces as itf
+from hasel_ssm_ros.bench import common
+from hasel_ssm_ros.bench.ros_graph import _stamp_ns, _stop_process
+from hasel_ssm_ros.control.stages import FeedforwardStage
+from hasel_ssm_ros.io.params import write_params_yaml
 from hasel_ssm_ros.limits import V_MAX_V
 from hasel_ssm_ros.model import slow_manifold as sm_mod
+from hasel_ssm_ros.nodes.common import control_qos, make_executor
+from hasel_ssm_ros.nodes.feedforward import Feedforward
 import numpy as np
+from rcl_interfaces.msg import Parameter as ParameterMsg, ParameterType, ParameterValue
+from rcl_interfaces.srv import SetParameters
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.serialization import deserialize_message, serialize_message
+from sensor_msgs.msg import JointState
 
 DOMAIN_ID = 74
 THETA_D_RAD = 0.3
@@ -101,7 +115,6 @@ def cases(repeats: int = 1) -> list:
 
 
 def _v_ff(text: str) -> float:
-    from hasel_ssm_ros.control.stages import FeedforwardStage
     return FeedforwardStage(sm_mod.SlowManifold.from_json(text), V_MAX_V).compute(THETA_D_RAD)
 
 
@@ -125,15 +138,6 @@ def node_side(case_list) -> dict:
         over the texts; ``build_ms``: the table build after an acceptance, off the callback).
 
     """
-    import rclpy
-    from rclpy.parameter import Parameter
-    from rclpy.serialization import deserialize_message, serialize_message
-
-    from rcl_interfaces.msg import Parameter as ParameterMsg, ParameterType, ParameterValue
-    from rcl_interfaces.srv import SetParameters
-
-    from hasel_ssm_ros.nodes.feedforward import Feedforward
-
     out = {}
     context = rclpy.Context()
     rclpy.init(context=context, domain_id=DOMAIN_ID + 1)
@@ -179,13 +183,6 @@ def setter_main(target: str, folder: str) -> int:
     machine).  Prints one JSON line per request: ``{"t_send_ns", "t_done_ns", "successful",
     "reason"}`` (``time.time_ns()``, the probe's clock).
     """
-    import rclpy
-    from rclpy.executors import SingleThreadedExecutor
-    from rclpy.node import Node
-
-    from rcl_interfaces.msg import Parameter as ParameterMsg, ParameterType, ParameterValue
-    from rcl_interfaces.srv import SetParameters
-
     requests = {}
     for name in os.listdir(folder):
         if name.startswith('case') and name.endswith('.json'):
@@ -298,14 +295,6 @@ def graph_run(case_list, busy: int, repeats: int, settle_s: float = 0.5) -> list
         Time after each response that counts to its window, in s.
 
     """
-    import rclpy
-    from rclpy.node import Node
-    from sensor_msgs.msg import JointState
-
-    from hasel_ssm_ros.bench.ros_graph import _stamp_ns, _stop_process
-    from hasel_ssm_ros.io.params import write_params_yaml
-    from hasel_ssm_ros.nodes.common import control_qos, make_executor
-
     env = dict(os.environ, ROS_DOMAIN_ID=str(DOMAIN_ID))
     # each busy loop in its own process group (timeout and its shell), killed as a group
     busy_loops = [subprocess.Popen(['timeout', '900', 'sh', '-c', 'while :; do :; done'],
@@ -486,9 +475,7 @@ def print_table(rows):
 
 def plot(rows, path):
     """Write the per-case times (node callback vs service round trip) and missed samples."""
-    import matplotlib
-    matplotlib.use('Agg')
-    import matplotlib.pyplot as plt
+    plt = common.pyplot()
 
     names = [r['case'] for r in rows if r['load'] == 'quiet']
     x = np.arange(len(names))
@@ -522,26 +509,13 @@ def plot(rows, path):
         a.set_xticks(x, names, rotation=25, ha='right', fontsize=8)
         a.legend(fontsize=7)
         a.grid(alpha=0.3, axis='y', which='both')
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    common.save_figure(fig, path, dpi=110)
 
 
 def main(argv=None) -> int:
-    """
-    Run the benchmark from the command line.
-
-    Parameters
-    ----------
-    argv : list of str, optional
-        Command-line arguments (default ``sys.argv[1:]``).
-
-    """
-    parser = argparse.ArgumentParser(description=__doc__.strip().split('\n\n')[0])
-    parser.add_argument('--out', default=None, help='write model_update.json and '
-                        'model_update.png into this directory')
-    parser.add_argument('--quick', action='store_true', help='quiet run only, 2 repetitions, '
-                        '0.3 s windows')
+    """Run the benchmark from the command line (``argv``: default ``sys.argv[1:]``)."""
+    parser = common.parser(__doc__, None, 'write model_update.json and model_update.png into '
+                           'this directory', 'quiet run only, 2 repetitions, 0.3 s windows')
     parser.add_argument('--setter', nargs=2, metavar=('NODE', 'DIR'), default=None,
                         help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
@@ -551,12 +525,7 @@ def main(argv=None) -> int:
     rows = run(args.quick)
     print_table(rows)
     if args.out:
-        os.makedirs(args.out, exist_ok=True)
-        with open(os.path.join(args.out, 'model_update.json'), 'w') as f:
-            json.dump(rows, f, indent=1)
-        plot(rows, os.path.join(args.out, 'model_update.png'))
-        print(f'wrote {args.out}/model_update.json, model_update.png in '
-              f'{time.perf_counter() - t0:.0f} s')
+        common.write_results(args.out, 'model_update', rows, lambda png: plot(rows, png), t0)
     return 0
 
 

@@ -50,7 +50,6 @@ results/``.
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import shutil
@@ -59,17 +58,24 @@ import subprocess
 import sys
 import time
 
+from hasel_ssm_ros import interfaces as itf
+from hasel_ssm_ros.bench import common
+from hasel_ssm_ros.bench.ros_graph import cpu_seconds
+from hasel_ssm_ros.io.bags import read_joint_states, read_loss_record, read_messages
+from hasel_ssm_ros.nodes.common import (CONTROL_PUBLISHER_QOS, control_qos, joint_state,
+                                        make_executor)
 import numpy as np
+import rclpy
+from rclpy.duration import Duration
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+import yaml
 
 DOMAIN_ID = 93
 
 
 def _bag_stats(bag: str, topic: str) -> dict:
     """Read a bag's topic; return counts and the sequence numbers found."""
-    import yaml
-
-    from hasel_ssm_ros.io.bags import read_joint_states
-
     series = read_joint_states(bag, topic)
     seq = np.rint(series.position[:, 0]).astype(np.int64)
     with open(os.path.join(bag, 'metadata.yaml'), encoding='utf-8') as f:
@@ -78,6 +84,43 @@ def _bag_stats(bag: str, topic: str) -> dict:
               for t in meta['rosbag2_bagfile_information']['topics_with_message_count']}
     return {'read': int(seq.size), 'metadata': int(counts.get(topic, -1)), 'seq': seq,
             'recv_ns': series.recv_ns}
+
+
+def _publisher_node(name: str, domain_id: int) -> tuple:
+    """Return ``(context, node, executor)``: a node ``name`` on its own context and domain."""
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=domain_id)
+    node = Node(name, context=context)
+    ex = make_executor(context)
+    ex.add_node(node)
+    return context, node, ex
+
+
+def _wait_for_recorder(ex, pubs) -> None:
+    """Spin until the recorder subscribes to every publisher of ``pubs`` (at most 60 s)."""
+    t_end = time.monotonic() + 60.0
+    while min(p.get_subscription_count() for p in pubs) < 1 and time.monotonic() < t_end:
+        ex.spin_once(timeout_sec=0.05)
+    if min(p.get_subscription_count() for p in pubs) < 1:
+        raise RuntimeError('the recorder did not subscribe within 60 s')
+
+
+def _spin_for(ex, seconds: float) -> None:
+    """Spin ``ex`` for ``seconds`` of wall time."""
+    t_wait = time.monotonic() + seconds
+    while time.monotonic() < t_wait:
+        ex.spin_once(timeout_sec=0.01)
+
+
+def _close(context, node, ex, rec) -> float:
+    """Destroy the publisher node and its context; SIGINT the recorder; return when (monotonic)."""
+    ex.remove_node(node)
+    node.destroy_node()
+    rclpy.try_shutdown(context=context)
+    t_sigint = time.monotonic()
+    if rec.poll() is None:
+        rec.send_signal(signal.SIGINT)
+    return t_sigint
 
 
 def run(out_dir: str, duration_s: float, interrupt_after_s=None,
@@ -100,13 +143,6 @@ def run(out_dir: str, duration_s: float, interrupt_after_s=None,
         ``mcap`` or ``sqlite3``.
 
     """
-    import rclpy
-    from rclpy.node import Node
-    from sensor_msgs.msg import JointState
-
-    from hasel_ssm_ros import interfaces as itf
-    from hasel_ssm_ros.nodes.common import CONTROL_PUBLISHER_QOS, joint_state, make_executor
-
     kind = 'full' if interrupt_after_s is None else 'interrupted'
     bag = os.path.join(out_dir, f'bag_{kind}_{storage}')
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id))
@@ -114,12 +150,8 @@ def run(out_dir: str, duration_s: float, interrupt_after_s=None,
                             '-p', f'bag:={bag}', '-p', f'storage:={storage}',
                             '-p', 'controller_state:=false',
                             '-p', f'topics:=[{itf.TOPIC_JOINT_STATES}]'], env=env)
-    context = rclpy.Context()
-    rclpy.init(context=context, domain_id=domain_id)
-    node = Node('numbered_publisher', context=context)
+    context, node, ex = _publisher_node('numbered_publisher', domain_id)
     pub = node.create_publisher(JointState, itf.TOPIC_JOINT_STATES, CONTROL_PUBLISHER_QOS)
-    ex = make_executor(context)
-    ex.add_node(node)
     state = {'k': 0, 'on': False}
 
     def tick():
@@ -130,14 +162,8 @@ def run(out_dir: str, duration_s: float, interrupt_after_s=None,
 
     node.create_timer(0.001, tick)
     try:
-        t_end = time.monotonic() + 60.0
-        while pub.get_subscription_count() < 1 and time.monotonic() < t_end:
-            ex.spin_once(timeout_sec=0.05)
-        if pub.get_subscription_count() < 1:
-            raise RuntimeError('the recorder did not subscribe within 60 s')
-        t_wait = time.monotonic() + 1.0
-        while time.monotonic() < t_wait:
-            ex.spin_once(timeout_sec=0.01)
+        _wait_for_recorder(ex, [pub])
+        _spin_for(ex, 1.0)
         state['on'] = True
         t0 = time.monotonic()
         interrupted = False
@@ -150,15 +176,9 @@ def run(out_dir: str, duration_s: float, interrupt_after_s=None,
         state['on'] = False
         published = state['k']
         elapsed = time.monotonic() - t0
-        t_wait = time.monotonic() + 1.0
-        while time.monotonic() < t_wait:
-            ex.spin_once(timeout_sec=0.01)
+        _spin_for(ex, 1.0)
     finally:
-        ex.remove_node(node)
-        node.destroy_node()
-        rclpy.try_shutdown(context=context)
-        if rec.poll() is None:
-            rec.send_signal(signal.SIGINT)
+        _close(context, node, ex, rec)
         status = rec.wait(timeout=60.0)
     stats = _bag_stats(bag, '/' + itf.TOPIC_JOINT_STATES)
     seq = stats['seq']
@@ -261,10 +281,6 @@ def stop_all(procs) -> None:
 
 def _topic_rows(bag: str, published: dict, rogue_published: int) -> list:
     """Read every topic of the loaded run's bag; return one table row per topic."""
-    import yaml
-
-    from hasel_ssm_ros.io.bags import read_joint_states, read_loss_record, read_messages
-
     with open(os.path.join(bag, 'metadata.yaml'), encoding='utf-8') as f:
         meta = yaml.safe_load(f)['rosbag2_bagfile_information']
     in_meta = {t['topic_metadata']['name']: t['message_count']
@@ -342,17 +358,7 @@ def run_loaded(out_dir: str, duration_s: float, load: int = 0, flood: bool = Fal
         ``counted_lost``, ``missing``, ``gap_free``, ``accounted``) and the run's figures.
 
     """
-    import rclpy
-    from rclpy.duration import Duration
-    from rclpy.node import Node
-    from sensor_msgs.msg import JointState
-
-    from hasel_ssm_ros import interfaces as itf
-    from hasel_ssm_ros.bench.ros_graph import cpu_seconds
-    from hasel_ssm_ros.nodes.common import control_qos, joint_state, make_executor
-
     if publisher_depth is None:
-        from hasel_ssm_ros.nodes.common import CONTROL_PUBLISHER_QOS
         publisher_depth = CONTROL_PUBLISHER_QOS.depth
     bag = os.path.join(out_dir, f'bag_loaded_{storage}')
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id))
@@ -368,15 +374,11 @@ def run_loaded(out_dir: str, duration_s: float, load: int = 0, flood: bool = Fal
                                  stdin=subprocess.PIPE, stdout=subprocess.PIPE,
                                  stderr=subprocess.PIPE, text=True)
         started.append(rogue)
-    context = rclpy.Context()
-    rclpy.init(context=context, domain_id=domain_id)
-    node = Node('graph_stand_in', context=context)
+    context, node, ex = _publisher_node('graph_stand_in', domain_id)
     qos = control_qos(publisher_depth)
     pubs = {t: node.create_publisher(JointState, t, qos) for t in LOADED_TOPICS}
     one = [itf.DEFAULT_JOINT_NAME]
     two = list(itf.side_names(itf.DEFAULT_JOINT_NAME))
-    ex = make_executor(context)
-    ex.add_node(node)
     state = {'k': 0, 'on': False}
 
     def tick():
@@ -394,17 +396,10 @@ def run_loaded(out_dir: str, duration_s: float, load: int = 0, flood: bool = Fal
     node.create_timer(0.001, tick)
     rogue_out = {'published': 0, 'bursts': []}
     try:
-        t_end = time.monotonic() + 60.0
-        while min(p.get_subscription_count() for p in pubs.values()) < 1 \
-                and time.monotonic() < t_end:
-            ex.spin_once(timeout_sec=0.05)
-        if min(p.get_subscription_count() for p in pubs.values()) < 1:
-            raise RuntimeError('the recorder did not subscribe within 60 s')
+        _wait_for_recorder(ex, pubs.values())
         if rogue is not None and rogue.stdout.readline().strip() != 'ready':
             raise RuntimeError('the rogue publisher did not start')
-        t_wait = time.monotonic() + 1.0
-        while time.monotonic() < t_wait:
-            ex.spin_once(timeout_sec=0.01)
+        _spin_for(ex, 1.0)
         cpu0 = cpu_seconds(rec.pid)
         state['on'] = True
         t0 = time.monotonic()
@@ -425,16 +420,9 @@ def run_loaded(out_dir: str, duration_s: float, load: int = 0, flood: bool = Fal
                 raise RuntimeError(f'the rogue publisher failed (status {rogue.returncode}): '
                                    f'{" | ".join(err.strip().splitlines()[-3:])}')
             rogue_out = json.loads(lines[-1])
-        t_wait = time.monotonic() + drain_s
-        while time.monotonic() < t_wait:
-            ex.spin_once(timeout_sec=0.01)
+        _spin_for(ex, drain_s)
     finally:
-        ex.remove_node(node)
-        node.destroy_node()
-        rclpy.try_shutdown(context=context)
-        t_sigint = time.monotonic()
-        if rec.poll() is None:
-            rec.send_signal(signal.SIGINT)
+        t_sigint = _close(context, node, ex, rec)
         try:
             # a recorder that lags writes its whole queue before it exits (up to 10 s of the
             # seven topics at 1 kHz: seconds of CPU, minutes on a saturated machine)
@@ -494,9 +482,7 @@ def _per_second(recv) -> tuple:
 
 
 def _figure(rows, path):
-    import matplotlib
-    matplotlib.use('Agg')
-    import matplotlib.pyplot as plt
+    plt = common.pyplot()
 
     loaded = [r for r in rows if r['run'] == 'loaded']
     fig, axes = plt.subplots(1, 2 if loaded else 1, figsize=(12 if loaded else 7, 3.4),
@@ -522,9 +508,7 @@ def _figure(rows, path):
         ax.set_yscale('symlog', linthresh=1.0)
         ax.legend(fontsize=7, markerscale=8)
         ax.set_title(f"{loaded[0]['load']} busy loops, flood {loaded[0]['flood']}", fontsize=9)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    common.save_figure(fig, path, dpi=120)
 
 
 def _jsonable(row) -> dict:
@@ -537,9 +521,7 @@ def _jsonable(row) -> dict:
 
 def main(argv=None) -> int:
     """Run the checks; print the table; write the JSON and the PNG."""
-    parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
-    parser.add_argument('--out', default='results', help='output folder')
-    parser.add_argument('--quick', action='store_true', help='20 s and 5 s instead of 600 s')
+    parser = common.parser(__doc__, 'results', 'output folder', '20 s and 5 s instead of 600 s')
     parser.add_argument('--duration', type=float, default=None, help='full run length in s')
     parser.add_argument('--storage', default='mcap', choices=['mcap', 'sqlite3'])
     parser.add_argument('--domain-id', type=int, default=DOMAIN_ID)
@@ -582,8 +564,7 @@ def main(argv=None) -> int:
         ok = (full['lost'] == 0 and full['in_bag'] == full['published'] == full['in_metadata']
               and cut['gap_free'] and cut['in_bag'] == cut['in_metadata'])
     _figure(rows, os.path.join(args.out, 'recorder.png'))
-    with open(os.path.join(args.out, 'recorder.json'), 'w', encoding='utf-8') as f:
-        json.dump([_jsonable(r) for r in rows], f, indent=1)
+    common.write_json(os.path.join(args.out, 'recorder.json'), [_jsonable(r) for r in rows])
     if not args.keep_bags:
         shutil.rmtree(work)
     print(f'wrote {args.out}/recorder.json and recorder.png in {time.monotonic() - t0:.0f} s')

@@ -46,7 +46,8 @@ import sys
 from types import TracebackType
 from typing import Any, NamedTuple, Optional, Sequence, Union
 
-from hasel_ssm_ros.interfaces import CONTROLLER_STATE_TYPE, JOINT_STATE_TYPE, ns_to_stamp
+from hasel_ssm_ros.interfaces import (CONTROLLER_STATE_TYPE, joint_state_fields,
+                                      JOINT_STATE_TYPE, ns_to_stamp)
 from hasel_ssm_ros.io.loss import decode_loss_record, LOSS_RECORD_KEY
 import numpy as np
 from rosbags.interfaces import (Qos, QosDurability, QosHistory, QosLiveliness,
@@ -93,6 +94,7 @@ def _msg_def_candidates() -> list[Path]:
         found.append(here.parents[5] / 'share' / PACKAGE / 'msg_defs' / CONTROLLER_STATE_MSG)
     found.append(Path(sys.prefix) / 'share' / PACKAGE / 'msg_defs' / CONTROLLER_STATE_MSG)
     try:
+        # lazy: optional (an ament index is there only in a ROS install)
         from ament_index_python.packages import get_package_share_directory
         share = get_package_share_directory(PACKAGE)
     except Exception:  # noqa: B902  (not installed, or no ament index at all)
@@ -739,16 +741,15 @@ def joint_state(stamp_ns: int, names: Sequence[str], position: Sequence[float] =
         If a non-empty field does not have one entry per name.
 
     """
-    names = [str(n) for n in names]
-    arrays = {}
-    for key, values in (('position', position), ('velocity', velocity), ('effort', effort)):
-        arr = np.asarray(values, dtype=np.float64).ravel()
-        if arr.size not in (0, len(names)):
-            raise BagError(f'joint_state: {key} has {arr.size} entries for {len(names)} names')
-        arrays[key] = arr
+    fields = joint_state_fields([str(n) for n in names], position, velocity, effort)
+    for key in ('position', 'velocity', 'effort'):
+        size = len(fields[key])
+        if size not in (0, len(names)):
+            raise BagError(f'joint_state: {key} has {size} entries for {len(names)} names')
+        fields[key] = np.array(fields[key], dtype=np.float64)
     types = typestore().types
     header = types['std_msgs/msg/Header'](stamp=_time(stamp_ns), frame_id=frame_id)
-    return types[JOINT_STATE_TYPE](header=header, name=names, **arrays)
+    return types[JOINT_STATE_TYPE](header=header, **fields)
 
 
 def controller_state(stamp_ns: int, source_stamp_ns: int, *, theta_d_rad: float = 0.0,

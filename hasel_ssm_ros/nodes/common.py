@@ -35,7 +35,7 @@ import tempfile
 import time
 from typing import Callable, Dict, Optional
 
-from hasel_ssm_ros.interfaces import BadMessage, stamp_to_ns
+from hasel_ssm_ros.interfaces import BadMessage, joint_state_fields, stamp_to_ns
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 SetParametersResult)
 import rclpy
@@ -45,6 +45,11 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
+
+try:
+    from rclpy.experimental import EventsExecutor
+except ImportError:  # pragma: no cover - older rclpy
+    EventsExecutor = None
 
 
 def control_qos(depth: int = 10) -> QoSProfile:
@@ -358,12 +363,8 @@ def joint_state(stamp, names, position=(), velocity=(), effort=()) -> JointState
         Fields (see :mod:`hasel_ssm_ros.interfaces` for each topic's layout).
 
     """
-    msg = JointState()
+    msg = JointState(**joint_state_fields(names, position, velocity, effort))
     msg.header.stamp = stamp
-    msg.name = list(names)
-    msg.position = [float(v) for v in position]
-    msg.velocity = [float(v) for v in velocity]
-    msg.effort = [float(v) for v in effort]
     return msg
 
 
@@ -470,9 +471,7 @@ def make_executor(context=None):
         Default: the global context.
 
     """
-    try:
-        from rclpy.experimental import EventsExecutor
-    except ImportError:  # pragma: no cover - older rclpy
+    if EventsExecutor is None:  # pragma: no cover - older rclpy
         return SingleThreadedExecutor(context=context)
     # EventsExecutor calls faulthandler.enable(), which needs a real stderr file descriptor;
     # under a captured or redirected sys.stderr (pytest, notebooks) give it the process's own.
