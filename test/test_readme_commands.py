@@ -114,11 +114,10 @@ def _module_file(module):
 
 def _check_module_command(module, args):
     """Check ``python -m module args`` as the module docstring says."""
-    source = _read(_module_file(module))
+    _module_file(module)
     own = args[:args.index('--ros-args')] if '--ros-args' in args else args
     options = [a.split('=')[0] for a in own if a.startswith('--')]
-    if 'argparse' not in source:
-        assert not options, f'{module} has no argparse options, README passes {options}'
+    if not options:
         return
     helped = subprocess.run([sys.executable, '-m', module, '--help'], cwd=ROOT,
                             capture_output=True, text=True, timeout=120)

@@ -146,6 +146,17 @@ class SafetyResult(NamedTuple):
     fault: Optional[str]
 
 
+def _digital(d, name: str):
+    """Return ``(output, fault)``: a clutch request as 0 / 1, and the refusal's text or None."""
+    t = type(d)
+    if (t is int or t is bool or t is float) and (d == 1 or d == 0):
+        return (1 if d else 0), None
+    out = _digital_slow(d)
+    if out is None:
+        return 0, f'{name} output {d!r} is not 0 or 1, treated as released'
+    return out, None
+
+
 def _digital_slow(d) -> Optional[int]:
     """Return 0/1 for a numeric 0/1 of any numeric type, None for anything else."""
     kind = getattr(getattr(d, 'dtype', None), 'kind', '')
@@ -316,26 +327,10 @@ class SafetyStage:
             name = 'V_right_V' if not math.isfinite(vr) else 'V_left_V'
             return self._safe(f'non-finite voltage {name}={getattr(cmd, name)!r}')
         # (b) digital outputs exactly 0 or 1
-        fault = None
-        d = cmd.clutch_right
-        t = type(d)
-        if (t is int or t is bool or t is float) and (d == 1 or d == 0):
-            cr = 1 if d else 0
-        else:
-            cr = _digital_slow(d)
-            if cr is None:
-                cr = 0
-                fault = f'clutch_right output {d!r} is not 0 or 1, treated as released'
-        d = cmd.clutch_left
-        t = type(d)
-        if (t is int or t is bool or t is float) and (d == 1 or d == 0):
-            cl = 1 if d else 0
-        else:
-            cl = _digital_slow(d)
-            if cl is None:
-                cl = 0
-                msg = f'clutch_left output {d!r} is not 0 or 1, treated as released'
-                fault = msg if fault is None else f'{fault}; {msg}'
+        cr, fault = _digital(cmd.clutch_right, 'clutch_right')
+        cl, msg = _digital(cmd.clutch_left, 'clutch_left')
+        if msg is not None:
+            fault = msg if fault is None else f'{fault}; {msg}'
         # (c) never both clutches
         if cr and cl:
             cr = cl = 0
