@@ -782,7 +782,7 @@ def controller_state(stamp_ns: int, source_stamp_ns: int, *, theta_d_rad: float 
     Returns
     -------
     object
-        A message object for :meth:`BagWriter.write`.
+        A ``hasel_ssm_ros/msg/ControllerState`` for :meth:`BagWriter.write`.
 
     Raises
     ------

@@ -583,7 +583,7 @@ class HaselActuator:
         Parameters
         ----------
         u_V : float
-            Constant voltage in V.
+            The constant voltage in V of :meth:`equilibrium_state`.
 
         Returns
         -------
