@@ -48,6 +48,9 @@ the safety supervisor and assumed by the PI's conditional integration.
 T_S_S = 1e-3
 """Sampling period ``T_s`` in s of ``joint_states`` and the control loop (1 kHz)."""
 
+RATE_HZ = 1.0 / T_S_S
+"""``1 / T_s`` in Hz: the default ``rate_hz`` of joint_sim, reference and excitation."""
+
 THETA_MIN_RAD = -1.2
 """Lowest admissible joint angle ``theta_min`` in rad (about -69 deg); below it trips."""
 

@@ -27,7 +27,7 @@ turns it into side voltages.
 """
 
 from hasel_ssm_ros import interfaces as itf
-from hasel_ssm_ros.limits import V_MAX_V
+from hasel_ssm_ros.limits import RATE_HZ, V_MAX_V
 from hasel_ssm_ros.model.excitation import excitation_for_rate, random_excitation
 from hasel_ssm_ros.nodes.common import (CONTROL_PUBLISHER_QOS, declare, joint_state, ParamGuard,
                                         RejectCounter, run, subscribe)
@@ -43,7 +43,7 @@ class Excitation(Node):
         """Declare the parameters and build the signal."""
         super().__init__('excitation', **kwargs)
         self.joint_name = declare_shared_limits(self, 'joint_name')['joint_name']
-        rate = declare(self, 'rate_hz', 1000.0, 'sample rate of the signal in Hz (the '
+        rate = declare(self, 'rate_hz', RATE_HZ, 'sample rate of the signal in Hz (the '
                        'joint_states rate)', 1.0, 5000.0, read_only=True)
         duration = declare(self, 'duration_s', 90.0, 'signal length in s (then 0 V)', 0.01,
                            1e5, read_only=True)

@@ -37,6 +37,7 @@ from builtin_interfaces.msg import Time as TimeMsg
 from hasel_ssm_ros import interfaces as itf
 from hasel_ssm_ros.control.safety import SAFE_COMMAND
 from hasel_ssm_ros.io.files import read_yaml
+from hasel_ssm_ros.limits import RATE_HZ
 from hasel_ssm_ros.nodes.common import (CONTROL_PUBLISHER_QOS, declare, joint_state, ParamGuard,
                                         publishers_of, RejectCounter, run, subscribe)
 from hasel_ssm_ros.nodes.shared_limits import declare_shared_limits
@@ -74,7 +75,7 @@ class JointSim(Node):
         """Declare the parameters, build the plant, start the 1 kHz timer."""
         super().__init__('joint_sim', **kwargs)
         self.joint_name = declare_shared_limits(self, 'joint_name')['joint_name']
-        rate = declare(self, 'rate_hz', 1000.0, 'simulation and publishing rate in Hz '
+        rate = declare(self, 'rate_hz', RATE_HZ, 'simulation and publishing rate in Hz '
                        '(each tick advances the plant by T_s = 1/rate_hz s)', 10.0, 5000.0,
                        read_only=True)
         seed = declare(self, 'seed', 0, 'encoder-noise seed', 0, 2 ** 31 - 1, read_only=True)
