@@ -28,18 +28,16 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 import math
-from pathlib import Path
-from typing import Optional, Union
+from typing import Optional
 
 from hasel_ssm_ros.interfaces import (DEFAULT_JOINT_NAME, side_names, TOPIC_JOINT_STATES,
                                       TOPIC_MUSCLE_COMMAND)
 from hasel_ssm_ros.io.bags import BagError, read_joint_states
+from hasel_ssm_ros.io.files import PathLike
 from hasel_ssm_ros.limits import V_MAX_V
 from hasel_ssm_ros.model.metrics import nmte
 from hasel_ssm_ros.model.slow_manifold import ModelError, SlowManifold
 import numpy as np
-
-PathLike = Union[str, Path]
 
 MIN_SAMPLES_PER_COEFFICIENT = 20
 """Training needs at least this many samples per polynomial coefficient (``order + 1``)."""

@@ -44,10 +44,11 @@ from pathlib import Path, PurePath
 import struct
 import sys
 from types import TracebackType
-from typing import Any, NamedTuple, Optional, Sequence, Union
+from typing import Any, NamedTuple, Optional, Sequence
 
 from hasel_ssm_ros.interfaces import (CONTROLLER_STATE_TYPE, joint_state_fields,
                                       JOINT_STATE_TYPE, ns_to_stamp)
+from hasel_ssm_ros.io.files import PathLike
 from hasel_ssm_ros.io.loss import decode_loss_record, LOSS_RECORD_KEY
 import numpy as np
 from rosbags.interfaces import (Qos, QosDurability, QosHistory, QosLiveliness,
@@ -71,8 +72,6 @@ DEFAULT_QOS = Qos(history=QosHistory.KEEP_LAST, depth=10, reliability=QosReliabi
                   liveliness=QosLiveliness.AUTOMATIC, liveliness_lease_duration=_INFINITE,
                   avoid_ros_namespace_conventions=False)
 """Offered QoS recorded for every topic :class:`BagWriter` adds (rclpy's default, depth 10)."""
-
-PathLike = Union[str, Path]
 
 
 class BagError(ValueError):

@@ -16,7 +16,13 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+from typing import Union
+
 import yaml
+
+PathLike = Union[str, Path]
+"""A file or folder path: ``str`` or :class:`pathlib.Path`."""
 
 
 def read_yaml(path: str, what: str):

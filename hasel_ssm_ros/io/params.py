@@ -28,13 +28,13 @@ import math
 import os
 from pathlib import Path
 import tempfile
-from typing import Optional, Union
+from typing import Optional
 
+from hasel_ssm_ros.io.files import PathLike
 from hasel_ssm_ros.model.slow_manifold import ModelError, SlowManifold
 import numpy as np
 import yaml
 
-PathLike = Union[str, Path]
 
 MODEL_PARAM = 'model'
 """Name of the one string parameter holding the model's JSON (the feedforward node's)."""

@@ -114,9 +114,9 @@ def graph_disagreements(nodes: Sequence[Node]) -> List[str]:
         by_ns.setdefault(n.get_namespace(), []).append(n)
     out = []
     for ns, group in by_ns.items():
+        values = [(n.get_fully_qualified_name(), shared_of(n)) for n in group]
         for name in SHARED:
-            seen = [(n.get_fully_qualified_name(), n.get_parameter(name).value)
-                    for n in group if n.has_parameter(name)]
+            seen = [(who, v[name]) for who, v in values if name in v]
             if len({repr(v) for _, v in seen}) > 1:
                 out.append(f'{name} differs in namespace {ns}: ' + ', '.join(
                     f'{v!r} in {who}' for who, v in seen))
