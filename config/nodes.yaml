@@ -15,6 +15,8 @@
     V_max_V: 8000.0
     dV_max_V: 20.0
     joint_name: elbow
+    muscles: antagonistic
+    output_unit: rad
 
 joint_sim:
   ros__parameters:

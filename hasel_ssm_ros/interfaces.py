@@ -35,6 +35,13 @@ muscle_command     [<j>_right, <j>_left]       same layout; the safety superviso
                                                the only topic the plant obeys
 =================  =========================  ==============================================
 
+With ``muscles: single`` (one muscle on a load, no clutch: :data:`MUSCLES`) the observable
+is the muscle's stroke ``s`` in m (``output_unit: m``) or an angle in rad, and the two muscle
+topics carry one entry: name ``[<j>]``, effort ``[V]`` (V, in ``[V_min, V_max]``), no position
+and no velocity.  Decoded, a one-muscle message is the right side of the antagonistic layout
+with its clutch engaged for good (a muscle fixed to its load) and a left side that is never
+powered, so the supervisor, the PI's anti-windup and the plant interlock apply unchanged.
+
 Beside the control path, ``plant_fault`` (``std_msgs/String``, the fault names, for example
 ``ESTOP,OVER_VOLTAGE``) is published by the ``hardware_bridge`` while the device reports a
 fault; the safety supervisor trips on it.
@@ -75,6 +82,64 @@ CONTROLLER_STATE_TYPE = 'hasel_ssm_ros/msg/ControllerState'
 
 DEFAULT_JOINT_NAME = 'elbow'
 """Default joint name (``name[0]`` of the single-joint messages)."""
+
+ANTAGONISTIC = 'antagonistic'
+"""Layout of the antagonistic HASEL-clutch joint (two muscles, two clutches; the default)."""
+SINGLE = 'single'
+"""Layout of one muscle on a load (no clutch): the first thing a lab characterises."""
+MUSCLES = (ANTAGONISTIC, SINGLE)
+"""Values of the shared ``muscles`` parameter."""
+OUTPUT_UNITS = ('rad', 'm')
+"""Values of the shared ``output_unit`` parameter: a joint angle in rad or a stroke in m."""
+
+
+def check_layout(muscles: str, output_unit: str) -> None:
+    """
+    Refuse an unknown layout or unit, or a combination that cannot be (one line).
+
+    Parameters
+    ----------
+    muscles : str
+        One of :data:`MUSCLES`.
+    output_unit : str
+        One of :data:`OUTPUT_UNITS`; the antagonistic joint's observable is an angle
+        (``rad``), a single muscle's its stroke (``m``) or, on a lever, an angle (``rad``).
+
+    Raises
+    ------
+    ValueError
+        Naming the parameter and the allowed values.
+
+    """
+    if muscles not in MUSCLES:
+        raise ValueError(f'parameter muscles must be one of {list(MUSCLES)}, got {muscles!r}')
+    if output_unit not in OUTPUT_UNITS:
+        raise ValueError(f'parameter output_unit must be one of {list(OUTPUT_UNITS)}, got '
+                         f'{output_unit!r}')
+    if muscles == ANTAGONISTIC and output_unit != 'rad':
+        raise ValueError(f'parameter output_unit is {output_unit!r}, but the antagonistic '
+                         "joint's observable is its angle: output_unit must be 'rad' (or "
+                         'set muscles: single)')
+
+
+def muscle_names(joint_name: str, muscles: str = ANTAGONISTIC) -> tuple:
+    """
+    Return the ``name[]`` of the ``muscle_request`` / ``muscle_command`` messages.
+
+    Parameters
+    ----------
+    joint_name : str
+        The joint's (or the single muscle's) name.
+    muscles : str, optional
+        :data:`ANTAGONISTIC` (``(<j>_right, <j>_left)``, :func:`side_names`) or
+        :data:`SINGLE` (``(<j>,)``).
+
+    """
+    if muscles == SINGLE:
+        return (joint_name,)
+    if muscles != ANTAGONISTIC:
+        raise ValueError(f'muscles must be one of {list(MUSCLES)}, got {muscles!r}')
+    return side_names(joint_name)
 
 
 def side_names(joint_name: str) -> tuple[str, str]:
@@ -253,7 +318,7 @@ def decode_feedback(msg, joint_name: str) -> tuple[float, float]:
     return _angle_and_volts(msg, joint_name, 'V_fb')
 
 
-def decode_muscles(msg, names: tuple[str, str], strict: bool = True) -> Muscles:
+def decode_muscles(msg, names: tuple, strict: bool = True) -> Muscles:
     """
     Return the fields of a ``muscle_request`` / ``muscle_command`` message.
 
@@ -261,8 +326,10 @@ def decode_muscles(msg, names: tuple[str, str], strict: bool = True) -> Muscles:
     ----------
     msg : sensor_msgs/JointState
         The message.
-    names : (str, str)
-        ``side_names(joint_name)``.
+    names : tuple of str
+        ``muscle_names(joint_name, muscles)``: two names (the antagonistic layout) or one
+        (a single muscle: decoded as the right side, clutch engaged, the left side at 0 V
+        and released, no ramp gains).
     strict : bool, optional
         Also refuse non-finite voltages and clutch outputs other than 0 / 1 (what a plant
         or an observer of the applied command needs); the safety supervisor decodes its
@@ -271,12 +338,20 @@ def decode_muscles(msg, names: tuple[str, str], strict: bool = True) -> Muscles:
     Raises
     ------
     BadMessage
-        Other names, not two efforts and two positions, or (strict) bad values.
+        Other names, not two efforts and two positions (one effort and no position for a
+        single muscle), or (strict) bad values.
 
     """
-    if len(msg.name) != 2 or tuple(msg.name) != tuple(names):
+    if len(msg.name) != len(names) or tuple(msg.name) != tuple(names):
         raise BadMessage(f'names {_names(msg.name)} are not {list(names)}')
     effort, position, gains = msg.effort, msg.position, msg.velocity
+    if len(names) == 1:
+        if len(effort) != 1 or len(position) != 0:
+            raise BadMessage(f'{len(effort)} efforts and {len(position)} positions, need 1 and '
+                             '0 (one muscle, no clutch)')
+        if strict and not math.isfinite(effort[0]):
+            raise BadMessage(f'non-finite voltage {effort[0]!r} V')
+        return Muscles(effort[0], 0.0, 1, 0, None, None)
     if len(effort) != 2 or len(position) != 2:
         raise BadMessage(f'{len(effort)} efforts and {len(position)} positions, need 2 and 2')
     v_r, v_l = effort
@@ -292,6 +367,28 @@ def decode_muscles(msg, names: tuple[str, str], strict: bool = True) -> Muscles:
             raise BadMessage(f'clutch outputs ({c_r!r}, {c_l!r}) are not 0 or 1')
         c_r, c_l = int(c_r), int(c_l)
     return Muscles(v_r, v_l, c_r, c_l, g_r, g_l)
+
+
+def muscle_arrays(names: tuple, command, gains=(0.0, 0.0)) -> tuple:
+    """
+    Return ``(position, velocity, effort)`` of a ``muscle_request`` / ``muscle_command``.
+
+    The one encoder of the muscle topics (the inverse of :func:`decode_muscles`).
+
+    Parameters
+    ----------
+    names : tuple of str
+        ``muscle_names(joint_name, muscles)``.
+    command : sequence
+        ``(V_right_V, V_left_V, clutch_right, clutch_left)`` (a ``SideCommand``); a single
+        muscle sends ``V_right_V`` only (the right side is the muscle).
+    gains : (float, float), optional
+        Ramp gains ``(gain_R, gain_L)`` of the clutch scheduler (antagonistic only).
+
+    """
+    if len(names) == 1:
+        return (), (), (command[0],)
+    return (command[2], command[3]), gains, (command[0], command[1])
 
 
 def stamp_of(msg) -> int:

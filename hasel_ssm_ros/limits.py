@@ -57,7 +57,7 @@ THETA_MIN_RAD = -1.2
 THETA_MAX_RAD = 1.2
 """Highest admissible joint angle ``theta_max`` in rad (about +69 deg); above it trips."""
 
-SHARED_PARAMETERS = ('joint_name', 'V_max_V', 'dV_max_V', 'T_s_s')
+SHARED_PARAMETERS = ('joint_name', 'V_max_V', 'dV_max_V', 'T_s_s', 'muscles', 'output_unit')
 """
 Node parameters that must be equal in every node of one joint's graph that declares them
 (they sit in the ``/**:`` section of ``config/nodes.yaml``).

@@ -15,6 +15,7 @@
 """The one decoder per topic: layouts taken, anything else refused with the reason."""
 
 import math
+import re
 from types import SimpleNamespace
 
 from hasel_ssm_ros import interfaces as itf
@@ -117,3 +118,41 @@ def test_a_reason_shows_at_most_three_names_each_cut_short():
     with pytest.raises(itf.BadMessage) as err:
         itf.decode_joint_state(_msg(['x' * 10000] * 5000, [0.1] * 5000), 'elbow')
     assert len(str(err.value)) < 300 and '(5000 names)' in str(err.value)
+
+
+def test_a_single_muscle_message_is_the_right_side_with_its_clutch_engaged():
+    names = itf.muscle_names('hasel', itf.SINGLE)
+    assert names == ('hasel',)
+    position, velocity, effort = itf.muscle_arrays(names, (2500.0, 0.0, 1, 0))
+    assert (position, velocity, effort) == ((), (), (2500.0,))
+    got = itf.decode_muscles(_msg(list(names), position, velocity, effort), names)
+    assert got == itf.Muscles(2500.0, 0.0, 1, 0, None, None)
+    # the antagonistic encoder is the inverse of its decoder as well
+    two = itf.muscle_names('elbow')
+    arrays = itf.muscle_arrays(two, (0.0, 900.0, 0, 1), (0.0, 0.5))
+    assert itf.decode_muscles(_msg(list(two), *arrays), two) == itf.Muscles(
+        0.0, 900.0, 0, 1, 0.0, 0.5)
+
+
+@pytest.mark.parametrize('fields, why', [
+    ({'name': ['hasel_right', 'hasel_left'], 'effort': [1.0, 0.0], 'position': [1.0, 0.0]},
+     'are not'),
+    ({'name': ['hasel'], 'effort': [1.0, 0.0]}, '2 efforts and 0 positions, need 1 and 0'),
+    ({'name': ['hasel'], 'effort': [1.0], 'position': [1.0]}, 'need 1 and 0 (one muscle'),
+    ({'name': ['hasel'], 'effort': [math.nan]}, 'non-finite voltage'),
+])
+def test_one_muscle_messages_of_another_shape_are_refused(fields, why):
+    with pytest.raises(itf.BadMessage, match=re.escape(why)):
+        itf.decode_muscles(_msg(**fields), ('hasel',))
+
+
+@pytest.mark.parametrize('muscles, unit, why', [
+    ('tri', 'rad', "muscles must be one of ['antagonistic', 'single']"),
+    ('single', 'mm', "output_unit must be one of ['rad', 'm']"),
+    ('antagonistic', 'm', "the antagonistic joint's observable is its angle"),
+])
+def test_a_layout_that_cannot_be_is_refused_naming_the_parameter(muscles, unit, why):
+    with pytest.raises(ValueError, match=re.escape(why)):
+        itf.check_layout(muscles, unit)
+    itf.check_layout('single', 'm')
+    itf.check_layout('single', 'rad')

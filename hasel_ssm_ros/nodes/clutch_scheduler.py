@@ -41,7 +41,7 @@ from hasel_ssm_ros.control.scheduler import SchedulerParams
 from hasel_ssm_ros.control.stages import SideMapper
 from hasel_ssm_ros.nodes.common import (CONTROL_PUBLISHER_QOS, declare, joint_state, ParamGuard,
                                         RejectCounter, remember_by_stamp, run, subscribe)
-from hasel_ssm_ros.nodes.shared_limits import declare_shared_limits
+from hasel_ssm_ros.nodes.shared_limits import declare_layout, declare_shared_limits
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
@@ -55,6 +55,7 @@ class ClutchSchedulerNode(Node):
         """Declare the parameters and subscribe for the mode."""
         super().__init__('clutch_scheduler', **kwargs)
         shared = declare_shared_limits(self, 'joint_name', 'T_s_s')
+        self.muscles, self.output_unit = declare_layout(self)
         self.joint_name = shared['joint_name']
         self.mode = declare(self, 'mode', 'ff+fb', f'controller mode, one of {list(MODES)}',
                             read_only=True)

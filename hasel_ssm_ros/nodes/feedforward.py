@@ -49,7 +49,7 @@ from hasel_ssm_ros.control.stages import check_joint_model, FeedforwardStage, Mo
 from hasel_ssm_ros.model.slow_manifold import SlowManifold
 from hasel_ssm_ros.nodes.common import (CONTROL_PUBLISHER_QOS, declare, joint_state, ParamGuard,
                                         RejectCounter, run, subscribe)
-from hasel_ssm_ros.nodes.shared_limits import declare_shared_limits
+from hasel_ssm_ros.nodes.shared_limits import declare_layout, declare_shared_limits
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
@@ -63,6 +63,7 @@ class Feedforward(Node):
         """Declare the parameters and load the model given at start-up."""
         super().__init__('feedforward', **kwargs)
         shared = declare_shared_limits(self, 'joint_name', 'V_max_V')
+        self.muscles, self.output_unit = declare_layout(self)
         self.joint_name = shared['joint_name']
         v_max = shared['V_max_V']
         text = declare(self, 'model', '', 'slow-manifold model theta = g(V) (V -> rad) as the '

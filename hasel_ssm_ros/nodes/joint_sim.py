@@ -40,7 +40,7 @@ from hasel_ssm_ros.io.files import read_yaml
 from hasel_ssm_ros.limits import RATE_HZ
 from hasel_ssm_ros.nodes.common import (CONTROL_PUBLISHER_QOS, declare, joint_state, ParamGuard,
                                         publishers_of, RejectCounter, run, subscribe)
-from hasel_ssm_ros.nodes.shared_limits import declare_shared_limits
+from hasel_ssm_ros.nodes.shared_limits import declare_layout, declare_shared_limits
 from hasel_ssm_ros.plant.joint import AntagonisticJoint, command_interlock, JointParams
 from rclpy.clock import Clock as RosClock
 from rclpy.clock import ClockType
@@ -75,6 +75,7 @@ class JointSim(Node):
         """Declare the parameters, build the plant, start the 1 kHz timer."""
         super().__init__('joint_sim', **kwargs)
         self.joint_name = declare_shared_limits(self, 'joint_name')['joint_name']
+        self.muscles, self.output_unit = declare_layout(self)
         rate = declare(self, 'rate_hz', RATE_HZ, 'simulation and publishing rate in Hz '
                        '(each tick advances the plant by T_s = 1/rate_hz s)', 10.0, 5000.0,
                        read_only=True)

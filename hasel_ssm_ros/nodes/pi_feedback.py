@@ -28,7 +28,7 @@ from hasel_ssm_ros import interfaces as itf
 from hasel_ssm_ros.control.stages import FeedbackStage
 from hasel_ssm_ros.nodes.common import (CONTROL_PUBLISHER_QOS, declare, joint_state, ParamGuard,
                                         RejectCounter, run, subscribe)
-from hasel_ssm_ros.nodes.shared_limits import declare_shared_limits
+from hasel_ssm_ros.nodes.shared_limits import declare_layout, declare_shared_limits
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
@@ -40,6 +40,7 @@ class PiFeedback(Node):
         """Declare the parameters and subscribe."""
         super().__init__('pi_feedback', **kwargs)
         shared = declare_shared_limits(self, 'joint_name', 'T_s_s', 'V_max_V', 'dV_max_V')
+        self.muscles, self.output_unit = declare_layout(self)
         self.joint_name = shared['joint_name']
         self.mode = declare(self, 'mode', 'ff+fb', "'fb' (runs on joint_states) or 'ff+fb' "
                             '(runs on feedforward)', read_only=True)

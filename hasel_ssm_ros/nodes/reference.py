@@ -27,7 +27,7 @@ from hasel_ssm_ros import interfaces as itf
 from hasel_ssm_ros.control.references import KINDS, reference_signal
 from hasel_ssm_ros.limits import RATE_HZ
 from hasel_ssm_ros.nodes.common import CONTROL_PUBLISHER_QOS, declare, joint_state, ParamGuard, run
-from hasel_ssm_ros.nodes.shared_limits import declare_shared_limits
+from hasel_ssm_ros.nodes.shared_limits import declare_layout, declare_shared_limits
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
@@ -39,6 +39,7 @@ class Reference(Node):
         """Declare the parameters, build the trajectory, start the timer."""
         super().__init__('reference', **kwargs)
         self.joint_name = declare_shared_limits(self, 'joint_name')['joint_name']
+        self.muscles, self.output_unit = declare_layout(self)
         self.rate_hz = declare(self, 'rate_hz', RATE_HZ, 'publishing rate in Hz', 1.0, 5000.0,
                                read_only=True)
         kind = declare(self, 'kind', 'random', f'trajectory family, one of {list(KINDS)}',

@@ -60,7 +60,8 @@ from hasel_ssm_ros.control.safety import SAFE_COMMAND, SafetyLimits, SideCommand
 from hasel_ssm_ros.control.supervisor import RUNNING, Supervisor, TRIPPED, WatchdogLimits
 from hasel_ssm_ros.nodes.common import (CONTROL_PUBLISHER_QOS, CONTROL_QOS, declare, joint_state,
                                         ParamGuard, publishers_of, RejectCounter, run, subscribe)
-from hasel_ssm_ros.nodes.shared_limits import declare_shared_limits, PeerLimitsCheck
+from hasel_ssm_ros.nodes.shared_limits import (declare_layout, declare_shared_limits,
+                                               PeerLimitsCheck)
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
@@ -74,6 +75,7 @@ class SafetySupervisor(Node):
         """Declare the limits and timeouts, subscribe, start the watchdog tick."""
         super().__init__('safety_supervisor', **kwargs)
         shared = declare_shared_limits(self, 'joint_name', 'V_max_V', 'dV_max_V')
+        self.muscles, self.output_unit = declare_layout(self)
         self.joint_name = shared['joint_name']
         limits = SafetyLimits(
             V_min_V=declare(self, 'V_min_V', lim.V_MIN_V, 'lowest muscle voltage V_min in V',

@@ -16,7 +16,8 @@
 The parameters every node of one joint's graph shares, declared once, and their agreement.
 
 :data:`SHARED` is the one description of each shared parameter (``joint_name``, ``V_max_V``,
-``dV_max_V``, ``T_s_s``; defaults from :mod:`hasel_ssm_ros.limits`): every node that uses one
+``dV_max_V``, ``T_s_s``, the layout ``muscles`` and ``output_unit``; defaults from
+:mod:`hasel_ssm_ros.limits` and :mod:`hasel_ssm_ros.interfaces`): every node that uses one
 declares it with :func:`declare_shared_limits`, read-only, and ``config/nodes.yaml`` sets them
 in its ``/**:`` section, which every node under any namespace reads.
 
@@ -55,6 +56,12 @@ SHARED: Dict[str, tuple] = {
                  "the PI's conditional integration (anti-windup), which must agree", 1e-3, 1e5),
     'T_s_s': (lim.T_S_S, 'sampling period T_s in s (the joint_states period; the scheduler '
               'counts samples, the PI integrates over it)', 1e-5, 1.0),
+    'muscles': (itf.ANTAGONISTIC, "layout: 'antagonistic' (two muscles and clutches on a "
+                "joint) or 'single' (one muscle on a load, no clutch; interfaces.MUSCLES)",
+                None, None),
+    'output_unit': ('rad', "unit of the observable s: 'rad' (a joint angle) or 'm' (a "
+                    "muscle's stroke; muscles: single only); the model must carry the same",
+                    None, None),
 }
 """Shared parameter name -> (default, description with the unit, lo, hi); all read-only."""
 
@@ -81,6 +88,32 @@ def declare_shared_limits(node: Node, *names: str) -> Dict[str, object]:
         default, description, lo, hi = SHARED[name]
         out[name] = declare(node, name, default, description, lo, hi, read_only=True)
     return out
+
+
+def declare_layout(node: Node) -> tuple:
+    """
+    Declare ``muscles`` and ``output_unit`` (read-only) and return them, checked.
+
+    Parameters
+    ----------
+    node : Node
+        The node.
+
+    Returns
+    -------
+    (str, str)
+        ``(muscles, output_unit)``.
+
+    Raises
+    ------
+    ValueError
+        An unknown layout or unit, or ``output_unit: m`` on the antagonistic joint (one
+        line, see :func:`hasel_ssm_ros.interfaces.check_layout`).
+
+    """
+    values = declare_shared_limits(node, 'muscles', 'output_unit')
+    itf.check_layout(values['muscles'], values['output_unit'])
+    return values['muscles'], values['output_unit']
 
 
 def shared_of(node: Node) -> Dict[str, object]:

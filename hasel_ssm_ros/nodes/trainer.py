@@ -39,7 +39,7 @@ from hasel_ssm_ros.io.bags import BagError
 from hasel_ssm_ros.io.params import write_params_yaml
 from hasel_ssm_ros.model.slow_manifold import ModelError
 from hasel_ssm_ros.nodes.common import declare, init_or_explain, ParamGuard, run
-from hasel_ssm_ros.nodes.shared_limits import declare_shared_limits
+from hasel_ssm_ros.nodes.shared_limits import declare_layout, declare_shared_limits
 from hasel_ssm_ros.training import train
 from rcl_interfaces.msg import Parameter as ParameterMsg
 from rcl_interfaces.msg import ParameterType, ParameterValue
@@ -64,6 +64,7 @@ class Trainer(Node):
         self.output_topic = declare(self, 'output_topic', itf.TOPIC_JOINT_STATES,
                                     'topic of the joint states in the bag')
         shared = declare_shared_limits(self, 'joint_name', 'V_max_V')
+        self.muscles, self.output_unit = declare_layout(self)
         self.joint_name = shared['joint_name']
         self.order = declare(self, 'order', 7, 'polynomial order of the SM', 1, 15)
         self.holdout = declare(self, 'holdout_fraction', 0.25, 'held-out last fraction of the '
