@@ -13,36 +13,77 @@
 # limitations under the License.
 
 """
-The trainer's core: fit the slow manifold ``theta = g(u)`` to a recorded forced response.
+The trainer's core: fit the slow manifold ``s = g(u)`` to a recorded forced response.
 
-A forced-response bag holds ``joint_states`` (the encoder, ``position[0]`` in rad) and
-``muscle_command`` (the supervisor's output, ``effort = [V_R, V_L]`` in V), both stamped with
-the joint-state sample they belong to: a command stamped ``t_k`` was computed from sample
-``k`` and acts after it.  :func:`load_forced_trajectory` pairs each sample with the signed
-input ``u = V_R - V_L`` that was held while it was reached (zero-order hold), :func:`train`
-fits the model on the first part and scores it (NMTE) on the held-out rest;
+A forced-response bag holds ``joint_states`` (the observable ``s``, ``position[0]``: the joint
+angle in rad, or a single muscle's stroke in m) and ``muscle_command`` (the supervisor's
+output: ``effort = [V_R, V_L]`` in V on the antagonistic joint, ``[V]`` for a single muscle;
+:mod:`hasel_ssm_ros.interfaces`), both stamped with the joint-state sample they belong to: a
+command stamped ``t_k`` was computed from sample ``k`` and acts after it.
+:func:`load_forced_trajectory` pairs each sample with the input ``u`` that was held while it
+was reached (zero-order hold; ``u = V_R - V_L`` on the joint), :func:`train` fits the model
+on the first part and scores it (NMTE) on the held-out rest;
 :func:`hasel_ssm_ros.io.params.write_params_yaml` stores it as a ``--params-file``.
+
+The model's calibrated range ``[u_min, u_max]`` is the span of the training input (the
+inverse never leaves what was excited), within the declared range (``[-V_max, V_max]`` on
+the joint, ``[V_min, V_max]`` for a single muscle), which the data may not exceed.  The
+order is chosen by cross-validation over contiguous blocks of the recording unless fixed.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 import math
 from typing import Optional
 
-from hasel_ssm_ros.interfaces import (DEFAULT_JOINT_NAME, side_names, TOPIC_JOINT_STATES,
+from hasel_ssm_ros.interfaces import (ANTAGONISTIC, check_layout, DEFAULT_JOINT_NAME,
+                                      muscle_names, SINGLE, TOPIC_JOINT_STATES,
                                       TOPIC_MUSCLE_COMMAND)
 from hasel_ssm_ros.io.bags import BagError, read_joint_states
 from hasel_ssm_ros.io.files import PathLike
-from hasel_ssm_ros.limits import V_MAX_V
+from hasel_ssm_ros.limits import V_MAX_V, V_MIN_V
 from hasel_ssm_ros.model.metrics import nmte
-from hasel_ssm_ros.model.slow_manifold import ModelError, SlowManifold
+from hasel_ssm_ros.model.slow_manifold import DEFAULT_MAX_ORDER, ModelError, SlowManifold
 import numpy as np
 
 MIN_SAMPLES_PER_COEFFICIENT = 20
 """Training needs at least this many samples per polynomial coefficient (``order + 1``)."""
 MIN_SPAN_FRACTION = 0.05
-"""The training input must span at least this fraction of the requested ``u_range``."""
+"""The training input must span at least this fraction of the declared range."""
+RANGE_TOLERANCE = 0.01
+"""Inputs beyond the declared range by more than this fraction of its width are refused."""
+CV_FOLDS = 5
+"""Contiguous blocks of the training part used by the cross-validated order choice."""
+MAX_ORDER = 15
+"""Highest fixed order the trainer accepts."""
+
+
+def parse_order(value) -> Optional[int]:
+    """
+    Return the polynomial order asked for: None for ``'auto'``, else an int in 1..MAX_ORDER.
+
+    Parameters
+    ----------
+    value : str or int
+        ``'auto'`` (cross-validated choice of ``1..7``), an integer, or its text (``'5'``).
+
+    Raises
+    ------
+    ModelError
+        Anything else, in one line.
+
+    """
+    if isinstance(value, str):
+        text = value.strip().lower()
+        if text == 'auto':
+            return None
+        if text.isdigit():
+            value = int(text)
+    if isinstance(value, bool) or not isinstance(value, int) or not 1 <= value <= MAX_ORDER:
+        raise ModelError(f"order must be 'auto' or an integer in 1..{MAX_ORDER}, got "
+                         f'{value!r}')
+    return value
 
 
 def _strictly_increasing(stamps: np.ndarray, bag: PathLike, topic: str) -> None:
@@ -56,10 +97,10 @@ def _strictly_increasing(stamps: np.ndarray, bag: PathLike, topic: str) -> None:
 
 def load_forced_trajectory(path: PathLike, input_topic: str = TOPIC_MUSCLE_COMMAND,
                            output_topic: str = TOPIC_JOINT_STATES,
-                           joint_name: str = DEFAULT_JOINT_NAME
+                           joint_name: str = DEFAULT_JOINT_NAME, muscles: str = ANTAGONISTIC
                            ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """
-    Read a forced response from a bag as aligned ``(t, u, theta)`` arrays.
+    Read a forced response from a bag as aligned ``(t, u, s)`` arrays.
 
     Each joint-state sample at stamp ``t`` is paired with the last command stamped strictly
     before ``t`` (zero-order hold: the command computed from a sample acts after it, so the
@@ -71,38 +112,46 @@ def load_forced_trajectory(path: PathLike, input_topic: str = TOPIC_MUSCLE_COMMA
     path : str or pathlib.Path
         The bag (folder or storage file).
     input_topic : str
-        Two-entry ``JointState`` with ``name = [<joint>_right, <joint>_left]`` and
-        ``effort = [V_R, V_L]`` in V.
+        ``JointState`` with ``name = muscle_names(joint_name, muscles)``: ``effort = [V_R,
+        V_L]`` in V (antagonistic) or ``[V]`` (single).
     output_topic : str
-        ``JointState`` with ``name[0] = joint_name`` and ``position[0] = theta`` in rad.
+        ``JointState`` with ``name[0] = joint_name`` and ``position[0] = s`` (rad or m).
     joint_name : str
-        The joint's name.
+        The joint's (or the single muscle's) name.
+    muscles : str
+        ``'antagonistic'`` or ``'single'`` (:data:`hasel_ssm_ros.interfaces.MUSCLES`).
 
     Returns
     -------
     t_s : numpy.ndarray
         Sample times in s, from the first kept sample (0.0).
     u_V : numpy.ndarray
-        Signed input ``u = V_R - V_L`` held at each sample, in V.
-    theta_rad : numpy.ndarray
-        Joint angle at each sample, in rad.
+        Input held at each sample, in V: ``u = V_R - V_L`` (signed) on the joint, the
+        muscle's voltage for a single muscle.
+    s : numpy.ndarray
+        The observable at each sample (rad or m, as recorded).
 
     Raises
     ------
     BagError
         Anything :func:`~hasel_ssm_ros.io.bags.read_joint_states` refuses; muscle names other
-        than ``<joint>_right, <joint>_left``; a joint name other than ``joint_name``; missing
+        than ``muscle_names(joint_name, muscles)``; a joint name other than ``joint_name``; missing
         effort or position; joint-state stamps that do not strictly increase; command
         stamps that decrease; no overlap in time; fewer than two aligned samples.
 
     """
     cmd = read_joint_states(path, input_topic)
-    want = list(side_names(joint_name))
+    want = list(muscle_names(joint_name, muscles))
     if cmd.name != want:
+        other = ANTAGONISTIC if muscles == SINGLE else SINGLE
+        hint = ''
+        if cmd.name == list(muscle_names(joint_name, other)):
+            hint = f' (a bag of the {other!r} layout: set muscles: {other})'
         raise BagError(f'bag {path}: topic {cmd.topic}: names are {cmd.name}, expected {want} '
-                       f'for joint {joint_name!r}')
-    if cmd.effort.shape[1] != 2:
-        raise BagError(f'bag {path}: topic {cmd.topic}: effort is empty, expected [V_R, V_L]')
+                       f'for joint {joint_name!r} with muscles: {muscles}{hint}')
+    if cmd.effort.shape[1] != len(want):
+        raise BagError(f'bag {path}: topic {cmd.topic}: effort has {cmd.effort.shape[1]} '
+                       f'values, expected {"[V_R, V_L]" if len(want) == 2 else "[V]"} in V')
     js = read_joint_states(path, output_topic)
     if not js.name or js.name[0] != joint_name:
         raise BagError(f'bag {path}: topic {js.topic}: name[0] is '
@@ -116,7 +165,7 @@ def load_forced_trajectory(path: PathLike, input_topic: str = TOPIC_MUSCLE_COMMA
         i = int(back[0]) + 1
         raise BagError(f'bag {path}: topic {cmd.topic}: header stamps go back at message {i} '
                        f'({int(cmd.stamp_ns[i])} ns after {int(cmd.stamp_ns[i - 1])} ns)')
-    u_cmd = cmd.effort[:, 0] - cmd.effort[:, 1]
+    u_cmd = cmd.effort[:, 0] - cmd.effort[:, 1] if len(want) == 2 else cmd.effort[:, 0]
     idx = np.searchsorted(cmd.stamp_ns, js.stamp_ns, side='left') - 1
     keep = idx >= 0
     if not np.any(keep):
@@ -140,15 +189,19 @@ class TrainResult:
     Attributes
     ----------
     model : SlowManifold
-        The fitted ``theta = g(u)`` (V -> rad).
+        The fitted ``s = g(u)`` (V -> rad or m).
     nmte_holdout : float
         NMTE (fraction) of the model on the held-out part.
     n_train, n_holdout : int
         Aligned samples used for the fit and for the score.
     u_range : tuple of float
-        Calibrated input range in V.
+        Calibrated input range in V: the span of the training input.
     source : str
         The bag.
+    declared_range : tuple of float
+        The range the input had to stay within, in V.
+    cv_nmte_by_order : dict
+        Order -> cross-validated NMTE (fraction) when the order was chosen ('auto'), else {}.
 
     """
 
@@ -158,12 +211,16 @@ class TrainResult:
     n_holdout: int
     u_range: tuple
     source: str
+    declared_range: tuple = ()
+    cv_nmte_by_order: dict = field(default_factory=dict)
 
 
 def train(path: PathLike, input_topic: str = TOPIC_MUSCLE_COMMAND,
           output_topic: str = TOPIC_JOINT_STATES, joint_name: str = DEFAULT_JOINT_NAME,
-          order: int = 7, monotone: bool = True, holdout_fraction: float = 0.25,
-          u_range: Optional[tuple] = None, V_max_V: float = V_MAX_V) -> TrainResult:
+          order='auto', monotone: bool = True, holdout_fraction: float = 0.25,
+          u_range: Optional[tuple] = None, V_max_V: float = V_MAX_V,
+          muscles: str = ANTAGONISTIC, output_unit: Optional[str] = None,
+          V_min_V: float = V_MIN_V, max_order: int = DEFAULT_MAX_ORDER) -> TrainResult:
     """
     Fit the slow manifold to a forced-response bag and score it on its held-out end.
 
@@ -174,66 +231,101 @@ def train(path: PathLike, input_topic: str = TOPIC_MUSCLE_COMMAND,
     input_topic, output_topic : str
         Command and joint-state topics.
     joint_name : str
-        The joint's name.
-    order : int
-        Polynomial order of ``g``.
+        The joint's (or the single muscle's) name.
+    order : 'auto' or int
+        Polynomial order of ``g``; ``'auto'`` (the default) takes the order ``1..max_order``
+        with the lowest NMTE in a cross-validation over ``CV_FOLDS`` contiguous blocks of the
+        training part (the smallest within 0.5 % of the best), see
+        :meth:`SlowManifold.fit`.
     monotone : bool
-        Fit under a monotonicity constraint (else a non-monotone least-squares fit is
-        refused).
+        Fit under a monotonicity constraint (else a fit that folds back on the calibrated
+        range is refused).
     holdout_fraction : float
         Fraction of the aligned samples, at the end of the recording, held out for the score;
         in (0, 1).
     u_range : (float, float), optional
-        Calibrated input range in V; default ``(-V_max_V, V_max_V)``.
-    V_max_V : float
-        Voltage limit defining the default range.
+        Declared input range in V; default ``(-V_max_V, V_max_V)`` on the antagonistic joint
+        and ``(V_min_V, V_max_V)`` for a single muscle.  The model's calibrated range is the
+        training input's span within it.
+    V_max_V, V_min_V : float
+        Voltage limits defining the default declared range, in V.
+    muscles : str
+        ``'antagonistic'`` or ``'single'``.
+    output_unit : str, optional
+        Unit of the observable carried by the model, ``'rad'`` or ``'m'``; default ``'rad'``
+        on the joint and ``'m'`` (a stroke) for a single muscle.
+    max_order : int
+        Highest order the cross-validation tries.
 
     Returns
     -------
     TrainResult
-        The model and its held-out NMTE.
+        The model, its held-out NMTE and (for ``'auto'``) each order's CV error.
 
     Raises
     ------
     BagError
         The bag cannot be read or aligned (see :func:`load_forced_trajectory`), has fewer
-        than ``20 (order + 1)`` training samples, or its training input has fewer than
-        ``order + 1`` distinct levels or spans less than 5 % of ``u_range``.
+        than ``20 (order + 1)`` training samples, its input leaves the declared range by more
+        than 1 % of its width, or its training input has fewer than ``order + 1`` distinct
+        levels or spans less than 5 % of the declared range.
     ModelError
         Bad arguments, a fit that fails or is not monotone, or an undefined NMTE.
 
     """
-    if isinstance(order, bool) or not isinstance(order, int) or order < 1:
-        raise ModelError(f'order must be an integer >= 1, got {order!r}')
+    fixed = parse_order(order)
     if not (isinstance(holdout_fraction, (int, float)) and 0.0 < holdout_fraction < 1.0):
         raise ModelError(f'holdout_fraction must be in (0, 1), got {holdout_fraction!r}')
+    if output_unit is None:
+        output_unit = 'm' if muscles == SINGLE else 'rad'
+    try:
+        check_layout(muscles, output_unit)
+    except ValueError as err:
+        raise ModelError(str(err)) from None
     if u_range is None:
-        if not (math.isfinite(V_max_V) and V_max_V > 0):
+        for name, value in (('V_max_V', V_max_V), ('V_min_V', V_min_V)):
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
+                raise ModelError(f'{name} must be finite and >= 0, got {value!r}')
+        if not V_max_V > 0:
             raise ModelError(f'V_max_V must be finite and > 0, got {V_max_V!r}')
-        u_range = (-float(V_max_V), float(V_max_V))
+        u_range = (-float(V_max_V), float(V_max_V)) if muscles == ANTAGONISTIC else \
+            (float(V_min_V), float(V_max_V))
     lo, hi = (float(v) for v in u_range)
     if not (math.isfinite(lo) and math.isfinite(hi) and hi > lo):
         raise ModelError(f'u_range must be finite and increasing, got {tuple(u_range)}')
-    _, u, theta = load_forced_trajectory(path, input_topic, output_topic, joint_name)
+    _, u, s = load_forced_trajectory(path, input_topic, output_topic, joint_name, muscles)
+    tol = RANGE_TOLERANCE * (hi - lo)
+    if float(np.min(u)) < lo - tol or float(np.max(u)) > hi + tol:
+        raise BagError(f'bag {path}: the input spans [{np.min(u):.6g}, {np.max(u):.6g}] V, '
+                       f'beyond the declared range [{lo:g}, {hi:g}] V (V_min_V / V_max_V): '
+                       'declare the range the rig was driven over')
     n_hold = int(round(holdout_fraction * u.size))
     n_train = u.size - n_hold
-    need = MIN_SAMPLES_PER_COEFFICIENT * (order + 1)
+    need_order = fixed if fixed is not None else 1
+    need = MIN_SAMPLES_PER_COEFFICIENT * (need_order + 1)
     if n_train < need or n_hold < 1:
         raise BagError(f'bag {path}: {u.size} aligned samples give {n_train} for training and '
-                       f'{n_hold} held out; order {order} needs at least {need} for training '
-                       'and one held out')
-    u_fit, theta_fit = u[:n_train], theta[:n_train]
+                       f'{n_hold} held out; order {need_order} needs at least {need} for '
+                       'training and one held out')
+    u_fit, s_fit = u[:n_train], s[:n_train]
     levels = np.unique(u_fit).size
-    span = float(np.max(u_fit) - np.min(u_fit))
-    if levels < order + 1 or span < MIN_SPAN_FRACTION * (hi - lo):
+    u_lo, u_hi = max(float(np.min(u_fit)), lo), min(float(np.max(u_fit)), hi)
+    if levels < need_order + 1 or u_hi - u_lo < MIN_SPAN_FRACTION * (hi - lo):
         raise BagError(f'bag {path}: the training input has {levels} distinct levels over '
-                       f'[{np.min(u_fit):.6g}, {np.max(u_fit):.6g}] V; order {order} needs at '
-                       f'least {order + 1} levels spanning {100 * MIN_SPAN_FRACTION:g} % of '
-                       f'u_range [{lo:g}, {hi:g}] V (excite the joint over more of its range)')
-    model = SlowManifold.fit([(u_fit, theta_fit)], order=order, monotone=monotone,
-                             input_unit='V', output_unit='rad', u_range=(lo, hi))
+                       f'[{np.min(u_fit):.6g}, {np.max(u_fit):.6g}] V; order {need_order} '
+                       f'needs at least {need_order + 1} levels spanning '
+                       f'{100 * MIN_SPAN_FRACTION:g} % of the declared range [{lo:g}, {hi:g}] '
+                       'V (excite the joint over more of its range)')
+    if fixed is None:
+        # the CV tries orders up to what the data can carry
+        max_order = max(1, min(int(max_order), n_train // MIN_SAMPLES_PER_COEFFICIENT - 1,
+                               levels - 1))
+    model = SlowManifold.fit([(u_fit, s_fit)], order=fixed, max_order=max_order,
+                             monotone=monotone, input_unit='V', output_unit=output_unit,
+                             u_range=(u_lo, u_hi), n_folds_single=CV_FOLDS)
     try:
-        score = nmte(theta[n_train:], model.predict(u[n_train:]))
+        score = nmte(s[n_train:], model.predict(u[n_train:]))
     except ValueError as err:
         raise ModelError(f'bag {path}: the held-out NMTE is undefined: {err}') from None
-    return TrainResult(model, score, n_train, n_hold, (lo, hi), str(path))
+    cv = dict(model.fit_info.get('cv_nmte_by_order', {}))
+    return TrainResult(model, score, n_train, n_hold, (u_lo, u_hi), str(path), (lo, hi), cv)

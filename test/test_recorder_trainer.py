@@ -94,7 +94,11 @@ def test_trainer_one_shot_writes_a_params_file_feedforward_accepts(forced_bag, t
         env=_env(), capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stderr
     model = read_params_yaml(out, 'feedforward')
-    assert model.input_unit == 'V' and model.output_unit == 'rad' and model.order == 7
+    assert model.input_unit == 'V' and model.output_unit == 'rad'
+    # order: auto (the default) prints the chosen order and every order's CV error
+    assert f'order={model.order} ' in proc.stdout, proc.stdout
+    assert 'order: auto, cross-validated NMTE by order 1: ' in proc.stdout, proc.stdout
+    assert ', 7: ' in proc.stdout and 1 <= model.order <= 7
     context = rclpy.Context()
     rclpy.init(context=context, domain_id=86)
     try:

@@ -38,7 +38,8 @@ CLI_CASES = [
     # (console script, --ros-args, words the one line must hold)
     ('trainer', ['-p', 'V_max_V:=4000'],
      ['parameter V_max_V', '4000', 'an integer', 'expected a double']),
-    ('trainer', ['-p', 'order:=0'], ['parameter order', ' 0 ', '[1, 15]']),
+    ('trainer', ['-p', 'order:=0'], ['parameter order', ' 0 ', "'auto'", '[1, 15]']),
+    ('trainer', ['-p', 'order:=best'], ['parameter order', "'best'", "'auto'", '[1, 15]']),
     ('trainer', ['-p', 'holdout_fraction:=0.95'],
      ['parameter holdout_fraction', '0.95', '[0.05, 0.9]']),
     ('trainer', ['-p', 'one_shot:=maybe'], ['parameter one_shot', "'maybe'", 'expected a bool']),
@@ -82,6 +83,10 @@ def test_console_scripts_refuse_bad_start_up_parameters_with_one_line_and_status
 
 def _bad_values(default, descriptor):
     """Yield (value, words) overrides the node must refuse for this parameter."""
+    if descriptor.dynamic_typing:            # e.g. trainer's order: 'auto' or an integer
+        yield 2.5, ['is refused']
+        yield 'zigzag', ['is refused']
+        return
     wrong = {bool: 'yes', int: 2.5, float: 4000, str: 3, list: 3}[type(default)]
     yield wrong, ['expected']
     for r in list(descriptor.integer_range) + list(descriptor.floating_point_range):

@@ -108,18 +108,22 @@ def test_forced_bag_aligns_to_what_record_forced_records(forced):
 
 def test_train_on_forced_bag_matches_the_direct_fit_and_generalises(forced):
     path, _, _ = forced
-    result = training.train(path)
+    result = training.train(path, order=7)
     _, u, theta = training.load_forced_trajectory(path)
     n_hold = int(round(0.25 * u.size))
     assert (result.n_train, result.n_holdout) == (u.size - n_hold, n_hold)
-    assert result.u_range == (-8000.0, 8000.0) and result.source == str(path)
+    # the calibrated range is what the training part excited, within the declared +-V_max
+    span = (float(u[:result.n_train].min()), float(u[:result.n_train].max()))
+    assert result.u_range == span and result.source == str(path)
+    assert -8000.0 <= span[0] < -5000.0 and 5000.0 < span[1] <= 8000.0
+    assert result.declared_range == (-8000.0, 8000.0) and result.cv_nmte_by_order == {}
+    assert (result.model.u_min, result.model.u_max) == span
     assert result.model.order == 7 and result.model.increasing
     assert (result.model.input_unit, result.model.output_unit) == ('V', 'rad')
     assert 0.0 < result.nmte_holdout < 0.12
     direct = SlowManifold.fit([(u[:result.n_train], theta[:result.n_train])], order=7,
-                              monotone=True, input_unit='V', output_unit='rad',
-                              u_range=(-8000.0, 8000.0))
-    grid = np.linspace(-8000.0, 8000.0, 101)
+                              monotone=True, input_unit='V', output_unit='rad', u_range=span)
+    grid = np.linspace(*span, 101)
     np.testing.assert_allclose(result.model.predict(grid), direct.predict(grid), rtol=0,
                                atol=1e-12)
     np.testing.assert_allclose(result.model.coefficients, direct.coefficients, rtol=1e-12)
@@ -185,12 +189,15 @@ def test_too_few_samples_are_refused(tmp_path):
 def test_too_little_input_range_is_refused(tmp_path):
     constant = _ramp_bag(tmp_path / 'constant', 400, lambda k: 2000.0)
     with pytest.raises(BagError) as exc:
-        training.train(constant)
+        training.train(constant, order=7)
     _one_line(exc, '1 distinct levels', 'order 7')
+    with pytest.raises(BagError) as exc:
+        training.train(constant)                    # 'auto' needs two levels at least
+    _one_line(exc, '1 distinct levels', 'order 1')
     narrow = _ramp_bag(tmp_path / 'narrow', 400, lambda k: 2000.0 + 0.5 * k)  # 200 V span
     with pytest.raises(BagError) as exc:
         training.train(narrow)
-    _one_line(exc, '5 % of u_range')
+    _one_line(exc, '5 % of the declared range [-8000, 8000] V')
     assert training.train(narrow, u_range=(1900.0, 2300.0), order=2).model.order == 2
 
 
@@ -223,10 +230,134 @@ def test_a_fit_that_is_not_monotone_is_refused(tmp_path):
 
 def test_bad_arguments_are_refused(forced):
     path, _, _ = forced
-    for kwargs in ({'order': 0}, {'holdout_fraction': 0.0}, {'holdout_fraction': 1.0},
-                   {'u_range': (1.0, -1.0)}, {'V_max_V': -5.0}):
+    for kwargs in ({'order': 0}, {'order': 'seven'}, {'order': 16}, {'order': True},
+                   {'holdout_fraction': 0.0}, {'holdout_fraction': 1.0},
+                   {'u_range': (1.0, -1.0)}, {'V_max_V': -5.0},
+                   {'muscles': 'single', 'output_unit': 'mm'},
+                   {'output_unit': 'm'}):
         with pytest.raises(ModelError):
             training.train(path, **kwargs)
+
+
+# ---------------------------------------------------------------------------- one muscle
+def _lagged(u, g, tau_s, dt_s):
+    """First-order lag ``tau s' = g(u) - s`` of a static map (a slow, one-sided muscle)."""
+    s = np.zeros_like(u)
+    a = dt_s / tau_s
+    for k in range(1, u.size):
+        s[k] = s[k - 1] + a * (g(u[k]) - s[k - 1])
+    return s
+
+
+def _hasel_map(v):
+    """Return a Peano-HASEL-like static stroke in m (zips from 1 kV, about 5.3 mm at 8 kV)."""
+    return 5.3e-3 * np.tanh(np.clip(v - 1000.0, 0.0, None) / 1500.0)
+
+
+def _single_bag(path, u, s, period_ns=10_000_000, name='hasel', antagonistic=False):
+    """Write a forced-response bag of one muscle (or of the joint, u signed)."""
+    from hasel_ssm_ros import interfaces as itf
+    names = itf.muscle_names(name, itf.ANTAGONISTIC if antagonistic else itf.SINGLE)
+    with BagWriter(path) as bag:
+        bag.add_topic('/joint_states', JOINT_STATE_TYPE)
+        bag.add_topic('/muscle_command', JOINT_STATE_TYPE)
+        for k in range(u.size):
+            stamp = T0_NS + k * period_ns
+            bag.write('/joint_states', stamp, joint_state(stamp, [name], [s[k]]))
+            v = float(u[k])
+            command = (max(v, 0.0), max(-v, 0.0), int(v > 0), int(v < 0))
+            position, velocity, effort = itf.muscle_arrays(names, command)
+            bag.write('/muscle_command', stamp + 1, joint_state(
+                stamp, names, position=position, velocity=velocity, effort=effort))
+    return path
+
+
+@pytest.fixture(scope='module')
+def one_muscle(tmp_path_factory):
+    """100 Hz, 200 s of a slow random 0..8 kV forcing of one muscle (the bench case)."""
+    _, u = random_excitation(200.0, 0.01, 0.0, 8000.0, 2.0, seed=5, u_start=0.0)
+    s = _lagged(u, _hasel_map, 0.1, 0.01)
+    s = s + 5e-6 * np.random.default_rng(5).standard_normal(u.size)
+    return _single_bag(tmp_path_factory.mktemp('one') / 'bag', u, s), u, s
+
+
+def test_a_single_muscle_bag_trains_a_one_sided_model_whose_inverse_stays_in_the_data(
+        one_muscle):
+    bag, u, _ = one_muscle
+    with pytest.raises(BagError) as exc:            # the antagonistic layout is the default
+        training.train(bag, joint_name='hasel')
+    _one_line(exc, "names are ['hasel']", 'set muscles: single')
+    result = training.train(bag, joint_name='hasel', muscles='single')
+    model = result.model
+    assert (model.input_unit, model.output_unit) == ('V', 'm')
+    assert result.declared_range == (0.0, 8000.0)
+    n = result.n_train
+    assert (model.u_min, model.u_max) == (float(u[:n].min()), float(u[:n].max()))
+    assert 0.0 <= model.u_min < 100.0 and model.u_max > 7000.0
+    # the inverse of the lowest stroke (and of anything below it) is the range's low end
+    low = float(model.predict(model.u_min))
+    for target in (low - 1e-3, low):
+        assert model.inverse(target) == pytest.approx(model.u_min)
+    assert model.u_min <= model.inverse(0.0) < 1500.0     # no negative voltage for 0 mm
+    grid = np.linspace(-2e-3, 8e-3, 201)
+    v = model.inverse(grid)
+    assert np.all(v >= model.u_min) and np.all(v <= model.u_max) and np.all(np.diff(v) >= 0)
+    # the order is the cross-validated one, each order's CV error is reported
+    assert set(result.cv_nmte_by_order) == set(range(1, 8))
+    best = min(result.cv_nmte_by_order.values())
+    assert model.order == min(k for k, e in result.cv_nmte_by_order.items()
+                              if e <= 1.005 * best)
+    assert model.order >= 3 and result.nmte_holdout < 0.06
+
+
+def test_data_beyond_the_declared_range_are_refused_in_one_line(one_muscle):
+    bag, u, _ = one_muscle
+    with pytest.raises(BagError) as exc:
+        training.train(bag, joint_name='hasel', muscles='single', V_max_V=4000.0)
+    _one_line(exc, f'{u.max():.6g}', 'beyond the declared range [0, 4000] V')
+    with pytest.raises(BagError) as exc:
+        training.train(bag, joint_name='hasel', muscles='single', V_min_V=1000.0)
+    _one_line(exc, 'beyond the declared range [1000, 8000] V')
+
+
+def test_the_cross_validation_picks_a_low_order_for_a_linear_map(tmp_path):
+    _, u = random_excitation(100.0, 0.01, 0.0, 6000.0, 1.0, seed=8, u_start=0.0)
+    s = 1e-6 * u + 2e-6 * np.random.default_rng(8).standard_normal(u.size)
+    result = training.train(_single_bag(tmp_path / 'bag', u, s), joint_name='hasel',
+                            muscles='single', order='auto')
+    assert result.model.order == 1, result.cv_nmte_by_order
+
+
+def _chirp(top_V, tau_s):
+    """Return a chirp over [0, top_V] (0.02 to 2 Hz in 60 s) and its lagged HASEL stroke."""
+    t = np.arange(0.0, 60.0, 0.01)
+    u = 0.5 * top_V * (1.0 + np.sin(2.0 * np.pi * np.cumsum(0.02 + 2.0 * t / 60.0) * 0.01))
+    return u, _lagged(u, _hasel_map, tau_s, 0.01)
+
+
+def test_a_fold_back_fit_on_a_chirp_that_excites_part_of_the_range_is_refused(tmp_path):
+    # A chirp over 0..5 kV of the joint's +-8 kV: the order-7 least-squares fit rises over
+    # the data and climbs to tens of metres at -8 kV.  Measured against that extrapolated
+    # image the fold inside the data looked like 0.02 %, and the fit was taken as a
+    # *decreasing* map (inverse(1 mm) > inverse(3 mm)): the span and the direction are
+    # now those of the excited inputs, so it is refused.
+    u, s = _chirp(5000.0, 0.2)
+    with pytest.raises(NonMonotoneError) as exc:
+        SlowManifold.fit([(u, s)], order=7, monotone=False, u_range=(-8000.0, 8000.0))
+    _one_line(exc, 'not monotone on [-8000, 8000] V')
+    # the trainer calibrates on what was excited: there the same fit is monotone
+    bag = _single_bag(tmp_path / 'joint', u, s, name='elbow', antagonistic=True)
+    result = training.train(bag, order=7, monotone=False, holdout_fraction=0.1)
+    model = result.model
+    assert 0.0 <= model.u_min and model.u_max <= 5000.0
+    assert model.inverse(1e-3) < model.inverse(3e-3)
+    # a chirp fast enough for the fit to fold inside the data is refused there too
+    u, s = _chirp(5000.0, 0.02)
+    bag = _single_bag(tmp_path / 'fast', u, s, name='elbow', antagonistic=True)
+    with pytest.raises(NonMonotoneError) as exc:
+        training.train(bag, order=7, monotone=False, holdout_fraction=0.1)
+    _one_line(exc, 'not monotone on [', 'Fit with monotone=True')
+    assert training.train(bag, order=7, monotone=True, holdout_fraction=0.1).model.increasing
 
 
 # ---------------------------------------------------------------------------- params files

@@ -426,16 +426,24 @@ class SlowManifold:
         Refuse a ``g`` that folds back over the calibrated range.
 
         The fold is measured on ``g`` itself: the largest drop below the running extreme (in
-        the direction ``g`` mostly moves) must stay under ``MONOTONE_TOLERANCE`` of the image
-        span. Smaller wiggles, such as a fitted slope of 1e-12 of the wrong sign where the
-        true ``dg/du`` vanishes, leave the inverse unique to that precision and are accepted.
+        the direction ``g`` moves) must stay under ``MONOTONE_TOLERANCE`` of the image span.
+        Smaller wiggles, such as a fitted slope of 1e-12 of the wrong sign where the true
+        ``dg/du`` vanishes, leave the inverse unique to that precision and are accepted.
+        The span and the direction are those of the *excited* inputs when :meth:`fit` knows
+        them (``fit_info['excited_range']``): a polynomial's growth where no data were (a
+        range declared wider than the excitation) must not make a fold inside the data look
+        small.
         """
         u = np.linspace(self.u_min, self.u_max, _MONOTONE_GRID)
         g = self.predict(u)
-        span = float(np.max(g) - np.min(g))
+        ref = g
+        excited = self.fit_info.get('excited_range') if isinstance(self.fit_info, dict) else None
+        if excited is not None and excited[1] > excited[0]:
+            ref = self.predict(np.linspace(excited[0], excited[1], _MONOTONE_GRID))
+        span = float(np.max(ref) - np.min(ref))
         if span == 0.0:
             raise ModelError('g(u) is constant over the calibrated range; it cannot be inverted')
-        h = g if g[-1] >= g[0] else -g
+        h = g if ref[-1] >= ref[0] else -g
         fold = np.maximum.accumulate(h) - h
         if np.max(fold) > MONOTONE_TOLERANCE * span:
             bad = u[fold > MONOTONE_TOLERANCE * span]
@@ -540,7 +548,9 @@ class SlowManifold:
         scaled = solve(np.ones(u.size, dtype=bool), order)
         coef = scaled / scale ** np.arange(order + 1)
         resid = s - np.polynomial.polynomial.polyval(z, scaled)
+        excited = (max(float(u.min()), u_min), min(float(u.max()), u_max))
         info = {'cv_nmte_by_order': cv, 'order': order, 'ridge': ridge, 'monotone': monotone,
+                'excited_range': excited,
                 'train_rms': float(np.sqrt(np.mean(resid ** 2))), 'n_samples': int(u.size),
                 'n_trajectories': int(np.unique(groups).size)}
         return cls(coef, u_min, u_max, input_unit=input_unit, output_unit=output_unit,

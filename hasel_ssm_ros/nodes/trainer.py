@@ -16,8 +16,13 @@
 ``trainer``: fits the slow manifold from a recorded rosbag2 bag and hands it to ``feedforward``.
 
 Reads a bag (mcap or sqlite3; topic names and the joint name as parameters), aligns input
-``u = V_right - V_left`` (``muscle_command``) and output ``theta`` (``joint_states``) by stamp,
-fits the SM (order 7 by default, monotone), reports the NMTE on the held-out last part, declares
+``u`` (``muscle_command``: ``V_right - V_left`` on the antagonistic joint, the muscle's voltage
+with ``muscles: single``) and output ``s`` (``joint_states``: rad, or a stroke in m with
+``output_unit: m``) by stamp, fits the SM over the input span the recording excited (within
+``[-V_max, V_max]``, or ``[V_min, V_max]`` for a single muscle; data beyond it are refused),
+with the order chosen by cross-validation over contiguous blocks (``order: auto``, the
+default; each order's CV error is logged) or fixed, monotone, reports the NMTE on the
+held-out last part, declares
 the model as its own ``model`` parameter (JSON, read-only from outside), writes a params YAML
 that ``--params-file`` accepts (atomically: never a partial file) and pushes the model to the
 running ``feedforward`` node through its standard SetParameters service.
@@ -37,12 +42,13 @@ import sys
 from hasel_ssm_ros import interfaces as itf
 from hasel_ssm_ros.io.bags import BagError
 from hasel_ssm_ros.io.params import write_params_yaml
-from hasel_ssm_ros.model.slow_manifold import ModelError
+from hasel_ssm_ros.limits import V_MIN_V
+from hasel_ssm_ros.model.slow_manifold import DEFAULT_MAX_ORDER, ModelError
 from hasel_ssm_ros.nodes.common import declare, init_or_explain, ParamGuard, run
 from hasel_ssm_ros.nodes.shared_limits import declare_layout, declare_shared_limits
-from hasel_ssm_ros.training import train
+from hasel_ssm_ros.training import MAX_ORDER, parse_order, train
 from rcl_interfaces.msg import Parameter as ParameterMsg
-from rcl_interfaces.msg import ParameterType, ParameterValue
+from rcl_interfaces.msg import ParameterDescriptor, ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
 import rclpy
 from rclpy.node import Node
@@ -66,7 +72,10 @@ class Trainer(Node):
         shared = declare_shared_limits(self, 'joint_name', 'V_max_V')
         self.muscles, self.output_unit = declare_layout(self)
         self.joint_name = shared['joint_name']
-        self.order = declare(self, 'order', 7, 'polynomial order of the SM', 1, 15)
+        self.order = self._declare_order()
+        self.V_min = declare(self, 'V_min_V', V_MIN_V, 'lowest voltage V_min in V of the range '
+                             'a single muscle was driven over (muscles: single; the joint '
+                             'uses [-V_max, V_max])', 0.0, 1e5)
         self.holdout = declare(self, 'holdout_fraction', 0.25, 'held-out last fraction of the '
                                'recording for the NMTE', 0.05, 0.9)
         self.V_max = shared['V_max_V']
@@ -91,9 +100,27 @@ class Trainer(Node):
             self._pending = True
         self.create_timer(0.1, self._work)
 
+    def _declare_order(self):
+        """Declare ``order`` ('auto' or an integer, dynamically typed); return it checked."""
+        desc = ParameterDescriptor(
+            description=f"polynomial order of the SM: 'auto' (cross-validated over 1.."
+                        f'{DEFAULT_MAX_ORDER} on contiguous blocks of the recording) or an '
+                        f'integer in 1..{MAX_ORDER}', dynamic_typing=True)
+        value = self.declare_parameter('order', 'auto', desc).value
+        try:
+            parse_order(value)
+        except ModelError:
+            raise ValueError(f"parameter order: {value!r} is refused: 'auto' or an integer in "
+                             f'[1, {MAX_ORDER}]') from None
+        return value
+
     def _check(self, values):
         if values['model'] != self.get_parameter('model').value and not self._allow_model:
             raise ValueError('model is set by the trainer itself (read-only from outside)')
+        parse_order(values['order'])
+        if values['V_min_V'] >= values['V_max_V']:
+            raise ValueError(f"V_min_V ({values['V_min_V']}) must be below V_max_V "
+                             f"({values['V_max_V']})")
 
     def _apply(self, values, changed):
         for name in ('bag', 'output_yaml', 'input_topic', 'output_topic', 'joint_name',
@@ -105,6 +132,7 @@ class Trainer(Node):
         self.order = values['order']
         self.holdout = values['holdout_fraction']
         self.V_max = values['V_max_V']
+        self.V_min = values['V_min_V']
         self.push_timeout_s = values['push_timeout_s']
         if not self.one_shot and (('retrain' in changed and values['retrain'])
                                   or ('bag' in changed and values['bag'])):
@@ -140,7 +168,8 @@ class Trainer(Node):
         if not self.bag:
             raise BagError('parameter bag is empty: which bag should I train from?')
         res = train(self.bag, self.input_topic, self.output_topic, self.joint_name,
-                    order=self.order, holdout_fraction=self.holdout, V_max_V=self.V_max)
+                    order=self.order, holdout_fraction=self.holdout, V_max_V=self.V_max,
+                    V_min_V=self.V_min, muscles=self.muscles, output_unit=self.output_unit)
         text = res.model.to_json()
         if self.output_yaml:
             write_params_yaml(self.output_yaml, self.params_node, res.model)
@@ -151,8 +180,9 @@ class Trainer(Node):
             self._allow_model = False
         self.result = res
         self.get_logger().info(
-            f'trained order-{self.order} SM on {res.n_train} samples of {self.bag}; held-out '
-            f'NMTE {100.0 * res.nmte_holdout:.2f} % on {res.n_holdout} samples'
+            f'trained order-{res.model.order} SM ({describe_order(res)}) on {res.n_train} '
+            f'samples of {self.bag} over [{res.u_range[0]:.6g}, {res.u_range[1]:.6g}] V; '
+            f'held-out NMTE {100.0 * res.nmte_holdout:.2f} % on {res.n_holdout} samples'
             + (f'; wrote {self.output_yaml}' if self.output_yaml else ''))
         if self.target and not self.one_shot:
             self.push(text)
@@ -208,6 +238,14 @@ class Trainer(Node):
             self.get_logger().error(f'{self._client_name} refused the model: {result.reason}')
 
 
+def describe_order(res) -> str:
+    """Return how the order was chosen: each order's CV NMTE in %, or 'fixed'."""
+    if not res.cv_nmte_by_order:
+        return 'fixed'
+    table = ', '.join(f'{k}: {100.0 * e:.3g} %' for k, e in sorted(res.cv_nmte_by_order.items()))
+    return f'auto, cross-validated NMTE by order {table}'
+
+
 def _one_line(exc) -> str:
     return ' '.join(str(exc).split())
 
@@ -228,9 +266,12 @@ def main(args=None):
         return run(Trainer, args)
     try:
         res = node.train_once()
-        print(f'trained: bag={node.bag} order={node.order} n_train={res.n_train} '
+        print(f'trained: bag={node.bag} order={res.model.order} n_train={res.n_train} '
               f'n_holdout={res.n_holdout} nmte_holdout={res.nmte_holdout:.6f} '
-              f'output_yaml={node.output_yaml or "-"}')
+              f'u_min_V={res.u_range[0]:.6g} u_max_V={res.u_range[1]:.6g} '
+              f'output_unit={res.model.output_unit} output_yaml={node.output_yaml or "-"}')
+        if res.cv_nmte_by_order:
+            print(f'order: {describe_order(res)}')
         status = 0
     except (BagError, ModelError, OSError) as exc:
         print(f'trainer: {_one_line(exc)}', file=sys.stderr)
