@@ -1,6 +1,7 @@
 # Simulated antagonistic HASEL-clutch joint (hasel_ssm_ros.plant.joint.JointParams), SI units
 # in every key.  These are the package defaults; each value's reasoning is in the JointParams
-# docstring.  Both muscles use config/hasel_actuator.yaml's defaults unless overridden here
+# docstring.  Both muscles use plant.joint.JOINT_MUSCLE (the earlier 15-pouch HASEL, not
+# config/hasel_actuator.yaml) unless overridden here
 # with a partial mapping, e.g.  muscle_left: {k_N_per_m: 480.0}
 muscle_preload_N: 0.5               # muscle return-spring pretension [N] (threshold ~1.9 kV)
 pulley_radius_m: 12.0e-3            # tendon pulley radius r [m]

@@ -26,7 +26,9 @@ CONFIG = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))
 def test_shipped_hasel_yaml_holds_the_package_defaults():
     assert modeling.load_hasel_params(CONFIG) == HaselParams()
     with open(CONFIG) as f:
-        assert set(yaml.safe_load(f)) == set(HaselParams.__dataclass_fields__)
+        # every field, the fill given as fill_ratio (derived, not a free alpha0_rad)
+        assert set(yaml.safe_load(f)) == (set(HaselParams.__dataclass_fields__)
+                                          - {'alpha0_rad'}) | {'fill_ratio'}
 
 
 def test_bad_params_file_is_refused_with_its_name(tmp_path, capsys):

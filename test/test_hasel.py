@@ -24,7 +24,7 @@ import pytest
 
 @pytest.fixture(scope='module')
 def act():
-    """Return the default 15-pouch actuator."""
+    """Return the default actuator (the calibrated 14-pouch Peano-HASEL)."""
     return HaselActuator()
 
 
@@ -68,7 +68,8 @@ def test_electrode_limited_geometry():
     assert geo.alpha_max_rad < 0.5 * np.pi
     l_e = geo.at_alpha(np.array([geo.alpha_max_rad]))[1][0]
     assert l_e == pytest.approx(4.9e-3, rel=1e-9)
-    act = HaselActuator(HaselParams(alpha0_rad=0.2))
+    act = HaselActuator(HaselParams.from_dict({'fill_ratio': 0.5}))
+    assert act.geometries[0].electrode_limited
     assert act.static_stroke_m(8000.0) == pytest.approx(act.max_total_stroke_m)
 
 
@@ -126,7 +127,7 @@ def test_equilibrium_state_is_fixed_point(act):
     assert np.max(np.abs(fv)) < 1e-6 * act.params.g_m_per_s2
     assert np.max(np.abs(fq)) < 1e-9 * 7000.0 / act.params.R_ohm
     assert np.all(act.rest_state() == 0.0)
-    assert act.rest_state().shape == (act.state_size,) == (45,)
+    assert act.rest_state().shape == (act.state_size,) == (3 * act.params.n_pouches,)
 
 
 def test_heavier_load_higher_threshold():
@@ -138,8 +139,8 @@ def test_heavier_load_higher_threshold():
 
 
 def test_step_converges_to_static(act):
-    """A constant-voltage step from rest settles on the static stroke."""
-    t = np.arange(801) * 1e-3
+    """A constant-voltage step from rest settles on the static stroke (RC-limited, ~0.2 s)."""
+    t = np.arange(3001) * 1e-3
     for u in (4000.0, 6500.0, 8000.0):
         tr = act.simulate(t, np.full(t.size, u))
         assert isinstance(tr, Trajectory)
@@ -185,7 +186,7 @@ def test_zero_voltage_from_rest_stays_at_rest(act):
 
 def test_release_returns_to_stop(act):
     """Dropping the voltage from an equilibrium brings every pouch back onto x = 0."""
-    t = np.arange(301) * 1e-3
+    t = np.arange(1001) * 1e-3
     tr = act.simulate(t, np.zeros(t.size), x0=act.equilibrium_state(8000.0))
     assert tr.y[0] == pytest.approx(act.static_stroke_m(8000.0))
     assert np.all(np.diff(tr.y) <= 1e-12)
@@ -235,13 +236,13 @@ def test_identical_pouches_general_path(act):
 def test_pouch_spread(act, spread_act):
     """Spread pouches differ slightly; total stroke is the sum of the pouch strokes."""
     strokes = spread_act.pouch_static_strokes_m(8000.0)
-    assert strokes.shape == (15,)
+    assert strokes.shape == (spread_act.n_pouches,)
     assert np.std(strokes) > 0.0
     total = spread_act.static_stroke_m(8000.0)
     assert total == pytest.approx(strokes.sum())
     rel = abs(total - act.static_stroke_m(8000.0)) / act.static_stroke_m(8000.0)
     assert 0.0 < rel < 0.05
-    t = np.arange(601) * 1e-3
+    t = np.arange(3001) * 1e-3
     tr = spread_act.simulate(t, np.full(t.size, 8000.0))
     x, _, _ = spread_act.split_state(tr.x)
     assert np.allclose(tr.y, x.sum(axis=1), rtol=0.0, atol=1e-15)
@@ -249,7 +250,7 @@ def test_pouch_spread(act, spread_act):
     assert np.std(x[-1]) > 0.0
     assert np.all(x <= spread_act.x_max_m)
     lam = spread_act.linearised_eigenvalues(6000.0)
-    assert lam.shape == (45,)
+    assert lam.shape == (3 * spread_act.n_pouches,)
     assert np.all(lam.real < 0.0)
 
 
@@ -263,14 +264,14 @@ def test_pouch_spread_is_seeded():
 
 
 def test_eigenvalues_time_scale_separation(act):
-    """Above threshold: stable, slow real mode of tens of ms, clearly separated."""
+    """Above threshold: stable, slow real (RC-limited) mode of ~0.2 s, clearly separated."""
     for u in (4000.0, 6000.0, 8000.0):
         lam = act.linearised_eigenvalues(u)
         assert lam.shape == (act.state_size,)
         assert np.all(lam.real < 0.0)
         slow = lam[0]
         assert abs(slow.imag) < 1e-9
-        assert 10.0 < -slow.real < 100.0
+        assert 2.0 < -slow.real < 20.0
         faster = lam[np.abs(lam - slow) > 1e-3 * abs(slow)]
         assert np.min(np.abs(faster)) > 3.0 * abs(slow)
 

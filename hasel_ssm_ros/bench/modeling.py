@@ -170,19 +170,16 @@ def load_hasel_params(path: str) -> HaselParams:
     """
     Read HaselParams from a YAML mapping (see ``config/hasel_actuator.yaml``).
 
-    Raises ``ValueError`` naming the file and the bad key or value.
+    Missing keys keep the package defaults; the fill may be given as ``alpha0_rad`` or as
+    ``fill_ratio`` (:meth:`HaselParams.from_dict`).  Raises ``ValueError`` naming the file
+    and the bad key or value.
     """
     data = read_yaml(path, 'HaselParams file')
     if not isinstance(data, dict):
         raise ValueError(f'{path}: expected a mapping of HaselParams fields')
-    for key, value in data.items():
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise ValueError(f'{path}: {key} must be a number, got {value!r}')
     try:
-        return HaselParams(**data)
-    except TypeError as exc:
-        raise ValueError(f'{path}: {exc}') from None
-    except ValueError as exc:
+        return HaselParams.from_dict(data)
+    except (TypeError, ValueError) as exc:
         raise ValueError(f'{path}: {exc}') from None
 
 

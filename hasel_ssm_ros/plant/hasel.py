@@ -30,7 +30,7 @@ each constant are in ``doc/hasel_model.md``.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, fields, replace
 from typing import Tuple
 
 from hasel_ssm_ros.limits import V_MAX_V
@@ -45,14 +45,127 @@ _N_ALPHA_GRID = 4001
 _N_TABLE = 8193
 
 
+def _seg(alpha):
+    """Return ``(alpha - sin alpha cos alpha) / alpha^2`` and its derivative."""
+    s, c = np.sin(alpha), np.cos(alpha)
+    num = alpha - s * c
+    f = num / alpha ** 2
+    df = (2.0 * s * s * alpha - 2.0 * num) / alpha ** 3
+    return f, df
+
+
+def design_fill_area_m2(L_p_m: float, L_e_m: float) -> float:
+    """
+    Return the design liquid cross-section ``A_d = (L_p - L_e)^2 / pi`` of a pouch in m^2.
+
+    The fill at which the unzipped part of the pouch becomes a full circle (``alpha = pi/2``,
+    both films semicircles of arc length ``L_p - L_e``) exactly when the electrodes are fully
+    zipped (``l_e = L_e``): Kellaris (2019)'s design rule, and the fill of the open PH-HASEL
+    model.  Less liquid lets the electrodes zip completely before the pouch is round, more
+    leaves part of the electrodes unused.
+
+    Parameters
+    ----------
+    L_p_m, L_e_m : float
+        Pouch and electrode length in m, ``0 < L_e < L_p``.
+
+    Returns
+    -------
+    float
+        ``A_d`` in m^2 (the liquid volume per pouch is ``A_d w``).
+
+    """
+    return (float(L_p_m) - float(L_e_m)) ** 2 / np.pi
+
+
+def fill_area_m2(L_p_m: float, alpha0_rad: float) -> float:
+    """
+    Return the liquid cross-section ``A = 1/2 L_p^2 (alpha0 - sin alpha0 cos alpha0) / alpha0^2``.
+
+    Parameters
+    ----------
+    L_p_m : float
+        Pouch length in m.
+    alpha0_rad : float
+        Unzipped half-angle in rad, in ``(0, pi/2]``.
+
+    Returns
+    -------
+    float
+        ``A`` in m^2.
+
+    """
+    return float(0.5 * L_p_m ** 2 * _seg(float(alpha0_rad))[0])
+
+
+def alpha0_from_fill(L_p_m: float, L_e_m: float, fill_ratio: float = 1.0) -> float:
+    """
+    Return the unzipped half-angle ``alpha0`` in rad of a pouch holding a given fill.
+
+    Solves ``1/2 L_p^2 (alpha0 - sin alpha0 cos alpha0) / alpha0^2 = fill_ratio A_d`` with
+    ``A_d`` of :func:`design_fill_area_m2` (bisection; the segment area of an arc of fixed
+    length grows strictly with ``alpha`` up to the semicircle, so the root is unique).
+
+    Parameters
+    ----------
+    L_p_m, L_e_m : float
+        Pouch and electrode length in m, ``0 < L_e < L_p``.
+    fill_ratio : float, optional
+        Liquid cross-section as a multiple of the design fill ``A_d`` (default 1, the design
+        fill); must be > 0 and leave ``alpha0 < pi/2``, i.e. ``fill_ratio A_d < L_p^2 / pi``.
+
+    Returns
+    -------
+    float
+        ``alpha0`` in rad, in ``(0, pi/2)``.
+
+    """
+    L_p, L_e, ratio = float(L_p_m), float(L_e_m), float(fill_ratio)
+    if not (np.isfinite(L_p) and np.isfinite(L_e) and 0.0 < L_e < L_p):
+        raise ValueError(f'need 0 < L_e_m < L_p_m, got L_p_m={L_p_m!r}, L_e_m={L_e_m!r}')
+    target = ratio * design_fill_area_m2(L_p, L_e)
+    if not np.isfinite(ratio) or ratio <= 0.0 or target >= L_p ** 2 / np.pi:
+        raise ValueError(f'fill_ratio must be > 0 and below (L_p / (L_p - L_e))^2 = '
+                         f'{(L_p / (L_p - L_e)) ** 2:.6g} (a round pouch), got {fill_ratio!r}')
+    lo, hi = 1e-9, 0.5 * np.pi
+    for _ in range(200):
+        mid = 0.5 * (lo + hi)
+        if fill_area_m2(L_p, mid) < target:
+            lo = mid
+        else:
+            hi = mid
+    return 0.5 * (lo + hi)
+
+
+PEANO_N_POUCHES = 14
+"""Pouches of the published Peano-HASEL (the open PH-HASEL model's actuator)."""
+PEANO_L_P_M = 9.86e-3
+"""Its pouch length ``L_p`` in m."""
+PEANO_L_E_M = 4.94e-3
+"""Its electrode length ``L_e`` in m."""
+PEANO_K_LUMPED_N_PER_M = 458.18
+"""Its identified stiffness in N/m of the whole actuator (14 pouches lumped into one)."""
+PEANO_R_LUMPED_OHM = 3.246e7
+"""
+Its identified series resistance in ohm of the whole actuator (the identification at the finest
+step, 0.2 ms, of the open model; its final 5.56e7 does not reproduce the measured rise time,
+see ``doc/hasel_model.md``).
+"""
+
+
 @dataclass(frozen=True)
 class HaselParams:
     """
     Physical parameters of the N-pouch HASEL actuator (SI units in every name).
 
-    The defaults describe the paper's 15-pouch actuator; where each value comes from (and
-    why ``alpha0_rad``, ``c_N_s_per_m`` and ``C_par_F``, which the paper does not give, are
-    chosen as they are) is in ``doc/hasel_model.md``.
+    The defaults describe the published 14-pouch Peano-HASEL of the open PH-HASEL model and
+    its measurements (``config/peano_hasel_14.yaml``): its geometry, load and film, its fill
+    derived from the geometry (:func:`alpha0_from_fill` with the design fill), its lumped
+    stiffness and resistance converted to per-pouch values.  They reproduce the measured
+    5.5 kV step (final stroke and rise time); where each value comes from, the conversions
+    and why ``c_N_s_per_m`` and ``C_par_F``, which the source does not give, are chosen as they
+    are is in ``doc/hasel_model.md``.  The antagonistic joint keeps the earlier 15-pouch values
+    (:data:`hasel_ssm_ros.plant.joint.JOINT_MUSCLE`).
 
     Attributes
     ----------
@@ -70,15 +183,19 @@ class HaselParams:
         Relative permittivity of the film (dimensionless).
     alpha0_rad : float
         Half-angle of the unzipped pouch's circular segments in rad, in ``(0, pi/2)``; fixes
-        the liquid cross-section ``A``.
+        the liquid cross-section ``A`` (:func:`fill_area_m2`).  Default: derived from the
+        design fill, ``alpha0_from_fill(L_p, L_e, 1.0)`` = 0.2405 rad; :meth:`from_dict`
+        takes a ``fill_ratio`` instead.
     load_kg : float
         Payload mass ``m`` in kg, carried by every pouch and the moving mass of each.
     k_N_per_m : float
-        Linear stiffness ``k`` per pouch in N/m.
+        Linear stiffness ``k`` per pouch in N/m (``N`` times the stiffness of the whole
+        actuator: the pouches are springs in series).
     c_N_s_per_m : float
         Viscous damping ``c`` per pouch in N s/m.
     R_ohm : float
-        Series resistance ``R`` in ohm.
+        Series resistance ``R`` of each pouch's charging branch in ohm (``N`` times the
+        resistance of the whole actuator: the pouches' capacitors are charged in parallel).
     C_par_F : float
         Parasitic capacitance ``C_par`` in F, added to the zipped-region capacitance.
     g_m_per_s2 : float
@@ -94,17 +211,17 @@ class HaselParams:
 
     """
 
-    n_pouches: int = 15
-    L_p_m: float = 9.9e-3
-    L_e_m: float = 4.9e-3
-    w_m: float = 90e-3
+    n_pouches: int = PEANO_N_POUCHES
+    L_p_m: float = PEANO_L_P_M
+    L_e_m: float = PEANO_L_E_M
+    w_m: float = 90.25e-3
     t_m: float = 15e-6
     eps_r: float = 3.15
-    alpha0_rad: float = 0.7
+    alpha0_rad: float = alpha0_from_fill(PEANO_L_P_M, PEANO_L_E_M, 1.0)
     load_kg: float = 0.155
-    k_N_per_m: float = 458.0
+    k_N_per_m: float = PEANO_N_POUCHES * PEANO_K_LUMPED_N_PER_M
     c_N_s_per_m: float = 60.0
-    R_ohm: float = 5.6e7
+    R_ohm: float = PEANO_N_POUCHES * PEANO_R_LUMPED_OHM
     C_par_F: float = 10e-12
     g_m_per_s2: float = 9.81
     V_max_V: float = V_MAX_V
@@ -137,14 +254,67 @@ class HaselParams:
                 f'L_e_m ({self.L_e_m}) must be smaller than the shortest pouch length '
                 f'L_p_m (1 - pouch_spread) = {self.L_p_m * (1.0 - self.pouch_spread)}')
 
+    @property
+    def fill_area_m2(self) -> float:
+        """Return the liquid cross-section ``A`` of a pouch in m^2 (:func:`fill_area_m2`)."""
+        return fill_area_m2(self.L_p_m, self.alpha0_rad)
 
-def _seg(alpha):
-    """Return ``(alpha - sin alpha cos alpha) / alpha^2`` and its derivative."""
-    s, c = np.sin(alpha), np.cos(alpha)
-    num = alpha - s * c
-    f = num / alpha ** 2
-    df = (2.0 * s * s * alpha - 2.0 * num) / alpha ** 3
-    return f, df
+    @property
+    def fill_ratio(self) -> float:
+        """Return ``A / A_d``, the fill over the design fill (:func:`design_fill_area_m2`)."""
+        return self.fill_area_m2 / design_fill_area_m2(self.L_p_m, self.L_e_m)
+
+    def to_dict(self) -> dict:
+        """Return the parameters as a dict of plain types (field names to values)."""
+        return {f.name: getattr(self, f.name) for f in fields(self)}
+
+    @classmethod
+    def from_dict(cls, data: dict, base: 'HaselParams | None' = None) -> 'HaselParams':
+        """
+        Build parameters from a (partial) mapping, e.g. ``config/peano_hasel_14.yaml``.
+
+        Missing keys keep the values of ``base``.  The fill may be given as ``alpha0_rad`` or
+        as ``fill_ratio`` (the liquid cross-section over the design fill
+        ``(L_p - L_e)^2 / pi``, converted with :func:`alpha0_from_fill` using the mapping's
+        (else ``base``'s) ``L_p_m`` and ``L_e_m``), not both; without either, ``base``'s
+        ``alpha0_rad`` is kept, like any other missing field.
+
+        Parameters
+        ----------
+        data : dict
+            Field names (and ``fill_ratio``) to numbers.
+        base : HaselParams, optional
+            Values of the missing keys (default: the package defaults, ``HaselParams()``).
+
+        Returns
+        -------
+        HaselParams
+            The parameters.
+
+        Raises
+        ------
+        ValueError
+            For a non-mapping, an unknown key (named), a value that is not a number, both
+            ``alpha0_rad`` and ``fill_ratio``, or a value the fields' validation refuses.
+
+        """
+        if not isinstance(data, dict):
+            raise ValueError(f'HaselParams: expected a mapping, got {type(data).__name__}')
+        base = cls() if base is None else base
+        names = {f.name for f in fields(cls)}
+        for key, value in data.items():
+            if key not in names and key != 'fill_ratio':
+                raise ValueError(f'unknown HaselParams key {key!r}')
+            if isinstance(value, bool) or not isinstance(value, (int, float, np.number)):
+                raise ValueError(f'{key} must be a number, got {value!r}')
+        kwargs = {k: v for k, v in data.items() if k != 'fill_ratio'}
+        if 'fill_ratio' in data and 'alpha0_rad' in data:
+            raise ValueError('give the fill as alpha0_rad or as fill_ratio, not both')
+        if 'fill_ratio' in data:
+            kwargs['alpha0_rad'] = alpha0_from_fill(kwargs.get('L_p_m', base.L_p_m),
+                                                    kwargs.get('L_e_m', base.L_e_m),
+                                                    data['fill_ratio'])
+        return replace(base, **kwargs)
 
 
 @dataclass(frozen=True)
@@ -254,7 +424,8 @@ class HaselActuator:
     Parameters
     ----------
     params : HaselParams, optional
-        Physical parameters; the defaults describe the paper's 15-pouch actuator.
+        Physical parameters; the defaults describe the calibrated 14-pouch Peano-HASEL
+        (``config/peano_hasel_14.yaml``).
 
     Notes
     -----

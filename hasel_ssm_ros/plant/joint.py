@@ -64,7 +64,7 @@ lookup tables of :class:`~hasel_ssm_ros.plant.hasel.HaselActuator`.
 from __future__ import annotations
 
 import collections
-from dataclasses import dataclass, field, fields, replace
+from dataclasses import dataclass, fields, replace
 import math
 from typing import Optional
 
@@ -72,6 +72,19 @@ from hasel_ssm_ros.limits import T_S_S
 from hasel_ssm_ros.plant.base import sampled_input
 from hasel_ssm_ros.plant.hasel import HaselActuator, HaselParams
 import numpy as np
+
+JOINT_MUSCLE = HaselParams(n_pouches=15, L_p_m=9.9e-3, L_e_m=4.9e-3, w_m=90e-3, t_m=15e-6,
+                           eps_r=3.15, alpha0_rad=0.7, load_kg=0.155, k_N_per_m=458.0,
+                           c_N_s_per_m=60.0, R_ohm=5.6e7, C_par_F=10e-12)
+"""
+The joint's muscle: the package's earlier 15-pouch HASEL defaults, pinned here.
+
+:class:`~hasel_ssm_ros.plant.hasel.HaselParams` now defaults to the calibrated 14-pouch
+Peano-HASEL (``config/peano_hasel_14.yaml``), whose RC time constant is about ten times
+slower.  The joint keeps the muscle its controllers, tests and benchmarks are tuned to (free
+fill ``alpha0 = 0.7`` rad, the paper's ``k`` and ``R`` taken per pouch); moving the joint to
+the calibrated actuator is left for a later issue.
+"""
 
 RIGHT = 1
 """Side index value of the right muscle (raises ``theta``)."""
@@ -90,8 +103,9 @@ class JointParams:
     Attributes
     ----------
     muscle_right, muscle_left : HaselParams
-        The two muscles (default: the package's 15-pouch actuator).  Their ``load_kg`` is not
-        used here (the pouches are loaded by ``muscle_preload_N`` and the tendon).
+        The two muscles (default: :data:`JOINT_MUSCLE`, the earlier 15-pouch actuator, not
+        the ``HaselParams()`` defaults).  Their ``load_kg`` is not used here (the pouches are
+        loaded by ``muscle_preload_N`` and the tendon).
     muscle_preload_N : float
         Pretension of each muscle's return spring (0.5 N).  Keeps the stack taut and gives a
         zipping threshold ``sqrt(2 F_pre / C_x(0))`` of about 1.9 kV, i.e. the voltage dead
@@ -155,8 +169,8 @@ class JointParams:
 
     """
 
-    muscle_right: HaselParams = field(default_factory=HaselParams)
-    muscle_left: HaselParams = field(default_factory=HaselParams)
+    muscle_right: HaselParams = JOINT_MUSCLE
+    muscle_left: HaselParams = JOINT_MUSCLE
     muscle_preload_N: float = 0.5
     pulley_radius_m: float = 0.012
     tendon_stiffness_N_per_m: float = 2000.0
@@ -230,8 +244,9 @@ class JointParams:
         Build parameters from a (partial) mapping, e.g. ``config/antagonistic_joint.yaml``.
 
         Missing keys keep their defaults; ``muscle_right`` / ``muscle_left`` may be partial
-        mappings of :class:`HaselParams` fields.  An unknown key raises ``ValueError``
-        naming it, a bad value the field's own validation error.
+        mappings of :class:`HaselParams` fields, applied on :data:`JOINT_MUSCLE`
+        (:meth:`HaselParams.from_dict`, so ``fill_ratio`` is accepted too).  An unknown key
+        raises ``ValueError`` naming it, a bad value the field's own validation error.
 
         Parameters
         ----------
@@ -255,10 +270,10 @@ class JointParams:
             if key in ('muscle_right', 'muscle_left'):
                 if not isinstance(value, dict):
                     raise ValueError(f'{key} must be a mapping of HaselParams fields')
-                unknown = set(value) - muscle_names
+                unknown = set(value) - muscle_names - {'fill_ratio'}
                 if unknown:
                     raise ValueError(f'unknown {key} parameter(s) {sorted(unknown)}')
-                value = HaselParams(**value)
+                value = HaselParams.from_dict(value, base=JOINT_MUSCLE)
             kwargs[key] = value
         return cls(**kwargs)
 
