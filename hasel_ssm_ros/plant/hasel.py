@@ -789,6 +789,12 @@ class HaselActuator:
             # Python lists: the scalar integrator indexes them much faster than arrays.
             table = np.concatenate([vals, slopes], axis=1).tolist()
             self._tables.append(((M - 1) / self._x_max_b[b], table))
+        p = self.params
+        self._consts = [
+            (p.load_kg, p.c_N_s_per_m, p.R_ohm, p.load_kg * p.g_m_per_s2, float(self._k_b[b]),
+             float(self._x_max_b[b]), self._tables[b][0], self._tables[b][1],
+             float(M - 1) - 1e-9, -p.c_N_s_per_m / p.load_kg)
+            for b in range(len(self._geo))]
 
     def pouch_table(self, pouch: int = 0):
         """
@@ -881,58 +887,103 @@ class HaselActuator:
 
     def _integrate_pouch(self, b, x, v, Q, dts, nsub, u_list):
         """Integrate one pouch with scalar arithmetic; return its states, shape ``(K, 3)``."""
-        p = self.params
-        m = p.load_kg
-        c = p.c_N_s_per_m
-        R = p.R_ohm
-        mg = m * p.g_m_per_s2
-        k = float(self._k_b[b])
-        x_max = float(self._x_max_b[b])
-        inv_dx, table = self._tables[b]
-        top = float(_N_TABLE - 1) - 1e-9
-        av = -c / m
+        advance = self._advance
         out = [(x, v, Q)]
         append = out.append
         for j, dt in enumerate(dts):
             ns = nsub[j]
-            h = dt / ns
-            g = 0.5 * h
-            uj = u_list[j]
-            for _ in range(ns):
-                s = x * inv_dx
-                if s < 0.0:
-                    s = 0.0
-                elif s > top:
-                    s = top
-                i = int(s)
-                fr = s - i
-                C0, Cx0, Cxx0, dC, dCx, dCxx = table[i]
-                C = C0 + fr * dC
-                Cx = Cx0 + fr * dCx
-                Cxx = Cxx0 + fr * dCxx
-                iC = 1.0 / C
-                qc = Q * Cx * iC * iC
-                # f = (v, a, dQ/dt); Jacobian rows (0 1 0), (ax av aQ), (qx 0 qQ).
-                f2 = (0.5 * Q * qc - k * x - c * v - mg) / m
-                f3 = (uj - Q * iC) / R
-                ax = -(k - 0.5 * Q * Q * iC * iC * (Cxx - 2.0 * Cx * Cx * iC)) / m
-                aQ = qc / m
-                qx = qc / R
-                dq = 1.0 + g * iC / R
-                hf1 = h * v
-                hf3 = h * f3
-                lhs = 1.0 - g * av - g * g * ax - g * g * g * aQ * qx / dq
-                dv = (h * f2 + g * ax * hf1 + g * aQ * (hf3 + g * qx * hf1) / dq) / lhs
-                xn = x + hf1 + g * dv
-                if xn <= 0.0:
-                    xn = 0.0
-                    v = 0.0
-                elif xn >= x_max:
-                    xn = x_max
-                    v = 0.0
-                else:
-                    v += dv
-                Q += (hf3 + g * qx * (xn - x)) / dq
-                x = xn
+            x, v, Q = advance(b, x, v, Q, u_list[j], dt / ns, ns)
             append((x, v, Q))
         return np.array(out)
+
+    def substeps_per_sample(self, T_s_s: float, max_step_s: float = 2.5e-4) -> int:
+        """
+        Return the number of substeps :meth:`simulate` takes per sample of ``T_s_s`` s.
+
+        Parameters
+        ----------
+        T_s_s : float
+            Sample period in s.
+        max_step_s : float, optional
+            Largest substep in s, as in :meth:`simulate`.
+
+        Returns
+        -------
+        int
+            ``max(1, ceil(T_s / min(max_step_s, 2 R C_par)))``.
+
+        """
+        h_max = min(float(max_step_s), 2.0 * self.params.R_ohm * self.params.C_par_F)
+        return max(1, int(np.ceil(float(T_s_s) / h_max - 1e-9)))
+
+    def advance_pouch(self, x_m: float, v_m_per_s: float, Q_C: float, u_V: float, h_s: float,
+                      n_sub: int, pouch: int = 0):
+        """
+        Advance one pouch ``n_sub`` substeps of ``h_s`` s with the voltage held.
+
+        The integrator of :meth:`simulate` (one linearly implicit trapezoidal step per
+        substep, inelastic stops), for plants that step sample by sample
+        (:class:`hasel_ssm_ros.plant.muscle.SingleMuscle`); no input checks.
+
+        Parameters
+        ----------
+        x_m, v_m_per_s, Q_C : float
+            Stroke, velocity and charge of the pouch.
+        u_V : float
+            Voltage in V, held over the ``n_sub`` substeps.
+        h_s : float
+            Substep in s.
+        n_sub : int
+            Number of substeps.
+        pouch : int, optional
+            Pouch index (only matters with ``pouch_spread > 0``).
+
+        Returns
+        -------
+        tuple of float
+            ``(x_m, v_m_per_s, Q_C)`` after the substeps.
+
+        """
+        return self._advance(self._pouch_b(pouch), x_m, v_m_per_s, Q_C, u_V, h_s, n_sub)
+
+    def _advance(self, b, x, v, Q, uj, h, ns):
+        """Take ``ns`` substeps of ``h`` of pouch ``b`` (scalar hot path of the integrator)."""
+        m, c, R, mg, k, x_max, inv_dx, table, top, av = self._consts[b]
+        g = 0.5 * h
+        for _ in range(ns):
+            s = x * inv_dx
+            if s < 0.0:
+                s = 0.0
+            elif s > top:
+                s = top
+            i = int(s)
+            fr = s - i
+            C0, Cx0, Cxx0, dC, dCx, dCxx = table[i]
+            C = C0 + fr * dC
+            Cx = Cx0 + fr * dCx
+            Cxx = Cxx0 + fr * dCxx
+            iC = 1.0 / C
+            qc = Q * Cx * iC * iC
+            # f = (v, a, dQ/dt); Jacobian rows (0 1 0), (ax av aQ), (qx 0 qQ).
+            f2 = (0.5 * Q * qc - k * x - c * v - mg) / m
+            f3 = (uj - Q * iC) / R
+            ax = -(k - 0.5 * Q * Q * iC * iC * (Cxx - 2.0 * Cx * Cx * iC)) / m
+            aQ = qc / m
+            qx = qc / R
+            dq = 1.0 + g * iC / R
+            hf1 = h * v
+            hf3 = h * f3
+            lhs = 1.0 - g * av - g * g * ax - g * g * g * aQ * qx / dq
+            dv = (h * f2 + g * ax * hf1 + g * aQ * (hf3 + g * qx * hf1) / dq) / lhs
+            xn = x + hf1 + g * dv
+            if xn <= 0.0:
+                xn = 0.0
+                v = 0.0
+            elif xn >= x_max:
+                xn = x_max
+                v = 0.0
+            else:
+                v += dv
+            Q += (hf3 + g * qx * (xn - x)) / dq
+            x = xn
+        return x, v, Q
