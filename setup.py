@@ -45,6 +45,7 @@ CONSOLE_SCRIPTS = [
     'recorder = hasel_ssm_ros.nodes.recorder:main',
     'trainer = hasel_ssm_ros.nodes.trainer:main',
     'bringup = hasel_ssm_ros.bringup:main',
+    'import_data = hasel_ssm_ros.io.import_data:main',
 ]
 
 
