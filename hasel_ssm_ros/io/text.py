@@ -398,8 +398,8 @@ def read_table(path: PathLike, input_column: Column = 0, output_column: Column =
         if bad.size:
             k = int(bad[0]) + 1
             raise TableError(f'{where}, line {lines[k]}, column {label}: time '
-                             f'{t_s[k]!r} s does not increase (line {lines[k - 1]} has '
-                             f'{t_s[k - 1]!r} s)')
+                             f'{float(t_s[k])!r} s does not increase (line {lines[k - 1]} has '
+                             f'{float(t_s[k - 1])!r} s)')
     return Table(t_s=t_s, u_V=values['input'], y=values['output'],
                  y_unit='m' if output_unit in STROKE_UNITS else 'rad', source=str(path),
                  delimiter=delim, header=header, columns=chosen, input_unit=input_unit,
