@@ -28,6 +28,7 @@ package_name = 'hasel_ssm_ros'
 # 'name = module:function' strings.
 CONSOLE_SCRIPTS = [
     'bench_modeling = hasel_ssm_ros.bench.modeling:main',
+    'bench_rig = hasel_ssm_ros.bench.rig:main',
     'bench_inverse = hasel_ssm_ros.bench.inverse:main',
     'bench_control = hasel_ssm_ros.bench.control:main',
     'workflow = hasel_ssm_ros.bench.workflow:main',

@@ -65,7 +65,7 @@ WATCHDOG = {'joint_state_timeout_s': 0.25, 'command_timeout_s': 0.25}
 that a process starved on a busy 2-core machine (``--layout isolated``) does not trip them."""
 
 
-def _run_graph(nodes, layout: str, sim_time_s: float, domain_id: int) -> float:
+def run_graph(nodes, layout: str, sim_time_s: float, domain_id: int) -> float:
     """
     Run one graph for ``sim_time_s`` of simulated time; return the wall time it took.
 
@@ -102,7 +102,7 @@ def _run_graph(nodes, layout: str, sim_time_s: float, domain_id: int) -> float:
     return time.monotonic() - t0
 
 
-def _bag_run(bag: str) -> dict:
+def bag_run(bag: str) -> dict:
     """Read a run's ControllerState records into the arrays :func:`offline.score` takes."""
     recs = [m for _, m in read_messages(bag, '/controller_state')]
     if not recs:
@@ -144,7 +144,7 @@ def run(out: str, quick: bool = False, layout: str = 'composed', domain_id: int 
     timing = {}
     # 1. record
     forced = os.path.join(out, 'forced')
-    timing['record'] = _run_graph([
+    timing['record'] = run_graph([
         {'executable': 'joint_sim', 'parameters': {'seed': RECORD_SEED}},
         {'executable': 'excitation', 'parameters': {'seed': RECORD_SEED,
                                                     'duration_s': record_s + 10.0}},
@@ -195,8 +195,8 @@ def run(out: str, quick: bool = False, layout: str = 'composed', domain_id: int 
             kp, ki = gains[mode]
             nodes.append({'executable': 'pi_feedback', 'parameters': {
                 'mode': mode, 'kp_V_per_rad': kp, 'ki_V_per_rad_s': ki}})
-        timing[f'run_{mode}'] = _run_graph(nodes, layout, run_s, domain_id)
-        graph_run = _bag_run(bag)
+        timing[f'run_{mode}'] = run_graph(nodes, layout, run_s, domain_id)
+        graph_run = bag_run(bag)
         n = min(len(graph_run['theta']), int(run_s / offline.T_S_S))
         graph_run = {k: (v[:n] if isinstance(v, np.ndarray) else v)
                      for k, v in graph_run.items()}

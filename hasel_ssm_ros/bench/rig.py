@@ -1,0 +1,431 @@
+# Copyright 2026 hasel_ssm_ros contributors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+One muscle on a bench: text file -> import -> train -> track a stroke through the ROS graph.
+
+The path a lab takes with one Peano-HASEL (``config/peano_hasel_14.yaml``, simulated by
+:class:`~hasel_ssm_ros.plant.muscle.SingleMuscle`):
+
+1. **Step**: the plant's 5.5 kV step beside the published one (5.33 mm, 10-90 % rise
+   ~470 ms).
+2. **Record**: a random slow voltage over 0-8 kV forces the muscle; the voltage (V) and the
+   stroke (mm) are written at 100 Hz as a two-column text file ``OUT/forced.txt``, as a bench
+   DAQ would.
+3. **Import and train** with the two commands a user runs: ``import_data`` (text -> bag) and
+   the ``trainer`` (one-shot, ``muscles: single``, ``output_unit: m``, ``order: auto``);
+   reported: the chosen order and each order's CV error, the held-out NMTE, the calibrated
+   range and the inverse of the lowest recorded stroke (never below ``V_min`` = 0 V).
+4. **Gains**: the PI gains of ``fb`` and ``ff+fb`` are tuned on the simulated plant (not on
+   the model; the model is in the ``ff+fb`` feedforward path) with a separate calibration
+   reference, by the same core stages the nodes run.
+5. **Control** through the graph (``joint_sim`` with the single muscle, ``reference``,
+   ``feedforward`` with the trained params file, ``pi_feedback``, ``clutch_scheduler`` as the
+   summing junction, ``safety_supervisor``, ``recorder``) on an unseen random stroke
+   reference, for ``ff``, ``fb`` and ``ff+fb``; RMS and max error from the bags, beside the
+   offline loop on the same reference.
+
+``--quick``: a 120 s recording and 12 s runs (else 300 s and 30 s).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import re
+import shutil
+import subprocess
+import sys
+import time
+
+from hasel_ssm_ros import interfaces as itf
+from hasel_ssm_ros import limits as lim
+from hasel_ssm_ros.bench import common
+from hasel_ssm_ros.bench.workflow import bag_run, run_graph, WATCHDOG
+from hasel_ssm_ros.control.references import reference_signal
+from hasel_ssm_ros.control.safety import SafetyLimits, SafetyStage, SideCommand
+from hasel_ssm_ros.control.stages import FeedbackStage, FeedforwardStage
+from hasel_ssm_ros.io.files import read_yaml
+from hasel_ssm_ros.io.params import read_params_yaml
+from hasel_ssm_ros.model.excitation import random_excitation
+from hasel_ssm_ros.model.metrics import nmte
+from hasel_ssm_ros.plant.hasel import HaselParams
+from hasel_ssm_ros.plant.muscle import SingleMuscle
+import numpy as np
+from scipy.optimize import minimize
+
+PARAMS_FILE = os.path.join(os.path.dirname(os.path.dirname(os.path.dirname(
+    os.path.abspath(__file__)))), 'config', 'peano_hasel_14.yaml')
+"""The published actuator (in the source tree; the installed copy is in share/)."""
+JOINT_NAME = 'hasel'
+"""The muscle's name in the messages."""
+T_S_S = lim.T_S_S
+DAQ_RATE_HZ = 100.0
+"""Rate of the recorded text file (a bench DAQ), in Hz."""
+FORCING_KNOT_SPACING_S = 3.0
+"""Knot spacing of the random slow forcing in s (the muscle's slow time constant is ~0.2 s)."""
+REFERENCE_OFFSET_M = 3.0e-3
+REFERENCE_AMPLITUDE_M = 2.0e-3
+"""The stroke reference: ``3 +- 2 mm``, inside the calibrated image (0-7.9 mm)."""
+REFERENCE_KNOT_SPACING_S = 2.5
+EMA_ALPHA = 0.2
+"""EMA factor of the stroke measurement (the laser sensor is quieter than the encoder)."""
+PUBLISHED_STEP = {'V': 5500.0, 'stroke_mm': 5.33, 'rise_s': 0.47}
+"""The measured 5.5 kV step of the open PH-HASEL model's actuator."""
+RECORD_SEED, REFERENCE_SEED, SIM_SEED, CAL_SEED = 21, 4, 600, 9100
+MODES = ('ff', 'fb', 'ff+fb')
+
+
+def load_params(path: str = PARAMS_FILE) -> HaselParams:
+    """Return the actuator's parameters from a YAML of ``HaselParams`` fields."""
+    return HaselParams.from_dict(read_yaml(path, 'hasel_params_file') or {})
+
+
+def step_response(params: HaselParams, V_V: float = PUBLISHED_STEP['V'],
+                  duration_s: float = 3.0) -> dict:
+    """
+    Return the final stroke (mm) and the 10-90 % rise time (s) of a voltage step.
+
+    The true stroke of :class:`SingleMuscle` (amplifier and delay included), the final value
+    being the mean of the last 0.5 s.
+    """
+    plant = SingleMuscle(params, T_s_s=T_S_S, seed=0)
+    n = int(round(duration_s / T_S_S))
+    s = np.empty(n)
+    for k in range(n):
+        plant.step(V_V)
+        s[k] = plant.stroke_m
+    final = float(np.mean(s[-int(0.5 / T_S_S):]))
+    t = T_S_S * np.arange(1, n + 1)
+    rise = float(t[np.argmax(s >= 0.9 * final)] - t[np.argmax(s >= 0.1 * final)])
+    return {'V': V_V, 'stroke_mm': 1e3 * final, 'rise_s': rise}
+
+
+def record_forced(params: HaselParams, duration_s: float, seed: int = RECORD_SEED):
+    """
+    Force the muscle with a random slow voltage over ``[0, V_max]`` at 1 kHz.
+
+    Returns
+    -------
+    u_V, s_m : ndarray
+        The applied voltage and the measured stroke, decimated to :data:`DAQ_RATE_HZ`.
+
+    """
+    _, u = random_excitation(duration_s, T_S_S, 0.0, params.V_max_V, FORCING_KNOT_SPACING_S,
+                             seed=seed, u_start=0.0)
+    plant = SingleMuscle(params, T_s_s=T_S_S, seed=seed)
+    s = np.empty(u.size)
+    for k, v in enumerate(u.tolist()):
+        s[k] = plant.step(v)
+    every = int(round(1.0 / (DAQ_RATE_HZ * T_S_S)))
+    return u[::every], s[::every]
+
+
+def write_text(path: str, u_V, s_m) -> None:
+    """Write ``voltage_V stroke_mm`` rows without a header, as a bench DAQ exports them."""
+    with open(path, 'w', encoding='utf-8') as f:
+        for v, s in zip(np.asarray(u_V).tolist(), np.asarray(s_m).tolist()):
+            f.write(f'{v:.3f} {1e3 * s:.6f}\n')
+
+
+def _run(cmd, env) -> subprocess.CompletedProcess:
+    proc = subprocess.run(cmd, env=env, capture_output=True, text=True)
+    if proc.returncode != 0:
+        raise RuntimeError(f'{os.path.basename(cmd[2])} failed: {proc.stderr.strip()}')
+    return proc
+
+
+def import_and_train(text_path: str, out: str, domain_id: int) -> dict:
+    """
+    Run ``import_data`` and the one-shot ``trainer`` on a text file; return what they said.
+
+    The commands are those of the README's "One muscle on a bench" walkthrough.
+    """
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id))
+    bag = os.path.join(out, 'forced_bag')
+    params_yaml = os.path.join(out, 'feedforward.yaml')
+    shutil.rmtree(bag, ignore_errors=True)
+    imported = _run([sys.executable, '-m', 'hasel_ssm_ros.io.import_data', text_path,
+                     '--rate-hz', f'{DAQ_RATE_HZ:g}', '--output-unit', 'mm', '--out', bag],
+                    env)
+    trained = _run([sys.executable, '-m', 'hasel_ssm_ros.nodes.trainer', '--ros-args',
+                    '-p', f'bag:={bag}', '-p', 'one_shot:=true', '-p',
+                    f'output_yaml:={params_yaml}', '-p', f'joint_name:={JOINT_NAME}',
+                    '-p', 'muscles:=single', '-p', 'output_unit:=m'], env)
+    found = re.search(r'nmte_holdout=([0-9.eE+-]+)', trained.stdout)
+    cv = re.search(r'^order: (.*)$', trained.stdout, re.M)
+    return {'bag': bag, 'params_yaml': params_yaml,
+            'import_line': imported.stdout.strip(), 'train_line': trained.stdout.strip(),
+            'nmte_holdout': float(found.group(1)) if found else math.nan,
+            'order_choice': cv.group(1) if cv else 'fixed'}
+
+
+def stroke_reference(duration_s: float, seed: int, kind: str = 'random') -> np.ndarray:
+    """Return a stroke reference in m: ``offset + amplitude * (a unit random signal)``."""
+    unit = reference_signal(kind, duration_s, T_S_S, 1.0, seed, REFERENCE_KNOT_SPACING_S)
+    return REFERENCE_OFFSET_M + REFERENCE_AMPLITUDE_M * unit
+
+
+def closed_loop(params: HaselParams, mode: str, model, gains, s_d, seed: int) -> dict:
+    """
+    Run the single-muscle loop offline with the nodes' core stages; return the traces.
+
+    ``V_ff = g^-1(s_d)`` (:class:`FeedforwardStage`), ``V_fb`` from :class:`FeedbackStage`
+    (the muscle is the right side, always active), ``V = V_ff + V_fb`` through
+    :class:`SafetyStage` (saturation to [0, V_max], slew ``dV_max``), then the plant.
+    """
+    limits = SafetyLimits(theta_min_rad=-0.002, theta_max_rad=0.03)
+    safety = SafetyStage(limits)
+    ff = FeedforwardStage(model if mode in ('ff', 'ff+fb') else None, limits.V_max_V)
+    kp, ki = gains if gains is not None else (0.0, 0.0)
+    fb = FeedbackStage(kp, ki, T_S_S, EMA_ALPHA, limits.V_max_V, limits.dV_max_V)
+    use_fb = mode in ('fb', 'ff+fb')
+    plant = SingleMuscle(params, T_s_s=T_S_S, seed=seed)
+    y = plant.measure()
+    v_prev = 0.0
+    n = len(s_d)
+    out = {k: np.zeros(n) for k in ('s_d', 's', 'V_ff', 'V_fb', 'V')}
+    tripped = False
+    for k, target in enumerate(np.asarray(s_d).tolist()):
+        s_f = fb.filter_measurement(y)
+        v_ff = ff.compute(target)
+        v_fb = fb.update(target, s_f, v_ff, 1, False, v_prev) if use_fb else 0.0
+        res = safety.apply(SideCommand(v_ff + v_fb, 0.0, 1, 0), y)
+        tripped = tripped or res.fault is not None
+        v_prev = res.command.V_right_V
+        out['s_d'][k], out['s'][k], out['V_ff'][k], out['V_fb'][k], out['V'][k] = (
+            target, y, v_ff, v_fb, v_prev)
+        y = plant.step(v_prev)
+    out['tripped'] = tripped
+    return out
+
+
+def score(run) -> dict:
+    """Return RMS and max tracking error in mm and the mean voltage in kV of a run."""
+    e = np.asarray(run['s_d']) - np.asarray(run['s'])
+    return {'rms_mm': float(1e3 * np.sqrt(np.mean(e ** 2))),
+            'max_mm': float(1e3 * np.max(np.abs(e))),
+            'V_mean_kV': float(np.mean(run['V']) / 1e3), 'tripped': bool(run['tripped'])}
+
+
+def tune_gains(params: HaselParams, mode: str, model, s_d, seed: int, quick: bool = False):
+    """
+    Tune ``(kp_V_per_m, ki_V_per_m_s)`` for minimal RMS error on a calibration reference.
+
+    A log grid (kp 10^5..10^7 V/m, ki 10^6..10^8.5 V/(m s)) and Nelder-Mead in ``log10``;
+    a run that trips costs 10^3 mm.
+    """
+    cache = {}
+
+    def cost(z):
+        key = (round(float(z[0]), 3), round(float(z[1]), 3))
+        if key not in cache:
+            s = score(closed_loop(params, mode, model, (10 ** key[0], 10 ** key[1]), s_d, seed))
+            cache[key] = 1e3 if s['tripped'] else s['rms_mm']
+        return cache[key]
+
+    kps = np.linspace(5.0, 7.0, 3 if quick else 5)
+    kis = np.linspace(6.0, 8.5, 3 if quick else 6)
+    best = min((cost((a, b)), (a, b)) for a in kps for b in kis)
+    res = minimize(cost, np.array(best[1]), method='Nelder-Mead',
+                   options={'maxfev': 8 if quick else 30, 'xatol': 0.02, 'fatol': 1e-4,
+                            'initial_simplex': np.array(best[1]) + np.array(
+                                [[0.0, 0.0], [0.25, 0.0], [0.0, 0.25]])})
+    z = res.x if res.fun <= best[0] else np.array(best[1])
+    return (float(10 ** z[0]), float(10 ** z[1])), float(min(res.fun, best[0]))
+
+
+def _single(params: dict) -> dict:
+    """Return a node's parameters with the single-muscle layout's shared ones."""
+    return dict(params, joint_name=JOINT_NAME, muscles=itf.SINGLE, output_unit='m')
+
+
+def graph_nodes(mode: str, bag: str, params_yaml: str, gains, run_s: float) -> list:
+    """Return the bringup node list of one control run through the graph."""
+    nodes = [
+        {'executable': 'joint_sim', 'parameters': _single({
+            'seed': SIM_SEED, 'hasel_params_file': PARAMS_FILE})},
+        {'executable': 'reference', 'parameters': _single({
+            'kind': 'random', 'seed': REFERENCE_SEED, 'duration_s': run_s + 10.0,
+            'offset_m': REFERENCE_OFFSET_M, 'amplitude_m': REFERENCE_AMPLITUDE_M,
+            'knot_spacing_s': REFERENCE_KNOT_SPACING_S})},
+        {'executable': 'clutch_scheduler', 'parameters': _single({'mode': mode})},
+        {'executable': 'safety_supervisor', 'parameters': _single(dict(
+            WATCHDOG, s_min_m=-0.002, s_max_m=0.03))},
+        {'executable': 'recorder', 'parameters': _single({'bag': bag, 'mode': mode})},
+    ]
+    if mode in ('ff', 'ff+fb'):
+        nodes.append({'executable': 'feedforward', 'params_file': params_yaml,
+                      'parameters': _single({})})
+    if mode in ('fb', 'ff+fb'):
+        kp, ki = gains[mode]
+        nodes.append({'executable': 'pi_feedback', 'parameters': _single({
+            'mode': mode, 'kp_V_per_m': kp, 'ki_V_per_m_s': ki, 'ema_alpha': EMA_ALPHA})})
+    return nodes
+
+
+def run(out: str, quick: bool = False, domain_id: int = 44, layout: str = 'composed',
+        graph: bool = True):
+    """
+    Run the whole bench; return ``(summary, rows, traces)``.
+
+    Parameters
+    ----------
+    out : str
+        Output folder (text file, bag, params file, runs, JSON, PNG).
+    quick : bool, optional
+        Short recording and runs.
+    domain_id : int, optional
+        ROS domain of the trainer and the graphs.
+    layout : str, optional
+        'composed' or 'isolated' (bringup).
+    graph : bool, optional
+        Also run the three controllers through the ROS graph (else offline only).
+
+    """
+    record_s = 120.0 if quick else 300.0
+    run_s = 12.0 if quick else 30.0
+    os.makedirs(out, exist_ok=True)
+    params = load_params()
+    timing = {}
+    t0 = time.monotonic()
+    step = step_response(params)
+    u, s = record_forced(params, record_s)
+    text_path = os.path.join(out, 'forced.txt')
+    write_text(text_path, u, s)
+    timing['record'] = time.monotonic() - t0
+    t0 = time.monotonic()
+    trained = import_and_train(text_path, out, domain_id)
+    timing['import_train'] = time.monotonic() - t0
+    model = read_params_yaml(trained['params_yaml'], 'feedforward')
+    lowest = float(np.min(s))
+    summary = {
+        'step': step, 'published_step': PUBLISHED_STEP, 'record_s': record_s, 'run_s': run_s,
+        'daq_rate_hz': DAQ_RATE_HZ, 'order': model.order, 'order_choice':
+            trained['order_choice'], 'nmte_holdout': trained['nmte_holdout'],
+        'u_range_V': [model.u_min, model.u_max], 'lowest_stroke_mm': 1e3 * lowest,
+        'inverse_of_lowest_stroke_V': float(model.inverse(lowest)),
+        'inverse_of_zero_V': float(model.inverse(0.0)),
+        'import_line': trained['import_line'], 'train_line': trained['train_line'],
+        'model': model.to_dict(), 'layout': layout}
+    t0 = time.monotonic()
+    cal = stroke_reference(20.0, CAL_SEED, 'calibration')
+    gains = {m: tune_gains(params, m, model, cal, 77, quick=quick)[0] for m in ('fb', 'ff+fb')}
+    summary['gains'] = {m: {'kp_V_per_m': g[0], 'ki_V_per_m_s': g[1]} for m, g in gains.items()}
+    timing['tune'] = time.monotonic() - t0
+    s_ref = stroke_reference(run_s + 10.0, REFERENCE_SEED)[:int(round(run_s / T_S_S))]
+    rows, traces = [], {}
+    for mode in MODES:
+        off = closed_loop(params, mode, model, gains.get(mode), s_ref, SIM_SEED)
+        row = {'controller': mode, 'offline': score(off)}
+        traces[mode] = off
+        if graph:
+            bag = os.path.join(out, f'run_{mode}')
+            shutil.rmtree(bag, ignore_errors=True)
+            timing[f'run_{mode}'] = run_graph(graph_nodes(mode, bag, trained['params_yaml'],
+                                                          gains, run_s),
+                                              layout, run_s, domain_id)
+            got = bag_run(bag)
+            n = min(len(got['theta']), s_ref.size)
+            g = {'s_d': got['theta_d'][:n], 's': got['theta'][:n], 'V': got['V_right'][:n],
+                 'V_ff': got['V_ff'][:n], 'V_fb': got['V_fb'][:n], 'tripped': False}
+            row['graph'] = score(g)
+            row['samples'] = n
+            traces[mode] = g
+        rows.append(row)
+    summary['wall_time_s'] = timing
+    summary['nmte_check'] = float(nmte(s, model.predict(u)))
+    return summary, rows, traces
+
+
+def print_table(summary, rows) -> None:
+    """Print the bench's figures (``run``'s results)."""
+    st, pub = summary['step'], summary['published_step']
+    print(f'step {st["V"] / 1e3:.1f} kV: final stroke {st["stroke_mm"]:.2f} mm (published '
+          f'{pub["stroke_mm"]:.2f}, {100 * (st["stroke_mm"] / pub["stroke_mm"] - 1):+.1f} %), '
+          f'10-90 % rise {1e3 * st["rise_s"]:.0f} ms (published {1e3 * pub["rise_s"]:.0f}, '
+          f'{100 * (st["rise_s"] / pub["rise_s"] - 1):+.1f} %)')
+    print(f'recorded {summary["record_s"]:.0f} s at {summary["daq_rate_hz"]:.0f} Hz -> '
+          f'{summary["import_line"]}')
+    print(f'trainer: order {summary["order"]} ({summary["order_choice"]})')
+    lo, hi = summary['u_range_V']
+    print(f'held-out NMTE {100 * summary["nmte_holdout"]:.2f} %; calibrated range '
+          f'[{lo:.0f}, {hi:.0f}] V; inverse of the lowest stroke '
+          f'({summary["lowest_stroke_mm"]:.3f} mm) {summary["inverse_of_lowest_stroke_V"]:.0f} V, '
+          f'of 0 mm {summary["inverse_of_zero_V"]:.0f} V (V_min 0 V)')
+    g = summary['gains']
+    print('gains (tuned on the simulated plant): ' + '; '.join(
+        f'{m} kp {v["kp_V_per_m"]:.3g} V/m, ki {v["ki_V_per_m_s"]:.3g} V/(m s)'
+        for m, v in g.items()))
+    graph = 'graph' in rows[0]
+    print(f'{"controller":<11}' + (f'{"graph RMS mm":>13}{"graph max":>10}' if graph else '')
+          + f'{"offline RMS":>12}{"offline max":>12}{"mean kV":>9}')
+    for r in rows:
+        o = r['offline']
+        line = f'{r["controller"]:<11}'
+        if graph:
+            line += f'{r["graph"]["rms_mm"]:>13.3f}{r["graph"]["max_mm"]:>10.3f}'
+        print(line + f'{o["rms_mm"]:>12.3f}{o["max_mm"]:>12.3f}'
+              f'{(r["graph"] if graph else o)["V_mean_kV"]:>9.2f}')
+    key = 'graph' if graph else 'offline'
+    order = [r['controller'] for r in sorted(rows, key=lambda r: r[key]['rms_mm'])]
+    print(f'ranking by RMS ({key}): {" < ".join(order)}')
+    print('wall time: ' + ', '.join(f'{k} {v:.0f} s' for k, v in summary['wall_time_s'].items()))
+
+
+def plot(traces, path: str) -> None:
+    """Draw the stroke target and the three runs, and the ff+fb voltage split."""
+    plt = common.pyplot()
+    fig, ax = plt.subplots(2, 1, figsize=(12, 7), sharex=True)
+    first = traces['ff+fb']
+    t = T_S_S * np.arange(len(first['s']))
+    ax[0].plot(t, 1e3 * np.asarray(first['s_d']), 'k--', lw=1.2, label='target')
+    for mode, colour in (('fb', 'tab:red'), ('ff', 'tab:orange'), ('ff+fb', 'tab:green')):
+        tr = traces[mode]
+        ax[0].plot(T_S_S * np.arange(len(tr['s'])), 1e3 * np.asarray(tr['s']), color=colour,
+                   lw=0.9, label=mode)
+    ax[0].set(ylabel='stroke s [mm]', title='one Peano-HASEL tracking a stroke reference')
+    ax[0].legend(fontsize=8)
+    ax[1].plot(t, np.asarray(first['V_ff']) / 1e3, label='V_ff')
+    ax[1].plot(t, np.asarray(first['V_fb']) / 1e3, label='V_fb')
+    ax[1].plot(t, np.asarray(first['V']) / 1e3, 'k', lw=0.6, label='applied V')
+    ax[1].set(xlabel='t [s]', ylabel='voltage [kV]', title='ff+fb command split')
+    ax[1].legend(fontsize=8)
+    common.save_figure(fig, path, dpi=100)
+
+
+def main(argv=None) -> int:
+    """Run the bench from the command line (``argv``: default ``sys.argv[1:]``)."""
+    parser = common.parser(__doc__, 'results/rig', 'output folder',
+                           'a 120 s recording and 12 s runs')
+    parser.add_argument('--domain-id', type=int, default=44, help='ROS_DOMAIN_ID to use')
+    parser.add_argument('--layout', choices=('composed', 'isolated'), default='composed')
+    parser.add_argument('--offline-only', action='store_true',
+                        help='skip the runs through the ROS graph')
+    args = parser.parse_args(argv)
+    t0 = time.perf_counter()
+    try:
+        summary, rows, traces = run(args.out, args.quick, args.domain_id, args.layout,
+                                    graph=not args.offline_only)
+    except (RuntimeError, ValueError) as exc:
+        print(f'bench_rig: {" ".join(str(exc).split())}', file=sys.stderr)
+        return 1
+    print_table(summary, rows)
+    common.write_results(args.out, 'rig', {'summary': summary, 'rows': rows},
+                         lambda path: plot(traces, path), t0)
+    return 0
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())
