@@ -344,14 +344,42 @@ def decode_muscles(msg, names: tuple, strict: bool = True) -> Muscles:
     """
     if len(msg.name) != len(names) or tuple(msg.name) != tuple(names):
         raise BadMessage(f'names {_names(msg.name)} are not {list(names)}')
-    effort, position, gains = msg.effort, msg.position, msg.velocity
-    if len(names) == 1:
+    return decode_muscle_arrays(len(names), msg.position, msg.velocity, msg.effort, strict)
+
+
+def decode_muscle_arrays(n_muscles: int, position, velocity, effort,
+                         strict: bool = True) -> Muscles:
+    """
+    Return the fields of a muscle message from its arrays (the names checked elsewhere).
+
+    The body of :func:`decode_muscles`, for a reader that has the arrays but not the names
+    (the recorder parses the raw CDR and takes the number of names as the layout).
+
+    Parameters
+    ----------
+    n_muscles : int
+        Number of names: 2 (the antagonistic layout) or 1 (a single muscle).
+    position, velocity, effort : sequence of float
+        The message's arrays (clutch outputs 0 / 1, ramp gains, voltages in V).
+    strict : bool, optional
+        As in :func:`decode_muscles`.
+
+    Raises
+    ------
+    BadMessage
+        Other array lengths, or (strict) bad values.
+
+    """
+    gains = velocity
+    if n_muscles == 1:
         if len(effort) != 1 or len(position) != 0:
             raise BadMessage(f'{len(effort)} efforts and {len(position)} positions, need 1 and '
                              '0 (one muscle, no clutch)')
         if strict and not math.isfinite(effort[0]):
             raise BadMessage(f'non-finite voltage {effort[0]!r} V')
         return Muscles(effort[0], 0.0, 1, 0, None, None)
+    if n_muscles != 2:
+        raise BadMessage(f'{n_muscles} names, need 2 (or 1 for a single muscle)')
     if len(effort) != 2 or len(position) != 2:
         raise BadMessage(f'{len(effort)} efforts and {len(position)} positions, need 2 and 2')
     v_r, v_l = effort

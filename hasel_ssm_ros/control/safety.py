@@ -59,9 +59,15 @@ class SafetyLimits:
     dV_max_V : float
         Slew bound ``dV_max`` in V per sample, > 0 (``S_max = dV_max / T_s`` in V/s).
     theta_min_rad : float
-        Lowest admissible joint angle in rad.
+        Lowest admissible joint angle in rad.  Generally the lowest admissible value of the
+        observable ``s`` in its unit ``observable_unit``: a single muscle's stroke in m
+        (the names stay those of the antagonistic joint's angle).
     theta_max_rad : float
-        Highest admissible joint angle in rad, > ``theta_min_rad``.
+        Highest admissible joint angle in rad (the observable's upper bound in its unit),
+        > ``theta_min_rad``.
+    observable_unit : str
+        Unit of the observable and of its two bounds: 'rad' (the joint angle, default) or
+        'm' (a single muscle's stroke ``s``); names it in the trip reasons.
 
     Raises
     ------
@@ -75,6 +81,7 @@ class SafetyLimits:
     dV_max_V: float = lim.DV_MAX_V
     theta_min_rad: float = lim.THETA_MIN_RAD
     theta_max_rad: float = lim.THETA_MAX_RAD
+    observable_unit: str = 'rad'
 
     def __post_init__(self):
         """Validate the fields."""
@@ -91,9 +98,17 @@ class SafetyLimits:
             raise ValueError(f'V_max_V ({self.V_max_V!r}) must be > V_min_V ({self.V_min_V!r})')
         if not self.dV_max_V > 0:
             raise ValueError(f'dV_max_V must be > 0, got {self.dV_max_V!r}')
+        if self.observable_unit not in ('rad', 'm'):
+            raise ValueError(f"observable_unit must be 'rad' or 'm', got "
+                             f'{self.observable_unit!r}')
         if not self.theta_max_rad > self.theta_min_rad:
             raise ValueError(f'theta_max_rad ({self.theta_max_rad!r}) must be > theta_min_rad '
                              f'({self.theta_min_rad!r})')
+
+    @property
+    def observable(self) -> str:
+        """Return what the observable is, for the trip reasons: 'joint angle' or 'stroke'."""
+        return 'joint angle' if self.observable_unit == 'rad' else 'stroke'
 
 
 class SideCommand(NamedTuple):
@@ -296,7 +311,7 @@ class SafetyStage:
         cmd : SideCommand
             Requested voltages (V) and clutch outputs.
         theta_rad : float
-            Measured joint angle in rad.
+            Measured joint angle in rad (the observable in ``limits.observable_unit``).
 
         Returns
         -------
@@ -317,10 +332,12 @@ class SafetyStage:
         # (a) non-finite values, joint-angle bounds: latch the safe state
         th = _as_float(theta_rad)
         if not (self._th_lo <= th <= self._th_hi):
+            what, unit = self._limits.observable, self._limits.observable_unit
+            name = 'theta_rad' if unit == 'rad' else 's_m'
             if th != th or th in (math.inf, -math.inf):
-                return self._safe(f'non-finite joint angle theta_rad={theta_rad!r}')
-            return self._safe(f'joint angle theta_rad={th!r} outside '
-                              f'[{self._th_lo!r}, {self._th_hi!r}] rad')
+                return self._safe(f'non-finite {what} {name}={theta_rad!r}')
+            return self._safe(f'{what} {name}={th!r} outside '
+                              f'[{self._th_lo!r}, {self._th_hi!r}] {unit}')
         vr = _as_float(cmd.V_right_V)
         vl = _as_float(cmd.V_left_V)
         if not (math.isfinite(vr) and math.isfinite(vl)):

@@ -33,27 +33,44 @@ from hasel_ssm_ros.control.safety import SideCommand
 from hasel_ssm_ros.control.scheduler import ClutchScheduler, SchedulerOutput, SchedulerParams
 
 
-def check_joint_model(model) -> None:
+def check_joint_model(model, output_unit: str = 'rad', V_range_V=None) -> None:
     """
-    Refuse a model that cannot serve as the joint feedforward ``V_ff = g^-1(theta_d)``.
+    Refuse a model that cannot serve as the feedforward ``V_ff = g^-1(s_d)``.
 
     Parameters
     ----------
     model : SlowManifold-like
-        Needs an ``inverse`` method and units V -> rad.
+        Needs an ``inverse`` method and units V -> ``output_unit``.
+    output_unit : str, optional
+        Unit of the observable ``s`` the graph runs on: 'rad' (a joint angle, the
+        antagonistic joint's) or 'm' (a single muscle's stroke).
+    V_range_V : (float, float), optional
+        Voltages the actuator takes, in V: the model's calibrated range ``[u_min, u_max]``
+        must lie inside (a single muscle: ``(0, V_max)``, a muscle only pulls).  None (the
+        antagonistic joint, whose signed model spans both sides) checks no range.
 
     Raises
     ------
     ValueError
-        Naming what is wrong.
+        Naming what is wrong (one line).
 
     """
     if not callable(getattr(model, 'inverse', None)):
         raise ValueError(f'model must have an inverse(theta_d) method, got '
                          f'{type(model).__name__}')
     units = (getattr(model, 'input_unit', 'V'), getattr(model, 'output_unit', 'rad'))
-    if units != ('V', 'rad'):
-        raise ValueError(f'the joint model must map V to rad, got {units[0]} -> {units[1]}')
+    if units[0] != 'V' or units[1] != output_unit:
+        if output_unit == 'rad':
+            raise ValueError(f'the joint model must map V to rad, got {units[0]} -> '
+                             f'{units[1]}')
+        raise ValueError(f'the model maps {units[0]} -> {units[1]}, but parameter '
+                         f'output_unit is {output_unit!r}: it must map V -> {output_unit}')
+    if V_range_V is not None:
+        lo, hi = (float(v) for v in V_range_V)
+        u_min, u_max = float(model.u_min), float(model.u_max)
+        if not lo <= u_min < u_max <= hi:
+            raise ValueError(f'the model is calibrated on [{u_min:g}, {u_max:g}] V, outside '
+                             f'the voltages the muscle takes [{lo:g}, {hi:g}] V')
 
 
 class FeedforwardStage:
@@ -61,21 +78,32 @@ class FeedforwardStage:
     Inverse slow-manifold feedforward ``V_ff = g^-1(theta_d)`` with range protection.
 
     ``theta_d`` is clipped to the model's calibrated image by the model's dense inverse, and
-    ``V_ff`` to ``[-V_max, V_max]``.  Without a model ``V_ff = 0``.
+    ``V_ff`` to ``[V_lo, V_max]`` (``V_lo = -V_max`` by default: the signed antagonistic
+    joint).  Without a model ``V_ff = 0``.
 
     Parameters
     ----------
     model : SlowManifold or None
-        Signed joint model ``theta = g(V)`` (V -> rad).
+        Signed joint model ``theta = g(V)`` (V -> rad), or a single muscle's ``s = g(V)``
+        (V -> ``output_unit``).
     V_max_V : float
         Voltage bound in V.
+    output_unit : str, optional
+        Unit of the observable the model must map to (see :func:`check_joint_model`).
+    V_lo_V : float, optional
+        Lowest ``V_ff`` in V (default ``-V_max``; 0 for a single muscle, which only pulls:
+        its models are then also refused unless calibrated within ``[0, V_max]``).
 
     """
 
-    __slots__ = ('_model', '_inverse', '_V_max')
+    __slots__ = ('_model', '_inverse', '_V_max', '_V_lo', '_unit', '_range')
 
-    def __init__(self, model, V_max_V: float):
+    def __init__(self, model, V_max_V: float, output_unit: str = 'rad',
+                 V_lo_V: float = None):
         self._V_max = float(V_max_V)
+        self._V_lo = -self._V_max if V_lo_V is None else float(V_lo_V)
+        self._unit = output_unit
+        self._range = None if V_lo_V is None else (self._V_lo, self._V_max)
         self._model = None
         self._inverse = None
         if model is not None:
@@ -99,12 +127,25 @@ class FeedforwardStage:
             The new joint model.
 
         """
-        check_joint_model(model)
+        self.check(model)
         build = getattr(model, 'build_inverse', None)
         if build is not None:
             build()            # never leave the table to the first compute() (control path)
         self._inverse = model.inverse      # compute() reads only this: one atomic swap
         self._model = model
+
+    def check(self, model) -> None:
+        """
+        Refuse (``ValueError``, one line) a model this stage cannot use; see ``set_model``.
+
+        Parameters
+        ----------
+        model : SlowManifold
+            The candidate: units V -> the stage's ``output_unit``, and (single muscle) a
+            calibrated range within ``[0, V_max]``.
+
+        """
+        check_joint_model(model, self._unit, self._range)
 
     def clear_model(self):
         """Drop the model: ``V_ff = 0`` from now on."""
@@ -125,8 +166,8 @@ class FeedforwardStage:
         if inverse is None:
             return 0.0
         v = inverse(float(theta_d_rad))
-        vmax = self._V_max
-        return vmax if v > vmax else (-vmax if v < -vmax else v)
+        vmax, vlo = self._V_max, self._V_lo
+        return vmax if v > vmax else (vlo if v < vlo else v)
 
 
 class ModelLoader:
@@ -236,12 +277,13 @@ class ModelLoader:
 
 class FeedbackStage:
     """
-    EMA-filtered PI feedback ``V_fb`` for the antagonistic joint.
+    EMA-filtered PI feedback ``V_fb`` for the antagonistic joint or a single muscle.
 
     Parameters
     ----------
     kp_V_per_rad, ki_V_per_rad_s : float
-        PI gains.
+        PI gains in V per unit of the observable (V/rad and V/(rad s) for a joint angle;
+        V/m and V/(m s) for a single muscle's stroke, whose error is in m).
     T_s_s : float
         Sampling period in s.
     ema_alpha : float
@@ -256,6 +298,9 @@ class FeedbackStage:
     -----
     The PI integrator is reset whenever the active side ``sigma`` changes and held while no
     side is active or the scheduler holds (see :mod:`hasel_ssm_ros.control.pipeline`).
+    A single muscle is the right side for good (``sigma = +1``, never held): its total
+    ``V_ff + V_fb`` is unipolar, and the conditional integration runs against ``[0, V_max]``
+    (integration that would push a total below 0 V, or above ``V_max``, is frozen).
 
     """
 

@@ -76,10 +76,13 @@ class WatchdogLimits:
         A message stamped further in the future than this is ignored.
     max_angle_step_rad : float
         Largest angle change in rad between two consecutive joint samples at ``dt -> 0``
-        (encoder noise and quantisation must stay below it).
+        (encoder noise and quantisation must stay below it); generally the observable's
+        largest step in its unit (m for a single muscle's stroke, see
+        :class:`~hasel_ssm_ros.control.safety.SafetyLimits`).
     max_speed_rad_per_s : float
-        Fastest the joint can move, in rad/s: two samples ``dt`` apart may differ by
-        ``max_angle_step_rad + max_speed_rad_per_s * dt``; more trips the supervisor.
+        Fastest the joint can move, in rad/s (the observable's unit per s): two samples
+        ``dt`` apart may differ by ``max_angle_step_rad + max_speed_rad_per_s * dt``; more
+        trips the supervisor.
     flood_window_s : float
         Window in s of the flood check.
     flood_margin : int
@@ -225,17 +228,19 @@ class Supervisor:
         self._joint_rx_s = now_s
         _count_recent(self._joint_arrivals, now_s, w.flood_window_s, arrived=True)
         self._theta = theta_rad
+        what, unit = self.limits.observable, self.limits.observable_unit
+        fmt = '.4f' if unit == 'rad' else '.6f'
         if not math.isfinite(theta_rad):
-            self.trip(f'non-finite joint angle {theta_rad!r}', now_s)
+            self.trip(f'non-finite {what} {theta_rad!r}', now_s)
         elif not self.limits.theta_min_rad <= theta_rad <= self.limits.theta_max_rad:
-            self.trip(f'joint angle {theta_rad:.4f} rad outside [{self.limits.theta_min_rad}, '
+            self.trip(f'{what} {theta_rad:{fmt}} {unit} outside [{self.limits.theta_min_rad}, '
                       f'{self.limits.theta_max_rad}]', now_s)
         elif theta_prev is not None and math.isfinite(theta_prev):
             step = abs(theta_rad - theta_prev)
             allowed = w.max_angle_step_rad + w.max_speed_rad_per_s * dt_s
             if step > allowed:
-                self.trip(f'joint angle jumped {step:.4f} rad in {1e3 * dt_s:.1f} ms '
-                          f'(> {allowed:.4f} rad)', now_s)
+                self.trip(f'{what} jumped {step:{fmt}} {unit} in {1e3 * dt_s:.1f} ms '
+                          f'(> {allowed:{fmt}} {unit})', now_s)
         return True
 
     def on_request(self, cmd: SideCommand, stamp_s: float,
@@ -430,7 +435,8 @@ class Supervisor:
         theta = self._theta
         if not (math.isfinite(theta) and
                 self.limits.theta_min_rad <= theta <= self.limits.theta_max_rad):
-            return False, f'joint angle {theta!r} rad is not sane'
+            return False, (f'{self.limits.observable} {theta!r} '
+                           f'{self.limits.observable_unit} is not sane')
         self.trip_reason = None
         self.trip_time_s = None
         self.stage.reset()
