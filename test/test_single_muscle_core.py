@@ -69,7 +69,7 @@ def test_the_single_muscle_integrator_never_winds_into_a_violated_bound(samples)
 
 
 def test_a_model_of_the_other_unit_is_refused_in_one_line_naming_both():
-    with pytest.raises(ValueError, match=re.escape("maps V -> rad, but parameter output_unit "
+    with pytest.raises(ValueError, match=re.escape('maps V -> rad, but parameter output_unit '
                                                    "is 'm'")):
         check_joint_model(_model('rad'), 'm')
     with pytest.raises(ValueError, match='must map V to rad, got V -> m'):
@@ -109,8 +109,8 @@ def test_the_stroke_bounds_trip_in_m_and_say_so():
 
 
 def test_the_array_decoder_reads_both_layouts_and_refuses_others():
-    assert itf.decode_muscle_arrays(1, (), (), (2500.0,)) == itf.Muscles(2500.0, 0.0, 1, 0,
-                                                                          None, None)
+    one = itf.decode_muscle_arrays(1, (), (), (2500.0,))
+    assert one == itf.Muscles(2500.0, 0.0, 1, 0, None, None)
     assert itf.decode_muscle_arrays(2, (1.0, 0.0), (0.5, 0.0), (10.0, 0.0)) == itf.Muscles(
         10.0, 0.0, 1, 0, 0.5, 0.0)
     with pytest.raises(itf.BadMessage, match='3 names'):
