@@ -21,6 +21,7 @@
 joint_sim:
   ros__parameters:
     command_timeout_samples: 100
+    hasel_params_file: ''
     joint_params_file: ''
     publish_clock: false
     rate_hz: 1000.0
@@ -29,6 +30,7 @@ joint_sim:
 
 reference:
   ros__parameters:
+    amplitude_m: 0.002
     amplitude_rad: 0.5235987755982988
     csv_file: ''
     duration_s: 60.0
@@ -36,6 +38,8 @@ reference:
     kind: random
     knot_spacing_s: 2.5
     loop: false
+    offset_m: 0.0025
+    offset_rad: 0.0
     rate_hz: 1000.0
     seed: 0
     step_period_s: 3.0
@@ -57,7 +61,9 @@ feedforward:
 pi_feedback:
   ros__parameters:
     ema_alpha: 0.05
+    ki_V_per_m_s: 0.0
     ki_V_per_rad_s: 0.0
+    kp_V_per_m: 0.0
     kp_V_per_rad: 0.0
     mode: ff+fb
 
@@ -82,8 +88,12 @@ safety_supervisor:
     limits_peer: pi_feedback
     max_angle_step_rad: 0.02
     max_speed_rad_per_s: 10.0
+    max_speed_m_per_s: 0.5
     max_stamp_lead_s: 0.05
+    max_step_m: 0.002
     reset: false
+    s_max_m: 0.03
+    s_min_m: -0.002
     theta_max_rad: 1.2
     theta_min_rad: -1.2
     tick_period_s: 0.001

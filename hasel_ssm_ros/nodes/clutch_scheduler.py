@@ -30,6 +30,15 @@ it asked to engage was released there (the supervisor's safe state), the state m
 to ``IDLE`` (:meth:`~hasel_ssm_ros.control.stages.SideMapper.observe_applied`), so after a
 reset the joint re-engages through ``tau_eng`` and ``tau_ramp`` instead of jumping back to full
 gain.
+
+With ``muscles: single`` (one muscle on a load, no clutch) there is no state machine: the node
+is the summing junction and the muscle mapping only.  ``V_tot`` is formed as above (``fb``:
+``V_tot = V_fb``, no ``reference`` needed; ``ff+fb``: the ``V_ff`` of the same stamp, else the
+latest) and sent as the one muscle's voltage, ``muscle_request`` name ``[<j>]``, effort
+``[max(0, V_tot)]`` (a muscle only pulls; a non-finite ``V_tot`` passes, for the supervisor to
+trip on).  No upper clip here: the safety supervisor saturates to ``[V_min, V_max]`` and
+slews.  ``tau_eng_s``, ``tau_ramp_s``, ``tau_cool_s``, ``eps_V`` and ``eps_theta_rad`` are
+not used, and ``muscle_command`` is not listened to (no clutch to restart).
 """
 
 from collections import OrderedDict
@@ -75,8 +84,9 @@ class ClutchSchedulerNode(Node):
         eps_theta = declare(self, 'eps_theta_rad', math.radians(0.5), 'dead zone on '
                             "|theta_d| in rad ('fb' mode; 0.5 deg)", 0.0, 1.0, read_only=True)
         ParamGuard(self)                  # every parameter is read-only; use_sim_time too
+        self.single = self.muscles == itf.SINGLE
         self.mapper = SideMapper(params, eps_V, eps_theta)
-        self._names = itf.side_names(self.joint_name)
+        self._names = itf.muscle_names(self.joint_name, self.muscles)
         self._v_ff = OrderedDict()
         self._sent = OrderedDict()        # joint-state stamp in ns -> the request sent for it
         self._theta_d = 0.0
@@ -89,15 +99,16 @@ class ClutchSchedulerNode(Node):
         def sub(topic, decode, callback):
             subscribe(self, topic, decode, callback, self.reject)
 
-        sub(itf.TOPIC_MUSCLE_COMMAND, lambda m: itf.decode_muscles(m, self._names),
-            self._on_applied)
+        if not self.single:
+            sub(itf.TOPIC_MUSCLE_COMMAND, lambda m: itf.decode_muscles(m, self._names),
+                self._on_applied)
         if self.mode in ('ff', 'ff+fb'):
             sub(itf.TOPIC_FEEDFORWARD, lambda m: itf.decode_feedforward(m, name)[1],
                 self._on_feedforward)
         if self.mode in ('fb', 'ff+fb'):
             sub(itf.TOPIC_FEEDBACK, lambda m: itf.decode_feedback(m, name)[1],
                 self._on_feedback)
-        if self.mode == 'fb':
+        if self.mode == 'fb' and not self.single:
             sub(itf.TOPIC_REFERENCE, lambda m: itf.decode_reference(m, name),
                 self._on_reference)
         if self.mode == 'open_loop':
@@ -139,13 +150,18 @@ class ClutchSchedulerNode(Node):
                                    throttle_duration_sec=5.0)
 
     def _emit(self, stamp, request, v_tot):
+        if self.single:         # no clutch: the one muscle gets V_tot (it only pulls)
+            cmd = SideCommand(0.0 if v_tot < 0.0 else v_tot, 0.0, 1, 0)
+            self.pub.publish(joint_state(stamp, self._names,
+                                         *itf.muscle_arrays(self._names, cmd)))
+            return
         sched = self.mapper.step(request)
         cmd = self.mapper.command(v_tot, sched)
         remember_by_stamp(self._sent, stamp, cmd, 50)
         gains = (sched.gain if sched.active_side > 0 else 0.0,
                  sched.gain if sched.active_side < 0 else 0.0)
-        self.pub.publish(joint_state(stamp, self._names, (cmd[2], cmd[3]), gains,
-                                     (cmd[0], cmd[1])))
+        self.pub.publish(joint_state(stamp, self._names,
+                                     *itf.muscle_arrays(self._names, cmd, gains)))
 
 
 def main(args=None):

@@ -21,8 +21,8 @@ its params YAML and pushes with SetParameters).  One parameter, so a new model i
 refused as a whole: a malformed one (longer than ``MAX_JSON_CHARS``, nested, bad JSON, wrong
 keys, lengths or types, more than ``MAX_COEFFICIENTS`` coefficients, non-finite or huge
 numbers, ``n_grid`` outside ``[MIN_N_GRID, MAX_N_GRID]``, an empty or reversed range, a map
-that is not monotone on its range, units other than V -> rad) is refused with the reason and
-the model in force stays.  Empty = no model (``V_ff = 0``, at once).
+that is not monotone on its range, units other than V -> ``output_unit``) is refused with the
+reason and the model in force stays.  Empty = no model (``V_ff = 0``, at once).
 
 The checks run in the parameter callback, on the control thread, and are bounded: the length
 first, in O(1) (an oversized value is refused in about 0.05 ms), then at most
@@ -40,12 +40,19 @@ bound is rclpy's own work on a request before any callback: taking and convertin
 On every ``joint_states`` sample of its joint (a sample with other names, other lengths or a
 non-finite angle is ignored and counted) it publishes ``feedforward`` (position ``[theta_d]``,
 effort ``[V_ff]``) stamped with that sample's stamp, from the latest ``reference``.
+
+The model must carry the node's ``output_unit`` (V -> rad for the antagonistic joint's angle,
+V -> m for a single muscle's stroke ``s``): a model of another unit is refused, at start-up
+and when set, with one line naming both.  With ``muscles: single`` a model must also be
+calibrated within ``[0, V_max]`` (a muscle only pulls) and ``V_ff`` is clipped to
+``[0, V_max]`` (the inverse already stays in the calibrated ``[u_min, u_max]``); the
+antagonistic joint's signed ``V_ff`` is clipped to ``[-V_max, V_max]``.
 """
 
 import threading
 
 from hasel_ssm_ros import interfaces as itf
-from hasel_ssm_ros.control.stages import check_joint_model, FeedforwardStage, ModelLoader
+from hasel_ssm_ros.control.stages import FeedforwardStage, ModelLoader
 from hasel_ssm_ros.model.slow_manifold import SlowManifold
 from hasel_ssm_ros.nodes.common import (CONTROL_PUBLISHER_QOS, declare, joint_state, ParamGuard,
                                         RejectCounter, run, subscribe)
@@ -66,9 +73,11 @@ class Feedforward(Node):
         self.muscles, self.output_unit = declare_layout(self)
         self.joint_name = shared['joint_name']
         v_max = shared['V_max_V']
-        text = declare(self, 'model', '', 'slow-manifold model theta = g(V) (V -> rad) as the '
-                       'JSON of SlowManifold.to_json(); empty = none (V_ff = 0)')
-        self.stage = FeedforwardStage(None, v_max)
+        text = declare(self, 'model', '', 'slow-manifold model s = g(V) (V -> output_unit: '
+                       'rad, or m for a stroke) as the JSON of SlowManifold.to_json(); empty = '
+                       'none (V_ff = 0)')
+        self.stage = FeedforwardStage(None, v_max, self.output_unit,
+                                      0.0 if self.muscles == itf.SINGLE else None)
         try:
             model = SlowManifold.from_parameter(text)
             if model is not None:
@@ -94,7 +103,7 @@ class Feedforward(Node):
     def _check(self, values):
         model = SlowManifold.from_parameter(values['model'], build=False)
         if model is not None:
-            check_joint_model(model)
+            self.stage.check(model)
         self._candidate = model
 
     def _apply(self, values, changed):

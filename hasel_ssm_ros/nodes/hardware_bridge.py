@@ -29,6 +29,12 @@ A fault the device reports (ESTOP, OVER_VOLTAGE, ENCODER_FAULT, and WATCHDOG onc
 had been commanded) goes out on ``plant_fault`` (``std_msgs/String``, the status names joined
 by commas) on the first faulty sample and every 100 ms while it lasts; the safety supervisor
 trips on it.
+
+The device protocol is the antagonistic joint's (two muscle channels, two clutch bits, an
+encoder angle in rad): with ``muscles: single`` the node refuses to start (one line, status
+2).  Mapping the muscle onto the right channel would send a clutch bit to a rig that has no
+clutch and publish an encoder angle where the graph expects a stroke in m; a single-muscle
+rig needs its own protocol fields (a displacement sensor, one channel).
 """
 
 from hasel_ssm_ros import interfaces as itf
@@ -38,7 +44,7 @@ from hasel_ssm_ros.device.protocol import (DEFAULT_COUNTS_PER_REV, ProtocolError
                                            STATUS_OVER_VOLTAGE, STATUS_WATCHDOG)
 from hasel_ssm_ros.nodes.common import (CONTROL_PUBLISHER_QOS, declare, joint_state, ParamGuard,
                                         RejectCounter, run, subscribe)
-from hasel_ssm_ros.nodes.shared_limits import declare_shared_limits
+from hasel_ssm_ros.nodes.shared_limits import declare_layout, declare_shared_limits
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
@@ -54,6 +60,12 @@ class HardwareBridge(Node):
         """Declare the parameters, open the socket, greet the device."""
         super().__init__('hardware_bridge', **kwargs)
         self.joint_name = declare_shared_limits(self, 'joint_name')['joint_name']
+        self.muscles, self.output_unit = declare_layout(self)
+        if self.muscles != itf.ANTAGONISTIC:
+            raise ValueError(f'parameter muscles is {self.muscles!r}, but the device protocol '
+                             '(doc/protocol.md) drives an antagonistic joint (two muscles, two '
+                             'clutches, an encoder angle): hardware_bridge needs muscles: '
+                             'antagonistic')
         host = declare(self, 'device_host', '127.0.0.1', 'IPv4 address of the DAQ',
                        read_only=True)
         port = declare(self, 'device_port', 47800, 'UDP port of the DAQ', 1, 65535,
@@ -65,7 +77,7 @@ class HardwareBridge(Node):
         ParamGuard(self)                  # every parameter is read-only; use_sim_time too
         self.counts_per_rev = DEFAULT_COUNTS_PER_REV
         self.client = BridgeClient((host, port), ('0.0.0.0', bind_port))
-        self._names = itf.side_names(self.joint_name)
+        self._names = itf.muscle_names(self.joint_name, self.muscles)
         self.reject = RejectCounter(self)
         self.n_outputs_off = 0
         self._commanded = False        # a sample without WATCHDOG was seen

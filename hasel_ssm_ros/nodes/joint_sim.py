@@ -29,9 +29,17 @@ force.  Like the hardware's command watchdog, when no valid command came for
 ``command_timeout_samples`` ticks (100 ms at 1 kHz by default; 0 turns it off) the plant gets
 the safe state (0 V, both clutches released) until the next command: a dead supervisor does
 not leave the muscles energised.
+
+With ``muscles: single`` the plant is one Peano-HASEL muscle on a hanging load,
+``hasel_ssm_ros.plant.muscle.SingleMuscle`` (its :class:`~hasel_ssm_ros.plant.hasel.HaselParams`
+from ``hasel_params_file``, '' = the package defaults), built by :func:`_make_plant`: the
+node obeys ``muscle_command`` name ``[<j>]``, effort ``[V]`` (its interlock: ``V`` within
+``[0, V_max]``), steps the muscle with ``V`` and publishes the measured stroke on
+``joint_states`` (name ``[<j>]``, position ``[s m]``); ``output_unit`` must be ``m``.
+``joint_params_file`` and ``variant`` are the antagonistic joint's and not used.
 """
 
-from dataclasses import replace
+from dataclasses import fields, replace
 
 from builtin_interfaces.msg import Time as TimeMsg
 from hasel_ssm_ros import interfaces as itf
@@ -41,6 +49,7 @@ from hasel_ssm_ros.limits import RATE_HZ
 from hasel_ssm_ros.nodes.common import (CONTROL_PUBLISHER_QOS, declare, joint_state, ParamGuard,
                                         publishers_of, RejectCounter, run, subscribe)
 from hasel_ssm_ros.nodes.shared_limits import declare_layout, declare_shared_limits
+from hasel_ssm_ros.plant.hasel import HaselParams
 from hasel_ssm_ros.plant.joint import AntagonisticJoint, command_interlock, JointParams
 from rclpy.clock import Clock as RosClock
 from rclpy.clock import ClockType
@@ -68,6 +77,78 @@ def load_joint_params(path: str, variant: int) -> JointParams:
     return params.variant(int(variant))
 
 
+def load_hasel_params(path: str) -> HaselParams:
+    """
+    Return a single muscle's parameters: the package defaults, or a YAML file of them.
+
+    Parameters
+    ----------
+    path : str
+        YAML mapping of :class:`HaselParams` fields (SI units in every key, see
+        ``config/hasel_actuator.yaml``); '' for the defaults.
+
+    Raises
+    ------
+    ValueError
+        An unknown key or a bad value (one line, naming ``hasel_params_file``).
+
+    """
+    if not path:
+        return HaselParams()
+    data = read_yaml(path, 'hasel_params_file') or {}
+    if not isinstance(data, dict):
+        raise ValueError(f'parameter hasel_params_file: {path} is not a mapping of HaselParams '
+                         'fields')
+    known = {f.name for f in fields(HaselParams)}
+    unknown = sorted(set(data) - known)
+    if unknown:
+        raise ValueError(f'parameter hasel_params_file: unknown HaselParams fields {unknown} '
+                         f'in {path}')
+    try:
+        return HaselParams(**data)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f'parameter hasel_params_file: {path}: {exc}') from None
+
+
+def _make_plant(muscles: str, T_s_s: float, seed: int, variant: int = 0,
+                joint_params_file: str = '', hasel_params_file: str = ''):
+    """
+    Build the simulated plant of a layout; return ``(plant, V_max_V)``.
+
+    Parameters
+    ----------
+    muscles : str
+        :data:`~hasel_ssm_ros.interfaces.ANTAGONISTIC`: an
+        :class:`~hasel_ssm_ros.plant.joint.AntagonisticJoint` (``step(V_R, V_L, c_R, c_L)``
+        -> angle in rad); :data:`~hasel_ssm_ros.interfaces.SINGLE`: a
+        ``hasel_ssm_ros.plant.muscle.SingleMuscle`` (``step(V)`` -> stroke in m).
+    T_s_s : float
+        Sampling period in s.
+    seed : int
+        Sensor-noise seed.
+    variant : int, optional
+        :meth:`JointParams.variant` index (antagonistic only).
+    joint_params_file, hasel_params_file : str, optional
+        YAML of :class:`JointParams` (antagonistic) or :class:`HaselParams` (single) fields.
+
+    Raises
+    ------
+    ValueError
+        A bad parameter file, or no single-muscle plant in this installation (one line).
+
+    """
+    if muscles != itf.SINGLE:
+        params = replace(load_joint_params(joint_params_file, variant), T_s_s=T_s_s)
+        return AntagonisticJoint(params, seed=seed), params.V_max_V
+    hasel = load_hasel_params(hasel_params_file)
+    try:
+        from hasel_ssm_ros.plant.muscle import SingleMuscle
+    except ImportError:
+        raise ValueError('muscles: single needs the plant hasel_ssm_ros.plant.muscle.'
+                         'SingleMuscle, which this installation does not have') from None
+    return SingleMuscle(hasel, T_s_s=T_s_s, seed=seed), hasel.V_max_V
+
+
 class JointSim(Node):
     """The simulated joint (see the module docstring)."""
 
@@ -85,6 +166,9 @@ class JointSim(Node):
         path = declare(self, 'joint_params_file', '', 'YAML of JointParams fields (see '
                        'config/antagonistic_joint.yaml); empty = package defaults',
                        read_only=True)
+        hasel_path = declare(self, 'hasel_params_file', '', 'YAML of HaselParams fields of the '
+                             'single muscle (muscles: single; e.g. config/hasel_actuator.yaml); '
+                             'empty = package defaults', read_only=True)
         self.publish_clock = declare(self, 'publish_clock', False, 'publish /clock with the '
                                      'simulated time and stamp joint_states with it',
                                      read_only=True)
@@ -92,9 +176,13 @@ class JointSim(Node):
             self, 'command_timeout_samples', 100, 'ticks without a valid muscle_command '
             'after which the plant gets 0 V and released clutches (0 = never)', 0, 10 ** 6,
             read_only=True)
-        params = replace(load_joint_params(path, variant), T_s_s=1.0 / rate)
-        self.plant = AntagonisticJoint(params, seed=seed)
-        self._names = itf.side_names(self.joint_name)
+        self.single = self.muscles == itf.SINGLE
+        if self.single and self.output_unit != 'm':
+            raise ValueError(f"parameter output_unit is {self.output_unit!r}, but joint_sim's "
+                             "single muscle measures its stroke: output_unit must be 'm'")
+        self.plant, self._V_max = _make_plant(self.muscles, 1.0 / rate, seed, variant, path,
+                                              hasel_path)
+        self._names = itf.muscle_names(self.joint_name, self.muscles)
         self._command = tuple(SAFE_COMMAND)
         self.reject = RejectCounter(self)
         self.n_commands = 0
@@ -125,8 +213,9 @@ class JointSim(Node):
             fault = (f'SECOND_PUBLISHER: {n_pub} publishers on muscle_command '
                      f'({", ".join(publishers_of(self, itf.TOPIC_MUSCLE_COMMAND))})')
         else:
+            # a single muscle decodes as the right side engaged: V within [0, V_max]
             fault = command_interlock(cmd.V_right_V, cmd.V_left_V, cmd.clutch_right,
-                                      cmd.clutch_left, self.plant.params.V_max_V)
+                                      cmd.clutch_left, self._V_max)
         if fault is not None:
             self._command = tuple(SAFE_COMMAND)
             self.n_interlock += 1
@@ -155,7 +244,10 @@ class JointSim(Node):
             self.n_watchdog += 1
             self.get_logger().warn(f'no muscle_command for {self.timeout_ticks} samples: '
                                    '0 V, clutches released', throttle_duration_sec=5.0)
-        self._theta = self.plant.step(*self._command)
+        if self.single:
+            self._theta = self.plant.step(self._command[0])
+        else:
+            self._theta = self.plant.step(*self._command)
         self._ticks += 1
         if self.publish_clock:
             sec, nsec = itf.ns_to_stamp(self._ticks * self._T_s_ns)

@@ -22,6 +22,14 @@ the total ``V_ff + V_fb``.  The active side, the scheduler's hold (ramp gain 0) 
 applied at the previous sample come from ``muscle_command`` (the safety supervisor's output):
 one sample older than in the single-process pipeline.  Publishes ``feedback`` (position
 ``[theta~]``, effort ``[V_fb]``) with the joint-state stamp.
+
+With ``muscles: single`` the muscle is the right side for good: ``sigma = +1`` always, never
+held, and the voltage applied at the previous sample is the one muscle's (``muscle_command``
+effort ``[V]``), so the conditional integration runs against ``[0, V_max]`` (a muscle only
+pulls).  The gains are in V per unit of the observable: ``kp_V_per_rad`` / ``ki_V_per_rad_s``
+for ``output_unit: rad``, ``kp_V_per_m`` / ``ki_V_per_m_s`` for ``output_unit: m`` (a stroke);
+a non-zero gain of the other unit is refused, at start-up and when set, with one line naming
+both parameters.
 """
 
 from hasel_ssm_ros import interfaces as itf
@@ -31,6 +39,9 @@ from hasel_ssm_ros.nodes.common import (CONTROL_PUBLISHER_QOS, declare, joint_st
 from hasel_ssm_ros.nodes.shared_limits import declare_layout, declare_shared_limits
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
+
+GAINS = {'rad': ('kp_V_per_rad', 'ki_V_per_rad_s'), 'm': ('kp_V_per_m', 'ki_V_per_m_s')}
+"""The PI gain parameters (k_p, k_i) per ``output_unit``: V per unit of the observable."""
 
 
 class PiFeedback(Node):
@@ -46,17 +57,29 @@ class PiFeedback(Node):
                             '(runs on feedforward)', read_only=True)
         if self.mode not in ('fb', 'ff+fb'):
             raise ValueError(f"parameter mode must be 'fb' or 'ff+fb', got {self.mode!r}")
-        kp = declare(self, 'kp_V_per_rad', 0.0, 'proportional gain k_p in V/rad', 0.0, 1e8)
-        ki = declare(self, 'ki_V_per_rad_s', 0.0, 'integral gain k_i in V/(rad s)', 0.0, 1e9)
+        declare(self, 'kp_V_per_rad', 0.0, "proportional gain k_p in V/rad (output_unit 'rad')",
+                0.0, 1e8)
+        declare(self, 'ki_V_per_rad_s', 0.0, 'integral gain k_i in V/(rad s) (output_unit '
+                "'rad')", 0.0, 1e9)
+        declare(self, 'kp_V_per_m', 0.0, "proportional gain k_p in V/m (output_unit 'm', a "
+                'stroke)', 0.0, 1e10)
+        declare(self, 'ki_V_per_m_s', 0.0, "integral gain k_i in V/(m s) (output_unit 'm')",
+                0.0, 1e11)
+        self._gain_names = GAINS[self.output_unit]
+        values = {n: self.get_parameter(n).value for pair in GAINS.values() for n in pair}
+        self._check_gains(values)
+        kp, ki = (values[n] for n in self._gain_names)
         alpha = declare(self, 'ema_alpha', 0.05, 'EMA factor alpha of the measurement filter',
                         1e-6, 1.0)
         self.T_s = shared['T_s_s']
         self.stage = FeedbackStage(kp, ki, self.T_s, alpha, shared['V_max_V'],
                                    shared['dV_max_V'])
-        self._names = itf.side_names(self.joint_name)
+        self._names = itf.muscle_names(self.joint_name, self.muscles)
         self._theta = None
         self._theta_d = None
-        self._sigma, self._hold, self._v_prev = 0, True, 0.0
+        # a single muscle: the right side, engaged for good, never held
+        self._sigma, self._hold, self._v_prev = ((1, False, 0.0) if self.muscles == itf.SINGLE
+                                                 else (0, True, 0.0))
         self.reject = RejectCounter(self)
         self.pub = self.create_publisher(JointState, itf.TOPIC_FEEDBACK, CONTROL_PUBLISHER_QOS)
         name = self.joint_name
@@ -70,12 +93,23 @@ class PiFeedback(Node):
         else:
             subscribe(self, itf.TOPIC_FEEDFORWARD, lambda m: itf.decode_feedforward(m, name),
                       self._on_feedforward, self.reject)
-        ParamGuard(self, lambda values: None, self._apply)
+        ParamGuard(self, self._check_gains, self._apply)
+
+    def _check_gains(self, values):
+        """Refuse a non-zero gain of the unit the observable is not in (one line)."""
+        for unit, pair in GAINS.items():
+            if unit == self.output_unit:
+                continue
+            for name, mine in zip(pair, self._gain_names):
+                if values[name] != 0.0:
+                    raise ValueError(f'parameter {name}: {values[name]!r} is a gain per {unit}, '
+                                     f'but output_unit is {self.output_unit!r}: set {mine} '
+                                     f'instead and leave {name} at 0')
 
     def _apply(self, values, changed):
-        if changed & {'kp_V_per_rad', 'ki_V_per_rad_s', 'ema_alpha'}:
-            self.stage.retune(values['kp_V_per_rad'], values['ki_V_per_rad_s'],
-                              values['ema_alpha'])
+        kp, ki = self._gain_names
+        if changed & {kp, ki, 'ema_alpha'}:
+            self.stage.retune(values[kp], values[ki], values['ema_alpha'])
 
     def _on_reference(self, theta_d, stamp):
         self._theta_d = theta_d

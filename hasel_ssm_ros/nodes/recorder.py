@@ -23,6 +23,10 @@ clock under sim time; strictly increasing per topic); the message count per topi
 also writes one ``hasel_ssm_ros/msg/ControllerState`` record (``msg_defs/ControllerState.msg``)
 per ``muscle_command``, joining the messages that carry the same joint-state stamp (the last
 2000 stamps of each joined topic are kept, 2 s at 1 kHz; a command waits up to 1 s for them).
+A one-muscle ``muscle_command`` (``muscles: single``: name ``[<j>]``, effort ``[V]``) is
+recorded as decoded (:func:`~hasel_ssm_ros.interfaces.decode_muscle_arrays`): ``v_right_v``
+the muscle's voltage, ``v_left_v`` 0, ``clutch_right`` 1, ``clutch_left`` 0; the ``theta_*``
+fields then carry the observable in its unit (the stroke ``s`` in m with ``output_unit: m``).
 SIGINT closes the bag cleanly: what the subscriptions still hold is written first (up to
 ``queue_depth`` per topic), then ``metadata.yaml``; the bag opens and reads to its last
 message.
@@ -305,8 +309,12 @@ class Recorder(Node):
         if not final and (js is None or (ff is None and latest[itf.TOPIC_FEEDFORWARD])
                           or (fb is None and latest[itf.TOPIC_FEEDBACK])):
             return False
-        if js is None or len(cmd.effort) != 2 or len(cmd.position) != 2 \
-                or not js.position:
+        if js is None or not js.position:
+            return True
+        try:      # one muscle (one name): the right side, engaged; the left at 0 V, released
+            muscles = itf.decode_muscle_arrays(cmd.n_names, cmd.position, cmd.velocity,
+                                               cmd.effort, strict=False)
+        except itf.BadMessage:
             return True
         ref = None
         for i, (stamp, msg) in enumerate(reversed(latest[itf.TOPIC_REFERENCE].items())):
@@ -323,7 +331,8 @@ class Recorder(Node):
             theta_d = ref.position[0]
         else:
             theta_d = float('nan')
-        clutches = tuple(int(c) if c in (0.0, 1.0) else -1 for c in cmd.position)
+        clutches = tuple(int(c) if c in (0.0, 1.0) else -1
+                         for c in (muscles.clutch_right, muscles.clutch_left))
         if -1 in clutches:
             return True
         rec = controller_state(
@@ -332,7 +341,7 @@ class Recorder(Node):
             else float('nan'),
             v_ff_v=ff.effort[0] if ff is not None and ff.effort else 0.0,
             v_fb_v=fb.effort[0] if fb is not None and fb.effort else 0.0,
-            v_right_v=cmd.effort[0], v_left_v=cmd.effort[1],
+            v_right_v=muscles.V_right_V, v_left_v=muscles.V_left_V,
             clutch_right=clutches[0], clutch_left=clutches[1], mode=self.mode)
         self.bag.write(self._state_topic, now, rec)
         self.received[self._state_topic] += 1

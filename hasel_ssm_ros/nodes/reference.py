@@ -19,6 +19,13 @@ The trajectory (randomized as in the paper, calibration, sine, steps, or a CSV f
 :func:`~hasel_ssm_ros.control.references.reference_signal`) is precomputed at start-up and
 played against the node clock (``use_sim_time`` respected) from the first tick; after
 ``duration_s`` the last value is held (or the trajectory repeats with ``loop``).
+
+The trajectory is in the observable's unit: ``offset_rad + `` the family of amplitude
+``amplitude_rad`` for ``output_unit: rad`` (``offset_rad`` 0 by default: the antagonistic
+joint's families are signed around its rest), ``offset_m + `` the family of amplitude
+``amplitude_m`` for ``output_unit: m`` (a single muscle's stroke ``s``, which only grows from
+its rest at 0 m: the defaults 2.5 mm +- 2 mm stay inside the stroke a model is calibrated on).
+A ``csv`` file is played as given, in the observable's unit, without the offset.
 """
 
 import math
@@ -30,6 +37,15 @@ from hasel_ssm_ros.nodes.common import CONTROL_PUBLISHER_QOS, declare, joint_sta
 from hasel_ssm_ros.nodes.shared_limits import declare_layout, declare_shared_limits
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
+
+OFFSET_M = 0.0025
+"""
+Default ``offset_m`` in m: the middle of a single muscle's useful stroke (the package's
+14-pouch actuator model gives about 8 mm at 6 kV and 13 mm at 8 kV, with nothing below its
+~3.3 kV threshold; 0.5 to 4.5 mm is well inside what it reaches and a model is fitted on).
+"""
+AMPLITUDE_M = 0.002
+"""Default ``amplitude_m`` in m: 2 mm, so ``offset_m +- amplitude_m`` = 0.5 to 4.5 mm."""
 
 
 class Reference(Node):
@@ -47,7 +63,16 @@ class Reference(Node):
         duration = declare(self, 'duration_s', 60.0, 'trajectory length in s', 0.01, 1e5,
                            read_only=True)
         amplitude = declare(self, 'amplitude_rad', math.radians(30.0),
-                            'amplitude in rad', 0.0, 1.5, read_only=True)
+                            "amplitude in rad (output_unit 'rad')", 0.0, 1.5, read_only=True)
+        offset = declare(self, 'offset_rad', 0.0, 'offset in rad added to the '
+                         "trajectory (output_unit 'rad'; not to a csv)", -1.5, 1.5, read_only=True)
+        amplitude_m = declare(self, 'amplitude_m', AMPLITUDE_M, 'amplitude in m (output_unit '
+                              "'m', a stroke)", 0.0, 0.05, read_only=True)
+        offset_m = declare(self, 'offset_m', OFFSET_M, 'offset in m added to the '
+                           "trajectory (output_unit 'm'; not to a csv)", -0.05, 0.05,
+                           read_only=True)
+        if self.output_unit == 'm':
+            amplitude, offset = amplitude_m, offset_m
         seed = declare(self, 'seed', 0, 'seed of the random families', 0, 2 ** 31 - 1,
                        read_only=True)
         knots = declare(self, 'knot_spacing_s', 2.5, 'knot spacing of random/calibration in s',
@@ -60,8 +85,11 @@ class Reference(Node):
                       read_only=True)
         self.loop = declare(self, 'loop', False, 'repeat the trajectory instead of holding '
                             'its last value')
-        self.theta_d = reference_signal(kind, duration, 1.0 / self.rate_hz, amplitude, seed,
-                                        knots, freq, step, csv).tolist()
+        signal = reference_signal(kind, duration, 1.0 / self.rate_hz, amplitude, seed, knots,
+                                  freq, step, csv)
+        if kind != 'csv' and offset != 0.0:
+            signal = signal + offset
+        self.theta_d = signal.tolist()
         self.pub = self.create_publisher(JointState, itf.TOPIC_REFERENCE, CONTROL_PUBLISHER_QOS)
         self._t0 = None
         self.finished = False

@@ -43,6 +43,12 @@ the last command published:
 * ``reset:=true`` (a SetParameters call) leaves the trip if the inputs are fresh and sane,
   the node clock runs and the safe state went out; otherwise the call is refused with the
   reason;
+* with ``muscles: single`` the one muscle's ``muscle_request`` / ``muscle_command`` are name
+  ``[<j>]``, effort ``[V]`` (decoded as the right side with its clutch engaged): the voltage
+  is saturated to ``[V_min, V_max]`` and slewed as an engaged side's, the safe state is
+  effort ``[0]``; with ``output_unit: m`` the observable is the stroke ``s`` in m and its
+  bounds are ``s_min_m``, ``s_max_m``, ``max_step_m``, ``max_speed_m_per_s`` instead of the
+  ``*_rad`` ones (which stay for ``output_unit: rad``);
 * the shared limits (``V_max_V``, ``dV_max_V``, ``joint_name``, from the ``/**:`` section of
   the params file) are compared with those of ``limits_peer`` (``pi_feedback`` in this
   namespace, whose anti-windup assumes them) through its GetParameters service, off the
@@ -67,6 +73,31 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
+S_MIN_M = -0.002
+"""
+Default lowest stroke ``s_min`` in m (``output_unit: m``): 2 mm below the unpowered rest
+(0 m), room for the load sagging a little and for sensor noise; lower means a broken sensor
+or a detached load.
+"""
+S_MAX_M = 0.03
+"""
+Default highest stroke ``s_max`` in m: the geometric limit of a 14-pouch Peano-HASEL in the
+package's actuator model (``HaselParams(n_pouches=14)``: ``x_max`` = 2.14 mm per pouch, 30 mm
+in all, approached only asymptotically; about 12.8 mm static stroke at 8 kV, doc/hasel_model.md).
+A stroke beyond it is a wrong sensor or a load that came off.
+"""
+MAX_STEP_M = 0.002
+"""
+Default stroke jump ``max_step_m`` in m between two samples at ``dt -> 0``: 2 mm, far above
+the noise of a displacement sensor (tens of um) and far below a jump of a faulty one.
+"""
+MAX_SPEED_M_PER_S = 0.5
+"""
+Default fastest stroke speed in m/s: the package's actuator model is overdamped with a pouch
+time constant ``c / k`` = 60 / 458 = 0.13 s, so its ~13 mm full stroke moves at ~0.1 m/s; 0.5
+m/s is five times that (a lighter load, a faster rig) and trips on a sensor jumping.
+"""
+
 
 class SafetySupervisor(Node):
     """The safety supervisor node (see the module docstring)."""
@@ -77,14 +108,34 @@ class SafetySupervisor(Node):
         shared = declare_shared_limits(self, 'joint_name', 'V_max_V', 'dV_max_V')
         self.muscles, self.output_unit = declare_layout(self)
         self.joint_name = shared['joint_name']
-        limits = SafetyLimits(
-            V_min_V=declare(self, 'V_min_V', lim.V_MIN_V, 'lowest muscle voltage V_min in V',
-                            0.0, 1e5, read_only=True),
-            V_max_V=shared['V_max_V'], dV_max_V=shared['dV_max_V'],
-            theta_min_rad=declare(self, 'theta_min_rad', lim.THETA_MIN_RAD, 'lower joint bound '
-                                  'theta_min in rad', -math.pi, math.pi, read_only=True),
-            theta_max_rad=declare(self, 'theta_max_rad', lim.THETA_MAX_RAD, 'upper joint bound '
-                                  'theta_max in rad', -math.pi, math.pi, read_only=True))
+        v_min = declare(self, 'V_min_V', lim.V_MIN_V, 'lowest muscle voltage V_min in V', 0.0,
+                        1e5, read_only=True)
+        bounds = (
+            declare(self, 'theta_min_rad', lim.THETA_MIN_RAD, 'lower joint bound theta_min in '
+                    'rad', -math.pi, math.pi, read_only=True),
+            declare(self, 'theta_max_rad', lim.THETA_MAX_RAD, 'upper joint bound theta_max in '
+                    'rad', -math.pi, math.pi, read_only=True),
+            declare(self, 'max_angle_step_rad', 0.02, 'angle jump in rad between two joint '
+                    'samples (plus max_speed_rad_per_s times their spacing) that trips', 1e-4,
+                    10.0, read_only=True),
+            declare(self, 'max_speed_rad_per_s', 10.0, 'fastest joint motion in rad/s (the '
+                    'angle-jump check)', 1e-3, 1e4, read_only=True))
+        bounds_m = (
+            declare(self, 's_min_m', S_MIN_M, "lower stroke bound s_min in m (output_unit 'm' "
+                    'only; a little below 0 for the load sagging and encoder noise)', -0.1, 0.1,
+                    read_only=True),
+            declare(self, 's_max_m', S_MAX_M, "upper stroke bound s_max in m (output_unit 'm' "
+                    'only; above a 14-pouch Peano-HASEL full stroke of about 1 cm)', -0.1, 0.5,
+                    read_only=True),
+            declare(self, 'max_step_m', MAX_STEP_M, 'stroke jump in m between two samples (plus '
+                    "max_speed_m_per_s times their spacing) that trips (output_unit 'm' only)",
+                    1e-6, 0.1, read_only=True),
+            declare(self, 'max_speed_m_per_s', MAX_SPEED_M_PER_S, 'fastest stroke motion in m/s '
+                    "(the jump check; output_unit 'm' only)", 1e-4, 100.0, read_only=True))
+        s_min, s_max, max_step, max_speed = bounds_m if self.output_unit == 'm' else bounds
+        limits = SafetyLimits(V_min_V=v_min, V_max_V=shared['V_max_V'],
+                              dV_max_V=shared['dV_max_V'], theta_min_rad=s_min,
+                              theta_max_rad=s_max, observable_unit=self.output_unit)
         watchdog = WatchdogLimits(
             joint_state_timeout_s=declare(
                 self, 'joint_state_timeout_s', 0.05, 'trip when no joint state came for this '
@@ -95,13 +146,7 @@ class SafetySupervisor(Node):
             max_stamp_lead_s=declare(
                 self, 'max_stamp_lead_s', 0.05, 'ignore messages stamped further in the '
                 'future than this, in s', 1e-3, 10.0, read_only=True),
-            max_angle_step_rad=declare(
-                self, 'max_angle_step_rad', 0.02, 'angle jump in rad between two joint '
-                'samples (plus max_speed_rad_per_s times their spacing) that trips',
-                1e-4, 10.0, read_only=True),
-            max_speed_rad_per_s=declare(
-                self, 'max_speed_rad_per_s', 10.0, 'fastest joint motion in rad/s (the '
-                'angle-jump check)', 1e-3, 1e4, read_only=True),
+            max_angle_step_rad=max_step, max_speed_rad_per_s=max_speed,
             flood_window_s=declare(
                 self, 'flood_window_s', 0.02, 'window in s of the request-flood check', 1e-3,
                 10.0, read_only=True),
@@ -124,7 +169,7 @@ class SafetySupervisor(Node):
                        'these (its anti-windup assumes them): a mismatch trips; empty = no check',
                        read_only=True)
         self.sup = Supervisor(limits, watchdog)
-        self._names = itf.side_names(self.joint_name)
+        self._names = itf.muscle_names(self.joint_name, self.muscles)
         # stamp of the safe state sent on the tick: the last request's (0 before the first),
         # so that muscle_command stamps never go back (a bag of it trains the SM)
         self._stamp = Time()
@@ -238,8 +283,8 @@ class SafetySupervisor(Node):
         self.diag_pub.publish(msg)
 
     def _publish(self, stamp, cmd, gains):
-        self.pub.publish(joint_state(stamp, self._names, (cmd[2], cmd[3]), gains,
-                                     (cmd[0], cmd[1])))
+        self.pub.publish(joint_state(stamp, self._names,
+                                     *itf.muscle_arrays(self._names, cmd, gains)))
 
 
 def _digital(value):
