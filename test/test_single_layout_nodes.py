@@ -26,6 +26,7 @@ import sys
 import time
 
 from hasel_ssm_ros import interfaces as itf
+from hasel_ssm_ros.io.bags import JointStateCdr, read_messages
 from hasel_ssm_ros.model.slow_manifold import SlowManifold
 from hasel_ssm_ros.nodes import joint_sim
 from hasel_ssm_ros.nodes.clutch_scheduler import ClutchSchedulerNode
@@ -33,6 +34,7 @@ from hasel_ssm_ros.nodes.common import CONTROL_QOS, control_qos, joint_state, ma
 from hasel_ssm_ros.nodes.feedforward import Feedforward
 from hasel_ssm_ros.nodes.hardware_bridge import HardwareBridge
 from hasel_ssm_ros.nodes.pi_feedback import PiFeedback
+from hasel_ssm_ros.nodes.recorder import Recorder
 from hasel_ssm_ros.nodes.reference import Reference
 from hasel_ssm_ros.nodes.safety_supervisor import SafetySupervisor
 import numpy as np
@@ -397,3 +399,20 @@ def test_a_composed_single_muscle_graph_closes_the_loop_and_tracks(ros, monkeypa
     err = (v_ref[idx[ok]] - v_js[ok])[len(v_js) // 2:]       # the second half
     assert v_js.max() > 0.004 and v_js.min() >= 0.0          # it followed the sine up ...
     assert float(np.sqrt(np.mean(err ** 2))) < 0.0003        # ... within 0.3 mm RMS
+
+
+def test_the_recorder_writes_a_one_muscle_command_as_decoded(ros, tmp_path):
+    context, _ = ros
+    rec = Recorder(context=context, parameter_overrides=[
+        Parameter('bag', value=str(tmp_path / 'bag')), Parameter('mode', value='ff+fb')])
+    stamp = 1_000_000_000
+    rec._latest[itf.TOPIC_JOINT_STATES][stamp] = JointStateCdr(stamp, 1, (0.003,), (), ())
+    rec._latest[itf.TOPIC_FEEDFORWARD][stamp] = JointStateCdr(stamp, 1, (0.004,), (),
+                                                              (2000.0,))
+    assert rec._write_state(stamp + 5, JointStateCdr(stamp, 1, (), (), (2100.0,)))
+    assert rec.received['/controller_state'] == 1
+    rec.destroy_node()
+    (_, state), = read_messages(tmp_path / 'bag', '/controller_state')
+    assert (state.v_right_v, state.v_left_v, state.clutch_right, state.clutch_left) == (
+        2100.0, 0.0, 1, 0)
+    assert (state.theta_rad, state.theta_d_rad, state.v_ff_v) == (0.003, 0.004, 2000.0)
