@@ -31,7 +31,9 @@ hasel_ssm_ros.nodes.<executable> --ros-args ...`` with the whole environment pas
         params_file: sim.yaml   # optional: a --params-file (relative to the graph file)
         remappings: {joint_states: /elbow/encoder}   # optional: from -> to
 
-Run ``bringup graph.yaml [--layout composed|isolated] [--duration S]``; SIGINT stops it (the
+Run ``bringup graph.yaml [--layout composed|isolated] [--duration S] [--params-file F]...``
+(each ``--params-file`` goes to every node, after the graph's and the node's own, e.g. the
+trainer's params file for ``feedforward``); SIGINT stops it (the
 children get SIGINT, then SIGKILL after a grace period).  A bad file is refused with one line
 naming the problem, before anything starts; so is a composed graph whose nodes of one namespace
 disagree on a shared parameter (``V_max_V``, ``dV_max_V``, ``T_s_s``, ``joint_name``).
@@ -90,6 +92,10 @@ class NodeSpec:
         Topic remappings ``from -> to``.
     graph_params_file : str or None
         Path of the graph's ``--params-file``, given before the node's own.
+    extra_params_files : list of str
+        ``--params-file`` paths of the command line (``bringup --params-file``), given after
+        the node's own: e.g. the trainer's params file, whose ``feedforward:`` section only
+        the feedforward node reads.
 
     """
 
@@ -100,6 +106,7 @@ class NodeSpec:
     params_file: Optional[str] = None
     remappings: dict = field(default_factory=dict)
     graph_params_file: Optional[str] = None
+    extra_params_files: List[str] = field(default_factory=list)
 
     def ros_args(self) -> List[str]:
         """Return the ``--ros-args`` list of this node."""
@@ -110,7 +117,7 @@ class NodeSpec:
             args += ['-r', f'__ns:={self.namespace}']
         for src, dst in self.remappings.items():
             args += ['-r', f'{src}:={dst}']
-        for path in (self.graph_params_file, self.params_file):
+        for path in (self.graph_params_file, self.params_file, *self.extra_params_files):
             if path:
                 args += ['--params-file', path]
         for key, value in self.parameters.items():
@@ -362,9 +369,17 @@ def main(argv=None) -> int:
                         help="override the file's layout")
     parser.add_argument('--duration', type=float, default=None,
                         help='stop after this many seconds (default: until SIGINT)')
+    parser.add_argument('--params-file', action='append', default=[], metavar='FILE',
+                        help="a --params-file for every node, after the graph's own (for "
+                        "example the trainer's params file); may be repeated")
     args = parser.parse_args(argv)
     try:
         layout, specs = load_graph(args.graph)
+        for path in args.params_file:
+            if not os.path.isfile(path):
+                raise GraphError(f'--params-file {path} does not exist')
+        for spec in specs:
+            spec.extra_params_files = [os.path.abspath(p) for p in args.params_file]
     except GraphError as exc:
         print(f'bringup: {exc}', file=sys.stderr)
         return 2

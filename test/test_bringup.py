@@ -83,6 +83,49 @@ def test_composed_layout_runs_the_shipped_graph(tmp_path):
         rclpy.try_shutdown(context=context)
 
 
+SINGLE_GRAPH = GRAPH.parent / 'single_muscle_graph.yaml'
+
+
+def test_the_single_muscle_graph_tracks_a_stroke_with_the_trainers_params_file(tmp_path):
+    import numpy as np
+    from hasel_ssm_ros.io.params import write_params_yaml
+    from hasel_ssm_ros.model.slow_manifold import SlowManifold
+    from hasel_ssm_ros.plant.muscle import SingleMuscle
+
+    # the static map of the simulated muscle, as the trainer would have fitted it
+    muscle = SingleMuscle()
+    u = np.linspace(0.0, 8000.0, 81)
+    s = np.asarray(muscle.actuator.static_stroke_m(u), dtype=float)
+    model = SlowManifold.fit([(u, s)], order=7, monotone=True, output_unit='m')
+    ff_yaml = write_params_yaml(tmp_path / 'feedforward.yaml', 'feedforward', model)
+    args = [str(SINGLE_GRAPH), '--params-file', str(tmp_path / 'missing.yaml')]
+    assert bringup.main(args) == 2                      # refused before anything starts
+    layout, specs = bringup.load_graph(str(SINGLE_GRAPH))
+    for spec in specs:
+        spec.extra_params_files = [str(ff_yaml)]
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=78)
+    try:
+        graph = bringup.ComposedGraph(specs, context=context)
+        sim, ff = graph.node('joint_sim'), graph.node('feedforward')
+        ref = graph.node('reference')
+        assert ff.stage.model is not None and ff.stage.model.output_unit == 'm'
+        errors = []
+
+        def done():
+            if sim.sim_time_s > 2.0:
+                k = min(int(round(sim.sim_time_s * 1e3)), len(ref.theta_d) - 1)
+                errors.append(abs(ref.theta_d[k] - sim.plant.stroke_m))
+            return sim.sim_time_s > 6.0
+
+        graph.spin(until=done, duration_s=120.0)
+        graph.stop()
+    finally:
+        rclpy.try_shutdown(context=context)
+    # the stroke follows the 1..5 mm reference: within a millimetre after the first 2 s
+    assert len(errors) > 100 and float(np.median(errors)) < 1e-3, np.median(errors)
+
+
 class _Listener(Node):
     def __init__(self, context):
         super().__init__('listener', context=context)

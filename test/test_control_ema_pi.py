@@ -16,6 +16,7 @@ import math
 
 from hasel_ssm_ros.control.ema import EmaFilter
 from hasel_ssm_ros.control.pi import PiController
+import numpy as np
 import pytest
 
 
@@ -163,22 +164,42 @@ def test_directional_freeze_lets_a_wrong_side_integral_unwind():
     assert not pi.frozen and pi.integral_rad_s < 9.0
 
 
-@pytest.mark.parametrize('e, V_ff, frozen', [
-    (1.0, 9000.0, True),      # V_ff alone is beyond V_hi
-    (1.0, 7999.5, True),      # V_ff + ki I_c = 7999.5 + 1 > V_hi
-    (-1.0, 0.0, True),        # below V_lo
-    (1.0, 100.0, False),      # inside
-    (-1.0, 500.0, False),     # inside, integrating downwards
+@pytest.mark.parametrize('e, V_ff, frozen, integral', [
+    (1.0, 9000.0, True, 0.0),         # V_ff alone is beyond V_hi
+    (1.0, 7999.5, False, 0.5e-3),     # V_ff + ki I_c = 7999.5 + 1 > V_hi: up to V_hi only
+    (-1.0, 0.0, True, 0.0),           # below V_lo
+    (1.0, 100.0, False, 1e-3),        # inside
+    (-1.0, 500.0, False, -1e-3),      # inside, integrating downwards
 ])
-def test_integrator_freezes_when_tentative_total_leaves_the_bounds(e, V_ff, frozen):
+def test_integrator_freezes_when_tentative_total_leaves_the_bounds(e, V_ff, frozen, integral):
     pi = PiController(0.0, 1000.0, 1e-3)
     pi.update(e, V_ff_V=V_ff, V_lo_V=0.0, V_hi_V=8000.0)
-    pi.update(e, V_ff_V=V_ff, V_lo_V=0.0, V_hi_V=8000.0)
     assert pi.frozen is frozen
-    if frozen:
-        assert pi.integral_rad_s == 0.0
-    else:
-        assert pi.integral_rad_s == pytest.approx(2 * e * 1e-3)
+    assert pi.integral_rad_s == pytest.approx(integral, abs=1e-15)
+    pi.update(e, V_ff_V=V_ff, V_lo_V=0.0, V_hi_V=8000.0)
+    if V_ff > 7000.0:                 # on (or beyond) the bound: no further
+        assert pi.frozen and pi.integral_rad_s == pytest.approx(integral, abs=1e-15)
+        assert V_ff + 1000.0 * pi.integral_rad_s <= 8000.0 + 1e-9 or V_ff > 8000.0
+
+
+def test_an_integral_step_larger_than_the_slew_bound_does_not_lock_the_integrator():
+    # k_i T_s e = 2e7 x 1e-3 x 2e-3 = 40 V per sample > dV_max = 20 V.  The paper's rule
+    # (and a directional freeze of the whole step) would freeze the integrator for good: the
+    # tentative command always exceeds the last one by more than dV_max.  Integrating up to
+    # the slew bound makes the command rise by dV_max per sample, as fast as it may.
+    pi = PiController(1e6, 2e7, 1e-3)
+    v = pi.update(2e-3, V_lo_V=0.0, V_hi_V=8000.0, V_prev_V=2000.0, dV_max_V=20.0)
+    outputs = [v]
+    for _ in range(50):
+        v = pi.update(2e-3, V_lo_V=0.0, V_hi_V=8000.0, V_prev_V=v, dV_max_V=20.0)
+        outputs.append(v)
+        assert not pi.frozen
+    np.testing.assert_allclose(np.diff(outputs), 20.0, rtol=1e-9)
+    literal = PiController(1e6, 2e7, 1e-3, directional=False)
+    v = 2000.0
+    for _ in range(50):
+        v = literal.update(2e-3, V_lo_V=0.0, V_hi_V=8000.0, V_prev_V=v, dV_max_V=20.0)
+    assert literal.frozen and literal.integral_rad_s == 0.0 and v == pytest.approx(2000.0)
 
 
 def test_integrator_freezes_on_slew_violation_and_on_hold():

@@ -30,11 +30,14 @@ The path a lab takes with one Peano-HASEL (``config/peano_hasel_14.yaml``, simul
 4. **Gains**: the PI gains of ``fb`` and ``ff+fb`` are tuned on the simulated plant (not on
    the model; the model is in the ``ff+fb`` feedforward path) with a separate calibration
    reference, by the same core stages the nodes run.
-5. **Control** through the graph (``joint_sim`` with the single muscle, ``reference``,
+5. **Gain sweep** (offline): ``fb`` and ``ff+fb`` with their tuned gains scaled by
+   :data:`GAIN_SCALES`, on the same reference: where each controller stands at gains a rig
+   would run.
+6. **Control** through the graph (``joint_sim`` with the single muscle, ``reference``,
    ``feedforward`` with the trained params file, ``pi_feedback``, ``clutch_scheduler`` as the
    summing junction, ``safety_supervisor``, ``recorder``) on an unseen random stroke
-   reference, for ``ff``, ``fb`` and ``ff+fb``; RMS and max error from the bags, beside the
-   offline loop on the same reference.
+   reference, for ``ff``, ``fb`` and ``ff+fb``; RMS and max error from the bags (from
+   ``SETTLE_S`` on), beside the offline loop on the same reference.
 
 ``--quick``: a 120 s recording and 12 s runs (else 300 s and 30 s).
 """
@@ -85,6 +88,9 @@ PUBLISHED_STEP = {'V': 5500.0, 'stroke_mm': 5.33, 'rise_s': 0.47}
 """The measured 5.5 kV step of the open PH-HASEL model's actuator."""
 RECORD_SEED, REFERENCE_SEED, SIM_SEED, CAL_SEED = 21, 4, 600, 9100
 MODES = ('ff', 'fb', 'ff+fb')
+GAIN_SCALES = (0.01, 0.03, 0.1, 0.3, 1.0)
+"""Fractions of the tuned (minimal-RMS) PI gains of the offline sweep: a rig engineer runs
+gains below the optimum of a simulated plant."""
 
 
 def load_params(path: str = PARAMS_FILE) -> HaselParams:
@@ -187,7 +193,8 @@ def closed_loop(params: HaselParams, mode: str, model, gains, s_d, seed: int) ->
     """
     limits = SafetyLimits(theta_min_rad=-0.002, theta_max_rad=0.03)
     safety = SafetyStage(limits)
-    ff = FeedforwardStage(model if mode in ('ff', 'ff+fb') else None, limits.V_max_V)
+    ff = FeedforwardStage(model if mode in ('ff', 'ff+fb') else None, limits.V_max_V,
+                          output_unit='m', V_lo_V=0.0)
     kp, ki = gains if gains is not None else (0.0, 0.0)
     fb = FeedbackStage(kp, ki, T_S_S, EMA_ALPHA, limits.V_max_V, limits.dV_max_V)
     use_fb = mode in ('fb', 'ff+fb')
@@ -211,12 +218,17 @@ def closed_loop(params: HaselParams, mode: str, model, gains, s_d, seed: int) ->
     return out
 
 
+SETTLE_S = 1.0
+"""Errors are scored from this time on: the muscle starts at rest, 1-5 mm below the target."""
+
+
 def score(run) -> dict:
-    """Return RMS and max tracking error in mm and the mean voltage in kV of a run."""
-    e = np.asarray(run['s_d']) - np.asarray(run['s'])
+    """Return RMS and max tracking error in mm (from ``SETTLE_S``) and the mean kV of a run."""
+    k0 = int(round(SETTLE_S / T_S_S))
+    e = (np.asarray(run['s_d']) - np.asarray(run['s']))[k0:]
     return {'rms_mm': float(1e3 * np.sqrt(np.mean(e ** 2))),
             'max_mm': float(1e3 * np.max(np.abs(e))),
-            'V_mean_kV': float(np.mean(run['V']) / 1e3), 'tripped': bool(run['tripped'])}
+            'V_mean_kV': float(np.mean(run['V'][k0:]) / 1e3), 'tripped': bool(run['tripped'])}
 
 
 def tune_gains(params: HaselParams, mode: str, model, s_d, seed: int, quick: bool = False):
@@ -344,6 +356,17 @@ def run(out: str, quick: bool = False, domain_id: int = 44, layout: str = 'compo
             row['samples'] = n
             traces[mode] = g
         rows.append(row)
+    t0 = time.monotonic()
+    sweep = []
+    for scale in GAIN_SCALES:
+        entry = {'scale': scale}
+        for mode in ('fb', 'ff+fb'):
+            kp, ki = gains[mode]
+            entry[mode] = score(closed_loop(params, mode, model, (scale * kp, scale * ki), s_ref,
+                                            SIM_SEED))['rms_mm']
+        sweep.append(entry)
+    timing['sweep'] = time.monotonic() - t0
+    summary['gain_sweep'] = sweep
     summary['wall_time_s'] = timing
     summary['nmte_check'] = float(nmte(s, model.predict(u)))
     return summary, rows, traces
@@ -381,13 +404,28 @@ def print_table(summary, rows) -> None:
     key = 'graph' if graph else 'offline'
     order = [r['controller'] for r in sorted(rows, key=lambda r: r[key]['rms_mm'])]
     print(f'ranking by RMS ({key}): {" < ".join(order)}')
+    ff = next(r['offline']['rms_mm'] for r in rows if r['controller'] == 'ff')
+    print(f'offline RMS mm with the tuned gains scaled (ff alone: {ff:.4f}):')
+    print('gain scale  ' + ''.join(f'{e["scale"]:>9g}' for e in summary['gain_sweep']))
+    for mode in ('fb', 'ff+fb'):
+        print(f'{mode:<12}' + ''.join(f'{e[mode]:>9.4f}' for e in summary['gain_sweep']))
     print('wall time: ' + ', '.join(f'{k} {v:.0f} s' for k, v in summary['wall_time_s'].items()))
 
 
-def plot(traces, path: str) -> None:
-    """Draw the stroke target and the three runs, and the ff+fb voltage split."""
+def plot(traces, sweep, path: str) -> None:
+    """Draw the stroke target and the three runs, the ff+fb voltage split, the gain sweep."""
     plt = common.pyplot()
-    fig, ax = plt.subplots(2, 1, figsize=(12, 7), sharex=True)
+    fig = plt.figure(figsize=(14, 7))
+    grid = fig.add_gridspec(2, 3)
+    ax = [fig.add_subplot(grid[0, :2])]
+    ax.append(fig.add_subplot(grid[1, :2], sharex=ax[0]))
+    sw = fig.add_subplot(grid[:, 2])
+    for mode, colour in (('fb', 'tab:red'), ('ff+fb', 'tab:green')):
+        sw.loglog([e['scale'] for e in sweep], [e[mode] for e in sweep], 'o-', color=colour,
+                  label=mode)
+    sw.set(xlabel='PI gains / tuned gains', ylabel='RMS error [mm] (offline)',
+           title='gain sweep')
+    sw.legend(fontsize=8)
     first = traces['ff+fb']
     t = T_S_S * np.arange(len(first['s']))
     ax[0].plot(t, 1e3 * np.asarray(first['s_d']), 'k--', lw=1.2, label='target')
@@ -413,8 +451,17 @@ def main(argv=None) -> int:
     parser.add_argument('--layout', choices=('composed', 'isolated'), default='composed')
     parser.add_argument('--offline-only', action='store_true',
                         help='skip the runs through the ROS graph')
+    parser.add_argument('--record-only', action='store_true',
+                        help='only write OUT/forced.txt (the simulated bench file) and stop')
     args = parser.parse_args(argv)
     t0 = time.perf_counter()
+    if args.record_only:
+        os.makedirs(args.out, exist_ok=True)
+        u, s = record_forced(load_params(), 120.0 if args.quick else 300.0)
+        path = os.path.join(args.out, 'forced.txt')
+        write_text(path, u, s)
+        print(f'wrote {path}: {u.size} rows of voltage_V stroke_mm at {DAQ_RATE_HZ:g} Hz')
+        return 0
     try:
         summary, rows, traces = run(args.out, args.quick, args.domain_id, args.layout,
                                     graph=not args.offline_only)
@@ -423,7 +470,7 @@ def main(argv=None) -> int:
         return 1
     print_table(summary, rows)
     common.write_results(args.out, 'rig', {'summary': summary, 'rows': rows},
-                         lambda path: plot(traces, path), t0)
+                         lambda path: plot(traces, summary['gain_sweep'], path), t0)
     return 0
 
 

@@ -94,7 +94,7 @@ def run_graph(nodes, layout: str, sim_time_s: float, domain_id: int) -> float:
     try:
         graph = bringup.ComposedGraph(specs, context=context)
         sim = graph.node('joint_sim')
-        graph.spin(until=lambda: sim.plant.state.time_s >= sim_time_s,
+        graph.spin(until=lambda: sim.sim_time_s >= sim_time_s,
                    duration_s=10.0 * sim_time_s + 30.0)
         graph.stop()
     finally:
@@ -216,8 +216,9 @@ def print_table(rows, summary):
     """Print the comparison of the graph runs with the offline pipeline (``run``'s results)."""
     print(f'record -> train -> control through the ROS graph ({summary["layout"]} layout, '
           f'{summary["record_s"]:.0f} s recorded, {summary["run_s"]:.0f} s per run)')
-    print(f'trainer: held-out NMTE of the 7th-order SM {100 * summary["nmte_holdout"]:.2f} % '
-          f'(paper, hardware: 8.13 %)')
+    order = len(summary['model']['coefficients']) - 1
+    print(f'trainer: held-out NMTE of the SM of order {order} (order: auto) '
+          f'{100 * summary["nmte_holdout"]:.2f} % (paper, hardware, order 7: 8.13 %)')
     print(f'{"controller":<11}{"graph RMS deg":>14}{"offline RMS":>12}{"graph max":>11}'
           f'{"offline max":>12}{"effort kV graph/offl.":>23}{"samples":>9}')
     for r in rows:

@@ -23,8 +23,14 @@ bound ``|V_tent - V_prev| <= dV_max``, or when the caller holds it (the clutch s
 while both voltages are forced to zero).
 
 By default the freeze is *directional* (the "clamping" form of conditional integration): a
-violation freezes the integrator only if this sample's integration would push the command
-further out of the bound it violates; integration towards the admissible range goes on.  The
+violation stops the integrator only if this sample's integration would push the command
+further out of the bound it violates, and then only beyond that bound: the integral moves as
+far as keeps the tentative command on the bound (never back).  Integration towards the
+admissible range goes on.  Without that partial step the integrator locks up whenever one
+sample's increment ``k_i T_s |e|`` alone exceeds ``dV_max`` (for example 2e7 V/(m s) x 1 ms x
+2 mm = 40 V > 20 V on a single muscle): the tentative command then always exceeds the last
+command by more than ``dV_max``, the integral never moves and the error stays, although the
+command is not slew-limited at all.  The
 paper's sentence read literally (freeze on any violation) is available with
 ``directional=False``, but it can lock up: an integral left on the wrong side of a bound keeps
 the tentative command outside it, so the integrator never moves again and the output stays
@@ -132,9 +138,11 @@ class PiController:
         The tentative total ``V_tent = V_ff + k_p e_k + k_i I_c`` decides the integration: the
         integrator is frozen (``I`` unchanged) if ``hold`` is True, if ``V_tent`` is not
         finite, if ``V_tent`` lies outside ``[V_lo, V_hi]``, or if ``V_prev`` is given and
-        ``|V_tent - V_prev| > dV_max`` -- in the directional form (the default) the last two
-        only when the increment ``k_i (I_c - I)`` points further out of the violated bound;
-        otherwise ``I = I_c``.  ``e_k`` is remembered as ``e_{k-1}`` in every case.
+        ``|V_tent - V_prev| > dV_max``.  In the directional form (the default) the last two
+        apply only when the increment ``k_i (I_c - I)`` points further out of the violated
+        bound, and then ``I`` moves towards ``I_c`` as far as keeps ``V_tent`` on the
+        tightest such bound (not at all if it is already beyond it); otherwise ``I = I_c``.
+        ``e_k`` is remembered as ``e_{k-1}`` in every case.
 
         Parameters
         ----------
@@ -170,15 +178,25 @@ class PiController:
         if hold:
             frozen = True
         else:
-            v_tent = V_ff_V + kp_e + self._ki * candidate
+            ki = self._ki
+            v_tent = V_ff_V + kp_e + ki * candidate
             if not math.isfinite(v_tent):
                 frozen = True
             elif self._directional:
-                push = self._ki * (candidate - self._integral)
-                frozen = (v_tent > V_hi_V and push > 0.0) or (v_tent < V_lo_V and push < 0.0)
-                if not frozen and V_prev_V is not None:
-                    d = v_tent - V_prev_V
-                    frozen = (d > dV_max_V and push > 0.0) or (d < -dV_max_V and push < 0.0)
+                push = ki * (candidate - self._integral)
+                frozen = False
+                if push > 0.0:
+                    top = V_hi_V if V_prev_V is None else min(V_hi_V, V_prev_V + dV_max_V)
+                    if v_tent > top:      # integrate up to the tightest violated bound only
+                        room = candidate + (top - v_tent) / ki      # V_tent == top
+                        candidate = max(self._integral, min(candidate, room))
+                        frozen = candidate == self._integral
+                elif push < 0.0:
+                    bottom = V_lo_V if V_prev_V is None else max(V_lo_V, V_prev_V - dV_max_V)
+                    if v_tent < bottom:
+                        room = candidate + (bottom - v_tent) / ki   # V_tent == bottom
+                        candidate = min(self._integral, max(candidate, room))
+                        frozen = candidate == self._integral
             else:
                 frozen = not (V_lo_V <= v_tent <= V_hi_V) or (
                     V_prev_V is not None and not abs(v_tent - V_prev_V) <= dV_max_V)

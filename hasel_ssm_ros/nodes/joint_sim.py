@@ -39,7 +39,7 @@ node obeys ``muscle_command`` name ``[<j>]``, effort ``[V]`` (its interlock: ``V
 ``joint_params_file`` and ``variant`` are the antagonistic joint's and not used.
 """
 
-from dataclasses import fields, replace
+from dataclasses import replace
 
 from builtin_interfaces.msg import Time as TimeMsg
 from hasel_ssm_ros import interfaces as itf
@@ -51,6 +51,7 @@ from hasel_ssm_ros.nodes.common import (CONTROL_PUBLISHER_QOS, declare, joint_st
 from hasel_ssm_ros.nodes.shared_limits import declare_layout, declare_shared_limits
 from hasel_ssm_ros.plant.hasel import HaselParams
 from hasel_ssm_ros.plant.joint import AntagonisticJoint, command_interlock, JointParams
+from hasel_ssm_ros.plant.muscle import SingleMuscle
 from rclpy.clock import Clock as RosClock
 from rclpy.clock import ClockType
 from rclpy.node import Node
@@ -99,13 +100,8 @@ def load_hasel_params(path: str) -> HaselParams:
     if not isinstance(data, dict):
         raise ValueError(f'parameter hasel_params_file: {path} is not a mapping of HaselParams '
                          'fields')
-    known = {f.name for f in fields(HaselParams)}
-    unknown = sorted(set(data) - known)
-    if unknown:
-        raise ValueError(f'parameter hasel_params_file: unknown HaselParams fields {unknown} '
-                         f'in {path}')
     try:
-        return HaselParams(**data)
+        return HaselParams.from_dict(data)
     except (TypeError, ValueError) as exc:
         raise ValueError(f'parameter hasel_params_file: {path}: {exc}') from None
 
@@ -121,7 +117,7 @@ def _make_plant(muscles: str, T_s_s: float, seed: int, variant: int = 0,
         :data:`~hasel_ssm_ros.interfaces.ANTAGONISTIC`: an
         :class:`~hasel_ssm_ros.plant.joint.AntagonisticJoint` (``step(V_R, V_L, c_R, c_L)``
         -> angle in rad); :data:`~hasel_ssm_ros.interfaces.SINGLE`: a
-        ``hasel_ssm_ros.plant.muscle.SingleMuscle`` (``step(V)`` -> stroke in m).
+        :class:`~hasel_ssm_ros.plant.muscle.SingleMuscle` (``step(V)`` -> stroke in m).
     T_s_s : float
         Sampling period in s.
     seed : int
@@ -134,18 +130,13 @@ def _make_plant(muscles: str, T_s_s: float, seed: int, variant: int = 0,
     Raises
     ------
     ValueError
-        A bad parameter file, or no single-muscle plant in this installation (one line).
+        A bad parameter file (one line).
 
     """
     if muscles != itf.SINGLE:
         params = replace(load_joint_params(joint_params_file, variant), T_s_s=T_s_s)
         return AntagonisticJoint(params, seed=seed), params.V_max_V
     hasel = load_hasel_params(hasel_params_file)
-    try:
-        from hasel_ssm_ros.plant.muscle import SingleMuscle
-    except ImportError:
-        raise ValueError('muscles: single needs the plant hasel_ssm_ros.plant.muscle.'
-                         'SingleMuscle, which this installation does not have') from None
     return SingleMuscle(hasel, T_s_s=T_s_s, seed=seed), hasel.V_max_V
 
 
@@ -234,6 +225,11 @@ class JointSim(Node):
         self.fault_pub.publish(String(data=fault))
         self.get_logger().error(f'command refused, safe state: {fault}',
                                 throttle_duration_sec=2.0)
+
+    @property
+    def sim_time_s(self) -> float:
+        """Return the simulated time in s: the ticks run so far times ``T_s``."""
+        return self._ticks * self._T_s_ns * 1e-9
 
     def tick(self):
         """Advance the plant one sample with the latest command; publish the encoder."""
