@@ -123,12 +123,13 @@ recorder:
 
 trainer:
   ros__parameters:
+    V_min_V: 0.0
     bag: ''
     holdout_fraction: 0.25
     input_topic: muscle_command
     model: ''
     one_shot: false
-    order: 7
+    order: auto
     output_topic: joint_states
     output_yaml: ''
     params_node_name: feedforward

@@ -50,3 +50,23 @@ def _is_our_child(pid):
 def living_children():
     """Return a function that lists the pids of this process's living (not zombie) children."""
     return lambda: [p for p in os.listdir('/proc') if p.isdigit() and _is_our_child(int(p))]
+
+
+def tracking_errors(reference_msgs, joint_msgs):
+    """
+    Return ``(s_d - s, s)`` of received joint states against the latest reference before each.
+
+    Both are lists of received ``sensor_msgs/JointState``; joint states before the first
+    reference are left out.  Units are those of the messages (rad or m).
+    """
+    import numpy as np
+    from hasel_ssm_ros import interfaces as itf
+
+    def series(msgs):
+        return np.array([(itf.stamp_of(m), m.position[0]) for m in msgs]).T
+
+    t_ref, v_ref = series(reference_msgs)
+    t_js, v_js = series(joint_msgs)
+    idx = np.searchsorted(t_ref, t_js, side='right') - 1
+    ok = idx >= 0
+    return v_ref[idx[ok]] - v_js[ok], v_js

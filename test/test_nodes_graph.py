@@ -18,6 +18,7 @@ import json
 import math
 import time
 
+from conftest import tracking_errors
 from hasel_ssm_ros import interfaces as itf
 from hasel_ssm_ros.bench.control import record_forced
 from hasel_ssm_ros.model.slow_manifold import SlowManifold
@@ -102,15 +103,9 @@ def _spin(context, nodes, sims, n_ticks, wall_limit_s=60.0):
 
 def _tracking(monitor):
     """Return RMS error (deg) of joint_states against the latest reference, last 60 %."""
-    refs = [(itf.stamp_to_ns(m.header.stamp.sec, m.header.stamp.nanosec), m.position[0])
-            for m in monitor.msgs[itf.TOPIC_REFERENCE]]
-    js = [(itf.stamp_to_ns(m.header.stamp.sec, m.header.stamp.nanosec), m.position[0])
-          for m in monitor.msgs[itf.TOPIC_JOINT_STATES]]
-    t_ref, v_ref = np.array(refs).T
-    t_js, v_js = np.array(js).T
-    idx = np.searchsorted(t_ref, t_js, side='right') - 1
-    ok = idx >= 0
-    err = np.degrees(v_ref[idx[ok]] - v_js[ok])
+    err, v_js = tracking_errors(monitor.msgs[itf.TOPIC_REFERENCE],
+                                monitor.msgs[itf.TOPIC_JOINT_STATES])
+    err = np.degrees(err)
     tail = err[int(0.4 * err.size):]
     return float(np.sqrt(np.mean(tail ** 2))), float(np.max(np.abs(v_js)))
 

@@ -25,6 +25,7 @@ import subprocess
 import sys
 import time
 
+from conftest import tracking_errors
 from hasel_ssm_ros import interfaces as itf
 from hasel_ssm_ros.io.bags import JointStateCdr, read_messages
 from hasel_ssm_ros.model.slow_manifold import SlowManifold
@@ -388,15 +389,9 @@ def test_a_composed_single_muscle_graph_closes_the_loop_and_tracks(ros, monkeypa
     assert sup.sup.state == 'RUNNING', sup.sup.trip_reason
     cmds = bench.got[itf.TOPIC_MUSCLE_COMMAND]
     assert cmds and all(list(m.name) == NAMES and len(m.effort) == 1 for m in cmds)
-    refs = [(itf.stamp_to_ns(m.header.stamp.sec, m.header.stamp.nanosec), m.position[0])
-            for m in bench.got[itf.TOPIC_REFERENCE]]
-    js = [(itf.stamp_to_ns(m.header.stamp.sec, m.header.stamp.nanosec), m.position[0])
-          for m in bench.got[itf.TOPIC_JOINT_STATES]]
-    t_ref, v_ref = np.array(refs).T
-    t_js, v_js = np.array(js).T
-    idx = np.searchsorted(t_ref, t_js, side='right') - 1
-    ok = idx >= 0
-    err = (v_ref[idx[ok]] - v_js[ok])[len(v_js) // 2:]       # the second half
+    err, v_js = tracking_errors(bench.got[itf.TOPIC_REFERENCE],
+                                bench.got[itf.TOPIC_JOINT_STATES])
+    err = err[len(v_js) // 2:]                               # the second half
     assert v_js.max() > 0.004 and v_js.min() >= 0.0          # it followed the sine up ...
     assert float(np.sqrt(np.mean(err ** 2))) < 0.0003        # ... within 0.3 mm RMS
 

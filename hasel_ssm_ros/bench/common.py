@@ -19,6 +19,8 @@ import json
 import os
 import time
 
+import numpy as np
+
 
 def parser(doc: str, out_default, out_help: str, quick_help: str) -> argparse.ArgumentParser:
     """
@@ -68,6 +70,29 @@ def write_results(out: str, name: str, data, plot, t0: float) -> None:
     write_json(os.path.join(out, f'{name}.json'), data)
     plot(os.path.join(out, f'{name}.png'))
     print(f'wrote {out}/{name}.json, {name}.png in {time.perf_counter() - t0:.0f} s')
+
+
+def plot_command_split(ax, t_s, V_ff_V, V_fb_V, V_applied_V, applied_label: str) -> None:
+    """
+    Draw the ff+fb command split (``V_ff``, ``V_fb`` and the applied command, in kV) on ``ax``.
+
+    Parameters
+    ----------
+    ax : matplotlib.axes.Axes
+        The panel.
+    t_s : array_like
+        Sample times in s.
+    V_ff_V, V_fb_V, V_applied_V : array_like
+        The contributions and the applied command in V.
+    applied_label : str
+        Legend of the applied command (for example 'applied u').
+
+    """
+    ax.plot(t_s, np.asarray(V_ff_V) / 1e3, label='V_ff')
+    ax.plot(t_s, np.asarray(V_fb_V) / 1e3, label='V_fb')
+    ax.plot(t_s, np.asarray(V_applied_V) / 1e3, 'k', lw=0.6, label=applied_label)
+    ax.set(xlabel='t [s]', ylabel='voltage [kV]', title='ff+fb command split')
+    ax.legend(fontsize=8)
 
 
 def save_figure(fig, path: str, dpi: int) -> None:

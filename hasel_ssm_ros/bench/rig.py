@@ -435,11 +435,7 @@ def plot(traces, sweep, path: str) -> None:
                    lw=0.9, label=mode)
     ax[0].set(ylabel='stroke s [mm]', title='one Peano-HASEL tracking a stroke reference')
     ax[0].legend(fontsize=8)
-    ax[1].plot(t, np.asarray(first['V_ff']) / 1e3, label='V_ff')
-    ax[1].plot(t, np.asarray(first['V_fb']) / 1e3, label='V_fb')
-    ax[1].plot(t, np.asarray(first['V']) / 1e3, 'k', lw=0.6, label='applied V')
-    ax[1].set(xlabel='t [s]', ylabel='voltage [kV]', title='ff+fb command split')
-    ax[1].legend(fontsize=8)
+    common.plot_command_split(ax[1], t, first['V_ff'], first['V_fb'], first['V'], 'applied V')
     common.save_figure(fig, path, dpi=100)
 
 

@@ -257,12 +257,8 @@ def plot(traces, path):
                    color=colour, lw=0.9, label=mode)
     ax[0].set(ylabel='theta [deg]', title='runs through the ROS graph (from the bags)')
     ax[0].legend(fontsize=8)
-    ax[1].plot(t, first['V_ff'] / 1000.0, label='V_ff')
-    ax[1].plot(t, first['V_fb'] / 1000.0, label='V_fb')
-    ax[1].plot(t, (first['V_right'] - first['V_left']) / 1000.0, 'k', lw=0.6,
-               label='applied u')
-    ax[1].set(xlabel='t [s]', ylabel='voltage [kV]', title='ff+fb command split')
-    ax[1].legend(fontsize=8)
+    common.plot_command_split(ax[1], t, first['V_ff'], first['V_fb'],
+                              first['V_right'] - first['V_left'], 'applied u')
     common.save_figure(fig, path, dpi=100)
 
 

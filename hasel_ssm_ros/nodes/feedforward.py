@@ -84,6 +84,15 @@ class Feedforward(Node):
                 self.stage.set_model(model)
         except ValueError as exc:
             raise ValueError(f'parameter model: {exc}') from None
+        if model is None:
+            self.get_logger().warning('no model (parameter model is empty): V_ff = 0 until '
+                                      'one is set')
+        else:
+            lo, hi = sorted((model.predict(model.u_min), model.predict(model.u_max)))
+            self.get_logger().info(
+                f'slow-manifold model in force: order {model.order}, u in [{model.u_min:.6g}, '
+                f'{model.u_max:.6g}] {model.input_unit} -> s in [{lo:.6g}, {hi:.6g}] '
+                f'{model.output_unit}')
         self.n_model_updates = 0
         self.n_model_failures = 0
         self.reject = RejectCounter(self)

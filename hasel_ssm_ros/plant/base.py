@@ -12,7 +12,7 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""Common container for sampled trajectories produced by the plants."""
+"""What the plants share: the trajectory container, input sampling, the sensor-noise stream."""
 
 from __future__ import annotations
 
@@ -75,3 +75,31 @@ def sampled_input(t_s, u, u_name: str = 'u') -> tuple[np.ndarray, np.ndarray]:
     if uu.shape != t.shape:
         raise ValueError(f'{u_name} has {uu.size} samples for {t.size} times in t_s')
     return t, uu
+
+
+class GaussianNoise:
+    """
+    Standard normal samples for a sensor, drawn in blocks of 4096 (a cheap read per sample).
+
+    Parameters
+    ----------
+    seed : int
+        Seed of ``numpy.random.default_rng``: equal seeds give equal streams.
+
+    """
+
+    __slots__ = ('_rng', '_block', '_i')
+
+    def __init__(self, seed: int):
+        self._rng = np.random.default_rng(seed)
+        self._block = self._rng.standard_normal(4096).tolist()
+        self._i = 0
+
+    def draw(self) -> float:
+        """Return the next sample of N(0, 1)."""
+        if self._i >= len(self._block):
+            self._block = self._rng.standard_normal(4096).tolist()
+            self._i = 0
+        n = self._block[self._i]
+        self._i += 1
+        return n

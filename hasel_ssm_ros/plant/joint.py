@@ -69,7 +69,7 @@ import math
 from typing import Optional
 
 from hasel_ssm_ros.limits import T_S_S
-from hasel_ssm_ros.plant.base import sampled_input
+from hasel_ssm_ros.plant.base import GaussianNoise, sampled_input
 from hasel_ssm_ros.plant.hasel import HaselActuator, HaselParams
 import numpy as np
 
@@ -502,9 +502,7 @@ class AntagonisticJoint:
         if not math.isfinite(theta_rad) or abs(theta_rad) > self.params.theta_stop_rad:
             raise ValueError(f'theta_rad must be finite and within +-theta_stop_rad, '
                              f'got {theta_rad!r}')
-        self._rng = np.random.default_rng(self._seed if seed is None else seed)
-        self._noise = self._rng.standard_normal(4096).tolist()
-        self._noise_i = 0
+        self._noise = GaussianNoise(self._seed if seed is None else seed)
         self._theta = float(theta_rad)
         self._omega = 0.0
         self._time = 0.0
@@ -530,11 +528,7 @@ class AntagonisticJoint:
 
     def measure(self) -> float:
         """Return an encoder reading of the present angle (noise, then quantisation) in rad."""
-        if self._noise_i >= len(self._noise):
-            self._noise = self._rng.standard_normal(4096).tolist()
-            self._noise_i = 0
-        n = self._noise[self._noise_i]
-        self._noise_i += 1
+        n = self._noise.draw()
         q = self._quantum
         return q * round((self._theta + self.params.encoder_noise_rad * n) / q)
 

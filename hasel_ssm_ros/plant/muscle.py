@@ -39,6 +39,7 @@ import math
 from typing import Optional
 
 from hasel_ssm_ros.limits import T_S_S
+from hasel_ssm_ros.plant.base import GaussianNoise
 from hasel_ssm_ros.plant.hasel import HaselActuator, HaselParams
 import numpy as np
 
@@ -135,9 +136,7 @@ class SingleMuscle:
             A measurement of the stroke at rest in m (:meth:`measure`).
 
         """
-        self._rng = np.random.default_rng(self._seed if seed is None else seed)
-        self._noise = self._rng.standard_normal(4096).tolist()
-        self._noise_i = 0
+        self._noise = GaussianNoise(self._seed if seed is None else seed)
         self._x = self._v = self._Q = 0.0
         self._V_amp = 0.0
         self._time = 0.0
@@ -166,12 +165,7 @@ class SingleMuscle:
 
     def measure(self) -> float:
         """Return a laser-sensor reading of the present stroke in m (true stroke plus noise)."""
-        if self._noise_i >= len(self._noise):
-            self._noise = self._rng.standard_normal(4096).tolist()
-            self._noise_i = 0
-        n = self._noise[self._noise_i]
-        self._noise_i += 1
-        return self._n * self._x + self.sensor_noise_m * n
+        return self._n * self._x + self.sensor_noise_m * self._noise.draw()
 
     # ------------------------------------------------------------------ dynamics
     def step(self, V_V: float) -> float:
