@@ -498,3 +498,22 @@ def test_the_bag_topics_have_the_joint_state_type(tmp_path):
     for topic in ('/joint_states', '/muscle_command'):
         msgs = bags.read_messages(tmp_path / 'bag', topic, JOINT_STATE_TYPE)
         assert len(msgs) == 6
+
+
+ROUND_TRIP_VOLTS = [0.0, 1000.0, 2500.0, 4000.0, 6000.0, 8000.0, 3000.0, 0.0]
+ROUND_TRIP_STROKE_MM = [0.0, 0.125, 0.5, 1.25, 2.0, 2.5, 0.75, 0.0]
+
+
+def test_an_imported_single_muscle_bag_gives_back_the_files_voltage_and_stroke(tmp_path):
+    path = tmp_path / 'data.txt'
+    path.write_text(''.join(f'{v!r} {s!r}\n' for v, s in zip(ROUND_TRIP_VOLTS, ROUND_TRIP_STROKE_MM)))
+    assert main([str(path), '--rate-hz', '100', '--output-unit', 'mm', '--out',
+                 str(tmp_path / 'bag')]) == 0
+    table = read_table(path, rate_hz=100, output_unit='mm')
+    t_s, u_V, s_m = training.load_forced_trajectory(tmp_path / 'bag', joint_name='hasel',
+                                                    muscles='single')
+    np.testing.assert_array_equal(u_V, ROUND_TRIP_VOLTS)
+    np.testing.assert_array_equal(u_V, table.u_V)
+    np.testing.assert_array_equal(s_m, table.y)
+    np.testing.assert_array_equal(s_m, np.array(ROUND_TRIP_STROKE_MM) * 1e-3)
+    np.testing.assert_allclose(t_s, np.arange(len(ROUND_TRIP_VOLTS)) * 0.01, rtol=0, atol=1e-12)
