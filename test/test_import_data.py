@@ -506,7 +506,8 @@ ROUND_TRIP_STROKE_MM = [0.0, 0.125, 0.5, 1.25, 2.0, 2.5, 0.75, 0.0]
 
 def test_an_imported_single_muscle_bag_gives_back_the_files_voltage_and_stroke(tmp_path):
     path = tmp_path / 'data.txt'
-    path.write_text(''.join(f'{v!r} {s!r}\n' for v, s in zip(ROUND_TRIP_VOLTS, ROUND_TRIP_STROKE_MM)))
+    rows = zip(ROUND_TRIP_VOLTS, ROUND_TRIP_STROKE_MM)
+    path.write_text(''.join(f'{v!r} {s!r}\n' for v, s in rows))
     assert main([str(path), '--rate-hz', '100', '--output-unit', 'mm', '--out',
                  str(tmp_path / 'bag')]) == 0
     table = read_table(path, rate_hz=100, output_unit='mm')

@@ -32,6 +32,7 @@ from hasel_ssm_ros.model.slow_manifold import SlowManifold
 from hasel_ssm_ros.nodes import joint_sim
 from hasel_ssm_ros.nodes.clutch_scheduler import ClutchSchedulerNode
 from hasel_ssm_ros.nodes.common import CONTROL_QOS, control_qos, joint_state, make_executor
+from hasel_ssm_ros.nodes.excitation import Excitation
 from hasel_ssm_ros.nodes.feedforward import Feedforward
 from hasel_ssm_ros.nodes.hardware_bridge import HardwareBridge
 from hasel_ssm_ros.nodes.pi_feedback import PiFeedback
@@ -301,6 +302,16 @@ def test_the_reference_plays_a_stroke_around_its_offset_in_m(ros):
         Parameter('kind', value='sine'), Parameter('duration_s', value=10.0)])
     nodes.append(joint)
     assert max(joint.theta_d) == pytest.approx(np.radians(30.0))     # rad: unchanged
+
+
+def test_the_excitation_of_a_single_muscle_is_one_sided(ros):
+    context, nodes = ros
+    one = Excitation(context=context, parameter_overrides=_layout(duration_s=60.0, seed=2))
+    two = Excitation(context=context, parameter_overrides=[
+        Parameter('duration_s', value=60.0), Parameter('seed', value=2)])
+    nodes += [one, two]
+    assert min(one.u) >= 0.0 and max(one.u) > 6000.0        # [0, V_max]: the muscle's range
+    assert min(two.u) < -6000.0 and max(two.u) > 6000.0      # the joint: signed
 
 
 def test_joint_sim_drives_its_single_muscle_with_the_one_voltage(ros, monkeypatch):

@@ -16,7 +16,8 @@
 ``excitation``: the random, slowly varying forcing for forced-response recordings.
 
 A seeded random PCHIP voltage ``u(t)`` in ``[-amplitude_V, amplitude_V]`` (signed: > 0 right
-muscle, < 0 left; :func:`~hasel_ssm_ros.model.excitation.random_excitation`) with knots every
+muscle, < 0 left; ``[0, amplitude_V]`` with ``muscles: single``;
+:func:`~hasel_ssm_ros.model.excitation.random_excitation`) with knots every
 ``knot_spacing_s``, or, when ``target_rho > 0``, with the knot spacing chosen so that the
 signal's normalised rate equals ``target_rho * decay_rate_per_s`` (the slowness measure rho
 against an autonomous decay of that rate; :func:`excitation_for_rate`).  Published on
@@ -31,7 +32,7 @@ from hasel_ssm_ros.limits import RATE_HZ, V_MAX_V
 from hasel_ssm_ros.model.excitation import excitation_for_rate, random_excitation
 from hasel_ssm_ros.nodes.common import (CONTROL_PUBLISHER_QOS, declare, joint_state, ParamGuard,
                                         RejectCounter, run, subscribe)
-from hasel_ssm_ros.nodes.shared_limits import declare_shared_limits
+from hasel_ssm_ros.nodes.shared_limits import declare_layout, declare_shared_limits
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
@@ -43,11 +44,14 @@ class Excitation(Node):
         """Declare the parameters and build the signal."""
         super().__init__('excitation', **kwargs)
         self.joint_name = declare_shared_limits(self, 'joint_name')['joint_name']
+        self.muscles, _ = declare_layout(self)
         rate = declare(self, 'rate_hz', RATE_HZ, 'sample rate of the signal in Hz (the '
                        'joint_states rate)', 1.0, 5000.0, read_only=True)
         duration = declare(self, 'duration_s', 90.0, 'signal length in s (then 0 V)', 0.01,
                            1e5, read_only=True)
-        amp = declare(self, 'amplitude_V', V_MAX_V, 'amplitude in V', 0.0, 1e4, read_only=True)
+        amp = declare(self, 'amplitude_V', V_MAX_V, 'amplitude A in V: the signal spans [-A, A] '
+                      'on the antagonistic joint, [0, A] for a single muscle', 0.0, 1e4,
+                      read_only=True)
         seed = declare(self, 'seed', 0, 'seed of the random knots', 0, 2 ** 31 - 1,
                        read_only=True)
         knots = declare(self, 'knot_spacing_s', 2.0, 'knot spacing in s (if target_rho = 0)',
@@ -60,13 +64,14 @@ class Excitation(Node):
                         read_only=True)
         ParamGuard(self)                  # every parameter is read-only; use_sim_time too
         dt = 1.0 / rate
+        lo = 0.0 if self.muscles == itf.SINGLE else -amp
         if amp == 0.0:
             u = [0.0] * (int(round(duration * rate)) + 1)
         elif rho > 0.0:
-            u = excitation_for_rate(duration, dt, -amp, amp, rho * decay, seed=seed,
+            u = excitation_for_rate(duration, dt, lo, amp, rho * decay, seed=seed,
                                     u_start=0.0)[1].tolist()
         else:
-            u = random_excitation(duration, dt, -amp, amp, knots, seed=seed,
+            u = random_excitation(duration, dt, lo, amp, knots, seed=seed,
                                   u_start=0.0)[1].tolist()
         self.u = u
         self.k = 0
