@@ -96,7 +96,9 @@ DECODERS = [lambda m: itf.decode_joint_state(m, 'elbow'),
             lambda m: itf.decode_feedforward(m, 'elbow'),
             lambda m: itf.decode_feedback(m, 'elbow'),
             lambda m: itf.decode_muscles(m, NAMES),
-            lambda m: itf.decode_muscles(m, NAMES, strict=False)]
+            lambda m: itf.decode_muscles(m, ('elbow',)),              # one muscle
+            lambda m: itf.decode_muscles(m, NAMES, strict=False),
+            lambda m: itf.decode_muscles(m, ('elbow',), strict=False)]
 
 
 @settings(max_examples=200, deadline=None)
@@ -110,8 +112,10 @@ def test_any_message_is_decoded_or_refused_never_an_other_exception(
         assert str(exc)                                          # with a reason
         return
     values = out if isinstance(out, tuple) else (out,)
-    if k in (0, 2, 3, 4, 5, 6):                                  # the strict decoders
+    if k in (0, 2, 3, 4, 5, 6, 7):                               # the strict decoders
         assert all(v is None or math.isfinite(v) for v in values)
+    if k in (7, 9):                     # one muscle: the right side, engaged, nothing else
+        assert values[1:] == (0.0, 1, 0, None, None) and len(effort) == 1
 
 
 def test_a_reason_shows_at_most_three_names_each_cut_short():
