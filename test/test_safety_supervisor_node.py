@@ -241,8 +241,10 @@ def test_a_frozen_clock_trips_it_when_a_controller_dies(ros):
 
 
 def test_a_second_publisher_on_muscle_command_trips_it_and_is_named(ros):
-    # issue 9 finding 6 (b): a rogue publisher beside the supervisor went unnoticed
-    ex, sup, bench = ros(joint_state_timeout_s=0.1, command_timeout_s=0.1)
+    # issue 9 finding 6 (b): a rogue publisher beside the supervisor went unnoticed.  The
+    # watchdogs are loose: this checks the graph check, and one fresh-clone run saw a
+    # 108 ms gap between two of the bench's samples in the first 0.3 s (a quiet machine)
+    ex, sup, bench = ros(joint_state_timeout_s=0.5, command_timeout_s=0.5)
     _spin(ex, 0.3, bench.sample)
     assert sup.sup.state == 'RUNNING', sup.sup.trip_reason
     rogue = Node('rogue', context=ros.context)
