@@ -20,6 +20,7 @@ import os
 import time
 
 import numpy as np
+from scipy.optimize import minimize
 
 
 def parser(doc: str, out_default, out_help: str, quick_help: str) -> argparse.ArgumentParser:
@@ -93,6 +94,51 @@ def plot_command_split(ax, t_s, V_ff_V, V_fb_V, V_applied_V, applied_label: str)
     ax.plot(t_s, np.asarray(V_applied_V) / 1e3, 'k', lw=0.6, label=applied_label)
     ax.set(xlabel='t [s]', ylabel='voltage [kV]', title='ff+fb command split')
     ax.legend(fontsize=8)
+
+
+def tune_pi(cost_of, log_kp, log_ki, quick: bool = False, fatol: float = 1e-3):
+    """
+    Tune PI gains ``(k_p, k_i)`` for minimal cost: a log grid, then Nelder-Mead in ``log10``.
+
+    Parameters
+    ----------
+    cost_of : callable
+        ``cost_of((k_p, k_i))`` -> float, one closed-loop run (for example its RMS error);
+        each gain pair (rounded to 0.001 in ``log10``) is run once.
+    log_kp, log_ki : (float, float)
+        ``log10`` ranges of the grid (3 points each with ``quick``, else 5 and 6).
+    quick : bool, optional
+        Coarser grid and 8 instead of 30 Nelder-Mead evaluations.
+    fatol : float, optional
+        Nelder-Mead's absolute tolerance on the cost.
+
+    Returns
+    -------
+    gains : tuple of float
+        ``(k_p, k_i)``.
+    cost : float
+        The cost with these gains.
+    n_runs : int
+        Closed-loop runs spent.
+
+    """
+    cache = {}
+
+    def cost(z):
+        key = (round(float(z[0]), 3), round(float(z[1]), 3))
+        if key not in cache:
+            cache[key] = cost_of((10 ** key[0], 10 ** key[1]))
+        return cache[key]
+
+    kps = np.linspace(*log_kp, 3 if quick else 5)
+    kis = np.linspace(*log_ki, 3 if quick else 6)
+    best = min(((cost((a, b)), (a, b)) for a in kps for b in kis))
+    res = minimize(cost, np.array(best[1]), method='Nelder-Mead',
+                   options={'maxfev': 8 if quick else 30, 'xatol': 0.02, 'fatol': fatol,
+                            'initial_simplex': np.array(best[1]) + np.array(
+                                [[0.0, 0.0], [0.25, 0.0], [0.0, 0.25]])})
+    z = res.x if res.fun <= best[0] else np.array(best[1])
+    return (float(10 ** z[0]), float(10 ** z[1])), float(min(res.fun, best[0])), len(cache)
 
 
 def save_figure(fig, path: str, dpi: int) -> None:

@@ -54,7 +54,6 @@ from hasel_ssm_ros.model.metrics import nmte
 from hasel_ssm_ros.model.slow_manifold import SlowManifold
 from hasel_ssm_ros.plant.joint import AntagonisticJoint, JointParams
 import numpy as np
-from scipy.optimize import minimize
 
 T_S_S = lim.T_S_S
 """Control period in s (1 kHz, as in the paper; :data:`hasel_ssm_ros.limits.T_S_S`)."""
@@ -315,25 +314,11 @@ def tune_gains(params, mode, model, theta_d, seed, quick=False, base=None):
         Number of closed-loop runs spent.
 
     """
-    cache = {}
+    def cost_of(gains):
+        s = score(run_closed_loop(params, mode, model, gains, theta_d, seed, base))
+        return 1e3 if s['tripped'] else s['rms_deg']
 
-    def cost(z):
-        key = (round(float(z[0]), 3), round(float(z[1]), 3))
-        if key not in cache:
-            s = score(run_closed_loop(params, mode, model, (10 ** key[0], 10 ** key[1]),
-                                      theta_d, seed, base))
-            cache[key] = 1e3 if s['tripped'] else s['rms_deg']
-        return cache[key]
-
-    kps = np.linspace(3.0, 5.0, 3 if quick else 5)
-    kis = np.linspace(3.0, 5.5, 3 if quick else 6)
-    best = min(((cost((a, b)), (a, b)) for a in kps for b in kis))
-    res = minimize(cost, np.array(best[1]), method='Nelder-Mead',
-                   options={'maxfev': 8 if quick else 30, 'xatol': 0.02, 'fatol': 1e-3,
-                            'initial_simplex': np.array(best[1]) + np.array(
-                                [[0.0, 0.0], [0.25, 0.0], [0.0, 0.25]])})
-    z = res.x if res.fun <= best[0] else np.array(best[1])
-    return (float(10 ** z[0]), float(10 ** z[1])), float(min(res.fun, best[0])), len(cache)
+    return common.tune_pi(cost_of, (3.0, 5.0), (3.0, 5.5), quick, fatol=1e-3)
 
 
 def simulator_speed() -> dict:

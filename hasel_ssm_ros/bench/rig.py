@@ -59,18 +59,16 @@ from hasel_ssm_ros.bench.workflow import bag_run, run_graph, WATCHDOG
 from hasel_ssm_ros.control.references import reference_signal
 from hasel_ssm_ros.control.safety import SafetyLimits, SafetyStage, SideCommand
 from hasel_ssm_ros.control.stages import FeedbackStage, FeedforwardStage
-from hasel_ssm_ros.io.files import read_yaml
+from hasel_ssm_ros.io.files import package_file, read_yaml
 from hasel_ssm_ros.io.params import read_params_yaml
 from hasel_ssm_ros.model.excitation import random_excitation
 from hasel_ssm_ros.model.metrics import nmte
 from hasel_ssm_ros.plant.hasel import HaselParams
 from hasel_ssm_ros.plant.muscle import SingleMuscle
 import numpy as np
-from scipy.optimize import minimize
 
-PARAMS_FILE = os.path.join(os.path.dirname(os.path.dirname(os.path.dirname(
-    os.path.abspath(__file__)))), 'config', 'peano_hasel_14.yaml')
-"""The published actuator (in the source tree; the installed copy is in share/)."""
+PARAMS_FILE = str(package_file('config/peano_hasel_14.yaml'))
+"""The published actuator (the source tree's, else the installed share/ copy)."""
 JOINT_NAME = 'hasel'
 """The muscle's name in the messages."""
 T_S_S = lim.T_S_S
@@ -238,24 +236,12 @@ def tune_gains(params: HaselParams, mode: str, model, s_d, seed: int, quick: boo
     A log grid (kp 10^5..10^7 V/m, ki 10^6..10^8.5 V/(m s)) and Nelder-Mead in ``log10``;
     a run that trips costs 10^3 mm.
     """
-    cache = {}
+    def cost_of(gains):
+        s = score(closed_loop(params, mode, model, gains, s_d, seed))
+        return 1e3 if s['tripped'] else s['rms_mm']
 
-    def cost(z):
-        key = (round(float(z[0]), 3), round(float(z[1]), 3))
-        if key not in cache:
-            s = score(closed_loop(params, mode, model, (10 ** key[0], 10 ** key[1]), s_d, seed))
-            cache[key] = 1e3 if s['tripped'] else s['rms_mm']
-        return cache[key]
-
-    kps = np.linspace(5.0, 7.0, 3 if quick else 5)
-    kis = np.linspace(6.0, 8.5, 3 if quick else 6)
-    best = min((cost((a, b)), (a, b)) for a in kps for b in kis)
-    res = minimize(cost, np.array(best[1]), method='Nelder-Mead',
-                   options={'maxfev': 8 if quick else 30, 'xatol': 0.02, 'fatol': 1e-4,
-                            'initial_simplex': np.array(best[1]) + np.array(
-                                [[0.0, 0.0], [0.25, 0.0], [0.0, 0.25]])})
-    z = res.x if res.fun <= best[0] else np.array(best[1])
-    return (float(10 ** z[0]), float(10 ** z[1])), float(min(res.fun, best[0]))
+    gains, cost, _ = common.tune_pi(cost_of, (5.0, 7.0), (6.0, 8.5), quick, fatol=1e-4)
+    return gains, cost
 
 
 def _single(params: dict) -> dict:

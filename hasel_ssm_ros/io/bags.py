@@ -42,13 +42,12 @@ from dataclasses import dataclass
 import functools
 from pathlib import Path, PurePath
 import struct
-import sys
 from types import TracebackType
 from typing import Any, NamedTuple, Optional, Sequence
 
 from hasel_ssm_ros.interfaces import (CONTROLLER_STATE_TYPE, joint_state_fields,
                                       JOINT_STATE_TYPE, ns_to_stamp)
-from hasel_ssm_ros.io.files import PathLike
+from hasel_ssm_ros.io.files import package_file, PathLike
 from hasel_ssm_ros.io.loss import decode_loss_record, LOSS_RECORD_KEY
 import numpy as np
 from rosbags.interfaces import (Qos, QosDurability, QosHistory, QosLiveliness,
@@ -57,7 +56,6 @@ from rosbags.rosbag2 import Reader, StoragePlugin, Writer
 from rosbags.typesys import get_types_from_msg, get_typestore, Stores
 import yaml
 
-PACKAGE = 'hasel_ssm_ros'
 CONTROLLER_STATE_MSG = 'ControllerState.msg'
 STORAGE_SUFFIXES = {'.mcap': 'mcap', '.db3': 'sqlite3'}
 """Storage-file suffixes accepted as a bag path, with their storage plugin."""
@@ -85,24 +83,6 @@ def _one_line(err: BaseException) -> str:
 
 
 # ---------------------------------------------------------------------------- typestore
-def _msg_def_candidates() -> list[Path]:
-    """Return where ``ControllerState.msg`` may be: source tree, install prefix, ament index."""
-    here = Path(__file__).resolve()
-    found = [here.parents[2] / 'msg_defs' / CONTROLLER_STATE_MSG]
-    if len(here.parents) > 5:  # <prefix>/lib/pythonX.Y/site-packages/hasel_ssm_ros/io/
-        found.append(here.parents[5] / 'share' / PACKAGE / 'msg_defs' / CONTROLLER_STATE_MSG)
-    found.append(Path(sys.prefix) / 'share' / PACKAGE / 'msg_defs' / CONTROLLER_STATE_MSG)
-    try:
-        # lazy: optional (an ament index is there only in a ROS install)
-        from ament_index_python.packages import get_package_share_directory
-        share = get_package_share_directory(PACKAGE)
-    except Exception:  # noqa: B902  (not installed, or no ament index at all)
-        share = None
-    if share:
-        found.append(Path(share) / 'msg_defs' / CONTROLLER_STATE_MSG)
-    return found
-
-
 def controller_state_msg_path() -> Path:
     """
     Return the path of ``msg_defs/ControllerState.msg``.
@@ -119,12 +99,10 @@ def controller_state_msg_path() -> Path:
         If none exists (naming the places searched).
 
     """
-    candidates = _msg_def_candidates()
-    for path in candidates:
-        if path.is_file():
-            return path
-    raise BagError(f'{CONTROLLER_STATE_MSG} not found; looked in '
-                   f'{", ".join(str(p.parent) for p in candidates)}')
+    try:
+        return package_file(f'msg_defs/{CONTROLLER_STATE_MSG}')
+    except FileNotFoundError as exc:
+        raise BagError(str(exc)) from None
 
 
 @functools.lru_cache(maxsize=1)

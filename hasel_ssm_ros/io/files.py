@@ -17,12 +17,60 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Union
+import sys
+from typing import List, Union
 
 import yaml
 
 PathLike = Union[str, Path]
 """A file or folder path: ``str`` or :class:`pathlib.Path`."""
+
+PACKAGE = 'hasel_ssm_ros'
+
+
+def package_file_candidates(relative: str) -> List[Path]:
+    """
+    Return where a data file of the package may be: source tree, install prefix, ament index.
+
+    Parameters
+    ----------
+    relative : str
+        Its path in the source tree, e.g. ``'config/peano_hasel_14.yaml'`` (installed under
+        ``share/hasel_ssm_ros/``).
+
+    """
+    here = Path(__file__).resolve()
+    found = [here.parents[2] / relative]
+    if len(here.parents) > 5:  # <prefix>/lib/pythonX.Y/site-packages/hasel_ssm_ros/io/
+        found.append(here.parents[5] / 'share' / PACKAGE / relative)
+    found.append(Path(sys.prefix) / 'share' / PACKAGE / relative)
+    try:
+        # lazy: optional (an ament index is there only in a ROS install)
+        from ament_index_python.packages import get_package_share_directory
+        share = get_package_share_directory(PACKAGE)
+    except Exception:  # noqa: B902  (not installed, or no ament index at all)
+        share = None
+    if share:
+        found.append(Path(share) / relative)
+    return found
+
+
+def package_file(relative: str) -> Path:
+    """
+    Return the first existing :func:`package_file_candidates` of ``relative``.
+
+    Raises
+    ------
+    FileNotFoundError
+        If there is none (naming the places searched, in one line).
+
+    """
+    candidates = package_file_candidates(relative)
+    for path in candidates:
+        if path.is_file():
+            return path
+    raise FileNotFoundError(f'{Path(relative).name} not found; looked in '
+                            f'{", ".join(str(p.parent) for p in candidates)}')
 
 
 def read_yaml(path: str, what: str):
