@@ -125,8 +125,15 @@ def test_reset_is_refused_without_fresh_inputs_and_works_with_them(rig):
     assert sup.sup.state == 'TRIPPED'
     res = sup.set_parameters([Parameter('reset', value=True)])[0]
     assert not res.successful and 'no fresh joint state' in res.reason
-    _spin(ex, 0.2, bench.sample)
-    assert sup.set_parameters([Parameter('reset', value=True)])[0].successful
+    # with fresh inputs it works: each try right after the bench's samples reached the node
+    # (one fresh-clone run: a stall of the process between the last sample and the call made
+    # that sample older than the 0.1 s timeout, and the reset was rightly refused)
+    for _ in range(20):
+        _spin(ex, 0.05, bench.sample)
+        res = sup.set_parameters([Parameter('reset', value=True)])[0]
+        if res.successful:
+            break
+    assert res.successful, res.reason
     n = len(bench.cmds)
     _spin(ex, 0.3, bench.sample)
     assert sup.sup.state == 'RUNNING'
