@@ -14,6 +14,7 @@
 
 """The safety_supervisor node: watchdog trip, /diagnostics, latch and reset over rclpy."""
 
+import gc
 import time
 
 from builtin_interfaces.msg import Time
@@ -50,6 +51,21 @@ class _Bench(Node):
         self.js.publish(joint_state(stamp, ['elbow'], [theta]))
         self.req.publish(joint_state(stamp, self.names, (1.0, 0.0), (1.0, 0.0),
                                      (volts, 0.0)))
+
+
+@pytest.fixture(autouse=True)
+def _heap_frozen():
+    """
+    Collect and freeze the heap for the test, so the collector has little to scan in it.
+
+    These one-process loops run 0.1 s watchdogs; in three fresh-clone runs of the whole suite
+    (never when this file ran alone) a test saw a 100-120 ms stall, which a full collection
+    of the suite's large heap is suspected of.
+    """
+    gc.collect()
+    gc.freeze()
+    yield
+    gc.unfreeze()
 
 
 @pytest.fixture()
