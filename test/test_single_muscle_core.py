@@ -14,6 +14,7 @@
 
 """Issue 11, finding 2: the core of the single-muscle layout (no rclpy)."""
 
+import random
 import re
 
 from hasel_ssm_ros import interfaces as itf
@@ -115,3 +116,19 @@ def test_the_array_decoder_reads_both_layouts_and_refuses_others():
         10.0, 0.0, 1, 0, 0.5, 0.0)
     with pytest.raises(itf.BadMessage, match='3 names'):
         itf.decode_muscle_arrays(3, (), (), (1.0,))
+
+
+def test_a_partial_integration_lands_on_the_bound_never_an_ulp_beyond():
+    # the partial step solves V_ff + kp e + ki I = bound; rounding once left the total
+    # 8000.000000000001 V or -4e-16 V with the integral moved outwards (seeded search)
+    rng = random.Random(20261218)
+    for _ in range(3000):
+        stage = FeedbackStage(1e4, 1e6, 1e-3, 1.0, V_MAX, 1e9)
+        for _ in range(rng.randint(1, 20)):
+            v_ff = rng.choice([0.0, V_MAX, rng.uniform(0.0, V_MAX)])
+            before = stage.pi.integral_rad_s
+            total = v_ff + stage.update(0.005 + rng.uniform(-0.01, 0.01), 0.005, v_ff, 1,
+                                        False, v_ff)
+            moved = stage.pi.integral_rad_s - before
+            assert not (total < 0.0 and moved < 0.0), (total, moved)
+            assert not (total > V_MAX and moved > 0.0), (total, moved)

@@ -57,6 +57,25 @@ def _nonneg(name: str, value, positive: bool = False) -> float:
     return value
 
 
+def _onto_bound(room: float, V_ff: float, kp_e: float, ki: float, bound: float,
+                side: float) -> float:
+    """
+    Return an integral ``I`` near ``room`` whose total ``V_ff + (kp_e + ki I)`` is on ``bound``.
+
+    ``room`` solves ``V_ff + kp_e + ki I = bound`` in exact arithmetic; in floating point the
+    total can overshoot the bound by an ulp.  ``side`` is +1 for an upper bound (the total must
+    not exceed it), -1 for a lower one.  ``I`` is moved back by steps that double from one ulp
+    of ``room``, so a few iterations suffice.
+    """
+    step = max(abs(room), 1e-300) * 2.3e-16
+    for _ in range(64):
+        if side * (V_ff + (kp_e + ki * room) - bound) <= 0.0:
+            break
+        room -= side * step
+        step *= 2.0
+    return room
+
+
 class PiController:
     """
     Discrete PI controller ``V_fb = k_p e_k + k_i I_k`` with conditional integration.
@@ -188,13 +207,15 @@ class PiController:
                 if push > 0.0:
                     top = V_hi_V if V_prev_V is None else min(V_hi_V, V_prev_V + dV_max_V)
                     if v_tent > top:      # integrate up to the tightest violated bound only
-                        room = candidate + (top - v_tent) / ki      # V_tent == top
+                        room = _onto_bound(candidate + (top - v_tent) / ki, V_ff_V, kp_e,
+                                           ki, top, 1.0)
                         candidate = max(self._integral, min(candidate, room))
                         frozen = candidate == self._integral
                 elif push < 0.0:
                     bottom = V_lo_V if V_prev_V is None else max(V_lo_V, V_prev_V - dV_max_V)
                     if v_tent < bottom:
-                        room = candidate + (bottom - v_tent) / ki   # V_tent == bottom
+                        room = _onto_bound(candidate + (bottom - v_tent) / ki, V_ff_V,
+                                           kp_e, ki, bottom, -1.0)
                         candidate = min(self._integral, max(candidate, room))
                         frozen = candidate == self._integral
             else:

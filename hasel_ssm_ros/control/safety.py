@@ -43,6 +43,7 @@ import numbers
 from typing import NamedTuple, Optional
 
 from hasel_ssm_ros import limits as lim
+from hasel_ssm_ros.interfaces import OUTPUT_UNITS
 
 
 @dataclass(frozen=True)
@@ -98,8 +99,8 @@ class SafetyLimits:
             raise ValueError(f'V_max_V ({self.V_max_V!r}) must be > V_min_V ({self.V_min_V!r})')
         if not self.dV_max_V > 0:
             raise ValueError(f'dV_max_V must be > 0, got {self.dV_max_V!r}')
-        if self.observable_unit not in ('rad', 'm'):
-            raise ValueError(f"observable_unit must be 'rad' or 'm', got "
+        if self.observable_unit not in OUTPUT_UNITS:
+            raise ValueError(f'observable_unit must be one of {list(OUTPUT_UNITS)}, got '
                              f'{self.observable_unit!r}')
         if not self.theta_max_rad > self.theta_min_rad:
             raise ValueError(f'theta_max_rad ({self.theta_max_rad!r}) must be > theta_min_rad '
