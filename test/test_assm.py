@@ -84,6 +84,28 @@ def test_initial_condition_off_the_fixed_point_is_honoured():
     assert nmte(s, pred) < 0.01
 
 
+def test_leading_order_and_lag_corrected_agree_on_a_constant_input():
+    model = AdiabaticSSM.fit(_decays(), param_order=1, dyn_order=1)
+    t = np.arange(0, 0.4, 1e-3)
+    u = np.full(t.size, 1.2)
+    lo = model.predict(t, u, s_initial=0.05, moving_fixed_point=False)
+    lag = model.predict(t, u, s_initial=0.05)
+    np.testing.assert_array_equal(lo, lag)
+    assert np.ptp(lo) > 0.1  # a real decay, not a constant
+    assert lo[-1] == pytest.approx(g(1.2), abs=1e-3)
+
+
+def test_leading_order_from_rest_follows_the_fixed_points_and_misses_the_lag():
+    model = AdiabaticSSM.fit(_decays(), param_order=1, dyn_order=1)
+    t, u = random_excitation(10.0, 1e-3, 0.0, 2.0, 0.1, seed=5, u_start=0.0)
+    s = first_order_plant(t, u, g(0.0))
+    lo = model.predict(t, u, moving_fixed_point=False)
+    # nothing drives eta off zero: the prediction is s0(u(t)), the critical manifold
+    np.testing.assert_allclose(lo[1:], model.s0(u[:-1]), atol=1e-12)
+    lag = model.predict(t, u)
+    assert nmte(s, lag) < 0.2 * nmte(s, lo)
+
+
 def test_fixed_points_can_be_calibrated_by_a_slow_manifold():
     sm = SlowManifold(np.array([0.0, 0.2, 0.0, 0.05]), 0.0, 2.0)
     model = AdiabaticSSM.fit(_decays(), fixed_point=sm.predict, param_order=1, dyn_order=1)

@@ -30,11 +30,15 @@ def test_signal_is_bounded_reproducible_and_starts_where_asked():
 
 
 def test_requested_rate_is_met_on_the_input_and_on_a_response():
+    # by default with the time mean removed, the definition of slowness_rho
     t, u, spacing = excitation_for_rate(60.0, 0.005, 0.0, 1.0, 0.6, seed=1)
-    assert rate_ratio(t, u) == pytest.approx(0.6, rel=0.05)
+    assert rate_ratio(t, u, remove_mean=True) == pytest.approx(0.6, rel=0.05)
     t, u, _ = excitation_for_rate(60.0, 0.005, 0.0, 1.0, 0.6, seed=1,
                                   response=lambda tt, uu: uu ** 2)
-    assert rate_ratio(t, u ** 2) == pytest.approx(0.6, rel=0.05)
+    assert rate_ratio(t, u ** 2, remove_mean=True) == pytest.approx(0.6, rel=0.05)
+    t, u, kept = excitation_for_rate(60.0, 0.005, 0.0, 1.0, 0.6, seed=1, remove_mean=False)
+    assert rate_ratio(t, u) == pytest.approx(0.6, rel=0.05)
+    assert kept < spacing  # the mean-kept reading needs a faster signal for the same rate
 
 
 def test_slower_rate_means_wider_knot_spacing():

@@ -13,7 +13,8 @@
 # limitations under the License.
 
 from hasel_ssm_ros.model.metrics import (max_abs_error, nmte, nmte_per_trajectory, rate_ratio,
-                                         rms_error, slowness_rho, slowness_rho_linear)
+                                         rms_error, slow_decay_rate_per_s, slowness_rho,
+                                         slowness_rho_linear, time_mean)
 import numpy as np
 import pytest
 
@@ -60,11 +61,37 @@ def test_rho_of_exponential_decay_against_slow_sinusoid_matches_closed_form():
     omega = 0.8
     t = np.linspace(0.0, 2 * np.pi / omega * 5, 50001)
     gamma = 1.0 + 0.5 * np.sin(omega * t)
-    rho = slowness_rho(t, gamma, t_dec, s)
-    assert rho == pytest.approx(slowness_rho_linear(t, gamma, lam), rel=1e-3)
+    rho = slowness_rho(t, gamma, t_dec, s, remove_mean=False)
+    assert rho == pytest.approx(slowness_rho_linear(t, gamma, lam, remove_mean=False), rel=1e-3)
     # analytic: ||gamma'|| / ||gamma|| over whole periods = omega * 0.5/sqrt(2) / sqrt(1 + 1/8)
     expected = omega * (0.5 / np.sqrt(2)) / np.sqrt(1.0 + 0.125) / abs(lam)
     assert rho == pytest.approx(expected, rel=1e-3)
+    # mean removed (the default): a sinusoid's rate is its frequency, rho = omega / |lambda|
+    rho = slowness_rho(t, gamma, t_dec, s)
+    assert rho == pytest.approx(omega / abs(lam), rel=1e-3)
+    assert slowness_rho_linear(t, gamma, lam) == pytest.approx(omega / abs(lam), rel=1e-4)
+
+
+def test_rho_with_the_mean_removed_ignores_where_the_zero_lies():
+    t = np.linspace(0.0, 30.0, 30001)
+    gamma = 0.3 * np.sin(0.7 * t) + 0.1 * np.sin(2.3 * t + 1.0) ** 2
+    base = slowness_rho_linear(t, gamma, 5.0)
+    for offset in (-4.0, 0.5, 12.0):
+        assert slowness_rho_linear(t, gamma + offset, 5.0) == pytest.approx(base, rel=1e-9)
+    kept = [slowness_rho_linear(t, gamma + c, 5.0, remove_mean=False) for c in (0.5, 12.0)]
+    assert kept[1] < 0.1 * kept[0] < base  # mean kept: the offset makes it read slow
+    assert time_mean(t, 2.0 + 0 * t) == pytest.approx(2.0)
+    with pytest.raises(ValueError, match='after removing its time mean'):
+        rate_ratio(t, np.full(t.size, 3.0), remove_mean=True)
+
+
+def test_slow_decay_rate_is_the_slowest_real_part():
+    assert slow_decay_rate_per_s([-7.8, -5.8]) == pytest.approx(5.8)
+    assert slow_decay_rate_per_s(np.array([-3 + 4j, -3 - 4j, -40.0])) == pytest.approx(3.0)
+    with pytest.raises(ValueError, match='not asymptotically stable'):
+        slow_decay_rate_per_s([-1.0, 0.2])
+    with pytest.raises(ValueError, match='finite'):
+        slow_decay_rate_per_s([])
 
 
 def test_rho_grows_with_forcing_speed():

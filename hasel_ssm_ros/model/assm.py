@@ -30,11 +30,21 @@ level ``u = ū``:
 
 The levels' charts are aligned (sign and basis, by orthogonal Procrustes to the neighbouring
 level, the first one oriented so that ``V^T 1_p > 0``) and ``s0``, ``V``, ``H`` and ``R`` are
-interpolated across ``u``. Under a time-varying input the fixed point moves: with the
-zero-order-hold input of a sampled drive, each input step ``u_{k-1} -> u_k`` shifts the
-reduced state by ``-V^T (x0(u_k) - x0(u_{k-1}))`` (the ``-D_u x0 u'`` term of the shifted
-dynamics), after which ``eta`` obeys ``r(eta; u_k)``. The predicted observable is
-``s = s0(u) + [h0(eta; u)]_0``.
+interpolated across ``u``. The predicted observable is ``s = s0(u) + [h0(eta; u)]_0``.
+
+Two ways to run it under a time-varying input (:meth:`AdiabaticSSM.predict`):
+
+* ``moving_fixed_point=False``, the paper's printed leading-order reduced dynamics (Methods,
+  Eq. aSSM_reduced_dynamics): ``eta' = r(eta; u(t))`` alone. The ``-D_u x0(u) u'`` term of the
+  shifted dynamics is dropped, so nothing drives ``eta`` off zero: started on the critical
+  manifold (``eta = 0``), the prediction is ``s0(u(t))``, the frozen-limit fixed points. This is
+  the reproduction of the paper.
+* ``moving_fixed_point=True`` (the default, our extension): the term is kept. With the
+  zero-order-hold input of a sampled drive, each input step ``u_{k-1} -> u_k`` shifts the
+  reduced state by ``-V^T (x0(u_k) - x0(u_{k-1}))``, after which ``eta`` obeys ``r(eta; u_k)``:
+  the state lags the moving fixed point, which corrects the SM's lag under faster inputs.
+
+On a constant input the two coincide.
 """
 
 from __future__ import annotations
@@ -233,7 +243,7 @@ class AdiabaticSSM:
         return (1 - w) * table[i] + w * table[i + 1]
 
     def predict(self, t_s, u, s_initial: Optional[float] = None,
-                substeps: int = 1) -> np.ndarray:
+                substeps: int = 1, moving_fixed_point: bool = True) -> np.ndarray:
         """
         Predict the observable ``s(t_k)`` for a sampled, zero-order-hold input ``u``.
 
@@ -246,6 +256,15 @@ class AdiabaticSSM:
             By default the system starts at the fixed point of ``u[0]`` (``eta = 0``).
         substeps : int
             RK4 steps per sample interval.
+        moving_fixed_point : bool
+            Keep the ``-D_u x0(u) u'`` term (default: the lag-corrected model, our extension);
+            ``False`` gives the paper's printed leading-order equations, whose prediction from
+            ``eta = 0`` is ``s0(u(t))`` (see the module docstring).
+
+        Returns
+        -------
+        ndarray, shape (N,)
+            The predicted observable.
 
         """
         t = np.asarray(t_s, dtype=float)
@@ -278,8 +297,9 @@ class AdiabaticSSM:
                 k4 = rhs(eta + h * k3, rk)
                 eta = eta + h * (k1 + 2 * k2 + 2 * k3 + k4) / 6
             out[k + 1] = s0[k] + H[k, 0] @ _monomials(eta[None], pexps)[0]
-            # input step u_k -> u_{k+1}: the fixed point moves, the state does not
-            eta = eta - c_shift[k + 1] * (s0[k + 1] - s0[k])
+            if moving_fixed_point:
+                # input step u_k -> u_{k+1}: the fixed point moves, the state does not
+                eta = eta - c_shift[k + 1] * (s0[k + 1] - s0[k])
         return out
 
     def _eta_matching(self, ds: float, h: np.ndarray) -> np.ndarray:

@@ -77,16 +77,33 @@ def random_excitation(duration_s: float, dt_s: float, u_min: float, u_max: float
 
 def excitation_for_rate(duration_s: float, dt_s: float, u_min: float, u_max: float,
                         rate_per_s: float, seed: int, u_start: Optional[float] = None,
-                        response=None, tol: float = 0.01,
-                        max_iter: int = 30) -> tuple[np.ndarray, np.ndarray, float]:
+                        response=None, tol: float = 0.01, max_iter: int = 30,
+                        remove_mean: bool = True) -> tuple[np.ndarray, np.ndarray, float]:
     """
     Random excitation whose (response) rate ratio ``||d/dt gamma~||`` equals ``rate_per_s``.
 
-    For a plant whose slowest autonomous decay rate is ``|lambda|`` (1/s), asking for
-    ``rate_per_s = rho * |lambda|`` gives a signal of slowness ``rho`` in the linear-decay sense
-    (paper, closed form of rho). By default the rate is measured on the input itself; pass
-    ``response(t_s, u) -> gamma`` (for example a static map, or a simulation) to measure it on
-    the forced response instead, as the paper's rho is defined.
+    For a plant whose slowest autonomous decay rate is ``|Re lambda_1|`` (1/s), asking for
+    ``rate_per_s = rho * |Re lambda_1|`` gives a signal of slowness ``rho`` in the
+    linear-decay sense (paper, closed form of rho; :func:`slowness_rho_linear`). By default the
+    rate is measured on the input itself; pass ``response(t_s, u) -> gamma`` (for example a
+    static map, or a simulation) to measure it on the forced response instead, as the paper's
+    rho is defined.
+
+    Parameters
+    ----------
+    duration_s, dt_s, u_min, u_max, seed, u_start
+        As for :func:`random_excitation`.
+    rate_per_s : float
+        Target ``||d/dt gamma~||_L2`` in 1/s.
+    response : callable, optional
+        ``response(t_s, u) -> gamma``; default the input itself.
+    tol : float
+        Relative tolerance on the rate.
+    max_iter : int
+        Iterations of the knot-spacing search.
+    remove_mean : bool
+        Normalise ``gamma`` with its time mean removed (default; the definition of
+        :func:`slowness_rho`), or keep it (the paper's literal reading).
 
     Returns
     -------
@@ -99,7 +116,7 @@ def excitation_for_rate(duration_s: float, dt_s: float, u_min: float, u_max: flo
     def measured(spacing):
         t, u = random_excitation(duration_s, dt_s, u_min, u_max, spacing, seed, u_start)
         sig = u if response is None else response(t, u)
-        return t, u, rate_ratio(t, sig)
+        return t, u, rate_ratio(t, sig, remove_mean=remove_mean)
 
     # The rate scales roughly like 1/spacing (exactly, but for the knot count changing with
     # the spacing): fixed-point steps on that law, then bisection in log(spacing) on the

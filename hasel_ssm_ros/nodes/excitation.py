@@ -19,10 +19,10 @@ A seeded random PCHIP voltage ``u(t)`` in ``[-amplitude_V, amplitude_V]`` (signe
 muscle, < 0 left; ``[0, amplitude_V]`` with ``muscles: single``;
 :func:`~hasel_ssm_ros.model.excitation.random_excitation`) with knots every
 ``knot_spacing_s``, or, when ``target_rho > 0``, with the knot spacing chosen so that the
-signal's normalised rate equals ``target_rho * decay_rate_per_s`` (the slowness measure rho
-against an autonomous decay of that rate; :func:`excitation_for_rate`).  Published on
-``excitation`` once per ``joint_states`` sample of its joint (other names, other lengths or a
-non-finite angle: ignored and counted), stamped with that sample's stamp (it takes
+signal's normalised rate, its time mean removed, equals ``target_rho * decay_rate_per_s`` (the
+slowness measure rho against an autonomous decay of that rate; :func:`excitation_for_rate`).
+Published on ``excitation`` once per ``joint_states`` sample of its joint (other names, other
+lengths or a non-finite angle: ignored and counted), stamped with that sample's stamp (it takes
 the feedforward/feedback place on the control path); the clutch scheduler in ``open_loop`` mode
 turns it into side voltages.
 """
@@ -56,8 +56,9 @@ class Excitation(Node):
                        read_only=True)
         knots = declare(self, 'knot_spacing_s', 2.0, 'knot spacing in s (if target_rho = 0)',
                         0.01, 1e4, read_only=True)
-        rho = declare(self, 'target_rho', 0.0, 'slowness rho of the forcing against a decay '
-                      'of rate decay_rate_per_s (0 = use knot_spacing_s)', 0.0, 10.0,
+        rho = declare(self, 'target_rho', 0.0, 'slowness rho of the forcing (its time mean '
+                      'removed) against a decay of rate decay_rate_per_s (0 = use '
+                      'knot_spacing_s)', 0.0, 10.0,
                       read_only=True)
         decay = declare(self, 'decay_rate_per_s', 5.6, "normalised rate of the joint's "
                         'autonomous decay in 1/s (5.6 for the simulated joint)', 1e-3, 1e4,
