@@ -47,20 +47,62 @@ def test_bad_params_file_is_refused_with_its_name(tmp_path, capsys):
 def test_quick_run_writes_the_table_json_and_png_with_the_paper_pattern(tmp_path, capsys):
     assert modeling.main(['--quick', '--out', str(tmp_path)]) == 0
     out = capsys.readouterr().out
-    assert 'NMTE_SM' in out and 'hasel' in out
-    rows = json.loads((tmp_path / 'modeling.json').read_text())
+    assert 'NMTE SM' in out and 'aSSM LO' in out and 'aSSM lag' in out and 'rho kept' in out
+    data = json.loads((tmp_path / 'modeling.json').read_text())
+    rows = data['rows']
     assert [(r['case'], r['rho_target']) for r in rows] == [
         ('sdof', 0.1), ('sdof', 0.5), ('sdof', 1.2), ('hasel', 0.13)]
     for r in rows:
-        assert {'case', 'rho_target', 'rho_measured', 'nmte_sm', 'nmte_assm'} <= set(r)
-        assert 0.0 < r['nmte_sm'] < 1.0 and 0.0 < r['nmte_assm'] < 1.0  # fractions
-        assert abs(r['rho_forcing'] - r['rho_target']) < 0.05 * r['rho_target']
+        assert r['heldout_seeds'] == [3, 4, 5] and not set(r['train_seeds']) & {3, 4, 5}
+        assert len(r['nmte_sm']) == len(r['nmte_assm_lo']) == len(r['nmte_assm_lag']) == 3
+        for key in ('nmte_sm', 'nmte_assm_lo', 'nmte_assm_lag'):
+            assert all(0.0 < x < 1.0 for x in r[key])  # fractions
+        assert abs(r['rho_forcing_mean'] - r['rho_target']) < 0.05 * r['rho_target']
+        # the stroke sits on an offset: the mean-kept reading is far slower
+        assert r['rho_forcing_mean_kept_mean'] < 0.5 * r['rho_forcing_mean']
+        assert r['signal'] in out and r['signal'].endswith('PCHIP')
     sdof = {r['rho_target']: r for r in rows if r['case'] == 'sdof'}
-    assert sdof[0.1]['nmte_sm'] < 0.05                       # SM accurate when slow
-    assert sdof[0.5]['nmte_assm'] < sdof[0.5]['nmte_sm']     # aSSM better when faster
-    assert sdof[1.2]['nmte_sm'] > sdof[0.1]['nmte_sm']       # both degrade when fast
-    assert sdof[1.2]['nmte_assm'] > sdof[0.1]['nmte_assm']
+    assert sdof[0.1]['nmte_sm_mean'] < 0.05                              # SM accurate when slow
+    assert sdof[0.5]['nmte_assm_lag_mean'] < sdof[0.5]['nmte_sm_mean']   # lag-corrected better
+    assert sdof[1.2]['nmte_sm_mean'] > sdof[0.1]['nmte_sm_mean']         # both degrade when fast
+    assert sdof[1.2]['nmte_assm_lag_mean'] > sdof[0.1]['nmte_assm_lag_mean']
+    assert sdof[0.1]['linear_static_error'] < 0.015  # a linear SM suffices on the range
+    # one computed PASS/FAIL line per criterion, as in the JSON
+    for c in data['criteria']:
+        assert f"{'PASS' if c['passed'] else 'FAIL'}  {c['name']}" in out
+    n_ok = sum(c['passed'] for c in data['criteria'])
+    assert f"issue 12 A: {n_ok} of {len(data['criteria'])} criteria pass" in out
     assert (tmp_path / 'modeling.png').stat().st_size > 10_000
+
+
+def _row(case, rho, sm, lo, lag):
+    row = {'case': case, 'rho_target': rho}
+    for key, vals in (('nmte_sm', sm), ('nmte_assm_lo', lo), ('nmte_assm_lag', lag)):
+        row[key] = vals
+        row[key + '_mean'] = sum(vals) / len(vals)
+    return row
+
+
+def test_criteria_are_computed_from_the_rows():
+    rows = [_row('sdof', 0.1, [0.03, 0.04, 0.045], [0.03] * 3, [0.01] * 3),
+            _row('sdof', 0.5, [0.10, 0.11, 0.12], [0.10, 0.11, 0.12], [0.02, 0.02, 0.03]),
+            _row('sdof', 1.2, [0.15, 0.16, 0.17], [0.10, 0.12, 0.11], [0.04, 0.05, 0.05]),
+            _row('hasel', 0.13, [0.020, 0.025, 0.028], [0.021, 0.031, 0.029], [0.004] * 3)]
+    checks = {name: ok for name, ok, _ in modeling.criteria(rows)}
+    assert len(checks) == 8
+
+    def check(prefix):
+        (ok,) = [v for k, v in checks.items() if k.startswith(prefix)]
+        return ok
+
+    assert check('hasel rho 0.13: SM NMTE') is False          # 2.8 % on one seed > 2.7 %
+    assert check("hasel rho 0.13: paper's") is False         # 0.6 points on one seed
+    assert check('sdof rho 0.1') is True
+    assert check('sdof rho 0.5: lag') is True
+    assert check("sdof rho 0.5: paper's") is False
+    assert check('sdof: SM clearly') is True
+    assert check("sdof: paper's leading-order aSSM clearly") is False  # one seed not worse
+    assert check('sdof: lag-corrected aSSM (ours) clearly') is True
 
 
 def test_inverse_timing_bench_writes_its_rows(tmp_path, capsys):

@@ -12,7 +12,7 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-from hasel_ssm_ros.bench.modeling import run_case, sdof_setup
+from hasel_ssm_ros.bench.modeling import linear_static_error, run_case, sdof_setup
 from hasel_ssm_ros.plant.sdof import SdofOscillator, SdofParams
 import numpy as np
 import pytest
@@ -51,11 +51,29 @@ def test_bad_parameters_and_inputs_are_refused():
         SdofOscillator().simulate(np.arange(3.0), np.array([0.0, np.nan, 0.0]))
 
 
+def test_benchmark_range_is_overdamped_and_linear_enough():
+    p = SdofOscillator()
+    setup = sdof_setup(quick=True)
+    for u in np.linspace(setup.u_min, setup.u_max, 16):
+        assert np.all(np.isreal(p.linearised_eigenvalues(u)))
+    assert not np.all(np.isreal(p.linearised_eigenvalues(0.43)))  # underdamped beyond
+    # the best line through gamma u^2 / k from u = 0 is 6.4 % NMTE off (closed form for u^2:
+    # 2 (F(r1) - F(r2)), F the antiderivative of t^2 - t + 1/6, r1,2 its roots)
+    f = np.poly1d([1.0, -1.0, 1.0 / 6.0]).integ()
+    r1, r2 = (1 - 1 / np.sqrt(3)) / 2, (1 + 1 / np.sqrt(3)) / 2
+    assert linear_static_error(lambda u: u ** 2, 0.0, 1.0) == pytest.approx(
+        2 * (f(r1) - f(r2)), rel=3e-3)  # sample mean on 2001 points vs the integral
+    assert linear_static_error(p.static_response, 0.0, 0.35) > 0.06
+    assert linear_static_error(p.static_response, setup.u_min, setup.u_max) < 0.015
+
+
 def test_assm_beats_sm_at_rho_half_and_sm_is_accurate_at_rho_tenth():
     p = SdofOscillator()
     setup = sdof_setup(quick=True)
-    fast, _ = run_case(p, setup, p.static_response, 0.5, seed=0)
-    assert fast['nmte_assm'] < fast['nmte_sm']
-    slow, _ = run_case(p, setup, p.static_response, 0.1, seed=0)
-    assert slow['nmte_sm'] < 0.05
-    assert slow['nmte_sm'] < fast['nmte_sm']
+    fast, _ = run_case(p, setup, p.static_response, 0.5, seed=0, n_heldout=2)
+    assert fast['nmte_assm_lag_mean'] < 0.5 * fast['nmte_sm_mean']
+    assert fast['rho_forcing_mean'] == pytest.approx(0.5, rel=0.05)
+    slow, _ = run_case(p, setup, p.static_response, 0.1, seed=0, n_heldout=2)
+    assert slow['nmte_sm_mean'] < 0.05
+    assert slow['nmte_sm_mean'] < fast['nmte_sm_mean']
+    assert slow['heldout_seeds'] == [3, 4] and len(slow['nmte_sm']) == 2
