@@ -16,7 +16,8 @@ import json
 import os
 
 from hasel_ssm_ros.bench import modeling
-from hasel_ssm_ros.plant.hasel import HaselParams
+from hasel_ssm_ros.plant.hasel import HaselActuator, HaselParams
+import numpy as np
 import yaml
 
 CONFIG = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), 'config',
@@ -73,6 +74,16 @@ def test_quick_run_writes_the_table_json_and_png_with_the_paper_pattern(tmp_path
     n_ok = sum(c['passed'] for c in data['criteria'])
     assert f"issue 12 A: {n_ok} of {len(data['criteria'])} criteria pass" in out
     assert (tmp_path / 'modeling.png').stat().st_size > 10_000
+
+
+def test_hasel_decays_last_long_enough_to_reach_their_fixed_points():
+    plant = HaselActuator()
+    setup = modeling.hasel_setup(plant, quick=True)
+    slowest = min(modeling.slow_decay_rate_per_s(plant.linearised_eigenvalues(u))
+                  for u in np.linspace(setup.u_min, setup.u_max, 9))
+    assert setup.decay_s * slowest > 6.0  # e^-6: the tail is within 0.3 % of the jump
+    tail = [d.s[-1] for d in modeling._decays(plant, setup) if d.u_level == setup.u_max]
+    assert np.allclose(tail, plant.static_stroke_m(setup.u_max), rtol=5e-3)
 
 
 def _row(case, rho, sm, lo, lag):

@@ -258,12 +258,19 @@ def sdof_setup(quick: bool) -> CaseSetup:
 
 
 def hasel_setup(plant: HaselActuator, quick: bool) -> CaseSetup:
-    """HASEL actuator, voltages from just above the zipping threshold to V_max."""
+    """
+    HASEL actuator, voltages from just above the zipping threshold to V_max.
+
+    Each decay lasts 1.5 s, about 7 slow time constants (``|Re lambda_1|`` is 4.9 to 5.9 1/s
+    on the range): the decays' tails give the aSSM its fixed points ``s0(u)``, and a shorter
+    record (0.5 s, 2.5 time constants, before issue 12) leaves them 5 to 8 % of the jump short
+    of the fixed point, an offset the aSSM then carries everywhere.
+    """
     v_max = plant.params.V_max_V
     v_th = plant.threshold_voltage_V()
     u_min = v_th + 0.1 * (v_max - v_th)  # below threshold the stroke is 0: no SSM to learn
     return CaseSetup('hasel', u_min, v_max, dt_s=1e-3, duration_s=10.0 if quick else 30.0,
-                     decay_s=0.5, n_levels=8, jump_fraction=0.3, trim_s=0.01,
+                     decay_s=1.5, n_levels=8, jump_fraction=0.3, trim_s=0.01,
                      param_order=1, dyn_order=1, unit='V')
 
 
@@ -411,7 +418,7 @@ def plot(rows, traces, path: str):
     fig, axes = plt.subplots(len(rows), 1, figsize=(9, 2.6 * len(rows)))
     for ax, r, tr in zip(np.atleast_1d(axes), rows, traces):
         t = tr['t_s']
-        sel = t <= t[0] + min(t[-1] - t[0], 15.0 if r['case'] == 'sdof' else 5.0)
+        sel = t <= t[0] + min(t[-1] - t[0], 15.0)
         scale = 1e3 if r['case'] == 'hasel' else 1.0
         ax.plot(t[sel], scale * tr['y'][sel], 'k', lw=1.6, label='test trajectory')
         ax.plot(t[sel], scale * tr['sm'][sel], color='tab:orange', lw=1.2,
