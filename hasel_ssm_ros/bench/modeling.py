@@ -263,7 +263,7 @@ def hasel_setup(plant: HaselActuator, quick: bool) -> CaseSetup:
 
     Each decay lasts 1.5 s, about 7 slow time constants (``|Re lambda_1|`` is 4.9 to 5.9 1/s
     on the range): the decays' tails give the aSSM its fixed points ``s0(u)``, and a shorter
-    record (0.5 s, 2.5 time constants, before issue 12) leaves them 5 to 8 % of the jump short
+    record (0.5 s, 2.5 time constants, before issue 12) leaves them 5 to 9 % of the jump short
     of the fixed point, an offset the aSSM then carries everywhere.
     """
     v_max = plant.params.V_max_V
