@@ -31,6 +31,7 @@ CONSOLE_SCRIPTS = [
     'bench_rig = hasel_ssm_ros.bench.rig:main',
     'bench_inverse = hasel_ssm_ros.bench.inverse:main',
     'bench_control = hasel_ssm_ros.bench.control:main',
+    'bench_feedforward = hasel_ssm_ros.bench.feedforward:main',
     'workflow = hasel_ssm_ros.bench.workflow:main',
     'bench_ros_graph = hasel_ssm_ros.bench.ros_graph:main',
     'bench_recorder = hasel_ssm_ros.bench.recorder:main',

@@ -208,7 +208,7 @@ def make_calibration_reference(duration_s: float, seed: int):
 
 
 def run_closed_loop(params: JointParams, mode: str, model, gains, theta_d, seed: int,
-                    base=None):
+                    base=None, theta_d_dot=None):
     """
     Run one controller on one reference.
 
@@ -228,6 +228,9 @@ def run_closed_loop(params: JointParams, mode: str, model, gains, theta_d, seed:
         Encoder noise seed.
     base : ControllerConfig, optional
         Shared settings (default :data:`BASE`).
+    theta_d_dot : ndarray, optional
+        The reference's rate in rad/s, for a rate-aware model (default: the central
+        difference of ``theta_d``; the static SM ignores it).
 
     Returns
     -------
@@ -246,8 +249,9 @@ def run_closed_loop(params: JointParams, mode: str, model, gains, theta_d, seed:
     out = np.empty((n, 7))
     theta = joint.measure()
     step, jstep = pipe.step, joint.step
+    rate = (np.gradient(theta_d, T_S_S) if theta_d_dot is None else theta_d_dot).tolist()
     for k, th_d in enumerate(theta_d.tolist()):
-        r = step(th_d, theta)
+        r = step(th_d, theta, 0.0, rate[k])
         out[k] = (theta, r.V_ff_V, r.V_fb_V, r.V_right_V, r.V_left_V, r.clutch_right,
                   r.clutch_left)
         theta = jstep(r.V_right_V, r.V_left_V, r.clutch_right, r.clutch_left)

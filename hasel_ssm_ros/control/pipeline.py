@@ -302,7 +302,7 @@ class ControlPipeline:
                           self._scheduler.phase, 0, res.fault)
 
     def step(self, theta_d_rad: float, theta_meas_rad: float,
-             u_open_V: float = 0.0) -> StepResult:
+             u_open_V: float = 0.0, theta_d_dot_rad_per_s: float = 0.0) -> StepResult:
         """
         Run one controller sample.
 
@@ -314,6 +314,9 @@ class ControlPipeline:
             Measured joint angle ``theta`` in rad.
         u_open_V : float
             Signed open-loop command in V ('open_loop' mode only; > 0 right, < 0 left).
+        theta_d_dot_rad_per_s : float, optional
+            Rate of the reference in rad/s, used by a rate-aware feedforward model only
+            (default 0: the static inverse).
 
         Returns
         -------
@@ -352,7 +355,7 @@ class ControlPipeline:
                 return self._tripped_step(theta_d_rad, theta_meas_rad,
                                           f'non-finite reference theta_d_rad={theta_d_rad!r}')
             if self._ff:
-                V_ff = self._feedforward.compute(theta_d_rad)
+                V_ff = self._feedforward.compute(theta_d_rad, theta_d_dot_rad_per_s)
                 request = mapper.request_from_voltage(V_ff)
             else:
                 V_ff = 0.0

@@ -138,3 +138,56 @@ def _from_csv(path: str, t: np.ndarray) -> np.ndarray:
     if np.any(np.diff(data[:, 0]) <= 0.0):
         raise ValueError(f'reference CSV {path!r}: times must be strictly increasing')
     return np.interp(t + data[0, 0], data[:, 0], data[:, 1])
+
+
+def reference_velocity(kind: str, duration_s: float, T_s_s: float = 1e-3,
+                       amplitude_rad: float = math.radians(30.0), seed: int = 0,
+                       knot_spacing_s: float = 2.5, frequency_hz: float = 0.2,
+                       step_period_s: float = 3.0, csv_path: str = '') -> np.ndarray:
+    """
+    Sample the analytic time derivative of :func:`reference_signal`, in rad/s.
+
+    Same arguments and samples as :func:`reference_signal`: 'random' and 'calibration'
+    differentiate the same PCHIP (C1, so the rate is continuous), 'sine' is
+    ``2 pi f A cos(2 pi f t)``, 'steps' is 0 (a step has no finite rate; a feedforward sees
+    the jump only through ``theta_d``) and 'csv' the slope of each linear segment (0 after
+    the last row).
+
+    Returns
+    -------
+    ndarray
+        ``d theta_d / dt`` at ``t = k T_s`` in rad/s (the unit of ``amplitude_rad`` per s).
+
+    Raises
+    ------
+    ValueError
+        What :func:`reference_signal` refuses.
+
+    """
+    theta = reference_signal(kind, duration_s, T_s_s, amplitude_rad, seed, knot_spacing_s,
+                             frequency_hz, step_period_s, csv_path)
+    n = theta.size
+    t = T_s_s * np.arange(n)
+    a = float(amplitude_rad)
+    if kind in ('random', 'calibration'):
+        if a == 0.0:
+            return np.zeros(n)
+        n_knots = int(math.ceil(duration_s / knot_spacing_s)) + 2
+        rng = np.random.default_rng(seed)
+        if kind == 'random':       # the knots of model.excitation.random_excitation
+            values = rng.uniform(-a, a, size=n_knots)
+        else:
+            mags = rng.uniform(0.3, 1.0, n_knots) * a
+            sign0 = 1.0 if rng.random() < 0.5 else -1.0
+            values = mags * sign0 * np.where(np.arange(n_knots) % 2 == 0, 1.0, -1.0)
+        values[0] = 0.0
+        return PchipInterpolator(knot_spacing_s * np.arange(n_knots), values).derivative()(t)
+    if kind == 'sine':
+        w = 2.0 * math.pi * frequency_hz
+        return a * w * np.cos(w * t)
+    if kind == 'steps':
+        return np.zeros(n)
+    slope = np.zeros(n)
+    slope[:-1] = np.diff(theta) / T_s_s
+    slope[-1] = slope[-2] if n > 1 else 0.0
+    return slope

@@ -131,7 +131,9 @@ class FeedforwardStage:
         build = getattr(model, 'build_inverse', None)
         if build is not None:
             build()            # never leave the table to the first compute() (control path)
-        self._inverse = model.inverse      # compute() reads only this: one atomic swap
+        # compute() reads only this: one atomic swap of the inverse and whether it takes
+        # the reference's rate (a RateAwareModel) or not (the static SM)
+        self._inverse = (model.inverse, bool(getattr(model, 'rate_aware', False)))
         self._model = model
 
     def check(self, model) -> None:
@@ -152,20 +154,31 @@ class FeedforwardStage:
         self._inverse = None
         self._model = None
 
-    def compute(self, theta_d_rad: float) -> float:
+    def compute(self, theta_d_rad: float, theta_d_dot_rad_per_s: float = 0.0) -> float:
         """
-        Return ``V_ff`` in V for a desired angle ``theta_d`` in rad.
+        Return ``V_ff`` in V for a desired angle ``theta_d`` in rad and its rate.
+
+        The static SM gives ``g^-1(theta_d)`` and ignores the rate; a rate-aware model
+        (:class:`~hasel_ssm_ros.model.rate_aware.RateAwareModel`) gives
+        ``g^-1(theta_d + tau(theta_d) * theta_d_dot)``.  Either is then clipped to
+        ``[V_lo, V_max]``.
 
         Parameters
         ----------
         theta_d_rad : float
-            Desired joint angle in rad (finite; the caller checks).
+            Desired joint angle in rad (finite; the caller checks), or stroke in m.
+        theta_d_dot_rad_per_s : float, optional
+            Its time derivative in rad/s (m/s for a stroke); a non-finite one counts as 0.
 
         """
-        inverse = self._inverse            # read once: another thread may swap it
-        if inverse is None:
+        entry = self._inverse              # read once: another thread may swap it
+        if entry is None:
             return 0.0
-        v = inverse(float(theta_d_rad))
+        inverse, rate = entry
+        if rate:
+            v = inverse(float(theta_d_rad), float(theta_d_dot_rad_per_s))
+        else:
+            v = inverse(float(theta_d_rad))
         vmax, vlo = self._V_max, self._V_lo
         return vmax if v > vmax else (vlo if v < vlo else v)
 

@@ -653,28 +653,7 @@ class SlowManifold:
             One line naming what is wrong.
 
         """
-        if not isinstance(text, str):
-            raise ModelError(f'a model JSON must be a string, got {type(text).__name__}')
-        if len(text) > MAX_JSON_CHARS:
-            raise ModelError(f'model JSON is {len(text)} characters long; at most '
-                             f'{MAX_JSON_CHARS} are accepted (a model of {MAX_COEFFICIENTS} '
-                             'coefficients needs about 1300)')
-        containers = text.count('[') + text.count('{')
-        if containers > MAX_JSON_CONTAINERS:
-            raise ModelError(f"model JSON has {containers} '[' or '{{' (at most "
-                             f'{MAX_JSON_CONTAINERS}): a model is one flat object with one '
-                             'list of numbers')
-        commas = text.count(',')
-        if commas > MAX_JSON_COMMAS:
-            raise ModelError(f"model JSON has {commas} ',' (at most {MAX_JSON_COMMAS}): a model "
-                             f'has at most {MAX_COEFFICIENTS} coefficients and 7 keys')
-        try:
-            data = json.loads(text, parse_int=_parse_int)
-        except json.JSONDecodeError as exc:
-            raise ModelError(f'model is not valid JSON ({exc.msg} at char {exc.pos})') from None
-        except (ValueError, RecursionError) as exc:   # not reachable within the bounds above
-            raise ModelError(f'model is not valid JSON ({_describe(str(exc))})') from None
-        return cls.from_dict(data, build=build)
+        return cls.from_dict(parse_model_json(text), build=build)
 
     @classmethod
     def from_parameter(cls, text: str, build: bool = True) -> Optional['SlowManifold']:
@@ -702,3 +681,47 @@ class SlowManifold:
         if isinstance(text, str) and len(text) <= MAX_JSON_CHARS and not text.strip():
             return None
         return cls.from_json(text, build=build)
+
+
+def parse_model_json(text: str):
+    """
+    Parse a model JSON under the bounds of :meth:`SlowManifold.from_json` (any model type).
+
+    Parameters
+    ----------
+    text : str
+        One JSON object.
+
+    Returns
+    -------
+    object
+        The parsed value (a dict for a well-formed model; the caller checks its keys).
+
+    Raises
+    ------
+    ModelError
+        The text is not a string, too long, too nested, has too many commas or is not JSON.
+
+    """
+    if not isinstance(text, str):
+        raise ModelError(f'a model JSON must be a string, got {type(text).__name__}')
+    if len(text) > MAX_JSON_CHARS:
+        raise ModelError(f'model JSON is {len(text)} characters long; at most '
+                         f'{MAX_JSON_CHARS} are accepted (a model of {MAX_COEFFICIENTS} '
+                         'coefficients needs about 1300)')
+    containers = text.count('[') + text.count('{')
+    if containers > MAX_JSON_CONTAINERS:
+        raise ModelError(f"model JSON has {containers} '[' or '{{' (at most "
+                         f'{MAX_JSON_CONTAINERS}): a model is one flat object with one '
+                         'list of numbers')
+    commas = text.count(',')
+    if commas > MAX_JSON_COMMAS:
+        raise ModelError(f"model JSON has {commas} ',' (at most {MAX_JSON_COMMAS}): a model "
+                         f'has at most {MAX_COEFFICIENTS} coefficients and 7 keys')
+    try:
+        data = json.loads(text, parse_int=_parse_int)
+    except json.JSONDecodeError as exc:
+        raise ModelError(f'model is not valid JSON ({exc.msg} at char {exc.pos})') from None
+    except (ValueError, RecursionError) as exc:   # not reachable within the bounds above
+        raise ModelError(f'model is not valid JSON ({_describe(str(exc))})') from None
+    return data
