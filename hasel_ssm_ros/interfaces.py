@@ -26,7 +26,8 @@ remapping moves a whole joint.  Layouts (``<j>`` is the joint name parameter, de
 topic              name[]                      fields used
 =================  =========================  ==============================================
 joint_states       [<j>]                       position [theta rad]
-reference          [<j>]                       position [theta_d rad]
+reference          [<j>]                       position [theta_d rad], velocity [theta_d'
+                                               rad/s] (optional: the reference's rate)
 feedforward        [<j>]                       position [theta_d rad], effort [V_ff V]
 feedback           [<j>]                       position [theta~ rad], effort [V_fb V]
 excitation         [<j>]                       effort [u V] (signed: > 0 right, < 0 left)
@@ -293,6 +294,46 @@ def decode_reference(msg, joint_name: str) -> float:
     """Return the finite ``theta_d`` in rad of a ``reference`` message (else BadMessage)."""
     return _finite(_one_entry(msg, joint_name, 'position', 'theta_d in rad'),
                    'reference angle')
+
+
+def decode_reference_with_rate(msg, joint_name: str) -> tuple[float, float]:
+    """
+    Return ``(theta_d, theta_d_dot)`` of a ``reference`` message, in rad and rad/s.
+
+    The rate is the message's ``velocity[0]`` (m/s in the single-muscle layout, whose
+    ``theta_d`` is a stroke in m); a message without velocity (an older publisher, a
+    hand-written set point) gives ``theta_d_dot = 0``.
+
+    Raises
+    ------
+    BadMessage
+        What :func:`decode_reference` refuses, a velocity of other than 0 or 1 values, or
+        a non-finite one.
+
+    """
+    theta_d = decode_reference(msg, joint_name)
+    velocity = msg.velocity
+    if len(velocity) == 0:
+        return theta_d, 0.0
+    if len(velocity) != 1:
+        raise BadMessage(f'{len(velocity)} velocity values, need 0 or 1 (theta_d rate in '
+                         'rad/s)')
+    return theta_d, _finite(velocity[0], 'reference rate')
+
+
+def encode_reference(theta_d: float, theta_d_dot: float) -> dict:
+    """
+    Return the ``reference`` fields (position, velocity) of one sample.
+
+    Parameters
+    ----------
+    theta_d : float
+        Desired angle in rad (or stroke in m).
+    theta_d_dot : float
+        Its rate in rad/s (or m/s).
+
+    """
+    return {'position': [float(theta_d)], 'velocity': [float(theta_d_dot)]}
 
 
 def decode_excitation(msg, joint_name: str) -> float:

@@ -25,6 +25,13 @@ was reached (zero-order hold; ``u = V_R - V_L`` on the joint), :func:`train` fit
 on the first part and scores it (NMTE) on the held-out rest;
 :func:`hasel_ssm_ros.io.params.write_params_yaml` stores it as a ``--params-file``.
 
+With ``model_type='rate_aware'`` (our extension, not the paper's) the same samples also give
+the first-order lag ``s + tau(s) ds/dt = g(u)``
+(:class:`~hasel_ssm_ros.model.rate_aware.RateAwareModel`, whose feedforward is
+``V_ff = g^{-1}(s_d + tau(s_d) ds_d/dt)``); its held-out NMTE is that of its simulated
+trajectory (from the last training sample), printed beside the static SM's.  The default,
+``'slow_manifold'``, is the paper's static SM.
+
 The model's calibrated range ``[u_min, u_max]`` is the span of the training input (the
 inverse never leaves what was excited), within the declared range (``[-V_max, V_max]`` on
 the joint, ``[V_min, V_max]`` for a single muscle), which the data may not exceed.  The
@@ -44,6 +51,7 @@ from hasel_ssm_ros.io.bags import BagError, read_joint_states
 from hasel_ssm_ros.io.files import PathLike
 from hasel_ssm_ros.limits import V_MAX_V, V_MIN_V
 from hasel_ssm_ros.model.metrics import nmte
+from hasel_ssm_ros.model.rate_aware import RateAwareModel
 from hasel_ssm_ros.model.slow_manifold import DEFAULT_MAX_ORDER, ModelError, SlowManifold
 import numpy as np
 
@@ -57,6 +65,25 @@ CV_FOLDS = 5
 """Contiguous blocks of the training part used by the cross-validated order choice."""
 MAX_ORDER = 15
 """Highest fixed order the trainer accepts."""
+MODEL_TYPES = ('slow_manifold', 'rate_aware')
+"""What :func:`train` fits: the paper's static SM, or the rate-aware first-order lag model."""
+MAX_GAP_FACTOR = 3.0
+"""A rate-aware fit refuses a recording with a sample gap over this many median periods."""
+
+
+def parse_model_type(value) -> str:
+    """
+    Return the model type asked for, one of :data:`MODEL_TYPES`.
+
+    Raises
+    ------
+    ModelError
+        Anything else, in one line.
+
+    """
+    if not isinstance(value, str) or value.strip().lower() not in MODEL_TYPES:
+        raise ModelError(f'model_type must be one of {list(MODEL_TYPES)}, got {value!r}')
+    return value.strip().lower()
 
 
 def parse_order(value) -> Optional[int]:
@@ -188,10 +215,11 @@ class TrainResult:
 
     Attributes
     ----------
-    model : SlowManifold
-        The fitted ``s = g(u)`` (V -> rad or m).
+    model : SlowManifold or RateAwareModel
+        The fitted ``s = g(u)`` (V -> rad or m), or the rate-aware model around it.
     nmte_holdout : float
-        NMTE (fraction) of the model on the held-out part.
+        NMTE (fraction) of the model on the held-out part (the rate-aware model's simulated
+        trajectory).
     n_train, n_holdout : int
         Aligned samples used for the fit and for the score.
     u_range : tuple of float
@@ -202,10 +230,15 @@ class TrainResult:
         The range the input had to stay within, in V.
     cv_nmte_by_order : dict
         Order -> cross-validated NMTE (fraction) when the order was chosen ('auto'), else {}.
+    model_type : str
+        One of :data:`MODEL_TYPES`.
+    nmte_by_model : dict
+        Held-out NMTE (fraction) per model type fitted: the static SM's always, the
+        rate-aware model's with ``model_type='rate_aware'``.
 
     """
 
-    model: SlowManifold
+    model: object
     nmte_holdout: float
     n_train: int
     n_holdout: int
@@ -213,6 +246,8 @@ class TrainResult:
     source: str
     declared_range: tuple = ()
     cv_nmte_by_order: dict = field(default_factory=dict)
+    model_type: str = 'slow_manifold'
+    nmte_by_model: dict = field(default_factory=dict)
 
 
 def train(path: PathLike, input_topic: str = TOPIC_MUSCLE_COMMAND,
@@ -220,7 +255,8 @@ def train(path: PathLike, input_topic: str = TOPIC_MUSCLE_COMMAND,
           order='auto', monotone: bool = True, holdout_fraction: float = 0.25,
           u_range: Optional[tuple] = None, V_max_V: float = V_MAX_V,
           muscles: str = ANTAGONISTIC, output_unit: Optional[str] = None,
-          V_min_V: float = V_MIN_V, max_order: int = DEFAULT_MAX_ORDER) -> TrainResult:
+          V_min_V: float = V_MIN_V, max_order: int = DEFAULT_MAX_ORDER,
+          model_type: str = 'slow_manifold', tau_order: int = 0) -> TrainResult:
     """
     Fit the slow manifold to a forced-response bag and score it on its held-out end.
 
@@ -256,6 +292,11 @@ def train(path: PathLike, input_topic: str = TOPIC_MUSCLE_COMMAND,
         on the joint and ``'m'`` (a stroke) for a single muscle.
     max_order : int
         Highest order the cross-validation tries.
+    model_type : str
+        ``'slow_manifold'`` (the paper's static SM, the default) or ``'rate_aware'`` (the
+        first-order lag model around it; needs uniformly sampled joint states).
+    tau_order : int
+        Polynomial order of ``tau(s)`` for ``'rate_aware'`` (0: a constant).
 
     Returns
     -------
@@ -274,6 +315,7 @@ def train(path: PathLike, input_topic: str = TOPIC_MUSCLE_COMMAND,
 
     """
     fixed = parse_order(order)
+    model_type = parse_model_type(model_type)
     if not (isinstance(holdout_fraction, (int, float)) and 0.0 < holdout_fraction < 1.0):
         raise ModelError(f'holdout_fraction must be in (0, 1), got {holdout_fraction!r}')
     if output_unit is None:
@@ -293,7 +335,7 @@ def train(path: PathLike, input_topic: str = TOPIC_MUSCLE_COMMAND,
     lo, hi = (float(v) for v in u_range)
     if not (math.isfinite(lo) and math.isfinite(hi) and hi > lo):
         raise ModelError(f'u_range must be finite and increasing, got {tuple(u_range)}')
-    _, u, s = load_forced_trajectory(path, input_topic, output_topic, joint_name, muscles)
+    t_s, u, s = load_forced_trajectory(path, input_topic, output_topic, joint_name, muscles)
     tol = RANGE_TOLERANCE * (hi - lo)
     if float(np.min(u)) < lo - tol or float(np.max(u)) > hi + tol:
         raise BagError(f'bag {path}: the input spans [{np.min(u):.6g}, {np.max(u):.6g}] V, '
@@ -320,12 +362,35 @@ def train(path: PathLike, input_topic: str = TOPIC_MUSCLE_COMMAND,
         # the CV tries orders up to what the data can carry
         max_order = max(1, min(int(max_order), n_train // MIN_SAMPLES_PER_COEFFICIENT - 1,
                                levels - 1))
-    model = SlowManifold.fit([(u_fit, s_fit)], order=fixed, max_order=max_order,
-                             monotone=monotone, input_unit='V', output_unit=output_unit,
-                             u_range=(u_lo, u_hi), n_folds_single=CV_FOLDS)
+    sm_args = {'order': fixed, 'max_order': max_order, 'monotone': monotone, 'input_unit': 'V',
+               'output_unit': output_unit, 'u_range': (u_lo, u_hi), 'n_folds_single': CV_FOLDS}
+    model = SlowManifold.fit([(u_fit, s_fit)], **sm_args)
     try:
-        score = nmte(s[n_train:], model.predict(u[n_train:]))
+        scores = {'slow_manifold': nmte(s[n_train:], model.predict(u[n_train:]))}
     except ValueError as err:
         raise ModelError(f'bag {path}: the held-out NMTE is undefined: {err}') from None
     cv = dict(model.fit_info.get('cv_nmte_by_order', {}))
-    return TrainResult(model, score, n_train, n_hold, (u_lo, u_hi), str(path), (lo, hi), cv)
+    if model_type == 'rate_aware':
+        T_s_s = _sample_period(t_s, path)
+        model = RateAwareModel.fit([(u_fit, s_fit)], T_s_s, tau_order=tau_order,
+                                   **{**sm_args, 'order': model.order})
+        sim = model.simulate(u[n_train:], T_s_s, s0=float(s[n_train - 1]))
+        scores['rate_aware'] = nmte(s[n_train:], sim)
+    return TrainResult(model, scores[model_type], n_train, n_hold, (u_lo, u_hi), str(path),
+                       (lo, hi), cv, model_type, scores)
+
+
+def _sample_period(t_s: np.ndarray, path: PathLike) -> float:
+    """Return the median sample period in s, refusing gaps (the lag fit differentiates)."""
+    dt = np.diff(t_s)
+    period = float(np.median(dt))
+    if not period > 0.0:
+        raise BagError(f'bag {path}: the joint states have no sample period')
+    worst = float(np.max(dt))
+    if worst > MAX_GAP_FACTOR * period:
+        i = int(np.argmax(dt))
+        raise BagError(f'bag {path}: a gap of {1e3 * worst:.3g} ms after sample {i} '
+                       f'(median period {1e3 * period:.3g} ms): the rate-aware fit needs '
+                       f'uniformly sampled joint states (no gap over {MAX_GAP_FACTOR:g} '
+                       'periods); record again or train model_type slow_manifold')
+    return period

@@ -164,7 +164,7 @@ def test_every_node_ignores_and_counts_joint_states_that_are_not_its_joints(ros)
     ex = _rig(ros, *nodes)
     _spin_until(ex, lambda: ff.count_subscribers(itf.TOPIC_JOINT_STATES) >= 3, 2.0)
     player.ref.publish(joint_state(player.stamp(), ['elbow'], [0.1]))
-    _spin_until(ex, lambda: ff._theta_d is not None)
+    _spin_until(ex, lambda: ff._reference is not None)
     for names, position in BAD_JOINT_STATES:
         player.js.publish(joint_state(player.stamp(), names, position))
     player.ff.publish(joint_state(player.stamp(), ['knee'], [0.1], effort=[100.0]))

@@ -476,3 +476,33 @@ def test_train_on_a_bag_written_by_rosbags_writer_directly(tmp_path, forced, sto
     np.testing.assert_allclose(result.model.predict(grid), ours.model.predict(grid), rtol=0,
                                atol=1e-9)
     assert result.nmte_holdout == pytest.approx(ours.nmte_holdout, rel=1e-6)
+
+
+def test_rate_aware_training_reports_both_nmtes_and_round_trips_its_params_file(
+        forced, tmp_path):
+    path, _, _ = forced
+    res = training.train(path, model_type='rate_aware')
+    assert res.model_type == 'rate_aware'
+    assert res.model.to_dict()['model_type'] == 'rate_aware_first_order_lag'
+    assert set(res.nmte_by_model) == {'slow_manifold', 'rate_aware'}
+    assert res.nmte_holdout == res.nmte_by_model['rate_aware']
+    assert res.model.tau_coefficients[0] > 0.0        # the joint lags behind g(u)
+    static = training.train(path)
+    assert static.model_type == 'slow_manifold'
+    assert static.nmte_holdout == pytest.approx(res.nmte_by_model['slow_manifold'])
+    out = tmp_path / 'ff.yaml'
+    params.write_params_yaml(out, 'feedforward', res.model)
+    assert params.read_params_yaml(out, 'feedforward').to_dict() == res.model.to_dict()
+
+
+def test_rate_aware_training_refuses_a_bad_model_type_and_a_gap_in_the_samples(tmp_path):
+    with pytest.raises(ModelError) as exc:
+        training.train(tmp_path / 'none', model_type='lag')
+    _one_line(exc, 'model_type', 'lag')
+    samples, commands = _simulate(8.0, SEED)
+    del samples[3000:3010]                           # 10 ms of joint states lost
+    bag = _write(tmp_path / 'gap', samples, commands)
+    with pytest.raises(BagError) as exc:
+        training.train(bag, model_type='rate_aware', order=3)
+    _one_line(exc, 'gap', 'uniformly sampled')
+    assert training.train(bag, order=3).model_type == 'slow_manifold'

@@ -30,6 +30,12 @@ The record -> train -> control workflow on the simulated joint, through the real
    bags' ControllerState records, printed beside the offline pipeline on the same seeds, model
    and gains, and drawn in ``OUT/workflow.png``; ``OUT/workflow.json`` holds the rows.
 
+``--rate-aware`` adds our extension (not the paper's): the trainer also fits the rate-aware
+model (``model_type:=rate_aware``, same bag, ``OUT/feedforward_rate_aware.yaml``), the
+'ff+fb' gains are tuned for it the same way, and 'ff' and 'ff+fb' run again with it
+(``OUT/run_ff_rate_aware``, ``OUT/run_ff+fb_rate_aware``; the ``reference`` node's
+``velocity`` feeds its rate); the table adds the RMS reductions against the static SM.
+
 ``--layout composed`` (default) runs every graph in this process with one executor (DDS all
 the same); ``--layout isolated`` runs one process per node.  ``--quick``: 20 s of recording
 and 12 s runs.
@@ -117,8 +123,44 @@ def bag_run(bag: str) -> dict:
             'tripped': False}
 
 
+RATE_AWARE = ' rate-aware'
+"""Suffix of the controller names of the runs with the rate-aware feedforward."""
+
+
+def train_graph(bag: str, params_yaml: str, domain_id: int, model_type: str):
+    """
+    Run the ``trainer`` executable one-shot on ``bag``; return its held-out NMTE(s).
+
+    Parameters
+    ----------
+    bag : str
+        The forced-response bag.
+    params_yaml : str
+        The params file to write.
+    domain_id : int
+        ROS domain.
+    model_type : str
+        The trainer's ``model_type`` parameter.
+
+    Returns
+    -------
+    dict
+        ``{'nmte_holdout': x, ...}`` as the trainer printed them (fractions).
+
+    """
+    proc = subprocess.run(
+        [sys.executable, '-m', 'hasel_ssm_ros.nodes.trainer', '--ros-args', '-p',
+         f'bag:={bag}', '-p', 'one_shot:=true', '-p', f'output_yaml:={params_yaml}',
+         '-p', f'model_type:={model_type}'],
+        env=dict(os.environ, ROS_DOMAIN_ID=str(domain_id)), capture_output=True, text=True)
+    if proc.returncode != 0:
+        raise RuntimeError(f'trainer failed: {proc.stderr.strip()}')
+    found = re.findall(r'(nmte_holdout\w*)=([0-9.eE+-]+)', proc.stdout)
+    return {k: float(v) for k, v in found}
+
+
 def run(out: str, quick: bool = False, layout: str = 'composed', domain_id: int = 42,
-        record_s=None, run_s=None):
+        record_s=None, run_s=None, rate_aware: bool = False):
     """
     Run the whole workflow; return ``(rows, summary, traces)``.
 
@@ -134,12 +176,15 @@ def run(out: str, quick: bool = False, layout: str = 'composed', domain_id: int 
         ROS domain of the graphs.
     record_s, run_s : float, optional
         Override the recording length and the length of each control run (s).
+    rate_aware : bool, optional
+        Also train the rate-aware model and run 'ff' and 'ff+fb' with it.
 
     """
     record_s = record_s or (20.0 if quick else 60.0)
     run_s = run_s or (12.0 if quick else 30.0)
     os.makedirs(out, exist_ok=True)
-    for name in ('forced', 'run_ff', 'run_fb', 'run_ff+fb'):
+    for name in ('forced', 'run_ff', 'run_fb', 'run_ff+fb', 'run_ff_rate_aware',
+                 'run_ff+fb_rate_aware'):
         shutil.rmtree(os.path.join(out, name), ignore_errors=True)
     timing = {}
     # 1. record
@@ -155,30 +200,38 @@ def run(out: str, quick: bool = False, layout: str = 'composed', domain_id: int 
     # 2. train (the real executable, one-shot)
     params_yaml = os.path.join(out, 'feedforward.yaml')
     t0 = time.monotonic()
-    proc = subprocess.run(
-        [sys.executable, '-m', 'hasel_ssm_ros.nodes.trainer', '--ros-args', '-p',
-         f'bag:={forced}', '-p', 'one_shot:=true', '-p', f'output_yaml:={params_yaml}'],
-        env=dict(os.environ, ROS_DOMAIN_ID=str(domain_id)), capture_output=True, text=True)
+    nmte = train_graph(forced, params_yaml, domain_id, 'slow_manifold').get(
+        'nmte_holdout', math.nan)
     timing['train'] = time.monotonic() - t0
-    if proc.returncode != 0:
-        raise RuntimeError(f'trainer failed: {proc.stderr.strip()}')
-    found = re.search(r'nmte_holdout=([0-9.eE+-]+)', proc.stdout)
-    nmte = float(found.group(1)) if found else math.nan
     model = read_params_yaml(params_yaml, 'feedforward')
+    ra_yaml = os.path.join(out, 'feedforward_rate_aware.yaml')
+    nmte_ra = math.nan
+    if rate_aware:
+        t0 = time.monotonic()
+        nmte_ra = train_graph(forced, ra_yaml, domain_id, 'rate_aware').get(
+            'nmte_holdout', math.nan)
+        timing['train_rate_aware'] = time.monotonic() - t0
+        model_ra = read_params_yaml(ra_yaml, 'feedforward')
     # 3. gains, offline, on the trained model
     params = JointParams()
     cal = offline.make_calibration_reference(20.0, seed=9000)
     t0 = time.monotonic()
     gains = {m: offline.tune_gains(params, m, model, cal, 77, quick=True)[0]
              for m in ('fb', 'ff+fb')}
+    if rate_aware:
+        gains['ff+fb' + RATE_AWARE] = offline.tune_gains(params, 'ff+fb', model_ra, cal, 77,
+                                                         quick=True)[0]
     timing['tune'] = time.monotonic() - t0
     # 4. control runs through the graph, 5. evaluation
     theta_ref = reference_signal('random', run_s + 10.0, offline.T_S_S,
                                  offline.REFERENCE_AMPLITUDE_RAD, REFERENCE_SEED,
                                  offline.REFERENCE_KNOT_SPACING_S)
     rows, traces = [], {}
-    for mode in offline.CONTROLLERS:
-        bag = os.path.join(out, f'run_{mode}')
+    runs = [(mode, mode, model, params_yaml) for mode in offline.CONTROLLERS]
+    if rate_aware:
+        runs += [(mode + RATE_AWARE, mode, model_ra, ra_yaml) for mode in ('ff', 'ff+fb')]
+    for name, mode, ff_model, ff_yaml in runs:
+        bag = os.path.join(out, f'run_{name.replace(RATE_AWARE, "_rate_aware")}')
         nodes = [
             {'executable': 'joint_sim', 'parameters': {'seed': SIM_SEED}},
             {'executable': 'reference', 'parameters': {
@@ -190,26 +243,52 @@ def run(out: str, quick: bool = False, layout: str = 'composed', domain_id: int 
             {'executable': 'recorder', 'parameters': {'bag': bag, 'mode': mode}},
         ]
         if mode in ('ff', 'ff+fb'):
-            nodes.append({'executable': 'feedforward', 'params_file': params_yaml})
+            nodes.append({'executable': 'feedforward', 'params_file': ff_yaml})
         if mode in ('fb', 'ff+fb'):
-            kp, ki = gains[mode]
+            kp, ki = gains[name]
             nodes.append({'executable': 'pi_feedback', 'parameters': {
                 'mode': mode, 'kp_V_per_rad': kp, 'ki_V_per_rad_s': ki}})
-        timing[f'run_{mode}'] = run_graph(nodes, layout, run_s, domain_id)
+        timing[f'run_{name}'] = run_graph(nodes, layout, run_s, domain_id)
         graph_run = bag_run(bag)
         n = min(len(graph_run['theta']), int(run_s / offline.T_S_S))
         graph_run = {k: (v[:n] if isinstance(v, np.ndarray) else v)
                      for k, v in graph_run.items()}
-        off = offline.run_closed_loop(params, mode, model, gains.get(mode),
+        off = offline.run_closed_loop(params, mode, ff_model, gains.get(name),
                                       theta_ref[:int(run_s / offline.T_S_S)], SIM_SEED)
         g, o = offline.score(graph_run), offline.score(off)
-        rows.append({'controller': mode, 'graph': g, 'offline': o, 'samples': n})
-        traces[mode] = graph_run
+        rows.append({'controller': name, 'graph': g, 'offline': o, 'samples': n})
+        traces[name] = graph_run
     gain_table = {m: {'kp_V_per_rad': g[0], 'ki_V_per_rad_s': g[1]} for m, g in gains.items()}
     summary = {'nmte_holdout': nmte, 'gains': gain_table,
                'layout': layout, 'record_s': record_s, 'run_s': run_s,
                'wall_time_s': timing, 'model': model.to_dict()}
+    if rate_aware:
+        summary['nmte_holdout_rate_aware'] = nmte_ra
+        summary['model_rate_aware'] = model_ra.to_dict()
+        summary['reductions'] = reductions(rows)
     return rows, summary, traces
+
+
+def reductions(rows) -> dict:
+    """
+    Return the RMS reduction of the rate-aware feedforward against the static SM.
+
+    ``{mode: {'graph': r, 'offline': r}}`` with ``r = 1 - RMS(rate-aware) / RMS(static)``
+    for 'ff' and 'ff+fb'.
+
+    Parameters
+    ----------
+    rows : list of dict
+        Rows of :func:`run` (with the rate-aware runs).
+
+    """
+    by = {r['controller']: r for r in rows}
+    out = {}
+    for mode in ('ff', 'ff+fb'):
+        if mode in by and mode + RATE_AWARE in by:
+            out[mode] = {k: 1.0 - by[mode + RATE_AWARE][k]['rms_deg'] / by[mode][k]['rms_deg']
+                         for k in ('graph', 'offline')}
+    return out
 
 
 def print_table(rows, summary):
@@ -219,16 +298,23 @@ def print_table(rows, summary):
     order = len(summary['model']['coefficients']) - 1
     print(f'trainer: held-out NMTE of the SM of order {order} (order: auto) '
           f'{100 * summary["nmte_holdout"]:.2f} % (paper, hardware, order 7: 8.13 %)')
-    print(f'{"controller":<11}{"graph RMS deg":>14}{"offline RMS":>12}{"graph max":>11}'
+    if 'nmte_holdout_rate_aware' in summary:
+        tau = ', '.join(f'{c:.4g}' for c in summary['model_rate_aware']['tau_coefficients'])
+        print(f'trainer (model_type rate_aware): held-out NMTE of the simulated lag model '
+              f'{100 * summary["nmte_holdout_rate_aware"]:.2f} % (tau [{tau}] s)')
+    print(f'{"controller":<20}{"graph RMS deg":>14}{"offline RMS":>12}{"graph max":>11}'
           f'{"offline max":>12}{"effort kV graph/offl.":>23}{"samples":>9}')
     for r in rows:
         g, o = r['graph'], r['offline']
-        print(f'{r["controller"]:<11}{g["rms_deg"]:>14.2f}{o["rms_deg"]:>12.2f}'
+        print(f'{r["controller"]:<20}{g["rms_deg"]:>14.2f}{o["rms_deg"]:>12.2f}'
               f'{g["max_deg"]:>11.2f}{o["max_deg"]:>12.2f}'
               f'{g["effort_mean"]:>14.2f} / {o["effort_mean"]:<6.2f}{r["samples"]:>9}')
     order_g = [r['controller'] for r in sorted(rows, key=lambda r: r['graph']['rms_deg'])]
     order_o = [r['controller'] for r in sorted(rows, key=lambda r: r['offline']['rms_deg'])]
     print(f'ranking by RMS: graph {" < ".join(order_g)}; offline {" < ".join(order_o)}')
+    for mode, red in summary.get('reductions', {}).items():
+        print(f'rate-aware vs static SM, {mode}: RMS {100 * red["graph"]:.1f} % lower through '
+              f'the graph, {100 * red["offline"]:.1f} % offline')
     t = summary['wall_time_s']
     print('wall time: ' + ', '.join(f'{k} {v:.0f} s' for k, v in t.items()))
 
@@ -251,10 +337,13 @@ def plot(traces, path):
     first = traces['ff+fb']
     t = offline.T_S_S * np.arange(len(first['theta']))
     ax[0].plot(t, np.degrees(first['theta_d']), 'k--', lw=1.2, label='target')
-    for mode, colour in (('fb', 'tab:red'), ('ff', 'tab:orange'), ('ff+fb', 'tab:green')):
+    for mode, colour in (('fb', 'tab:red'), ('ff', 'tab:orange'), ('ff+fb', 'tab:green'),
+                         ('ff' + RATE_AWARE, 'tab:brown'), ('ff+fb' + RATE_AWARE, 'tab:cyan')):
+        if mode not in traces:
+            continue
         tr = traces[mode]
         ax[0].plot(offline.T_S_S * np.arange(len(tr['theta'])), np.degrees(tr['theta']),
-                   color=colour, lw=0.9, label=mode)
+                   color=colour, lw=0.9, label=mode, ls='--' if RATE_AWARE in mode else '-')
     ax[0].set(ylabel='theta [deg]', title='runs through the ROS graph (from the bags)')
     ax[0].legend(fontsize=8)
     common.plot_command_split(ax[1], t, first['V_ff'], first['V_fb'],
@@ -268,9 +357,12 @@ def main(argv=None) -> int:
                            'short recording and runs')
     parser.add_argument('--layout', choices=('composed', 'isolated'), default='composed')
     parser.add_argument('--domain-id', type=int, default=42, help='ROS_DOMAIN_ID to use')
+    parser.add_argument('--rate-aware', action='store_true',
+                        help='also train the rate-aware model and run ff and ff+fb with it')
     args = parser.parse_args(argv)
     try:
-        rows, summary, traces = run(args.out, args.quick, args.layout, args.domain_id)
+        rows, summary, traces = run(args.out, args.quick, args.layout, args.domain_id,
+                                    rate_aware=args.rate_aware)
     except (RuntimeError, ValueError) as exc:
         print(f'workflow: {" ".join(str(exc).split())}', file=sys.stderr)
         return 1

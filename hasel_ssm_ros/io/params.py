@@ -31,6 +31,7 @@ import tempfile
 from typing import Optional
 
 from hasel_ssm_ros.io.files import PathLike
+from hasel_ssm_ros.model.rate_aware import model_from_json
 from hasel_ssm_ros.model.slow_manifold import ModelError, SlowManifold
 import numpy as np
 import yaml
@@ -167,7 +168,7 @@ def read_params_yaml(path: PathLike, node_name: str) -> SlowManifold:
         raise ModelError(f'params file {path}: node {node_name!r} has no {MODEL_PARAM!r} '
                          f'string parameter (the model JSON; found {found})')
     try:
-        return SlowManifold.from_json(text)
+        return model_from_json(text)
     except ModelError as err:
         raise ModelError(f'params file {path}: node {node_name!r}: parameter '
                          f'{MODEL_PARAM!r}: {err}') from None

@@ -175,6 +175,16 @@ class RateAwareModel:
         return self.slow_manifold.coefficients
 
     @property
+    def order(self) -> int:
+        """Return the polynomial order of ``g``."""
+        return self.slow_manifold.order
+
+    @property
+    def n_grid(self) -> int:
+        """Return the points of the SM's dense inverse table."""
+        return self.slow_manifold.n_grid
+
+    @property
     def inverse_built(self) -> bool:
         """Tell whether the SM's dense inverse table is built."""
         return self.slow_manifold.inverse_built

@@ -419,7 +419,8 @@ class SlowManifold:
         i = bisect.bisect_right(sl, s)
         s0, s1 = sl[i - 1], sl[i]
         u0, u1 = ul[i - 1], ul[i]
-        return u0 + (u1 - u0) * (s - s0) / (s1 - s0) if s1 > s0 else u0
+        # the fraction first: (u1 - u0) * (s - s0) can overflow on a huge calibrated range
+        return u0 + (u1 - u0) * ((s - s0) / (s1 - s0)) if s1 > s0 else u0
 
     def _check_monotone(self):
         """

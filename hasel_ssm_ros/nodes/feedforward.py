@@ -17,12 +17,18 @@
 
 The model is ONE string parameter, ``model``: the JSON of
 :meth:`~hasel_ssm_ros.model.slow_manifold.SlowManifold.to_json` (what the trainer writes into
-its params YAML and pushes with SetParameters).  One parameter, so a new model is taken or
-refused as a whole: a malformed one (longer than ``MAX_JSON_CHARS``, nested, bad JSON, wrong
-keys, lengths or types, more than ``MAX_COEFFICIENTS`` coefficients, non-finite or huge
-numbers, ``n_grid`` outside ``[MIN_N_GRID, MAX_N_GRID]``, an empty or reversed range, a map
-that is not monotone on its range, units other than V -> ``output_unit``) is refused with the
-reason and the model in force stays.  Empty = no model (``V_ff = 0``, at once).
+its params YAML and pushes with SetParameters), or of a rate-aware model
+(:class:`~hasel_ssm_ros.model.rate_aware.RateAwareModel`, ``model_type:
+rate_aware_first_order_lag``; our extension), which gives ``V_ff = g^-1(theta_d +
+tau(theta_d) * theta_d_dot)`` with the rate ``theta_d_dot`` read from the reference's
+``velocity`` (0 when it has none).  The node logs which ``model_type`` is in force.  One
+parameter, so a new model is taken or refused as a whole: a malformed one (longer than
+``MAX_JSON_CHARS``, nested, bad JSON, wrong keys, lengths or types, a ``tau`` negative or
+above 60 s on the image of ``g``, a dict mixing the two model types, more than
+``MAX_COEFFICIENTS`` coefficients, non-finite or huge numbers, ``n_grid`` outside
+``[MIN_N_GRID, MAX_N_GRID]``, an empty or reversed range, a map that is not monotone on its
+range, units other than V -> ``output_unit``) is refused with the reason and the model in
+force stays.  Empty = no model (``V_ff = 0``, at once).
 
 The checks run in the parameter callback, on the control thread, and are bounded: the length
 first, in O(1) (an oversized value is refused in about 0.05 ms), then at most
@@ -53,7 +59,7 @@ import threading
 
 from hasel_ssm_ros import interfaces as itf
 from hasel_ssm_ros.control.stages import FeedforwardStage, ModelLoader
-from hasel_ssm_ros.model.slow_manifold import SlowManifold
+from hasel_ssm_ros.model.rate_aware import model_from_parameter, model_type_of
 from hasel_ssm_ros.nodes.common import (CONTROL_PUBLISHER_QOS, declare, joint_state, ParamGuard,
                                         RejectCounter, run, subscribe)
 from hasel_ssm_ros.nodes.shared_limits import declare_layout, declare_shared_limits
@@ -74,12 +80,14 @@ class Feedforward(Node):
         self.joint_name = shared['joint_name']
         v_max = shared['V_max_V']
         text = declare(self, 'model', '', 'slow-manifold model s = g(V) (V -> output_unit: '
-                       'rad, or m for a stroke) as the JSON of SlowManifold.to_json(); empty = '
+                       'rad, or m for a stroke) as the JSON of SlowManifold.to_json(), or a '
+                       'rate-aware model (RateAwareModel.to_json(), model_type '
+                       'rate_aware_first_order_lag; uses the reference velocity); empty = '
                        'none (V_ff = 0)')
         self.stage = FeedforwardStage(None, v_max, self.output_unit,
                                       0.0 if self.muscles == itf.SINGLE else None)
         try:
-            model = SlowManifold.from_parameter(text)
+            model = model_from_parameter(text)
             if model is not None:
                 self.stage.set_model(model)
         except ValueError as exc:
@@ -90,16 +98,17 @@ class Feedforward(Node):
         else:
             lo, hi = sorted((model.predict(model.u_min), model.predict(model.u_max)))
             self.get_logger().info(
-                f'slow-manifold model in force: order {model.order}, u in [{model.u_min:.6g}, '
-                f'{model.u_max:.6g}] {model.input_unit} -> s in [{lo:.6g}, {hi:.6g}] '
-                f'{model.output_unit}')
+                f'model in force: model_type {model_type_of(model)}{_tau_text(model)}, order '
+                f'{model.order}, u in [{model.u_min:.6g}, {model.u_max:.6g}] '
+                f'{model.input_unit} -> s in [{lo:.6g}, {hi:.6g}] {model.output_unit}')
         self.n_model_updates = 0
         self.n_model_failures = 0
         self.reject = RejectCounter(self)
-        self._theta_d = None
+        self._reference = None             # (theta_d, theta_d_dot): one atomic swap
         self.pub = self.create_publisher(JointState, itf.TOPIC_FEEDFORWARD, CONTROL_PUBLISHER_QOS)
         subscribe(self, itf.TOPIC_REFERENCE,
-                  lambda m: itf.decode_reference(m, self.joint_name), self._on_reference,
+                  lambda m: itf.decode_reference_with_rate(m, self.joint_name),
+                  self._on_reference,
                   self.reject)
         subscribe(self, itf.TOPIC_JOINT_STATES,
                   lambda m: itf.decode_joint_state(m, self.joint_name), self._on_joint,
@@ -110,7 +119,7 @@ class Feedforward(Node):
         ParamGuard(self, self._check, self._apply)
 
     def _check(self, values):
-        model = SlowManifold.from_parameter(values['model'], build=False)
+        model = model_from_parameter(values['model'], build=False)
         if model is not None:
             self.stage.check(model)
         self._candidate = model
@@ -138,8 +147,9 @@ class Feedforward(Node):
                                     f'{detail}')
             return
         self._count_update()
-        self.get_logger().info(f'new slow-manifold model in force (order {model.order}, '
-                               f'n_grid {model.n_grid}; inverse table built in '
+        self.get_logger().info(f'new model in force (model_type {model_type_of(model)}'
+                               f'{_tau_text(model)}, order {model.order}, n_grid '
+                               f'{model.n_grid}; inverse table built in '
                                f'{1e3 * detail:.1f} ms off the control path)')
 
     def wait_for_model(self, timeout_s: float = 5.0) -> bool:
@@ -159,14 +169,25 @@ class Feedforward(Node):
         self._loader.close()
         return super().destroy_node()
 
-    def _on_reference(self, theta_d, stamp):
-        self._theta_d = theta_d
+    def _on_reference(self, sample, stamp):
+        self._reference = sample
 
     def _on_joint(self, theta, stamp):
-        if self._theta_d is None:
+        reference = self._reference
+        if reference is None:
             return
-        v_ff = self.stage.compute(self._theta_d)
-        self.pub.publish(joint_state(stamp, [self.joint_name], [self._theta_d], effort=[v_ff]))
+        theta_d, theta_d_dot = reference
+        v_ff = self.stage.compute(theta_d, theta_d_dot)
+        self.pub.publish(joint_state(stamp, [self.joint_name], [theta_d], effort=[v_ff]))
+
+
+def _tau_text(model) -> str:
+    """Return ``', tau [...] s'`` for a rate-aware model, else ''."""
+    coef = getattr(model, 'tau_coefficients', None)
+    if coef is None:
+        return ''
+    return ' (V_ff = g^-1(theta_d + tau theta_d_dot), tau coefficients [' + \
+        ', '.join(f'{c:.4g}' for c in coef) + '] s)'
 
 
 def main(args=None):

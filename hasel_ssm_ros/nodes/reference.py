@@ -26,12 +26,17 @@ joint's families are signed around its rest), ``offset_m + `` the family of ampl
 ``amplitude_m`` for ``output_unit: m`` (a single muscle's stroke ``s``, which only grows from
 its rest at 0 m: the defaults 2.5 mm +- 2 mm stay inside the stroke a model is calibrated on).
 A ``csv`` file is played as given, in the observable's unit, without the offset.
+
+Each sample carries the trajectory's rate in ``velocity`` (rad/s, or m/s for a stroke): the
+analytic derivative of the family
+(:func:`~hasel_ssm_ros.control.references.reference_velocity`; 0 for steps and once the last
+value is held), which a rate-aware ``feedforward`` model uses.
 """
 
 import math
 
 from hasel_ssm_ros import interfaces as itf
-from hasel_ssm_ros.control.references import KINDS, reference_signal
+from hasel_ssm_ros.control.references import KINDS, reference_signal, reference_velocity
 from hasel_ssm_ros.limits import RATE_HZ
 from hasel_ssm_ros.nodes.common import CONTROL_PUBLISHER_QOS, declare, joint_state, ParamGuard, run
 from hasel_ssm_ros.nodes.shared_limits import declare_layout, declare_shared_limits
@@ -85,11 +90,12 @@ class Reference(Node):
                       read_only=True)
         self.loop = declare(self, 'loop', False, 'repeat the trajectory instead of holding '
                             'its last value')
-        signal = reference_signal(kind, duration, 1.0 / self.rate_hz, amplitude, seed, knots,
-                                  freq, step, csv)
+        args = (kind, duration, 1.0 / self.rate_hz, amplitude, seed, knots, freq, step, csv)
+        signal = reference_signal(*args)
         if kind != 'csv' and offset != 0.0:
             signal = signal + offset
         self.theta_d = signal.tolist()
+        self.theta_d_dot = reference_velocity(*args).tolist()
         self.pub = self.create_publisher(JointState, itf.TOPIC_REFERENCE, CONTROL_PUBLISHER_QOS)
         self._t0 = None
         self.finished = False
@@ -106,10 +112,16 @@ class Reference(Node):
             self._t0 = now
         k = int(round((now - self._t0).nanoseconds * 1e-9 * self.rate_hz))
         n = len(self.theta_d)
+        rate = None
         if k >= n:
             self.finished = True
-            k = k % n if self.loop else n - 1
-        self.pub.publish(joint_state(now.to_msg(), [self.joint_name], [self.theta_d[k]]))
+            if self.loop:
+                k = k % n
+            else:
+                k, rate = n - 1, 0.0          # the last value is held: no rate
+        fields = itf.encode_reference(self.theta_d[k],
+                                      self.theta_d_dot[k] if rate is None else rate)
+        self.pub.publish(joint_state(now.to_msg(), [self.joint_name], **fields))
 
 
 def main(args=None):

@@ -27,6 +27,11 @@ the model as its own ``model`` parameter (JSON, read-only from outside), writes 
 that ``--params-file`` accepts (atomically: never a partial file) and pushes the model to the
 running ``feedforward`` node through its standard SetParameters service.
 
+``model_type`` chooses the model: ``slow_manifold`` (the default, the paper's static SM) or
+``rate_aware`` (our extension: the first-order lag ``s + tau(s) ds/dt = g(u)`` fitted from the
+same recording, whose feedforward uses the reference's rate; both held-out NMTEs are logged).
+Either goes into the same ``model`` parameter, its ``model_type`` in the JSON telling which.
+
 One-shot::
 
     trainer --ros-args -p bag:=PATH -p one_shot:=true -p output_yaml:=FILE
@@ -46,7 +51,7 @@ from hasel_ssm_ros.limits import V_MIN_V
 from hasel_ssm_ros.model.slow_manifold import DEFAULT_MAX_ORDER, ModelError
 from hasel_ssm_ros.nodes.common import declare, init_or_explain, ParamGuard, run
 from hasel_ssm_ros.nodes.shared_limits import declare_layout, declare_shared_limits
-from hasel_ssm_ros.training import MAX_ORDER, parse_order, train
+from hasel_ssm_ros.training import MAX_ORDER, MODEL_TYPES, parse_model_type, parse_order, train
 from rcl_interfaces.msg import Parameter as ParameterMsg
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
@@ -73,6 +78,15 @@ class Trainer(Node):
         self.muscles, self.output_unit = declare_layout(self)
         self.joint_name = shared['joint_name']
         self.order = self._declare_order()
+        self.model_type = declare(self, 'model_type', 'slow_manifold', 'model to fit: '
+                                  'slow_manifold (the static SM, V_ff = g^-1(s_d)) or '
+                                  'rate_aware (s + tau(s) ds/dt = g(u), V_ff = g^-1(s_d + '
+                                  'tau(s_d) ds_d/dt))')
+        try:
+            parse_model_type(self.model_type)
+        except ModelError:
+            raise ValueError(f'parameter model_type: {self.model_type!r} is refused: one of '
+                             f'{list(MODEL_TYPES)}') from None
         self.V_min = declare(self, 'V_min_V', V_MIN_V, 'lowest voltage V_min in V of the range '
                              'a single muscle was driven over (muscles: single; the joint '
                              'uses [-V_max, V_max])', 0.0, 1e5)
@@ -86,7 +100,8 @@ class Trainer(Node):
         self.push_timeout_s = declare(self, 'push_timeout_s', 5.0, 'wait for the target '
                                       'node this long, in s', 0.0, 600.0)
         declare(self, 'retrain', False, 'set true to train again now')
-        declare(self, 'model', '', 'the last trained model (JSON of SlowManifold.to_json)')
+        declare(self, 'model', '', 'the last trained model (JSON of SlowManifold.to_json or '
+                'RateAwareModel.to_json)')
         self.result = None
         self.push_result = None
         self._allow_model = False
@@ -118,6 +133,7 @@ class Trainer(Node):
         if values['model'] != self.get_parameter('model').value and not self._allow_model:
             raise ValueError('model is set by the trainer itself (read-only from outside)')
         parse_order(values['order'])
+        parse_model_type(values['model_type'])
         if values['V_min_V'] >= values['V_max_V']:
             raise ValueError(f"V_min_V ({values['V_min_V']}) must be below V_max_V "
                              f"({values['V_max_V']})")
@@ -130,6 +146,7 @@ class Trainer(Node):
                            'joint_name': 'joint_name', 'target_node': 'target',
                            'params_node_name': 'params_node'}[name], values[name])
         self.order = values['order']
+        self.model_type = values['model_type']
         self.holdout = values['holdout_fraction']
         self.V_max = values['V_max_V']
         self.V_min = values['V_min_V']
@@ -169,7 +186,8 @@ class Trainer(Node):
             raise BagError('parameter bag is empty: which bag should I train from?')
         res = train(self.bag, self.input_topic, self.output_topic, self.joint_name,
                     order=self.order, holdout_fraction=self.holdout, V_max_V=self.V_max,
-                    V_min_V=self.V_min, muscles=self.muscles, output_unit=self.output_unit)
+                    V_min_V=self.V_min, muscles=self.muscles, output_unit=self.output_unit,
+                    model_type=self.model_type)
         text = res.model.to_json()
         if self.output_yaml:
             write_params_yaml(self.output_yaml, self.params_node, res.model)
@@ -180,9 +198,9 @@ class Trainer(Node):
             self._allow_model = False
         self.result = res
         self.get_logger().info(
-            f'trained order-{res.model.order} SM ({describe_order(res)}) on {res.n_train} '
+            f'trained {describe_model(res)} ({describe_order(res)}) on {res.n_train} '
             f'samples of {self.bag} over [{res.u_range[0]:.6g}, {res.u_range[1]:.6g}] V; '
-            f'held-out NMTE {100.0 * res.nmte_holdout:.2f} % on {res.n_holdout} samples'
+            f'held-out NMTE {describe_nmte(res)} on {res.n_holdout} samples'
             + (f'; wrote {self.output_yaml}' if self.output_yaml else ''))
         if self.target and not self.one_shot:
             self.push(text)
@@ -238,6 +256,21 @@ class Trainer(Node):
             self.get_logger().error(f'{self._client_name} refused the model: {result.reason}')
 
 
+def describe_model(res) -> str:
+    """Return the model trained: 'order-n SM' or 'rate-aware model (order-n SM, tau ...)'."""
+    if res.model_type != 'rate_aware':
+        return f'order-{res.model.order} SM'
+    tau = ', '.join(f'{c:.4g}' for c in res.model.tau_coefficients)
+    return f'rate-aware model (order-{res.model.order} SM, tau coefficients [{tau}] s)'
+
+
+def describe_nmte(res) -> str:
+    """Return the held-out NMTE of each model fitted, in %."""
+    if len(res.nmte_by_model) < 2:
+        return f'{100.0 * res.nmte_holdout:.2f} %'
+    return ', '.join(f'{name} {100.0 * e:.2f} %' for name, e in res.nmte_by_model.items())
+
+
 def describe_order(res) -> str:
     """Return how the order was chosen: each order's CV NMTE in %, or 'fixed'."""
     if not res.cv_nmte_by_order:
@@ -266,8 +299,11 @@ def main(args=None):
         return run(Trainer, args)
     try:
         res = node.train_once()
-        print(f'trained: bag={node.bag} order={res.model.order} n_train={res.n_train} '
-              f'n_holdout={res.n_holdout} nmte_holdout={res.nmte_holdout:.6f} '
+        extra = ''.join(f' nmte_holdout_{k}={e:.6f}' for k, e in res.nmte_by_model.items()
+                        if k != res.model_type)
+        print(f'trained: bag={node.bag} model_type={res.model_type} order={res.model.order} '
+              f'n_train={res.n_train} n_holdout={res.n_holdout} '
+              f'nmte_holdout={res.nmte_holdout:.6f}{extra} '
               f'u_min_V={res.u_range[0]:.6g} u_max_V={res.u_range[1]:.6g} '
               f'output_unit={res.model.output_unit} output_yaml={node.output_yaml or "-"}')
         if res.cv_nmte_by_order:

@@ -1,0 +1,141 @@
+# Copyright 2026 hasel_ssm_ros contributors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""The reference's velocity and the rate-aware feedforward node, over the real rclpy."""
+
+import json
+import time
+
+from hasel_ssm_ros import interfaces as itf
+from hasel_ssm_ros.model.rate_aware import RateAwareModel
+from hasel_ssm_ros.model.slow_manifold import SlowManifold
+from hasel_ssm_ros.nodes.common import CONTROL_QOS, joint_state, make_executor
+from hasel_ssm_ros.nodes.feedforward import Feedforward
+from hasel_ssm_ros.nodes.reference import Reference
+import numpy as np
+import pytest
+import rclpy
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import JointState
+
+
+@pytest.fixture()
+def ros(fresh_domain):
+    """Initialise rclpy on a domain of its own for one test."""
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=fresh_domain)
+    yield context
+    rclpy.try_shutdown(context=context)
+
+
+def _spin_until(ex, done, timeout_s=3.0):
+    t_end = time.monotonic() + timeout_s
+    while time.monotonic() < t_end and not done():
+        ex.spin_once(timeout_sec=0.001)
+    return done()
+
+
+class Player(Node):
+    """Publish joint states and references; record feedforward and reference messages."""
+
+    def __init__(self, context):
+        super().__init__('player', context=context)
+        self.js = self.create_publisher(JointState, itf.TOPIC_JOINT_STATES, CONTROL_QOS)
+        self.ref = self.create_publisher(JointState, itf.TOPIC_REFERENCE, CONTROL_QOS)
+        self.out = {itf.TOPIC_FEEDFORWARD: [], itf.TOPIC_REFERENCE: []}
+        for topic in self.out:
+            self.create_subscription(JointState, topic,
+                                     lambda m, t=topic: self.out[t].append(m), CONTROL_QOS)
+
+    def stamp(self):
+        return self.get_clock().now().to_msg()
+
+
+def _linear_rate_aware():
+    sm = SlowManifold(np.array([0.0, 1e-4]), -8000.0, 8000.0, 'V', 'rad')
+    return RateAwareModel(sm, [0.2])
+
+
+def test_reference_publishes_its_rate_equal_to_the_difference_of_its_positions(ros):
+    rate_hz = 200.0
+    ref = Reference(context=ros, parameter_overrides=[
+        Parameter('rate_hz', value=rate_hz), Parameter('duration_s', value=1.0),
+        Parameter('knot_spacing_s', value=0.3), Parameter('amplitude_rad', value=0.5),
+        Parameter('seed', value=7)])
+    player = Player(ros)
+    ex = make_executor(ros)
+    ex.add_node(ref)
+    ex.add_node(player)
+    msgs = player.out[itf.TOPIC_REFERENCE]
+    assert _spin_until(ex, lambda: ref.finished and len(msgs) > 40, 10.0), len(msgs)
+    held = len(msgs)
+    assert _spin_until(ex, lambda: len(msgs) > held + 2)       # messages after the end
+    theta = np.array(ref.theta_d)
+    fd = np.gradient(theta, 1.0 / rate_hz)
+    scale = np.max(np.abs(fd))
+    checked = 0
+    for m in msgs:
+        assert len(m.velocity) == 1
+        k = int(np.flatnonzero(theta == m.position[0])[0])
+        if 0 < k < theta.size - 1:
+            assert abs(m.velocity[0] - fd[k]) < 0.03 * scale, (k, m.velocity[0], fd[k])
+            checked += 1
+    assert checked > 20
+    # once the last value is held, the rate is 0
+    last = msgs[-1]
+    assert last.position[0] == theta[-1] and last.velocity[0] == 0.0
+    for n in (ref, player):
+        ex.remove_node(n)
+        n.destroy_node()
+
+
+def test_feedforward_with_a_rate_aware_model_uses_the_reference_velocity(ros):
+    model = _linear_rate_aware()
+    ff = Feedforward(context=ros, parameter_overrides=[
+        Parameter('model', value=model.to_json())])
+    player = Player(ros)
+    ex = make_executor(ros)
+    ex.add_node(ff)
+    ex.add_node(player)
+    out = player.out[itf.TOPIC_FEEDFORWARD]
+    _spin_until(ex, lambda: player.js.get_subscription_count() >= 1
+                and player.ref.get_subscription_count() >= 1, 2.0)
+
+    def answer(position, velocity):
+        player.ref.publish(joint_state(player.stamp(), ['elbow'], position, velocity))
+        _spin_until(ex, lambda: ff._reference is not None
+                    and ff._reference[0] == position[0]
+                    and ff._reference[1] == (velocity[0] if velocity else 0.0))
+        n = len(out)
+        player.js.publish(joint_state(player.stamp(), ['elbow'], [0.0]))
+        assert _spin_until(ex, lambda: len(out) > n)
+        return out[-1].effort[0]
+
+    assert answer([0.1], [0.5]) == pytest.approx(2000.0)     # g^-1(0.1 + 0.2 * 0.5)
+    assert answer([0.1], [-0.5]) == pytest.approx(0.0)
+    assert answer([0.1], []) == pytest.approx(1000.0)        # no velocity: the static inverse
+    # a non-finite velocity is refused and counted; the last good reference stays
+    before = ff.reject.total
+    player.ref.publish(joint_state(player.stamp(), ['elbow'], [0.3], [float('nan')]))
+    assert _spin_until(ex, lambda: ff.reject.total > before)
+    assert ff._reference == (0.1, 0.0)
+    # a bad rate-aware model is refused as a whole: the one in force stays
+    bad = dict(model.to_dict(), tau_coefficients=[-1.0])
+    result = ff.set_parameters([Parameter('model', value=json.dumps(bad))])[0]
+    assert not result.successful and 'tau' in result.reason
+    assert ff.stage.model is not None and ff.stage.model.tau(0.0) == 0.2
+    for n in (ff, player):
+        ex.remove_node(n)
+        n.destroy_node()
