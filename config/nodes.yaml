@@ -128,6 +128,7 @@ trainer:
     holdout_fraction: 0.25
     input_topic: muscle_command
     model: ''
+    model_type: slow_manifold
     one_shot: false
     order: auto
     output_topic: joint_states
