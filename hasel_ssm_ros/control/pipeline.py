@@ -19,8 +19,9 @@ One sample of the whole joint controller (paper, Methods "Control design and imp
 
 1. the EMA ``theta~ = EMA(theta_meas)``;
 2. the feedforward ``V_ff = g^{-1}(theta_d)`` from the slow-manifold model (the model clips
-   ``theta_d`` to its calibrated image), clipped to ``[-V_max, V_max]``; zero in the 'fb' and
-   'open_loop' modes;
+   ``theta_d`` to its calibrated image), or ``g^{-1}(theta_d + tau(theta_d) theta_d_dot)``
+   from a rate-aware model (our extension; ``theta_d_dot`` in rad/s is ``step``'s optional
+   argument), clipped to ``[-V_max, V_max]``; zero in the 'fb' and 'open_loop' modes;
 3. the requested side: ``sign(V_ff)`` if ``|V_ff| >= eps_V`` (the ff modes), ``sign(theta_d)``
    if ``|theta_d| >= eps_theta`` ('fb'), ``sign(u_open)`` if ``|u_open| >= eps_V``
    ('open_loop'), else 0; the clutch scheduler turns it into the active side ``sigma``, the
