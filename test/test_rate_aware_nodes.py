@@ -23,6 +23,7 @@ from hasel_ssm_ros.model.slow_manifold import SlowManifold
 from hasel_ssm_ros.nodes.common import CONTROL_QOS, joint_state, make_executor
 from hasel_ssm_ros.nodes.feedforward import Feedforward
 from hasel_ssm_ros.nodes.reference import Reference
+from hasel_ssm_ros.nodes.trainer import Trainer
 import numpy as np
 import pytest
 import rclpy
@@ -139,3 +140,15 @@ def test_feedforward_with_a_rate_aware_model_uses_the_reference_velocity(ros):
     for n in (ff, player):
         ex.remove_node(n)
         n.destroy_node()
+
+
+def test_trainer_model_type_is_checked_at_start_up_and_when_set(ros):
+    with pytest.raises(ValueError, match='model_type'):
+        Trainer(context=ros, parameter_overrides=[Parameter('model_type', value='lag')])
+    node = Trainer(context=ros, parameter_overrides=[Parameter('model_type',
+                                                               value='rate_aware')])
+    assert node.model_type == 'rate_aware'
+    result = node.set_parameters([Parameter('model_type', value='bogus')])[0]
+    assert not result.successful and 'model_type' in result.reason
+    assert node.get_parameter('model_type').value == 'rate_aware'
+    node.destroy_node()
