@@ -137,6 +137,11 @@ def test_feedforward_with_a_rate_aware_model_uses_the_reference_velocity(ros):
     result = ff.set_parameters([Parameter('model', value=json.dumps(bad))])[0]
     assert not result.successful and 'tau' in result.reason
     assert ff.stage.model is not None and ff.stage.model.tau(0.0) == 0.2
+    # a static SM put in force at run time ignores the rate
+    result = ff.set_parameters([Parameter('model', value=model.slow_manifold.to_json())])[0]
+    assert result.successful, result.reason
+    assert ff.wait_for_model(5.0) and isinstance(ff.stage.model, SlowManifold)
+    assert answer([0.1], [0.5]) == pytest.approx(1000.0)
     for n in (ff, player):
         ex.remove_node(n)
         n.destroy_node()

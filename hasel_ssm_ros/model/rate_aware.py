@@ -50,8 +50,8 @@ import math
 from typing import Optional, Sequence
 
 from hasel_ssm_ros.model.slow_manifold import (_describe, _finite_number, _stack,
-                                               MODEL_TYPE as SM_MODEL_TYPE, ModelError,
-                                               parse_model_json, SlowManifold)
+                                               MAX_JSON_CHARS, MODEL_TYPE as SM_MODEL_TYPE,
+                                               ModelError, parse_model_json, SlowManifold)
 import numpy as np
 from scipy.optimize import lsq_linear
 from scipy.signal import savgol_filter
@@ -476,7 +476,7 @@ def model_from_parameter(text: str, build: bool = True):
         What :func:`model_from_json` refuses.
 
     """
-    if isinstance(text, str) and len(text) <= 16384 and not text.strip():
+    if isinstance(text, str) and len(text) <= MAX_JSON_CHARS and not text.strip():
         return None
     return model_from_json(text, build=build)
 
