@@ -19,8 +19,9 @@ One sample of the whole joint controller (paper, Methods "Control design and imp
 
 1. the EMA ``theta~ = EMA(theta_meas)``;
 2. the feedforward ``V_ff = g^{-1}(theta_d)`` from the slow-manifold model (the model clips
-   ``theta_d`` to its calibrated image), clipped to ``[-V_max, V_max]``; zero in the 'fb' and
-   'open_loop' modes;
+   ``theta_d`` to its calibrated image), or ``g^{-1}(theta_d + tau(theta_d) theta_d_dot)``
+   from a rate-aware model (our extension; ``theta_d_dot`` in rad/s is ``step``'s optional
+   argument), clipped to ``[-V_max, V_max]``; zero in the 'fb' and 'open_loop' modes;
 3. the requested side: ``sign(V_ff)`` if ``|V_ff| >= eps_V`` (the ff modes), ``sign(theta_d)``
    if ``|theta_d| >= eps_theta`` ('fb'), ``sign(u_open)`` if ``|u_open| >= eps_V``
    ('open_loop'), else 0; the clutch scheduler turns it into the active side ``sigma``, the
@@ -302,7 +303,7 @@ class ControlPipeline:
                           self._scheduler.phase, 0, res.fault)
 
     def step(self, theta_d_rad: float, theta_meas_rad: float,
-             u_open_V: float = 0.0) -> StepResult:
+             u_open_V: float = 0.0, theta_d_dot_rad_per_s: float = 0.0) -> StepResult:
         """
         Run one controller sample.
 
@@ -314,6 +315,9 @@ class ControlPipeline:
             Measured joint angle ``theta`` in rad.
         u_open_V : float
             Signed open-loop command in V ('open_loop' mode only; > 0 right, < 0 left).
+        theta_d_dot_rad_per_s : float, optional
+            Rate of the reference in rad/s, used by a rate-aware feedforward model only
+            (default 0: the static inverse).
 
         Returns
         -------
@@ -352,7 +356,7 @@ class ControlPipeline:
                 return self._tripped_step(theta_d_rad, theta_meas_rad,
                                           f'non-finite reference theta_d_rad={theta_d_rad!r}')
             if self._ff:
-                V_ff = self._feedforward.compute(theta_d_rad)
+                V_ff = self._feedforward.compute(theta_d_rad, theta_d_dot_rad_per_s)
                 request = mapper.request_from_voltage(V_ff)
             else:
                 V_ff = 0.0
