@@ -25,3 +25,6 @@ encoder_noise_rad: 5.0e-4           # encoder noise standard deviation [rad]
 g_m_per_s2: 9.81                    # gravity [m/s^2]
 T_s_s: 1.0e-3                       # sample period [s] (1 kHz)
 substeps: 2                         # integration substeps per sample
+amplifier_current_limit_A: 2.5e-4   # HV amplifier output current limit [A] (0 disables)
+amplifier_bleed_resistance_ohm: 2.0e+8 # bleed of the source-only amplifier [ohm] (0: it sinks)
+voltage_play_V: 100.0               # half-width of the voltage play (hysteresis) [V] (0 disables)

@@ -44,9 +44,12 @@ history and not only on the present voltage, as on the real rig: the Coulomb fri
 ``tau_c`` (a hysteresis loop of width ``~2 tau_c / k`` around the static map) and the
 clutch offset ``d_j`` (a clutch engaged while the link is away from rest keeps that offset).
 The commands reach the plant through a transport delay of a few samples, and each muscle
-voltage ``V_j`` is the output of a first-order high-voltage amplifier; the encoder is a
-12-bit magnetic encoder (Gaussian noise, then quantisation).  Delay, amplifier lag and
-encoder are what limit feedback gains on a real rig.
+voltage ``V_j`` is the output of a first-order high-voltage amplifier with a current limit
+that sources but does not sink current (a falling command discharges the muscle through the
+amplifier's bleed resistor only, slowly), seen by the pouches through a play operator (the
+voltage-domain hysteresis; :mod:`hasel_ssm_ros.plant.amplifier`); the encoder is a 12-bit
+magnetic encoder (Gaussian noise, then quantisation).  Delay, amplifier and encoder are
+what limit feedback gains on a real rig.
 
 Deviation from the isolated actuator of the paper: the pouches carry the tendon force and
 the pretension instead of a hanging payload, and their inertia is neglected (a few grams of
@@ -69,6 +72,7 @@ import math
 from typing import Optional
 
 from hasel_ssm_ros.limits import T_S_S
+from hasel_ssm_ros.plant.amplifier import charge_limit_C, charge_step_C, play_V
 from hasel_ssm_ros.plant.base import GaussianNoise, sampled_input
 from hasel_ssm_ros.plant.hasel import HaselActuator, HaselParams
 import numpy as np
@@ -139,7 +143,11 @@ class JointParams:
         ``m l^2`` = 3e-4.
     joint_damping_N_m_s_per_rad : float
         Viscous damping ``b`` of bearing and soft tissue (6e-3 N m s/rad: damping ratio about
-        0.7 for the gravity pendulum, i.e. a settling time of ~0.15 s).
+        0.75 for the gravity pendulum, :attr:`damping_ratio`, i.e. a settling time of
+        ~0.15 s).  **Uncertain**: the paper gives no value, and a link on ball bearings with
+        little soft tissue is far less damped; :meth:`with_damping_ratio` (e.g. 0.1, the
+        lightly damped variant ``bench_control --plant lightly_damped``) sets it from a
+        damping ratio.  The muscles add damping of their own through the tendons.
     joint_stiffness_N_m_per_rad : float
         Passive elastic stiffness ``k_theta`` of the joint (0.01 N m/rad).
     joint_friction_N_m : float
@@ -166,6 +174,24 @@ class JointParams:
         Output sampling period (1 ms, the paper's 1 kHz control loop).
     substeps : int
         Integration substeps per sample (2).
+    amplifier_current_limit_A : float
+        Output current limit ``I_max`` of each muscle's amplifier (0.25 mA, i.e. a 2 W
+        module at 8 kV; compact HV supplies for HASELs deliver 0.1-1 mA): the charging
+        current of the muscle's pouches together, bleed included, never exceeds it
+        (:mod:`hasel_ssm_ros.plant.amplifier`).  It takes ~80 ms to charge the fully zipped
+        muscle (2.4 nF) to 8 kV; under the command slew bound of 20 V per sample it seldom
+        binds.  0 disables it.
+    amplifier_bleed_resistance_ohm : float
+        Bleed resistor ``R_bleed`` across each amplifier's output (200 MOhm: 0.3 W at 8 kV).
+        The amplifiers are source-only: they do not sink current, so a muscle whose command
+        falls discharges only through the bleed, with a time constant ``R_bleed C`` of
+        30 ms (unzipped, 0.15 nF) to 0.5 s (zipped, 2.4 nF), against a few ms for charging.
+        0 models an amplifier that sinks current (discharge as fast as charging).
+    voltage_play_V : float
+        Half-width ``w`` of the play (backlash) operator on the voltage that charges the
+        pouches (100 V, a 200 V wide loop, 2.5 % of 8 kV): the voltage-domain hysteresis of
+        the actuator, phenomenological and of uncertain size
+        (:mod:`hasel_ssm_ros.plant.amplifier`).  0 disables it.
 
     """
 
@@ -193,6 +219,9 @@ class JointParams:
     g_m_per_s2: float = 9.81
     T_s_s: float = T_S_S
     substeps: int = 2
+    amplifier_current_limit_A: float = 2.5e-4
+    amplifier_bleed_resistance_ohm: float = 2e8
+    voltage_play_V: float = 100.0
 
     def __post_init__(self):
         """Validate the parameters; raise ``ValueError`` naming the offending one."""
@@ -210,7 +239,8 @@ class JointParams:
                     'theta_stop_rad', 'amplifier_time_constant_s', 'T_s_s')
         non_negative = ('payload_kg', 'joint_damping_N_m_s_per_rad',
                         'joint_stiffness_N_m_per_rad', 'joint_friction_N_m',
-                        'encoder_noise_rad', 'g_m_per_s2')
+                        'encoder_noise_rad', 'g_m_per_s2', 'amplifier_current_limit_A',
+                        'amplifier_bleed_resistance_ohm', 'voltage_play_V')
         for name in positive + non_negative:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, float, np.number)) \
@@ -282,6 +312,49 @@ class JointParams:
         """Largest admissible muscle voltage in V (the smaller of the two muscles')."""
         return float(min(self.muscle_right.V_max_V, self.muscle_left.V_max_V))
 
+    @property
+    def damping_ratio(self) -> float:
+        """
+        Return the link's damping ratio ``b / (2 sqrt(I K))`` (dimensionless).
+
+        ``I`` is the link's inertia with the payload (kg m^2) and ``K = k_theta + m g l`` (N m
+        /rad) the stiffness of the unactuated pendulum at rest, without the muscles.
+        """
+        return self.joint_damping_N_m_s_per_rad / self._critical_damping_N_m_s_per_rad()
+
+    def _critical_damping_N_m_s_per_rad(self) -> float:
+        """Return ``2 sqrt(I K)`` in N m s/rad, the critical damping of the link."""
+        inertia = self.link_inertia_kg_m2 + self.payload_kg * self.payload_arm_m ** 2
+        stiffness = self.joint_stiffness_N_m_per_rad \
+            + self.payload_kg * self.g_m_per_s2 * self.payload_arm_m
+        return 2.0 * math.sqrt(inertia * stiffness)
+
+    def with_damping_ratio(self, zeta: float) -> 'JointParams':
+        """
+        Return these parameters with the link damping set from a damping ratio.
+
+        Parameters
+        ----------
+        zeta : float
+            Damping ratio (>= 0) of the unactuated pendulum, :attr:`damping_ratio`; 0.1 is
+            the lightly damped link (a bare link on ball bearings).
+
+        Returns
+        -------
+        JointParams
+            The same joint with ``joint_damping_N_m_s_per_rad = 2 zeta sqrt(I K)``.
+
+        """
+        if not (isinstance(zeta, (int, float)) and math.isfinite(zeta) and zeta >= 0.0):
+            raise ValueError(f'zeta must be a finite number >= 0, got {zeta!r}')
+        b = zeta * self._critical_damping_N_m_s_per_rad()
+        return replace(self, joint_damping_N_m_s_per_rad=float(b))
+
+    def without_rig_effects(self) -> 'JointParams':
+        """Return these parameters without the amplifier's current limit, bleed and play."""
+        return replace(self, amplifier_current_limit_A=0.0, amplifier_bleed_resistance_ohm=0.0,
+                       voltage_play_V=0.0)
+
     def variant(self, index: int, spread: float = 0.1) -> 'JointParams':
         """
         Return another joint of the same design (a different build of the rig).
@@ -350,7 +423,9 @@ class JointSnapshot:
     slip_offset_m : tuple of float
         Tendon slip offsets ``d_j`` in m.
     muscle_voltage_V : tuple of float
-        Amplifier output voltage on each muscle (right, left) in V.
+        Amplifier output voltage on each muscle (right, left) in V: the lagged command (the
+        voltage the amplifier regulates to while it sources current; the pouches see it
+        through the play, and a falling one only through the bleed).
     time_s : float
         Simulated time since the last reset.
 
@@ -442,7 +517,7 @@ class _Side:
     """Mutable state and constants of one muscle-clutch side (scalar floats, hot path)."""
 
     __slots__ = ('sigma', 'n', 'k', 'c', 'R', 'inv_dx', 'table', 'x_max', 'top',
-                 'x', 'Q', 'e', 'd', 'F', 'V')
+                 'x', 'Q', 'e', 'd', 'F', 'V', 'Ve')
 
     def __init__(self, sigma, muscle: HaselActuator):
         self.sigma = float(sigma)
@@ -453,7 +528,7 @@ class _Side:
         self.R = float(p.R_ohm)
         self.inv_dx, self.table, self.x_max = muscle.pouch_table(0)
         self.top = float(len(self.table) - 1) - 1e-9
-        self.x = self.Q = self.e = self.d = self.F = self.V = 0.0
+        self.x = self.Q = self.e = self.d = self.F = self.V = self.Ve = 0.0
 
 
 class AntagonisticJoint:
@@ -509,7 +584,7 @@ class AntagonisticJoint:
         self._queue = collections.deque([(0.0, 0.0, 0.0, 0.0)]
                                         * self.params.command_delay_samples)
         for s in self._sides:
-            s.x = s.Q = s.e = s.F = s.V = 0.0
+            s.x = s.Q = s.e = s.F = s.V = s.Ve = 0.0
             s.d = -s.sigma * self.params.pulley_radius_m * self._theta
         return self.measure()
 
@@ -583,6 +658,9 @@ class AntagonisticJoint:
         w_s = p.friction_velocity_rad_per_s
         stop = p.theta_stop_rad
         sides = self._sides
+        i_max = p.amplifier_current_limit_A
+        r_bleed = p.amplifier_bleed_resistance_ohm
+        play = p.voltage_play_V
         for _ in range(p.substeps):
             theta = self._theta
             torque = 0.0
@@ -590,6 +668,8 @@ class AntagonisticJoint:
                 s = sides[j]
                 s.V = volts[j] + (s.V - volts[j]) * a_amp   # amplifier output
                 V = s.V
+                if play > 0.0:   # voltage-domain hysteresis
+                    V = s.Ve = play_V(V, s.Ve, play)
                 # clutch engagement (exact first-order response towards the digital output)
                 target = clutch[j]
                 s.e = target + (s.e - target) * (a_eng if target > s.e else a_rel)
@@ -604,9 +684,15 @@ class AntagonisticJoint:
                 C = C0 + fr * dC
                 Cx = Cx0 + fr * dCx
                 Cxx = Cxx0 + fr * dCxx
-                # charge: exact solution of the linear RC equation with C frozen
-                CV = C * V
-                s.Q = CV + (s.Q - CV) * math.exp(-h / (s.R * C))
+                # charge: exact solution of the linear RC equation with C frozen, within the
+                # amplifier's current limit and, source-only, discharging through its bleed
+                if i_max > 0.0 or r_bleed > 0.0:
+                    s.Q = charge_step_C(s.Q, C, V, s.R, h,
+                                        charge_limit_C(i_max, s.V, r_bleed, s.n, h),
+                                        s.n * r_bleed)
+                else:
+                    CV = C * V
+                    s.Q = CV + (s.Q - CV) * math.exp(-h / (s.R * C))
                 Q = s.Q
                 iC = 1.0 / C
                 # pouch stroke, linearly implicit in x (stiff tendon-pouch mode)
