@@ -55,11 +55,44 @@ def test_quick_run_writes_rows_summary_and_figure(tmp_path, capsys):
     v0 = summary['variants']['0']
     assert set(v0['nmte_models']) == {'poly7', 'rbf', 'mlp', 'rbf_net'}
     assert all(0.0 < x < 0.3 for x in v0['nmte_models'].values())
+    tuning = summary['tuning']
+    assert tuning['tuned_on_variant'] == 0 and tuning['check_variants']
     for mode in ('fb', 'ff+fb'):
-        assert v0['gains'][mode]['kp_V_per_rad'] > 0.0
+        assert tuning[mode]['kp_V_per_rad'] > 0.0 and tuning[mode]['robust']
+        assert f'gains {mode:<5}: kp' in out
+    assert sorted({r['variant'] for r in rows}) == [0, 1]   # tuned on 0, tested on 0 and 1
     # the feedforward path helps the PI: the combined controller beats feedforward alone
-    by_seed = {}
+    by_run = {}
     for r in rows:
-        by_seed.setdefault(r['seed'], {})[r['controller']] = r['rms_deg']
-    assert all(v['ff+fb'] < v['ff'] for v in by_seed.values())
+        by_run.setdefault((r['seed'], r['variant']), {})[r['controller']] = r['rms_deg']
+    assert all(v['ff+fb'] < v['ff'] for v in by_run.values())
+    # the criterion is computed from the rows, and printed as PASS or FAIL
+    c = summary['criterion']
+    wins = sum(v['ff+fb'] <= min(v['ff'], v['fb']) for v in by_run.values())
+    assert c['win_fraction'] == wins / len(by_run)
+    assert ('criterion B' in out) and (('PASS' if c['passed'] else 'FAIL') in out)
+    sweep = json.loads((tmp_path / 'control_gain_scale.json').read_text())
+    assert [r['scale'] for r in sweep] == [0.05, 0.2, 1.0]
+    assert all(r['ff'] == sweep[0]['ff'] for r in sweep)      # ff has no gains
+    assert sweep[0]['fb'] > sweep[-1]['fb']                   # feedback needs its gains
     assert (tmp_path / 'control.png').stat().st_size > 10_000
+    assert (tmp_path / 'control_gain_scale.png').stat().st_size > 10_000
+
+
+def test_plant_presets_switch_the_damping_and_the_rig_effects():
+    nominal = control.plant_params()
+    assert nominal == JointParams()
+    light = control.plant_params('lightly_damped')
+    assert math.isclose(light.damping_ratio, 0.1)
+    assert nominal.damping_ratio > 0.5
+    bare = control.plant_params(rig_effects=False)
+    assert bare.amplifier_current_limit_A == bare.amplifier_bleed_resistance_ohm == 0.0
+    assert bare.voltage_play_V == 0.0
+
+
+def test_oscillation_measure_sees_ringing_and_not_slow_error():
+    t = np.arange(0.0, 10.0, control.T_S_S)
+    slow = 5.0 * np.sin(2 * np.pi * 0.2 * t)                 # tracking lag, deg
+    ring = 0.5 * np.sin(2 * np.pi * 12.0 * t)                # a 12 Hz limit cycle, deg
+    assert control.oscillation_deg(slow) < 0.05
+    assert control.oscillation_deg(slow + ring) > 0.3

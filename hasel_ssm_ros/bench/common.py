@@ -16,6 +16,7 @@
 
 import argparse
 import json
+import math
 import os
 import time
 
@@ -139,6 +140,130 @@ def tune_pi(cost_of, log_kp, log_ki, quick: bool = False, fatol: float = 1e-3):
                                 [[0.0, 0.0], [0.25, 0.0], [0.0, 0.25]])})
     z = res.x if res.fun <= best[0] else np.array(best[1])
     return (float(10 ** z[0]), float(10 ** z[1])), float(min(res.fun, best[0])), len(cache)
+
+
+def loop_is_robust(nominal: dict, doubled: dict, rms_factor: float = 1.25,
+                   osc_factor: float = 2.0, osc_floor: float = 0.0) -> bool:
+    """
+    Return True if a loop stays stable and calm with its gains doubled (a gain margin of 2).
+
+    The measurable criterion: with the gains doubled the run does not trip the safety
+    stage, its RMS error is at most ``rms_factor`` times the nominal one (a loop near its
+    stability limit rings, and its error grows), and its oscillation (the RMS of the error's
+    fast part, ``osc``) is at most ``max(osc_factor * nominal, osc_floor)`` (no limit cycle).
+
+    Parameters
+    ----------
+    nominal, doubled : dict
+        ``{'rms': float, 'osc': float, 'tripped': bool}`` of the run with the gains and with
+        twice the gains (any one unit, the same for both).
+    rms_factor, osc_factor : float, optional
+        Allowed growth of the RMS error and of the oscillation.
+    osc_floor : float, optional
+        Oscillation always accepted (the sensor noise's share), in the unit of ``osc``.
+
+    """
+    if nominal['tripped'] or doubled['tripped']:
+        return False
+    if not doubled['rms'] <= rms_factor * nominal['rms']:
+        return False
+    return bool(doubled['osc'] <= max(osc_factor * nominal['osc'], osc_floor))
+
+
+def tune_pi_robust(evaluate, log_kp, log_ki, n_plants: int, quick: bool = False,
+                   fatol: float = 1e-3, **criterion):
+    """
+    Tune PI gains for minimal cost on plant 0 that stay robust on every plant, gains doubled.
+
+    The search of :func:`tune_pi` (a log grid, then Nelder-Mead in ``log10``) on the cost of
+    plant 0, constrained: gains are admissible only if :func:`loop_is_robust` holds for the
+    runs with the gains and with twice the gains on each of the ``n_plants`` plants (plant 0,
+    the one tuned on, and the perturbed ones, e.g. +-10 % variants).  The constraint is
+    checked lazily, only for gains better than the best admissible ones so far, cheapest
+    first (the doubled gains on plant 0), and an inadmissible pair costs its own cost plus
+    a penalty of ten times the best admissible cost so far, so the simplex moves back into
+    the admissible set.
+
+    Parameters
+    ----------
+    evaluate : callable
+        ``evaluate((k_p, k_i), plant)`` -> ``{'rms': float, 'osc': float, 'tripped':
+        bool}``, one closed-loop run on plant ``plant`` (0 .. ``n_plants - 1``); each (gains,
+        plant) pair is run once.  The cost is ``rms``, or 1e3 for a run that trips.
+    log_kp, log_ki : (float, float)
+        ``log10`` ranges of the grid (3 points each with ``quick``, else 5 and 6).
+    n_plants : int
+        Plants the robustness is checked on (>= 1).
+    quick : bool, optional
+        Coarser grid and 8 instead of 30 Nelder-Mead evaluations.
+    fatol : float, optional
+        Nelder-Mead's absolute tolerance on the cost.
+    **criterion
+        Keyword arguments of :func:`loop_is_robust`.
+
+    Returns
+    -------
+    gains : tuple of float
+        ``(k_p, k_i)``; the lowest-cost grid pair if none is admissible (``robust`` False).
+    cost : float
+        Cost of plant 0 with these gains.
+    n_runs : int
+        Closed-loop runs spent.
+    robust : bool
+        Whether the returned gains meet the constraint.
+
+    """
+    runs = {}
+
+    def run(key, plant):
+        if (key, plant) not in runs:
+            runs[(key, plant)] = evaluate((10 ** key[0], 10 ** key[1]), plant)
+        return runs[(key, plant)]
+
+    def cost_of(r):
+        return 1e3 if r['tripped'] else float(r['rms'])
+
+    def admissible(key):
+        double = (round(key[0] + math.log10(2.0), 3), round(key[1] + math.log10(2.0), 3))
+        for plant in range(n_plants):
+            if not loop_is_robust(run(key, plant), run(double, plant), **criterion):
+                return False
+        return True
+
+    state = {'best': math.inf, 'key': None}
+    verdict = {}
+
+    def cost(z):
+        key = (round(float(z[0]), 3), round(float(z[1]), 3))
+        c = cost_of(run(key, 0))
+        if c < state['best']:
+            if key not in verdict:
+                verdict[key] = admissible(key)
+            if verdict[key]:
+                state['best'], state['key'] = c, key
+                return c
+        if verdict.get(key) is False:
+            return c + 10.0 * (state['best'] if math.isfinite(state['best']) else 1e3)
+        return c
+
+    kps = np.linspace(*log_kp, 3 if quick else 5)
+    kis = np.linspace(*log_ki, 3 if quick else 6)
+    grid = sorted((cost_of(run((round(a, 3), round(b, 3)), 0)), (round(a, 3), round(b, 3)))
+                  for a in kps for b in kis)
+    for _, key in grid:
+        cost(np.array(key))
+        if state['key'] is not None:
+            break
+    if state['key'] is None:
+        key = grid[0][1]
+        return (10 ** key[0], 10 ** key[1]), grid[0][0], len(runs), False
+    start = np.array(state['key'])
+    minimize(cost, start, method='Nelder-Mead',
+             options={'maxfev': 8 if quick else 30, 'xatol': 0.02, 'fatol': fatol,
+                      'initial_simplex': start + np.array([[0.0, 0.0], [0.25, 0.0],
+                                                           [0.0, 0.25]])})
+    key = state['key']
+    return (float(10 ** key[0]), float(10 ** key[1])), state['best'], len(runs), True
 
 
 def save_figure(fig, path: str, dpi: int) -> None:

@@ -21,18 +21,30 @@ The paper's protocol, offline, with the same core code the ROS nodes run:
    scheduler and the safety stage, ``open_loop`` mode) and fit the 7th-order SM
    ``theta = g(u)``; report its NMTE on a held-out forced trajectory (paper: 8.13 %), and the
    Supplementary comparison with RBF, a tanh network and an RBF network on that trajectory;
-2. tune the PI gains separately for 'fb' and 'ff+fb' on a short calibration reference (a log
-   grid, then Nelder-Mead, minimising the RMS error under the same limits); hold them fixed;
+2. tune the PI gains separately for 'fb' and 'ff+fb' on the simulated plant (variant 0, the
+   trained SM in the feedforward path) and a short calibration reference of its own (a log
+   grid, then Nelder-Mead, minimising the RMS error under the same limits), robustly: with
+   the gains doubled the loop must stay stable and calm on variant 0 and on +-10 % check
+   variants (:func:`tune_gains`); hold them fixed for every variant;
 3. run 'ff', 'fb' and 'ff+fb' on distinct randomized references under identical limits and
-   clutch scheduling, for several seeds and plant variants;
+   clutch scheduling, for several seeds and plant variants (each with its own SM), and the
+   three controllers with the gains scaled 0.05-1x (the gain-scale sweep);
 4. report RMS and max ``|e|`` (deg, from the encoder reading, as on the rig), the effort
    ``|u_right| + |u_left|`` (kV; mean and RMS) and, for 'ff+fb', the ``V_ff`` / ``V_fb``
    contributions (kV; mean ``|.|`` and RMS).
 
+The plant is the nominal joint with the amplifier's current limit, source-only discharge
+and voltage play (``--no-rig-effects`` removes them; ``--plant lightly_damped`` sets the link
+to damping ratio 0.1).  Prints fb against ff without forcing an order, and issue 12's
+criterion B (ff+fb <= min(ff, fb) in the mean and on >= 80 % of runs, ff/(ff+fb) >= 1.2) as
+PASS or FAIL.
+
 Writes ``DIR/control.json`` (one row per controller, seed and variant), ``DIR/
-control_summary.json`` (models, gains, aggregates, ratios, simulator speed) and
-``DIR/control.png``.  Run: ``bench_control --out results/`` (``--quick``: fewer seeds,
-shorter references, one variant, under a minute).
+control_summary.json`` (models, gains, aggregates, ratios, criterion, gain sweep, simulator
+speed), ``DIR/control.png``, ``DIR/control_gain_scale.json`` and ``DIR/
+control_gain_scale.png`` (RMS of ff, fb, ff+fb against the gain scale).  Run: ``bench_control
+--out results/`` (``--quick``: fewer seeds, shorter references, two variants, a coarse
+tuning, about 1.5 min).
 """
 
 from __future__ import annotations
@@ -271,6 +283,7 @@ def score(run) -> dict:
     effort = (np.abs(run['V_right']) + np.abs(run['V_left'])) / 1000.0
     return {
         'rms_deg': float(np.sqrt(np.mean(e ** 2))), 'max_deg': float(np.max(np.abs(e))),
+        'osc_deg': oscillation_deg(e),
         'effort_mean': float(np.mean(effort)), 'effort_rms': float(np.sqrt(np.mean(effort ** 2))),
         'ff_mean': float(np.mean(np.abs(run['V_ff']))) / 1000.0,
         'ff_rms': float(np.sqrt(np.mean(run['V_ff'] ** 2))) / 1000.0,
@@ -280,17 +293,61 @@ def score(run) -> dict:
     }
 
 
-def tune_gains(params, mode, model, theta_d, seed, quick=False, base=None):
-    """
-    Tune ``(kp, ki)`` for one mode on a calibration reference (minimal RMS error).
+OSCILLATION_WINDOW_S = 0.2
+"""Window in s of the moving average that :func:`oscillation_deg` removes (0.2 s)."""
+ROBUST = {'rms_factor': 1.25, 'osc_factor': 2.0, 'osc_floor': 0.1}
+"""
+The robustness criterion of the tuner (:func:`hasel_ssm_ros.bench.common.loop_is_robust`):
+with the gains doubled, on every check plant, no trip, the RMS error at most 1.25 times the
+nominal gains' one, the oscillation (:func:`oscillation_deg`) at most twice the nominal one
+or 0.1 deg (the encoder's noise and quantisation alone give ~0.04 deg).
+"""
+CHECK_VARIANTS = (101, 102)
+"""Plant variants (+-10 %) the tuner checks its gains on, apart from the test variants."""
+GAIN_SCALES = (0.05, 0.1, 0.2, 0.5, 1.0)
+"""Scales of the tuned gains in the gain-scale sweep."""
 
-    A log grid (kp 10^3..10^5 V/rad, ki 10^3..10^5.5 V/(rad s)) followed by Nelder-Mead in
-    ``log10`` space.  A run that trips the safety stage costs 10^3 deg.
+
+def oscillation_deg(e_deg) -> float:
+    """
+    Return the RMS in deg of the fast part of an error signal (ringing, limit cycles).
+
+    The error minus its centred moving average over :data:`OSCILLATION_WINDOW_S`: what is left
+    is faster than ~5 Hz, far faster than the references (knots every 2.5 s).
+
+    Parameters
+    ----------
+    e_deg : array_like
+        Tracking error in deg, one sample per ``T_s``.
+
+    """
+    e = np.asarray(e_deg, dtype=float)
+    n = max(1, int(round(OSCILLATION_WINDOW_S / T_S_S)) | 1)
+    if e.size <= n:
+        return 0.0
+    ma = np.convolve(e, np.ones(n) / n, mode='valid')
+    fast = e[n // 2: n // 2 + ma.size] - ma
+    return float(np.sqrt(np.mean(fast ** 2)))
+
+
+def tune_gains(params, mode, model, theta_d, seed, quick=False, base=None,
+               check_params=None):
+    """
+    Tune ``(kp, ki)`` for one mode on the simulated plant and a calibration reference.
+
+    The gains are tuned on the true (simulated) plant ``params``, with the trained model
+    ``model`` in the feedforward path, on a calibration reference of its own.  They minimise
+    the calibration RMS error, subject to robustness
+    (:func:`hasel_ssm_ros.bench.common.tune_pi_robust` with :data:`ROBUST`): with the gains
+    doubled the loop must stay stable and calm on ``params`` and on every plant of
+    ``check_params`` (e.g. +-10 % variants; the same model, so the model mismatch is part
+    of the check).  A log grid (kp 10^2.5..10^4.5 V/rad, ki 10^2.5..10^5.5 V/(rad s)) followed
+    by Nelder-Mead in ``log10`` space.  A run that trips the safety stage costs 10^3 deg.
 
     Parameters
     ----------
     params : JointParams
-        The plant.
+        The plant tuned on.
     mode : str
         'fb' or 'ff+fb'.
     model : SlowManifold or None
@@ -303,6 +360,8 @@ def tune_gains(params, mode, model, theta_d, seed, quick=False, base=None):
         Coarser grid and fewer Nelder-Mead evaluations.
     base : ControllerConfig, optional
         Shared settings (default :data:`BASE`).
+    check_params : sequence of JointParams, optional
+        More plants the gains must be robust on (default none: only ``params``).
 
     Returns
     -------
@@ -312,13 +371,18 @@ def tune_gains(params, mode, model, theta_d, seed, quick=False, base=None):
         Calibration RMS error with these gains.
     n_runs : int
         Number of closed-loop runs spent.
+    robust : bool
+        Whether the gains meet the robustness criterion (False: none of the grid did).
 
     """
-    def cost_of(gains):
-        s = score(run_closed_loop(params, mode, model, gains, theta_d, seed, base))
-        return 1e3 if s['tripped'] else s['rms_deg']
+    plants = [params] + list(check_params or ())
 
-    return common.tune_pi(cost_of, (3.0, 5.0), (3.0, 5.5), quick, fatol=1e-3)
+    def evaluate(gains, plant):
+        s = score(run_closed_loop(plants[plant], mode, model, gains, theta_d, seed, base))
+        return {'rms': s['rms_deg'], 'osc': s['osc_deg'], 'tripped': s['tripped']}
+
+    return common.tune_pi_robust(evaluate, (2.5, 4.5), (2.5, 5.5), len(plants), quick,
+                                 fatol=1e-3, **ROBUST)
 
 
 def simulator_speed() -> dict:
@@ -332,39 +396,131 @@ def simulator_speed() -> dict:
     return {'plant_realtime_factor': plant}
 
 
-def run(quick: bool = False, seeds=None, variants=None, base=None):
+PLANTS = ('nominal', 'lightly_damped')
+"""Plant presets of ``--plant``: the nominal joint, or its link at damping ratio 0.1."""
+LIGHT_DAMPING_RATIO = 0.1
+"""Damping ratio of the lightly damped link (a bare link on ball bearings)."""
+
+
+def plant_params(plant: str = 'nominal', rig_effects: bool = True) -> JointParams:
+    """
+    Return the joint of a plant preset (variant 0; the others are its ``.variant(k)``).
+
+    Parameters
+    ----------
+    plant : str, optional
+        'nominal' (``JointParams()``) or 'lightly_damped' (its link at damping ratio
+        :data:`LIGHT_DAMPING_RATIO`, :meth:`JointParams.with_damping_ratio`).
+    rig_effects : bool, optional
+        Keep the amplifier's current limit, source-only discharge and voltage play (the
+        defaults); False removes them (:meth:`JointParams.without_rig_effects`).
+
+    """
+    if plant not in PLANTS:
+        raise ValueError(f'plant must be one of {PLANTS}, got {plant!r}')
+    params = JointParams()
+    if plant == 'lightly_damped':
+        params = params.with_damping_ratio(LIGHT_DAMPING_RATIO)
+    return params if rig_effects else params.without_rig_effects()
+
+
+def gain_scale_sweep(params, model, gains, seeds, duration_s, scales=GAIN_SCALES, base=None):
+    """
+    Run ff, fb and ff+fb with the tuned gains scaled by each of ``scales``.
+
+    Parameters
+    ----------
+    params : JointParams
+        The plant.
+    model : SlowManifold
+        The SM of the feedforward.
+    gains : dict
+        ``{'fb': (kp, ki), 'ff+fb': (kp, ki)}`` in V/rad and V/(rad s).
+    seeds : sequence of int
+        Reference seeds (as in :func:`run`).
+    duration_s : float
+        Reference length in s.
+    scales : sequence of float, optional
+        Gain scales (default :data:`GAIN_SCALES`).
+    base : ControllerConfig, optional
+        Shared settings (default :data:`BASE`).
+
+    Returns
+    -------
+    list of dict
+        ``{'scale', 'ff', 'fb', 'ff+fb', 'tripped'}`` per scale: the mean RMS errors in deg
+        over the seeds (ff does not depend on the scale) and whether any run tripped.
+
+    """
+    refs = {seed: make_reference(duration_s, seed=seed) for seed in seeds}
+    ff = np.mean([score(run_closed_loop(params, 'ff', model, None, refs[seed], seed + 500,
+                                        base))['rms_deg'] for seed in seeds])
+    out = []
+    for scale in scales:
+        row = {'scale': float(scale), 'ff': float(ff), 'tripped': False}
+        for mode in ('fb', 'ff+fb'):
+            g = (scale * gains[mode][0], scale * gains[mode][1])
+            runs = [score(run_closed_loop(params, mode, model, g, refs[seed], seed + 500,
+                                          base)) for seed in seeds]
+            row[mode] = float(np.mean([r['rms_deg'] for r in runs]))
+            row['tripped'] = row['tripped'] or any(r['tripped'] for r in runs)
+        out.append(row)
+    return out
+
+
+def run(quick: bool = False, seeds=None, variants=None, base=None, params=None):
     """
     Run the benchmark; return ``(rows, summary, traces)``.
+
+    The SM is fitted per variant (each rig records its own data); the PI gains are tuned
+    once, on the first variant (variant 0) with its SM, robustly (:func:`tune_gains`, checked
+    on :data:`CHECK_VARIANTS`), and then used unchanged on every variant.
 
     Parameters
     ----------
     quick : bool, optional
-        Two seeds, one variant, 30 s references (under a minute).
+        Two seeds, variants 0 and 1, 30 s references, a coarse tuning on one check variant
+        and a 12 s calibration reference, three gain scales on one seed.
     seeds : sequence of int, optional
         Reference seeds (default 5 seeds, 2 with ``quick``).
     variants : sequence of int, optional
-        Plant variants (default 0 and 1, only 0 with ``quick``).
+        Plant variants (default 0, 1 and 2; 0 and 1 with ``quick``); the first is tuned on.
     base : ControllerConfig, optional
         Shared settings (default :data:`BASE`).
+    params : JointParams, optional
+        Variant 0 of the plant (default :func:`plant_params`, the nominal joint with the rig
+        effects); the others are its :meth:`JointParams.variant`.
 
     """
     base = BASE if base is None else base
+    params0 = plant_params() if params is None else params
     seeds = list(seeds if seeds is not None else (range(2) if quick else range(5)))
-    variants = list(variants if variants is not None else ((0,) if quick else (0, 1)))
+    variants = list(variants if variants is not None else ((0, 1) if quick else (0, 1, 2)))
+    checks = CHECK_VARIANTS[:1] if quick else CHECK_VARIANTS
     forced_s = 40.0 if quick else 90.0
-    cal_s = 20.0
+    cal_s = 12.0 if quick else 20.0
     test_s = 30.0 if quick else 60.0
     rows, per_variant, traces = [], {}, {}
+    gains, tuning = None, {}
     for variant in variants:
-        params = JointParams().variant(variant)
+        params = params0.variant(variant)
         forced = [record_forced(params, forced_s, 100 * variant + i, base) for i in range(4)]
         model, nmte_scores, predictions = fit_models(forced[:3], forced[3],
                                                      base.limits.V_max_V)
-        cal = make_calibration_reference(cal_s, seed=9000 + variant)
-        gains, cal_rms, n_runs = {}, {}, 0
-        for mode in ('fb', 'ff+fb'):
-            gains[mode], cal_rms[mode], n = tune_gains(params, mode, model, cal, 77, quick, base)
-            n_runs += n
+        if gains is None:   # tune once, on the first variant, robust on the check variants
+            cal = make_calibration_reference(cal_s, seed=9000 + variant)
+            check_params = [params0.variant(k) for k in checks]
+            gains = {}
+            for mode in ('fb', 'ff+fb'):
+                g, cal_rms, n, robust = tune_gains(params, mode, model, cal, 77, quick, base,
+                                                   check_params)
+                gains[mode] = g
+                tuning[mode] = {'kp_V_per_rad': g[0], 'ki_V_per_rad_s': g[1],
+                                'calibration_rms_deg': cal_rms, 'tuning_runs': n,
+                                'robust': robust}
+            tuning['tuned_on_variant'] = variant
+            tuning['check_variants'] = list(checks)
+            sweep_model, sweep_params = model, params
         for seed in seeds:
             theta_d = make_reference(test_s, seed=seed)
             for mode in CONTROLLERS:
@@ -376,16 +532,17 @@ def run(quick: bool = False, seeds=None, variants=None, base=None):
                     traces[mode] = result
         per_variant[variant] = {
             'nmte_models': nmte_scores, 'sm_coefficients': list(model.coefficients),
-            'gains': {m: {'kp_V_per_rad': g[0], 'ki_V_per_rad_s': g[1]}
-                      for m, g in gains.items()},
-            'calibration_rms_deg': cal_rms, 'tuning_runs': n_runs}
+            'damping_ratio': params.damping_ratio}
         if variant == variants[0]:
             traces['forced_test'] = (forced[3], predictions)
-    summary = {'variants': per_variant, 'aggregate': aggregate(rows),
-               'ordering_holds_everywhere': ordering_holds(rows), 'paper': PAPER,
+    sweep = gain_scale_sweep(sweep_params, sweep_model, gains, seeds[:1 if quick else 2],
+                             test_s, GAIN_SCALES[::2] if quick else GAIN_SCALES, base)
+    summary = {'variants': per_variant, 'tuning': tuning, 'aggregate': aggregate(rows),
+               'criterion': criterion(rows), 'gain_scale': sweep, 'paper': PAPER,
                'speed': simulator_speed(), 'quick': quick, 'seeds': seeds,
                'variant_ids': variants, 'dV_max_V': base.limits.dV_max_V,
-               'ema_alpha': base.ema_alpha}
+               'ema_alpha': base.ema_alpha, 'plant': params0.to_dict(),
+               'damping_ratio': params0.damping_ratio}
     return rows, summary, traces
 
 
@@ -423,9 +580,39 @@ def aggregate(rows) -> dict:
     return out
 
 
-def ordering_holds(rows) -> bool:
-    """Return True if on every seed and variant RMS('ff+fb') < RMS('ff') < RMS('fb')."""
-    return all(v['ff+fb'] < v['ff'] < v['fb'] for v in _rms_by_run(rows).values())
+CRITERION = {'win_fraction': 0.8, 'ff_over_ffb': 1.2}
+"""Issue 12 B: ff+fb <= min(ff, fb) in the mean and on >= 80 % of runs, ff/(ff+fb) >= 1.2."""
+
+
+def criterion(rows) -> dict:
+    """
+    Check issue 12's criterion B on the rows, and compare fb with ff without an order.
+
+    Parameters
+    ----------
+    rows : list of dict
+        Rows of :func:`run`.
+
+    Returns
+    -------
+    dict
+        ``mean_ok`` (mean RMS of ff+fb <= the smaller of ff's and fb's), ``win_fraction``
+        (share of seed x variant runs where ff+fb <= min(ff, fb)), ``ff_over_ffb`` (mean
+        per-run ratio), ``passed``; and ``fb_below_ff`` (runs where fb beats ff),
+        ``fb_over_ff`` (mean per-run ratio), ``n_runs``.
+
+    """
+    by_run = list(_rms_by_run(rows).values())
+    mean = {m: float(np.mean([v[m] for v in by_run])) for m in CONTROLLERS}
+    wins = sum(v['ff+fb'] <= min(v['ff'], v['fb']) for v in by_run)
+    out = {'n_runs': len(by_run), 'mean_ok': bool(mean['ff+fb'] <= min(mean['ff'], mean['fb'])),
+           'win_fraction': wins / len(by_run),
+           'ff_over_ffb': float(np.mean([v['ff'] / v['ff+fb'] for v in by_run])),
+           'fb_below_ff': int(sum(v['fb'] < v['ff'] for v in by_run)),
+           'fb_over_ff': float(np.mean([v['fb'] / v['ff'] for v in by_run]))}
+    out['passed'] = bool(out['mean_ok'] and out['win_fraction'] >= CRITERION['win_fraction']
+                         and out['ff_over_ffb'] >= CRITERION['ff_over_ffb'])
+    return out
 
 
 def print_table(rows, summary):
@@ -462,15 +649,31 @@ def print_table(rows, summary):
           f'{agg["ratio_fb_over_ffb"]["min"]:.2f}; paper {PAPER["ratio_fb_over_ffb"]:.2f}), '
           f'ff/(ff+fb) {agg["ratio_ff_over_ffb"]["mean"]:.2f} (min '
           f'{agg["ratio_ff_over_ffb"]["min"]:.2f}; paper {PAPER["ratio_ff_over_ffb"]:.2f})')
-    print(f'ordering ff+fb < ff < fb on every seed and variant: '
-          f'{summary["ordering_holds_everywhere"]}')
+    c = summary['criterion']
+    n_runs = c['n_runs']
+    print(f'fb against ff: fb lower on {c["fb_below_ff"]} of {n_runs} runs, fb/ff '
+          f'{c["fb_over_ff"]:.2f} (mean of runs)')
+    print(f'criterion B (ff+fb <= min(ff, fb) in the mean: {c["mean_ok"]}; on '
+          f'{100 * c["win_fraction"]:.0f} % of runs, >= 80 % wanted; ff/(ff+fb) '
+          f'{c["ff_over_ffb"]:.2f}, >= 1.2 wanted): {"PASS" if c["passed"] else "FAIL"}')
+    t = summary['tuning']
+    for mode in ('fb', 'ff+fb'):
+        g = t[mode]
+        print(f'gains {mode:<5}: kp {g["kp_V_per_rad"]:.0f} V/rad, ki {g["ki_V_per_rad_s"]:.0f} '
+              f'V/(rad s) (tuned on variant {t["tuned_on_variant"]}, robust with gains x2 on '
+              f'it and variants {t["check_variants"]}: {g["robust"]}; calibration RMS '
+              f'{g["calibration_rms_deg"]:.2f} deg, {g["tuning_runs"]} runs)')
     for variant, v in summary['variants'].items():
         scores = ', '.join(f'{k} {100 * x:.2f} %' for k, x in v['nmte_models'].items())
-        g = v['gains']
-        print(f'variant {variant}: held-out forced NMTE {scores} (paper poly 8.13 %); gains '
-              f'fb kp {g["fb"]["kp_V_per_rad"]:.0f} V/rad ki {g["fb"]["ki_V_per_rad_s"]:.0f} '
-              f'V/(rad s), ff+fb kp {g["ff+fb"]["kp_V_per_rad"]:.0f} ki '
-              f'{g["ff+fb"]["ki_V_per_rad_s"]:.0f}')
+        print(f'variant {variant}: held-out forced NMTE {scores} (paper poly 8.13 %); link '
+              f'damping ratio {v["damping_ratio"]:.2f}')
+    print('gain scale (x tuned gains; mean RMS deg over the sweep seeds, variant '
+          f'{t["tuned_on_variant"]}):')
+    print(f'{"scale":>7}{"ff":>8}{"fb":>8}{"ff+fb":>8}{"fb/(ff+fb)":>12}{"ff/(ff+fb)":>12}')
+    for r in summary['gain_scale']:
+        print(f'{r["scale"]:>7.2f}{r["ff"]:>8.2f}{r["fb"]:>8.2f}{r["ff+fb"]:>8.2f}'
+              f'{r["fb"] / r["ff+fb"]:>12.2f}{r["ff"] / r["ff+fb"]:>12.2f}'
+              f'{"  (tripped)" if r["tripped"] else ""}')
     print(f'simulator: {summary["speed"]["plant_realtime_factor"]:.0f}x faster than real time '
           f'at 1 kHz (plant alone, one core)')
 
@@ -534,6 +737,31 @@ def plot(traces, rows, path):
     common.save_figure(fig, path, dpi=110)
 
 
+def plot_gain_scale(sweep, path):
+    """
+    Write the gain-scale figure: RMS error of ff, fb and ff+fb against the gain scale.
+
+    Parameters
+    ----------
+    sweep : list of dict
+        ``summary['gain_scale']`` of :func:`run`.
+    path : str
+        PNG file to write.
+
+    """
+    plt = common.pyplot()
+    fig, ax = plt.subplots(figsize=(6.5, 4.2))
+    scale = [r['scale'] for r in sweep]
+    for mode, colour in (('ff', 'tab:orange'), ('fb', 'tab:red'), ('ff+fb', 'tab:green')):
+        ax.plot(scale, [r[mode] for r in sweep], 'o-', color=colour, label=mode)
+    ax.set_xscale('log')
+    ax.set(xlabel='PI gain scale (x robustly tuned gains)', ylabel='RMS error [deg]',
+           title='Tracking error against the PI gains')
+    ax.grid(True, which='both', alpha=0.3)
+    ax.legend()
+    common.save_figure(fig, path, dpi=110)
+
+
 def main(argv=None):
     """Run the benchmark from the command line (``argv``: default ``sys.argv[1:]``)."""
     parser = common.parser(__doc__, 'results', 'output directory', 'reduced run (< 1 min)')
@@ -541,6 +769,12 @@ def main(argv=None):
                         help='slew bound dV_max in V per sample (default %(default)s)')
     parser.add_argument('--ema-alpha', type=float, default=BASE.ema_alpha,
                         help='EMA factor alpha of the measurement filter (default %(default)s)')
+    parser.add_argument('--plant', choices=PLANTS, default='nominal',
+                        help='plant preset: the nominal joint or its lightly damped link '
+                        '(damping ratio 0.1) (default %(default)s)')
+    parser.add_argument('--no-rig-effects', action='store_true',
+                        help="remove the amplifier's current limit, source-only discharge "
+                        'and voltage play (on by default)')
     args = parser.parse_args(argv)
     try:
         base = replace(BASE, ema_alpha=args.ema_alpha,
@@ -548,7 +782,9 @@ def main(argv=None):
     except ValueError as exc:
         parser.exit(2, f'bench_control: {exc}\n')
     t0 = time.perf_counter()
-    rows, summary, traces = run(quick=args.quick, base=base)
+    params = plant_params(args.plant, not args.no_rig_effects)
+    rows, summary, traces = run(quick=args.quick, base=base, params=params)
+    summary['plant_preset'] = {'plant': args.plant, 'rig_effects': not args.no_rig_effects}
     summary['wall_time_s'] = time.perf_counter() - t0
     os.makedirs(args.out, exist_ok=True)
     common.write_json(os.path.join(args.out, 'control.json'), [
@@ -556,10 +792,12 @@ def main(argv=None):
                            'effort_rms', 'ff_mean', 'ff_rms', 'fb_mean', 'fb_rms')}
         for r in rows])
     common.write_json(os.path.join(args.out, 'control_summary.json'), summary, default=str)
+    common.write_json(os.path.join(args.out, 'control_gain_scale.json'), summary['gain_scale'])
     plot(traces, rows, os.path.join(args.out, 'control.png'))
+    plot_gain_scale(summary['gain_scale'], os.path.join(args.out, 'control_gain_scale.png'))
     print_table(rows, summary)
-    print(f'wrote {args.out}/control.json, control_summary.json, control.png '
-          f'in {summary["wall_time_s"]:.0f} s')
+    print(f'wrote {args.out}/control.json, control_summary.json, control.png, '
+          f'control_gain_scale.json, control_gain_scale.png in {summary["wall_time_s"]:.0f} s')
     return 0
 
 

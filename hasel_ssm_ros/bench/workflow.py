@@ -20,8 +20,10 @@ The record -> train -> control workflow on the simulated joint, through the real
    ``OUT/forced`` (mcap).
 2. **Train**: the ``trainer`` executable, one-shot, on that bag, writes
    ``OUT/feedforward.yaml`` (the model as a ``--params-file``).
-3. **Gains**: the PI gains for ``fb`` and ``ff+fb`` are tuned offline on the trained model
-   with the same core as ``bench_control`` (the graph has no model of its own to tune on).
+3. **Gains**: the PI gains for ``fb`` and ``ff+fb`` are tuned offline on the simulated
+   plant (the true joint, not a model of it) with the trained model in the feedforward path
+   of ``ff+fb``, on a calibration reference of their own, with ``bench_control``'s robust
+   tuner (the loop must stay stable with the gains doubled).
 4. **Control**: for ``ff``, ``fb`` and ``ff+fb`` the control graph (``joint_sim``,
    ``reference`` with an unseen randomized reference, ``feedforward`` loading the params file,
    ``pi_feedback``, ``clutch_scheduler``, ``safety_supervisor``, ``recorder``) runs and
@@ -165,7 +167,7 @@ def run(out: str, quick: bool = False, layout: str = 'composed', domain_id: int 
     found = re.search(r'nmte_holdout=([0-9.eE+-]+)', proc.stdout)
     nmte = float(found.group(1)) if found else math.nan
     model = read_params_yaml(params_yaml, 'feedforward')
-    # 3. gains, offline, on the trained model
+    # 3. gains, offline, on the simulated plant (the trained model in the ff+fb path)
     params = JointParams()
     cal = offline.make_calibration_reference(20.0, seed=9000)
     t0 = time.monotonic()
