@@ -12,8 +12,7 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""Tests of the HV amplifier's effects (current limit, source-only discharge, play) and the
-robust PI tuner."""
+"""Tests of the HV amplifier's effects (current limit, discharge, play) and the robust tuner."""
 
 import math
 

@@ -38,7 +38,10 @@ film and liquid, electrode friction); its size is uncertain.  The effective volt
 goes below 0 V, so after a full release it keeps at most ``w`` (a remanent charge below the
 zipping threshold).
 
-Pure-Python floats: these run on every integration substep of the plants.
+Pure-Python floats, for every integration substep of a plant.  The joint
+(:class:`~hasel_ssm_ros.plant.joint.AntagonisticJoint`) inlines the same arithmetic in its
+hot path (a function call per substep costs it about a third of its speed); these functions
+are the reference its behaviour is tested against.
 """
 
 import math

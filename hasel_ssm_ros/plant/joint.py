@@ -72,7 +72,6 @@ import math
 from typing import Optional
 
 from hasel_ssm_ros.limits import T_S_S
-from hasel_ssm_ros.plant.amplifier import charge_limit_C, charge_step_C, play_V
 from hasel_ssm_ros.plant.base import GaussianNoise, sampled_input
 from hasel_ssm_ros.plant.hasel import HaselActuator, HaselParams
 import numpy as np
@@ -668,8 +667,13 @@ class AntagonisticJoint:
                 s = sides[j]
                 s.V = volts[j] + (s.V - volts[j]) * a_amp   # amplifier output
                 V = s.V
-                if play > 0.0:   # voltage-domain hysteresis
-                    V = s.Ve = play_V(V, s.Ve, play)
+                if play > 0.0:   # voltage-domain hysteresis (amplifier.play_V, inlined)
+                    ve = s.Ve
+                    if V > ve + play:
+                        ve = V - play
+                    elif V < ve - play:
+                        ve = V + play
+                    V = s.Ve = ve if ve > 0.0 else 0.0
                 # clutch engagement (exact first-order response towards the digital output)
                 target = clutch[j]
                 s.e = target + (s.e - target) * (a_eng if target > s.e else a_rel)
@@ -686,14 +690,20 @@ class AntagonisticJoint:
                 Cxx = Cxx0 + fr * dCxx
                 # charge: exact solution of the linear RC equation with C frozen, within the
                 # amplifier's current limit and, source-only, discharging through its bleed
-                if i_max > 0.0 or r_bleed > 0.0:
-                    s.Q = charge_step_C(s.Q, C, V, s.R, h,
-                                        charge_limit_C(i_max, s.V, r_bleed, s.n, h),
-                                        s.n * r_bleed)
-                else:
-                    CV = C * V
-                    s.Q = CV + (s.Q - CV) * math.exp(-h / (s.R * C))
-                Q = s.Q
+                # (amplifier.charge_step_C and charge_limit_C, inlined: the hot path)
+                CV = C * V
+                Q = CV + (s.Q - CV) * math.exp(-h / (s.R * C))
+                if Q > s.Q:
+                    if i_max > 0.0:
+                        avail = i_max - (s.V / r_bleed if r_bleed > 0.0 else 0.0)
+                        dq_max = (avail if avail > 0.0 else 0.0) * h / s.n
+                        if Q - s.Q > dq_max:
+                            Q = s.Q + dq_max
+                elif r_bleed > 0.0:
+                    q_bleed = s.Q * math.exp(-h / ((s.R + s.n * r_bleed) * C))
+                    if q_bleed > Q:
+                        Q = q_bleed
+                s.Q = Q
                 iC = 1.0 / C
                 # pouch stroke, linearly implicit in x (stiff tendon-pouch mode)
                 stretch = s.n * s.x - s.sigma * r * theta - s.d
