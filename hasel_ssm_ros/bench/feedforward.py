@@ -101,7 +101,7 @@ def speed_reference(duration_s: float, seed: int, speed: float):
 
 
 def run(quick: bool = False, seeds=None, variants=None, speeds=SPEEDS, base=None,
-        test_s=None, forced_s=None, cal_s: float = 20.0):
+        test_s=None, forced_s=None, cal_s=None):
     """
     Run the benchmark; return ``(rows, summary, traces)``.
 
@@ -117,7 +117,11 @@ def run(quick: bool = False, seeds=None, variants=None, speeds=SPEEDS, base=None
         Shared settings (default ``bench.control.BASE``).
     test_s, forced_s, cal_s : float, optional
         Lengths in s of the test references (60, as bench_control; 20 quick), of each forced
-        recording (90; 40 quick) and of the calibration reference (20).
+        recording (90; 40 quick) and of the calibration reference (20; 12 quick).
+
+    The ff+fb gains are tuned once per feedforward, on the first variant, by
+    :func:`hasel_ssm_ros.bench.control.tune_gains` with bench_control's check variants
+    (the same protocol, so the static rows at 1x are bench_control's ff and ff+fb).
 
     """
     base = bc.BASE if base is None else base
@@ -125,7 +129,10 @@ def run(quick: bool = False, seeds=None, variants=None, speeds=SPEEDS, base=None
     variants = list(variants if variants is not None else ((0,) if quick else (0, 1)))
     test_s = (20.0 if quick else 60.0) if test_s is None else float(test_s)
     forced_s = (40.0 if quick else 90.0) if forced_s is None else float(forced_s)
+    checks = bc.CHECK_VARIANTS[:1] if quick else bc.CHECK_VARIANTS
+    cal_s = (12.0 if quick else 20.0) if cal_s is None else float(cal_s)
     rows, per_variant, traces = [], {}, {}
+    gains, tuning = None, {}
     for variant in variants:
         params = JointParams().variant(variant)
         forced = [bc.record_forced(params, forced_s, 100 * variant + i, base)
@@ -136,11 +143,19 @@ def run(quick: bool = False, seeds=None, variants=None, speeds=SPEEDS, base=None
         models = {'static': sm, 'rate_aware': ra}
         scores = {'static': nmte(th_test, sm.predict(u_test)),
                   'rate_aware': nmte(th_test, ra.simulate(u_test, bc.T_S_S))}
-        cal = bc.make_calibration_reference(cal_s, seed=9000 + variant)
-        gains, n_runs = {}, 0
-        for name, model in models.items():
-            gains[name], _, n = bc.tune_gains(params, 'ff+fb', model, cal, 77, quick, base)
-            n_runs += n
+        if gains is None:   # tune once, on the first variant, as bench_control does
+            cal = bc.make_calibration_reference(cal_s, seed=9000 + variant)
+            check_params = [JointParams().variant(k) for k in checks]
+            gains = {}
+            for name, model in models.items():
+                g, cal_rms, n, robust = bc.tune_gains(params, 'ff+fb', model, cal, 77, quick,
+                                                      base, check_params)
+                gains[name] = g
+                tuning[name] = {'kp_V_per_rad': g[0], 'ki_V_per_rad_s': g[1],
+                                'calibration_rms_deg': cal_rms, 'tuning_runs': n,
+                                'robust': robust}
+            tuning['tuned_on_variant'] = variant
+            tuning['check_variants'] = list(checks)
         for speed in speeds:
             for seed in seeds:
                 theta_d, rate = speed_reference(test_s, seed, speed)
@@ -155,10 +170,8 @@ def run(quick: bool = False, seeds=None, variants=None, speeds=SPEEDS, base=None
                             traces[(speed, name, mode)] = result
         per_variant[variant] = {
             'nmte_holdout': scores, 'tau_coefficients_s': list(ra.tau_coefficients),
-            'gains_ffb': {k: {'kp_V_per_rad': g[0], 'ki_V_per_rad_s': g[1]}
-                          for k, g in gains.items()},
-            'tuning_runs': n_runs}
-    summary = {'variants': per_variant, 'aggregate': aggregate(rows, speeds),
+        }
+    summary = {'variants': per_variant, 'tuning': tuning, 'aggregate': aggregate(rows, speeds),
                'quick': quick, 'seeds': seeds, 'variant_ids': variants,
                'speeds': list(speeds), 'test_s': test_s, 'dV_max_V': base.limits.dV_max_V}
     summary['targets'] = targets(summary['aggregate'], speeds)
@@ -259,14 +272,16 @@ def print_table(rows, summary):
                   f'{100 * e["paired_min"]:>10.1f} ..{100 * e["paired_max"]:>5.1f} %'
                   + (f'  ({trips} runs tripped)' if trips else ''))
     for variant, v in summary['variants'].items():
-        g = v['gains_ffb']
         tau = ', '.join(f'{c:.4g}' for c in v['tau_coefficients_s'])
         print(f'variant {variant}: held-out forced NMTE static SM '
               f'{100 * v["nmte_holdout"]["static"]:.2f} %, rate-aware (simulated) '
-              f'{100 * v["nmte_holdout"]["rate_aware"]:.2f} %; tau [{tau}] s; ff+fb gains '
-              f'static kp {g["static"]["kp_V_per_rad"]:.0f} V/rad ki '
-              f'{g["static"]["ki_V_per_rad_s"]:.0f} V/(rad s), rate-aware kp '
-              f'{g["rate_aware"]["kp_V_per_rad"]:.0f} ki {g["rate_aware"]["ki_V_per_rad_s"]:.0f}')
+              f'{100 * v["nmte_holdout"]["rate_aware"]:.2f} %; tau [{tau}] s')
+    t = summary['tuning']
+    for name in FEEDFORWARDS:
+        print(f'ff+fb gains with the {name} feedforward: kp {t[name]["kp_V_per_rad"]:.0f} V/rad, '
+              f'ki {t[name]["ki_V_per_rad_s"]:.0f} V/(rad s) (tuned on variant '
+              f'{t["tuned_on_variant"]}, robust with the gains x2 on it and variants '
+              f'{t["check_variants"]}: {t[name]["robust"]})')
     for name, (value, ok) in summary['targets'].items():
         shown = (', '.join(f'{100 * x:.1f} %' for x in value) if isinstance(value, list)
                  else f'{100 * value:.1f} %')

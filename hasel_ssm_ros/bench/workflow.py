@@ -45,6 +45,7 @@ and 12 s runs.
 
 from __future__ import annotations
 
+from dataclasses import replace
 import math
 import os
 import re
@@ -258,7 +259,16 @@ def run(out: str, quick: bool = False, layout: str = 'composed', domain_id: int 
         off = offline.run_closed_loop(params, mode, ff_model, gains.get(name),
                                       theta_ref[:int(run_s / offline.T_S_S)], SIM_SEED)
         g, o = offline.score(graph_run), offline.score(off)
-        rows.append({'controller': name, 'graph': g, 'offline': o, 'samples': n})
+        row = {'controller': name, 'graph': g, 'offline': o, 'samples': n}
+        if mode in ('fb', 'ff+fb'):
+            # pi_feedback learns side, hold and applied voltage from muscle_command one or
+            # two samples late (the offline loop at lag 1 equals lag 0): the offline loop at
+            # the later bound brackets the graph's
+            late = offline.run_closed_loop(params, mode, ff_model, gains.get(name),
+                                           theta_ref[:int(run_s / offline.T_S_S)], SIM_SEED,
+                                           replace(offline.BASE, schedule_lag_samples=2))
+            row['offline_lag2'] = offline.score(late)
+        rows.append(row)
         traces[name] = graph_run
     gain_table = {m: {'kp_V_per_rad': g[0], 'ki_V_per_rad_s': g[1]} for m, g in gains.items()}
     summary = {'nmte_holdout': nmte, 'gains': gain_table,
@@ -311,6 +321,10 @@ def print_table(rows, summary):
         print(f'{r["controller"]:<20}{g["rms_deg"]:>14.2f}{o["rms_deg"]:>12.2f}'
               f'{g["max_deg"]:>11.2f}{o["max_deg"]:>12.2f}'
               f'{g["effort_mean"]:>14.2f} / {o["effort_mean"]:<6.2f}{r["samples"]:>9}')
+    late = ', '.join(f'{r["controller"]} {r["offline_lag2"]["rms_deg"]:.2f}' for r in rows
+                     if 'offline_lag2' in r)
+    print(f'offline RMS deg with the PI two samples late on side, hold and applied voltage '
+          f'(the later bound of the graph): {late}')
     order_g = [r['controller'] for r in sorted(rows, key=lambda r: r['graph']['rms_deg'])]
     order_o = [r['controller'] for r in sorted(rows, key=lambda r: r['offline']['rms_deg'])]
     print(f'ranking by RMS: graph {" < ".join(order_g)}; offline {" < ".join(order_o)}')

@@ -49,6 +49,7 @@ safety stage is tripped the scheduler is held in ``IDLE`` and the PI is reset, s
 sequence.
 """
 
+from collections import deque
 from dataclasses import dataclass, field
 import math
 import numbers
@@ -116,6 +117,12 @@ class ControllerConfig:
         Clutch timing ``tau_eng``, ``tau_ramp``, ``tau_cool``.
     limits : SafetyLimits
         Saturation, slew and joint-angle limits; ``V_max`` also bounds ``V_ff`` and the PI.
+    schedule_lag_samples : int
+        Samples by which the PI learns the active side, the scheduler's hold and the applied
+        voltage, >= 0.  0 (default) is the one-process order of the paper: the scheduler steps
+        first and the PI sees this sample's side and hold.  In the node graph
+        ``pi_feedback`` learns them from ``muscle_command``, the previous sample's output:
+        1 mirrors that data flow, so the offline loop can be compared with the graph's.
 
     Raises
     ------
@@ -133,6 +140,7 @@ class ControllerConfig:
     eps_theta_rad: float = 0.01
     scheduler: SchedulerParams = field(default_factory=SchedulerParams)
     limits: SafetyLimits = field(default_factory=SafetyLimits)
+    schedule_lag_samples: int = 0
 
     def __post_init__(self):
         """Validate the fields."""
@@ -150,6 +158,9 @@ class ControllerConfig:
                              f'{type(self.scheduler).__name__}')
         if not isinstance(self.limits, SafetyLimits):
             raise ValueError(f'limits must be a SafetyLimits, got {type(self.limits).__name__}')
+        lag = self.schedule_lag_samples
+        if isinstance(lag, bool) or not isinstance(lag, int) or lag < 0:
+            raise ValueError(f'schedule_lag_samples must be an int >= 0, got {lag!r}')
         if not math.isclose(self.scheduler.T_s_s, self.T_s_s, rel_tol=1e-9):
             raise ValueError(f'scheduler.T_s_s ({self.scheduler.T_s_s!r} s) must equal T_s_s '
                              f'({self.T_s_s!r} s): the scheduler counts samples of T_s')
@@ -250,6 +261,10 @@ class ControlPipeline:
         self._pi = self._feedback.pi
         self._ema = self._feedback.ema
         self._safety = SafetyStage(config.limits)
+        # (side, hold, applied voltage of that side) of the last schedule_lag_samples samples,
+        # oldest first; the graph's pi_feedback starts held on no side at 0 V
+        lag = config.schedule_lag_samples
+        self._lagged = deque([(0, True, 0.0)] * lag, maxlen=lag) if lag else None
 
     @property
     def config(self) -> ControllerConfig:
@@ -286,6 +301,8 @@ class ControlPipeline:
         self._feedback.reset()
         self._mapper.reset()
         self._safety.reset()
+        if self._lagged is not None:
+            self._lagged.extend([(0, True, 0.0)] * self._lagged.maxlen)
 
     def _tripped_step(self, theta_d_rad, theta_meas_rad, reason=None) -> StepResult:
         safety = self._safety
@@ -293,6 +310,8 @@ class ControlPipeline:
             safety.trip(reason)
         self._mapper.reset()
         self._feedback.reset_pi()
+        if self._lagged is not None:            # the safe state: no side, held, 0 V
+            self._lagged.append((0, True, 0.0))
         if _isfinite(theta_meas_rad):
             self._ema.update(theta_meas_rad)
         res = safety.apply(_SAFE_REQUEST, theta_meas_rad)
@@ -364,10 +383,14 @@ class ControlPipeline:
         sched = mapper.step(request)
         sigma = sched.active_side
         # (4) PI on the filtered angle, (5) side mapping
+        lagged = self._lagged
         if self._fb:
-            prev = safety._previous
-            V_fb = self._feedback.update(theta_d_rad, theta_f, V_ff, sigma, sched.hold,
-                                         prev[0] if sigma > 0 else prev[1])
+            if lagged is None:
+                prev = safety._previous
+                V_fb = self._feedback.update(theta_d_rad, theta_f, V_ff, sigma, sched.hold,
+                                             prev[0] if sigma > 0 else prev[1])
+            else:
+                V_fb = self._feedback.update(theta_d_rad, theta_f, V_ff, *lagged[0])
             V_tot = V_ff + V_fb
         else:
             V_fb = 0.0
@@ -376,6 +399,8 @@ class ControlPipeline:
         # (6) safety on the raw measurement
         res = safety.apply(cmd, theta_meas_rad)
         applied = res.command
+        if lagged is not None:
+            lagged.append((sigma, sched.hold, applied[0] if sigma > 0 else applied[1]))
         if safety._tripped is not None:
             self._mapper.reset()
             self._feedback.pi.reset()
