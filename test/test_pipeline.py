@@ -446,3 +446,31 @@ def test_the_plant_gets_the_whole_engagement_wait_when_the_applied_commands_are_
             assert run >= N_ENG, f'voltage after {run} engaged commands at 0 V (command {i})'
             run = -1     # energised: the wait is over until the clutch is released again
     assert plant[-1][volts] > 0.0, 'the joint never got voltage after the last trip'
+
+
+def test_a_schedule_lag_shows_the_pi_the_hold_of_that_many_samples_ago():
+    # in 'fb' the side and hold follow theta_d alone, so they are the same at every lag;
+    # with small gains and one side (the error never pushes below 0 V) no bound is hit, and
+    # the integrator is frozen exactly when held
+    refs = [0.0] * 5 + [0.3] * 300 + [0.0] * 300
+
+    def frozen(lag):
+        pipe = ControlPipeline(ControllerConfig(mode='fb', kp_V_per_rad=10.0,
+                                                ki_V_per_rad_s=10.0,
+                                                schedule_lag_samples=lag))
+        flags = []
+        for th_d in refs:
+            pipe.step(th_d, 0.0)
+            flags.append(pipe.pi.frozen)
+        return flags
+
+    now, late = frozen(0), frozen(3)
+    assert any(now) and not all(now)
+    assert late == [True] * 3 + now[:-3]
+    assert frozen(0) == now
+
+
+@pytest.mark.parametrize('bad', [-1, 1.5, True, '2'])
+def test_a_bad_schedule_lag_is_refused_naming_it(bad):
+    with pytest.raises(ValueError, match='schedule_lag_samples must be an int >= 0'):
+        ControllerConfig(mode='fb', schedule_lag_samples=bad)

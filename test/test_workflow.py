@@ -33,9 +33,11 @@ def test_workflow_runs_end_to_end_and_agrees_with_the_offline_pipeline(tmp_path,
             # pi_feedback learns the applied command (its side, hold and previous voltage,
             # which the anti-windup needs) from muscle_command, one or two samples after the
             # one-process pipeline does; the feedback-only loop, with the highest gains,
-            # feels it: graph 2.52 vs offline 1.28 deg on this quick run (3.09 vs 1.88 with
-            # the PI before its partial-integration fix), 1.46 vs 1.24 on the full workflow
-            assert o['rms_deg'] - 0.2 < g['rms_deg'] < 2.5 * o['rms_deg'] + 0.5
+            # feels it. The offline loop at lag 0 (= lag 1) and at lag 2 brackets the graph:
+            # on this quick run graph 3.15 deg, offline 3.88 at lag 0 and 2.50 at lag 2
+            late = r['offline_lag2']['rms_deg']
+            lo, hi = sorted((o['rms_deg'], late))
+            assert lo - 0.2 < g['rms_deg'] < 2.5 * hi + 0.5, (g['rms_deg'], o['rms_deg'], late)
         else:                 # one sample's delay costs the other two almost nothing
             assert abs(g['rms_deg'] - o['rms_deg']) < 0.1 * o['rms_deg'] + 0.1
         assert abs(g['effort_mean'] - o['effort_mean']) < 0.2 * o['effort_mean']
