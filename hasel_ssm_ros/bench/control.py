@@ -389,6 +389,52 @@ def tune_gains(params, mode, model, theta_d, seed, quick=False, base=None,
                                  fatol=1e-3, **ROBUST)
 
 
+def tune_once(params0, variant: int, jobs, cal_s: float, checks, quick=False, base=None):
+    """
+    Tune the gains of every job once, on one variant, robust on the check variants.
+
+    Parameters
+    ----------
+    params0 : JointParams
+        The plant preset; ``params0.variant(variant)`` is tuned on, ``params0.variant(k)``
+        for ``k`` in ``checks`` are the check plants of :func:`tune_gains`.
+    variant : int
+        The variant tuned on (its calibration reference has seed ``9000 + variant``).
+    jobs : dict
+        ``{name: (mode, model)}``: the gains of each name are tuned for that mode and model.
+    cal_s : float
+        Length of the calibration reference in s.
+    checks : sequence of int
+        Check variants.
+    quick : bool, optional
+        The quick tuner.
+    base : ControllerConfig, optional
+        Shared settings (default :data:`BASE`).
+
+    Returns
+    -------
+    gains : dict
+        ``{name: (kp_V_per_rad, ki_V_per_rad_s)}``.
+    tuning : dict
+        Per name the gains, calibration RMS (deg), runs spent and whether robust; and
+        ``tuned_on_variant``, ``check_variants``.
+
+    """
+    params = params0.variant(variant)
+    cal = make_calibration_reference(cal_s, seed=9000 + variant)
+    check_params = [params0.variant(k) for k in checks]
+    gains, tuning = {}, {}
+    for name, (mode, model) in jobs.items():
+        g, cal_rms, n, robust = tune_gains(params, mode, model, cal, 77, quick, base,
+                                           check_params)
+        gains[name] = g
+        tuning[name] = {'kp_V_per_rad': g[0], 'ki_V_per_rad_s': g[1],
+                        'calibration_rms_deg': cal_rms, 'tuning_runs': n, 'robust': robust}
+    tuning['tuned_on_variant'] = variant
+    tuning['check_variants'] = list(checks)
+    return gains, tuning
+
+
 def simulator_speed() -> dict:
     """Measure the real-time factor of the plant alone and of plant + 'ff+fb' pipeline."""
     joint = AntagonisticJoint()
@@ -512,18 +558,8 @@ def run(quick: bool = False, seeds=None, variants=None, base=None, params=None):
         model, nmte_scores, predictions = fit_models(forced[:3], forced[3],
                                                      base.limits.V_max_V)
         if gains is None:   # tune once, on the first variant, robust on the check variants
-            cal = make_calibration_reference(cal_s, seed=9000 + variant)
-            check_params = [params0.variant(k) for k in checks]
-            gains = {}
-            for mode in ('fb', 'ff+fb'):
-                g, cal_rms, n, robust = tune_gains(params, mode, model, cal, 77, quick, base,
-                                                   check_params)
-                gains[mode] = g
-                tuning[mode] = {'kp_V_per_rad': g[0], 'ki_V_per_rad_s': g[1],
-                                'calibration_rms_deg': cal_rms, 'tuning_runs': n,
-                                'robust': robust}
-            tuning['tuned_on_variant'] = variant
-            tuning['check_variants'] = list(checks)
+            gains, tuning = tune_once(params0, variant, {m: (m, model) for m in ('fb', 'ff+fb')},
+                                      cal_s, checks, quick, base)
             sweep_model, sweep_params = model, params
         for seed in seeds:
             theta_d = make_reference(test_s, seed=seed)

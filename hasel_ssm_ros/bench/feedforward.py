@@ -132,7 +132,7 @@ def run(quick: bool = False, seeds=None, variants=None, speeds=SPEEDS, base=None
     checks = bc.CHECK_VARIANTS[:1] if quick else bc.CHECK_VARIANTS
     cal_s = (12.0 if quick else 20.0) if cal_s is None else float(cal_s)
     rows, per_variant, traces = [], {}, {}
-    gains, tuning = None, {}
+    gains = tuning = None
     for variant in variants:
         params = JointParams().variant(variant)
         forced = [bc.record_forced(params, forced_s, 100 * variant + i, base)
@@ -144,18 +144,9 @@ def run(quick: bool = False, seeds=None, variants=None, speeds=SPEEDS, base=None
         scores = {'static': nmte(th_test, sm.predict(u_test)),
                   'rate_aware': nmte(th_test, ra.simulate(u_test, bc.T_S_S))}
         if gains is None:   # tune once, on the first variant, as bench_control does
-            cal = bc.make_calibration_reference(cal_s, seed=9000 + variant)
-            check_params = [JointParams().variant(k) for k in checks]
-            gains = {}
-            for name, model in models.items():
-                g, cal_rms, n, robust = bc.tune_gains(params, 'ff+fb', model, cal, 77, quick,
-                                                      base, check_params)
-                gains[name] = g
-                tuning[name] = {'kp_V_per_rad': g[0], 'ki_V_per_rad_s': g[1],
-                                'calibration_rms_deg': cal_rms, 'tuning_runs': n,
-                                'robust': robust}
-            tuning['tuned_on_variant'] = variant
-            tuning['check_variants'] = list(checks)
+            gains, tuning = bc.tune_once(JointParams(), variant,
+                                         {n: ('ff+fb', m) for n, m in models.items()}, cal_s,
+                                         checks, quick, base)
         for speed in speeds:
             for seed in seeds:
                 theta_d, rate = speed_reference(test_s, seed, speed)
