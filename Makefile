@@ -23,7 +23,7 @@ export PIP_NO_INPUT := 1
 .PHONY: run test venv clean-venv
 
 run: venv
-	$(VPY) -m hasel_ssm_ros.bench.workflow --out results/workflow
+	$(VPY) -m hasel_ssm_ros.bench.workflow --out results/workflow --rate-aware
 
 test: venv
 	$(VPY) -m pytest -q test/
