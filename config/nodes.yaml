@@ -133,7 +133,7 @@ trainer:
     order: auto
     output_topic: joint_states
     output_yaml: ''
-    params_node_name: feedforward
+    params_node_name: /**/feedforward
     push_timeout_s: 5.0
     retrain: false
     target_node: feedforward

@@ -265,3 +265,33 @@ def test_big_and_hostile_models_do_not_stall_the_control_loop(ros):
             n.destroy_node()
         sim.terminate()
         sim.wait(10)
+
+
+def _namespaced(tmp_path, key, namespaces):
+    """Start one feedforward per namespace with a params file of ``key``; return their models."""
+    from hasel_ssm_ros.io.params import write_params_yaml
+    path = tmp_path / 'model.yaml'
+    write_params_yaml(path, key, sm_mod.SlowManifold.from_json(_model()))
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=DOMAIN, args=['--ros-args', '--params-file',
+                                                       str(path)])
+    try:
+        nodes = [Feedforward(context=context, namespace=ns) for ns in namespaces]
+        found = {n.get_fully_qualified_name(): n.stage.model is not None for n in nodes}
+        for n in nodes:
+            n.destroy_node()
+        return found
+    finally:
+        rclpy.try_shutdown(context=context)
+
+
+def test_the_trainers_params_file_gives_the_model_to_feedforward_under_any_namespace(tmp_path):
+    # the trainer's default key; two joints side by side and the root namespace
+    assert _namespaced(tmp_path, '/**/feedforward', ['elbow', 'wrist', '/']) == {
+        '/elbow/feedforward': True, '/wrist/feedforward': True, '/feedforward': True}
+    # a fully qualified key reaches that one node only
+    assert _namespaced(tmp_path, '/elbow/feedforward', ['elbow', 'wrist']) == {
+        '/elbow/feedforward': True, '/wrist/feedforward': False}
+    # the old bare key, the trap of issue 13: only the root namespace's node matches it
+    assert _namespaced(tmp_path, 'feedforward', ['elbow', '/']) == {
+        '/elbow/feedforward': False, '/feedforward': True}

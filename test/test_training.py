@@ -441,6 +441,25 @@ def test_read_params_yaml_refuses_malformed_files(tmp_path, model):
     _one_line(exc, 'nested.yaml', 'found dict')
 
 
+def test_read_params_yaml_finds_a_node_under_a_namespace_and_refuses_two(tmp_path, model):
+    for key in ('/**/feedforward', '/elbow/feedforward', 'feedforward'):
+        path = tmp_path / 'p.yaml'
+        params.write_params_yaml(path, key, model)
+        assert params.read_params_yaml(path, 'feedforward').to_dict() == model.to_dict()
+        assert params.read_params_yaml(path, key).to_dict() == model.to_dict()
+    with pytest.raises(ModelError) as exc:          # a key under a namespace is not a prefix
+        params.read_params_yaml(path, '/elbow/feedforward')
+    _one_line(exc, "no node '/elbow/feedforward'")
+    both = tmp_path / 'both.yaml'
+    section = {'ros__parameters': {'model': model.to_json()}}
+    both.write_text(yaml.safe_dump({'/elbow/feedforward': section,
+                                    '/wrist/feedforward': section}))
+    with pytest.raises(ModelError) as exc:
+        params.read_params_yaml(both, 'feedforward')
+    _one_line(exc, 'ambiguous', '/elbow/feedforward, /wrist/feedforward')
+    assert params.read_params_yaml(both, '/wrist/feedforward').to_dict() == model.to_dict()
+
+
 @pytest.mark.parametrize('storage', ['mcap', 'sqlite3'])
 def test_train_on_a_bag_written_by_rosbags_writer_directly(tmp_path, forced, storage):
     """Another tool's bag (rosbags' own Writer, metadata version 8, namespaced topics)."""

@@ -15,8 +15,9 @@
 """
 A slow-manifold model as a ``--params-file`` YAML (what the trainer writes, ``feedforward`` reads).
 
-The file is ``{node_name: {ros__parameters: {model: '<JSON>', ...}}}``: the model is ONE string
-parameter, :data:`MODEL_PARAM`, holding :meth:`SlowManifold.to_json` (so a model is accepted or
+The file is ``{node_key: {ros__parameters: {model: '<JSON>', ...}}}`` (the trainer's key is
+``/**/feedforward``, so the file applies to ``feedforward`` under any namespace): the model
+is ONE string parameter, :data:`MODEL_PARAM`, holding :meth:`SlowManifold.to_json` (so a model is accepted or
 refused as a whole), plus any further plain parameters.  The JSON is built and parsed by the
 model's own codec (:meth:`SlowManifold.to_json` / :meth:`SlowManifold.from_json`, with its
 bounds); this module only places it in the file.
@@ -77,8 +78,10 @@ def write_params_yaml(path: PathLike, node_name: str, model: SlowManifold,
     path : str or pathlib.Path
         Target file.
     node_name : str
-        Node whose parameters these are (as in the params file, e.g. ``feedforward`` or
-        ``/**``).
+        Node whose parameters these are, as the params file's key: ``/**/feedforward``
+        (the trainer's default: that node under any namespace), a fully qualified
+        ``/elbow/feedforward``, or a bare ``feedforward`` (only the node of that name in the
+        root namespace).
     model : SlowManifold
         The model; its :meth:`~SlowManifold.to_json` becomes the ``model`` parameter.
     extra : dict, optional
@@ -125,6 +128,25 @@ def write_params_yaml(path: PathLike, node_name: str, model: SlowManifold,
     return target
 
 
+def _node_key(doc, node_name: str):
+    """
+    Return the key of ``doc`` that holds ``node_name``'s parameters, a list if ambiguous.
+
+    The exact key wins; otherwise a bare name (``feedforward``) also finds the keys a ROS 2
+    params file gives that node under a namespace: ``/**/feedforward`` (any namespace) or
+    a fully qualified ``/ns/feedforward``.  None if there is none.
+    """
+    if not isinstance(doc, dict):
+        return None
+    if node_name in doc:
+        return node_name
+    if '/' in node_name:
+        return None
+    found = [k for k in doc if isinstance(k, str) and k.startswith('/')
+             and k.rsplit('/', 1)[-1] == node_name]
+    return found[0] if len(found) == 1 else (found or None)
+
+
 def read_params_yaml(path: PathLike, node_name: str) -> SlowManifold:
     """
     Load a model from a ``--params-file`` YAML (the inverse of :func:`write_params_yaml`).
@@ -134,7 +156,9 @@ def read_params_yaml(path: PathLike, node_name: str) -> SlowManifold:
     path : str or pathlib.Path
         The params file.
     node_name : str
-        The node whose ``model`` parameter (the model's JSON) to load.
+        The node whose ``model`` parameter (the model's JSON) to load: its key as written,
+        or a bare node name, which also finds ``/**/<name>`` and ``/<ns>/<name>`` (one of
+        them; several are refused as ambiguous).
 
     Returns
     -------
@@ -155,11 +179,16 @@ def read_params_yaml(path: PathLike, node_name: str) -> SlowManifold:
         detail = ' '.join(str(err).split())
         raise ModelError(f'params file {path}: cannot read: {type(err).__name__}: '
                          f'{detail}') from None
-    if not isinstance(doc, dict) or node_name not in doc:
+    key = _node_key(doc, node_name)
+    if key is None:
         nodes = sorted(str(k) for k in doc) if isinstance(doc, dict) else []
         raise ModelError(f'params file {path}: no node {node_name!r} (nodes: '
                          f'{", ".join(nodes) or "none"})')
-    section = doc[node_name]
+    if isinstance(key, list):
+        raise ModelError(f'params file {path}: node {node_name!r} is ambiguous: it matches '
+                         f'{", ".join(key)}; name one of them')
+    node_name = key
+    section = doc[key]
     if not isinstance(section, dict) or not isinstance(section.get('ros__parameters'), dict):
         raise ModelError(f'params file {path}: node {node_name!r} has no ros__parameters dict')
     text = section['ros__parameters'].get(MODEL_PARAM)

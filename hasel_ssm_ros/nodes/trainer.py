@@ -95,8 +95,9 @@ class Trainer(Node):
         self.V_max = shared['V_max_V']
         self.target = declare(self, 'target_node', 'feedforward', 'node to push the model to '
                               '(SetParameters); empty = none')
-        self.params_node = declare(self, 'params_node_name', 'feedforward', 'node name used as '
-                                   'the key of the params YAML')
+        self.params_node = declare(self, 'params_node_name', '/**/feedforward', 'key of the '
+                                   'params YAML: /**/feedforward applies to feedforward under '
+                                   'any namespace, /ns/feedforward to one')
         self.push_timeout_s = declare(self, 'push_timeout_s', 5.0, 'wait for the target '
                                       'node this long, in s', 0.0, 600.0)
         declare(self, 'retrain', False, 'set true to train again now')
