@@ -273,8 +273,8 @@ def _namespaced(tmp_path, key, namespaces):
     path = tmp_path / 'model.yaml'
     write_params_yaml(path, key, sm_mod.SlowManifold.from_json(_model()))
     context = rclpy.Context()
-    rclpy.init(context=context, domain_id=DOMAIN, args=['--ros-args', '--params-file',
-                                                       str(path)])
+    args = ['--ros-args', '--params-file', str(path)]
+    rclpy.init(context=context, domain_id=DOMAIN, args=args)
     try:
         nodes = [Feedforward(context=context, namespace=ns) for ns in namespaces]
         found = {n.get_fully_qualified_name(): n.stage.model is not None for n in nodes}
