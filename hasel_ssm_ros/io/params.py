@@ -18,9 +18,9 @@ A slow-manifold model as a ``--params-file`` YAML (what the trainer writes, ``fe
 The file is ``{node_key: {ros__parameters: {model: '<JSON>', ...}}}`` (the trainer's key is
 ``/**/feedforward``, so the file applies to ``feedforward`` under any namespace): the model
 is ONE string parameter, :data:`MODEL_PARAM`, holding :meth:`SlowManifold.to_json` (so a
-model is accepted or refused as a whole), plus any further plain parameters.  The JSON is built and parsed by the
-model's own codec (:meth:`SlowManifold.to_json` / :meth:`SlowManifold.from_json`, with its
-bounds); this module only places it in the file.
+model is accepted or refused as a whole), plus any further plain parameters.  The JSON is
+built and parsed by the model's own codec (:meth:`SlowManifold.to_json` /
+:meth:`SlowManifold.from_json`, with its bounds); this module only places it in the file.
 """
 
 from __future__ import annotations
