@@ -656,33 +656,6 @@ class SlowManifold:
         """
         return cls.from_dict(parse_model_json(text), build=build)
 
-    @classmethod
-    def from_parameter(cls, text: str, build: bool = True) -> Optional['SlowManifold']:
-        """
-        Build a model from the ``model`` ROS parameter: its JSON, or '' for no model.
-
-        Parameters
-        ----------
-        text : str
-            :meth:`to_json` text, or an empty / blank string (no model).
-        build : bool, optional
-            Build the dense inverse table now (False: leave it to a worker).
-
-        Returns
-        -------
-        SlowManifold or None
-            The model, or None for an empty parameter.
-
-        Raises
-        ------
-        ModelError
-            What :meth:`from_json` refuses (and nothing else, for any string).
-
-        """
-        if isinstance(text, str) and len(text) <= MAX_JSON_CHARS and not text.strip():
-            return None
-        return cls.from_json(text, build=build)
-
 
 def parse_model_json(text: str):
     """
