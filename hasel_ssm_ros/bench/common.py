@@ -97,6 +97,22 @@ def plot_command_split(ax, t_s, V_ff_V, V_fb_V, V_applied_V, applied_label: str)
     ax.legend(fontsize=8)
 
 
+def _log_grid(log_kp, log_ki, quick: bool):
+    """Return the ``(log10 k_p, log10 k_i)`` grid of the tuners (3 x 3 quick, else 5 x 6)."""
+    kps = np.linspace(*log_kp, 3 if quick else 5)
+    kis = np.linspace(*log_ki, 3 if quick else 6)
+    return [(a, b) for a in kps for b in kis]
+
+
+def _nelder_mead(cost, start, quick: bool, fatol: float):
+    """Refine from ``start`` in ``log10`` space (8 evaluations quick, else 30); return scipy's."""
+    start = np.array(start, dtype=float)
+    return minimize(cost, start, method='Nelder-Mead',
+                    options={'maxfev': 8 if quick else 30, 'xatol': 0.02, 'fatol': fatol,
+                             'initial_simplex': start + np.array([[0.0, 0.0], [0.25, 0.0],
+                                                                  [0.0, 0.25]])})
+
+
 def tune_pi(cost_of, log_kp, log_ki, quick: bool = False, fatol: float = 1e-3):
     """
     Tune PI gains ``(k_p, k_i)`` for minimal cost: a log grid, then Nelder-Mead in ``log10``.
@@ -131,13 +147,8 @@ def tune_pi(cost_of, log_kp, log_ki, quick: bool = False, fatol: float = 1e-3):
             cache[key] = cost_of((10 ** key[0], 10 ** key[1]))
         return cache[key]
 
-    kps = np.linspace(*log_kp, 3 if quick else 5)
-    kis = np.linspace(*log_ki, 3 if quick else 6)
-    best = min(((cost((a, b)), (a, b)) for a in kps for b in kis))
-    res = minimize(cost, np.array(best[1]), method='Nelder-Mead',
-                   options={'maxfev': 8 if quick else 30, 'xatol': 0.02, 'fatol': fatol,
-                            'initial_simplex': np.array(best[1]) + np.array(
-                                [[0.0, 0.0], [0.25, 0.0], [0.0, 0.25]])})
+    best = min((cost(z), z) for z in _log_grid(log_kp, log_ki, quick))
+    res = _nelder_mead(cost, best[1], quick, fatol)
     z = res.x if res.fun <= best[0] else np.array(best[1])
     return (float(10 ** z[0]), float(10 ** z[1])), float(min(res.fun, best[0])), len(cache)
 
@@ -246,10 +257,8 @@ def tune_pi_robust(evaluate, log_kp, log_ki, n_plants: int, quick: bool = False,
             return c + 10.0 * (state['best'] if math.isfinite(state['best']) else 1e3)
         return c
 
-    kps = np.linspace(*log_kp, 3 if quick else 5)
-    kis = np.linspace(*log_ki, 3 if quick else 6)
-    grid = sorted((cost_of(run((round(a, 3), round(b, 3)), 0)), (round(a, 3), round(b, 3)))
-                  for a in kps for b in kis)
+    keys = [(round(a, 3), round(b, 3)) for a, b in _log_grid(log_kp, log_ki, quick)]
+    grid = sorted((cost_of(run(key, 0)), key) for key in keys)
     for _, key in grid:
         cost(np.array(key))
         if state['key'] is not None:
@@ -257,11 +266,7 @@ def tune_pi_robust(evaluate, log_kp, log_ki, n_plants: int, quick: bool = False,
     if state['key'] is None:
         key = grid[0][1]
         return (10 ** key[0], 10 ** key[1]), grid[0][0], len(runs), False
-    start = np.array(state['key'])
-    minimize(cost, start, method='Nelder-Mead',
-             options={'maxfev': 8 if quick else 30, 'xatol': 0.02, 'fatol': fatol,
-                      'initial_simplex': start + np.array([[0.0, 0.0], [0.25, 0.0],
-                                                           [0.0, 0.25]])})
+    _nelder_mead(cost, state['key'], quick, fatol)
     key = state['key']
     return (float(10 ** key[0]), float(10 ** key[1])), state['best'], len(runs), True
 
