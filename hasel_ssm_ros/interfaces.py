@@ -47,6 +47,10 @@ Beside the control path, ``plant_fault`` (``std_msgs/String``, the fault names, 
 ``ESTOP,OVER_VOLTAGE``) is published by the ``hardware_bridge`` while the device reports a
 fault; the safety supervisor trips on it.
 
+A planner's input, ``trajectory`` (``trajectory_msgs/JointTrajectory``, subscribed by the
+``reference`` node), is read by :func:`decode_trajectory`: the column of the joint among
+``joint_names``, the other joints ignored.
+
 The ``reference`` stamp is the reference's own sample time (it is a set-point stream, not
 caused by a sensor sample); every other topic carries the joint-state stamp.
 
@@ -77,6 +81,10 @@ TOPIC_CONTROLLER_STATE = 'controller_state'
 """Recorded only (``msg_defs/ControllerState.msg``, written through rosbags' typestore)."""
 TOPIC_PLANT_FAULT = 'plant_fault'
 """``std_msgs/String``: a fault the plant reports (hardware_bridge -> safety_supervisor)."""
+TOPIC_TRAJECTORY = 'trajectory'
+"""``trajectory_msgs/JointTrajectory``: a planner's points for the ``reference`` node."""
+TRAJECTORY_TYPE = 'trajectory_msgs/msg/JointTrajectory'
+"""ROS 2 type name of :data:`TOPIC_TRAJECTORY`."""
 
 CONTROLLER_STATE_TYPE = 'hasel_ssm_ros/msg/ControllerState'
 """Type name under which ``msg_defs/ControllerState.msg`` is registered in bags."""
@@ -334,6 +342,80 @@ def encode_reference(theta_d: float, theta_d_dot: float) -> dict:
 
     """
     return {'position': [float(theta_d)], 'velocity': [float(theta_d_dot)]}
+
+
+class TrajectoryPoints(NamedTuple):
+    """
+    The points of one joint in a ``trajectory`` message (:func:`decode_trajectory`).
+
+    Attributes
+    ----------
+    stamp_ns : int
+        ``header.stamp`` in ns: the start time (0 = when it arrives).
+    times_s : tuple of float
+        ``time_from_start`` of each point in s.
+    theta : tuple of float
+        The joint's position at each point in rad (or m).
+    theta_dot : tuple of float or None
+        Its velocity at each point in rad/s (or m/s), None when no point gives velocities.
+
+    """
+
+    stamp_ns: int
+    times_s: tuple
+    theta: tuple
+    theta_dot: Optional[tuple]
+
+
+def decode_trajectory(msg, joint_name: str) -> TrajectoryPoints:
+    """
+    Return the points of ``joint_name`` in a ``trajectory_msgs/JointTrajectory`` message.
+
+    Accelerations and efforts are not used.  The values are returned as they are: their
+    checks (finite, increasing times, bounds) are the core's
+    (:func:`hasel_ssm_ros.control.trajectory.check_points`).
+
+    Parameters
+    ----------
+    msg : trajectory_msgs/JointTrajectory
+        Or any object with its fields.
+    joint_name : str
+        The joint of this graph; other joints' columns are ignored.
+
+    Raises
+    ------
+    BadMessage
+        ``joint_names`` without the joint (or with it twice), no points, a point whose
+        positions are not one per joint, or whose velocities are neither none nor one per
+        joint, or velocities on some points only.
+
+    """
+    names = list(msg.joint_names)
+    if names.count(joint_name) != 1:
+        what = 'do not include' if joint_name not in names else 'name twice'
+        raise BadMessage(f'joint_names {_names(names)} {what} {joint_name!r}')
+    if len(msg.points) == 0:
+        raise BadMessage('the trajectory has no points')
+    col = names.index(joint_name)
+    times, theta, theta_dot = [], [], []
+    for k, point in enumerate(msg.points):
+        if len(point.positions) != len(names):
+            raise BadMessage(f'point {k} has {len(point.positions)} positions for '
+                             f'{len(names)} joint_names')
+        if len(point.velocities) not in (0, len(names)):
+            raise BadMessage(f'point {k} has {len(point.velocities)} velocities for '
+                             f'{len(names)} joint_names (need none or one per joint)')
+        d = point.time_from_start
+        times.append(float(d.sec) + 1e-9 * float(d.nanosec))
+        theta.append(float(point.positions[col]))
+        if len(point.velocities):
+            theta_dot.append(float(point.velocities[col]))
+    if theta_dot and len(theta_dot) != len(theta):
+        raise BadMessage(f'{len(theta_dot)} of {len(theta)} points give velocities (need '
+                         'all or none)')
+    stamp = msg.header.stamp
+    return TrajectoryPoints(stamp_to_ns(stamp.sec, stamp.nanosec), tuple(times), tuple(theta),
+                            tuple(theta_dot) if theta_dot else None)
 
 
 def decode_excitation(msg, joint_name: str) -> float:

@@ -27,9 +27,9 @@ from hasel_ssm_ros.model.excitation import random_excitation
 import numpy as np
 from scipy.interpolate import PchipInterpolator
 
-KINDS = ('random', 'calibration', 'sine', 'steps', 'csv')
+KINDS = ('random', 'calibration', 'sine', 'steps', 'csv', 'hold')
 """Reference families: randomized PCHIP (the paper's), alternating-sign calibration, sine,
-random steps, and a CSV file."""
+random steps, a CSV file, and hold (0: the offset, until a planner's trajectory comes)."""
 
 
 def reference_signal(kind: str, duration_s: float, T_s_s: float = 1e-3,
@@ -47,7 +47,8 @@ def reference_signal(kind: str, duration_s: float, T_s_s: float = 1e-3,
         alternating knot signs and magnitudes in ``[0.3 A, A]`` (covers both sides and the
         side switches in a short record); 'sine': ``A sin(2 pi f t)``; 'steps': random levels
         in ``[-A, A]`` held for ``step_period_s``; 'csv': two columns ``t_s, theta_rad``
-        (header line allowed), linearly interpolated and held after the last row.
+        (header line allowed), linearly interpolated and held after the last row; 'hold':
+        0 throughout (the ``reference`` node adds its offset and waits for a trajectory).
     duration_s : float
         Length in s (> 0).
     T_s_s : float, optional
@@ -103,6 +104,8 @@ def reference_signal(kind: str, duration_s: float, T_s_s: float = 1e-3,
         return PchipInterpolator(knot_spacing_s * np.arange(n_knots), values)(t)
     if kind == 'sine':
         return a * np.sin(2.0 * math.pi * frequency_hz * t)
+    if kind == 'hold':
+        return np.zeros(n)
     if kind == 'steps':
         n_levels = int(math.ceil(duration_s / step_period_s)) + 1
         levels = np.random.default_rng(seed).uniform(-a, a, n_levels)
@@ -149,9 +152,9 @@ def reference_velocity(kind: str, duration_s: float, T_s_s: float = 1e-3,
 
     Same arguments and samples as :func:`reference_signal`: 'random' and 'calibration'
     differentiate the same PCHIP (C1, so the rate is continuous), 'sine' is
-    ``2 pi f A cos(2 pi f t)``, 'steps' is 0 (a step has no finite rate; a feedforward sees
-    the jump only through ``theta_d``) and 'csv' the slope of each linear segment (0 after
-    the last row).
+    ``2 pi f A cos(2 pi f t)``, 'steps' and 'hold' are 0 (a step has no finite rate; a
+    feedforward sees the jump only through ``theta_d``) and 'csv' the slope of each linear
+    segment (0 after the last row).
 
     Returns
     -------
@@ -185,7 +188,7 @@ def reference_velocity(kind: str, duration_s: float, T_s_s: float = 1e-3,
     if kind == 'sine':
         w = 2.0 * math.pi * frequency_hz
         return a * w * np.cos(w * t)
-    if kind == 'steps':
+    if kind in ('steps', 'hold'):
         return np.zeros(n)
     slope = np.zeros(n)
     slope[:-1] = np.diff(theta) / T_s_s

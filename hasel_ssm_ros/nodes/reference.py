@@ -31,17 +31,35 @@ Each sample carries the trajectory's rate in ``velocity`` (rad/s, or m/s for a s
 analytic derivative of the family
 (:func:`~hasel_ssm_ros.control.references.reference_velocity`; 0 for steps and once the last
 value is held), which a rate-aware ``feedforward`` model uses.
+
+A planner's ``trajectory`` (``trajectory_msgs/JointTrajectory``; the points of ``joint_name``,
+other joints ignored) takes over from the family (``kind: hold`` plays only the offset until
+one comes): it is interpolated at ``rate_hz`` by
+:class:`~hasel_ssm_ros.control.trajectory.TrajectoryFollower` (cubic Hermite through the
+points, with their velocities when given, else shape-preserving PCHIP rates), published with
+its rate, and its last point held.  ``header.stamp`` 0 starts it on arrival, a later stamp
+then (node clock); a new trajectory replaces the running one at its start, from the state the
+reference is in.  A trajectory without the joint, with non-finite values, times not strictly
+increasing, lengths that do not match, or points or a path beyond ``[theta_min_rad,
+theta_max_rad]`` (``[s_min_m, s_max_m]`` for a stroke; keep them equal to the supervisor's) is
+refused as a whole with a WARN naming the problem; the running motion continues.
 """
 
 import math
 
 from hasel_ssm_ros import interfaces as itf
+from hasel_ssm_ros import limits as lim
 from hasel_ssm_ros.control.references import KINDS, reference_signal, reference_velocity
+from hasel_ssm_ros.control.trajectory import TrajectoryError, TrajectoryFollower
 from hasel_ssm_ros.limits import RATE_HZ
-from hasel_ssm_ros.nodes.common import CONTROL_PUBLISHER_QOS, declare, joint_state, ParamGuard, run
+from hasel_ssm_ros.nodes.common import (CONTROL_PUBLISHER_QOS, CONTROL_QOS, declare,
+                                        joint_state, ParamGuard, run)
+# the supervisor's stroke bounds are the defaults of a trajectory's
+from hasel_ssm_ros.nodes.safety_supervisor import S_MAX_M, S_MIN_M
 from hasel_ssm_ros.nodes.shared_limits import declare_layout, declare_shared_limits
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
+from trajectory_msgs.msg import JointTrajectory
 
 OFFSET_M = 0.0025
 """
@@ -90,6 +108,27 @@ class Reference(Node):
                       read_only=True)
         self.loop = declare(self, 'loop', False, 'repeat the trajectory instead of holding '
                             'its last value')
+        bounds = (
+            declare(self, 'theta_min_rad', lim.THETA_MIN_RAD, 'lower joint bound theta_min in '
+                    "rad a trajectory must respect (the supervisor's)", -math.pi, math.pi,
+                    read_only=True),
+            declare(self, 'theta_max_rad', lim.THETA_MAX_RAD, 'upper joint bound theta_max in '
+                    "rad a trajectory must respect (the supervisor's)", -math.pi, math.pi,
+                    read_only=True))
+        bounds_m = (
+            declare(self, 's_min_m', S_MIN_M, 'lower stroke bound s_min in m a trajectory must '
+                    "respect (output_unit 'm' only; the supervisor's)", -0.1, 0.1,
+                    read_only=True),
+            declare(self, 's_max_m', S_MAX_M, 'upper stroke bound s_max in m a trajectory must '
+                    "respect (output_unit 'm' only; the supervisor's)", -0.1, 0.5,
+                    read_only=True))
+        self.follower = TrajectoryFollower(*(bounds_m if self.output_unit == 'm' else bounds))
+        self.n_trajectories = 0
+        """Trajectories accepted on arrival."""
+        self.n_refused = 0
+        """Trajectories refused."""
+        self.last_refusal = ''
+        """The reason of the last refusal ('' while none was)."""
         args = (kind, duration, 1.0 / self.rate_hz, amplitude, seed, knots, freq, step, csv)
         signal = reference_signal(*args)
         if kind != 'csv' and offset != 0.0:
@@ -99,28 +138,58 @@ class Reference(Node):
         self.pub = self.create_publisher(JointState, itf.TOPIC_REFERENCE, CONTROL_PUBLISHER_QOS)
         self._t0 = None
         self.finished = False
+        self.create_subscription(JointTrajectory, itf.TOPIC_TRAJECTORY, self.on_trajectory,
+                                 CONTROL_QOS)
         self.timer = self.create_timer(1.0 / self.rate_hz, self.tick)
         ParamGuard(self, lambda values: None, self._apply)
 
     def _apply(self, values, changed):
         self.loop = bool(values['loop'])
 
+    def _family(self, now):
+        """Return ``(t, theta_d, theta_d_dot)`` of the precomputed family at ``now``."""
+        if self._t0 is None:
+            self._t0 = now
+        t = (now - self._t0).nanoseconds * 1e-9
+        k = int(round(t * self.rate_hz))
+        n = len(self.theta_d)
+        if k >= n:
+            self.finished = True
+            if not self.loop:
+                return t, self.theta_d[-1], 0.0      # the last value is held: no rate
+            k = k % n
+        return t, self.theta_d[k], self.theta_d_dot[k]
+
+    def on_trajectory(self, msg):
+        """Take a planner's trajectory, or refuse it whole (WARN with the reason)."""
+        now = self.get_clock().now()
+        t, theta, rate = self._family(now)
+        try:
+            points = itf.decode_trajectory(msg, self.joint_name)
+            start = None if points.stamp_ns == 0 else \
+                t + (points.stamp_ns - now.nanoseconds) * 1e-9
+            self.follower.submit(t, start, points.times_s, points.theta, points.theta_dot,
+                                 theta, rate)
+        except (itf.BadMessage, TrajectoryError) as exc:
+            self.n_refused += 1
+            self.last_refusal = str(exc)
+            self.get_logger().warning(f'trajectory refused: {exc}; the running motion '
+                                      'continues')
+            return
+        self.n_trajectories += 1
+
     def tick(self):
         """Publish the reference sample for the present time."""
         now = self.get_clock().now()
-        if self._t0 is None:
-            self._t0 = now
-        k = int(round((now - self._t0).nanoseconds * 1e-9 * self.rate_hz))
-        n = len(self.theta_d)
-        rate = None
-        if k >= n:
-            self.finished = True
-            if self.loop:
-                k = k % n
-            else:
-                k, rate = n - 1, 0.0          # the last value is held: no rate
-        fields = itf.encode_reference(self.theta_d[k],
-                                      self.theta_d_dot[k] if rate is None else rate)
+        t, theta_d, rate = self._family(now)
+        n_refused = self.follower.n_refused
+        theta_d, rate = self.follower.sample(t, theta_d, rate)
+        if self.follower.n_refused != n_refused:          # refused at its (later) start
+            self.n_refused += 1
+            self.last_refusal = self.follower.last_refusal
+            self.get_logger().warning(f'trajectory refused {self.last_refusal}; the running '
+                                      'motion continues')
+        fields = itf.encode_reference(theta_d, rate)
         self.pub.publish(joint_state(now.to_msg(), [self.joint_name], **fields))
 
 
