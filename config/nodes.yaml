@@ -41,8 +41,12 @@ reference:
     offset_m: 0.0025
     offset_rad: 0.0
     rate_hz: 1000.0
+    s_max_m: 0.03
+    s_min_m: -0.002
     seed: 0
     step_period_s: 3.0
+    theta_max_rad: 1.2
+    theta_min_rad: -1.2
 
 excitation:
   ros__parameters:

@@ -239,7 +239,7 @@ def test_decode_trajectory_picks_the_joint_column_and_ignores_the_others():
     (['elbow'], [(1.0, [0.1], [0.0, 0.0])], 'point 0 has 2 velocities'),
     (['elbow'], [(1.0, [0.1], [0.0]), (2.0, [0.2], [])], '1 of 2 points give velocities'),
 ])
-def test_decode_trajectory_refuses_a_message_it_cannot_read_naming_the_problem(names, points,
-                                                                              why):
+def test_decode_trajectory_refuses_a_message_it_cannot_read_naming_the_problem(
+        names, points, why):
     with pytest.raises(itf.BadMessage, match=why):
         itf.decode_trajectory(_msg(names, points), 'elbow')
