@@ -73,7 +73,7 @@ setup(
     zip_safe=True,
     author='hasel_ssm_ros contributors',
     maintainer='hasel_ssm_ros maintainers',
-    maintainer_email='maintainers@hasel-ssm-ros.example',
+    maintainer_email='maintainers@users.noreply.haselssmros.example',
     keywords=['ROS', 'HASEL', 'spectral submanifold', 'reduced-order model'],
     classifiers=[
         'Intended Audience :: Developers',
