@@ -31,9 +31,15 @@ hasel_ssm_ros.nodes.<executable> --ros-args ...`` with the whole environment pas
         params_file: sim.yaml   # optional: a --params-file (relative to the graph file)
         remappings: {joint_states: /elbow/encoder}   # optional: from -> to
 
-Run ``bringup graph.yaml [--layout composed|isolated] [--duration S] [--params-file F]...``
+Run ``bringup graph.yaml [--layout composed|isolated] [--duration S] [--params-file F]...
+[--joints elbow,wrist [--model-params DIR | --model-params F1 --model-params F2 ...]]``
 (each ``--params-file`` goes to every node, after the graph's and the node's own, e.g. the
-trainer's params file for ``feedforward``); SIGINT stops it (the
+trainer's params file for ``feedforward``).  ``--joints`` starts the graph once per joint,
+each copy under the namespace ``/<joint>`` (before a node's own namespace) with ``joint_name``
+set to the joint (unless the node sets it); ``--model-params`` gives each joint's nodes its
+own trainer params file: a directory holding ``<joint>.yaml`` for every joint, or one file per
+joint in the order of ``--joints`` (the trainer writes ``/**/feedforward:``, which applies
+under any namespace; see :func:`joint_model_files`).  SIGINT stops it (the
 children get SIGINT, then SIGKILL after a grace period).  A bad file is refused with one line
 naming the problem, before anything starts; so is a composed graph whose nodes of one namespace
 disagree on a shared parameter (``V_max_V``, ``dV_max_V``, ``T_s_s``, ``joint_name``).
@@ -42,9 +48,10 @@ disagree on a shared parameter (``V_max_V``, ``dV_max_V``, ``T_s_s``, ``joint_na
 from __future__ import annotations
 
 import argparse
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 import importlib
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -210,6 +217,125 @@ def parse_graph(data, base_dir: str = '.', where: str = 'graph') -> tuple:
     return layout, specs
 
 
+JOINT_NAME = re.compile(r'[A-Za-z][A-Za-z0-9_]*')
+"""A joint name: a valid ROS name token, so ``/<joint>`` is a valid namespace."""
+
+
+def parse_joints(text) -> List[str]:
+    """
+    Return the joint list of ``joints:=[elbow, wrist]`` (launch) or ``--joints elbow,wrist``.
+
+    Parameters
+    ----------
+    text : str or list of str
+        A YAML flow list, a comma-separated list, or a list; '' or '[]' is no joints.
+
+    Raises
+    ------
+    GraphError
+        A name that is not a ROS name token, or a joint named twice.
+
+    """
+    if isinstance(text, str):
+        stripped = text.strip()
+        if stripped.startswith('['):
+            try:
+                items = yaml.safe_load(stripped)
+            except yaml.YAMLError:
+                raise GraphError(f'joints {text!r} is not a list like [elbow, wrist]') from None
+        else:
+            items = stripped.split(',') if stripped else []
+    else:
+        items = text
+    if not isinstance(items, list):
+        raise GraphError(f'joints {text!r} is not a list like [elbow, wrist]')
+    joints = [str(j).strip() for j in items]
+    for joint in joints:
+        if not JOINT_NAME.fullmatch(joint):
+            raise GraphError(f'joint name {joint!r} is not a ROS name token (a letter, then '
+                             'letters, digits or _)')
+    if len(set(joints)) != len(joints):
+        raise GraphError(f'joints {joints} name a joint twice')
+    return joints
+
+
+def joint_model_files(joints: List[str], model_params) -> Dict[str, Optional[str]]:
+    """
+    Return each joint's trainer params file (absolute), or None for every joint.
+
+    Parameters
+    ----------
+    joints : list of str
+        The joints (:func:`parse_joints`).
+    model_params : str or list of str
+        Nothing ('' or []): no model files.  One directory: ``<dir>/<joint>.yaml`` for every
+        joint.  Files (a list, or a YAML flow list as text): one per joint, in the joints'
+        order; a single file therefore only for a single joint (another joint would
+        silently get the first one's model).
+
+    Raises
+    ------
+    GraphError
+        A missing file, a directory without a joint's file, or a count that does not match.
+
+    """
+    paths = model_params
+    if isinstance(paths, str):
+        text = paths.strip()
+        try:
+            paths = (yaml.safe_load(text) if text.startswith('[') else [text]) if text else []
+        except yaml.YAMLError:
+            raise GraphError(f'model params {model_params!r} is not a list like [a.yaml, '
+                             'b.yaml]') from None
+    if not isinstance(paths, list):
+        raise GraphError(f'model params {model_params!r} is not a file, directory or list')
+    paths = [str(p) for p in paths]
+    if not paths:
+        return dict.fromkeys(joints)
+    if len(paths) == 1 and os.path.isdir(paths[0]):
+        files = {j: os.path.join(paths[0], f'{j}.yaml') for j in joints}
+    elif len(paths) != len(joints):
+        raise GraphError(f'{len(paths)} model params files for {len(joints)} joints {joints} '
+                         '(give one per joint, in their order, or a directory of '
+                         '<joint>.yaml)')
+    else:
+        files = dict(zip(joints, paths))
+    for joint, path in files.items():
+        if not os.path.isfile(path):
+            raise GraphError(f'model params of joint {joint!r}: {path} does not exist')
+    return {joint: os.path.abspath(path) for joint, path in files.items()}
+
+
+def for_joints(specs: List[NodeSpec], joints: List[str],
+               model_files: Optional[Dict[str, Optional[str]]] = None) -> List[NodeSpec]:
+    """
+    Return the graph ``specs`` once per joint, each copy under ``/<joint>``.
+
+    Parameters
+    ----------
+    specs : list of NodeSpec
+        One joint's graph.
+    joints : list of str
+        The joints.
+    model_files : dict, optional
+        Joint -> its trainer params file (:func:`joint_model_files`), given to that joint's
+        nodes after their other params files.
+
+    """
+    out = []
+    for joint in joints:
+        model = (model_files or {}).get(joint)
+        for spec in specs:
+            inner = (spec.namespace or '').strip('/')
+            params = dict(spec.parameters)
+            params.setdefault('joint_name', joint)
+            out.append(replace(spec, namespace=f'/{joint}' + (f'/{inner}' if inner else ''),
+                               parameters=params,
+                               extra_params_files=list(spec.extra_params_files)
+                               + ([model] if model else [])))
+    return out
+
+
 class IsolatedGraph:
     """
     One OS process per node.
@@ -372,6 +498,12 @@ def main(argv=None) -> int:
     parser.add_argument('--params-file', action='append', default=[], metavar='FILE',
                         help="a --params-file for every node, after the graph's own (for "
                         "example the trainer's params file); may be repeated")
+    parser.add_argument('--joints', default='', metavar='J1,J2',
+                        help='start the graph once per joint, under /<joint> each (a comma '
+                        'list or [elbow, wrist])')
+    parser.add_argument('--model-params', action='append', default=[], metavar='PATH',
+                        help="with --joints: each joint's trainer params file, one per joint "
+                        'in order (repeat the option), or a directory of <joint>.yaml')
     args = parser.parse_args(argv)
     try:
         layout, specs = load_graph(args.graph)
@@ -380,6 +512,12 @@ def main(argv=None) -> int:
                 raise GraphError(f'--params-file {path} does not exist')
         for spec in specs:
             spec.extra_params_files = [os.path.abspath(p) for p in args.params_file]
+        joints = parse_joints(args.joints)
+        if args.model_params and not joints:
+            raise GraphError('--model-params needs --joints (one model per joint; for one '
+                             'graph without namespaces use --params-file)')
+        if joints:
+            specs = for_joints(specs, joints, joint_model_files(joints, args.model_params))
     except GraphError as exc:
         print(f'bringup: {exc}', file=sys.stderr)
         return 2

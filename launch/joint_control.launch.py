@@ -25,8 +25,15 @@ writes (needed for ff and ff+fb); ``gains_params`` an optional params YAML for p
 limits, see config/nodes.yaml) is the same in all of them.  Keep node-name sections out of it:
 they would beat the launch's own parameter dicts (rcl precedence).
 The same graph can be started without ``launch`` by ``bringup`` (see config/sim_graph.yaml).
+
+Many joints: ``joints:=[elbow, wrist]`` starts the graph once per joint, under the namespace
+``<joint>`` (inside ``namespace`` when that is set), with ``joint_name`` set to the joint;
+``model_params`` is then a directory holding the trainer's ``<joint>.yaml`` for every joint or
+a list ``[elbow.yaml, wrist.yaml]`` in the joints' order (the trainer writes
+``/**/feedforward:``, which applies under any namespace).  ``bringup --joints`` does the same.
 """
 
+from hasel_ssm_ros.bringup import joint_model_files, parse_joints
 from launch import LaunchDescription
 from launch.actions import DeclareLaunchArgument, OpaqueFunction
 from launch.substitutions import LaunchConfiguration
@@ -40,6 +47,18 @@ def _nodes(context):
     gains = LaunchConfiguration('gains_params').perform(context)
     shared = LaunchConfiguration('params_file').perform(context)
     first = [shared] if shared else []
+    joints = parse_joints(LaunchConfiguration('joints').perform(context))
+    if not joints:
+        return _joint_nodes(mode, ns, model, gains, first)
+    models = joint_model_files(joints, model)
+    nodes = []
+    for joint in joints:
+        nodes += _joint_nodes(mode, f'{ns.rstrip("/")}/{joint}' if ns else joint,
+                              models[joint] or '', gains, first + [{'joint_name': joint}])
+    return nodes
+
+
+def _joint_nodes(mode, ns, model, gains, first):
     common = {'package': 'hasel_ssm_ros', 'namespace': ns, 'output': 'screen'}
     nodes = [Node(executable='joint_sim', parameters=first, **common),
              Node(executable='clutch_scheduler', parameters=first + [{'mode': mode}],
@@ -61,14 +80,18 @@ def _nodes(context):
 
 
 def generate_launch_description():
-    """Return the launch description (arguments: mode, namespace, model/gains params)."""
+    """Return the launch description (arguments: mode, namespace, joints, params files)."""
     return LaunchDescription([
         DeclareLaunchArgument('mode', default_value='ff+fb',
                               description='ff, fb, ff+fb or open_loop'),
         DeclareLaunchArgument('namespace', default_value='',
                               description='namespace of the whole joint'),
+        DeclareLaunchArgument('joints', default_value='',
+                              description='joints, one graph and namespace each: [elbow, '
+                              'wrist]; empty = one joint under namespace'),
         DeclareLaunchArgument('model_params', default_value='',
-                              description='trainer params YAML for feedforward'),
+                              description='trainer params YAML for feedforward; with joints: '
+                              'a directory of <joint>.yaml or a list, one per joint'),
         DeclareLaunchArgument('gains_params', default_value='',
                               description='params YAML for pi_feedback (gains)'),
         DeclareLaunchArgument('params_file', default_value='',
