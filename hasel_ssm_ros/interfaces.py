@@ -344,6 +344,10 @@ def encode_reference(theta_d: float, theta_d_dot: float) -> dict:
     return {'position': [float(theta_d)], 'velocity': [float(theta_d_dot)]}
 
 
+MAX_TRAJECTORY_POINTS = 10_000
+"""Most points a ``trajectory`` message may have (10 s at 1 kHz); more are refused unread."""
+
+
 class TrajectoryPoints(NamedTuple):
     """
     The points of one joint in a ``trajectory`` message (:func:`decode_trajectory`).
@@ -385,7 +389,8 @@ def decode_trajectory(msg, joint_name: str) -> TrajectoryPoints:
     Raises
     ------
     BadMessage
-        ``joint_names`` without the joint (or with it twice), no points, a point whose
+        ``joint_names`` without the joint (or with it twice), no points or more than
+        :data:`MAX_TRAJECTORY_POINTS`, a point whose
         positions are not one per joint, or whose velocities are neither none nor one per
         joint, or velocities on some points only.
 
@@ -396,6 +401,9 @@ def decode_trajectory(msg, joint_name: str) -> TrajectoryPoints:
         raise BadMessage(f'joint_names {_names(names)} {what} {joint_name!r}')
     if len(msg.points) == 0:
         raise BadMessage('the trajectory has no points')
+    if len(msg.points) > MAX_TRAJECTORY_POINTS:
+        raise BadMessage(f'the trajectory has {len(msg.points)} points, at most '
+                         f'{MAX_TRAJECTORY_POINTS}')
     col = names.index(joint_name)
     times, theta, theta_dot = [], [], []
     for k, point in enumerate(msg.points):

@@ -68,3 +68,10 @@ def test_bad_arguments_are_refused():
         reference_signal('sine', -1.0)
     with pytest.raises(ValueError, match='cannot read'):
         reference_signal('csv', 1.0, csv_path='/nonexistent.csv')
+
+
+def test_hold_plays_zero_with_zero_rate():
+    from hasel_ssm_ros.control.references import reference_velocity
+    th = reference_signal('hold', 2.0, 1e-3, 0.3, seed=4)
+    assert th.size == 2001 and np.all(th == 0.0)
+    assert np.all(reference_velocity('hold', 2.0, 1e-3, 0.3) == 0.0)

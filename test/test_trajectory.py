@@ -108,6 +108,12 @@ def test_segment_range_finds_the_cubic_extremum():
     grid = [path.sample(t)[0] for t in np.linspace(0.0, 1.0, 10001)]
     assert lo == pytest.approx(min(grid), abs=1e-7) and hi == pytest.approx(max(grid), abs=1e-7)
     assert hi > 0.09 and lo < -0.09
+    for theta_dot in ([0.0, 0.0], [2.0, 0.0], [0.0, -3.0]):      # quadratic and flat cubics
+        path = HermitePath(np.array([0.0, 0.5]), np.array([0.2, 0.4]), np.array(theta_dot))
+        grid = [path.sample(t)[0] for t in np.linspace(0.0, 0.5, 5001)]
+        lo, hi = path.segment_range(0)
+        assert lo == pytest.approx(min(grid), abs=1e-7)
+        assert hi == pytest.approx(max(grid), abs=1e-7)
 
 
 @pytest.mark.parametrize('times, theta, rates, why', [
@@ -235,6 +241,8 @@ def test_decode_trajectory_picks_the_joint_column_and_ignores_the_others():
     (['wrist'], [(1.0, [0.1], [])], "do not include 'elbow'"),
     (['elbow', 'elbow'], [(1.0, [0.1, 0.1], [])], 'name twice'),
     (['elbow'], [], 'no points'),
+    (['elbow'], [(1.0 + k, [0.1], []) for k in range(itf.MAX_TRAJECTORY_POINTS + 1)],
+     'points, at most'),
     (['wrist', 'elbow'], [(1.0, [0.1], [])], 'point 0 has 1 positions for 2 joint_names'),
     (['elbow'], [(1.0, [0.1], [0.0, 0.0])], 'point 0 has 2 velocities'),
     (['elbow'], [(1.0, [0.1], [0.0]), (2.0, [0.2], [])], '1 of 2 points give velocities'),

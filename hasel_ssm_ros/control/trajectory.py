@@ -95,7 +95,7 @@ def pchip_slopes(t_s: Sequence[float], theta: Sequence[float], start_rate: float
             m[k] = 0.0
         else:
             w0, w1 = 2.0 * h[k] + h[k - 1], h[k] + 2.0 * h[k - 1]
-            m[k] = (w0 + w1) / (w0 / d0 + w1 / d1)
+            m[k] = (w0 + w1) * d0 * d1 / (w0 * d1 + w1 * d0)   # (w0 + w1) / (w0/d0 + w1/d1)
     return m
 
 
@@ -160,9 +160,15 @@ class HermitePath:
         a = 2 * q0 + m0 - 2 * q1 + m1
         b = -3 * q0 - 2 * m0 + 3 * q1 - m1
         values = [q0, q1]
-        for s in np.roots([3 * a, 2 * b, m0]) if (a != 0.0 or b != 0.0) else []:
-            if abs(s.imag) < 1e-12 and 0.0 < s.real < 1.0:
-                r = s.real
+        # theta'(s) / h = 3 a s^2 + 2 b s + m0 = 0
+        if a != 0.0:
+            disc = b * b - 3.0 * a * m0
+            roots = [] if disc < 0.0 else [(-b + sign * math.sqrt(disc)) / (3.0 * a)
+                                           for sign in (-1.0, 1.0)]
+        else:
+            roots = [-m0 / (2.0 * b)] if b != 0.0 else []
+        for r in roots:
+            if 0.0 < r < 1.0:
                 values.append(((a * r + b) * r + m0) * r + q0)
         return min(values), max(values)
 
