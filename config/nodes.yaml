@@ -79,6 +79,7 @@ clutch_scheduler:
 safety_supervisor:
   ros__parameters:
     V_min_V: 0.0
+    autostart: true
     clock_timeout_s: 0.05
     command_timeout_s: 0.05
     flood_margin: 15
@@ -91,7 +92,6 @@ safety_supervisor:
     max_speed_m_per_s: 0.5
     max_stamp_lead_s: 0.05
     max_step_m: 0.002
-    reset: false
     s_max_m: 0.03
     s_min_m: -0.002
     theta_max_rad: 1.2
@@ -100,9 +100,13 @@ safety_supervisor:
 
 hardware_bridge:
   ros__parameters:
+    autostart: true
     bind_port: 0
     device_host: 127.0.0.1
     device_port: 47800
+    diagnostics_period_s: 1.0
+    hello_timeout_s: 1.0
+    link_timeout_s: 0.1
     poll_period_s: 0.0005
 
 recorder:
@@ -135,5 +139,4 @@ trainer:
     output_yaml: ''
     params_node_name: /**/feedforward
     push_timeout_s: 5.0
-    retrain: false
     target_node: feedforward

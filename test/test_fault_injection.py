@@ -58,13 +58,12 @@ from hasel_ssm_ros.nodes.common import CONTROL_QOS, control_qos, joint_state
 from hasel_ssm_ros.plant.joint import JointParams
 import numpy as np
 import pytest
-from rcl_interfaces.srv import SetParameters
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
-from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
+from std_srvs.srv import Trigger
 
 DOMAIN = 91
 TIMEOUT_S = 0.05          # the safety_supervisor's default watchdog timeouts
@@ -147,8 +146,7 @@ class Probe(Node):
         self.js_pub = self.create_publisher(JointState, itf.TOPIC_JOINT_STATES, CONTROL_QOS)
         self.req_pub = self.create_publisher(JointState, itf.TOPIC_MUSCLE_REQUEST,
                                              CONTROL_QOS)
-        self.set_params = self.create_client(SetParameters,
-                                             '/safety_supervisor/set_parameters')
+        self.reset_client = self.create_client(Trigger, '/safety_supervisor/reset')
 
     def take(self):
         """Take everything the 1 kHz subscriptions hold (call it every few ms)."""
@@ -275,19 +273,17 @@ class Probe(Node):
         return first
 
     def reset_supervisor(self):
-        """Ask for a reset through SetParameters; return (successful, reason)."""
-        if not self.set_params.wait_for_service(timeout_sec=1.0):
+        """Ask for a reset through the ~/reset Trigger service; return (success, message)."""
+        if not self.reset_client.wait_for_service(timeout_sec=1.0):
             return False, 'no service'
-        req = SetParameters.Request(parameters=[Parameter('reset', value=True)
-                                                .to_parameter_msg()])
-        future = self.set_params.call_async(req)
+        future = self.reset_client.call_async(Trigger.Request())
         t_end = time.monotonic() + 2.0
         while not future.done() and time.monotonic() < t_end:
             time.sleep(0.01)
         if not future.done():
             return False, 'no answer'
-        res = future.result().results[0]
-        return res.successful, res.reason
+        res = future.result()
+        return res.success, res.message
 
 
 class Rig:

@@ -139,17 +139,17 @@ def test_reset_is_refused_without_fresh_inputs_and_works_with_them(rig):
     _spin(ex, 0.3, bench.sample)
     _spin(ex, 0.5)
     assert sup.sup.state == 'TRIPPED'
-    res = sup.set_parameters([Parameter('reset', value=True)])[0]
-    assert not res.successful and 'no fresh joint state' in res.reason
+    ok, why = sup.reset()
+    assert not ok and 'no fresh joint state' in why
     # with fresh inputs it works: each try right after the bench's samples reached the node
     # (one fresh-clone run: a stall of the process between the last sample and the call made
     # that sample older than the 0.1 s timeout, and the reset was rightly refused)
     for _ in range(20):
         _spin(ex, 0.05, bench.sample)
-        res = sup.set_parameters([Parameter('reset', value=True)])[0]
-        if res.successful:
+        ok, why = sup.reset()
+        if ok:
             break
-    assert res.successful, res.reason
+    assert ok, why
     n = len(bench.cmds)
     _spin(ex, 0.3, bench.sample)
     assert sup.sup.state == 'RUNNING'
@@ -211,7 +211,7 @@ def test_a_reset_right_after_the_first_sane_sample_does_not_jump(ros):
     bench.js.publish(joint_state(bench.get_clock().now().to_msg(), ['elbow'], [0.1]))
     while not (sup.sup._theta == 0.1) and time.monotonic() < t_end:  # that sample, no more
         ex.spin_once(timeout_sec=0.001)
-    assert sup.set_parameters([Parameter('reset', value=True)])[0].successful
+    assert sup.reset()[0]
     n = len(bench.cmds)
     _spin(ex, 0.2, bench.sample)
     _drain(ex, bench)
@@ -259,8 +259,8 @@ def test_a_frozen_clock_trips_it_when_a_controller_dies(ros):
     assert bench.cmds[-1][1].effort[0] == 0.0 and bench.cmds[-1][1].position[0] == 0.0
     errors = [s for d in bench.diag for s in d.status if s.level == DiagnosticStatus.ERROR]
     assert errors and 'node clock stopped' in errors[-1].message
-    res = sup.set_parameters([Parameter('reset', value=True)])[0]
-    assert not res.successful and 'not advancing' in res.reason
+    ok, why = sup.reset()
+    assert not ok and 'not advancing' in why
 
 
 def test_a_second_publisher_on_muscle_command_trips_it_and_is_named(ros):

@@ -178,8 +178,8 @@ def test_a_pi_feedback_with_another_dv_max_keeps_the_supervisor_in_the_safe_stat
         errors = [s for d in bench.diag for s in d.status if s.level == DiagnosticStatus.ERROR
                   and s.name.startswith('/j/safety_supervisor')]
         assert errors and errors[-1].message == reason and '\n' not in reason
-        res = sup.set_parameters([Parameter('reset', value=True)])[0]
-        assert not res.successful and 'dV_max_V 20.0' in res.reason
+        ok, why = sup.reset()
+        assert not ok and 'dV_max_V 20.0' in why
         assert sup.sup.state == 'TRIPPED'
     finally:
         proc.terminate()
@@ -202,7 +202,7 @@ def test_a_pi_feedback_with_the_same_limits_lets_the_supervisor_run(ros, tmp_pat
     assert sup.peer_check.mismatch is None and sup.sup.trip_reason is None
     assert _spin(ex, lambda: sup.sup.state == 'RUNNING' and any(
         m.effort[0] == 3000.0 for m in bench.cmds), 5.0, bench.sample)   # 3 kV in one step
-    assert sup.set_parameters([Parameter('reset', value=True)])[0].successful
+    assert sup.reset()[0]
 
 
 def test_without_a_pi_feedback_the_supervisor_warns_once_and_runs(ros):

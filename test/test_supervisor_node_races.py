@@ -155,8 +155,8 @@ class SupervisorNodeMachine(RuleBasedStateMachine):
 
     @rule()
     def reset(self):
-        res = self.sup.set_parameters([Parameter('reset', value=True)])[0]
-        self.log.append(f'reset -> {res.successful} {res.reason}')
+        ok, why = self.sup.reset()
+        self.log.append(f'reset -> {ok} {why}')
         self._check()
 
     @rule()

@@ -40,6 +40,11 @@ the safe state, so no command rises by more than ``dV_max`` over the previous pu
   (steady time);
 * leaving the trip needs :meth:`Supervisor.reset` with fresh, sane inputs, a running node
   clock, and the safe state handed out since the trip;
+* :meth:`Supervisor.hold` (the node's lifecycle: unconfigured or inactive) makes it output
+  the safe state as a trip does, with the watchdogs paused (the inputs may stop while it is
+  inactive), until :meth:`Supervisor.release`, after which it waits (safe state) for a fresh
+  joint state and request as at start; a hold is no fault and does not latch, and a trip
+  latches through it (inputs that come while it holds are still checked);
 * a message whose stamp lies in the future by more than ``max_stamp_lead_s``, in the past by
   more than its timeout (stale data: a replayed or delayed source), or before the newest one
   already taken, is ignored and counted (not acted on); a source that sends only such
@@ -59,6 +64,7 @@ from hasel_ssm_ros.control.safety import SAFE_COMMAND, SafetyLimits, SafetyStage
 WAITING = 'WAITING'
 RUNNING = 'RUNNING'
 TRIPPED = 'TRIPPED'
+INACTIVE = 'INACTIVE'
 
 
 @dataclass(frozen=True)
@@ -153,13 +159,16 @@ class Supervisor:
         self._safe_out_s: Optional[float] = None  # steady time the safe state last went out
         self._clock: Optional[Tuple[float, float]] = None  # (node s, steady s) at the last tick
         self._stalled_s = 0.0                # steady time the ticks saw the node clock still
+        self.hold_reason: Optional[str] = None
 
     # ------------------------------------------------------------------ state
     @property
     def state(self) -> str:
-        """Return ``WAITING``, ``RUNNING`` or ``TRIPPED``."""
+        """Return ``WAITING``, ``RUNNING``, ``TRIPPED`` or ``INACTIVE`` (held)."""
         if self.trip_reason is not None:
             return TRIPPED
+        if self.hold_reason is not None:
+            return INACTIVE
         if self._joint_rx_s is None or self._request_rx_s is None:
             return WAITING
         return RUNNING
@@ -188,6 +197,26 @@ class Supervisor:
             self.trip_reason = reason
             self.trip_time_s = now_s
             self.stage.trip(reason)
+
+    def hold(self, reason: str):
+        """
+        Output the safe state until :meth:`release` (not a fault); call :meth:`tick` next.
+
+        Parameters
+        ----------
+        reason : str
+            Why (e.g. the lifecycle state), kept in :attr:`hold_reason`.
+
+        """
+        self.hold_reason = reason
+
+    def release(self):
+        """Leave the hold: WAITING until a fresh joint state and request (a trip latches)."""
+        self.hold_reason = None
+        self._joint_rx_s = None          # the watchdogs re-arm on inputs taken after this
+        self._request_rx_s = None
+        self._clock = None               # the clock check restarts from the next tick
+        self._stalled_s = 0.0
 
     def _out(self, cmd: SideCommand) -> SideCommand:
         """Hand ``cmd`` out for publication: it becomes the slew reference."""
@@ -283,7 +312,8 @@ class Supervisor:
             return None
         self._request_stamp_s = stamp_s
         self._request_rx_s = now_s
-        self._check_watchdogs(now_s)
+        if self.hold_reason is None:
+            self._check_watchdogs(now_s)
         if self.state != RUNNING:
             return self._out(SAFE_COMMAND)
         applied = self.stage.apply(cmd, self._theta).command
@@ -387,9 +417,10 @@ class Supervisor:
             stands).
 
         """
-        if steady_s is not None:
-            self._check_clock(now_s, steady_s)
-        self._check_watchdogs(now_s)
+        if self.hold_reason is None:
+            if steady_s is not None:
+                self._check_clock(now_s, steady_s)
+            self._check_watchdogs(now_s)
         if self.state == RUNNING:
             self._safe_out_s = None
             return None

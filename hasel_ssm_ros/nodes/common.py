@@ -35,6 +35,7 @@ import tempfile
 import time
 from typing import Callable, Dict, Optional
 
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from hasel_ssm_ros.interfaces import BadMessage, joint_state_fields, stamp_to_ns
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 SetParametersResult)
@@ -331,6 +332,61 @@ def subscribe(node: Node, topic: str, decode: Callable, callback: Callable,
     return node.create_subscription(JointState, topic, on_message, qos)
 
 
+TOPIC_DIAGNOSTICS = '/diagnostics'
+"""Where every node's ``diagnostic_msgs/DiagnosticArray`` goes (the ROS convention)."""
+
+OK = DiagnosticStatus.OK
+WARN = DiagnosticStatus.WARN
+ERROR = DiagnosticStatus.ERROR
+
+
+class Diagnostics:
+    """
+    Publish one status of a node on ``/diagnostics``.
+
+    The status is named ``<fully qualified node name>: <what>``, so a monitor (and the tests)
+    tells the nodes and their concerns apart; the header stamp is the node clock's.
+
+    Parameters
+    ----------
+    node : Node
+        The publishing node.
+    what : str
+        The concern (``safety``, ``device``, ``model``).
+    hardware_id : str
+        The joint (or device) the status is about.
+
+    """
+
+    def __init__(self, node: Node, what: str, hardware_id: str):
+        """Create the ``/diagnostics`` publisher (depth 10)."""
+        self._node = node
+        self.name = f'{node.get_fully_qualified_name()}: {what}'
+        self.hardware_id = hardware_id
+        self.pub = node.create_publisher(DiagnosticArray, TOPIC_DIAGNOSTICS, 10)
+
+    def publish(self, level: int, message: str, values=()):
+        """
+        Publish one status.
+
+        Parameters
+        ----------
+        level : int
+            ``DiagnosticStatus.OK``, ``WARN`` or ``ERROR``.
+        message : str
+            What holds (one line).
+        values : iterable of (str, object), optional
+            Key/value pairs (values are sent as ``str``).
+
+        """
+        status = DiagnosticStatus(level=level, name=self.name, hardware_id=self.hardware_id,
+                                  message=message,
+                                  values=[KeyValue(key=str(k), value=str(v)) for k, v in values])
+        msg = DiagnosticArray(status=[status])
+        msg.header.stamp = self._node.get_clock().now().to_msg()
+        self.pub.publish(msg)
+
+
 def publishers_of(node: Node, topic: str) -> list:
     """
     Return the fully qualified names of the nodes publishing on ``topic`` (graph API).
@@ -567,7 +623,8 @@ def run(node_class, args=None) -> int:
     return 0
 
 
-__all__ = ['CONTROL_PUBLISHER_QOS', 'CONTROL_QOS', 'control_qos', 'declare', 'init_or_explain',
+__all__ = ['CONTROL_PUBLISHER_QOS', 'CONTROL_QOS', 'control_qos', 'declare', 'Diagnostics',
+           'ERROR', 'init_or_explain', 'OK', 'TOPIC_DIAGNOSTICS', 'WARN',
            'joint_state', 'make_executor', 'Parameter', 'ParameterError', 'ParamGuard',
            'publishers_of', 'RejectCounter', 'remember_by_stamp', 'run', 'spin_nodes',
            'subscribe', 'USE_SIM_TIME']

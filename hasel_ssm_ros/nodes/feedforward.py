@@ -30,6 +30,11 @@ above 60 s on the image of ``g``, a dict mixing the two model types, more than
 range, units other than V -> ``output_unit``) is refused with the reason and the model in
 force stays.  Empty = no model (``V_ff = 0``, at once).
 
+No silent zero: without a model the node logs one WARN line (at start-up, and again each time
+a model is cleared) and its status on ``/diagnostics`` (``<node>: model``, every second and
+at every change) is WARN, ``V_ff = 0: no model (parameter model is empty)``; it is OK, naming
+the ``model_type`` and order, once a model is in force.
+
 The checks run in the parameter callback, on the control thread, and are bounded: the length
 first, in O(1) (an oversized value is refused in about 0.05 ms), then at most
 ``MAX_JSON_CHARS`` characters parsed and a fixed 2001-point monotonicity check (under 1 ms
@@ -60,13 +65,17 @@ import threading
 from hasel_ssm_ros import interfaces as itf
 from hasel_ssm_ros.control.stages import FeedforwardStage, ModelLoader
 from hasel_ssm_ros.model.rate_aware import model_from_parameter, model_type_of
-from hasel_ssm_ros.nodes.common import (CONTROL_PUBLISHER_QOS, declare, joint_state, ParamGuard,
-                                        RejectCounter, run, subscribe)
+from hasel_ssm_ros.nodes.common import (CONTROL_PUBLISHER_QOS, declare, Diagnostics,
+                                        joint_state, OK, ParamGuard, RejectCounter, run,
+                                        subscribe, WARN)
 from hasel_ssm_ros.nodes.shared_limits import declare_layout, declare_shared_limits
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
 _UNCHANGED = object()
+
+NO_MODEL_TEXT = 'V_ff = 0: no model (parameter model is empty)'
+"""The WARN line and diagnostics message of a feedforward node without a model."""
 
 
 class Feedforward(Node):
@@ -93,8 +102,7 @@ class Feedforward(Node):
         except ValueError as exc:
             raise ValueError(f'parameter model: {exc}') from None
         if model is None:
-            self.get_logger().warning('no model (parameter model is empty): V_ff = 0 until '
-                                      'one is set')
+            self.get_logger().warning(f'{NO_MODEL_TEXT} until one is set')
         else:
             lo, hi = sorted((model.predict(model.u_min), model.predict(model.u_max)))
             self.get_logger().info(
@@ -116,7 +124,22 @@ class Feedforward(Node):
         self._candidate = _UNCHANGED
         self._count_lock = threading.Lock()
         self._loader = ModelLoader(self.stage, self._on_model_swapped)
+        self.diag = Diagnostics(self, 'model', self.joint_name)
+        self.create_timer(1.0, self.publish_diagnostics)
         ParamGuard(self, self._check, self._apply)
+        self.publish_diagnostics()
+
+    def publish_diagnostics(self):
+        """Publish the model status: WARN without a model (V_ff = 0), OK with one."""
+        model = self.stage.model
+        if model is None:
+            self.diag.publish(WARN, NO_MODEL_TEXT, (('model_type', ''),
+                                                    ('n_model_updates', self.n_model_updates)))
+        else:
+            self.diag.publish(OK, f'model in force: model_type {model_type_of(model)}, order '
+                              f'{model.order}', (('model_type', model_type_of(model)),
+                                                 ('order', model.order),
+                                                 ('n_model_updates', self.n_model_updates)))
 
     def _check(self, values):
         model = model_from_parameter(values['model'], build=False)
@@ -133,7 +156,8 @@ class Feedforward(Node):
         self._loader.submit(model)
         if model is None:
             self._count_update()
-            self.get_logger().info('model cleared: V_ff = 0')
+            self.get_logger().warning(f'model cleared: {NO_MODEL_TEXT}')
+            self.publish_diagnostics()
 
     def _count_update(self):
         with self._count_lock:
@@ -151,6 +175,7 @@ class Feedforward(Node):
                                f'{_tau_text(model)}, order {model.order}, n_grid '
                                f'{model.n_grid}; inverse table built in '
                                f'{1e3 * detail:.1f} ms off the control path)')
+        self.publish_diagnostics()
 
     def wait_for_model(self, timeout_s: float = 5.0) -> bool:
         """

@@ -35,29 +35,53 @@ encoder angle in rad): with ``muscles: single`` the node refuses to start (one l
 2).  Mapping the muscle onto the right channel would send a clutch bit to a rig that has no
 clutch and publish an encoder angle where the graph expects a stroke in m; a single-muscle
 rig needs its own protocol fields (a displacement sensor, one channel).
+
+It is a managed node (:class:`~hasel_ssm_ros.nodes.lifecycle.ManagedNode`): *configure* opens
+the socket, sends HELLO and waits up to ``hello_timeout_s`` for the device's INFO (no answer,
+or a socket that cannot be opened, is a FAILURE naming the address: the node stays
+unconfigured and *configure* can be asked again); once configured its SAMPLEs are read and
+published; *activate* forwards ``muscle_command`` to the device; *deactivate* sends one safe
+COMMAND (0 V, clutches released) at once and forwards nothing more (dropped commands are
+counted); *cleanup* and *shutdown* send the safe COMMAND (when active) and close the socket.
+With ``autostart`` (default true) it configures and activates itself at start.
+
+Every ``diagnostics_period_s`` it publishes ``/diagnostics`` (``<node>: device``): link up (a
+SAMPLE within ``link_timeout_s``), the round-trip latency (a COMMAND sent until the first
+SAMPLE that echoes its sequence: the last and the largest since the previous status), the
+loss (sequence numbers skipped over those expected), the device status bits and the lifecycle
+state; OK when active with the link up and no status bit, WARN while unconfigured or inactive
+(or with WATCHDOG, OVERRUN, RX_ERROR), ERROR for a link down once configured, a failed
+configure (its cause), or a fault bit.
 """
+
+import time
 
 from hasel_ssm_ros import interfaces as itf
 from hasel_ssm_ros.device.client import BridgeClient
 from hasel_ssm_ros.device.protocol import (DEFAULT_COUNTS_PER_REV, ProtocolError,
                                            STATUS_ENCODER_FAULT, STATUS_ESTOP, status_names,
                                            STATUS_OVER_VOLTAGE, STATUS_WATCHDOG)
-from hasel_ssm_ros.nodes.common import (CONTROL_PUBLISHER_QOS, declare, joint_state, ParamGuard,
-                                        RejectCounter, run, subscribe)
+from hasel_ssm_ros.nodes.common import (CONTROL_PUBLISHER_QOS, declare, Diagnostics, ERROR,
+                                        joint_state, OK, ParamGuard, RejectCounter, run,
+                                        subscribe, WARN)
+from hasel_ssm_ros.nodes.lifecycle import ManagedNode
 from hasel_ssm_ros.nodes.shared_limits import declare_layout, declare_shared_limits
-from rclpy.node import Node
+from rclpy.clock import Clock, ClockType
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
 #: Status bits reported on ``plant_fault`` (WATCHDOG only after a sample without it).
 FAULT_BITS = STATUS_ESTOP | STATUS_OVER_VOLTAGE | STATUS_ENCODER_FAULT
 
+#: Sent COMMAND sequences remembered for the round-trip latency.
+MAX_PENDING_COMMANDS = 1000
 
-class HardwareBridge(Node):
+
+class HardwareBridge(ManagedNode):
     """The hardware bridge node (see the module docstring)."""
 
     def __init__(self, **kwargs):
-        """Declare the parameters, open the socket, greet the device."""
+        """Declare the parameters; autostart (configure: open the socket, greet the device)."""
         super().__init__('hardware_bridge', **kwargs)
         self.joint_name = declare_shared_limits(self, 'joint_name')['joint_name']
         self.muscles, self.output_unit = declare_layout(self)
@@ -66,44 +90,163 @@ class HardwareBridge(Node):
                              '(doc/protocol.md) drives an antagonistic joint (two muscles, two '
                              'clutches, an encoder angle): hardware_bridge needs muscles: '
                              'antagonistic')
-        host = declare(self, 'device_host', '127.0.0.1', 'IPv4 address of the DAQ',
-                       read_only=True)
-        port = declare(self, 'device_port', 47800, 'UDP port of the DAQ', 1, 65535,
-                       read_only=True)
-        bind_port = declare(self, 'bind_port', 0, 'local UDP port (0 = any)', 0, 65535,
+        self.host = declare(self, 'device_host', '127.0.0.1', 'IPv4 address of the DAQ',
                             read_only=True)
-        poll = declare(self, 'poll_period_s', 0.0005, 'socket polling period in s', 1e-5, 0.1,
-                       read_only=True)
+        self.port = declare(self, 'device_port', 47800, 'UDP port of the DAQ', 1, 65535,
+                            read_only=True)
+        self.bind_port = declare(self, 'bind_port', 0, 'local UDP port (0 = any)', 0, 65535,
+                                 read_only=True)
+        self.poll_s = declare(self, 'poll_period_s', 0.0005, 'socket polling period in s',
+                              1e-5, 0.1, read_only=True)
+        self.hello_timeout_s = declare(
+            self, 'hello_timeout_s', 1.0, 'configure waits this long in s for the device to '
+            'answer HELLO (no answer: configure fails)', 0.01, 60.0, read_only=True)
+        self.link_timeout_s = declare(
+            self, 'link_timeout_s', 0.1, 'link down (diagnostics ERROR) after this long in s '
+            'without a SAMPLE', 1e-3, 60.0, read_only=True)
+        diag_s = declare(self, 'diagnostics_period_s', 1.0, 'period in s of the device status '
+                         'on /diagnostics', 0.05, 60.0, read_only=True)
+        self.declare_autostart()
         ParamGuard(self)                  # every parameter is read-only; use_sim_time too
         self.counts_per_rev = DEFAULT_COUNTS_PER_REV
-        self.client = BridgeClient((host, port), ('0.0.0.0', bind_port))
+        self.client = None
         self._names = itf.muscle_names(self.joint_name, self.muscles)
         self.reject = RejectCounter(self)
         self.n_outputs_off = 0
+        self.n_dropped_inactive = 0
+        self._active = False
         self._commanded = False        # a sample without WATCHDOG was seen
         self._fault_sent_ns = None
+        self._last_stamp_ns = 0
+        self._sent = {}                 # COMMAND sequence -> monotonic send time
+        self._latency = (None, None)    # (last, largest since the last status) in s
+        self._last_rx = None            # monotonic time of the last SAMPLE
+        self._loss0 = (0, 0)            # (received, lost) at the last status
+        self.configure_error = None
+        self.timer = None
         self.pub = self.create_publisher(JointState, itf.TOPIC_JOINT_STATES, CONTROL_PUBLISHER_QOS)
         self.fault_pub = self.create_publisher(String, itf.TOPIC_PLANT_FAULT,
                                                CONTROL_PUBLISHER_QOS)
+        self.diag = Diagnostics(self, 'device', self.joint_name)
         subscribe(self, itf.TOPIC_MUSCLE_COMMAND, lambda m: itf.decode_muscles(m, self._names),
                   self._on_command, self.reject)
-        self.client.send_hello()
-        self.timer = self.create_timer(poll, self._poll)
+        self.create_timer(diag_s, self.publish_diagnostics,
+                          clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self.start_up()
+
+    # ------------------------------------------------------------------ lifecycle
+    def on_configure(self, state):
+        """Open the socket, send HELLO, wait for the device's INFO; start reading SAMPLEs."""
+        ret = self.transition('configure', self._configure)
+        self.publish_diagnostics()
+        return ret
+
+    def _configure(self):
+        self._close()
+        where = f'{self.host}:{self.port}'
+        try:
+            client = BridgeClient((self.host, self.port), ('0.0.0.0', self.bind_port))
+        except (OSError, ValueError) as exc:
+            self.configure_error = f'cannot open the UDP socket for the device at {where}: {exc}'
+            return self.configure_error
+        client.send_hello()
+        t_end = time.monotonic() + self.hello_timeout_s
+        while client.device_info is None and time.monotonic() < t_end:
+            client.poll(timeout_s=min(0.01, max(t_end - time.monotonic(), 0.0)))
+        if client.device_info is None:
+            client.close()
+            self.configure_error = (f'no device at {where}: no INFO answered HELLO within '
+                                    f'{self.hello_timeout_s} s (is it powered and connected?)')
+            return self.configure_error
+        self.client = client
+        self.counts_per_rev = client.device_info.counts_per_rev
+        self.configure_error = None
+        self._commanded = False
+        self._last_rx = None
+        self._loss0 = (0, 0)
+        self.timer = self.create_timer(self.poll_s, self._poll)
+        return None
+
+    def on_activate(self, state):
+        """Forward muscle_command to the device from now on."""
+        def step():
+            self._active = True
+        ret = self.transition('activate', step)
+        self.publish_diagnostics()
+        return ret
+
+    def on_deactivate(self, state):
+        """Send the safe COMMAND now; forward nothing more."""
+        ret = self.transition('deactivate', self._stop_commanding)
+        self.publish_diagnostics()
+        return ret
+
+    def on_cleanup(self, state):
+        """Close the socket."""
+        ret = self.transition('cleanup', self._close)
+        self.publish_diagnostics()
+        return ret
+
+    def on_shutdown(self, state):
+        """Send the safe COMMAND (if active), close the socket."""
+        return self.transition('shutdown', self._close)
+
+    def on_error(self, state):
+        """Send the safe COMMAND (if active), close the socket (the node ends unconfigured)."""
+        return self.transition('error processing', self._close)
+
+    def _stop_commanding(self):
+        """Send one safe COMMAND (0 V, clutches released) if active; stop forwarding."""
+        if self._active and self.client is not None:
+            self._active = False
+            self._send(0.0, 0.0, 0, 0, self._last_stamp_ns)
+        self._active = False
+        self._commanded = False     # the device's watchdog is expected now, not a fault
+
+    def _close(self):
+        self._stop_commanding()
+        if self.timer is not None:
+            self.destroy_timer(self.timer)
+            self.timer = None
+        if self.client is not None:
+            self.client.close()
+            self.client = None
+
+    # ------------------------------------------------------------------ data
+    def _send(self, V_right_V, V_left_V, clutch_right, clutch_left, stamp_ns):
+        seq = self.client.send_command(V_right_V, V_left_V, clutch_right, clutch_left,
+                                       stamp_ns=stamp_ns)
+        self._sent[seq] = time.monotonic()
+        while len(self._sent) > MAX_PENDING_COMMANDS:
+            del self._sent[next(iter(self._sent))]
 
     def _on_command(self, cmd, stamp):
+        if not self._active or self.client is None:
+            self.n_dropped_inactive += 1
+            return
+        stamp_ns = itf.stamp_to_ns(stamp.sec, stamp.nanosec)
         try:
-            self.client.send_command(cmd.V_right_V, cmd.V_left_V, cmd.clutch_right,
-                                     cmd.clutch_left,
-                                     stamp_ns=itf.stamp_to_ns(stamp.sec, stamp.nanosec))
+            self._send(cmd.V_right_V, cmd.V_left_V, cmd.clutch_right, cmd.clutch_left,
+                       stamp_ns)
         except ProtocolError as exc:
             self.reject(itf.TOPIC_MUSCLE_COMMAND, str(exc))
+            return
+        self._last_stamp_ns = max(self._last_stamp_ns, stamp_ns)
 
     def _poll(self):
+        if self.client is None:
+            return
         samples = self.client.poll()
         info = self.client.device_info
         if info is not None:
             self.counts_per_rev = info.counts_per_rev
+        now = time.monotonic()
         for s in samples:
+            self._last_rx = now
+            sent = self._sent.pop(s.command_sequence, None)
+            if sent is not None:
+                last, largest = now - sent, self._latency[1]
+                self._latency = (last, last if largest is None else max(largest, last))
             if s.outputs_off:
                 self.n_outputs_off += 1
                 self.get_logger().warning(f'device outputs off: {", ".join(s.status_names)}',
@@ -128,9 +271,55 @@ class HardwareBridge(Node):
             self._fault_sent_ns = now_ns
             self.fault_pub.publish(String(data=','.join(status_names(bits))))
 
+    def device_status(self):
+        """
+        Return ``(level, message, values)`` of the device status (see the module docstring).
+
+        The largest latency and the loss are over the time since the previous call.
+        """
+        state = self.lifecycle_state
+        client = self.client
+        values = [('lifecycle_state', state), ('device', f'{self.host}:{self.port}')]
+        if client is None:
+            if self.configure_error:
+                return ERROR, f'configure failed: {self.configure_error}', values
+            return WARN, f'{state}: no link to the device (not configured)', values
+        now = time.monotonic()
+        up = self._last_rx is not None and now - self._last_rx <= self.link_timeout_s
+        received, lost = client.n_received, client.n_lost
+        d_rx, d_lost = received - self._loss0[0], lost - self._loss0[1]
+        self._loss0 = (received, lost)
+        loss = d_lost / (d_rx + d_lost) if d_rx + d_lost else 0.0
+        last, largest = self._latency
+        self._latency = (last, None)
+        sample = client.last_sample
+        status = sample.status if sample is not None else 0
+        names = status_names(status)
+        values += [('link', 'up' if up else 'down'),
+                   ('round_trip_latency_s', '' if last is None else f'{last:.6f}'),
+                   ('round_trip_latency_max_s', '' if largest is None else f'{largest:.6f}'),
+                   ('loss', f'{loss:.6f}'), ('samples', received), ('lost', lost),
+                   ('malformed', client.n_malformed), ('out_of_order', client.n_out_of_order),
+                   ('status', ','.join(names)), ('status_bits', status),
+                   ('commands_dropped_inactive', self.n_dropped_inactive)]
+        if not up:
+            return ERROR, (f'link down: no SAMPLE from {self.host}:{self.port} for more than '
+                           f'{self.link_timeout_s} s'), values
+        if status & FAULT_BITS:
+            return ERROR, f'device fault: {",".join(status_names(status & FAULT_BITS))}', values
+        if state != 'active':
+            return WARN, f'{state}: link up, commands not forwarded', values
+        if names:
+            return WARN, f'link up; device status {",".join(names)}', values
+        return OK, 'link up, commanding', values
+
+    def publish_diagnostics(self):
+        """Publish :meth:`device_status` on ``/diagnostics``."""
+        self.diag.publish(*self.device_status())
+
     def destroy_node(self):
         """Close the socket, then destroy the node."""
-        self.client.close()
+        self._close()
         return super().destroy_node()
 
 

@@ -40,9 +40,17 @@ the last command published:
   (``diagnostic_msgs/DiagnosticArray``, level ERROR, message = the cause), and it latches;
 * the watchdog tick (every ``tick_period_s``) runs on the steady clock, so it goes on when
   ``/clock`` stops; ``use_sim_time`` is fixed at start-up;
-* ``reset:=true`` (a SetParameters call) leaves the trip if the inputs are fresh and sane,
-  the node clock runs and the safe state went out; otherwise the call is refused with the
-  reason;
+* the ``~/reset`` service (``std_srvs/Trigger``) leaves the trip if the inputs are fresh and
+  sane, the node clock runs and the safe state went out (``success`` true, ``message`` what
+  was done); otherwise ``success`` is false and ``message`` the reason;
+* it is a managed node (:class:`~hasel_ssm_ros.nodes.lifecycle.ManagedNode`): *configure*
+  subscribes its inputs, *activate* lets commands pass (after a fresh joint state and request,
+  as at start), *deactivate* sends the safe state at once (in the transition) and holds it,
+  *cleanup* unsubscribes, *shutdown* sends the safe state; while it is unconfigured or
+  inactive the plant gets the safe state every 10 ms (stamped as above, so never a stale
+  command), its diagnostics say so at WARN, and a trip latches through any transition (only
+  ``~/reset`` leaves it); with ``autostart`` (default true) it configures and activates
+  itself at start;
 * with ``muscles: single`` the one muscle's ``muscle_request`` / ``muscle_command`` are name
   ``[<j>]``, effort ``[V]`` (decoded as the right side with its clutch engaged): the voltage
   is saturated to ``[V_min, V_max]`` and slewed as an engaged side's, the safe state is
@@ -59,19 +67,21 @@ the last command published:
 import math
 
 from builtin_interfaces.msg import Time
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from hasel_ssm_ros import interfaces as itf
 from hasel_ssm_ros import limits as lim
 from hasel_ssm_ros.control.safety import SAFE_COMMAND, SafetyLimits, SideCommand
-from hasel_ssm_ros.control.supervisor import RUNNING, Supervisor, TRIPPED, WatchdogLimits
-from hasel_ssm_ros.nodes.common import (CONTROL_PUBLISHER_QOS, CONTROL_QOS, declare, joint_state,
-                                        ParamGuard, publishers_of, RejectCounter, run, subscribe)
+from hasel_ssm_ros.control.supervisor import (INACTIVE, RUNNING, Supervisor, TRIPPED,
+                                              WatchdogLimits)
+from hasel_ssm_ros.nodes.common import (CONTROL_PUBLISHER_QOS, CONTROL_QOS, declare, Diagnostics,
+                                        ERROR, joint_state, OK, ParamGuard, publishers_of,
+                                        RejectCounter, run, subscribe, WARN)
+from hasel_ssm_ros.nodes.lifecycle import ManagedNode
 from hasel_ssm_ros.nodes.shared_limits import (declare_layout, declare_shared_limits,
                                                PeerLimitsCheck)
 from rclpy.clock import Clock, ClockType
-from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
+from std_srvs.srv import Trigger
 
 S_MIN_M = -0.002
 """
@@ -99,11 +109,11 @@ m/s is five times that (a lighter load, a faster rig) and trips on a sensor jump
 """
 
 
-class SafetySupervisor(Node):
+class SafetySupervisor(ManagedNode):
     """The safety supervisor node (see the module docstring)."""
 
     def __init__(self, **kwargs):
-        """Declare the limits and timeouts, subscribe, start the watchdog tick."""
+        """Declare the limits and timeouts, start the tick (safe state); autostart."""
         super().__init__('safety_supervisor', **kwargs)
         shared = declare_shared_limits(self, 'joint_name', 'V_max_V', 'dV_max_V')
         self.muscles, self.output_unit = declare_layout(self)
@@ -162,13 +172,13 @@ class SafetySupervisor(Node):
         graph = declare(self, 'graph_check_period_s', 0.01, 'period in s of the check for a '
                         'second publisher on muscle_command (steady clock)', 1e-3, 10.0,
                         read_only=True)
-        declare(self, 'reset', False, 'set true to leave a trip (refused, with the reason, '
-                'unless the inputs are fresh and sane)')
         peer = declare(self, 'limits_peer', 'pi_feedback', 'node (name in this namespace, or '
                        '/ns/name) whose shared limits V_max_V, dV_max_V, joint_name must equal '
                        'these (its anti-windup assumes them): a mismatch trips; empty = no check',
                        read_only=True)
+        self.declare_autostart()
         self.sup = Supervisor(limits, watchdog)
+        self.sup.hold('unconfigured (lifecycle): safe state until configured and activated')
         self._names = itf.muscle_names(self.joint_name, self.muscles)
         # stamp of the safe state sent on the tick: the last request's (0 before the first),
         # so that muscle_command stamps never go back (a bag of it trains the SM)
@@ -178,39 +188,121 @@ class SafetySupervisor(Node):
         self.reject = RejectCounter(self)
         self.pub = self.create_publisher(JointState, itf.TOPIC_MUSCLE_COMMAND,
                                          CONTROL_PUBLISHER_QOS)
-        self.diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
-        subscribe(self, itf.TOPIC_JOINT_STATES,
-                  lambda m: itf.decode_joint_state(m, self.joint_name, allow_non_finite=True),
-                  self._on_joint, self.reject)
-        subscribe(self, itf.TOPIC_MUSCLE_REQUEST,
-                  lambda m: itf.decode_muscles(m, self._names, strict=False),
-                  self._on_request, self.reject)
-        self.create_subscription(String, itf.TOPIC_PLANT_FAULT, self._on_plant_fault,
-                                 CONTROL_QOS)
+        self.diag = Diagnostics(self, 'safety', self.joint_name)
+        self._subscriptions_made = []
+        self.create_service(Trigger, '~/reset', self._on_reset_service)
         self._command_topic = self.resolve_topic_name(itf.TOPIC_MUSCLE_COMMAND)
         self.watchdog = self.create_timer(tick, self._on_tick, clock=self._steady)
         self.create_timer(graph, self._check_graph, clock=self._steady)
         self.create_timer(1.0, self._publish_diagnostics, clock=self._steady)
-        ParamGuard(self, self._check, lambda values, changed: None)
+        ParamGuard(self)                  # every parameter is read-only; use_sim_time too
         self._limits_mismatch = None
         self.peer_check = PeerLimitsCheck(self, peer, self._on_peer_limits) if peer else None
+        self.start_up()
+
+    # ------------------------------------------------------------------ lifecycle
+    def on_configure(self, state):
+        """Subscribe the inputs (joint states, requests, plant faults); the safe state holds."""
+        return self.transition('configure', self._configure)
+
+    def _configure(self):
+        self._unsubscribe()
+        self._subscriptions_made = [
+            subscribe(self, itf.TOPIC_JOINT_STATES,
+                      lambda m: itf.decode_joint_state(m, self.joint_name,
+                                                       allow_non_finite=True),
+                      self._on_joint, self.reject),
+            subscribe(self, itf.TOPIC_MUSCLE_REQUEST,
+                      lambda m: itf.decode_muscles(m, self._names, strict=False),
+                      self._on_request, self.reject),
+            self.create_subscription(String, itf.TOPIC_PLANT_FAULT, self._on_plant_fault,
+                                     CONTROL_QOS)]
+        self._hold('inactive (lifecycle): safe state until activated')
+
+    def on_activate(self, state):
+        """Let commands pass (after a fresh joint state and request)."""
+        return self.transition('activate', self._activate)
+
+    def _activate(self):
+        self.sup.release()
+        self._on_tick()
+        self._publish_diagnostics()
+
+    def on_deactivate(self, state):
+        """Send the safe state now and hold it."""
+        return self.transition('deactivate', lambda: self._hold(
+            'inactive (lifecycle): safe state until activated'))
+
+    def on_cleanup(self, state):
+        """Unsubscribe the inputs; the safe state holds."""
+        return self.transition('cleanup', self._cleanup)
+
+    def _cleanup(self):
+        self._unsubscribe()
+        self._hold('unconfigured (lifecycle): safe state until configured and activated')
+
+    def on_shutdown(self, state):
+        """Send the safe state, unsubscribe."""
+        return self.transition('shutdown', self._cleanup_for('finalized (lifecycle): shut down, '
+                                                             'safe state'))
+
+    def on_error(self, state):
+        """Send the safe state, unsubscribe (the node ends unconfigured)."""
+        return self.transition('error processing', self._cleanup_for(
+            'unconfigured (lifecycle, after an error): safe state until configured and '
+            'activated'))
+
+    def _cleanup_for(self, reason):
+        def step():
+            self._hold(reason)
+            self._unsubscribe()
+        return step
+
+    def _hold(self, reason):
+        """Hold the safe state: it goes out in this call, then every 10 ms on the tick."""
+        self.sup.hold(reason)
+        self._on_tick()
+        self._publish_diagnostics()
+
+    def _unsubscribe(self):
+        for sub in self._subscriptions_made:
+            self.destroy_subscription(sub)
+        self._subscriptions_made = []
+
+    # ------------------------------------------------------------------ reset
+    def _on_reset_service(self, request, response):
+        try:
+            response.success, response.message = self.reset()
+        except Exception as exc:   # noqa: B902 - a service call must not kill the node
+            response.success, response.message = False, f'{type(exc).__name__}: {exc}'
+        return response
+
+    def reset(self):
+        """
+        Leave a trip if the inputs are fresh and sane; return ``(success, message)``.
+
+        The message is the refusal reason, or what was done.
+        """
+        if self._limits_mismatch is not None:
+            return False, f'cannot reset: {self._limits_mismatch}'
+        if self.sup.trip_reason is None:
+            return True, f'not tripped: nothing to reset (state {self.sup.state})'
+        done, why = self.sup.reset(self._now(), self._steady_s())
+        if not done:
+            self.get_logger().warning(f'reset refused: {why}', throttle_duration_sec=1.0)
+            return False, f'cannot reset: {why}'
+        self.get_logger().info('reset: commands pass again')
+        self._reported = None
+        self._publish_diagnostics()
+        held = self.sup.hold_reason
+        return True, ('reset: commands pass again' if held is None
+                      else f'reset: the trip is cleared; {held}')
 
     def _now(self) -> float:
         return self.get_clock().now().nanoseconds * 1e-9
 
     def _steady_s(self) -> float:
         return self._steady.now().nanoseconds * 1e-9
-
-    def _check(self, values):
-        if values.get('reset'):
-            if self._limits_mismatch is not None:
-                raise ValueError(f'cannot reset: {self._limits_mismatch}')
-            done, why = self.sup.reset(self._now(), self._steady_s())
-            if not done:
-                raise ValueError(f'cannot reset: {why}')
-            self.get_logger().info('reset: commands pass again')
-            self._reported = None
-            self._publish_diagnostics()
 
     def _on_peer_limits(self, mismatch):
         """Trip on a mismatch with the peer's shared limits (a reset is refused while it lasts)."""
@@ -268,19 +360,11 @@ class SafetySupervisor(Node):
 
     def _publish_diagnostics(self):
         state = self.sup.state
-        level = {RUNNING: DiagnosticStatus.OK, TRIPPED: DiagnosticStatus.ERROR}.get(
-            state, DiagnosticStatus.WARN)
-        status = DiagnosticStatus(
-            level=level, name=f'{self.get_fully_qualified_name()}: safety',
-            hardware_id=self.joint_name,
-            message=self.sup.trip_reason or ('running' if state == RUNNING
-                                             else 'waiting for inputs (safe state)'),
-            values=[KeyValue(key=k, value=str(v)) for k, v in
-                    (('state', state), *self.sup.ignored.items(),
-                     ('rejected', self.reject.total))])
-        msg = DiagnosticArray(status=[status])
-        msg.header.stamp = self.get_clock().now().to_msg()
-        self.diag_pub.publish(msg)
+        level = {RUNNING: OK, TRIPPED: ERROR}.get(state, WARN)
+        self.diag.publish(level, self.sup.trip_reason or (
+            'running' if state == RUNNING else self.sup.hold_reason if state == INACTIVE
+            else 'waiting for inputs (safe state)'),
+            (('state', state), *self.sup.ignored.items(), ('rejected', self.reject.total)))
 
     def _publish(self, stamp, cmd, gains):
         self.pub.publish(joint_state(stamp, self._names,

@@ -38,8 +38,10 @@ One-shot::
 
 exits 0 after writing FILE (and prints one ``trained: ... nmte_holdout=...`` summary line on
 stdout), non-zero with one line naming the problem on stderr otherwise (no traceback).
-Long-running (the default): trains at start-up if ``bag`` is set, then again on every
-``retrain:=true`` (or a new ``bag``), pushing each accepted model.
+Long-running (the default): trains at start-up if ``bag`` is set, then again on every call
+of its ``~/retrain`` service (``std_srvs/Trigger``: it trains in the call and answers
+``success`` true with what it trained, or false with the reason, e.g. no ``bag``, a bag
+without the topics) or a new ``bag``, pushing each accepted model.
 """
 
 import sys
@@ -57,6 +59,7 @@ from rcl_interfaces.msg import ParameterDescriptor, ParameterType, ParameterValu
 from rcl_interfaces.srv import SetParameters
 import rclpy
 from rclpy.node import Node
+from std_srvs.srv import Trigger
 
 
 class Trainer(Node):
@@ -100,7 +103,6 @@ class Trainer(Node):
                                    'any namespace, /ns/feedforward to one')
         self.push_timeout_s = declare(self, 'push_timeout_s', 5.0, 'wait for the target '
                                       'node this long, in s', 0.0, 600.0)
-        declare(self, 'retrain', False, 'set true to train again now')
         declare(self, 'model', '', 'the last trained model (JSON of SlowManifold.to_json or '
                 'RateAwareModel.to_json)')
         self.result = None
@@ -115,6 +117,35 @@ class Trainer(Node):
         if not self.one_shot and self.bag:
             self._pending = True
         self.create_timer(0.1, self._work)
+        self.create_service(Trigger, '~/retrain', self._on_retrain)
+
+    def _on_retrain(self, request, response):
+        response.success, response.message = self.retrain()
+        return response
+
+    def retrain(self):
+        """
+        Train again now (the ``~/retrain`` service); return ``(success, message)``.
+
+        The message says what was trained (and written, pushed) or why nothing was.
+        """
+        if self.one_shot:
+            return False, 'one_shot is true: this trainer trains once at start-up'
+        self._pending = False
+        try:
+            res = self.train_once()
+        except (BagError, ModelError, OSError) as exc:
+            why = _one_line(exc)
+            self.get_logger().error(f'training failed: {why}')
+            return False, f'training failed: {why}'
+        except Exception as exc:   # noqa: B902 - a service call must not kill the node
+            why = f'{type(exc).__name__}: {_one_line(exc)}'
+            self.get_logger().error(f'training failed: {why}')
+            return False, f'training failed: {why}'
+        return True, (f'trained {describe_model(res)} on {res.n_train} samples of {self.bag}; '
+                      f'held-out NMTE {describe_nmte(res)}'
+                      + (f'; wrote {self.output_yaml}' if self.output_yaml else '')
+                      + (f'; pushing it to {self._client_name}' if self.target else ''))
 
     def _declare_order(self):
         """Declare ``order`` ('auto' or an integer, dynamically typed); return it checked."""
@@ -152,8 +183,7 @@ class Trainer(Node):
         self.V_max = values['V_max_V']
         self.V_min = values['V_min_V']
         self.push_timeout_s = values['push_timeout_s']
-        if not self.one_shot and (('retrain' in changed and values['retrain'])
-                                  or ('bag' in changed and values['bag'])):
+        if not self.one_shot and 'bag' in changed and values['bag']:
             self._pending = True
 
     def _work(self):
@@ -165,8 +195,6 @@ class Trainer(Node):
             self.train_once()
         except (BagError, ModelError, OSError) as exc:
             self.get_logger().error(f'training failed: {_one_line(exc)}')
-        if self.get_parameter('retrain').value:
-            self.set_parameters([rclpy.parameter.Parameter('retrain', value=False)])
 
     def train_once(self):
         """
