@@ -37,6 +37,15 @@ trainer's params file for ``feedforward``); SIGINT stops it (the
 children get SIGINT, then SIGKILL after a grace period).  A bad file is refused with one line
 naming the problem, before anything starts; so is a composed graph whose nodes of one namespace
 disagree on a shared parameter (``V_max_V``, ``dV_max_V``, ``T_s_s``, ``joint_name``).
+
+The managed nodes (:data:`MANAGED`: ``hardware_bridge``, ``safety_supervisor``) are brought
+up by their lifecycle: in the composed layout bringup starts them with ``autostart: false``
+and drives *configure* then *activate* itself, in the order of the file, once every node
+exists; one whose *configure* fails (say no device answers the bridge) is logged with the cause
+and stays unconfigured while the graph runs (the safety supervisor sends the safe state), and
+bringup asks again every ``RETRY_S``.  In the isolated layout each managed node process
+configures and activates itself (``autostart``, its default).  A node's own ``autostart``
+parameter in the file wins (false: nobody drives it).
 """
 
 from __future__ import annotations
@@ -67,6 +76,12 @@ NODES: Dict[str, tuple] = {
     'trainer': ('hasel_ssm_ros.nodes.trainer', 'Trainer'),
 }
 """Executables bringup can start: name -> (module, Node class)."""
+
+MANAGED = frozenset({'hardware_bridge', 'safety_supervisor'})
+"""The executables that are lifecycle (managed) nodes."""
+
+RETRY_S = 1.0
+"""Composed layout: period in s of a new *configure* of a managed node that failed it."""
 
 
 class GraphError(ValueError):
@@ -291,11 +306,18 @@ class ComposedGraph:
         self.specs = specs
         self.context = context
         self.nodes = []
+        self.managed = []          # the managed nodes bringup drives
         try:
             for spec in specs:
                 module, cls_name = NODES[spec.executable]
                 cls = getattr(importlib.import_module(module), cls_name)
-                self.nodes.append(cls(cli_args=spec.ros_args(), context=context))
+                args = spec.ros_args()
+                driven = spec.executable in MANAGED and 'autostart' not in spec.parameters
+                if driven:
+                    args += ['-p', 'autostart:=false']
+                self.nodes.append(cls(cli_args=args, context=context))
+                if driven:
+                    self.managed.append(self.nodes[-1])
             bad = graph_disagreements(self.nodes)
             if bad:
                 raise GraphError('shared limits disagree: ' + '; '.join(bad)
@@ -308,6 +330,25 @@ class ComposedGraph:
         self.executor = make_executor(context)
         for n in self.nodes:
             self.executor.add_node(n)
+        self._retry_at = time.monotonic()
+        self.bring_up()
+
+    def bring_up(self) -> List[str]:
+        """
+        Configure and activate every managed node still unconfigured; return what failed.
+
+        A failure is logged by the node (the transition and its cause); the node stays
+        unconfigured and the next call (every ``RETRY_S`` while :meth:`spin` runs) tries again.
+        """
+        from hasel_ssm_ros.nodes.lifecycle import bring_up   # lazy: as in __init__
+        failed = []
+        for n in self.managed:
+            if n.lifecycle_state == 'unconfigured':
+                why = bring_up(n)
+                if why is not None:
+                    failed.append(why)
+        self._retry_at = time.monotonic() + RETRY_S
+        return failed
 
     def node(self, executable: str):
         """
@@ -340,13 +381,18 @@ class ComposedGraph:
         t_end = None if duration_s is None else time.monotonic() + duration_s
         while rclpy.ok(context=self.context):
             self.executor.spin_once(timeout_sec=0.05)
+            if time.monotonic() >= self._retry_at:
+                self.bring_up()
             if until is not None and until():
                 break
             if t_end is not None and time.monotonic() >= t_end:
                 break
 
     def stop(self):
-        """Destroy every node."""
+        """Shut the managed nodes down (the supervisor's safe state), destroy every node."""
+        for n in self.managed:
+            if n.lifecycle_state in ('unconfigured', 'inactive', 'active'):
+                n.trigger_shutdown()
         for n in self.nodes:
             self.executor.remove_node(n)
             n.destroy_node()

@@ -24,13 +24,32 @@ writes (needed for ff and ff+fb); ``gains_params`` an optional params YAML for p
 ``params_file`` (optional) is given to every node first: a ``/**:`` section there (the shared
 limits, see config/nodes.yaml) is the same in all of them.  Keep node-name sections out of it:
 they would beat the launch's own parameter dicts (rcl precedence).
+``safety_supervisor`` is a managed node (``launch_ros`` ``LifecycleNode``, ``autostart:
+false``): the launch emits *configure* when it starts and *activate* when it reaches
+*inactive*; until then it sends the plant the safe state.
 The same graph can be started without ``launch`` by ``bringup`` (see config/sim_graph.yaml).
 """
 
 from launch import LaunchDescription
-from launch.actions import DeclareLaunchArgument, OpaqueFunction
+from launch.actions import DeclareLaunchArgument, EmitEvent, OpaqueFunction, RegisterEventHandler
+from launch.events import matches_action
 from launch.substitutions import LaunchConfiguration
-from launch_ros.actions import Node
+from launch_ros.actions import LifecycleNode, Node
+from launch_ros.event_handlers import OnStateTransition
+from launch_ros.events.lifecycle import ChangeState
+from lifecycle_msgs.msg import Transition
+
+
+def _managed(name, **kwargs):
+    """Return a LifecycleNode of ``name`` and the actions that configure and activate it."""
+    node = LifecycleNode(executable=name, name=name, **kwargs)
+    activate = RegisterEventHandler(OnStateTransition(
+        target_lifecycle_node=node, start_state='configuring', goal_state='inactive',
+        entities=[EmitEvent(event=ChangeState(lifecycle_node_matcher=matches_action(node),
+                                              transition_id=Transition.TRANSITION_ACTIVATE))]))
+    configure = EmitEvent(event=ChangeState(lifecycle_node_matcher=matches_action(node),
+                                            transition_id=Transition.TRANSITION_CONFIGURE))
+    return [activate, node, configure]
 
 
 def _nodes(context):
@@ -44,9 +63,11 @@ def _nodes(context):
     nodes = [Node(executable='joint_sim', parameters=first, **common),
              Node(executable='clutch_scheduler', parameters=first + [{'mode': mode}],
                   **common),
-             # the supervisor checks pi_feedback's limits when there is one
-             Node(executable='safety_supervisor', parameters=first + [
-                 {'limits_peer': 'pi_feedback' if mode in ('fb', 'ff+fb') else ''}], **common)]
+             # the supervisor checks pi_feedback's limits when there is one; the launch drives
+             # its lifecycle (configure, then activate once inactive)
+             *_managed('safety_supervisor', parameters=first + [
+                 {'limits_peer': 'pi_feedback' if mode in ('fb', 'ff+fb') else '',
+                  'autostart': False}], **common)]
     if mode == 'open_loop':
         nodes.append(Node(executable='excitation', parameters=first, **common))
         return nodes

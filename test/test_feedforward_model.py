@@ -28,6 +28,7 @@ import subprocess
 import sys
 import time
 
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from hasel_ssm_ros import interfaces as itf
 from hasel_ssm_ros.bringup import NODES
 from hasel_ssm_ros.control.stages import FeedforwardStage
@@ -36,9 +37,11 @@ from hasel_ssm_ros.nodes.common import control_qos, make_executor, ParamGuard
 from hasel_ssm_ros.nodes.feedforward import Feedforward
 import numpy as np
 import pytest
+from rcl_interfaces.msg import Log
 import rclpy
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.qos import QoSProfile
 from sensor_msgs.msg import JointState
 
 GOOD = {'model_type': sm_mod.MODEL_TYPE, 'coefficients': [0.0, 1.2e-4, 0.0, 1e-13],
@@ -115,6 +118,47 @@ def test_an_accepted_model_comes_in_force_off_the_parameter_callback_and_is_coun
     assert node.set_parameters([Parameter('model', value='')])[0].successful
     assert node.stage.model is None and node.n_model_updates == 2   # cleared at once
     node.destroy_node()
+
+
+def test_without_a_model_it_says_v_ff_is_zero_on_diagnostics_and_in_a_warn_line(ros):
+    # issue 13, finding 1: never a silent zero
+    node = Feedforward(context=ros)
+    probe = Node('ff_probe', context=ros)
+    diag, logs = [], []
+    probe.create_subscription(DiagnosticArray, '/diagnostics', lambda m: diag.extend(
+        s for s in m.status if s.name == '/feedforward: model'), 100)
+    probe.create_subscription(Log, '/rosout', lambda m: logs.append(m) if m.name ==
+                              'feedforward' else None, QoSProfile(depth=100))
+    ex = make_executor(ros)
+    ex.add_node(node)
+    ex.add_node(probe)
+
+    def wait_for(level, text):
+        t_end = time.monotonic() + 10.0
+        while time.monotonic() < t_end:
+            if diag and diag[-1].level == level and text in diag[-1].message:
+                return True
+            ex.spin_once(timeout_sec=0.02)
+        return False
+
+    assert wait_for(DiagnosticStatus.WARN, 'V_ff = 0: no model')
+    assert node.set_parameters([Parameter('model', value=_model())])[0].successful
+    assert node.wait_for_model(10.0)
+    assert wait_for(DiagnosticStatus.OK,
+                    f'model in force: model_type {sm_mod.MODEL_TYPE}, order 3')
+    assert node.set_parameters([Parameter('model', value='')])[0].successful
+    assert wait_for(DiagnosticStatus.WARN, 'V_ff = 0: no model')
+    t_end = time.monotonic() + 5.0
+
+    def warned():
+        return any(m.level == Log.WARN and 'model cleared: V_ff = 0' in m.msg for m in logs)
+
+    while not warned() and time.monotonic() < t_end:
+        ex.spin_once(timeout_sec=0.02)
+    assert warned()
+    for n in (node, probe):
+        ex.remove_node(n)
+        n.destroy_node()
 
 
 def test_param_guard_turns_any_check_exception_into_a_refusal_and_apply_errors_are_logged(ros):
