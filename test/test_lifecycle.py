@@ -106,7 +106,7 @@ def _call(ex, client, request, timeout_s=10.0):
 
 @pytest.fixture(autouse=True)
 def _heap_frozen():
-    """Collect and freeze the heap (as test_safety_supervisor_node: 0.1 s watchdogs here)."""
+    """Collect and freeze the heap (as test_safety_supervisor_node: short watchdogs here)."""
     gc.collect()
     gc.freeze()
     yield
@@ -125,9 +125,12 @@ def ros(fresh_domain):
     rclpy.try_shutdown(context=context)
 
 
-def _supervisor_rig(context, made, autostart=False):
+def _supervisor_rig(context, made, autostart=False, timeout_s=0.5):
+    # 0.5 s watchdogs: these tests check the transitions, not the watchdogs (a loaded 2-core
+    # machine stalls this one process for 100 ms at times)
     sup = SafetySupervisor(context=context, parameter_overrides=[
-        Parameter('joint_state_timeout_s', value=0.1), Parameter('command_timeout_s', value=0.1),
+        Parameter('joint_state_timeout_s', value=timeout_s),
+        Parameter('command_timeout_s', value=timeout_s),
         Parameter('dV_max_V', value=1e4), Parameter('limits_peer', value=''),
         Parameter('autostart', value=autostart)])
     bench = _Bench(context)
@@ -231,7 +234,7 @@ def test_a_trip_latches_through_deactivate_and_activate_and_the_reset_service_le
     res = _call(ex, reset, Trigger.Request())
     assert res.success and 'nothing to reset' in res.message
     _spin(ex, 0.3, bench.sample)
-    _spin(ex, 0.4)                                         # silence: it trips
+    _spin(ex, 0.8)                                         # silence: it trips
     assert sup.sup.state == 'TRIPPED'
     res = _call(ex, reset, Trigger.Request())
     assert not res.success and 'no fresh joint state' in res.message

@@ -17,8 +17,8 @@
 import math
 
 from hasel_ssm_ros.control.safety import SAFE_COMMAND, SafetyLimits, SideCommand
-from hasel_ssm_ros.control.supervisor import (RUNNING, Supervisor, TRIPPED, WAITING,
-                                              WatchdogLimits)
+from hasel_ssm_ros.control.supervisor import (INACTIVE, RUNNING, Supervisor, TRIPPED,
+                                              WAITING, WatchdogLimits)
 from hasel_ssm_ros.plant.joint import AntagonisticJoint, JointParams
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -251,8 +251,31 @@ def test_watchdog_limits_are_validated():
         WatchdogLimits(max_speed_rad_per_s=math.nan)
 
 
+def test_a_hold_gives_the_safe_state_at_once_pauses_the_watchdogs_and_release_waits_for_inputs():
+    sup = Supervisor(SafetyLimits(dV_max_V=1000.0), WatchdogLimits())
+    sup.on_joint_state(0.1, 0.0, 0.0)
+    assert sup.on_request(SideCommand(5000.0, 0.0, 1, 0), 0.0, 0.0).V_right_V == 1000.0
+    assert sup.state == RUNNING
+    sup.hold('inactive')
+    assert sup.state == INACTIVE and sup.tick(0.001, 0.001) == SAFE_COMMAND   # at once
+    assert sup.tick(0.002, 0.002) is None
+    assert sup.tick(0.0115, 0.0115) == SAFE_COMMAND                          # every 10 ms
+    assert sup.on_request(SideCommand(5000.0, 0.0, 1, 0), 0.012, 0.012) == SAFE_COMMAND
+    assert sup.tick(1.0, 1.0) == SAFE_COMMAND and sup.trip_reason is None   # no watchdog
+    sup.release()
+    assert sup.state == WAITING and sup.tick(1.001, 1.001) is None
+    assert sup.trip_reason is None                    # the old inputs are not taken as stale
+    sup.on_joint_state(0.1, 1.002, 1.002)
+    out = sup.on_request(SideCommand(5000.0, 0.0, 1, 0), 1.002, 1.002)
+    assert sup.state == RUNNING and out.V_right_V == 1000.0           # slewed from 0 V again
+    sup.report_fault('x', 1.003)
+    sup.hold('inactive')
+    sup.release()
+    assert sup.state == TRIPPED                                       # a trip latches
+
+
 EVENTS = st.lists(st.tuples(st.sampled_from(['joint', 'request', 'tick', 'fault', 'reset',
-                                             'bad_angle', 'replay']),
+                                             'bad_angle', 'replay', 'hold', 'release']),
                             st.floats(0.0, 0.02)), min_size=1, max_size=200)
 
 
@@ -282,13 +305,24 @@ def test_invariants_over_random_event_streams(events):
             tick_at = t
         elif kind == 'fault':
             sup.report_fault('x', t)
+        elif kind == 'hold':                                 # the node's lifecycle
+            sup.hold('inactive')
+        elif kind == 'release':
+            reason = sup.trip_reason
+            sup.release()
+            assert sup.trip_reason == reason                 # a trip latches through it
+            last_joint = None                                # it waits for fresh inputs
+            assert sup.state in (WAITING, TRIPPED)
         else:
             sup.reset(t)
+        if sup.hold_reason is not None:
+            assert sup.state in (INACTIVE, TRIPPED)
+            assert out is None or out == SAFE_COMMAND        # never energised while held
         if sup.state != RUNNING and out is not None:
             assert out == SAFE_COMMAND                       # never energised unless running
         if out is not None and out != SAFE_COMMAND:
             assert not (out.clutch_right and out.clutch_left)
             assert out.clutch_right or out.V_right_V == 0.0
-        if kind == 'tick' and last_joint is not None \
+        if kind == 'tick' and last_joint is not None and sup.hold_reason is None \
                 and tick_at - last_joint > sup.watchdog.joint_state_timeout_s:
             assert sup.state == TRIPPED                      # a stale joint never passes a tick

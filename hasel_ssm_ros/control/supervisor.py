@@ -209,10 +209,13 @@ class Supervisor:
 
         """
         self.hold_reason = reason
+        self.stage.trip(reason)          # the slew reference is the safe state from now on
 
     def release(self):
         """Leave the hold: WAITING until a fresh joint state and request (a trip latches)."""
         self.hold_reason = None
+        if self.trip_reason is None:     # the muscles ramp up from 0 V (a trip stays latched)
+            self.stage.reset()
         self._joint_rx_s = None          # the watchdogs re-arm on inputs taken after this
         self._request_rx_s = None
         self._clock = None               # the clock check restarts from the next tick
