@@ -14,8 +14,11 @@
 
 """Fixtures shared by the test files."""
 
+import importlib.util
 import itertools
 import os
+import sys
+import types
 
 import pytest
 
@@ -70,3 +73,63 @@ def tracking_errors(reference_msgs, joint_msgs):
     idx = np.searchsorted(t_ref, t_js, side='right') - 1
     ok = idx >= 0
     return v_ref[idx[ok]] - v_js[ok], v_js
+
+
+LAUNCH_FILE = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))),
+                           'launch', 'joint_control.launch.py')
+
+
+class _Rec:
+    """Record the positional and keyword arguments of a constructor call."""
+
+    def __init__(self, *args, **kwargs):
+        self.args, self.kwargs = args, kwargs
+
+
+def _stand_ins(config):
+    made = {}
+
+    def cls(name):
+        return type(name, (_Rec,), {})
+
+    class LaunchConfiguration(_Rec):
+        def perform(self, context):
+            return config[self.args[0]]
+
+    modules = {
+        'launch': {'LaunchDescription': cls('LaunchDescription')},
+        'launch.actions': {n: cls(n) for n in ('DeclareLaunchArgument', 'EmitEvent',
+                                               'OpaqueFunction', 'RegisterEventHandler')},
+        'launch.events': {'matches_action': lambda action: ('matches', action)},
+        'launch.substitutions': {'LaunchConfiguration': LaunchConfiguration},
+        'launch_ros': {},
+        'launch_ros.actions': {'LifecycleNode': cls('LifecycleNode'), 'Node': cls('Node')},
+        'launch_ros.event_handlers': {'OnStateTransition': cls('OnStateTransition')},
+        'launch_ros.events': {},
+        'launch_ros.events.lifecycle': {'ChangeState': cls('ChangeState')},
+    }
+    for name, attrs in modules.items():
+        mod = types.ModuleType(name)
+        for key, value in attrs.items():
+            setattr(mod, key, value)
+        made[name] = mod
+    return made
+
+
+@pytest.fixture()
+def launch_module(monkeypatch):
+    """
+    Load launch/joint_control.launch.py against stand-ins of launch / launch_ros; return a loader.
+
+    ``launch`` is not installed here: the stand-ins record each constructor call, and
+    ``LaunchConfiguration.perform`` reads the dict given to the loader (it may be changed
+    after loading).
+    """
+    def load(config):
+        for name, mod in _stand_ins(config).items():
+            monkeypatch.setitem(sys.modules, name, mod)
+        spec = importlib.util.spec_from_file_location('joint_control_launch', LAUNCH_FILE)
+        module = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(module)
+        return module
+    return load

@@ -22,14 +22,12 @@ The launch file is run against stand-ins of ``launch`` / ``launch_ros`` (not ins
 to check the nodes it would start.
 """
 
-import importlib.util
 import json
 import os
 from pathlib import Path
 import subprocess
 import sys
 import time
-import types
 
 from hasel_ssm_ros import bringup
 from hasel_ssm_ros import interfaces as itf
@@ -230,57 +228,24 @@ def test_bringup_cli_refuses_model_params_without_joints_in_one_line(tmp_path, c
 
 
 # --------------------------------------------------- the launch file, against stand-ins
-class _Recorded:
-    def __init__(self, *args, **kwargs):
-        self.args, self.kwargs = args, kwargs
-
-
-def _load_launch(monkeypatch):
-    """Import launch/joint_control.launch.py with minimal stand-ins of launch, launch_ros."""
-    launch = types.ModuleType('launch')
-    launch.LaunchDescription = lambda actions: actions
-    actions = types.ModuleType('launch.actions')
-    actions.DeclareLaunchArgument = _Recorded
-    actions.OpaqueFunction = _Recorded
-    subs = types.ModuleType('launch.substitutions')
-
-    class LaunchConfiguration:
-        def __init__(self, name):
-            self.name = name
-
-        def perform(self, context):
-            return context[self.name]
-
-    subs.LaunchConfiguration = LaunchConfiguration
-    launch_ros = types.ModuleType('launch_ros')
-    ros_actions = types.ModuleType('launch_ros.actions')
-    ros_actions.Node = _Recorded
-    for name, module in (('launch', launch), ('launch.actions', actions),
-                         ('launch.substitutions', subs), ('launch_ros', launch_ros),
-                         ('launch_ros.actions', ros_actions)):
-        monkeypatch.setitem(sys.modules, name, module)
-    spec = importlib.util.spec_from_file_location(
-        'joint_control_launch', ROOT / 'launch' / 'joint_control.launch.py')
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
-def _launched(module, **args):
-    description = module.generate_launch_description()
-    context = {a.args[0]: a.kwargs['default_value'] for a in description
-               if isinstance(a, _Recorded) and a.args}
-    assert set(args) <= set(context), set(args) - set(context)
-    context.update(args)
-    opaque = [a for a in description if 'function' in a.kwargs]
-    return [n.kwargs for n in opaque[0].kwargs['function'](context)]
+def _launched(load, **args):
+    """Run the launch file's OpaqueFunction with its defaults and ``args``; the node kwargs."""
+    config = {}
+    module = load(config)
+    description = module.generate_launch_description().args[0]
+    config.update({a.args[0]: a.kwargs['default_value'] for a in description
+                   if type(a).__name__ == 'DeclareLaunchArgument'})
+    assert set(args) <= set(config), set(args) - set(config)
+    config.update(args)
+    opaque = [a for a in description if type(a).__name__ == 'OpaqueFunction']
+    return [a.kwargs for a in opaque[0].kwargs['function'](None)
+            if type(a).__name__ in ('Node', 'LifecycleNode')]
 
 
 def test_the_launch_file_starts_one_graph_per_joint_each_with_its_trainer_yaml(
-        tmp_path, monkeypatch):
-    module = _load_launch(monkeypatch)
+        tmp_path, launch_module):
     folder = _model_dir(tmp_path, ['elbow', 'wrist'])
-    nodes = _launched(module, mode='ff', joints='[elbow, wrist]', model_params=str(folder))
+    nodes = _launched(launch_module, mode='ff', joints='[elbow, wrist]', model_params=str(folder))
     assert sorted({n['namespace'] for n in nodes}) == ['elbow', 'wrist']
     for joint in ('elbow', 'wrist'):
         mine = [n for n in nodes if n['namespace'] == joint]
@@ -294,15 +259,15 @@ def test_the_launch_file_starts_one_graph_per_joint_each_with_its_trainer_yaml(
                        for other in ('elbow', 'wrist') if other != joint)
     # under a namespace, with the list form
     files = f'[{folder / "wrist.yaml"}, {folder / "elbow.yaml"}]'
-    nodes = _launched(module, mode='ff', joints='[wrist, elbow]', model_params=files,
+    nodes = _launched(launch_module, mode='ff', joints='[wrist, elbow]', model_params=files,
                       namespace='arm')
     ff = {n['namespace']: n['parameters'] for n in nodes if n['executable'] == 'feedforward'}
     assert str(folder / 'wrist.yaml') in ff['arm/wrist']
     assert str(folder / 'elbow.yaml') in ff['arm/elbow']
     # no joints: the one-joint graph as before
-    nodes = _launched(module, mode='ff+fb', namespace='elbow',
+    nodes = _launched(launch_module, mode='ff+fb', namespace='elbow',
                       model_params=str(folder / 'elbow.yaml'))
     assert {n['namespace'] for n in nodes} == {'elbow'} and len(nodes) == 6
     with pytest.raises(bringup.GraphError, match='1 model params files for 2 joints'):
-        _launched(module, mode='ff', joints='[elbow, wrist]',
+        _launched(launch_module, mode='ff', joints='[elbow, wrist]',
                   model_params=str(folder / 'elbow.yaml'))

@@ -22,70 +22,15 @@ classes it calls, with their arguments), so the test checks that ``safety_superv
 launch_ros documents them; a real ``ros2 launch`` is the colcon route's).
 """
 
-import importlib.util
 import os
-import sys
-import types
 
 from lifecycle_msgs.msg import Transition
-import pytest
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
-class _Rec:
-    """Record the positional and keyword arguments of a constructor call."""
-
-    def __init__(self, *args, **kwargs):
-        self.args, self.kwargs = args, kwargs
-
-
-def _stand_ins(config):
-    made = {}
-
-    def cls(name):
-        return type(name, (_Rec,), {})
-
-    class LaunchConfiguration(_Rec):
-        def perform(self, context):
-            return config[self.args[0]]
-
-    modules = {
-        'launch': {'LaunchDescription': cls('LaunchDescription')},
-        'launch.actions': {n: cls(n) for n in ('DeclareLaunchArgument', 'EmitEvent',
-                                               'OpaqueFunction', 'RegisterEventHandler')},
-        'launch.events': {'matches_action': lambda action: ('matches', action)},
-        'launch.substitutions': {'LaunchConfiguration': LaunchConfiguration},
-        'launch_ros': {},
-        'launch_ros.actions': {'LifecycleNode': cls('LifecycleNode'), 'Node': cls('Node')},
-        'launch_ros.event_handlers': {'OnStateTransition': cls('OnStateTransition')},
-        'launch_ros.events': {},
-        'launch_ros.events.lifecycle': {'ChangeState': cls('ChangeState')},
-    }
-    for name, attrs in modules.items():
-        mod = types.ModuleType(name)
-        for key, value in attrs.items():
-            setattr(mod, key, value)
-        made[name] = mod
-    return made
-
-
-@pytest.fixture()
-def launch_module(monkeypatch):
-    """Load launch/joint_control.launch.py against the stand-ins; return a runner."""
-    def load(config):
-        for name, mod in _stand_ins(config).items():
-            monkeypatch.setitem(sys.modules, name, mod)
-        spec = importlib.util.spec_from_file_location(
-            'joint_control_launch', os.path.join(ROOT, 'launch', 'joint_control.launch.py'))
-        module = importlib.util.module_from_spec(spec)
-        spec.loader.exec_module(module)
-        return module
-    return load
-
-
-CONFIG = {'mode': 'ff+fb', 'namespace': 'elbow', 'model_params': '', 'gains_params': '',
-          'params_file': ''}
+CONFIG = {'mode': 'ff+fb', 'namespace': 'elbow', 'joints': '', 'model_params': '',
+          'gains_params': '', 'params_file': ''}
 
 
 def test_the_supervisor_is_a_lifecycle_node_the_launch_configures_then_activates(
