@@ -22,12 +22,7 @@ classes it calls, with their arguments), so the test checks that ``safety_superv
 launch_ros documents them; a real ``ros2 launch`` is the colcon route's).
 """
 
-import os
-
 from lifecycle_msgs.msg import Transition
-
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-
 
 CONFIG = {'mode': 'ff+fb', 'namespace': 'elbow', 'joints': '', 'model_params': '',
           'gains_params': '', 'params_file': ''}
