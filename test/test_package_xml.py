@@ -52,7 +52,8 @@ ROSDEP_KEYS = {
     'builtin_interfaces': 'builtin_interfaces', 'rosgraph_msgs': 'rosgraph_msgs',
     'diagnostic_msgs': 'diagnostic_msgs', 'ament_index_python': 'ament_index_python',
     'launch': 'launch', 'launch_ros': 'launch_ros', 'ament_copyright': 'ament_copyright',
-    'ament_flake8': 'ament_flake8', 'ament_pep257': 'ament_pep257',
+    'ament_flake8': 'ament_flake8', 'ament_pep257': 'ament_pep257', 'std_srvs': 'std_srvs',
+    'lifecycle_msgs': 'lifecycle_msgs',
 }
 """Import name -> rosdep key of every third-party module the package or its tests import."""
 EMAIL = re.compile(r'^[A-Za-z0-9._%+-]+@[A-Za-z0-9-]+(?:\.[A-Za-z0-9-]+)*\.[A-Za-z]{2,}$')
