@@ -8,12 +8,18 @@ VENV   := .venv
 VPY    := $(VENV)/bin/python
 REQ_STAMP  := $(VENV)/.requirements.stamp
 PKG_STAMP  := $(VENV)/.editable.stamp
+IFACE_STAMP := $(VENV)/.interfaces.stamp
 
-# The editable install copies data_files (package.xml, config/*.yaml, msg_defs/*.msg)
+# The rosidl package msg_defs/ (hasel_ssm_interfaces) is built with CMake and installed into
+# .venv (tools/build_interfaces.py); rebuilt when its sources or the wheels change.
+IFACE_INPUTS := tools/build_interfaces.py msg_defs/package.xml msg_defs/CMakeLists.txt \
+                $(wildcard msg_defs/msg/*.msg)
+
+# The editable install copies data_files (package.xml, config/*.yaml, msg_defs/msg/*.msg)
 # into .venv/share, so re-run it when any of them changes.
 PKG_INPUTS := setup.py setup.cfg package.xml resource/hasel_ssm_ros \
               $(wildcard config/*.yaml) $(wildcard config/sros2/*.xml) \
-              $(wildcard msg_defs/*.msg) \
+              $(wildcard msg_defs/msg/*.msg) \
               $(wildcard launch/*.launch.py)
 
 export MPLBACKEND := Agg
@@ -36,7 +42,11 @@ $(REQ_STAMP): requirements.txt
 	$(VPY) -m pip install --progress-bar off -r requirements.txt
 	@touch $@
 
-$(PKG_STAMP): $(REQ_STAMP) $(PKG_INPUTS)
+$(IFACE_STAMP): $(REQ_STAMP) $(IFACE_INPUTS)
+	$(VPY) tools/build_interfaces.py
+	@touch $@
+
+$(PKG_STAMP): $(REQ_STAMP) $(IFACE_STAMP) $(PKG_INPUTS)
 	$(VPY) -m pip install --progress-bar off --no-deps --no-build-isolation -e .
 	@touch $@
 

@@ -11,6 +11,7 @@
   <maintainer email="maintainers@hasel-ssm-ros.example">hasel_ssm_ros maintainers</maintainer>
   <license>Apache-2.0</license>
 
+  <exec_depend>hasel_ssm_interfaces</exec_depend>
   <exec_depend>rclpy</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>

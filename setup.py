@@ -66,7 +66,7 @@ setup(
         ('share/' + package_name, ['package.xml']),
         ('share/' + package_name + '/config', _files('config/*.yaml')),
         ('share/' + package_name + '/config/sros2', _files('config/sros2/*.xml')),
-        ('share/' + package_name + '/msg_defs', _files('msg_defs/*.msg')),
+        ('share/' + package_name + '/msg_defs/msg', _files('msg_defs/msg/*.msg')),
         ('share/' + package_name + '/launch', _files('launch/*.launch.py')),
     ],
     install_requires=['setuptools'],

@@ -74,12 +74,26 @@ TOPIC_EXCITATION = 'excitation'
 TOPIC_MUSCLE_REQUEST = 'muscle_request'
 TOPIC_MUSCLE_COMMAND = 'muscle_command'
 TOPIC_CONTROLLER_STATE = 'controller_state'
-"""Recorded only (``msg_defs/ControllerState.msg``, written through rosbags' typestore)."""
+"""Recorded only (``msg_defs/msg/ControllerState.msg``, written through rosbags' typestore)."""
 TOPIC_PLANT_FAULT = 'plant_fault'
 """``std_msgs/String``: a fault the plant reports (hardware_bridge -> safety_supervisor)."""
 
-CONTROLLER_STATE_TYPE = 'hasel_ssm_ros/msg/ControllerState'
-"""Type name under which ``msg_defs/ControllerState.msg`` is registered in bags."""
+INTERFACES_PACKAGE = 'hasel_ssm_interfaces'
+"""The package's rosidl interfaces package (``msg_defs/``, built by ``make venv`` / colcon)."""
+MESSAGE_NAMES = ('ControllerState', 'Excitation', 'FeedbackState', 'FeedforwardState',
+                 'JointReference', 'MuscleCommand', 'PlantFault')
+"""The messages of :data:`INTERFACES_PACKAGE` (``msg_defs/msg/<name>.msg``)."""
+
+
+def interface_type(name: str) -> str:
+    """Return the ROS 2 type name of message ``name`` of :data:`INTERFACES_PACKAGE`."""
+    return f'{INTERFACES_PACKAGE}/msg/{name}'
+
+
+CONTROLLER_STATE_TYPE = interface_type('ControllerState')
+"""Type name of ``msg_defs/msg/ControllerState.msg`` (in bags and on the wire)."""
+LEGACY_CONTROLLER_STATE_TYPE = 'hasel_ssm_ros/msg/ControllerState'
+"""The same record's type name in bags written before the interfaces package (read only)."""
 
 DEFAULT_JOINT_NAME = 'elbow'
 """Default joint name (``name[0]`` of the single-joint messages)."""

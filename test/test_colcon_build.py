@@ -13,16 +13,23 @@
 # limitations under the License.
 
 """
-`colcon build` of a workspace holding this package installs everything it declares.
+`colcon build` of a workspace holding this package installs everything both packages declare.
 
-A copy of the package (without .venv, .git, results and build artefacts) is put in
-``<tmp>/src/hasel_ssm_ros`` and built with the colcon of the running interpreter, once as a
-plain install and once with ``--symlink-install``.
+A copy of the repository (without .venv, .git, results and build artefacts) is put in
+``<tmp>/src/hasel_ssm_ros`` and built, from ``<tmp>``, with the README's own ``colcon build``
+line (its real-Jazzy route, which names both packages with ``--base-paths``: the root
+``hasel_ssm_ros`` and the rosidl package ``hasel_ssm_interfaces`` in ``msg_defs/``), run by the
+colcon of the running interpreter, once as it is and once with ``--symlink-install`` added.
+As the README says for the wheels, ``AMENT_PREFIX_PATH`` names the venv (where ament_cmake
+is).  After sourcing the install, a message of the built interfaces package imports from the
+install and round-trips through rclpy's CDR serialization.
 """
 
 import ast
 import glob
 import os
+import re
+import shlex
 import shutil
 import subprocess
 import sys
@@ -30,6 +37,7 @@ import sys
 import pytest
 
 PACKAGE = 'hasel_ssm_ros'
+INTERFACES = 'hasel_ssm_interfaces'
 PACKAGE_ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 # never copied into the workspace (top level of the package only)
 TOP_LEVEL_SKIP = {'.venv', '.git', 'results', 'build', 'install', 'log'}
@@ -59,6 +67,32 @@ def _ignore(directory, names):
     if os.path.samefile(directory, PACKAGE_ROOT):
         skipped |= TOP_LEVEL_SKIP & set(names)
     return skipped
+
+
+def readme_colcon_build():
+    """Return the arguments after ``colcon`` of the README's ``colcon build`` command."""
+    with open(os.path.join(PACKAGE_ROOT, 'README.md'), encoding='utf-8') as f:
+        text = f.read()
+    found = []
+    for block in re.findall(r'^```bash\n(.*?)^```', text, re.S | re.M):
+        for line in block.splitlines():
+            for part in line.split('&&'):
+                if not part.strip().startswith('colcon build'):
+                    continue
+                words = shlex.split(part, comments=True)
+                if words[:2] == ['colcon', 'build']:
+                    found.append(words[1:])
+    assert len(found) == 1, f'the README shows {len(found)} colcon build commands: {found}'
+    return found[0]
+
+
+def test_the_readme_builds_both_packages():
+    """The README's colcon line names the root package and msg_defs/ as base paths."""
+    args = readme_colcon_build()
+    assert '--base-paths' in args, args
+    paths = args[args.index('--base-paths') + 1:]
+    paths = paths[:next((i for i, a in enumerate(paths) if a.startswith('-')), len(paths))]
+    assert sorted(paths) == ['src/hasel_ssm_ros', 'src/hasel_ssm_ros/msg_defs'], paths
 
 
 def _colcon_command():
@@ -95,22 +129,18 @@ def test_console_scripts_come_from_the_single_list():
 def test_colcon_build_installs_everything(tmp_path, symlink_install):
     src = tmp_path / 'src' / PACKAGE
     shutil.copytree(PACKAGE_ROOT, src, ignore=_ignore, symlinks=True)
-    install_base = tmp_path / 'install'
+    install_base = tmp_path / 'install'  # colcon's default, relative to the workspace
 
-    cmd = _colcon_command() + [
-        '--log-base', str(tmp_path / 'log'),
-        'build',
-        '--base-paths', str(tmp_path / 'src'),
-        '--build-base', str(tmp_path / 'build'),
-        '--install-base', str(install_base),
+    # the README's command, with only the console output options of this test added
+    cmd = _colcon_command() + readme_colcon_build() + [
         '--executor', 'sequential',
         '--event-handlers', 'console_direct+', 'desktop_notification-',
     ]
-    if symlink_install:
-        cmd.append('--symlink-install')
     env = os.environ.copy()  # the ROS wheels' bootstrapper needs the whole environment
     env['COLCON_HOME'] = str(tmp_path / 'colcon_home')  # ignore a user's ~/.colcon defaults
     env.pop('COLCON_DEFAULTS_FILE', None)
+    env['AMENT_PREFIX_PATH'] = os.pathsep.join(  # the README's wheel route: ament_cmake there
+        p for p in (sys.prefix, env.get('AMENT_PREFIX_PATH', '')) if p)
     proc = subprocess.run(cmd, cwd=str(tmp_path), env=env, stdin=subprocess.DEVNULL,
                           stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                           timeout=900)
@@ -118,7 +148,7 @@ def test_colcon_build_installs_everything(tmp_path, symlink_install):
         ' '.join(cmd), proc.stdout, proc.stderr)
     assert proc.returncode == 0, output
     assert "doesn't explicitly install" not in output, output  # colcon-ros fallbacks
-    assert 'Summary: 1 package finished' in proc.stdout, output
+    assert 'Summary: 2 packages finished' in proc.stdout, output
 
     prefix = install_base / PACKAGE
     for name in script_names():
@@ -131,23 +161,43 @@ def test_colcon_build_installs_everything(tmp_path, symlink_install):
     share = prefix / 'share' / PACKAGE
     assert (share / 'package.xml').is_file()
     for pattern, subdir in (('config/*.yaml', 'config'), ('config/sros2/*.xml', 'config/sros2'),
-                            ('msg_defs/*.msg', 'msg_defs'), ('launch/*.launch.py', 'launch')):
+                            ('msg_defs/msg/*.msg', 'msg_defs/msg'),
+                            ('launch/*.launch.py', 'launch')):
         for source in sorted(glob.glob(os.path.join(PACKAGE_ROOT, pattern))):
             installed = share / subdir / os.path.basename(source)
             assert installed.is_file(), '%s not installed\n%s' % (installed, output)
 
     # after sourcing the install space, the package and its share directory are found there
-    probe_code = ('import hasel_ssm_ros; '
-                  'from ament_index_python.packages import get_package_share_directory; '
-                  'print(hasel_ssm_ros.__file__); '
-                  'print(get_package_share_directory(%r))' % PACKAGE)
+    interfaces_share = install_base / INTERFACES / 'share' / INTERFACES
+    assert (interfaces_share / 'package.xml').is_file(), output
+    for source in sorted(glob.glob(os.path.join(PACKAGE_ROOT, 'msg_defs', 'msg', '*.msg'))):
+        name = os.path.splitext(os.path.basename(source))[0]
+        assert (interfaces_share / 'msg' / (name + '.msg')).is_file(), name
+        assert (interfaces_share / 'msg' / (name + '.json')).is_file(), name  # type description
+
+    # after sourcing the install space, the packages and the share directory are found there,
+    # and a message of the interfaces package round-trips through CDR
+    probe_code = (
+        'import hasel_ssm_ros, hasel_ssm_interfaces.msg as m; '
+        'from ament_index_python.packages import get_package_share_directory; '
+        'from rclpy.serialization import deserialize_message, serialize_message; '
+        "c = m.MuscleCommand(name=['elbow_right', 'elbow_left'], voltage_v=[2500.0, 0.0], "
+        'clutch_engaged=[True, False], ramp_gain=[0.5, 0.0]); '
+        'c.header.stamp.sec = 7; '
+        'back = deserialize_message(serialize_message(c), m.MuscleCommand); '
+        'assert back == c and back.header.stamp.sec == 7, back; '
+        'assert list(back.clutch_engaged) == [True, False], back; '
+        'print(m.__file__); '
+        'print(hasel_ssm_ros.__file__); '
+        'print(get_package_share_directory(%r))' % PACKAGE)
     probe = subprocess.run(
         ['bash', '-c', 'source "$1/local_setup.bash" && exec "$2" -c "$3"', 'probe',
          str(install_base), sys.executable, probe_code],
         cwd=str(tmp_path), env=env, stdin=subprocess.DEVNULL,
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, timeout=120)
     assert probe.returncode == 0, probe.stdout + probe.stderr
-    module_file, share_dir = probe.stdout.strip().splitlines()[-2:]
+    msg_file, module_file, share_dir = probe.stdout.strip().splitlines()[-3:]
     tmp_root = os.path.realpath(str(tmp_path)) + os.sep
     assert os.path.realpath(module_file).startswith(tmp_root), module_file
+    assert os.path.realpath(msg_file).startswith(tmp_root), msg_file
     assert os.path.realpath(share_dir) == os.path.realpath(str(share)), share_dir

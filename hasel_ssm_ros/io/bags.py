@@ -27,7 +27,9 @@ recorded for it; on a mismatch the storage files are read directly, and if the c
 differ the bag is refused, naming both counts.
 
 Messages are typestore objects of :func:`typestore` (ROS 2 Jazzy types plus the package's
-``hasel_ssm_ros/msg/ControllerState`` from ``msg_defs/ControllerState.msg``).
+messages of ``hasel_ssm_interfaces``, registered from ``msg_defs/msg/*.msg``; the
+``ControllerState`` also under its pre-interfaces name ``hasel_ssm_ros/msg/ControllerState``,
+so older bags still read).
 
 Bags of the package's ``recorder`` carry its loss record (per topic: samples received, and
 lost as counted from message-lost events and sequence gaps, :mod:`hasel_ssm_ros.io.loss`) in
@@ -45,8 +47,9 @@ import struct
 from types import TracebackType
 from typing import Any, NamedTuple, Optional, Sequence
 
-from hasel_ssm_ros.interfaces import (CONTROLLER_STATE_TYPE, joint_state_fields,
-                                      JOINT_STATE_TYPE, ns_to_stamp)
+from hasel_ssm_ros.interfaces import (CONTROLLER_STATE_TYPE, interface_type,
+                                      joint_state_fields, JOINT_STATE_TYPE,
+                                      LEGACY_CONTROLLER_STATE_TYPE, MESSAGE_NAMES, ns_to_stamp)
 from hasel_ssm_ros.io.files import package_file, PathLike
 from hasel_ssm_ros.io.loss import decode_loss_record, LOSS_RECORD_KEY
 import numpy as np
@@ -56,7 +59,6 @@ from rosbags.rosbag2 import Reader, StoragePlugin, Writer
 from rosbags.typesys import get_types_from_msg, get_typestore, Stores
 import yaml
 
-CONTROLLER_STATE_MSG = 'ControllerState.msg'
 STORAGE_SUFFIXES = {'.mcap': 'mcap', '.db3': 'sqlite3'}
 """Storage-file suffixes accepted as a bag path, with their storage plugin."""
 STORAGES = {'mcap': StoragePlugin.MCAP, 'sqlite3': StoragePlugin.SQLITE3}
@@ -83,15 +85,20 @@ def _one_line(err: BaseException) -> str:
 
 
 # ---------------------------------------------------------------------------- typestore
-def controller_state_msg_path() -> Path:
+def msg_path(name: str = 'ControllerState') -> Path:
     """
-    Return the path of ``msg_defs/ControllerState.msg``.
+    Return the path of ``msg_defs/msg/<name>.msg``.
+
+    Parameters
+    ----------
+    name : str, optional
+        One of :data:`~hasel_ssm_ros.interfaces.MESSAGE_NAMES`.
 
     Returns
     -------
     pathlib.Path
         The first existing candidate: the source tree, then the install prefix's
-        ``share/hasel_ssm_ros/msg_defs``, then the ament index.
+        ``share/hasel_ssm_ros/msg_defs/msg``, then the ament index.
 
     Raises
     ------
@@ -100,9 +107,14 @@ def controller_state_msg_path() -> Path:
 
     """
     try:
-        return package_file(f'msg_defs/{CONTROLLER_STATE_MSG}')
+        return package_file(f'msg_defs/msg/{name}.msg')
     except FileNotFoundError as exc:
         raise BagError(str(exc)) from None
+
+
+def controller_state_msg_path() -> Path:
+    """Return the path of ``msg_defs/msg/ControllerState.msg`` (:func:`msg_path`)."""
+    return msg_path('ControllerState')
 
 
 @functools.lru_cache(maxsize=1)
@@ -113,21 +125,28 @@ def typestore():
     Returns
     -------
     rosbags.typesys.store.Typestore
-        ROS 2 Jazzy's types with ``hasel_ssm_ros/msg/ControllerState`` registered.
+        ROS 2 Jazzy's types with every message of ``hasel_ssm_interfaces`` registered
+        (and ``ControllerState`` under its legacy name ``hasel_ssm_ros/msg/ControllerState``).
 
     Raises
     ------
     BagError
-        If the message definition cannot be found or parsed.
+        If a message definition cannot be found or parsed.
 
     """
     store = get_typestore(Stores.ROS2_JAZZY)
-    path = controller_state_msg_path()
-    try:
-        store.register(get_types_from_msg(path.read_text(), CONTROLLER_STATE_TYPE))
-    except Exception as err:  # noqa: B902  (rosbags raises several types on a bad .msg)
-        raise BagError(f'cannot register {CONTROLLER_STATE_TYPE} from {path}: '
-                       f'{_one_line(err)}') from None
+    types = {}
+    for name in MESSAGE_NAMES:
+        path = msg_path(name)
+        text = path.read_text(encoding='utf-8')
+        try:
+            types.update(get_types_from_msg(text, interface_type(name)))
+            if name == 'ControllerState':
+                types.update(get_types_from_msg(text, LEGACY_CONTROLLER_STATE_TYPE))
+        except Exception as err:  # noqa: B902  (rosbags raises several types on a bad .msg)
+            raise BagError(f'cannot register {interface_type(name)} from {path}: '
+                           f'{_one_line(err)}') from None
+    store.register(types)
     return store
 
 

@@ -20,7 +20,7 @@ control-path topics (all ``sensor_msgs/JointState``) are taken as raw CDR and wr
 unchanged, stamped with the reception time (the middleware's, on the system clock; the node's
 clock under sim time; strictly increasing per topic); the message count per topic in
 ``metadata.yaml`` is exactly what was received.  With ``controller_state`` (default on) it
-also writes one ``hasel_ssm_ros/msg/ControllerState`` record (``msg_defs/ControllerState.msg``)
+also writes one ``hasel_ssm_interfaces/msg/ControllerState`` record (``msg_defs/msg/``)
 per ``muscle_command``, joining the messages that carry the same joint-state stamp (the last
 2000 stamps of each joined topic are kept, 2 s at 1 kHz; a command waits up to 1 s for them).
 A one-muscle ``muscle_command`` (``muscles: single``: name ``[<j>]``, effort ``[V]``) is
