@@ -15,12 +15,14 @@
 """
 The package's wire conventions: topic names, message types and field layouts (no rclpy here).
 
-Only ``std_msgs`` and ``sensor_msgs`` travel on the control path.  Every control-path message
-is a ``sensor_msgs/JointState`` whose ``header.stamp`` is the stamp of the joint-state sample
-that caused it (carried forward hop by hop, so end-to-end latency and stale data can be
-measured anywhere).  Names are relative, so a namespace (``--ros-args -r __ns:=/elbow``) or a
-remapping moves a whole joint.  Layouts (``<j>`` is the joint name parameter, default
-``elbow``):
+The muscle topics carry the typed ``hasel_ssm_interfaces/MuscleCommand`` (the rosidl package
+built from ``msg_defs/``); the other control-path topics still carry a ``sensor_msgs/JointState``
+as a container (the package's other typed messages, ``msg_defs/msg/*.msg``, are defined but not
+yet sent).  Every control-path message has a ``header.stamp`` that is the stamp of the
+joint-state sample that caused it (carried forward hop by hop, so end-to-end latency and stale
+data can be measured anywhere).  Names are relative, so a namespace (``--ros-args -r
+__ns:=/elbow``) or a remapping moves a whole joint.  Layouts (``<j>`` is the joint name
+parameter, default ``elbow``):
 
 =================  =========================  ==============================================
 topic              name[]                      fields used
@@ -31,17 +33,20 @@ reference          [<j>]                       position [theta_d rad], velocity 
 feedforward        [<j>]                       position [theta_d rad], effort [V_ff V]
 feedback           [<j>]                       position [theta~ rad], effort [V_fb V]
 excitation         [<j>]                       effort [u V] (signed: > 0 right, < 0 left)
-muscle_request     [<j>_right, <j>_left]       effort [V_R, V_L] (V), position [clutch 0/1]
-muscle_command     [<j>_right, <j>_left]       same layout; the safety supervisor's output,
-                                               the only topic the plant obeys
+muscle_request     [<j>_right, <j>_left]       MuscleCommand: voltage_v [V_R, V_L] (V),
+                                               clutch_engaged [bool, bool], ramp_gain
+                                               [gain_R, gain_L] (or empty)
+muscle_command     [<j>_right, <j>_left]       same type and layout; the safety supervisor's
+                                               output, the only topic the plant obeys
 =================  =========================  ==============================================
 
 With ``muscles: single`` (one muscle on a load, no clutch: :data:`MUSCLES`) the observable
 is the muscle's stroke ``s`` in m (``output_unit: m``) or an angle in rad, and the two muscle
-topics carry one entry: name ``[<j>]``, effort ``[V]`` (V, in ``[V_min, V_max]``), no position
-and no velocity.  Decoded, a one-muscle message is the right side of the antagonistic layout
-with its clutch engaged for good (a muscle fixed to its load) and a left side that is never
-powered, so the supervisor, the PI's anti-windup and the plant interlock apply unchanged.
+topics carry one entry: name ``[<j>]``, voltage_v ``[V]`` (V, in ``[V_min, V_max]``), no
+clutch_engaged and no ramp_gain.  Decoded, a one-muscle message is the right side of the
+antagonistic layout with its clutch engaged for good (a muscle fixed to its load) and a left
+side that is never powered, so the supervisor, the PI's anti-windup and the plant interlock
+apply unchanged.
 
 Beside the control path, ``plant_fault`` (``std_msgs/String``, the fault names, for example
 ``ESTOP,OVER_VOLTAGE``) is published by the ``hardware_bridge`` while the device reports a
@@ -52,10 +57,12 @@ caused by a sensor sample); every other topic carries the joint-state stamp.
 
 Each topic has one decoder here (``decode_<topic>``), used by every node that subscribes to
 it: it checks the names and array lengths of the layout above (and, where the receiver needs
-it, that the values are finite and the clutch outputs 0 or 1) and returns the values, or
-raises :class:`BadMessage` naming what is wrong; the node ignores and counts such a message.
-The decoders read the fields by name, so any object with the fields of
-``sensor_msgs/JointState`` will do (no ROS import here).
+it, that the values are finite) and returns the values, or raises :class:`BadMessage` naming
+what is wrong; the node ignores and counts such a message.  The muscle topics have one encoder,
+:func:`encode_muscles`.  The decoders read the fields by name, so any object with the fields of
+the topic's message will do (no ROS import here).  Bags written before the typed muscle
+messages hold ``muscle_command`` as a ``JointState`` (voltages in effort, clutch 0 / 1 in
+position, ramp gains in velocity): :func:`legacy_muscle_arrays` reads that layout.
 """
 
 from __future__ import annotations
@@ -90,10 +97,34 @@ def interface_type(name: str) -> str:
     return f'{INTERFACES_PACKAGE}/msg/{name}'
 
 
+MUSCLE_COMMAND_TYPE = interface_type('MuscleCommand')
+"""Type of ``muscle_request`` and ``muscle_command``."""
 CONTROLLER_STATE_TYPE = interface_type('ControllerState')
 """Type name of ``msg_defs/msg/ControllerState.msg`` (in bags and on the wire)."""
 LEGACY_CONTROLLER_STATE_TYPE = 'hasel_ssm_ros/msg/ControllerState'
 """The same record's type name in bags written before the interfaces package (read only)."""
+
+MUSCLE_TOPICS = (TOPIC_MUSCLE_REQUEST, TOPIC_MUSCLE_COMMAND)
+"""The topics of type :data:`MUSCLE_COMMAND_TYPE`."""
+
+
+def topic_type(topic: str) -> str:
+    """
+    Return the message type of a control-path topic, by its last name component.
+
+    Parameters
+    ----------
+    topic : str
+        A topic name, relative or fully qualified (``/elbow/muscle_command``).
+
+    Returns
+    -------
+    str
+        :data:`MUSCLE_COMMAND_TYPE` for the muscle topics, else :data:`JOINT_STATE_TYPE`.
+
+    """
+    return MUSCLE_COMMAND_TYPE if topic.rsplit('/', 1)[-1] in MUSCLE_TOPICS else JOINT_STATE_TYPE
+
 
 DEFAULT_JOINT_NAME = 'elbow'
 """Default joint name (``name[0]`` of the single-joint messages)."""
@@ -379,30 +410,33 @@ def decode_muscles(msg, names: tuple, strict: bool = True) -> Muscles:
 
     Parameters
     ----------
-    msg : sensor_msgs/JointState
-        The message.
+    msg : hasel_ssm_interfaces/MuscleCommand
+        The message (any object with its fields: ``name``, ``voltage_v``,
+        ``clutch_engaged``, ``ramp_gain``).
     names : tuple of str
         ``muscle_names(joint_name, muscles)``: two names (the antagonistic layout) or one
         (a single muscle: decoded as the right side, clutch engaged, the left side at 0 V
         and released, no ramp gains).
     strict : bool, optional
-        Also refuse non-finite voltages and clutch outputs other than 0 / 1 (what a plant
-        or an observer of the applied command needs); the safety supervisor decodes its
-        requests with False and judges the values itself.
+        Also refuse non-finite voltages (what a plant or an observer of the applied command
+        needs); the safety supervisor decodes its requests with False and judges the values
+        itself.
 
     Raises
     ------
     BadMessage
-        Other names, not two efforts and two positions (one effort and no position for a
-        single muscle), or (strict) bad values.
+        Other names, not two voltages and two clutch states (one voltage and no clutch for
+        a single muscle), ramp gains of another length than 0 or the number of names, or
+        (strict) non-finite voltages.
 
     """
     if len(msg.name) != len(names) or tuple(msg.name) != tuple(names):
         raise BadMessage(f'names {_names(msg.name)} are not {list(names)}')
-    return decode_muscle_arrays(len(names), msg.position, msg.velocity, msg.effort, strict)
+    return decode_muscle_arrays(len(names), msg.clutch_engaged, msg.ramp_gain, msg.voltage_v,
+                                strict)
 
 
-def decode_muscle_arrays(n_muscles: int, position, velocity, effort,
+def decode_muscle_arrays(n_muscles: int, clutch_engaged, ramp_gain, voltage_v,
                          strict: bool = True) -> Muscles:
     """
     Return the fields of a muscle message from its arrays (the names checked elsewhere).
@@ -414,47 +448,52 @@ def decode_muscle_arrays(n_muscles: int, position, velocity, effort,
     ----------
     n_muscles : int
         Number of names: 2 (the antagonistic layout) or 1 (a single muscle).
-    position, velocity, effort : sequence of float
-        The message's arrays (clutch outputs 0 / 1, ramp gains, voltages in V).
+    clutch_engaged : sequence of bool
+        Clutch states (engaged = True); empty for a single muscle.
+    ramp_gain : sequence of float
+        Ramp gains of the clutch scheduler; empty or one per name.
+    voltage_v : sequence of float
+        Muscle voltages in V, one per name.
     strict : bool, optional
         As in :func:`decode_muscles`.
 
     Raises
     ------
     BadMessage
-        Other array lengths, or (strict) bad values.
+        Other array lengths, or (strict) non-finite voltages.
 
     """
-    gains = velocity
+    voltage_v = list(voltage_v)
+    clutch_engaged = list(clutch_engaged)
+    gains = list(ramp_gain)
     if n_muscles == 1:
-        if len(effort) != 1 or len(position) != 0:
-            raise BadMessage(f'{len(effort)} efforts and {len(position)} positions, need 1 and '
-                             '0 (one muscle, no clutch)')
-        if strict and not math.isfinite(effort[0]):
-            raise BadMessage(f'non-finite voltage {effort[0]!r} V')
-        return Muscles(effort[0], 0.0, 1, 0, None, None)
+        if len(voltage_v) != 1 or len(clutch_engaged) != 0 or len(gains) > 1:
+            raise BadMessage(f'{len(voltage_v)} voltage_v and {len(clutch_engaged)} '
+                             'clutch_engaged values, need 1 and 0 (one muscle, no clutch)')
+        if strict and not math.isfinite(voltage_v[0]):
+            raise BadMessage(f'non-finite voltage_v {voltage_v[0]!r} V')
+        return Muscles(voltage_v[0], 0.0, 1, 0, None, None)
     if n_muscles != 2:
         raise BadMessage(f'{n_muscles} names, need 2 (or 1 for a single muscle)')
-    if len(effort) != 2 or len(position) != 2:
-        raise BadMessage(f'{len(effort)} efforts and {len(position)} positions, need 2 and 2')
-    v_r, v_l = effort
-    c_r, c_l = position
+    if len(voltage_v) != 2 or len(clutch_engaged) != 2:
+        raise BadMessage(f'{len(voltage_v)} voltage_v and {len(clutch_engaged)} clutch_engaged '
+                         'values, need 2 and 2')
+    if len(gains) not in (0, 2):
+        raise BadMessage(f'{len(gains)} ramp_gain values, need 0 or 2')
+    v_r, v_l = voltage_v
+    c_r, c_l = (int(bool(c)) for c in clutch_engaged)
     if len(gains) == 2 and math.isfinite(gains[0]) and math.isfinite(gains[1]):
         g_r, g_l = gains
     else:
         g_r = g_l = None
-    if strict:
-        if not (math.isfinite(v_r) and math.isfinite(v_l)):
-            raise BadMessage(f'non-finite voltage ({v_r!r}, {v_l!r}) V')
-        if c_r not in (0.0, 1.0) or c_l not in (0.0, 1.0):
-            raise BadMessage(f'clutch outputs ({c_r!r}, {c_l!r}) are not 0 or 1')
-        c_r, c_l = int(c_r), int(c_l)
+    if strict and not (math.isfinite(v_r) and math.isfinite(v_l)):
+        raise BadMessage(f'non-finite voltage_v ({v_r!r}, {v_l!r}) V')
     return Muscles(v_r, v_l, c_r, c_l, g_r, g_l)
 
 
-def muscle_arrays(names: tuple, command, gains=(0.0, 0.0)) -> tuple:
+def encode_muscles(names: tuple, command, gains=(0.0, 0.0)) -> dict:
     """
-    Return ``(position, velocity, effort)`` of a ``muscle_request`` / ``muscle_command``.
+    Return the fields of a ``muscle_request`` / ``muscle_command`` (``MuscleCommand``).
 
     The one encoder of the muscle topics (the inverse of :func:`decode_muscles`).
 
@@ -468,10 +507,38 @@ def muscle_arrays(names: tuple, command, gains=(0.0, 0.0)) -> tuple:
     gains : (float, float), optional
         Ramp gains ``(gain_R, gain_L)`` of the clutch scheduler (antagonistic only).
 
+    Returns
+    -------
+    dict
+        ``{'name', 'voltage_v', 'clutch_engaged', 'ramp_gain'}``: the keyword arguments of
+        the message's constructor (the header is the caller's).
+
     """
     if len(names) == 1:
-        return (), (), (command[0],)
-    return (command[2], command[3]), gains, (command[0], command[1])
+        return {'name': list(names), 'voltage_v': [float(command[0])], 'clutch_engaged': [],
+                'ramp_gain': []}
+    return {'name': list(names), 'voltage_v': [float(command[0]), float(command[1])],
+            'clutch_engaged': [bool(command[2]), bool(command[3])],
+            'ramp_gain': [float(gains[0]), float(gains[1])]}
+
+
+def legacy_muscle_arrays(position, velocity, effort) -> tuple:
+    """
+    Return ``(clutch_engaged, ramp_gain, voltage_v)`` of a muscle message of the old layout.
+
+    Bags written before the typed messages carry ``muscle_command`` as a
+    ``sensor_msgs/JointState``: ``effort`` the voltages in V, ``position`` the clutch
+    outputs 0 / 1, ``velocity`` the ramp gains.  Read only (nothing sends that layout).
+
+    Raises
+    ------
+    BadMessage
+        Clutch outputs other than 0 or 1.
+
+    """
+    if any(c not in (0.0, 1.0) for c in position):
+        raise BadMessage(f'clutch outputs {list(position)!r} are not 0 or 1')
+    return [c == 1.0 for c in position], list(velocity), list(effort)
 
 
 def stamp_of(msg) -> int:

@@ -17,9 +17,10 @@ The trainer's core: fit the slow manifold ``s = g(u)`` to a recorded forced resp
 
 A forced-response bag holds ``joint_states`` (the observable ``s``, ``position[0]``: the joint
 angle in rad, or a single muscle's stroke in m) and ``muscle_command`` (the supervisor's
-output: ``effort = [V_R, V_L]`` in V on the antagonistic joint, ``[V]`` for a single muscle;
-:mod:`hasel_ssm_ros.interfaces`), both stamped with the joint-state sample they belong to: a
-command stamped ``t_k`` was computed from sample ``k`` and acts after it.
+output, a ``MuscleCommand``: ``voltage_v = [V_R, V_L]`` in V on the antagonistic joint,
+``[V]`` for a single muscle; :mod:`hasel_ssm_ros.interfaces`; older bags' ``JointState``
+layout, the voltages in ``effort``, still reads), both stamped with the joint-state sample
+they belong to: a command stamped ``t_k`` was computed from sample ``k`` and acts after it.
 :func:`load_forced_trajectory` pairs each sample with the input ``u`` that was held while it
 was reached (zero-order hold; ``u = V_R - V_L`` on the joint), :func:`train` fits the model
 on the first part and scores it (NMTE) on the held-out rest;
@@ -47,7 +48,7 @@ from typing import Optional
 from hasel_ssm_ros.interfaces import (ANTAGONISTIC, check_layout, DEFAULT_JOINT_NAME,
                                       muscle_names, SINGLE, TOPIC_JOINT_STATES,
                                       TOPIC_MUSCLE_COMMAND)
-from hasel_ssm_ros.io.bags import BagError, read_joint_states
+from hasel_ssm_ros.io.bags import BagError, read_joint_states, read_muscle_commands
 from hasel_ssm_ros.io.files import PathLike
 from hasel_ssm_ros.limits import V_MAX_V, V_MIN_V
 from hasel_ssm_ros.model.metrics import nmte
@@ -139,8 +140,10 @@ def load_forced_trajectory(path: PathLike, input_topic: str = TOPIC_MUSCLE_COMMA
     path : str or pathlib.Path
         The bag (folder or storage file).
     input_topic : str
-        ``JointState`` with ``name = muscle_names(joint_name, muscles)``: ``effort = [V_R,
-        V_L]`` in V (antagonistic) or ``[V]`` (single).
+        ``MuscleCommand`` with ``name = muscle_names(joint_name, muscles)``: ``voltage_v =
+        [V_R, V_L]`` in V (antagonistic) or ``[V]`` (single); or, in bags written before
+        the typed messages, a ``JointState`` with the voltages in ``effort``
+        (:func:`~hasel_ssm_ros.io.bags.read_muscle_commands`).
     output_topic : str
         ``JointState`` with ``name[0] = joint_name`` and ``position[0] = s`` (rad or m).
     joint_name : str
@@ -167,7 +170,7 @@ def load_forced_trajectory(path: PathLike, input_topic: str = TOPIC_MUSCLE_COMMA
         stamps that decrease; no overlap in time; fewer than two aligned samples.
 
     """
-    cmd = read_joint_states(path, input_topic)
+    cmd = read_muscle_commands(path, input_topic)
     want = list(muscle_names(joint_name, muscles))
     if cmd.name != want:
         other = ANTAGONISTIC if muscles == SINGLE else SINGLE
@@ -177,7 +180,7 @@ def load_forced_trajectory(path: PathLike, input_topic: str = TOPIC_MUSCLE_COMMA
         raise BagError(f'bag {path}: topic {cmd.topic}: names are {cmd.name}, expected {want} '
                        f'for joint {joint_name!r} with muscles: {muscles}{hint}')
     if cmd.effort.shape[1] != len(want):
-        raise BagError(f'bag {path}: topic {cmd.topic}: effort has {cmd.effort.shape[1]} '
+        raise BagError(f'bag {path}: topic {cmd.topic}: voltage_v has {cmd.effort.shape[1]} '
                        f'values, expected {"[V_R, V_L]" if len(want) == 2 else "[V]"} in V')
     js = read_joint_states(path, output_topic)
     if not js.name or js.name[0] != joint_name:

@@ -48,10 +48,12 @@ import time
 
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from hasel_ssm_interfaces.msg import MuscleCommand
 from hasel_ssm_ros import interfaces as itf
 from hasel_ssm_ros.bench.control import record_forced
 from hasel_ssm_ros.bringup import NODES, NodeSpec
-from hasel_ssm_ros.io.bags import parse_joint_state_cdr, read_joint_states, require_no_loss
+from hasel_ssm_ros.io.bags import (parse_joint_state_cdr, parse_muscle_command_cdr,
+                                   read_muscle_commands, require_no_loss)
 from hasel_ssm_ros.io.params import write_params_yaml
 from hasel_ssm_ros.model.slow_manifold import SlowManifold
 from hasel_ssm_ros.nodes.common import CONTROL_QOS, control_qos, joint_state
@@ -138,35 +140,39 @@ class Probe(Node):
         deep = control_qos(1000)
         self.tap = Node('fault_probe_tap', context=context, start_parameter_services=False,
                         enable_rosout=False)
-        self.taps = [(self.tap.create_subscription(JointState, topic, lambda m: None, deep,
-                                                   raw=True), handle)
-                     for topic, handle in ((itf.TOPIC_MUSCLE_COMMAND, self._on_cmd),
-                                           (itf.TOPIC_JOINT_STATES, self._on_joint))]
+        self.taps = [(self.tap.create_subscription(cls, topic, lambda m: None, deep,
+                                                   raw=True), cls, parse, handle)
+                     for topic, cls, parse, handle in (
+                         (itf.TOPIC_MUSCLE_COMMAND, MuscleCommand, parse_muscle_command_cdr,
+                          self._on_cmd),
+                         (itf.TOPIC_JOINT_STATES, JointState, parse_joint_state_cdr,
+                          self._on_joint))]
         self.create_subscription(DiagnosticArray, '/diagnostics', self._on_diag, 10)
         self.create_subscription(String, itf.TOPIC_PLANT_FAULT, self._on_plant_fault, deep)
         self.js_pub = self.create_publisher(JointState, itf.TOPIC_JOINT_STATES, CONTROL_QOS)
-        self.req_pub = self.create_publisher(JointState, itf.TOPIC_MUSCLE_REQUEST,
+        self.req_pub = self.create_publisher(MuscleCommand, itf.TOPIC_MUSCLE_REQUEST,
                                              CONTROL_QOS)
         self.set_params = self.create_client(SetParameters,
                                              '/safety_supervisor/set_parameters')
 
     def take(self):
         """Take everything the 1 kHz subscriptions hold (call it every few ms)."""
-        for sub, handle in self.taps:
+        for sub, cls, parse, handle in self.taps:
             with sub.handle:
                 while True:
-                    taken = sub.handle.take_message(JointState, True)
+                    taken = sub.handle.take_message(cls, True)
                     if taken is None:
                         break
-                    handle(parse_joint_state_cdr(taken[0]), taken[1]['source_timestamp'])
+                    handle(parse(taken[0]), taken[1]['source_timestamp'])
 
     def _on_cmd(self, msg, sent):
         with self.lock:
-            if len(msg.velocity) == 2 and msg.velocity[0] == ROGUE_GAIN:
+            if len(msg.ramp_gain) == 2 and msg.ramp_gain[0] == ROGUE_GAIN:
                 self.rogue.append(sent)           # not the supervisor's output
                 return
-            self.cmds.append((sent, msg.stamp_ns, _is_safe(msg.effort, msg.position),
-                              tuple(msg.effort), tuple(msg.position)))
+            clutch = tuple(float(c) for c in msg.clutch_engaged)
+            self.cmds.append((sent, msg.stamp_ns, _is_safe(msg.voltage_v, clutch),
+                              tuple(msg.voltage_v), clutch))
 
     def _on_joint(self, msg, sent):
         with self.lock:
@@ -649,21 +655,21 @@ FLOOD = """
 import sys, time
 import rclpy
 from hasel_ssm_ros import interfaces as itf
-from hasel_ssm_ros.nodes.common import CONTROL_QOS, control_qos, joint_state
+from hasel_ssm_ros.nodes.common import CONTROL_QOS, control_qos, muscle_command
 from builtin_interfaces.msg import Time
 from rclpy.serialization import serialize_message
-from sensor_msgs.msg import JointState
+from hasel_ssm_interfaces.msg import MuscleCommand
 rclpy.init()
 node = rclpy.create_node('runaway_controller')
-pub = node.create_publisher(JointState, itf.TOPIC_MUSCLE_REQUEST, control_qos(1000))
+pub = node.create_publisher(MuscleCommand, itf.TOPIC_MUSCLE_REQUEST, control_qos(1000))
 t_end = time.monotonic() + 20.0
 while pub.get_subscription_count() < 2 and time.monotonic() < t_end:   # supervisor, recorder
     time.sleep(0.05)
 print('ready', flush=True)
 sys.stdin.readline()                                  # go: the graph runs again
 sec, nsec = itf.ns_to_stamp(time.time_ns())
-msg = joint_state(Time(sec=sec, nanosec=nsec), list(itf.side_names(itf.DEFAULT_JOINT_NAME)),
-                  (1.0, 0.0), (1.0, 0.0), (8000.0, 0.0))
+msg = muscle_command(Time(sec=sec, nanosec=nsec), itf.side_names(itf.DEFAULT_JOINT_NAME),
+                     (8000.0, 0.0, 1, 0), (1.0, 0.0))
 stamp = msg.header.stamp
 t0 = time.time_ns()
 n = 0
@@ -741,7 +747,7 @@ def test_the_bag_of_the_run_shows_every_safe_state(rig):
     print(f'the recorder closed the bag {time.monotonic() - t_int:.1f} s after SIGINT')
     # differences over the bag need every sample: its loss record must show none lost
     require_no_loss(rig.bag, [itf.TOPIC_MUSCLE_COMMAND, itf.TOPIC_JOINT_STATES])
-    cmd = read_joint_states(rig.bag, itf.TOPIC_MUSCLE_COMMAND)
+    cmd = read_muscle_commands(rig.bag, itf.TOPIC_MUSCLE_COMMAND)
     log = cmd.recv_ns
     safe = (cmd.effort[:, 0] == 0.0) & (cmd.effort[:, 1] == 0.0) & \
         (cmd.position[:, 0] == 0.0) & (cmd.position[:, 1] == 0.0)
@@ -764,12 +770,12 @@ ROGUE = """
 import sys, time
 import rclpy
 from hasel_ssm_ros import interfaces as itf
-from hasel_ssm_ros.nodes.common import CONTROL_QOS, joint_state
+from hasel_ssm_ros.nodes.common import CONTROL_QOS, muscle_command
 from builtin_interfaces.msg import Time
-from sensor_msgs.msg import JointState
+from hasel_ssm_interfaces.msg import MuscleCommand
 rclpy.init()
 node = rclpy.create_node('rogue_commander')
-pub = node.create_publisher(JointState, itf.TOPIC_MUSCLE_COMMAND, CONTROL_QOS)
+pub = node.create_publisher(MuscleCommand, itf.TOPIC_MUSCLE_COMMAND, CONTROL_QOS)
 v_r, v_l, c_r, c_l, seconds, gain = (float(a) for a in sys.argv[1:7])
 t_end = time.monotonic() + 20.0
 while pub.get_subscription_count() < 4 and time.monotonic() < t_end:   # sim, pi, sched, probe
@@ -781,8 +787,8 @@ t0 = time.time_ns()
 n = 0
 while time.time_ns() - t0 < seconds * 1e9:
     sec, nsec = itf.ns_to_stamp(time.time_ns())
-    pub.publish(joint_state(Time(sec=sec, nanosec=nsec), names, (c_r, c_l), (gain, 0.0),
-                            (v_r, v_l)))
+    pub.publish(muscle_command(Time(sec=sec, nanosec=nsec), names, (v_r, v_l, c_r, c_l),
+                               (gain, 0.0)))
     n += 1
     time.sleep(0.001)
 print(t0, n)

@@ -17,9 +17,10 @@
 from dataclasses import replace
 import time
 
+from hasel_ssm_interfaces.msg import MuscleCommand
 from hasel_ssm_ros import interfaces as itf
 from hasel_ssm_ros.device.fake_device import FakeDevice
-from hasel_ssm_ros.nodes.common import CONTROL_QOS, joint_state, make_executor
+from hasel_ssm_ros.nodes.common import CONTROL_QOS, make_executor, muscle_command
 from hasel_ssm_ros.nodes.hardware_bridge import HardwareBridge
 from hasel_ssm_ros.plant.joint import JointParams
 import pytest
@@ -56,7 +57,7 @@ class _Rig(Node):
     def __init__(self, context):
         super().__init__('rig_test', context=context)
         self.theta = []
-        self.pub = self.create_publisher(JointState, itf.TOPIC_MUSCLE_COMMAND, CONTROL_QOS)
+        self.pub = self.create_publisher(MuscleCommand, itf.TOPIC_MUSCLE_COMMAND, CONTROL_QOS)
         self.create_subscription(JointState, itf.TOPIC_JOINT_STATES,
                                  self._on_joint, CONTROL_QOS)
         self.command = ([0.0, 0.0], [0.0, 0.0])
@@ -65,7 +66,7 @@ class _Rig(Node):
     def _on_joint(self, msg):
         self.theta.append(msg.position[0])
         clutch, volts = self.command
-        self.pub.publish(joint_state(msg.header.stamp, self.names, clutch, (0.0, 0.0), volts))
+        self.pub.publish(muscle_command(msg.header.stamp, self.names, (*volts, *clutch)))
 
 
 def _device(**kwargs):
@@ -116,17 +117,17 @@ class _Controller(Node):
     def __init__(self, context):
         super().__init__('controller_test', context=context)
         self.names = list(itf.side_names('elbow'))
-        self.req = self.create_publisher(JointState, itf.TOPIC_MUSCLE_REQUEST, CONTROL_QOS)
+        self.req = self.create_publisher(MuscleCommand, itf.TOPIC_MUSCLE_REQUEST, CONTROL_QOS)
         self.cmds = []
         self.create_subscription(JointState, itf.TOPIC_JOINT_STATES, self._on_joint,
                                  CONTROL_QOS)
-        self.create_subscription(JointState, itf.TOPIC_MUSCLE_COMMAND,
+        self.create_subscription(MuscleCommand, itf.TOPIC_MUSCLE_COMMAND,
                                  lambda m: self.cmds.append((time.monotonic(), m)),
                                  CONTROL_QOS)
 
     def _on_joint(self, msg):
-        self.req.publish(joint_state(msg.header.stamp, self.names, (1.0, 0.0), (1.0, 0.0),
-                                     (3000.0, 0.0)))
+        self.req.publish(muscle_command(msg.header.stamp, self.names, (3000.0, 0.0, 1.0, 0.0),
+                                        (1.0, 0.0)))
 
 
 @pytest.mark.parametrize('fault, name', [({'estop': True}, 'ESTOP'),
@@ -157,13 +158,13 @@ def test_a_fault_the_device_reports_trips_the_supervisor(context, fault, name):
 
         spin(1.5)
         assert sup.sup.state == 'RUNNING'
-        assert any(m.effort[0] > 0.0 for _, m in ctl.cmds[-20:])     # energised
+        assert any(m.voltage_v[0] > 0.0 for _, m in ctl.cmds[-20:])     # energised
         t_fault = time.monotonic()
         dev.inject(**fault)
         spin(0.5)
         assert sup.sup.state == 'TRIPPED' and name in sup.sup.trip_reason
-        safe = [t for t, m in ctl.cmds if t > t_fault and m.effort[0] == 0.0
-                and m.position[0] == 0.0]
+        safe = [t for t, m in ctl.cmds if t > t_fault and m.voltage_v[0] == 0.0
+                and not m.clutch_engaged[0]]
         assert safe, 'no safe command after the device fault'
         print(f'{name}: safe {1e3 * (safe[0] - t_fault):.1f} ms after the injection')
         # one device period for the device to report it, then the 20 ms target and the 30 ms
@@ -172,7 +173,7 @@ def test_a_fault_the_device_reports_trips_the_supervisor(context, fault, name):
         # with two extra busy loops, 3-11 ms quiet)
         assert safe[0] - t_fault < PERIOD_S + 0.02 + 0.03
         late = [m for t, m in ctl.cmds if t > safe[0]]
-        assert late and all(m.effort[0] == 0.0 and m.position[0] == 0.0 for m in late)
+        assert late and all(m.voltage_v[0] == 0.0 and not m.clutch_engaged[0] for m in late)
         for n in nodes:
             ex.remove_node(n)
             n.destroy_node()

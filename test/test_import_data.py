@@ -23,7 +23,7 @@ import sys
 import tempfile
 
 from hasel_ssm_ros import training
-from hasel_ssm_ros.interfaces import JOINT_STATE_TYPE
+from hasel_ssm_ros.interfaces import JOINT_STATE_TYPE, MUSCLE_COMMAND_TYPE
 from hasel_ssm_ros.io import bags, text
 from hasel_ssm_ros.io.import_data import main
 from hasel_ssm_ros.io.text import read_table, TableError, write_bag
@@ -194,7 +194,7 @@ def test_a_single_muscle_bag_holds_the_table_with_commands_half_a_spacing_early(
     table = read_table(_plain_txt(tmp_path), rate_hz=100, output_unit='mm')
     summary = write_bag(table, tmp_path / 'bag', joint_name='hasel')
     js = bags.read_joint_states(tmp_path / 'bag', 'joint_states')
-    cmd = bags.read_joint_states(tmp_path / 'bag', 'muscle_command')
+    cmd = bags.read_muscle_commands(tmp_path / 'bag', 'muscle_command')
     assert js.topic == '/joint_states' and cmd.topic == '/muscle_command'
     assert js.name == ['hasel'] and cmd.name == ['hasel']
     np.testing.assert_array_equal(js.position[:, 0], table.y)
@@ -238,7 +238,7 @@ def test_an_irregular_time_column_keeps_its_spacing_and_the_start_time_is_chosen
     table = read_table(path, 1, 2, time_column=0)
     write_bag(table, tmp_path / 'bag', start_time_s=0.25)
     js = bags.read_joint_states(tmp_path / 'bag', 'joint_states')
-    cmd = bags.read_joint_states(tmp_path / 'bag', 'muscle_command')
+    cmd = bags.read_muscle_commands(tmp_path / 'bag', 'muscle_command')
     np.testing.assert_array_equal(js.stamp_ns, [250_000_000, 254_000_000, 260_000_000,
                                                 261_000_000])
     np.testing.assert_array_equal(cmd.stamp_ns, js.stamp_ns - 500_000)
@@ -255,7 +255,7 @@ def test_antagonistic_in_deg_round_trips_through_the_trainers_loader(tmp_path):
     np.testing.assert_array_equal(u_V, table.u_V)
     np.testing.assert_array_equal(theta, np.array(deg) * (math.pi / 180))
     np.testing.assert_allclose(t_s, np.arange(len(u)) * 1e-3, rtol=0, atol=1e-12)
-    cmd = bags.read_joint_states(tmp_path / 'bag', 'muscle_command')
+    cmd = bags.read_muscle_commands(tmp_path / 'bag', 'muscle_command')
     assert cmd.name == ['elbow_right', 'elbow_left']
     np.testing.assert_array_equal(cmd.effort, [text.command_sides(v)[:2] for v in u])
     np.testing.assert_array_equal(cmd.position, [[0, 0], [1, 0], [0, 1], [0, 1], [1, 0],
@@ -388,7 +388,7 @@ def test_the_installed_console_script_runs_in_a_subprocess(tmp_path):
     assert proc.returncode == 0, proc.stderr
     assert proc.stderr == '' and len(proc.stdout.splitlines()) == 1
     assert '6 samples' in proc.stdout
-    cmd = bags.read_joint_states(tmp_path / 'bag', 'muscle_command')
+    cmd = bags.read_muscle_commands(tmp_path / 'bag', 'muscle_command')
     np.testing.assert_array_equal(cmd.effort[:, 0], VOLTS)
 
 
@@ -436,7 +436,7 @@ def test_well_formed_tables_round_trip_through_a_bag(case, input_unit, output_un
         muscles = 'antagonistic' if table.y_unit == 'rad' and n % 2 else 'single'
         write_bag(table, Path(tmp) / 'bag', muscles=muscles, start_time_s=10.0)
         js = bags.read_joint_states(Path(tmp) / 'bag', 'joint_states')
-        cmd = bags.read_joint_states(Path(tmp) / 'bag', 'muscle_command')
+        cmd = bags.read_muscle_commands(Path(tmp) / 'bag', 'muscle_command')
         np.testing.assert_array_equal(js.position[:, 0], table.y)
         idx = np.searchsorted(cmd.stamp_ns, js.stamp_ns, side='left') - 1
         np.testing.assert_array_equal(idx, np.arange(n))
@@ -492,11 +492,12 @@ def test_garbage_is_read_or_refused_in_one_line_never_another_exception(
         np.testing.assert_array_equal(js.position[:, 0], table.y)
 
 
-def test_the_bag_topics_have_the_joint_state_type(tmp_path):
+def test_the_bag_topics_have_the_types_the_nodes_publish(tmp_path):
     table = read_table(_plain_txt(tmp_path), rate_hz=100, output_unit='mm')
     write_bag(table, tmp_path / 'bag')
-    for topic in ('/joint_states', '/muscle_command'):
-        msgs = bags.read_messages(tmp_path / 'bag', topic, JOINT_STATE_TYPE)
+    for topic, msgtype in (('/joint_states', JOINT_STATE_TYPE),
+                           ('/muscle_command', MUSCLE_COMMAND_TYPE)):
+        msgs = bags.read_messages(tmp_path / 'bag', topic, msgtype)
         assert len(msgs) == 6
 
 

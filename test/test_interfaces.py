@@ -33,6 +33,13 @@ def _msg(name=(), position=(), velocity=(), effort=(), sec=1, nanosec=0):
                                stamp=SimpleNamespace(sec=sec, nanosec=nanosec)))
 
 
+def _mc(name=(), voltage_v=(), clutch_engaged=(), ramp_gain=(), sec=1, nanosec=0):
+    return SimpleNamespace(name=list(name), voltage_v=list(voltage_v),
+                           clutch_engaged=list(clutch_engaged), ramp_gain=list(ramp_gain),
+                           header=SimpleNamespace(
+                               stamp=SimpleNamespace(sec=sec, nanosec=nanosec)))
+
+
 def test_each_topic_layout_is_decoded():
     assert itf.decode_joint_state(_msg(['elbow'], [0.3]), 'elbow') == 0.3
     assert itf.decode_reference(_msg(['elbow'], [-0.2]), 'elbow') == -0.2
@@ -41,9 +48,9 @@ def test_each_topic_layout_is_decoded():
         (0.1, 900.0)
     assert itf.decode_feedback(_msg(['elbow'], [0.1], effort=[-50.0]), 'elbow') == \
         (0.1, -50.0)
-    m = itf.decode_muscles(_msg(NAMES, (1.0, 0.0), (0.5, 0.0), (3000.0, 0.0)), NAMES)
+    m = itf.decode_muscles(_mc(NAMES, (3000.0, 0.0), (True, False), (0.5, 0.0)), NAMES)
     assert m == itf.Muscles(3000.0, 0.0, 1, 0, 0.5, 0.0) and type(m.clutch_right) is int
-    bare = itf.decode_muscles(_msg(NAMES, (0.0, 1.0), (), (0.0, 20.0)), NAMES)
+    bare = itf.decode_muscles(_mc(NAMES, (0.0, 20.0), (False, True)), NAMES)
     assert (bare.gain_right, bare.gain_left) == (None, None)     # no gains carried
     assert itf.stamp_of(_msg(sec=2, nanosec=5)) == 2_000_000_005
 
@@ -68,21 +75,27 @@ def test_the_supervisor_gets_a_non_finite_angle_to_trip_on():
 
 
 @pytest.mark.parametrize('fields, why', [
-    ((NAMES[::-1], (1.0, 0.0), (), (10.0, 0.0)), 'are not'),
-    ((NAMES, (1.0,), (), (10.0, 0.0)), '1 positions'),
-    ((NAMES, (1.0, 0.0), (), (math.nan, 0.0)), 'non-finite voltage'),
-    ((NAMES, (0.5, 0.0), (), (10.0, 0.0)), 'not 0 or 1'),
-    ((NAMES, (1.0, math.nan), (), (10.0, 0.0)), 'not 0 or 1'),
+    ((NAMES[::-1], (10.0, 0.0), (True, False)), 'are not'),
+    ((NAMES, (10.0, 0.0), (True,)), '1 clutch_engaged values'),
+    ((NAMES, (10.0,), (True, False)), '1 voltage_v'),
+    ((NAMES, (math.nan, 0.0), (True, False)), 'non-finite voltage_v'),
+    ((NAMES, (10.0, 0.0), (True, False), (0.5,)), '1 ramp_gain values, need 0 or 2'),
 ])
 def test_muscle_messages_of_another_shape_are_refused_when_strict(fields, why):
     with pytest.raises(itf.BadMessage, match=why):
-        itf.decode_muscles(_msg(*fields), NAMES)
+        itf.decode_muscles(_mc(*fields), NAMES)
 
 
 def test_the_supervisor_decodes_requests_leniently_and_judges_the_values_itself():
-    m = itf.decode_muscles(_msg(NAMES, (0.5, math.nan), (), (math.nan, 1e9)), NAMES,
-                           strict=False)
-    assert math.isnan(m.V_right_V) and m.clutch_right == 0.5 and m.V_left_V == 1e9
+    m = itf.decode_muscles(_mc(NAMES, (math.nan, 1e9), (True, False)), NAMES, strict=False)
+    assert math.isnan(m.V_right_V) and m.clutch_right == 1 and m.V_left_V == 1e9
+
+
+def test_old_bags_muscle_layout_is_read_and_its_clutch_values_checked():
+    assert itf.legacy_muscle_arrays((1.0, 0.0), (0.5, 0.0), (10.0, 0.0)) == (
+        [True, False], [0.5, 0.0], [10.0, 0.0])
+    with pytest.raises(itf.BadMessage, match='not 0 or 1'):
+        itf.legacy_muscle_arrays((0.5, 0.0), (), (10.0, 0.0))
 
 
 FLOATS = st.floats(allow_nan=True, allow_infinity=True, width=64)
@@ -106,6 +119,8 @@ DECODERS = [lambda m: itf.decode_joint_state(m, 'elbow'),
 def test_any_message_is_decoded_or_refused_never_an_other_exception(
         names, position, velocity, effort, k):
     msg = _msg(names, position, velocity, effort)
+    if k >= 6:                                                   # the muscle topics
+        msg = _mc(names, effort, [p == 1.0 for p in position], velocity)
     try:
         out = DECODERS[k](msg)
     except itf.BadMessage as exc:
@@ -127,27 +142,30 @@ def test_a_reason_shows_at_most_three_names_each_cut_short():
 def test_a_single_muscle_message_is_the_right_side_with_its_clutch_engaged():
     names = itf.muscle_names('hasel', itf.SINGLE)
     assert names == ('hasel',)
-    position, velocity, effort = itf.muscle_arrays(names, (2500.0, 0.0, 1, 0))
-    assert (position, velocity, effort) == ((), (), (2500.0,))
-    got = itf.decode_muscles(_msg(list(names), position, velocity, effort), names)
+    fields = itf.encode_muscles(names, (2500.0, 0.0, 1, 0))
+    assert fields == {'name': ['hasel'], 'voltage_v': [2500.0], 'clutch_engaged': [],
+                      'ramp_gain': []}
+    got = itf.decode_muscles(_mc(**fields), names)
     assert got == itf.Muscles(2500.0, 0.0, 1, 0, None, None)
     # the antagonistic encoder is the inverse of its decoder as well
     two = itf.muscle_names('elbow')
-    arrays = itf.muscle_arrays(two, (0.0, 900.0, 0, 1), (0.0, 0.5))
-    assert itf.decode_muscles(_msg(list(two), *arrays), two) == itf.Muscles(
-        0.0, 900.0, 0, 1, 0.0, 0.5)
+    fields = itf.encode_muscles(two, (0.0, 900.0, 0, 1), (0.0, 0.5))
+    assert fields['clutch_engaged'] == [False, True]
+    assert itf.decode_muscles(_mc(**fields), two) == itf.Muscles(0.0, 900.0, 0, 1, 0.0, 0.5)
 
 
 @pytest.mark.parametrize('fields, why', [
-    ({'name': ['hasel_right', 'hasel_left'], 'effort': [1.0, 0.0], 'position': [1.0, 0.0]},
-     'are not'),
-    ({'name': ['hasel'], 'effort': [1.0, 0.0]}, '2 efforts and 0 positions, need 1 and 0'),
-    ({'name': ['hasel'], 'effort': [1.0], 'position': [1.0]}, 'need 1 and 0 (one muscle'),
-    ({'name': ['hasel'], 'effort': [math.nan]}, 'non-finite voltage'),
+    ({'name': ['hasel_right', 'hasel_left'], 'voltage_v': [1.0, 0.0],
+      'clutch_engaged': [True, False]}, 'are not'),
+    ({'name': ['hasel'], 'voltage_v': [1.0, 0.0]},
+     '2 voltage_v and 0 clutch_engaged values, need 1 and 0'),
+    ({'name': ['hasel'], 'voltage_v': [1.0], 'clutch_engaged': [True]},
+     'need 1 and 0 (one muscle'),
+    ({'name': ['hasel'], 'voltage_v': [math.nan]}, 'non-finite voltage_v'),
 ])
 def test_one_muscle_messages_of_another_shape_are_refused(fields, why):
     with pytest.raises(itf.BadMessage, match=re.escape(why)):
-        itf.decode_muscles(_msg(**fields), ('hasel',))
+        itf.decode_muscles(_mc(**fields), ('hasel',))
 
 
 @pytest.mark.parametrize('muscles, unit, why', [

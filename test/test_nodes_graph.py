@@ -19,11 +19,12 @@ import math
 import time
 
 from conftest import tracking_errors
+from hasel_ssm_interfaces.msg import MuscleCommand
 from hasel_ssm_ros import interfaces as itf
 from hasel_ssm_ros.bench.control import record_forced
 from hasel_ssm_ros.model.slow_manifold import SlowManifold
 from hasel_ssm_ros.nodes.clutch_scheduler import ClutchSchedulerNode
-from hasel_ssm_ros.nodes.common import CONTROL_QOS, joint_state, make_executor
+from hasel_ssm_ros.nodes.common import CONTROL_QOS, make_executor, muscle_command
 from hasel_ssm_ros.nodes.feedforward import Feedforward
 from hasel_ssm_ros.nodes.joint_sim import JointSim
 from hasel_ssm_ros.nodes.pi_feedback import PiFeedback
@@ -64,7 +65,8 @@ class Monitor(Node):
         self.msgs = {t: [] for t in (itf.TOPIC_JOINT_STATES, itf.TOPIC_REFERENCE,
                                      itf.TOPIC_MUSCLE_COMMAND, itf.TOPIC_FEEDFORWARD)}
         for topic in self.msgs:
-            self.create_subscription(JointState, topic,
+            cls = MuscleCommand if topic in itf.MUSCLE_TOPICS else JointState
+            self.create_subscription(cls, topic,
                                      lambda m, t=topic: self.msgs[t].append(m), CONTROL_QOS)
 
 
@@ -126,10 +128,10 @@ def test_ff_fb_graph_tracks_a_sine_and_carries_the_sensor_stamps(ros, model_json
     assert sum(carried) > 0.9 * len(cmd)          # commands carry their sensor sample's stamp
     for m in cmd:
         assert list(m.name) == list(itf.side_names('elbow'))
-        assert not (m.position[0] and m.position[1])          # never both clutches
-        assert all(0.0 <= v <= 8000.0 for v in m.effort)
-        assert m.position[0] or m.effort[0] == 0.0           # no voltage on a released side
-        assert m.position[1] or m.effort[1] == 0.0
+        assert not (m.clutch_engaged[0] and m.clutch_engaged[1])   # never both clutches
+        assert all(0.0 <= v <= 8000.0 for v in m.voltage_v)
+        assert m.clutch_engaged[0] or m.voltage_v[0] == 0.0   # no voltage on a released side
+        assert m.clutch_engaged[1] or m.voltage_v[1] == 0.0
 
 
 def test_two_joints_side_by_side_in_namespaces_do_not_cross_talk(ros, model_json):
@@ -235,13 +237,13 @@ def test_joint_sim_releases_the_muscles_when_commands_stop(ros):
     sim = JointSim(context=ros, parameter_overrides=[
         Parameter('command_timeout_samples', value=50)])
     cmd = Node('commander', context=ros)
-    pub = cmd.create_publisher(JointState, itf.TOPIC_MUSCLE_COMMAND, CONTROL_QOS)
+    pub = cmd.create_publisher(MuscleCommand, itf.TOPIC_MUSCLE_COMMAND, CONTROL_QOS)
     ex = make_executor(ros)
     for n in (sim, cmd):
         ex.add_node(n)
     names = list(itf.side_names(itf.DEFAULT_JOINT_NAME))
-    on = joint_state(sim.get_clock().now().to_msg(), names, (1.0, 0.0), (1.0, 0.0),
-                     (4000.0, 0.0))
+    on = muscle_command(sim.get_clock().now().to_msg(), names, (4000.0, 0.0, 1.0, 0.0),
+                        (1.0, 0.0))
     t_end = time.monotonic() + 1.0
     while time.monotonic() < t_end:                   # a supervisor commanding 4 kV
         pub.publish(on)

@@ -20,7 +20,7 @@ from ament_pep257.main import main
 import pytest
 
 # Relative to the package root; .venv, build/, install/ etc. are never scanned.
-LINT_PATHS = ['hasel_ssm_ros', 'test', 'setup.py']
+LINT_PATHS = ['hasel_ssm_ros', 'test', 'tools', 'setup.py']
 PACKAGE_ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 

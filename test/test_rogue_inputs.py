@@ -22,8 +22,9 @@ interlocks, its second-publisher check and every node's one decoder per topic ar
 
 import time
 
+from hasel_ssm_interfaces.msg import MuscleCommand
 from hasel_ssm_ros import interfaces as itf
-from hasel_ssm_ros.nodes.common import CONTROL_QOS, joint_state, make_executor
+from hasel_ssm_ros.nodes.common import CONTROL_QOS, joint_state, make_executor, muscle_command
 from hasel_ssm_ros.nodes.excitation import Excitation
 from hasel_ssm_ros.nodes.feedforward import Feedforward
 from hasel_ssm_ros.nodes.joint_sim import JointSim
@@ -53,14 +54,14 @@ class Commander(Node):
 
     def __init__(self, context, name='commander'):
         super().__init__(name, context=context)
-        self.pub = self.create_publisher(JointState, itf.TOPIC_MUSCLE_COMMAND, CONTROL_QOS)
+        self.pub = self.create_publisher(MuscleCommand, itf.TOPIC_MUSCLE_COMMAND, CONTROL_QOS)
         self.faults = []
         self.create_subscription(String, itf.TOPIC_PLANT_FAULT,
                                  lambda m: self.faults.append(m.data), CONTROL_QOS)
 
     def command(self, v_r, v_l, c_r, c_l):
-        self.pub.publish(joint_state(self.get_clock().now().to_msg(), NAMES, (c_r, c_l),
-                                     (1.0, 0.0), (v_r, v_l)))
+        self.pub.publish(muscle_command(self.get_clock().now().to_msg(), NAMES,
+                                        (v_r, v_l, c_r, c_l), (1.0, 0.0)))
 
 
 def _spin_until(ex, done, timeout_s=3.0, each=None):

@@ -19,8 +19,10 @@ import time
 
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from hasel_ssm_interfaces.msg import MuscleCommand
 from hasel_ssm_ros import interfaces as itf
-from hasel_ssm_ros.nodes.common import CONTROL_QOS, control_qos, joint_state, make_executor
+from hasel_ssm_ros.nodes.common import (CONTROL_QOS, control_qos, joint_state, make_executor,
+                                        muscle_command)
 from hasel_ssm_ros.nodes.safety_supervisor import SafetySupervisor
 import pytest
 import rclpy
@@ -36,9 +38,9 @@ class _Bench(Node):
     def __init__(self, context):
         super().__init__('bench', context=context)
         self.js = self.create_publisher(JointState, itf.TOPIC_JOINT_STATES, CONTROL_QOS)
-        self.req = self.create_publisher(JointState, itf.TOPIC_MUSCLE_REQUEST, CONTROL_QOS)
+        self.req = self.create_publisher(MuscleCommand, itf.TOPIC_MUSCLE_REQUEST, CONTROL_QOS)
         self.cmds, self.diag = [], []
-        self.create_subscription(JointState, itf.TOPIC_MUSCLE_COMMAND,
+        self.create_subscription(MuscleCommand, itf.TOPIC_MUSCLE_COMMAND,
                                  lambda m: self.cmds.append((time.monotonic(), m)),
                                  control_qos(1000))      # it must see every command
         self.create_subscription(DiagnosticArray, '/diagnostics',
@@ -49,8 +51,8 @@ class _Bench(Node):
     def sample(self, theta=0.1, volts=3000.0):
         stamp = self.last_stamp = self.get_clock().now().to_msg()
         self.js.publish(joint_state(stamp, ['elbow'], [theta]))
-        self.req.publish(joint_state(stamp, self.names, (1.0, 0.0), (1.0, 0.0),
-                                     (volts, 0.0)))
+        self.req.publish(muscle_command(stamp, self.names, (volts, 0.0, 1.0, 0.0),
+                                        (1.0, 0.0)))
 
 
 @pytest.fixture(autouse=True)
@@ -121,17 +123,17 @@ def test_silence_trips_to_the_safe_state_reports_it_and_latches(rig):
     ex, sup, bench = rig
     _spin(ex, 0.5, bench.sample)
     assert sup.sup.state == 'RUNNING'
-    assert any(m.effort[0] > 0.0 for _, m in bench.cmds)          # commands passed
+    assert any(m.voltage_v[0] > 0.0 for _, m in bench.cmds)          # commands passed
     t_stop = time.monotonic()
     _spin(ex, 0.5)                                                   # the controller dies
     assert sup.sup.state == 'TRIPPED' and 'stale' in sup.sup.trip_reason
-    safe = [(t, m) for t, m in bench.cmds if t > t_stop and m.effort[0] == 0.0
-            and m.position[0] == 0.0]
+    safe = [(t, m) for t, m in bench.cmds if t > t_stop and m.voltage_v[0] == 0.0
+            and not m.clutch_engaged[0]]
     assert safe and safe[0][0] - t_stop < 0.5                       # the safe state went out
     errors = [s for d in bench.diag for s in d.status if s.level == DiagnosticStatus.ERROR]
     assert errors and 'stale' in errors[-1].message                  # and was reported
     _spin(ex, 0.2, bench.sample)                                     # fresh inputs again ...
-    assert all(m.effort[0] == 0.0 for t, m in bench.cmds[-20:])      # ... but it stays latched
+    assert all(m.voltage_v[0] == 0.0 for t, m in bench.cmds[-20:])   # ... but it stays latched
 
 
 def test_reset_is_refused_without_fresh_inputs_and_works_with_them(rig):
@@ -154,7 +156,7 @@ def test_reset_is_refused_without_fresh_inputs_and_works_with_them(rig):
     _spin(ex, 0.3, bench.sample)
     assert sup.sup.state == 'RUNNING'
     _drain(ex, bench)
-    assert any(m.effort[0] > 0.0 for _, m in bench.cmds[n:])        # commands pass again
+    assert any(m.voltage_v[0] > 0.0 for _, m in bench.cmds[n:])        # commands pass again
 
 
 def test_an_angle_out_of_bounds_trips_at_once(rig):
@@ -199,15 +201,15 @@ def test_a_reset_right_after_the_first_sane_sample_does_not_jump(ros):
     # safe state and the sane sample took over 0.1 s once in a full-suite run)
     ex, sup, bench = ros(joint_state_timeout_s=0.5, command_timeout_s=0.5)
     _spin(ex, 0.4, bench.sample)                                    # ramps up to 3 kV
-    assert max(m.effort[0] for _, m in bench.cmds) > 1000.0
+    assert max(m.voltage_v[0] for _, m in bench.cmds) > 1000.0
     bench.sample(theta=float('nan'))
     t_end = time.monotonic() + 2.0
     while sup.sup.state != 'TRIPPED' and time.monotonic() < t_end:
         ex.spin_once(timeout_sec=0.001)
     assert 'non-finite' in sup.sup.trip_reason, sup.sup.trip_reason
-    while bench.cmds[-1][1].effort[0] != 0.0 and time.monotonic() < t_end:
+    while bench.cmds[-1][1].voltage_v[0] != 0.0 and time.monotonic() < t_end:
         ex.spin_once(timeout_sec=0.001)                             # the safe state goes out
-    assert bench.cmds[-1][1].effort[0] == 0.0
+    assert bench.cmds[-1][1].voltage_v[0] == 0.0
     bench.js.publish(joint_state(bench.get_clock().now().to_msg(), ['elbow'], [0.1]))
     while not (sup.sup._theta == 0.1) and time.monotonic() < t_end:  # that sample, no more
         ex.spin_once(timeout_sec=0.001)
@@ -215,7 +217,7 @@ def test_a_reset_right_after_the_first_sane_sample_does_not_jump(ros):
     n = len(bench.cmds)
     _spin(ex, 0.2, bench.sample)
     _drain(ex, bench)
-    after = [m.effort[0] for _, m in bench.cmds[n:]]
+    after = [m.voltage_v[0] for _, m in bench.cmds[n:]]
     assert after and max(after) > 0.0
     rises = [b - a for a, b in zip([0.0] + after, after)]
     assert max(rises) <= 20.0 + 1e-6, f'rose {max(rises):.0f} V in one command: {after[:8]}'
@@ -236,8 +238,8 @@ class _SimClock(Node):
         self.pub.publish(Clock(clock=stamp))
         bench.js.publish(joint_state(stamp, ['elbow'], [0.1]))
         if requests:
-            bench.req.publish(joint_state(stamp, bench.names, (1.0, 0.0), (1.0, 0.0),
-                                          (3000.0, 0.0)))
+            bench.req.publish(muscle_command(stamp, bench.names, (3000.0, 0.0, 1.0, 0.0),
+                                             (1.0, 0.0)))
 
 
 def test_a_frozen_clock_trips_it_when_a_controller_dies(ros):
@@ -256,7 +258,7 @@ def test_a_frozen_clock_trips_it_when_a_controller_dies(ros):
           'last /clock message (clock_timeout_s 50 ms of steady time)')
     assert sup.sup.state == 'TRIPPED' and 'node clock stopped' in sup.sup.trip_reason
     _spin(ex, 0.05)                         # the safe state and its diagnostics go out
-    assert bench.cmds[-1][1].effort[0] == 0.0 and bench.cmds[-1][1].position[0] == 0.0
+    assert bench.cmds[-1][1].voltage_v[0] == 0.0 and not bench.cmds[-1][1].clutch_engaged[0]
     errors = [s for d in bench.diag for s in d.status if s.level == DiagnosticStatus.ERROR]
     assert errors and 'node clock stopped' in errors[-1].message
     res = sup.set_parameters([Parameter('reset', value=True)])[0]
@@ -271,7 +273,7 @@ def test_a_second_publisher_on_muscle_command_trips_it_and_is_named(ros):
     _spin(ex, 0.3, bench.sample)
     assert sup.sup.state == 'RUNNING', sup.sup.trip_reason
     rogue = Node('rogue', context=ros.context)
-    rogue.create_publisher(JointState, itf.TOPIC_MUSCLE_COMMAND, CONTROL_QOS)
+    rogue.create_publisher(MuscleCommand, itf.TOPIC_MUSCLE_COMMAND, CONTROL_QOS)
     ex.add_node(rogue)
     ros.made.append((ex, rogue))
     t_end = time.monotonic() + 5.0

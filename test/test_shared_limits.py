@@ -27,12 +27,14 @@ import sys
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from hasel_ssm_interfaces.msg import MuscleCommand
 from hasel_ssm_ros import bringup
 from hasel_ssm_ros import interfaces as itf
 from hasel_ssm_ros import limits as lim
 from hasel_ssm_ros.control.safety import SafetyLimits
 from hasel_ssm_ros.device import protocol
-from hasel_ssm_ros.nodes.common import CONTROL_QOS, control_qos, joint_state, make_executor
+from hasel_ssm_ros.nodes.common import (CONTROL_QOS, control_qos, joint_state, make_executor,
+                                        muscle_command)
 from hasel_ssm_ros.nodes.pi_feedback import PiFeedback
 from hasel_ssm_ros.nodes.safety_supervisor import SafetySupervisor
 from hasel_ssm_ros.plant.hasel import HaselParams
@@ -60,9 +62,9 @@ class _Bench(Node):
     def __init__(self, context, namespace):
         super().__init__('bench', namespace=namespace, context=context)
         self.js = self.create_publisher(JointState, itf.TOPIC_JOINT_STATES, CONTROL_QOS)
-        self.req = self.create_publisher(JointState, itf.TOPIC_MUSCLE_REQUEST, CONTROL_QOS)
+        self.req = self.create_publisher(MuscleCommand, itf.TOPIC_MUSCLE_REQUEST, CONTROL_QOS)
         self.cmds, self.diag = [], []
-        self.create_subscription(JointState, itf.TOPIC_MUSCLE_COMMAND, self.cmds.append,
+        self.create_subscription(MuscleCommand, itf.TOPIC_MUSCLE_COMMAND, self.cmds.append,
                                  control_qos(1000))
         self.create_subscription(DiagnosticArray, '/diagnostics', self.diag.append, 10)
         self.names = list(itf.side_names(itf.DEFAULT_JOINT_NAME))
@@ -70,7 +72,7 @@ class _Bench(Node):
     def sample(self):
         stamp = self.get_clock().now().to_msg()
         self.js.publish(joint_state(stamp, [itf.DEFAULT_JOINT_NAME], [0.1]))
-        self.req.publish(joint_state(stamp, self.names, (1.0, 0.0), (1.0, 0.0), (3000.0, 0.0)))
+        self.req.publish(muscle_command(stamp, self.names, (3000.0, 0.0, 1, 0), (1.0, 0.0)))
 
 
 def _spin(ex, until, seconds, each=None, period_s=0.005):
@@ -173,7 +175,7 @@ def test_a_pi_feedback_with_another_dv_max_keeps_the_supervisor_in_the_safe_stat
         _spin(ex, lambda: False, 0.5)          # the bench receives what was sent before
         n = len(bench.cmds)
         _spin(ex, lambda: False, 1.5, bench.sample)
-        assert len(bench.cmds) > n and all(m.effort[0] == 0.0 and m.position[0] == 0.0
+        assert len(bench.cmds) > n and all(m.voltage_v[0] == 0.0 and not m.clutch_engaged[0]
                                            for m in bench.cmds[n:])
         errors = [s for d in bench.diag for s in d.status if s.level == DiagnosticStatus.ERROR
                   and s.name.startswith('/j/safety_supervisor')]
@@ -201,7 +203,7 @@ def test_a_pi_feedback_with_the_same_limits_lets_the_supervisor_run(ros, tmp_pat
         'pi_feedback never answered'
     assert sup.peer_check.mismatch is None and sup.sup.trip_reason is None
     assert _spin(ex, lambda: sup.sup.state == 'RUNNING' and any(
-        m.effort[0] == 3000.0 for m in bench.cmds), 5.0, bench.sample)   # 3 kV in one step
+        m.voltage_v[0] == 3000.0 for m in bench.cmds), 5.0, bench.sample)   # 3 kV in one step
     assert sup.set_parameters([Parameter('reset', value=True)])[0].successful
 
 
@@ -210,7 +212,7 @@ def test_without_a_pi_feedback_the_supervisor_warns_once_and_runs(ros):
     ex, sup, bench = _supervisor_rig(context, made)
     assert _spin(ex, lambda: sup.peer_check._warned, 10.0, bench.sample)
     assert sup.peer_check.answers == 0 and sup.sup.trip_reason is None
-    assert sup.sup.state == 'RUNNING' and any(m.effort[0] > 0.0 for m in bench.cmds)
+    assert sup.sup.state == 'RUNNING' and any(m.voltage_v[0] > 0.0 for m in bench.cmds)
 
 
 # ------------------------------------------------------------------ bringup

@@ -26,8 +26,9 @@ import sys
 import time
 
 from conftest import tracking_errors
+from hasel_ssm_interfaces.msg import MuscleCommand
 from hasel_ssm_ros import interfaces as itf
-from hasel_ssm_ros.io.bags import JointStateCdr, read_messages
+from hasel_ssm_ros.io.bags import JointStateCdr, MuscleCommandCdr, read_messages
 from hasel_ssm_ros.model.slow_manifold import SlowManifold
 from hasel_ssm_ros.nodes import joint_sim
 from hasel_ssm_ros.nodes.clutch_scheduler import ClutchSchedulerNode
@@ -104,15 +105,25 @@ class Bench(Node):
 
     def __init__(self, context, listen=()):
         super().__init__('bench', context=context)
-        self.pubs = {t: self.create_publisher(JointState, t, CONTROL_QOS)
+        self.pubs = {t: self.create_publisher(_type(t), t, CONTROL_QOS)
                      for t in self.TOPICS if t not in listen}
         self.got = {t: [] for t in listen}
         for t in listen:
-            self.create_subscription(JointState, t, lambda m, t=t: self.got[t].append(m),
+            self.create_subscription(_type(t), t, lambda m, t=t: self.got[t].append(m),
                                      control_qos(1000))
 
     def send(self, topic, stamp, position=(), effort=(), names=NAMES):
+        if topic in itf.MUSCLE_TOPICS:       # effort: the voltages, position: the clutches
+            msg = MuscleCommand(name=list(names), voltage_v=list(effort),
+                                clutch_engaged=[p == 1.0 for p in position])
+            msg.header.stamp = stamp
+            self.pubs[topic].publish(msg)
+            return
         self.pubs[topic].publish(joint_state(stamp, names, position, (), effort))
+
+
+def _type(topic):
+    return MuscleCommand if topic in itf.MUSCLE_TOPICS else JointState
 
 
 def _spin_until(context, nodes, done, timeout_s=20.0, each=None):
@@ -160,12 +171,13 @@ def test_the_scheduler_sums_ff_and_fb_of_one_stamp_into_one_muscle(ros):
     got = bench.got[itf.TOPIC_MUSCLE_REQUEST]
     assert _spin_until(context, nodes, lambda: len(got) >= 3, each=each)
     for msg in got:
-        assert list(msg.name) == NAMES and len(msg.position) == 0 and len(msg.velocity) == 0
-    assert [list(m.effort) for m in got] == [[3500.0], [0.0], [100.0]]   # >= 0: it pulls
+        assert list(msg.name) == NAMES and len(msg.clutch_engaged) == 0 and \
+            len(msg.ramp_gain) == 0
+    assert [list(m.voltage_v) for m in got] == [[3500.0], [0.0], [100.0]]   # >= 0: it pulls
     assert [m.header.stamp for m in got] == [stamp for stamp, _ in sent]
 
 
-def test_the_supervisor_clamps_slews_trips_on_the_stroke_and_sends_effort_0(ros):
+def test_the_supervisor_clamps_slews_trips_on_the_stroke_and_sends_voltage_0(ros):
     context, nodes = ros
     sup = SafetySupervisor(context=context, parameter_overrides=_layout(
         dV_max_V=1000.0, V_min_V=0.0, joint_state_timeout_s=0.5, command_timeout_s=0.5,
@@ -195,19 +207,21 @@ def test_the_supervisor_clamps_slews_trips_on_the_stroke_and_sends_effort_0(ros)
                        each=each)
     assert sup.sup.state == 'RUNNING', sup.sup.trip_reason   # 0.4 mm a sample: no jump
     for msg in got:
-        assert list(msg.name) == NAMES and len(msg.position) == 0 and len(msg.velocity) == 0
-    volts = [m.effort[0] for m in got if m.effort[0] > 0.0]
+        assert list(msg.name) == NAMES and len(msg.clutch_engaged) == 0 and \
+            len(msg.ramp_gain) == 0
+    volts = [m.voltage_v[0] for m in got if m.voltage_v[0] > 0.0]
     assert volts[:3] == [1000.0, 2000.0, 3000.0]          # slewed by dV_max from 0 V
     assert max(volts) == 8000.0                           # saturated to V_max
     plan[:] = [(0.0128 + 0.0004 * k, 9500.0) for k in range(1, 43)]    # up to 29.6 mm
     plan += [(0.0305, 9500.0)] * 5                         # beyond s_max = 0.03 m: trips
     assert _spin_until(context, nodes, lambda: sup.sup.state == 'TRIPPED', each=each)
     assert sup.sup.trip_reason == 'stroke 0.030500 m outside [-0.002, 0.03]'   # s_max_m
-    assert _spin_until(context, nodes, lambda: got[-1].effort[0] == 0.0, each=each)
+    assert _spin_until(context, nodes, lambda: got[-1].voltage_v[0] == 0.0, each=each)
     n = len(got)
     assert _spin_until(context, nodes, lambda: len(got) > n + 2, each=each)   # repeated ...
-    for msg in got[n - 1:]:                               # ... the safe state: effort [0]
-        assert list(msg.effort) == [0.0] and list(msg.name) == NAMES and not msg.position
+    for msg in got[n - 1:]:                               # ... the safe state: voltage [0]
+        assert list(msg.voltage_v) == [0.0] and list(msg.name) == NAMES and \
+            not msg.clutch_engaged
 
 
 def test_the_supervisor_trips_on_a_stroke_outside_its_bounds_in_m(ros):
@@ -399,7 +413,7 @@ def test_a_composed_single_muscle_graph_closes_the_loop_and_tracks(ros, monkeypa
     sup = graph[-1]
     assert sup.sup.state == 'RUNNING', sup.sup.trip_reason
     cmds = bench.got[itf.TOPIC_MUSCLE_COMMAND]
-    assert cmds and all(list(m.name) == NAMES and len(m.effort) == 1 for m in cmds)
+    assert cmds and all(list(m.name) == NAMES and len(m.voltage_v) == 1 for m in cmds)
     err, v_js = tracking_errors(bench.got[itf.TOPIC_REFERENCE],
                                 bench.got[itf.TOPIC_JOINT_STATES])
     err = err[len(v_js) // 2:]                               # the second half
@@ -415,7 +429,7 @@ def test_the_recorder_writes_a_one_muscle_command_as_decoded(ros, tmp_path):
     rec._latest[itf.TOPIC_JOINT_STATES][stamp] = JointStateCdr(stamp, 1, (0.003,), (), ())
     rec._latest[itf.TOPIC_FEEDFORWARD][stamp] = JointStateCdr(stamp, 1, (0.004,), (),
                                                               (2000.0,))
-    assert rec._write_state(stamp + 5, JointStateCdr(stamp, 1, (), (), (2100.0,)))
+    assert rec._write_state(stamp + 5, MuscleCommandCdr(stamp, 1, (2100.0,), (), ()))
     assert rec.received['/controller_state'] == 1
     rec.destroy_node()
     (_, state), = read_messages(tmp_path / 'bag', '/controller_state')

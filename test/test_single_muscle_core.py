@@ -112,7 +112,7 @@ def test_the_stroke_bounds_trip_in_m_and_say_so():
 def test_the_array_decoder_reads_both_layouts_and_refuses_others():
     one = itf.decode_muscle_arrays(1, (), (), (2500.0,))
     assert one == itf.Muscles(2500.0, 0.0, 1, 0, None, None)
-    assert itf.decode_muscle_arrays(2, (1.0, 0.0), (0.5, 0.0), (10.0, 0.0)) == itf.Muscles(
+    assert itf.decode_muscle_arrays(2, (True, False), (0.5, 0.0), (10.0, 0.0)) == itf.Muscles(
         10.0, 0.0, 1, 0, 0.5, 0.0)
     with pytest.raises(itf.BadMessage, match='3 names'):
         itf.decode_muscle_arrays(3, (), (), (1.0,))

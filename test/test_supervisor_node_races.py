@@ -27,6 +27,7 @@ it is tripped, the last command out is the safe state; no callback raised.
 import math
 import time
 
+from hasel_ssm_interfaces.msg import MuscleCommand
 from hasel_ssm_ros import interfaces as itf
 from hasel_ssm_ros.nodes.common import CONTROL_QOS, control_qos, joint_state, make_executor
 from hasel_ssm_ros.nodes.safety_supervisor import SafetySupervisor
@@ -46,9 +47,9 @@ class _Bench(Node):
     def __init__(self, context):
         super().__init__('bench', context=context)
         self.js = self.create_publisher(JointState, itf.TOPIC_JOINT_STATES, CONTROL_QOS)
-        self.req = self.create_publisher(JointState, itf.TOPIC_MUSCLE_REQUEST, CONTROL_QOS)
+        self.req = self.create_publisher(MuscleCommand, itf.TOPIC_MUSCLE_REQUEST, CONTROL_QOS)
         self.cmds = []
-        self.create_subscription(JointState, itf.TOPIC_MUSCLE_COMMAND, self.cmds.append,
+        self.create_subscription(MuscleCommand, itf.TOPIC_MUSCLE_COMMAND, self.cmds.append,
                                  control_qos(1000))
 
 
@@ -131,8 +132,10 @@ class SupervisorNodeMachine(RuleBasedStateMachine):
         elif kind == 'names':
             names = NAMES[::-1]
         self.log.append(f'request {kind} {v:.0f} V side {side}')
-        self._deliver(lambda: self.bench.req.publish(
-            joint_state(stamp, names, clutch, (1.0, 0.0), volts)))
+        msg = MuscleCommand(name=list(names), voltage_v=list(volts),
+                            clutch_engaged=[c == 1.0 for c in clutch], ramp_gain=[1.0, 0.0])
+        msg.header.stamp = stamp
+        self._deliver(lambda: self.bench.req.publish(msg))
 
     @rule(kind=st.sampled_from(['sane', 'sane', 'sane', 'nan', 'out']),
           reset_after_sample=st.booleans(), v=st.floats(0.0, V_MAX_V),
@@ -180,8 +183,8 @@ class SupervisorNodeMachine(RuleBasedStateMachine):
         while len(cmds) < self.sent and time.monotonic() < t_end:
             self.ex.spin_once(timeout_sec=0.001)
         for m in cmds[self.checked:]:
-            v_r, v_l = m.effort
-            c_r, c_l = m.position
+            v_r, v_l = m.voltage_v
+            c_r, c_l = (float(c) for c in m.clutch_engaged)
             out = (v_r, v_l, c_r, c_l)
             for v, prev in ((v_r, self.last[0]), (v_l, self.last[1])):
                 assert 0.0 <= v <= V_MAX_V, (out, self.log[-10:])

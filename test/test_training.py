@@ -19,9 +19,9 @@ import os
 from hasel_ssm_ros import training
 from hasel_ssm_ros.bench import control
 from hasel_ssm_ros.control.pipeline import ControlPipeline
-from hasel_ssm_ros.interfaces import JOINT_STATE_TYPE
+from hasel_ssm_ros.interfaces import JOINT_STATE_TYPE, MUSCLE_COMMAND_TYPE
 from hasel_ssm_ros.io import params
-from hasel_ssm_ros.io.bags import BagError, BagWriter, joint_state
+from hasel_ssm_ros.io.bags import BagError, BagWriter, joint_state, muscle_command
 from hasel_ssm_ros.model.excitation import random_excitation
 from hasel_ssm_ros.model.slow_manifold import ModelError, NonMonotoneError, SlowManifold
 from hasel_ssm_ros.plant.joint import AntagonisticJoint, JointParams
@@ -71,11 +71,16 @@ def _simulate(duration_s, seed):
 
 
 def _write(path, samples, commands, storage='mcap', js_names=('elbow',),
-           cmd_names=RIGHT_LEFT):
-    """Write joint_states and muscle_command as the plant and supervisor nodes publish them."""
+           cmd_names=RIGHT_LEFT, legacy=False):
+    """
+    Write joint_states and muscle_command as the plant and supervisor nodes publish them.
+
+    ``legacy``: muscle_command as a ``sensor_msgs/JointState`` (voltages in effort, clutches
+    in position), the layout of bags written before the typed messages.
+    """
     with BagWriter(path, storage=storage) as bag:
         bag.add_topic('/joint_states', JOINT_STATE_TYPE)
-        bag.add_topic('/muscle_command', JOINT_STATE_TYPE)
+        bag.add_topic('/muscle_command', JOINT_STATE_TYPE if legacy else MUSCLE_COMMAND_TYPE)
         events = [(stamp + 150_000, 0, stamp, theta) for stamp, theta in samples]
         events += [(c[0] + 400_000, 1) + tuple(c) for c in commands]
         for event in sorted(events, key=lambda e: (e[0], e[1])):
@@ -84,9 +89,23 @@ def _write(path, samples, commands, storage='mcap', js_names=('elbow',),
                 bag.write('/joint_states', event[0], joint_state(stamp, list(js_names), [theta]))
             else:
                 _, _, stamp, v_r, v_l, c_r, c_l = event
-                bag.write('/muscle_command', event[0], joint_state(
-                    stamp, list(cmd_names), position=[c_r, c_l], effort=[v_r, v_l]))
+                if legacy:
+                    msg = joint_state(stamp, list(cmd_names), position=[c_r, c_l],
+                                      effort=[v_r, v_l])
+                else:
+                    msg = muscle_command(stamp, list(cmd_names), (v_r, v_l, c_r, c_l))
+                bag.write('/muscle_command', event[0], msg)
     return path
+
+
+def test_a_bag_of_the_old_joint_state_layout_reads_as_the_typed_one(tmp_path):
+    samples, commands = _simulate(0.5, SEED)
+    typed = training.load_forced_trajectory(_write(tmp_path / 'typed', samples, commands))
+    old = training.load_forced_trajectory(_write(tmp_path / 'old', samples, commands,
+                                                 legacy=True))
+    for a, b in zip(typed, old):
+        np.testing.assert_array_equal(a, b)
+    assert typed[0].size > 100 and np.ptp(typed[1]) > 1000.0
 
 
 @pytest.fixture(scope='module')
@@ -260,15 +279,13 @@ def _single_bag(path, u, s, period_ns=10_000_000, name='hasel', antagonistic=Fal
     names = itf.muscle_names(name, itf.ANTAGONISTIC if antagonistic else itf.SINGLE)
     with BagWriter(path) as bag:
         bag.add_topic('/joint_states', JOINT_STATE_TYPE)
-        bag.add_topic('/muscle_command', JOINT_STATE_TYPE)
+        bag.add_topic('/muscle_command', MUSCLE_COMMAND_TYPE)
         for k in range(u.size):
             stamp = T0_NS + k * period_ns
             bag.write('/joint_states', stamp, joint_state(stamp, [name], [s[k]]))
             v = float(u[k])
             command = (max(v, 0.0), max(-v, 0.0), int(v > 0), int(v < 0))
-            position, velocity, effort = itf.muscle_arrays(names, command)
-            bag.write('/muscle_command', stamp + 1, joint_state(
-                stamp, names, position=position, velocity=velocity, effort=effort))
+            bag.write('/muscle_command', stamp + 1, muscle_command(stamp, names, command))
     return path
 
 

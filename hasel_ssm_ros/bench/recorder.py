@@ -28,18 +28,18 @@ process (``python -m hasel_ssm_ros.nodes.recorder``, the executable users run). 
   one gap-free run (the bag reads to its last flushed message).
 
 ``--load N`` and/or ``--flood`` run the ``loaded`` check instead: the recorder records every
-control-path topic (its defaults, ``controller_state`` records included) while a stand-in
-for the graph in this process publishes all seven topics at 1 kHz from one timer with the
-package's control-path publisher QoS (each message numbered in ``velocity``, all with one
-stamp, so the recorder joins them into ``controller_state`` records as in the real graph);
-``--load N`` starts N busy loops (``sh -c 'while :; do :; done'``) for the run and stops them
-after it; ``--flood`` adds a rogue publisher process on ``muscle_request`` (keep-last 10, like
-a careless user's node) that sends at 10x the joint rate (10 per ms, numbered negative) for
-``--flood-s`` seconds every ``--flood-every`` seconds.  Per topic it reports what was
-published, what the bag holds and its metadata count, what the recorder counted as lost (its
-loss record in the bag, :func:`hasel_ssm_ros.io.bags.read_loss_record`), and whether the
-numbers in the bag are gap-free; every message published must be in the bag or counted lost
-(exit status 1 otherwise).
+control-path topic (its defaults, ``controller_state`` records included) while a stand-in for
+the graph in this process publishes all seven topics at 1 kHz from one timer with the package's
+control-path publisher QoS (each message numbered in ``velocity``, in ``ramp_gain`` on the
+muscle topics, all with one stamp, so the recorder joins them into ``controller_state`` records
+as in the real graph); ``--load N`` starts N busy loops (``sh -c 'while :; do :; done'``) for
+the run and stops them after it; ``--flood`` adds a rogue publisher process on
+``muscle_request`` (keep-last 10, like a careless user's node) that sends at 10x the joint rate
+(10 per ms, numbered negative) for ``--flood-s`` seconds every ``--flood-every`` seconds. Per
+topic it reports what was published, what the bag holds and its metadata count, what the
+recorder counted as lost (its loss record in the bag,
+:func:`hasel_ssm_ros.io.bags.read_loss_record`), and whether the numbers in the bag are
+gap-free; every message published must be in the bag or counted lost (exit status 1 otherwise).
 
 Prints a table, writes ``DIR/recorder.json`` (one row per run) and ``DIR/recorder.png``
 (messages per second in the bag over the run); the bags are deleted unless ``--keep-bags``.
@@ -58,12 +58,14 @@ import subprocess
 import sys
 import time
 
+from hasel_ssm_interfaces.msg import MuscleCommand
 from hasel_ssm_ros import interfaces as itf
 from hasel_ssm_ros.bench import common
 from hasel_ssm_ros.bench.ros_graph import cpu_seconds
-from hasel_ssm_ros.io.bags import read_joint_states, read_loss_record, read_messages
+from hasel_ssm_ros.io.bags import (read_joint_states, read_loss_record, read_messages,
+                                   read_muscle_commands)
 from hasel_ssm_ros.nodes.common import (CONTROL_PUBLISHER_QOS, control_qos, joint_state,
-                                        make_executor)
+                                        make_executor, muscle_command)
 import numpy as np
 import rclpy
 from rclpy.duration import Duration
@@ -207,20 +209,19 @@ import json, sys, time
 import rclpy
 from rclpy.duration import Duration
 from hasel_ssm_ros import interfaces as itf
-from hasel_ssm_ros.nodes.common import control_qos, joint_state
+from hasel_ssm_ros.nodes.common import control_qos, muscle_command
 from builtin_interfaces.msg import Time
-from sensor_msgs.msg import JointState
+from hasel_ssm_interfaces.msg import MuscleCommand
 per_ms, burst_s, every_s, duration_s = int(sys.argv[1]), *map(float, sys.argv[2:5])
 rclpy.init()
 node = rclpy.create_node('rogue_muscle_request')
-pub = node.create_publisher(JointState, itf.TOPIC_MUSCLE_REQUEST, control_qos(10))
+pub = node.create_publisher(MuscleCommand, itf.TOPIC_MUSCLE_REQUEST, control_qos(10))
 t_end = time.monotonic() + 60.0
 while pub.get_subscription_count() < 1 and time.monotonic() < t_end:
     time.sleep(0.05)
 print('ready', flush=True)
 sys.stdin.readline()                                  # go: the stand-in started publishing
-msg = joint_state(Time(), list(itf.side_names(itf.DEFAULT_JOINT_NAME)), (1.0, 0.0), (0.0, 0.0),
-                  (8000.0, 0.0))
+msg = muscle_command(Time(), itf.side_names(itf.DEFAULT_JOINT_NAME), (8000.0, 0.0, 1, 0))
 t0 = time.monotonic()
 n, bursts = 0, []
 start = every_s / 2.0
@@ -233,7 +234,7 @@ while start + burst_s <= duration_s:
         msg.header.stamp.sec, msg.header.stamp.nanosec = itf.ns_to_stamp(time.time_ns())
         for _ in range(per_ms):
             n += 1
-            msg.velocity = (-float(n), -float(n))
+            msg.ramp_gain = (-float(n), -float(n))
             pub.publish(msg)
         nxt += 0.001
         ahead = nxt - time.monotonic()
@@ -289,7 +290,8 @@ def _topic_rows(bag: str, published: dict, rogue_published: int) -> list:
     rows = []
     for topic in LOADED_TOPICS:
         name = '/' + topic
-        series = read_joint_states(bag, name)
+        read = read_muscle_commands if topic in _TWO_SIDED else read_joint_states
+        series = read(bag, name)
         num = np.rint(series.velocity[:, 0]).astype(np.int64)
         own = np.sort(num[num >= 0])
         rogue = num[num < 0]
@@ -376,7 +378,8 @@ def run_loaded(out_dir: str, duration_s: float, load: int = 0, flood: bool = Fal
         started.append(rogue)
     context, node, ex = _publisher_node('graph_stand_in', domain_id)
     qos = control_qos(publisher_depth)
-    pubs = {t: node.create_publisher(JointState, t, qos) for t in LOADED_TOPICS}
+    pubs = {t: node.create_publisher(MuscleCommand if t in _TWO_SIDED else JointState, t, qos)
+            for t in LOADED_TOPICS}
     one = [itf.DEFAULT_JOINT_NAME]
     two = list(itf.side_names(itf.DEFAULT_JOINT_NAME))
     state = {'k': 0, 'on': False}
@@ -388,7 +391,7 @@ def run_loaded(out_dir: str, duration_s: float, load: int = 0, flood: bool = Fal
         k = float(state['k'])
         for topic, pub in pubs.items():
             if topic in _TWO_SIDED:
-                pub.publish(joint_state(stamp, two, (1.0, 0.0), (k, k), (100.0, 0.0)))
+                pub.publish(muscle_command(stamp, two, (100.0, 0.0, 1, 0), (k, k)))
             else:
                 pub.publish(joint_state(stamp, one, (0.1,), (k,), (50.0,)))
         state['k'] += 1

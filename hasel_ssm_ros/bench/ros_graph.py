@@ -61,6 +61,7 @@ import sys
 import tempfile
 import time
 
+from hasel_ssm_interfaces.msg import MuscleCommand
 from hasel_ssm_ros import bringup
 from hasel_ssm_ros import interfaces as itf
 from hasel_ssm_ros.bench import common
@@ -184,7 +185,7 @@ def cpu_seconds(pid: int, children: bool = True) -> float:
 
 
 def _stamp_ns(data: bytes) -> int:
-    """Return the header stamp (ns) of a serialised ``sensor_msgs/JointState`` (CDR)."""
+    """Return the header stamp (ns) of a serialised control-path message (CDR)."""
     endian = '<' if data[1] & 1 else '>'
     sec, nanosec = struct.unpack_from(endian + 'iI', data, 4)
     return sec * 1_000_000_000 + nanosec
@@ -213,7 +214,8 @@ def make_probe(context):
     clock = time.time_ns
     for topic in TOPICS:
         append = log[topic].append
-        node.create_subscription(JointState, topic,
+        cls = MuscleCommand if topic in itf.MUSCLE_TOPICS else JointState
+        node.create_subscription(cls, topic,
                                  lambda data, a=append: a((clock(), data)), qos, raw=True)
     return node, log
 

@@ -47,9 +47,10 @@ import struct
 from types import TracebackType
 from typing import Any, NamedTuple, Optional, Sequence
 
-from hasel_ssm_ros.interfaces import (CONTROLLER_STATE_TYPE, interface_type,
-                                      joint_state_fields, JOINT_STATE_TYPE,
-                                      LEGACY_CONTROLLER_STATE_TYPE, MESSAGE_NAMES, ns_to_stamp)
+from hasel_ssm_ros.interfaces import (BadMessage, CONTROLLER_STATE_TYPE, encode_muscles,
+                                      interface_type, joint_state_fields, JOINT_STATE_TYPE,
+                                      LEGACY_CONTROLLER_STATE_TYPE, legacy_muscle_arrays,
+                                      MESSAGE_NAMES, MUSCLE_COMMAND_TYPE, ns_to_stamp)
 from hasel_ssm_ros.io.files import package_file, PathLike
 from hasel_ssm_ros.io.loss import decode_loss_record, LOSS_RECORD_KEY
 import numpy as np
@@ -631,6 +632,58 @@ def read_joint_states(path: PathLike, topic: str,
                        fields['effort'])
 
 
+def read_muscle_commands(path: PathLike, topic: str) -> JointSeries:
+    """
+    Read a ``muscle_request`` / ``muscle_command`` topic of a bag into arrays.
+
+    Reads the typed ``hasel_ssm_interfaces/msg/MuscleCommand`` and the layout of bags
+    written before it (``sensor_msgs/msg/JointState``: effort the voltages, position the
+    clutch outputs 0 / 1, velocity the ramp gains).
+
+    Returns
+    -------
+    JointSeries
+        With ``effort`` the voltages in V, ``position`` the clutch states (1.0 engaged,
+        0.0 released; no columns for a single muscle) and ``velocity`` the ramp gains.
+
+    Raises
+    ------
+    BagError
+        What :func:`read_joint_states` refuses; a topic of another type; names that differ
+        between messages; arrays of other lengths than the names (clutch and ramp gains may
+        be empty); legacy clutch outputs other than 0 or 1.
+
+    """
+    bag = _bag_path(path)
+    data = _read_topic(bag, topic)
+    if data.msgtype == JOINT_STATE_TYPE:
+        series = read_joint_states(bag, topic)
+        try:
+            legacy_muscle_arrays(series.position.ravel(), (), ())
+        except BadMessage as exc:
+            raise BagError(f'bag {bag}: topic {data.name}: {exc}') from None
+        return series
+    if data.msgtype != MUSCLE_COMMAND_TYPE:
+        raise BagError(f'bag {bag}: topic {data.name} is {data.msgtype}, not '
+                       f'{MUSCLE_COMMAND_TYPE} (or {JOINT_STATE_TYPE} of older bags)')
+    msgs = _decode(bag, data)
+    where = f'bag {bag}: topic {data.name}'
+    names = [list(m.name) for _, m in msgs]
+    bad = next((i for i, n in enumerate(names) if n != names[0]), None)
+    if bad is not None:
+        raise BagError(f'{where}: message {bad} names {names[bad]} but message 0 names '
+                       f'{names[0]}')
+    fields = {key: _field_matrix(where, key, [(n, np.asarray(getattr(m, attr), dtype=float))
+                                              for n, (_, m) in zip(names, msgs)], None)
+              for key, attr in (('position', 'clutch_engaged'), ('velocity', 'ramp_gain'),
+                                ('effort', 'voltage_v'))}
+    stamps = np.array([m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec
+                       for _, m in msgs], dtype=np.int64)
+    recv = np.array([t for t, _ in msgs], dtype=np.int64)
+    return JointSeries(data.name, stamps, recv, names[0], fields['position'],
+                       fields['velocity'], fields['effort'])
+
+
 class JointStateCdr(NamedTuple):
     """Stamp and arrays of one serialised ``sensor_msgs/JointState`` (see below)."""
 
@@ -639,6 +692,56 @@ class JointStateCdr(NamedTuple):
     position: tuple
     velocity: tuple
     effort: tuple
+
+
+def _parse_cdr(data, arrays: str, what: str):
+    """
+    Read ``header.stamp``, the number of ``name`` entries and the arrays after them.
+
+    ``arrays`` spells the sequences that follow ``string[] name``: ``d`` a float64[], ``b``
+    a bool[] (XCDR1, ``CDR_LE`` / ``CDR_BE``, as rmw sends it).
+    """
+    try:
+        if len(data) < 16 or data[0] != 0 or data[1] > 1:
+            raise ValueError('not XCDR1 data')
+        end = '<' if data[1] else '>'
+        u32 = struct.Struct(end + 'I').unpack_from
+        sec, nanosec = struct.unpack_from(end + 'iI', data, 4)
+        size = len(data) - 4
+        off = 8 + 4 + u32(data, 12)[0]                       # frame_id (length with NUL)
+        off = (off + 3) & ~3
+        n_names = u32(data, 4 + off)[0]
+        if n_names * 4 > size:
+            raise ValueError(f'{n_names} names')
+        off += 4
+        for _ in range(n_names):
+            off = (off + 3) & ~3
+            off += 4 + u32(data, 4 + off)[0]
+        found = []
+        for kind in arrays:
+            off = (off + 3) & ~3
+            count = u32(data, 4 + off)[0]
+            off += 4
+            if not count:
+                found.append(())
+            elif kind == 'd':
+                off = (off + 7) & ~7
+                if off + 8 * count > size:
+                    raise ValueError(f'{count} values')
+                found.append(struct.unpack_from(f'{end}{count}d', data, 4 + off))
+                off += 8 * count
+            else:
+                if off + count > size:
+                    raise ValueError(f'{count} values')
+                found.append(tuple(b != 0 for b in data[4 + off:4 + off + count]))
+                off += count
+        if off > size:
+            raise ValueError('truncated')
+    except (struct.error, TypeError, IndexError) as err:
+        raise ValueError(f'not a serialised {what} ({_one_line(err)})') from None
+    except ValueError as err:
+        raise ValueError(f'not a serialised {what} ({err})') from None
+    return sec * 1_000_000_000 + nanosec, n_names, found
 
 
 def parse_joint_state_cdr(data) -> JointStateCdr:
@@ -664,42 +767,34 @@ def parse_joint_state_cdr(data) -> JointStateCdr:
         If the data is truncated or not a JointState (one line).
 
     """
-    try:
-        if len(data) < 16 or data[0] != 0 or data[1] > 1:
-            raise ValueError('not XCDR1 data')
-        end = '<' if data[1] else '>'
-        u32 = struct.Struct(end + 'I').unpack_from
-        sec, nanosec = struct.unpack_from(end + 'iI', data, 4)
-        size = len(data) - 4
-        off = 8 + 4 + u32(data, 12)[0]                       # frame_id (length with NUL)
-        off = (off + 3) & ~3
-        n_names = u32(data, 4 + off)[0]
-        if n_names * 4 > size:
-            raise ValueError(f'{n_names} names')
-        off += 4
-        for _ in range(n_names):
-            off = (off + 3) & ~3
-            off += 4 + u32(data, 4 + off)[0]
-        arrays = []
-        for _ in range(3):
-            off = (off + 3) & ~3
-            count = u32(data, 4 + off)[0]
-            off += 4
-            if count:
-                off = (off + 7) & ~7
-                if off + 8 * count > size:
-                    raise ValueError(f'{count} values')
-                arrays.append(struct.unpack_from(f'{end}{count}d', data, 4 + off))
-                off += 8 * count
-            else:
-                arrays.append(())
-        if off > size:
-            raise ValueError('truncated')
-    except (struct.error, TypeError, IndexError) as err:
-        raise ValueError(f'not a serialised JointState ({_one_line(err)})') from None
-    except ValueError as err:
-        raise ValueError(f'not a serialised JointState ({err})') from None
-    return JointStateCdr(sec * 1_000_000_000 + nanosec, n_names, *arrays)
+    stamp_ns, n_names, arrays = _parse_cdr(data, 'ddd', 'JointState')
+    return JointStateCdr(stamp_ns, n_names, *arrays)
+
+
+class MuscleCommandCdr(NamedTuple):
+    """Stamp and arrays of one serialised ``hasel_ssm_interfaces/MuscleCommand``."""
+
+    stamp_ns: int
+    n_names: int
+    voltage_v: tuple
+    clutch_engaged: tuple
+    ramp_gain: tuple
+
+
+def parse_muscle_command_cdr(data) -> MuscleCommandCdr:
+    """
+    Read stamp and arrays of a CDR-serialised ``MuscleCommand``, without rclpy.
+
+    As :func:`parse_joint_state_cdr`, for ``muscle_request`` / ``muscle_command``.
+
+    Raises
+    ------
+    ValueError
+        If the data is truncated or not a MuscleCommand (one line).
+
+    """
+    stamp_ns, n_names, arrays = _parse_cdr(data, 'dbd', 'MuscleCommand')
+    return MuscleCommandCdr(stamp_ns, n_names, *arrays)
 
 
 # ---------------------------------------------------------------------------- writing
@@ -746,6 +841,34 @@ def joint_state(stamp_ns: int, names: Sequence[str], position: Sequence[float] =
     types = typestore().types
     header = types['std_msgs/msg/Header'](stamp=_time(stamp_ns), frame_id=frame_id)
     return types[JOINT_STATE_TYPE](header=header, **fields)
+
+
+def muscle_command(stamp_ns: int, names: Sequence[str], command, gains=(0.0, 0.0),
+                   frame_id: str = ''):
+    """
+    Build a ``hasel_ssm_interfaces/msg/MuscleCommand`` typestore message.
+
+    Parameters
+    ----------
+    stamp_ns : int
+        Header stamp in ns.
+    names : sequence of str
+        ``muscle_names(joint_name, muscles)``.
+    command : sequence
+        ``(V_right_V, V_left_V, clutch_right, clutch_left)`` (a single muscle: the first).
+    gains : (float, float), optional
+        Ramp gains (antagonistic only).
+    frame_id : str, optional
+        Header frame id.
+
+    """
+    fields = encode_muscles(tuple(str(n) for n in names), command, gains)
+    fields['voltage_v'] = np.array(fields['voltage_v'], dtype=np.float64)
+    fields['ramp_gain'] = np.array(fields['ramp_gain'], dtype=np.float64)
+    fields['clutch_engaged'] = np.array(fields['clutch_engaged'], dtype=np.bool_)
+    types = typestore().types
+    header = types['std_msgs/msg/Header'](stamp=_time(stamp_ns), frame_id=frame_id)
+    return types[MUSCLE_COMMAND_TYPE](header=header, **fields)
 
 
 def controller_state(stamp_ns: int, source_stamp_ns: int, *, theta_d_rad: float = 0.0,

@@ -50,10 +50,10 @@ import re
 import shutil
 from typing import Optional, Sequence, Union
 
-from hasel_ssm_ros.interfaces import (ANTAGONISTIC, JOINT_STATE_TYPE, muscle_arrays,
+from hasel_ssm_ros.interfaces import (ANTAGONISTIC, JOINT_STATE_TYPE, MUSCLE_COMMAND_TYPE,
                                       muscle_names, MUSCLES, SINGLE, TOPIC_JOINT_STATES,
                                       TOPIC_MUSCLE_COMMAND)
-from hasel_ssm_ros.io.bags import BagWriter, joint_state
+from hasel_ssm_ros.io.bags import BagWriter, joint_state, muscle_command
 from hasel_ssm_ros.io.files import PathLike
 import numpy as np
 
@@ -601,16 +601,14 @@ def write_bag(table: Table, out: PathLike, *, muscles: str = SINGLE,
     try:
         with writer:
             writer.add_topic(js_topic, JOINT_STATE_TYPE)
-            writer.add_topic(cmd_topic, JOINT_STATE_TYPE)
+            writer.add_topic(cmd_topic, MUSCLE_COMMAND_TYPE)
             writer.set_custom_data(CUSTOM_DATA_KEY,
                                    describe(table, muscles, joint_name, offset))
             for k in range(len(table)):
                 u = float(table.u_V[k])
                 sides = command_sides(u) if muscles == ANTAGONISTIC else (u, 0.0, 1.0, 0.0)
-                position, velocity, effort = muscle_arrays(names, sides)
                 t_cmd, t_js = int(command_ns[k]), int(sample_ns[k])
-                writer.write(cmd_topic, t_cmd, joint_state(t_cmd, names, position, velocity,
-                                                           effort))
+                writer.write(cmd_topic, t_cmd, muscle_command(t_cmd, names, sides))
                 writer.write(js_topic, t_js, joint_state(t_js, [joint_name],
                                                          [float(table.y[k])]))
     except BaseException:

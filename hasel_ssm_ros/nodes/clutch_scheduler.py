@@ -44,15 +44,16 @@ not used, and ``muscle_command`` is not listened to (no clutch to restart).
 from collections import OrderedDict
 import math
 
+from hasel_ssm_interfaces.msg import MuscleCommand
 from hasel_ssm_ros import interfaces as itf
 from hasel_ssm_ros.control.safety import SideCommand
 from hasel_ssm_ros.control.scheduler import SchedulerParams
 from hasel_ssm_ros.control.stages import SideMapper
-from hasel_ssm_ros.nodes.common import (CONTROL_PUBLISHER_QOS, declare, joint_state, ParamGuard,
-                                        RejectCounter, remember_by_stamp, run, subscribe)
+from hasel_ssm_ros.nodes.common import (CONTROL_PUBLISHER_QOS, declare, muscle_command,
+                                        ParamGuard, RejectCounter, remember_by_stamp, run,
+                                        subscribe, subscribe_muscles)
 from hasel_ssm_ros.nodes.shared_limits import declare_layout, declare_shared_limits
 from rclpy.node import Node
-from sensor_msgs.msg import JointState
 
 MODES = ('ff', 'fb', 'ff+fb', 'open_loop')
 
@@ -92,7 +93,7 @@ class ClutchSchedulerNode(Node):
         self._theta_d = 0.0
         self.overrides = 0
         self.reject = RejectCounter(self)
-        self.pub = self.create_publisher(JointState, itf.TOPIC_MUSCLE_REQUEST,
+        self.pub = self.create_publisher(MuscleCommand, itf.TOPIC_MUSCLE_REQUEST,
                                          CONTROL_PUBLISHER_QOS)
         name = self.joint_name
 
@@ -100,8 +101,8 @@ class ClutchSchedulerNode(Node):
             subscribe(self, topic, decode, callback, self.reject)
 
         if not self.single:
-            sub(itf.TOPIC_MUSCLE_COMMAND, lambda m: itf.decode_muscles(m, self._names),
-                self._on_applied)
+            subscribe_muscles(self, itf.TOPIC_MUSCLE_COMMAND, self._names, self._on_applied,
+                              self.reject)
         if self.mode in ('ff', 'ff+fb'):
             sub(itf.TOPIC_FEEDFORWARD, lambda m: itf.decode_feedforward(m, name)[1],
                 self._on_feedforward)
@@ -152,16 +153,14 @@ class ClutchSchedulerNode(Node):
     def _emit(self, stamp, request, v_tot):
         if self.single:         # no clutch: the one muscle gets V_tot (it only pulls)
             cmd = SideCommand(0.0 if v_tot < 0.0 else v_tot, 0.0, 1, 0)
-            self.pub.publish(joint_state(stamp, self._names,
-                                         *itf.muscle_arrays(self._names, cmd)))
+            self.pub.publish(muscle_command(stamp, self._names, cmd))
             return
         sched = self.mapper.step(request)
         cmd = self.mapper.command(v_tot, sched)
         remember_by_stamp(self._sent, stamp, cmd, 50)
         gains = (sched.gain if sched.active_side > 0 else 0.0,
                  sched.gain if sched.active_side < 0 else 0.0)
-        self.pub.publish(joint_state(stamp, self._names,
-                                     *itf.muscle_arrays(self._names, cmd, gains)))
+        self.pub.publish(muscle_command(stamp, self._names, cmd, gains))
 
 
 def main(args=None):

@@ -35,7 +35,9 @@ import tempfile
 import time
 from typing import Callable, Dict, Optional
 
-from hasel_ssm_ros.interfaces import BadMessage, joint_state_fields, stamp_to_ns
+from hasel_ssm_interfaces.msg import MuscleCommand
+from hasel_ssm_ros.interfaces import (BadMessage, decode_muscles, encode_muscles,
+                                      joint_state_fields, stamp_to_ns)
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 SetParametersResult)
 import rclpy
@@ -298,7 +300,7 @@ def remember_by_stamp(store, stamp, value, limit: int):
 
 
 def subscribe(node: Node, topic: str, decode: Callable, callback: Callable,
-              reject: 'RejectCounter', qos: QoSProfile = CONTROL_QOS):
+              reject: 'RejectCounter', qos: QoSProfile = CONTROL_QOS, msg_type=JointState):
     """
     Subscribe a control-path topic through its decoder; bad messages are ignored and counted.
 
@@ -318,6 +320,9 @@ def subscribe(node: Node, topic: str, decode: Callable, callback: Callable,
         Counts and logs the messages ``decode`` refused, with its reason.
     qos : QoSProfile, optional
         Default: the control-path QoS.
+    msg_type : type, optional
+        The topic's message type (default ``sensor_msgs/JointState``; the muscle topics:
+        ``hasel_ssm_interfaces/MuscleCommand``).
 
     """
     def on_message(msg):
@@ -328,7 +333,7 @@ def subscribe(node: Node, topic: str, decode: Callable, callback: Callable,
             return
         callback(values, msg.header.stamp)
 
-    return node.create_subscription(JointState, topic, on_message, qos)
+    return node.create_subscription(msg_type, topic, on_message, qos)
 
 
 def publishers_of(node: Node, topic: str) -> list:
@@ -347,6 +352,34 @@ def publishers_of(node: Node, topic: str) -> list:
     # an endpoint discovered before its node's name is: rmw says _NODE_NAME_UNKNOWN_
     return sorted('(a node not yet named)' if i.node_name == '_NODE_NAME_UNKNOWN_' else
                   f'{i.node_namespace.rstrip("/")}/{i.node_name}' for i in infos)
+
+
+def muscle_command(stamp, names, command, gains=(0.0, 0.0)) -> MuscleCommand:
+    """
+    Build a ``hasel_ssm_interfaces/MuscleCommand`` (``muscle_request`` / ``muscle_command``).
+
+    Parameters
+    ----------
+    stamp : builtin_interfaces.msg.Time
+        Header stamp (the joint-state sample that caused this command).
+    names : tuple of str
+        ``muscle_names(joint_name, muscles)``.
+    command : sequence
+        ``(V_right_V, V_left_V, clutch_right, clutch_left)``.
+    gains : (float, float), optional
+        Ramp gains of the clutch scheduler.
+
+    """
+    msg = MuscleCommand(**encode_muscles(names, command, gains))
+    msg.header.stamp = stamp
+    return msg
+
+
+def subscribe_muscles(node: Node, topic: str, names: tuple, callback: Callable,
+                      reject: 'RejectCounter', strict: bool = True):
+    """Subscribe a muscle topic (``MuscleCommand``) through :func:`decode_muscles`."""
+    return subscribe(node, topic, lambda m: decode_muscles(m, names, strict=strict), callback,
+                     reject, msg_type=MuscleCommand)
 
 
 def joint_state(stamp, names, position=(), velocity=(), effort=()) -> JointState:

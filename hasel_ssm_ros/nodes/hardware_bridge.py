@@ -43,7 +43,7 @@ from hasel_ssm_ros.device.protocol import (DEFAULT_COUNTS_PER_REV, ProtocolError
                                            STATUS_ENCODER_FAULT, STATUS_ESTOP, status_names,
                                            STATUS_OVER_VOLTAGE, STATUS_WATCHDOG)
 from hasel_ssm_ros.nodes.common import (CONTROL_PUBLISHER_QOS, declare, joint_state, ParamGuard,
-                                        RejectCounter, run, subscribe)
+                                        RejectCounter, run, subscribe_muscles)
 from hasel_ssm_ros.nodes.shared_limits import declare_layout, declare_shared_limits
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
@@ -85,8 +85,8 @@ class HardwareBridge(Node):
         self.pub = self.create_publisher(JointState, itf.TOPIC_JOINT_STATES, CONTROL_PUBLISHER_QOS)
         self.fault_pub = self.create_publisher(String, itf.TOPIC_PLANT_FAULT,
                                                CONTROL_PUBLISHER_QOS)
-        subscribe(self, itf.TOPIC_MUSCLE_COMMAND, lambda m: itf.decode_muscles(m, self._names),
-                  self._on_command, self.reject)
+        subscribe_muscles(self, itf.TOPIC_MUSCLE_COMMAND, self._names, self._on_command,
+                          self.reject)
         self.client.send_hello()
         self.timer = self.create_timer(poll, self._poll)
 

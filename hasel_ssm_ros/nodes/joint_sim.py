@@ -47,7 +47,7 @@ from hasel_ssm_ros.control.safety import SAFE_COMMAND
 from hasel_ssm_ros.io.files import read_yaml
 from hasel_ssm_ros.limits import RATE_HZ
 from hasel_ssm_ros.nodes.common import (CONTROL_PUBLISHER_QOS, declare, joint_state, ParamGuard,
-                                        publishers_of, RejectCounter, run, subscribe)
+                                        publishers_of, RejectCounter, run, subscribe_muscles)
 from hasel_ssm_ros.nodes.shared_limits import declare_layout, declare_shared_limits
 from hasel_ssm_ros.plant.hasel import HaselParams
 from hasel_ssm_ros.plant.joint import AntagonisticJoint, command_interlock, JointParams
@@ -185,9 +185,8 @@ class JointSim(Node):
         self.pub = self.create_publisher(JointState, itf.TOPIC_JOINT_STATES, CONTROL_PUBLISHER_QOS)
         self.fault_pub = self.create_publisher(String, itf.TOPIC_PLANT_FAULT,
                                                CONTROL_PUBLISHER_QOS)
-        self.cmd_sub = subscribe(self, itf.TOPIC_MUSCLE_COMMAND,
-                                 lambda m: itf.decode_muscles(m, self._names), self._on_command,
-                                 self.reject)
+        self.cmd_sub = subscribe_muscles(self, itf.TOPIC_MUSCLE_COMMAND, self._names,
+                                         self._on_command, self.reject)
         self._ticks = 0
         self._T_s_ns = int(round(1e9 / rate))
         if self.publish_clock:

@@ -35,7 +35,7 @@ both parameters.
 from hasel_ssm_ros import interfaces as itf
 from hasel_ssm_ros.control.stages import FeedbackStage
 from hasel_ssm_ros.nodes.common import (CONTROL_PUBLISHER_QOS, declare, joint_state, ParamGuard,
-                                        RejectCounter, run, subscribe)
+                                        RejectCounter, run, subscribe, subscribe_muscles)
 from hasel_ssm_ros.nodes.shared_limits import declare_layout, declare_shared_limits
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
@@ -85,8 +85,8 @@ class PiFeedback(Node):
         name = self.joint_name
         subscribe(self, itf.TOPIC_JOINT_STATES, lambda m: itf.decode_joint_state(m, name),
                   self._on_joint, self.reject)
-        subscribe(self, itf.TOPIC_MUSCLE_COMMAND, lambda m: itf.decode_muscles(m, self._names),
-                  self._on_command, self.reject)
+        subscribe_muscles(self, itf.TOPIC_MUSCLE_COMMAND, self._names, self._on_command,
+                          self.reject)
         if self.mode == 'fb':
             subscribe(self, itf.TOPIC_REFERENCE, lambda m: itf.decode_reference(m, name),
                       self._on_reference, self.reject)

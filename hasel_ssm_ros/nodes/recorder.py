@@ -16,14 +16,16 @@
 ``recorder``: writes rosbag2 bags of chosen topics, for machines without ``ros2 bag``.
 
 mcap (default) or sqlite3, metadata version 9 as Jazzy's ``ros2 bag record`` writes it.  The
-control-path topics (all ``sensor_msgs/JointState``) are taken as raw CDR and written
-unchanged, stamped with the reception time (the middleware's, on the system clock; the node's
-clock under sim time; strictly increasing per topic); the message count per topic in
+control-path topics (``sensor_msgs/JointState``; ``muscle_request`` and ``muscle_command``
+``hasel_ssm_interfaces/MuscleCommand``, chosen by the topic's last name component:
+:func:`~hasel_ssm_ros.interfaces.topic_type`) are taken as raw CDR and written unchanged,
+stamped with the reception time (the middleware's, on the system clock; the node's clock under
+sim time; strictly increasing per topic); the message count per topic in
 ``metadata.yaml`` is exactly what was received.  With ``controller_state`` (default on) it
 also writes one ``hasel_ssm_interfaces/msg/ControllerState`` record (``msg_defs/msg/``)
 per ``muscle_command``, joining the messages that carry the same joint-state stamp (the last
 2000 stamps of each joined topic are kept, 2 s at 1 kHz; a command waits up to 1 s for them).
-A one-muscle ``muscle_command`` (``muscles: single``: name ``[<j>]``, effort ``[V]``) is
+A one-muscle ``muscle_command`` (``muscles: single``: name ``[<j>]``, voltage_v ``[V]``) is
 recorded as decoded (:func:`~hasel_ssm_ros.interfaces.decode_muscle_arrays`): ``v_right_v``
 the muscle's voltage, ``v_left_v`` 0, ``clutch_right`` 1, ``clutch_left`` 0; the ``theta_*``
 fields then carry the observable in its unit (the stroke ``s`` in m with ``output_unit: m``).
@@ -58,8 +60,10 @@ import signal
 import sys
 import time
 
+from hasel_ssm_interfaces.msg import MuscleCommand
 from hasel_ssm_ros import interfaces as itf
-from hasel_ssm_ros.io.bags import BagError, BagWriter, controller_state, parse_joint_state_cdr
+from hasel_ssm_ros.io.bags import (BagError, BagWriter, controller_state,
+                                   parse_joint_state_cdr, parse_muscle_command_cdr)
 from hasel_ssm_ros.io.loss import encode_loss_record, LOSS_RECORD_KEY, TopicLoss
 from hasel_ssm_ros.nodes.common import control_qos, declare, ParamGuard, run
 from rclpy.clock import Clock, ClockType
@@ -102,8 +106,9 @@ class Recorder(Node):
         super().__init__('recorder', **kwargs)
         path = declare(self, 'bag', '', 'output bag folder (must not exist)', read_only=True)
         storage = declare(self, 'storage', 'mcap', "'mcap' or 'sqlite3'", read_only=True)
-        topics = declare(self, 'topics', list(DEFAULT_TOPICS), 'topics to record '
-                         '(sensor_msgs/JointState), relative names resolve in the namespace',
+        topics = declare(self, 'topics', list(DEFAULT_TOPICS), 'topics to record (*muscle_'
+                         'request and *muscle_command: MuscleCommand, others: JointState), '
+                         'relative names resolve in the namespace',
                          read_only=True)
         self.with_state = declare(self, 'controller_state', True, 'also write one '
                                   'ControllerState record per muscle_command', read_only=True)
@@ -136,7 +141,9 @@ class Recorder(Node):
         qos = control_qos(self.depth)
         taps = []
         for topic, name in zip(topics, names):
-            self.bag.add_topic(name, itf.JOINT_STATE_TYPE)
+            msgtype = itf.topic_type(name)
+            cls = MuscleCommand if msgtype == itf.MUSCLE_COMMAND_TYPE else JointState
+            self.bag.add_topic(name, msgtype)
             self.received[name] = 0
             self._last_log[name] = -1
             loss = self.loss[name] = TopicLoss()
@@ -145,14 +152,14 @@ class Recorder(Node):
                 matched=lambda e, c=loss: c.on_matched(e.current_count,
                                                        e.current_count_change))
             # the events stay on the tap too, polled by the timer (see _poll_events)
-            sub = self._tap.create_subscription(JointState, name, _noop, qos, raw=True,
+            sub = self._tap.create_subscription(cls, name, _noop, qos, raw=True,
                                                 event_callbacks=events)
-            taps.append((topic, name, sub))
+            taps.append((topic, name, sub, cls))
         # muscle_command first: the samples its commands answer are taken after them
         self._subs = sorted(taps, key=lambda x: x[0] != itf.TOPIC_MUSCLE_COMMAND)
         hot = (QoSSubscriptionEventType.RCL_SUBSCRIPTION_MESSAGE_LOST,
                QoSSubscriptionEventType.RCL_SUBSCRIPTION_MATCHED)
-        self._events_all = [h for _, _, sub in self._subs for h in sub.event_handlers]
+        self._events_all = [h for _, _, sub, _ in self._subs for h in sub.event_handlers]
         self._events = [h for h in self._events_all if h.event_type in hot]
         self._ticks = 0
         self._state_topic = None
@@ -207,12 +214,12 @@ class Recorder(Node):
             for entry in active:
                 if spent:
                     break
-                topic, name, sub = entry
+                topic, name, sub, cls = entry
                 handle = sub.handle
                 n = 0
                 with handle:
                     while n < TAKE_BATCH:
-                        taken = handle.take_message(JointState, True)
+                        taken = handle.take_message(cls, True)
                         if taken is None:
                             break
                         n += 1
@@ -264,7 +271,10 @@ class Recorder(Node):
                                              or topic == itf.TOPIC_MUSCLE_COMMAND):
             return None
         try:
-            msg = parse_joint_state_cdr(data)
+            if topic == itf.TOPIC_MUSCLE_COMMAND:
+                msg = parse_muscle_command_cdr(data)
+            else:
+                msg = parse_joint_state_cdr(data)
         except ValueError:
             self.undecodable += 1
             return None
@@ -312,8 +322,8 @@ class Recorder(Node):
         if js is None or not js.position:
             return True
         try:      # one muscle (one name): the right side, engaged; the left at 0 V, released
-            muscles = itf.decode_muscle_arrays(cmd.n_names, cmd.position, cmd.velocity,
-                                               cmd.effort, strict=False)
+            muscles = itf.decode_muscle_arrays(cmd.n_names, cmd.clutch_engaged, cmd.ramp_gain,
+                                               cmd.voltage_v, strict=False)
         except itf.BadMessage:
             return True
         ref = None

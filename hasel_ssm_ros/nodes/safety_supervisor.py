@@ -60,17 +60,18 @@ import math
 
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from hasel_ssm_interfaces.msg import MuscleCommand
 from hasel_ssm_ros import interfaces as itf
 from hasel_ssm_ros import limits as lim
 from hasel_ssm_ros.control.safety import SAFE_COMMAND, SafetyLimits, SideCommand
 from hasel_ssm_ros.control.supervisor import RUNNING, Supervisor, TRIPPED, WatchdogLimits
-from hasel_ssm_ros.nodes.common import (CONTROL_PUBLISHER_QOS, CONTROL_QOS, declare, joint_state,
-                                        ParamGuard, publishers_of, RejectCounter, run, subscribe)
+from hasel_ssm_ros.nodes.common import (CONTROL_PUBLISHER_QOS, CONTROL_QOS, declare,
+                                        muscle_command, ParamGuard, publishers_of,
+                                        RejectCounter, run, subscribe, subscribe_muscles)
 from hasel_ssm_ros.nodes.shared_limits import (declare_layout, declare_shared_limits,
                                                PeerLimitsCheck)
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
-from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
 S_MIN_M = -0.002
@@ -176,15 +177,14 @@ class SafetySupervisor(Node):
         self._reported = None
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.reject = RejectCounter(self)
-        self.pub = self.create_publisher(JointState, itf.TOPIC_MUSCLE_COMMAND,
+        self.pub = self.create_publisher(MuscleCommand, itf.TOPIC_MUSCLE_COMMAND,
                                          CONTROL_PUBLISHER_QOS)
         self.diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         subscribe(self, itf.TOPIC_JOINT_STATES,
                   lambda m: itf.decode_joint_state(m, self.joint_name, allow_non_finite=True),
                   self._on_joint, self.reject)
-        subscribe(self, itf.TOPIC_MUSCLE_REQUEST,
-                  lambda m: itf.decode_muscles(m, self._names, strict=False),
-                  self._on_request, self.reject)
+        subscribe_muscles(self, itf.TOPIC_MUSCLE_REQUEST, self._names, self._on_request,
+                          self.reject, strict=False)
         self.create_subscription(String, itf.TOPIC_PLANT_FAULT, self._on_plant_fault,
                                  CONTROL_QOS)
         self._command_topic = self.resolve_topic_name(itf.TOPIC_MUSCLE_COMMAND)
@@ -283,8 +283,7 @@ class SafetySupervisor(Node):
         self.diag_pub.publish(msg)
 
     def _publish(self, stamp, cmd, gains):
-        self.pub.publish(joint_state(stamp, self._names,
-                                     *itf.muscle_arrays(self._names, cmd, gains)))
+        self.pub.publish(muscle_command(stamp, self._names, cmd, gains))
 
 
 def _digital(value):
