@@ -26,6 +26,11 @@ After reading a topic, the number of messages read is compared with the ``messag
 recorded for it; on a mismatch the storage files are read directly, and if the counts still
 differ the bag is refused, naming both counts.
 
+Bags are written as Jazzy's rosbag2 writes them: metadata version 9, ``ros_distro: jazzy``
+(``metadata.yaml`` and, in mcap, the ``rosbag2`` metadata record), each topic's RIHS01 type
+hash in ``metadata.yaml`` (``type_description_hash``) and, in mcap, in its channel's metadata
+(``topic_type_hash``).
+
 Messages are typestore objects of :func:`typestore` (ROS 2 Jazzy types plus the package's
 messages of ``hasel_ssm_interfaces``, registered from ``msg_defs/msg/*.msg``; the
 ``ControllerState`` also under its pre-interfaces name ``hasel_ssm_ros/msg/ControllerState``,
@@ -42,7 +47,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 import functools
+from io import BytesIO
 from pathlib import Path, PurePath
+import re
 import struct
 from types import TracebackType
 from typing import Any, NamedTuple, Optional, Sequence
@@ -57,6 +64,7 @@ import numpy as np
 from rosbags.interfaces import (Qos, QosDurability, QosHistory, QosLiveliness,
                                 QosReliability, QosTime)
 from rosbags.rosbag2 import Reader, StoragePlugin, Writer
+from rosbags.rosbag2.storage_mcap import Channel, McapWriter, write_channel, write_string
 from rosbags.typesys import get_types_from_msg, get_typestore, Stores
 import yaml
 
@@ -66,6 +74,8 @@ STORAGES = {'mcap': StoragePlugin.MCAP, 'sqlite3': StoragePlugin.SQLITE3}
 """Storage plugins :class:`BagWriter` writes."""
 BAG_VERSION = 9
 """Metadata version written (what Jazzy's ``ros2 bag record`` writes)."""
+ROS_DISTRO = 'jazzy'
+"""``ros_distro`` written into ``metadata.yaml`` and the mcap file's ``rosbag2`` metadata."""
 
 _INFINITE = QosTime(sec=9223372036, nsec=854775807)
 DEFAULT_QOS = Qos(history=QosHistory.KEEP_LAST, depth=10, reliability=QosReliability.RELIABLE,
@@ -922,6 +932,40 @@ def controller_state(stamp_ns: int, source_stamp_ns: int, *, theta_d_rad: float 
         mode=str(mode))
 
 
+def _with_ros_distro(metadata_yaml: str) -> str:
+    """Return rosbags' metadata text with ``ros_distro: jazzy`` (rosbags writes its own name)."""
+    return re.sub(r'^(\s*)ros_distro: .*$', rf'\1ros_distro: {ROS_DISTRO}', metadata_yaml,
+                  count=1, flags=re.M)
+
+
+def _as_rosbag2_writes_mcap(storage: McapWriter) -> None:
+    """
+    Make a rosbags mcap writer record what Jazzy's rosbag2 records (rosbags 0.11.9 internals).
+
+    Each channel's metadata gets ``topic_type_hash`` (the type's RIHS01 hash) beside
+    ``offered_qos_profiles``, and the ``serialized_metadata`` of the file's ``rosbag2``
+    metadata record says ``ros_distro: jazzy``.
+    """
+    def add_connection(connection, offered_qos_profiles: str) -> None:
+        meta = BytesIO()
+        for key, value in (('offered_qos_profiles', offered_qos_profiles),
+                           ('topic_type_hash', connection.digest)):
+            write_string(meta, key)
+            write_string(meta, value)
+        storage.channels.append(Channel(connection.id, connection.msgtype, connection.topic,
+                                        connection.ext.serialization_format, meta.getvalue()))
+        storage.channel_stats[connection.id] = 0
+        write_channel(storage.chunk.bio, storage.channels[-1], storage.schemas)
+
+    close = storage.close
+
+    def close_with_distro(version: int, metadata: str) -> None:
+        close(version, _with_ros_distro(metadata))
+
+    storage.add_connection = add_connection
+    storage.close = close_with_distro
+
+
 class BagWriter:
     """
     Write a new rosbag2 bag (metadata version 9, as Jazzy's ``ros2 bag record``).
@@ -976,6 +1020,8 @@ class BagWriter:
             writer.open()
         except Exception as err:  # noqa: B902  (WriterError, OSError)
             raise BagError(f'bag {self.path}: cannot create: {_one_line(err)}') from None
+        if isinstance(writer.storage, McapWriter):
+            _as_rosbag2_writes_mcap(writer.storage)
         self._writer = writer
         return self
 
@@ -993,6 +1039,9 @@ class BagWriter:
         self._writer = None
         try:
             writer.close()
+            meta = self.path / 'metadata.yaml'
+            meta.write_text(_with_ros_distro(meta.read_text(encoding='utf-8')),
+                            encoding='utf-8')
         except Exception as err:  # noqa: B902  (WriterError, OSError)
             raise BagError(f'bag {self.path}: cannot finish: {_one_line(err)}') from None
 
