@@ -81,7 +81,8 @@ TOPIC_EXCITATION = 'excitation'
 TOPIC_MUSCLE_REQUEST = 'muscle_request'
 TOPIC_MUSCLE_COMMAND = 'muscle_command'
 TOPIC_CONTROLLER_STATE = 'controller_state'
-"""Recorded only (``msg_defs/msg/ControllerState.msg``, written through rosbags' typestore)."""
+"""``ControllerState``: written into bags by the recorder (through rosbags' typestore) and
+published live by ``pi_feedback`` on ``~/controller_state`` (:func:`encode_controller_state`)."""
 TOPIC_PLANT_FAULT = 'plant_fault'
 """``std_msgs/String``: a fault the plant reports (hardware_bridge -> safety_supervisor)."""
 
@@ -520,6 +521,39 @@ def encode_muscles(names: tuple, command, gains=(0.0, 0.0)) -> dict:
     return {'name': list(names), 'voltage_v': [float(command[0]), float(command[1])],
             'clutch_engaged': [bool(command[2]), bool(command[3])],
             'ramp_gain': [float(gains[0]), float(gains[1])]}
+
+
+def encode_controller_state(source_stamp_ns: int, theta_d: float, theta: float,
+                            theta_filtered: float, v_ff_V: float, v_fb_V: float,
+                            applied: Muscles, mode: str) -> dict:
+    """
+    Return the fields of a ``ControllerState`` (header and message objects are the caller's).
+
+    Parameters
+    ----------
+    source_stamp_ns : int
+        Stamp of the joint-state sample the record is about, in ns.
+    theta_d, theta, theta_filtered : float
+        Desired, measured and EMA-filtered output (rad, or m with ``output_unit: m``).
+    v_ff_V, v_fb_V : float
+        Feedforward and feedback voltages in V.
+    applied : Muscles
+        The muscle command in force (decoded ``muscle_command``).
+    mode : str
+        The controller's mode (``'fb'``, ``'ff+fb'``, ...).
+
+    Returns
+    -------
+    dict
+        ``source_stamp`` as ``(sec, nanosec)`` and the float / int / str fields by name.
+
+    """
+    return {'source_stamp': ns_to_stamp(source_stamp_ns), 'theta_d_rad': float(theta_d),
+            'theta_rad': float(theta), 'theta_filtered_rad': float(theta_filtered),
+            'v_ff_v': float(v_ff_V), 'v_fb_v': float(v_fb_V),
+            'v_right_v': float(applied.V_right_V), 'v_left_v': float(applied.V_left_V),
+            'clutch_right': int(applied.clutch_right), 'clutch_left': int(applied.clutch_left),
+            'mode': str(mode)}
 
 
 def legacy_muscle_arrays(position, velocity, effort) -> tuple:

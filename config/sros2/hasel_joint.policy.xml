@@ -86,6 +86,7 @@
           </topics>
           <topics publish="ALLOW">
             <topic>feedback</topic>
+            <topic>pi_feedback/controller_state</topic>
           </topics>
         </profile>
       </profiles>

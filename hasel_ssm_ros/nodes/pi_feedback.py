@@ -21,7 +21,11 @@ joint-state stamp) with the latest ``joint_states``, so that the conditional int
 the total ``V_ff + V_fb``.  The active side, the scheduler's hold (ramp gain 0) and the voltage
 applied at the previous sample come from ``muscle_command`` (the safety supervisor's output):
 one sample older than in the single-process pipeline.  Publishes ``feedback`` (position
-``[theta~]``, effort ``[V_fb]``) with the joint-state stamp.
+``[theta~]``, effort ``[V_fb]``) with the joint-state stamp, and with it one
+``hasel_ssm_interfaces/ControllerState`` on ``~/controller_state`` (header stamp: the node's
+clock; ``source_stamp``: the joint-state sample's; ``theta_d``, the last measured ``theta``,
+``theta~``, ``V_ff``, ``V_fb``, and the voltages and clutches of the last ``muscle_command``,
+one sample older; ``mode``).
 
 With ``muscles: single`` the muscle is the right side for good: ``sigma = +1`` always, never
 held, and the voltage applied at the previous sample is the one muscle's (``muscle_command``
@@ -32,6 +36,7 @@ a non-zero gain of the other unit is refused, at start-up and when set, with one
 both parameters.
 """
 
+from hasel_ssm_interfaces.msg import ControllerState
 from hasel_ssm_ros import interfaces as itf
 from hasel_ssm_ros.control.stages import FeedbackStage
 from hasel_ssm_ros.nodes.common import (CONTROL_PUBLISHER_QOS, declare, joint_state, ParamGuard,
@@ -82,6 +87,10 @@ class PiFeedback(Node):
                                                  else (0, True, 0.0))
         self.reject = RejectCounter(self)
         self.pub = self.create_publisher(JointState, itf.TOPIC_FEEDBACK, CONTROL_PUBLISHER_QOS)
+        self.state_pub = self.create_publisher(ControllerState, '~/' + itf.TOPIC_CONTROLLER_STATE,
+                                               CONTROL_PUBLISHER_QOS)
+        self._raw_theta = float('nan')
+        self._applied = itf.Muscles(0.0, 0.0, int(self.muscles == itf.SINGLE), 0, None, None)
         name = self.joint_name
         subscribe(self, itf.TOPIC_JOINT_STATES, lambda m: itf.decode_joint_state(m, name),
                   self._on_joint, self.reject)
@@ -115,6 +124,7 @@ class PiFeedback(Node):
         self._theta_d = theta_d
 
     def _on_command(self, cmd, stamp):
+        self._applied = cmd
         self._sigma = 1 if cmd.clutch_right else (-1 if cmd.clutch_left else 0)
         side = 0 if self._sigma >= 0 else 1
         gain = (cmd.gain_right, cmd.gain_left)[side]
@@ -122,6 +132,7 @@ class PiFeedback(Node):
         self._v_prev = (cmd.V_right_V, cmd.V_left_V)[side]
 
     def _on_joint(self, theta, stamp):
+        self._raw_theta = theta
         self._theta = self.stage.filter_measurement(theta)
         if self.mode == 'fb' and self._theta_d is not None:
             self._publish(stamp, self._theta_d, 0.0)
@@ -134,6 +145,14 @@ class PiFeedback(Node):
         v_fb = self.stage.update(theta_d, self._theta, v_ff, self._sigma, self._hold,
                                  self._v_prev)
         self.pub.publish(joint_state(stamp, [self.joint_name], [self._theta], effort=[v_fb]))
+        fields = itf.encode_controller_state(
+            itf.stamp_to_ns(stamp.sec, stamp.nanosec), theta_d, self._raw_theta, self._theta,
+            v_ff, v_fb, self._applied, self.mode)
+        sec, nanosec = fields.pop('source_stamp')
+        state = ControllerState(**fields)
+        state.header.stamp = self.get_clock().now().to_msg()
+        state.source_stamp.sec, state.source_stamp.nanosec = sec, nanosec
+        self.state_pub.publish(state)
 
 
 def main(args=None):
