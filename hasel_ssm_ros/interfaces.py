@@ -48,9 +48,11 @@ antagonistic layout with its clutch engaged for good (a muscle fixed to its load
 side that is never powered, so the supervisor, the PI's anti-windup and the plant interlock
 apply unchanged.
 
-Beside the control path, ``plant_fault`` (``std_msgs/String``, the fault names, for example
-``ESTOP,OVER_VOLTAGE``) is published by the ``hardware_bridge`` while the device reports a
-fault; the safety supervisor trips on it.
+Beside the control path, ``plant_fault`` (``hasel_ssm_interfaces/PlantFault``: ``faults`` the
+fault names, for example ``['ESTOP', 'OVER_VOLTAGE']``, ``device_status`` the device's raw
+status bits) is published by the ``hardware_bridge`` while the device reports a fault and by
+``joint_sim`` when it refuses a command (:func:`encode_plant_fault`); the safety supervisor
+trips on it (:func:`decode_plant_fault`).
 
 The ``reference`` stamp is the reference's own sample time (it is a set-point stream, not
 caused by a sensor sample); every other topic carries the joint-state stamp.
@@ -84,7 +86,7 @@ TOPIC_CONTROLLER_STATE = 'controller_state'
 """``ControllerState``: written into bags by the recorder (through rosbags' typestore) and
 published live by ``pi_feedback`` on ``~/controller_state`` (:func:`encode_controller_state`)."""
 TOPIC_PLANT_FAULT = 'plant_fault'
-"""``std_msgs/String``: a fault the plant reports (hardware_bridge -> safety_supervisor)."""
+"""``PlantFault``: a fault the plant reports (hardware_bridge / joint_sim -> safety_supervisor)."""
 
 INTERFACES_PACKAGE = 'hasel_ssm_interfaces'
 """The package's rosidl interfaces package (``msg_defs/``, built by ``make venv`` / colcon)."""
@@ -554,6 +556,40 @@ def encode_controller_state(source_stamp_ns: int, theta_d: float, theta: float,
             'v_right_v': float(applied.V_right_V), 'v_left_v': float(applied.V_left_V),
             'clutch_right': int(applied.clutch_right), 'clutch_left': int(applied.clutch_left),
             'mode': str(mode)}
+
+
+def encode_plant_fault(faults, device_status: int = 0) -> dict:
+    """
+    Return the fields of a ``plant_fault`` message (``PlantFault``; the header is the caller's).
+
+    Parameters
+    ----------
+    faults : sequence of str
+        The fault names (the device's status names, or ``joint_sim``'s ``NAME: detail``).
+    device_status : int, optional
+        The device's raw status bits (0 when there is no device).
+
+    """
+    return {'faults': [str(f) for f in faults], 'device_status': int(device_status)}
+
+
+def decode_plant_fault(msg) -> str:
+    """
+    Return the faults of a ``plant_fault`` message as one text (names joined by commas).
+
+    An empty text means no fault.
+
+    Raises
+    ------
+    BadMessage
+        A fault name that is empty.
+
+    """
+    faults = list(msg.faults)
+    for i, name in enumerate(faults):
+        if not name:
+            raise BadMessage(f'faults[{i}] is empty')
+    return ','.join(faults)
 
 
 def legacy_muscle_arrays(position, velocity, effort) -> tuple:

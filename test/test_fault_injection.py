@@ -48,7 +48,7 @@ import time
 
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
-from hasel_ssm_interfaces.msg import MuscleCommand
+from hasel_ssm_interfaces.msg import MuscleCommand, PlantFault
 from hasel_ssm_ros import interfaces as itf
 from hasel_ssm_ros.bench.control import record_forced
 from hasel_ssm_ros.bringup import NODES, NodeSpec
@@ -66,7 +66,6 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
-from std_msgs.msg import String
 
 DOMAIN = 91
 TIMEOUT_S = 0.05          # the safety_supervisor's default watchdog timeouts
@@ -148,7 +147,7 @@ class Probe(Node):
                          (itf.TOPIC_JOINT_STATES, JointState, parse_joint_state_cdr,
                           self._on_joint))]
         self.create_subscription(DiagnosticArray, '/diagnostics', self._on_diag, 10)
-        self.create_subscription(String, itf.TOPIC_PLANT_FAULT, self._on_plant_fault, deep)
+        self.create_subscription(PlantFault, itf.TOPIC_PLANT_FAULT, self._on_plant_fault, deep)
         self.js_pub = self.create_publisher(JointState, itf.TOPIC_JOINT_STATES, CONTROL_QOS)
         self.req_pub = self.create_publisher(MuscleCommand, itf.TOPIC_MUSCLE_REQUEST,
                                              CONTROL_QOS)
@@ -204,7 +203,7 @@ class Probe(Node):
 
     def _on_plant_fault(self, msg, info):
         with self.lock:
-            self.plant_faults.append((info['source_timestamp'], msg.data))
+            self.plant_faults.append((info['source_timestamp'], ','.join(msg.faults)))
 
     def newest_sent(self):
         """Return the send time (ns) of the newest muscle_command received (0 if none)."""
@@ -658,7 +657,7 @@ from hasel_ssm_ros import interfaces as itf
 from hasel_ssm_ros.nodes.common import CONTROL_QOS, control_qos, muscle_command
 from builtin_interfaces.msg import Time
 from rclpy.serialization import serialize_message
-from hasel_ssm_interfaces.msg import MuscleCommand
+from hasel_ssm_interfaces.msg import MuscleCommand, PlantFault
 rclpy.init()
 node = rclpy.create_node('runaway_controller')
 pub = node.create_publisher(MuscleCommand, itf.TOPIC_MUSCLE_REQUEST, control_qos(1000))
@@ -772,7 +771,7 @@ import rclpy
 from hasel_ssm_ros import interfaces as itf
 from hasel_ssm_ros.nodes.common import CONTROL_QOS, muscle_command
 from builtin_interfaces.msg import Time
-from hasel_ssm_interfaces.msg import MuscleCommand
+from hasel_ssm_interfaces.msg import MuscleCommand, PlantFault
 rclpy.init()
 node = rclpy.create_node('rogue_commander')
 pub = node.create_publisher(MuscleCommand, itf.TOPIC_MUSCLE_COMMAND, CONTROL_QOS)

@@ -178,3 +178,12 @@ def test_a_layout_that_cannot_be_is_refused_naming_the_parameter(muscles, unit, 
         itf.check_layout(muscles, unit)
     itf.check_layout('single', 'm')
     itf.check_layout('single', 'rad')
+
+
+def test_a_plant_fault_is_encoded_decoded_and_an_empty_name_refused():
+    fields = itf.encode_plant_fault(['ESTOP', 'OVER_VOLTAGE'], 0x5)
+    assert fields == {'faults': ['ESTOP', 'OVER_VOLTAGE'], 'device_status': 5}
+    assert itf.decode_plant_fault(SimpleNamespace(**fields)) == 'ESTOP,OVER_VOLTAGE'
+    assert itf.decode_plant_fault(SimpleNamespace(faults=[], device_status=0)) == ''
+    with pytest.raises(itf.BadMessage, match=re.escape('faults[1] is empty')):
+        itf.decode_plant_fault(SimpleNamespace(faults=['ESTOP', ''], device_status=1))

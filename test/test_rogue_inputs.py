@@ -22,7 +22,7 @@ interlocks, its second-publisher check and every node's one decoder per topic ar
 
 import time
 
-from hasel_ssm_interfaces.msg import MuscleCommand
+from hasel_ssm_interfaces.msg import MuscleCommand, PlantFault
 from hasel_ssm_ros import interfaces as itf
 from hasel_ssm_ros.nodes.common import CONTROL_QOS, joint_state, make_executor, muscle_command
 from hasel_ssm_ros.nodes.excitation import Excitation
@@ -34,7 +34,6 @@ import rclpy
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
-from std_msgs.msg import String
 
 NAMES = list(itf.side_names(itf.DEFAULT_JOINT_NAME))
 SAFE = (0.0, 0.0, 0, 0)
@@ -56,8 +55,8 @@ class Commander(Node):
         super().__init__(name, context=context)
         self.pub = self.create_publisher(MuscleCommand, itf.TOPIC_MUSCLE_COMMAND, CONTROL_QOS)
         self.faults = []
-        self.create_subscription(String, itf.TOPIC_PLANT_FAULT,
-                                 lambda m: self.faults.append(m.data), CONTROL_QOS)
+        self.create_subscription(PlantFault, itf.TOPIC_PLANT_FAULT,
+                                 lambda m: self.faults.append(','.join(m.faults)), CONTROL_QOS)
 
     def command(self, v_r, v_l, c_r, c_l):
         self.pub.publish(muscle_command(self.get_clock().now().to_msg(), NAMES,

@@ -26,9 +26,9 @@ says the device's outputs are off (watchdog, e-stop, over-voltage) is logged; th
 itself de-energises on a command timeout.
 
 A fault the device reports (ESTOP, OVER_VOLTAGE, ENCODER_FAULT, and WATCHDOG once the device
-had been commanded) goes out on ``plant_fault`` (``std_msgs/String``, the status names joined
-by commas) on the first faulty sample and every 100 ms while it lasts; the safety supervisor
-trips on it.
+had been commanded) goes out on ``plant_fault`` (``hasel_ssm_interfaces/PlantFault``: the
+status names and the raw status bits) on the first faulty sample and every 100 ms while it
+lasts; the safety supervisor trips on it.
 
 The device protocol is the antagonistic joint's (two muscle channels, two clutch bits, an
 encoder angle in rad): with ``muscles: single`` the node refuses to start (one line, status
@@ -37,6 +37,7 @@ clutch and publish an encoder angle where the graph expects a stroke in m; a sin
 rig needs its own protocol fields (a displacement sensor, one channel).
 """
 
+from hasel_ssm_interfaces.msg import PlantFault
 from hasel_ssm_ros import interfaces as itf
 from hasel_ssm_ros.device.client import BridgeClient
 from hasel_ssm_ros.device.protocol import (DEFAULT_COUNTS_PER_REV, ProtocolError,
@@ -47,7 +48,6 @@ from hasel_ssm_ros.nodes.common import (CONTROL_PUBLISHER_QOS, declare, joint_st
 from hasel_ssm_ros.nodes.shared_limits import declare_layout, declare_shared_limits
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
-from std_msgs.msg import String
 
 #: Status bits reported on ``plant_fault`` (WATCHDOG only after a sample without it).
 FAULT_BITS = STATUS_ESTOP | STATUS_OVER_VOLTAGE | STATUS_ENCODER_FAULT
@@ -83,7 +83,7 @@ class HardwareBridge(Node):
         self._commanded = False        # a sample without WATCHDOG was seen
         self._fault_sent_ns = None
         self.pub = self.create_publisher(JointState, itf.TOPIC_JOINT_STATES, CONTROL_PUBLISHER_QOS)
-        self.fault_pub = self.create_publisher(String, itf.TOPIC_PLANT_FAULT,
+        self.fault_pub = self.create_publisher(PlantFault, itf.TOPIC_PLANT_FAULT,
                                                CONTROL_PUBLISHER_QOS)
         subscribe_muscles(self, itf.TOPIC_MUSCLE_COMMAND, self._names, self._on_command,
                           self.reject)
@@ -126,7 +126,9 @@ class HardwareBridge(Node):
         now_ns = self.get_clock().now().nanoseconds
         if self._fault_sent_ns is None or now_ns - self._fault_sent_ns >= 100_000_000:
             self._fault_sent_ns = now_ns
-            self.fault_pub.publish(String(data=','.join(status_names(bits))))
+            msg = PlantFault(**itf.encode_plant_fault(status_names(bits), status))
+            msg.header.stamp = self.get_clock().now().to_msg()
+            self.fault_pub.publish(msg)
 
     def destroy_node(self):
         """Close the socket, then destroy the node."""

@@ -42,6 +42,7 @@ node obeys ``muscle_command`` name ``[<j>]``, effort ``[V]`` (its interlock: ``V
 from dataclasses import replace
 
 from builtin_interfaces.msg import Time as TimeMsg
+from hasel_ssm_interfaces.msg import PlantFault
 from hasel_ssm_ros import interfaces as itf
 from hasel_ssm_ros.control.safety import SAFE_COMMAND
 from hasel_ssm_ros.io.files import read_yaml
@@ -57,7 +58,6 @@ from rclpy.clock import ClockType
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
-from std_msgs.msg import String
 
 
 def load_joint_params(path: str, variant: int) -> JointParams:
@@ -183,7 +183,7 @@ class JointSim(Node):
         self._fault_sent_ns = None
         self._theta = self.plant.measure()
         self.pub = self.create_publisher(JointState, itf.TOPIC_JOINT_STATES, CONTROL_PUBLISHER_QOS)
-        self.fault_pub = self.create_publisher(String, itf.TOPIC_PLANT_FAULT,
+        self.fault_pub = self.create_publisher(PlantFault, itf.TOPIC_PLANT_FAULT,
                                                CONTROL_PUBLISHER_QOS)
         self.cmd_sub = subscribe_muscles(self, itf.TOPIC_MUSCLE_COMMAND, self._names,
                                          self._on_command, self.reject)
@@ -221,7 +221,9 @@ class JointSim(Node):
         if self._fault_sent_ns is not None and 0 <= now_ns - self._fault_sent_ns < 100_000_000:
             return
         self._fault_sent_ns = now_ns
-        self.fault_pub.publish(String(data=fault))
+        msg = PlantFault(**itf.encode_plant_fault([fault]))
+        msg.header.stamp = self.get_clock().now().to_msg()
+        self.fault_pub.publish(msg)
         self.get_logger().error(f'command refused, safe state: {fault}',
                                 throttle_duration_sec=2.0)
 

@@ -33,7 +33,7 @@ the last command published:
   ``/clock``), a non-finite value, an angle outside the bounds, an angle jump no joint makes
   (``max_angle_step_rad``, ``max_speed_rad_per_s``), a request flood (``flood_window_s``,
   ``flood_margin``), a second publisher on ``muscle_command`` (the graph is checked every
-  ``graph_check_period_s``) or a non-empty ``plant_fault`` (``std_msgs/String`` from the
+  ``graph_check_period_s``) or a non-empty ``plant_fault`` (``PlantFault`` from the
   ``hardware_bridge`` or ``joint_sim``) **trips** it: the safe state goes out at once (in the
   callback that saw the fault, or on the next tick for a timeout) and is repeated every
   10 ms, the cause is logged and reported on ``/diagnostics``
@@ -60,19 +60,18 @@ import math
 
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from hasel_ssm_interfaces.msg import MuscleCommand
+from hasel_ssm_interfaces.msg import MuscleCommand, PlantFault
 from hasel_ssm_ros import interfaces as itf
 from hasel_ssm_ros import limits as lim
 from hasel_ssm_ros.control.safety import SAFE_COMMAND, SafetyLimits, SideCommand
 from hasel_ssm_ros.control.supervisor import RUNNING, Supervisor, TRIPPED, WatchdogLimits
-from hasel_ssm_ros.nodes.common import (CONTROL_PUBLISHER_QOS, CONTROL_QOS, declare,
-                                        muscle_command, ParamGuard, publishers_of,
-                                        RejectCounter, run, subscribe, subscribe_muscles)
+from hasel_ssm_ros.nodes.common import (CONTROL_PUBLISHER_QOS, declare, muscle_command,
+                                        ParamGuard, publishers_of, RejectCounter, run,
+                                        subscribe, subscribe_muscles)
 from hasel_ssm_ros.nodes.shared_limits import (declare_layout, declare_shared_limits,
                                                PeerLimitsCheck)
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
-from std_msgs.msg import String
 
 S_MIN_M = -0.002
 """
@@ -185,8 +184,8 @@ class SafetySupervisor(Node):
                   self._on_joint, self.reject)
         subscribe_muscles(self, itf.TOPIC_MUSCLE_REQUEST, self._names, self._on_request,
                           self.reject, strict=False)
-        self.create_subscription(String, itf.TOPIC_PLANT_FAULT, self._on_plant_fault,
-                                 CONTROL_QOS)
+        subscribe(self, itf.TOPIC_PLANT_FAULT, itf.decode_plant_fault, self._on_plant_fault,
+                  self.reject, msg_type=PlantFault)
         self._command_topic = self.resolve_topic_name(itf.TOPIC_MUSCLE_COMMAND)
         self.watchdog = self.create_timer(tick, self._on_tick, clock=self._steady)
         self.create_timer(graph, self._check_graph, clock=self._steady)
@@ -241,9 +240,9 @@ class SafetySupervisor(Node):
             self._publish(stamp, applied, gains)
         self._on_tick()
 
-    def _on_plant_fault(self, msg):
-        if msg.data:
-            self.sup.report_fault(msg.data, self._now())
+    def _on_plant_fault(self, faults, stamp):
+        if faults:
+            self.sup.report_fault(faults, self._now())
             self._on_tick()
 
     def _check_graph(self):
