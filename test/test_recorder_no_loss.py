@@ -29,7 +29,7 @@ import time
 
 from hasel_ssm_ros import interfaces as itf
 from hasel_ssm_ros.bench import recorder
-from hasel_ssm_ros.io.bags import read_joint_states, read_loss_record
+from hasel_ssm_ros.io.bags import read_joint_states, read_loss_record, read_muscle_commands
 import numpy as np
 import pytest
 
@@ -69,9 +69,10 @@ def _record_with_losses(tmp_path, domain_id, publisher_depth, queue_depth, scrip
     """
     import rclpy
     from rclpy.node import Node
+    from hasel_ssm_interfaces.msg import MuscleCommand
     from sensor_msgs.msg import JointState
 
-    from hasel_ssm_ros.nodes.common import control_qos, joint_state
+    from hasel_ssm_ros.nodes.common import control_qos, joint_state, muscle_command
 
     bag = str(tmp_path / 'bag')
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id))
@@ -83,16 +84,21 @@ def _record_with_losses(tmp_path, domain_id, publisher_depth, queue_depth, scrip
     context = rclpy.Context()
     rclpy.init(context=context, domain_id=domain_id)
     node = Node('numbered_publisher', context=context)
-    pubs = [node.create_publisher(JointState, t, control_qos(publisher_depth))
+    pubs = [node.create_publisher(MuscleCommand if t in itf.MUSCLE_TOPICS else JointState, t,
+                                  control_qos(publisher_depth))
             for t in LOSS_TOPICS]
     count = [0]
 
     def publish(n, pause_s):
         for _ in range(n):
-            msg = joint_state(node.get_clock().now().to_msg(), ['elbow_right', 'elbow_left'],
-                              (0.0, 0.0), (float(count[0]),) * 2, (0.0, 0.0))
-            for pub in pubs:
-                pub.publish(msg)
+            stamp, k = node.get_clock().now().to_msg(), float(count[0])
+            names = ('elbow_right', 'elbow_left')
+            msgs = {itf.TOPIC_JOINT_STATES: joint_state(stamp, names, (0.0, 0.0), (k, k),
+                                                        (0.0, 0.0)),
+                    itf.TOPIC_MUSCLE_COMMAND: muscle_command(stamp, names, (0.0, 0.0, 0, 0),
+                                                             (k, k))}
+            for topic, pub in zip(LOSS_TOPICS, pubs):
+                pub.publish(msgs[topic])
             count[0] += 1
             if pause_s:
                 time.sleep(pause_s)
@@ -116,7 +122,8 @@ def _record_with_losses(tmp_path, domain_id, publisher_depth, queue_depth, scrip
 
 
 def _numbers(bag, topic):
-    return np.rint(read_joint_states(bag, topic).velocity[:, 0]).astype(np.int64)
+    read = read_muscle_commands if topic in itf.MUSCLE_TOPICS else read_joint_states
+    return np.rint(read(bag, topic).velocity[:, 0]).astype(np.int64)
 
 
 def test_a_recorder_frozen_while_a_shallow_publisher_bursts_counts_what_it_lost(tmp_path):
