@@ -19,6 +19,7 @@
   <url type="bugtracker">https://haselssmros.example/hasel_ssm_ros/issues</url>
 
   <exec_depend>ament_index_python</exec_depend>
+  <exec_depend>hasel_ssm_interfaces</exec_depend>
   <exec_depend>rclpy</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>

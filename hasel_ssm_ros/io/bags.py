@@ -26,8 +26,15 @@ After reading a topic, the number of messages read is compared with the ``messag
 recorded for it; on a mismatch the storage files are read directly, and if the counts still
 differ the bag is refused, naming both counts.
 
+Bags are written as Jazzy's rosbag2 writes them: metadata version 9, ``ros_distro: jazzy``
+(``metadata.yaml`` and, in mcap, the ``rosbag2`` metadata record), each topic's RIHS01 type
+hash in ``metadata.yaml`` (``type_description_hash``) and, in mcap, in its channel's metadata
+(``topic_type_hash``).
+
 Messages are typestore objects of :func:`typestore` (ROS 2 Jazzy types plus the package's
-``hasel_ssm_ros/msg/ControllerState`` from ``msg_defs/ControllerState.msg``).
+messages of ``hasel_ssm_interfaces``, registered from ``msg_defs/msg/*.msg``; the
+``ControllerState`` also under its pre-interfaces name ``hasel_ssm_ros/msg/ControllerState``,
+so older bags still read).
 
 Bags of the package's ``recorder`` carry its loss record (per topic: samples received, and
 lost as counted from message-lost events and sequence gaps, :mod:`hasel_ssm_ros.io.loss`) in
@@ -40,29 +47,35 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 import functools
+from io import BytesIO
 from pathlib import Path, PurePath
+import re
 import struct
 from types import TracebackType
 from typing import Any, NamedTuple, Optional, Sequence
 
-from hasel_ssm_ros.interfaces import (CONTROLLER_STATE_TYPE, joint_state_fields,
-                                      JOINT_STATE_TYPE, ns_to_stamp)
+from hasel_ssm_ros.interfaces import (BadMessage, CONTROLLER_STATE_TYPE, encode_muscles,
+                                      interface_type, joint_state_fields, JOINT_STATE_TYPE,
+                                      LEGACY_CONTROLLER_STATE_TYPE, legacy_muscle_arrays,
+                                      MESSAGE_NAMES, MUSCLE_COMMAND_TYPE, ns_to_stamp)
 from hasel_ssm_ros.io.files import package_file, PathLike
 from hasel_ssm_ros.io.loss import decode_loss_record, LOSS_RECORD_KEY
 import numpy as np
 from rosbags.interfaces import (Qos, QosDurability, QosHistory, QosLiveliness,
                                 QosReliability, QosTime)
 from rosbags.rosbag2 import Reader, StoragePlugin, Writer
+from rosbags.rosbag2.storage_mcap import Channel, McapWriter, write_channel, write_string
 from rosbags.typesys import get_types_from_msg, get_typestore, Stores
 import yaml
 
-CONTROLLER_STATE_MSG = 'ControllerState.msg'
 STORAGE_SUFFIXES = {'.mcap': 'mcap', '.db3': 'sqlite3'}
 """Storage-file suffixes accepted as a bag path, with their storage plugin."""
 STORAGES = {'mcap': StoragePlugin.MCAP, 'sqlite3': StoragePlugin.SQLITE3}
 """Storage plugins :class:`BagWriter` writes."""
 BAG_VERSION = 9
 """Metadata version written (what Jazzy's ``ros2 bag record`` writes)."""
+ROS_DISTRO = 'jazzy'
+"""``ros_distro`` written into ``metadata.yaml`` and the mcap file's ``rosbag2`` metadata."""
 
 _INFINITE = QosTime(sec=9223372036, nsec=854775807)
 DEFAULT_QOS = Qos(history=QosHistory.KEEP_LAST, depth=10, reliability=QosReliability.RELIABLE,
@@ -83,15 +96,20 @@ def _one_line(err: BaseException) -> str:
 
 
 # ---------------------------------------------------------------------------- typestore
-def controller_state_msg_path() -> Path:
+def msg_path(name: str = 'ControllerState') -> Path:
     """
-    Return the path of ``msg_defs/ControllerState.msg``.
+    Return the path of ``msg_defs/msg/<name>.msg``.
+
+    Parameters
+    ----------
+    name : str, optional
+        One of :data:`~hasel_ssm_ros.interfaces.MESSAGE_NAMES`.
 
     Returns
     -------
     pathlib.Path
         The first existing candidate: the source tree, then the install prefix's
-        ``share/hasel_ssm_ros/msg_defs``, then the ament index.
+        ``share/hasel_ssm_ros/msg_defs/msg``, then the ament index.
 
     Raises
     ------
@@ -100,9 +118,14 @@ def controller_state_msg_path() -> Path:
 
     """
     try:
-        return package_file(f'msg_defs/{CONTROLLER_STATE_MSG}')
+        return package_file(f'msg_defs/msg/{name}.msg')
     except FileNotFoundError as exc:
         raise BagError(str(exc)) from None
+
+
+def controller_state_msg_path() -> Path:
+    """Return the path of ``msg_defs/msg/ControllerState.msg`` (:func:`msg_path`)."""
+    return msg_path('ControllerState')
 
 
 @functools.lru_cache(maxsize=1)
@@ -113,21 +136,28 @@ def typestore():
     Returns
     -------
     rosbags.typesys.store.Typestore
-        ROS 2 Jazzy's types with ``hasel_ssm_ros/msg/ControllerState`` registered.
+        ROS 2 Jazzy's types with every message of ``hasel_ssm_interfaces`` registered
+        (and ``ControllerState`` under its legacy name ``hasel_ssm_ros/msg/ControllerState``).
 
     Raises
     ------
     BagError
-        If the message definition cannot be found or parsed.
+        If a message definition cannot be found or parsed.
 
     """
     store = get_typestore(Stores.ROS2_JAZZY)
-    path = controller_state_msg_path()
-    try:
-        store.register(get_types_from_msg(path.read_text(), CONTROLLER_STATE_TYPE))
-    except Exception as err:  # noqa: B902  (rosbags raises several types on a bad .msg)
-        raise BagError(f'cannot register {CONTROLLER_STATE_TYPE} from {path}: '
-                       f'{_one_line(err)}') from None
+    types = {}
+    for name in MESSAGE_NAMES:
+        path = msg_path(name)
+        text = path.read_text(encoding='utf-8')
+        try:
+            types.update(get_types_from_msg(text, interface_type(name)))
+            if name == 'ControllerState':
+                types.update(get_types_from_msg(text, LEGACY_CONTROLLER_STATE_TYPE))
+        except Exception as err:  # noqa: B902  (rosbags raises several types on a bad .msg)
+            raise BagError(f'cannot register {interface_type(name)} from {path}: '
+                           f'{_one_line(err)}') from None
+    store.register(types)
     return store
 
 
@@ -612,6 +642,58 @@ def read_joint_states(path: PathLike, topic: str,
                        fields['effort'])
 
 
+def read_muscle_commands(path: PathLike, topic: str) -> JointSeries:
+    """
+    Read a ``muscle_request`` / ``muscle_command`` topic of a bag into arrays.
+
+    Reads the typed ``hasel_ssm_interfaces/msg/MuscleCommand`` and the layout of bags
+    written before it (``sensor_msgs/msg/JointState``: effort the voltages, position the
+    clutch outputs 0 / 1, velocity the ramp gains).
+
+    Returns
+    -------
+    JointSeries
+        With ``effort`` the voltages in V, ``position`` the clutch states (1.0 engaged,
+        0.0 released; no columns for a single muscle) and ``velocity`` the ramp gains.
+
+    Raises
+    ------
+    BagError
+        What :func:`read_joint_states` refuses; a topic of another type; names that differ
+        between messages; arrays of other lengths than the names (clutch and ramp gains may
+        be empty); legacy clutch outputs other than 0 or 1.
+
+    """
+    bag = _bag_path(path)
+    data = _read_topic(bag, topic)
+    if data.msgtype == JOINT_STATE_TYPE:
+        series = read_joint_states(bag, topic)
+        try:
+            legacy_muscle_arrays(series.position.ravel(), (), ())
+        except BadMessage as exc:
+            raise BagError(f'bag {bag}: topic {data.name}: {exc}') from None
+        return series
+    if data.msgtype != MUSCLE_COMMAND_TYPE:
+        raise BagError(f'bag {bag}: topic {data.name} is {data.msgtype}, not '
+                       f'{MUSCLE_COMMAND_TYPE} (or {JOINT_STATE_TYPE} of older bags)')
+    msgs = _decode(bag, data)
+    where = f'bag {bag}: topic {data.name}'
+    names = [list(m.name) for _, m in msgs]
+    bad = next((i for i, n in enumerate(names) if n != names[0]), None)
+    if bad is not None:
+        raise BagError(f'{where}: message {bad} names {names[bad]} but message 0 names '
+                       f'{names[0]}')
+    fields = {key: _field_matrix(where, key, [(n, np.asarray(getattr(m, attr), dtype=float))
+                                              for n, (_, m) in zip(names, msgs)], None)
+              for key, attr in (('position', 'clutch_engaged'), ('velocity', 'ramp_gain'),
+                                ('effort', 'voltage_v'))}
+    stamps = np.array([m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec
+                       for _, m in msgs], dtype=np.int64)
+    recv = np.array([t for t, _ in msgs], dtype=np.int64)
+    return JointSeries(data.name, stamps, recv, names[0], fields['position'],
+                       fields['velocity'], fields['effort'])
+
+
 class JointStateCdr(NamedTuple):
     """Stamp and arrays of one serialised ``sensor_msgs/JointState`` (see below)."""
 
@@ -620,6 +702,56 @@ class JointStateCdr(NamedTuple):
     position: tuple
     velocity: tuple
     effort: tuple
+
+
+def _parse_cdr(data, arrays: str, what: str):
+    """
+    Read ``header.stamp``, the number of ``name`` entries and the arrays after them.
+
+    ``arrays`` spells the sequences that follow ``string[] name``: ``d`` a float64[], ``b``
+    a bool[] (XCDR1, ``CDR_LE`` / ``CDR_BE``, as rmw sends it).
+    """
+    try:
+        if len(data) < 16 or data[0] != 0 or data[1] > 1:
+            raise ValueError('not XCDR1 data')
+        end = '<' if data[1] else '>'
+        u32 = struct.Struct(end + 'I').unpack_from
+        sec, nanosec = struct.unpack_from(end + 'iI', data, 4)
+        size = len(data) - 4
+        off = 8 + 4 + u32(data, 12)[0]                       # frame_id (length with NUL)
+        off = (off + 3) & ~3
+        n_names = u32(data, 4 + off)[0]
+        if n_names * 4 > size:
+            raise ValueError(f'{n_names} names')
+        off += 4
+        for _ in range(n_names):
+            off = (off + 3) & ~3
+            off += 4 + u32(data, 4 + off)[0]
+        found = []
+        for kind in arrays:
+            off = (off + 3) & ~3
+            count = u32(data, 4 + off)[0]
+            off += 4
+            if not count:
+                found.append(())
+            elif kind == 'd':
+                off = (off + 7) & ~7
+                if off + 8 * count > size:
+                    raise ValueError(f'{count} values')
+                found.append(struct.unpack_from(f'{end}{count}d', data, 4 + off))
+                off += 8 * count
+            else:
+                if off + count > size:
+                    raise ValueError(f'{count} values')
+                found.append(tuple(b != 0 for b in data[4 + off:4 + off + count]))
+                off += count
+        if off > size:
+            raise ValueError('truncated')
+    except (struct.error, TypeError, IndexError) as err:
+        raise ValueError(f'not a serialised {what} ({_one_line(err)})') from None
+    except ValueError as err:
+        raise ValueError(f'not a serialised {what} ({err})') from None
+    return sec * 1_000_000_000 + nanosec, n_names, found
 
 
 def parse_joint_state_cdr(data) -> JointStateCdr:
@@ -645,42 +777,34 @@ def parse_joint_state_cdr(data) -> JointStateCdr:
         If the data is truncated or not a JointState (one line).
 
     """
-    try:
-        if len(data) < 16 or data[0] != 0 or data[1] > 1:
-            raise ValueError('not XCDR1 data')
-        end = '<' if data[1] else '>'
-        u32 = struct.Struct(end + 'I').unpack_from
-        sec, nanosec = struct.unpack_from(end + 'iI', data, 4)
-        size = len(data) - 4
-        off = 8 + 4 + u32(data, 12)[0]                       # frame_id (length with NUL)
-        off = (off + 3) & ~3
-        n_names = u32(data, 4 + off)[0]
-        if n_names * 4 > size:
-            raise ValueError(f'{n_names} names')
-        off += 4
-        for _ in range(n_names):
-            off = (off + 3) & ~3
-            off += 4 + u32(data, 4 + off)[0]
-        arrays = []
-        for _ in range(3):
-            off = (off + 3) & ~3
-            count = u32(data, 4 + off)[0]
-            off += 4
-            if count:
-                off = (off + 7) & ~7
-                if off + 8 * count > size:
-                    raise ValueError(f'{count} values')
-                arrays.append(struct.unpack_from(f'{end}{count}d', data, 4 + off))
-                off += 8 * count
-            else:
-                arrays.append(())
-        if off > size:
-            raise ValueError('truncated')
-    except (struct.error, TypeError, IndexError) as err:
-        raise ValueError(f'not a serialised JointState ({_one_line(err)})') from None
-    except ValueError as err:
-        raise ValueError(f'not a serialised JointState ({err})') from None
-    return JointStateCdr(sec * 1_000_000_000 + nanosec, n_names, *arrays)
+    stamp_ns, n_names, arrays = _parse_cdr(data, 'ddd', 'JointState')
+    return JointStateCdr(stamp_ns, n_names, *arrays)
+
+
+class MuscleCommandCdr(NamedTuple):
+    """Stamp and arrays of one serialised ``hasel_ssm_interfaces/MuscleCommand``."""
+
+    stamp_ns: int
+    n_names: int
+    voltage_v: tuple
+    clutch_engaged: tuple
+    ramp_gain: tuple
+
+
+def parse_muscle_command_cdr(data) -> MuscleCommandCdr:
+    """
+    Read stamp and arrays of a CDR-serialised ``MuscleCommand``, without rclpy.
+
+    As :func:`parse_joint_state_cdr`, for ``muscle_request`` / ``muscle_command``.
+
+    Raises
+    ------
+    ValueError
+        If the data is truncated or not a MuscleCommand (one line).
+
+    """
+    stamp_ns, n_names, arrays = _parse_cdr(data, 'dbd', 'MuscleCommand')
+    return MuscleCommandCdr(stamp_ns, n_names, *arrays)
 
 
 # ---------------------------------------------------------------------------- writing
@@ -727,6 +851,34 @@ def joint_state(stamp_ns: int, names: Sequence[str], position: Sequence[float] =
     types = typestore().types
     header = types['std_msgs/msg/Header'](stamp=_time(stamp_ns), frame_id=frame_id)
     return types[JOINT_STATE_TYPE](header=header, **fields)
+
+
+def muscle_command(stamp_ns: int, names: Sequence[str], command, gains=(0.0, 0.0),
+                   frame_id: str = ''):
+    """
+    Build a ``hasel_ssm_interfaces/msg/MuscleCommand`` typestore message.
+
+    Parameters
+    ----------
+    stamp_ns : int
+        Header stamp in ns.
+    names : sequence of str
+        ``muscle_names(joint_name, muscles)``.
+    command : sequence
+        ``(V_right_V, V_left_V, clutch_right, clutch_left)`` (a single muscle: the first).
+    gains : (float, float), optional
+        Ramp gains (antagonistic only).
+    frame_id : str, optional
+        Header frame id.
+
+    """
+    fields = encode_muscles(tuple(str(n) for n in names), command, gains)
+    fields['voltage_v'] = np.array(fields['voltage_v'], dtype=np.float64)
+    fields['ramp_gain'] = np.array(fields['ramp_gain'], dtype=np.float64)
+    fields['clutch_engaged'] = np.array(fields['clutch_engaged'], dtype=np.bool_)
+    types = typestore().types
+    header = types['std_msgs/msg/Header'](stamp=_time(stamp_ns), frame_id=frame_id)
+    return types[MUSCLE_COMMAND_TYPE](header=header, **fields)
 
 
 def controller_state(stamp_ns: int, source_stamp_ns: int, *, theta_d_rad: float = 0.0,
@@ -778,6 +930,40 @@ def controller_state(stamp_ns: int, source_stamp_ns: int, *, theta_d_rad: float 
         v_ff_v=float(v_ff_v), v_fb_v=float(v_fb_v), v_right_v=float(v_right_v),
         v_left_v=float(v_left_v), clutch_right=int(clutch_right), clutch_left=int(clutch_left),
         mode=str(mode))
+
+
+def _with_ros_distro(metadata_yaml: str) -> str:
+    """Return rosbags' metadata text with ``ros_distro: jazzy`` (rosbags writes its own name)."""
+    return re.sub(r'^(\s*)ros_distro: .*$', rf'\1ros_distro: {ROS_DISTRO}', metadata_yaml,
+                  count=1, flags=re.M)
+
+
+def _as_rosbag2_writes_mcap(storage: McapWriter) -> None:
+    """
+    Make a rosbags mcap writer record what Jazzy's rosbag2 records (rosbags 0.11.9 internals).
+
+    Each channel's metadata gets ``topic_type_hash`` (the type's RIHS01 hash) beside
+    ``offered_qos_profiles``, and the ``serialized_metadata`` of the file's ``rosbag2``
+    metadata record says ``ros_distro: jazzy``.
+    """
+    def add_connection(connection, offered_qos_profiles: str) -> None:
+        meta = BytesIO()
+        for key, value in (('offered_qos_profiles', offered_qos_profiles),
+                           ('topic_type_hash', connection.digest)):
+            write_string(meta, key)
+            write_string(meta, value)
+        storage.channels.append(Channel(connection.id, connection.msgtype, connection.topic,
+                                        connection.ext.serialization_format, meta.getvalue()))
+        storage.channel_stats[connection.id] = 0
+        write_channel(storage.chunk.bio, storage.channels[-1], storage.schemas)
+
+    close = storage.close
+
+    def close_with_distro(version: int, metadata: str) -> None:
+        close(version, _with_ros_distro(metadata))
+
+    storage.add_connection = add_connection
+    storage.close = close_with_distro
 
 
 class BagWriter:
@@ -834,6 +1020,8 @@ class BagWriter:
             writer.open()
         except Exception as err:  # noqa: B902  (WriterError, OSError)
             raise BagError(f'bag {self.path}: cannot create: {_one_line(err)}') from None
+        if isinstance(writer.storage, McapWriter):
+            _as_rosbag2_writes_mcap(writer.storage)
         self._writer = writer
         return self
 
@@ -851,6 +1039,9 @@ class BagWriter:
         self._writer = None
         try:
             writer.close()
+            meta = self.path / 'metadata.yaml'
+            meta.write_text(_with_ros_distro(meta.read_text(encoding='utf-8')),
+                            encoding='utf-8')
         except Exception as err:  # noqa: B902  (WriterError, OSError)
             raise BagError(f'bag {self.path}: cannot finish: {_one_line(err)}') from None
 

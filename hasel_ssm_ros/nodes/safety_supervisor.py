@@ -33,7 +33,7 @@ the last command published:
   ``/clock``), a non-finite value, an angle outside the bounds, an angle jump no joint makes
   (``max_angle_step_rad``, ``max_speed_rad_per_s``), a request flood (``flood_window_s``,
   ``flood_margin``), a second publisher on ``muscle_command`` (the graph is checked every
-  ``graph_check_period_s``) or a non-empty ``plant_fault`` (``std_msgs/String`` from the
+  ``graph_check_period_s``) or a non-empty ``plant_fault`` (``PlantFault`` from the
   ``hardware_bridge`` or ``joint_sim``) **trips** it: the safe state goes out at once (in the
   callback that saw the fault, or on the next tick for a timeout) and is repeated every
   10 ms, the cause is logged and reported on ``/diagnostics``
@@ -67,20 +67,19 @@ the last command published:
 import math
 
 from builtin_interfaces.msg import Time
+from hasel_ssm_interfaces.msg import MuscleCommand, PlantFault
 from hasel_ssm_ros import interfaces as itf
 from hasel_ssm_ros import limits as lim
 from hasel_ssm_ros.control.safety import SAFE_COMMAND, SafetyLimits, SideCommand
 from hasel_ssm_ros.control.supervisor import (INACTIVE, RUNNING, Supervisor, TRIPPED,
                                               WatchdogLimits)
-from hasel_ssm_ros.nodes.common import (CONTROL_PUBLISHER_QOS, CONTROL_QOS, declare, Diagnostics,
-                                        ERROR, joint_state, OK, ParamGuard, publishers_of,
-                                        RejectCounter, run, subscribe, WARN)
+from hasel_ssm_ros.nodes.common import (CONTROL_PUBLISHER_QOS, declare, Diagnostics, ERROR,
+                                        muscle_command, OK, ParamGuard, publishers_of,
+                                        RejectCounter, run, subscribe, subscribe_muscles, WARN)
 from hasel_ssm_ros.nodes.lifecycle import ManagedNode
 from hasel_ssm_ros.nodes.shared_limits import (declare_layout, declare_shared_limits,
                                                PeerLimitsCheck)
 from rclpy.clock import Clock, ClockType
-from sensor_msgs.msg import JointState
-from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
 S_MIN_M = -0.002
@@ -186,7 +185,7 @@ class SafetySupervisor(ManagedNode):
         self._reported = None
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.reject = RejectCounter(self)
-        self.pub = self.create_publisher(JointState, itf.TOPIC_MUSCLE_COMMAND,
+        self.pub = self.create_publisher(MuscleCommand, itf.TOPIC_MUSCLE_COMMAND,
                                          CONTROL_PUBLISHER_QOS)
         self.diag = Diagnostics(self, 'safety', self.joint_name)
         self._subscriptions_made = []
@@ -212,11 +211,10 @@ class SafetySupervisor(ManagedNode):
                       lambda m: itf.decode_joint_state(m, self.joint_name,
                                                        allow_non_finite=True),
                       self._on_joint, self.reject),
-            subscribe(self, itf.TOPIC_MUSCLE_REQUEST,
-                      lambda m: itf.decode_muscles(m, self._names, strict=False),
-                      self._on_request, self.reject),
-            self.create_subscription(String, itf.TOPIC_PLANT_FAULT, self._on_plant_fault,
-                                     CONTROL_QOS)]
+            subscribe_muscles(self, itf.TOPIC_MUSCLE_REQUEST, self._names, self._on_request,
+                              self.reject, strict=False),
+            subscribe(self, itf.TOPIC_PLANT_FAULT, itf.decode_plant_fault, self._on_plant_fault,
+                      self.reject, msg_type=PlantFault)]
         self._hold('inactive (lifecycle): safe state until activated')
 
     def on_activate(self, state):
@@ -333,9 +331,9 @@ class SafetySupervisor(ManagedNode):
             self._publish(stamp, applied, gains)
         self._on_tick()
 
-    def _on_plant_fault(self, msg):
-        if msg.data:
-            self.sup.report_fault(msg.data, self._now())
+    def _on_plant_fault(self, faults, stamp):
+        if faults:
+            self.sup.report_fault(faults, self._now())
             self._on_tick()
 
     def _check_graph(self):
@@ -367,8 +365,7 @@ class SafetySupervisor(ManagedNode):
             (('state', state), *self.sup.ignored.items(), ('rejected', self.reject.total)))
 
     def _publish(self, stamp, cmd, gains):
-        self.pub.publish(joint_state(stamp, self._names,
-                                     *itf.muscle_arrays(self._names, cmd, gains)))
+        self.pub.publish(muscle_command(stamp, self._names, cmd, gains))
 
 
 def _digital(value):
