@@ -141,7 +141,10 @@ def test_feedforward_parameter_validation_fuzz_in_process():
         Parameter('model', value=json.dumps(VALID))])
     seen = {True: 0, False: 0}
     try:
-        @settings(max_examples=120, deadline=None,
+        # derandomize: the draw is the same alone and in the suite (seeded from the global
+        # random state, it came out at 2 valid models of 120 in the suite, every run, once
+        # test files were added before this one)
+        @settings(max_examples=120, deadline=None, derandomize=True,
                   suppress_health_check=[HealthCheck.too_slow])
         @given(text=model_texts())
         def one(text):
