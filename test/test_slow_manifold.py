@@ -243,3 +243,15 @@ def test_the_inverse_table_can_be_built_later_and_gives_the_same_inverse():
     assert lazy.inverse(0.5) == eager.inverse(0.5) and lazy.inverse_built   # built on first use
     with pytest.raises(NonMonotoneError):                  # validated without the table
         SlowManifold(np.array([0.0, 0.0, 1.0]), -1.0, 1.0, build=False)
+
+
+def test_the_inverse_never_lands_an_ulp_beyond_the_calibrated_range():
+    # found by test_model_fuzz: on [-8000, 1e-9] V the last segment's interpolation rounded to
+    # 1.0000000827e-09 V, beyond u_max
+    sm = SlowManifold(np.array([0.0, 1e-4] + [-1e-40] * 29), u_min=-8000.0, u_max=1e-9)
+    lo, hi = sorted((sm.predict(sm.u_min), sm.predict(sm.u_max)))
+    targets = np.concatenate([np.linspace(lo, hi, 2001), [hi - 1e-13, hi * (1 - 1e-12)]])
+    for s in targets:
+        assert sm.u_min <= sm.inverse(float(s)) <= sm.u_max, s
+    u = sm.inverse(targets)
+    assert np.all(u >= sm.u_min) and np.all(u <= sm.u_max)

@@ -405,7 +405,8 @@ class SlowManifold:
         if arr.ndim == 0:
             return self._inverse_scalar(float(arr))
         u_grid, s_grid, _, s_list = self._tables()
-        return np.interp(np.clip(arr, s_list[0], s_list[-1]), s_grid, u_grid)
+        u = np.interp(np.clip(arr, s_list[0], s_list[-1]), s_grid, u_grid)
+        return np.clip(u, self.u_min, self.u_max)
 
     def _inverse_scalar(self, s: float) -> float:
         table = self._table
@@ -419,8 +420,13 @@ class SlowManifold:
         i = bisect.bisect_right(sl, s)
         s0, s1 = sl[i - 1], sl[i]
         u0, u1 = ul[i - 1], ul[i]
-        # the fraction first: (u1 - u0) * (s - s0) can overflow on a huge calibrated range
-        return u0 + (u1 - u0) * ((s - s0) / (s1 - s0)) if s1 > s0 else u0
+        if not s1 > s0:
+            return u0
+        # the fraction first: (u1 - u0) * (s - s0) can overflow on a huge calibrated range;
+        # rounding can put the sum an ulp beyond the segment (beyond u_max at the last one)
+        u = u0 + (u1 - u0) * ((s - s0) / (s1 - s0))
+        lo, hi = (u0, u1) if u0 <= u1 else (u1, u0)
+        return lo if u < lo else hi if u > hi else u
 
     def _check_monotone(self):
         """
