@@ -5,18 +5,18 @@
 #   ros2 run hasel_ssm_ros pi_feedback --ros-args --params-file config/nodes.yaml
 # (recorder needs `bag`, trainer `bag` to do anything).  Change a shared limit once, in the
 # `/**:` section, and give that section to every node: pi_feedback's anti-windup assumes the
-# safety supervisor's V_max_V and dV_max_V, and the supervisor refuses to run when they differ.
+# safety supervisor's voltage_max_v and voltage_step_max_v, and the supervisor refuses to run when they differ.
 # A node's own section beats `-p` and launch parameter dicts (rcl precedence): a file given to
 # every node of a graph (bringup's params_file, the launch file's) should hold `/**:` only.
 
 /**:
   ros__parameters:
-    T_s_s: 0.001
-    V_max_V: 8000.0
-    dV_max_V: 20.0
     joint_name: elbow
     muscles: antagonistic
     output_unit: rad
+    sample_period_s: 0.001
+    voltage_max_v: 8000.0
+    voltage_step_max_v: 20.0
 
 joint_sim:
   ros__parameters:
@@ -50,7 +50,7 @@ reference:
 
 excitation:
   ros__parameters:
-    amplitude_V: 8000.0
+    amplitude_v: 8000.0
     decay_rate_per_s: 5.6
     duration_s: 90.0
     knot_spacing_s: 2.0
@@ -65,15 +65,13 @@ feedforward:
 pi_feedback:
   ros__parameters:
     ema_alpha: 0.05
-    ki_V_per_m_s: 0.0
-    ki_V_per_rad_s: 0.0
-    kp_V_per_m: 0.0
-    kp_V_per_rad: 0.0
+    ki: 0.0
+    kp: 0.0
     mode: ff+fb
 
 clutch_scheduler:
   ros__parameters:
-    eps_V: 300.0
+    dead_zone_v: 300.0
     eps_theta_rad: 0.008726646259971648
     mode: ff+fb
     tau_cool_s: 0.1
@@ -82,7 +80,6 @@ clutch_scheduler:
 
 safety_supervisor:
   ros__parameters:
-    V_min_V: 0.0
     autostart: true
     clock_timeout_s: 0.05
     command_timeout_s: 0.05
@@ -101,6 +98,7 @@ safety_supervisor:
     theta_max_rad: 1.2
     theta_min_rad: -1.2
     tick_period_s: 0.001
+    voltage_min_v: 0.0
 
 hardware_bridge:
   ros__parameters:
@@ -131,7 +129,6 @@ recorder:
 
 trainer:
   ros__parameters:
-    V_min_V: 0.0
     bag: ''
     holdout_fraction: 0.25
     input_topic: muscle_command
@@ -144,3 +141,4 @@ trainer:
     params_node_name: /**/feedforward
     push_timeout_s: 5.0
     target_node: feedforward
+    voltage_min_v: 0.0

@@ -9,7 +9,7 @@ nodes:
   - executable: reference
     parameters: {kind: sine, amplitude_rad: 0.35, frequency_hz: 0.2}
   - executable: pi_feedback
-    parameters: {mode: fb, kp_V_per_rad: 25000.0, ki_V_per_rad_s: 150000.0}
+    parameters: {mode: fb, kp: 25000.0, ki: 150000.0}
   - executable: clutch_scheduler
     parameters: {mode: fb}
   - executable: safety_supervisor

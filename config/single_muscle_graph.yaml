@@ -13,7 +13,7 @@ nodes:
                  duration_s: 600.0}
   - executable: feedforward
   - executable: pi_feedback
-    parameters: {mode: ff+fb, kp_V_per_m: 2.37e+6, ki_V_per_m_s: 2.05e+7, ema_alpha: 0.2}
+    parameters: {mode: ff+fb, kp: 2.37e+6, ki: 2.05e+7, ema_alpha: 0.2}
   - executable: clutch_scheduler
     parameters: {mode: ff+fb}
   - executable: safety_supervisor

@@ -42,7 +42,8 @@ joint in the order of ``--joints`` (the trainer writes ``/**/feedforward:``, whi
 under any namespace; see :func:`joint_model_files`).  SIGINT stops it (the
 children get SIGINT, then SIGKILL after a grace period).  A bad file is refused with one line
 naming the problem, before anything starts; so is a composed graph whose nodes of one namespace
-disagree on a shared parameter (``V_max_V``, ``dV_max_V``, ``T_s_s``, ``joint_name``).
+disagree on a shared parameter (``voltage_max_v``, ``voltage_step_max_v``,
+``sample_period_s``, ``joint_name``).
 
 The managed nodes (:data:`MANAGED`: ``hardware_bridge``, ``safety_supervisor``) are brought
 up by their lifecycle: in the composed layout bringup starts them with ``autostart: false``

@@ -17,10 +17,11 @@ The one definition of the values that several parts of the graph must agree on.
 
 Every default below is used by the core (:class:`~hasel_ssm_ros.control.safety.SafetyLimits`,
 the plant, the device protocol, the trainer's core, the benchmarks) and by the nodes, which
-declare the shared ones (``joint_name``, ``V_max_V``, ``dV_max_V``, ``T_s_s``) through one
-helper and read them from the ``/**:`` section of ``config/nodes.yaml``.  The PI feedback's
-conditional-integration anti-windup only works if its ``V_max`` and ``dV_max`` are the safety
-supervisor's: :func:`disagreements` names the differences between two nodes' values.
+declare the shared ones (``joint_name``, ``voltage_max_v``, ``voltage_step_max_v``,
+``sample_period_s``) through one helper and read them from the ``/**:`` section of
+``config/nodes.yaml``.  The PI feedback's conditional-integration anti-windup only works if its
+``V_max`` and ``dV_max`` are the safety supervisor's: :func:`disagreements` names the
+differences between two nodes' values.
 
 No rclpy here (lowest layer).
 """
@@ -57,7 +58,8 @@ THETA_MIN_RAD = -1.2
 THETA_MAX_RAD = 1.2
 """Highest admissible joint angle ``theta_max`` in rad (about +69 deg); above it trips."""
 
-SHARED_PARAMETERS = ('joint_name', 'V_max_V', 'dV_max_V', 'T_s_s', 'muscles', 'output_unit')
+SHARED_PARAMETERS = ('joint_name', 'voltage_max_v', 'voltage_step_max_v', 'sample_period_s',
+                     'muscles', 'output_unit')
 """
 Node parameters that must be equal in every node of one joint's graph that declares them
 (they sit in the ``/**:`` section of ``config/nodes.yaml``).

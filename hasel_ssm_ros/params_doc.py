@@ -34,6 +34,7 @@ import tempfile
 from typing import Dict, List
 
 from hasel_ssm_ros.bringup import NODES
+from hasel_ssm_ros.nodes.common import RENAMED_PARAMETERS
 from hasel_ssm_ros.nodes.shared_limits import SHARED
 import rclpy
 from rclpy.parameter import Parameter
@@ -49,6 +50,8 @@ DOMAIN_ID = 231
 """ROS domain the nodes are made in: none of the package's tests or benches uses it."""
 
 _SKIP = ('use_sim_time', 'start_type_description_service')
+
+_RENAMED_ROWS = '\n'.join(f'| `{old}` | `{new}` |' for old, new in RENAMED_PARAMETERS.items())
 
 INTRO = f"""# Node parameters
 
@@ -72,9 +75,17 @@ change a shared value, change it once, in a `/**:` section given to every node
 A node-name section of a params file beats `-p` values and launch parameter dicts (rcl's
 precedence: a node's own section before `/**`), so such a file should hold the `/**:` section
 and no copy of another node section.  The PI feedback's anti-windup assumes the safety supervisor's
-`V_max_V` and `dV_max_V`: the supervisor asks its `limits_peer` (`pi_feedback` in its
-namespace) for them at start-up and stays in the safe state, ERROR on `/diagnostics`, when
-they differ; `bringup --layout composed` compares all nodes of a namespace before it starts.
+`voltage_max_v` and `voltage_step_max_v`: the supervisor asks its `limits_peer` (`pi_feedback`
+in its namespace) for them at start-up and stays in the safe state, ERROR on `/diagnostics`,
+when they differ; `bringup --layout composed` compares all nodes of a namespace before it
+starts.
+
+Renamed parameters: an old name is refused, at start-up (exit status 2) and by
+`SetParameters`, with a line naming the new one.
+
+| old name | new name |
+|---|---|
+{_RENAMED_ROWS}
 """
 
 

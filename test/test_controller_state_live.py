@@ -62,7 +62,7 @@ class Bench(Node):
 
 def test_each_feedback_comes_with_a_controller_state_of_the_same_sample(ros):
     pi = PiFeedback(context=ros, parameter_overrides=[
-        Parameter('mode', value='ff+fb'), Parameter('kp_V_per_rad', value=1000.0)])
+        Parameter('mode', value='ff+fb'), Parameter('kp', value=1000.0)])
     bench = Bench(ros)
     ex = make_executor(ros)
     for n in (pi, bench):

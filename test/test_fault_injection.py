@@ -388,7 +388,7 @@ def rig(tmp_path_factory):
             'kind': 'sine', 'amplitude_rad': 0.3, 'frequency_hz': 0.1, 'duration_s': 1e4}),
         'feedforward': NodeSpec('feedforward', params_file=str(params)),
         'pi_feedback': NodeSpec('pi_feedback', parameters={
-            'mode': 'ff+fb', 'kp_V_per_rad': 15000.0, 'ki_V_per_rad_s': 30000.0}),
+            'mode': 'ff+fb', 'kp': 15000.0, 'ki': 30000.0}),
         'clutch_scheduler': NodeSpec('clutch_scheduler', parameters={'mode': 'ff+fb'}),
         'safety_supervisor': NodeSpec('safety_supervisor'),
         'recorder': NodeSpec('recorder', parameters={

@@ -131,7 +131,7 @@ def _supervisor_rig(context, made, autostart=False, timeout_s=0.5):
     sup = SafetySupervisor(context=context, parameter_overrides=[
         Parameter('joint_state_timeout_s', value=timeout_s),
         Parameter('command_timeout_s', value=timeout_s),
-        Parameter('dV_max_V', value=1e4), Parameter('limits_peer', value=''),
+        Parameter('voltage_step_max_v', value=1e4), Parameter('limits_peer', value=''),
         Parameter('autostart', value=autostart)])
     bench = _Bench(context)
     made += [sup, bench]

@@ -85,8 +85,7 @@ def _graph(context, namespace, mode, model, kp, ki, ref, clock=True):
     if mode in ('ff', 'ff+fb'):
         nodes.append(Feedforward(parameter_overrides=p(model=model) + sim, **kw))
     if mode in ('fb', 'ff+fb'):
-        nodes.append(PiFeedback(parameter_overrides=p(mode=mode, kp_V_per_rad=kp,
-                                                      ki_V_per_rad_s=ki) + sim, **kw))
+        nodes.append(PiFeedback(parameter_overrides=p(mode=mode, kp=kp, ki=ki) + sim, **kw))
     return nodes
 
 
@@ -173,13 +172,13 @@ def test_feedforward_refuses_a_malformed_model_and_keeps_the_old_one(ros, model_
 
 def test_parameters_are_validated_and_a_refused_value_leaves_the_old_one(ros):
     pi = PiFeedback(context=ros, parameter_overrides=[Parameter('mode', value='fb'),
-                                                      Parameter('kp_V_per_rad', value=100.0)])
-    res = pi.set_parameters([Parameter('kp_V_per_rad', value=-5.0)])[0]
-    assert not res.successful and pi.get_parameter('kp_V_per_rad').value == 100.0
+                                                      Parameter('kp', value=100.0)])
+    res = pi.set_parameters([Parameter('kp', value=-5.0)])[0]
+    assert not res.successful and pi.get_parameter('kp').value == 100.0
     assert pi.stage.pi.kp_V_per_rad == 100.0
-    assert pi.set_parameters([Parameter('kp_V_per_rad', value=250.0)])[0].successful
+    assert pi.set_parameters([Parameter('kp', value=250.0)])[0].successful
     assert pi.stage.pi.kp_V_per_rad == 250.0                 # an accepted change is applied
-    res = pi.set_parameters([Parameter('dV_max_V', value=5.0)])[0]
+    res = pi.set_parameters([Parameter('voltage_step_max_v', value=5.0)])[0]
     assert not res.successful                                 # read-only after start-up
     pi.destroy_node()
     with pytest.raises(ValueError, match="mode must be 'fb' or 'ff\\+fb'"):
@@ -229,8 +228,9 @@ def test_config_nodes_yaml_holds_every_node_default(ros, tmp_path):
             exe
     assert seen == set(data)
     # the limits the anti-windup depends on are declared by both ends
-    assert {'pi_feedback', 'safety_supervisor'} <= set(users['dV_max_V'])
-    assert {'pi_feedback', 'safety_supervisor', 'feedforward', 'trainer'} <= set(users['V_max_V'])
+    assert {'pi_feedback', 'safety_supervisor'} <= set(users['voltage_step_max_v'])
+    assert {'pi_feedback', 'safety_supervisor', 'feedforward', 'trainer'} \
+        <= set(users['voltage_max_v'])
 
 
 def test_joint_sim_releases_the_muscles_when_commands_stop(ros):

@@ -84,7 +84,8 @@ def rig(fresh_domain):
     rclpy.init(context=context, domain_id=fresh_domain)
     sup = SafetySupervisor(context=context, parameter_overrides=[
         Parameter('joint_state_timeout_s', value=timeout_s),
-        Parameter('command_timeout_s', value=timeout_s), Parameter('dV_max_V', value=1e4)])
+        Parameter('command_timeout_s', value=timeout_s),
+        Parameter('voltage_step_max_v', value=1e4)])
     bench = _Bench(context)
     ex = make_executor(context)
     ex.add_node(sup)

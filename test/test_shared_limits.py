@@ -114,28 +114,30 @@ def test_the_core_defaults_are_the_limits_module():
 
 
 def test_disagreements_name_both_values_and_skip_what_one_side_lacks():
-    a = {'V_max_V': 8000.0, 'dV_max_V': 20.0, 'joint_name': 'elbow', 'T_s_s': 1e-3}
-    b = {'V_max_V': 8000.0, 'dV_max_V': 5.0, 'joint_name': 'elbow'}
-    assert lim.disagreements(a, b, '/sup', '/pi') == ['dV_max_V 20.0 in /sup, 5.0 in /pi']
+    a = {'voltage_max_v': 8000.0, 'voltage_step_max_v': 20.0, 'joint_name': 'elbow',
+         'sample_period_s': 1e-3}
+    b = {'voltage_max_v': 8000.0, 'voltage_step_max_v': 5.0, 'joint_name': 'elbow'}
+    assert lim.disagreements(a, b, '/sup', '/pi') == [
+        'voltage_step_max_v 20.0 in /sup, 5.0 in /pi']
     assert lim.disagreements(a, dict(a)) == []
 
 
 def test_the_wildcard_section_reaches_nodes_in_any_namespace(ros, tmp_path):
     context, _, made = ros
-    path = _params_file(tmp_path, {'V_max_V': 4000.0, 'dV_max_V': 5.0},
-                        pi_feedback={'kp_V_per_rad': 7.0})
+    path = _params_file(tmp_path, {'voltage_max_v': 4000.0, 'voltage_step_max_v': 5.0},
+                        pi_feedback={'kp': 7.0})
     for ns in ('/', '/arm/left'):
         args = ['--ros-args', '-r', f'__ns:={ns}', '--params-file', path]
         pi = PiFeedback(context=context, cli_args=args)
         sup = SafetySupervisor(context=context, cli_args=args)
         made += [pi, sup]
         for n in (pi, sup):
-            assert n.get_parameter('V_max_V').value == 4000.0, (ns, n.get_name())
-            assert n.get_parameter('dV_max_V').value == 5.0, (ns, n.get_name())
+            assert n.get_parameter('voltage_max_v').value == 4000.0, (ns, n.get_name())
+            assert n.get_parameter('voltage_step_max_v').value == 5.0, (ns, n.get_name())
         assert sup.sup.limits.dV_max_V == 5.0 and sup.sup.limits.V_max_V == 4000.0
     # a node-name section without a namespace is the root namespace's only
-    assert made[0].get_parameter('kp_V_per_rad').value == 7.0
-    assert made[2].get_parameter('kp_V_per_rad').value == 0.0
+    assert made[0].get_parameter('kp').value == 7.0
+    assert made[2].get_parameter('kp').value == 0.0
 
 
 # ------------------------------------------------------------------ the start-up check
@@ -157,7 +159,7 @@ def test_a_pi_feedback_with_another_dv_max_keeps_the_supervisor_in_the_safe_stat
     # pi_feedback in its own process (as bringup --layout isolated starts it), dV_max 5 V from
     # the /**: section of its params file; the supervisor here has the default 20 V
     context, domain, made = ros
-    path = _params_file(tmp_path, {'dV_max_V': 5.0})
+    path = _params_file(tmp_path, {'voltage_step_max_v': 5.0})
     proc = subprocess.Popen(
         [sys.executable, '-m', 'hasel_ssm_ros.nodes.pi_feedback', '--ros-args', '-r',
          '__ns:=/j', '--params-file', path], env=dict(os.environ, ROS_DOMAIN_ID=str(domain)),
@@ -169,8 +171,9 @@ def test_a_pi_feedback_with_another_dv_max_keeps_the_supervisor_in_the_safe_stat
             pytest.fail(f'pi_feedback never answered: {proc.communicate(timeout=20)[1]}')
         reason = sup.sup.trip_reason
         assert sup.sup.state == 'TRIPPED'
-        assert 'dV_max_V 20.0 in /j/safety_supervisor, 5.0 in /j/pi_feedback' in reason
-        assert 'V_max_V' not in reason.replace('dV_max_V', '')     # only what differs
+        assert 'voltage_step_max_v 20.0 in /j/safety_supervisor, 5.0 in /j/pi_feedback' \
+            in reason
+        assert 'voltage_max_v' not in reason                       # only what differs
         # fresh, sane inputs keep coming: only the safe state goes out, ERROR on /diagnostics
         _spin(ex, lambda: False, 0.5)          # the bench receives what was sent before
         n = len(bench.cmds)
@@ -181,7 +184,7 @@ def test_a_pi_feedback_with_another_dv_max_keeps_the_supervisor_in_the_safe_stat
                   and s.name.startswith('/j/safety_supervisor')]
         assert errors and errors[-1].message == reason and '\n' not in reason
         ok, why = sup.reset()
-        assert not ok and 'dV_max_V 20.0' in why
+        assert not ok and 'voltage_step_max_v 20.0' in why
         assert sup.sup.state == 'TRIPPED'
     finally:
         proc.terminate()
@@ -192,7 +195,7 @@ def test_a_pi_feedback_with_the_same_limits_lets_the_supervisor_run(ros, tmp_pat
     # both in this process (as bringup --layout composed makes them), both read dV_max 1e4 V
     # from the /**: section
     context, _, made = ros
-    path = _params_file(tmp_path, {'dV_max_V': 1e4})
+    path = _params_file(tmp_path, {'voltage_step_max_v': 1e4})
     pi = PiFeedback(context=context, cli_args=['--ros-args', '-r', '__ns:=/j',
                                                '--params-file', path])
     made.append(pi)
@@ -220,25 +223,26 @@ def test_without_a_pi_feedback_the_supervisor_warns_once_and_runs(ros):
 def test_composed_bringup_refuses_nodes_that_disagree_naming_both_values(ros, tmp_path):
     context, _, _ = ros
     _, specs = bringup.parse_graph({'nodes': [
-        {'executable': 'pi_feedback', 'parameters': {'dV_max_V': 5.0}},
+        {'executable': 'pi_feedback', 'parameters': {'voltage_step_max_v': 5.0}},
         {'executable': 'safety_supervisor'}]})
     with pytest.raises(bringup.GraphError) as info:
         bringup.ComposedGraph(specs, context=context)
     text = str(info.value)
-    assert 'dV_max_V differs in namespace /: 5.0 in /pi_feedback, 20.0 in ' \
+    assert 'voltage_step_max_v differs in namespace /: 5.0 in /pi_feedback, 20.0 in ' \
            '/safety_supervisor' in text and '\n' not in text
     # one /**: section for the whole graph: they agree
-    path = _params_file(tmp_path, {'dV_max_V': 5.0, 'V_max_V': 6000.0, 'kp_V_per_rad': 1.0})
+    path = _params_file(tmp_path, {'voltage_step_max_v': 5.0, 'voltage_max_v': 6000.0,
+                                   'kp': 1.0})
     _, specs = bringup.parse_graph({'params_file': os.path.basename(path), 'nodes': [
-        {'executable': 'pi_feedback', 'parameters': {'kp_V_per_rad': 3.0}},
+        {'executable': 'pi_feedback', 'parameters': {'kp': 3.0}},
         {'executable': 'safety_supervisor'}, {'executable': 'feedforward'}]}, str(tmp_path))
     graph = bringup.ComposedGraph(specs, context=context)
     try:
-        assert {n.get_name(): n.get_parameter('V_max_V').value for n in graph.nodes} == {
+        assert {n.get_name(): n.get_parameter('voltage_max_v').value for n in graph.nodes} == {
             'pi_feedback': 6000.0, 'safety_supervisor': 6000.0, 'feedforward': 6000.0}
         assert graph.node('safety_supervisor').sup.limits.dV_max_V == 5.0
         # a node's own parameters come after the graph's /**: section, and win
-        assert graph.node('pi_feedback').get_parameter('kp_V_per_rad').value == 3.0
+        assert graph.node('pi_feedback').get_parameter('kp').value == 3.0
     finally:
         graph.stop()
 

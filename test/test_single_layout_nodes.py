@@ -180,7 +180,8 @@ def test_the_scheduler_sums_ff_and_fb_of_one_stamp_into_one_muscle(ros):
 def test_the_supervisor_clamps_slews_trips_on_the_stroke_and_sends_voltage_0(ros):
     context, nodes = ros
     sup = SafetySupervisor(context=context, parameter_overrides=_layout(
-        dV_max_V=1000.0, V_min_V=0.0, joint_state_timeout_s=0.5, command_timeout_s=0.5,
+        voltage_step_max_v=1000.0, voltage_min_v=0.0, joint_state_timeout_s=0.5,
+        command_timeout_s=0.5,
         limits_peer=''))
     bench = Bench(context, listen=(itf.TOPIC_MUSCLE_COMMAND,))
     nodes += [sup, bench]
@@ -247,22 +248,25 @@ def test_the_supervisor_trips_on_a_stroke_outside_its_bounds_in_m(ros):
     assert sup.sup.trip_reason == 'stroke 0.020000 m outside [-0.001, 0.012]'
 
 
-def test_pi_feedback_takes_the_gains_of_its_unit_and_refuses_the_others(ros):
+def test_pi_feedback_takes_kp_ki_in_the_unit_and_range_of_its_output_unit(ros):
     context, nodes = ros
+    # kp 1e9 V/m is in the stroke's range [0, 1e10], 1e9 V/rad is outside [0, 1e8]
     with pytest.raises(ValueError) as err:
-        PiFeedback(context=context, parameter_overrides=_layout(kp_V_per_rad=5.0))
-    msg = str(err.value)
-    assert '\n' not in msg and 'kp_V_per_rad' in msg and 'kp_V_per_m' in msg, msg
-    with pytest.raises(ValueError, match='ki_V_per_m_s'):       # and the other way round
         PiFeedback(context=context, parameter_overrides=_layout(
-            muscles='antagonistic', output_unit='rad', joint_name='elbow', ki_V_per_m_s=1.0))
+            muscles='antagonistic', output_unit='rad', joint_name='elbow', kp=1e9))
+    msg = str(err.value)
+    assert '\n' not in msg and 'parameter kp' in msg and '[0.0, 100000000.0]' in msg, msg
+    wide = PiFeedback(context=context, parameter_overrides=_layout(kp=1e9, ki=1e10))
+    assert wide.stage.pi.kp_V_per_rad == 1e9 and wide.stage.pi.ki_V_per_rad_s == 1e10
+    assert 'V/m' in wide.describe_parameter('kp').description
+    assert 'V/(m s)' in wide.describe_parameter('ki').description
+    wide.destroy_node()
     pi = PiFeedback(context=context, parameter_overrides=_layout(
-        mode='fb', kp_V_per_m=2e5, ki_V_per_m_s=0.0, ema_alpha=1.0))
+        mode='fb', kp=2e5, ki=0.0, ema_alpha=1.0))
     bench = Bench(context, listen=(itf.TOPIC_FEEDBACK,))
     nodes += [pi, bench]
-    result = pi.set_parameters([Parameter('ki_V_per_rad_s', value=3.0)])[0]
-    assert not result.successful and 'ki_V_per_m_s' in result.reason
-    assert pi.set_parameters([Parameter('ki_V_per_m_s', value=1e3)])[0].successful
+    assert not pi.set_parameters([Parameter('ki', value=2e11)])[0].successful   # > 1e11
+    assert pi.set_parameters([Parameter('ki', value=1e3)])[0].successful
     assert pi.stage.pi.ki_V_per_rad_s == 1e3
     assert (pi._sigma, pi._hold) == (1, False)           # the right side, never held
     assert _spin_until(context, nodes, _connected(bench, (itf.TOPIC_JOINT_STATES,
@@ -364,8 +368,8 @@ def test_the_hardware_bridge_refuses_the_single_layout_in_one_line(ros):
 def test_start_up_refusals_of_the_single_layout_are_one_line_and_status_2(fresh_domain):
     env = dict(os.environ, ROS_DOMAIN_ID=str(fresh_domain))
     single = ['-p', 'muscles:=single', '-p', 'output_unit:=m']
-    cases = [('pi_feedback', single + ['-p', 'kp_V_per_rad:=5.0'],
-              ['parameter kp_V_per_rad', 'kp_V_per_m', "output_unit is 'm'"]),
+    cases = [('pi_feedback', single + ['-p', 'kp:=1e11'],
+              ['parameter kp', '100000000000.0', '[0.0, 10000000000.0]']),
              ('hardware_bridge', single, ['parameter muscles', "'single'", 'antagonistic']),
              ('feedforward', single + ['-p', "model:='" + _model_json(unit='rad') + "'"],
               ['parameter model', "maps V -> rad, but parameter output_unit is 'm'"])]
@@ -400,7 +404,7 @@ def test_a_composed_single_muscle_graph_closes_the_loop_and_tracks(ros, monkeypa
              Feedforward(context=context, parameter_overrides=_layout(
                  model=_model_json(slope=1.1 * SLOPE_M_PER_V)) + sim_time),
              PiFeedback(context=context, parameter_overrides=_layout(
-                 kp_V_per_m=1e5, ki_V_per_m_s=5e6) + sim_time),
+                 kp=1e5, ki=5e6) + sim_time),
              ClutchSchedulerNode(context=context, parameter_overrides=_layout() + sim_time),
              SafetySupervisor(context=context, parameter_overrides=_layout(
                  joint_state_timeout_s=0.5, command_timeout_s=0.5, clock_timeout_s=1.0)

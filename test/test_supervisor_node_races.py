@@ -63,7 +63,8 @@ class SupervisorNodeMachine(RuleBasedStateMachine):
         # 0.5 s timeouts: the steps here take milliseconds each, and a reset needs fresh
         # inputs (the watchdogs themselves are searched in the core's machine)
         self.sup = SafetySupervisor(context=self.context, parameter_overrides=[
-            Parameter('dV_max_V', value=DV_MAX_V), Parameter('joint_state_timeout_s', value=0.5),
+            Parameter('voltage_step_max_v', value=DV_MAX_V),
+            Parameter('joint_state_timeout_s', value=0.5),
             Parameter('command_timeout_s', value=0.5)])
         self.bench = _Bench(self.context)
         self.ex = make_executor(self.context)

@@ -269,7 +269,7 @@ def graph_nodes(mode: str, bag: str, params_yaml: str, gains, run_s: float) -> l
     if mode in ('fb', 'ff+fb'):
         kp, ki = gains[mode]
         nodes.append({'executable': 'pi_feedback', 'parameters': _single({
-            'mode': mode, 'kp_V_per_m': kp, 'ki_V_per_m_s': ki, 'ema_alpha': EMA_ALPHA})})
+            'mode': mode, 'kp': kp, 'ki': ki, 'ema_alpha': EMA_ALPHA})})
     return nodes
 
 

@@ -93,8 +93,8 @@ TARGETS = {
 Targets per layout: composed 1 kHz (read as >= 999 Hz, i.e. < 0.1 % of the ticks missing),
 e2e p99 <= 1 ms, <= 0.5 % late; isolated >= 990 Hz, e2e p99 <= 3 ms (no late target).
 """
-GAINS = {'kp_V_per_rad': 1.5e4, 'ki_V_per_rad_s': 3e4}
-"""PI gains of the benchmarked graph."""
+GAINS = {'kp': 1.5e4, 'ki': 3e4}
+"""PI gains of the benchmarked graph (pi_feedback's kp in V/rad, ki in V/(rad s))."""
 GRACE_S = 0.25
 """After the window, the probe keeps listening this long for the window's last commands."""
 

@@ -250,7 +250,7 @@ def run(out: str, quick: bool = False, layout: str = 'composed', domain_id: int 
         if mode in ('fb', 'ff+fb'):
             kp, ki = gains[name]
             nodes.append({'executable': 'pi_feedback', 'parameters': {
-                'mode': mode, 'kp_V_per_rad': kp, 'ki_V_per_rad_s': ki}})
+                'mode': mode, 'kp': kp, 'ki': ki}})
         timing[f'run_{name}'] = run_graph(nodes, layout, run_s, domain_id)
         graph_run = bag_run(bag)
         n = min(len(graph_run['theta']), int(run_s / offline.T_S_S))

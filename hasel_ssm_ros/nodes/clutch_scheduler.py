@@ -37,7 +37,7 @@ is the summing junction and the muscle mapping only.  ``V_tot`` is formed as abo
 latest) and sent as the one muscle's voltage, ``muscle_request`` name ``[<j>]``, effort
 ``[max(0, V_tot)]`` (a muscle only pulls; a non-finite ``V_tot`` passes, for the supervisor to
 trip on).  No upper clip here: the safety supervisor saturates to ``[V_min, V_max]`` and
-slews.  ``tau_eng_s``, ``tau_ramp_s``, ``tau_cool_s``, ``eps_V`` and ``eps_theta_rad`` are
+slews.  ``tau_eng_s``, ``tau_ramp_s``, ``tau_cool_s``, ``dead_zone_v`` and ``eps_theta_rad`` are
 not used, and ``muscle_command`` is not listened to (no clutch to restart).
 """
 
@@ -64,14 +64,14 @@ class ClutchSchedulerNode(Node):
     def __init__(self, **kwargs):
         """Declare the parameters and subscribe for the mode."""
         super().__init__('clutch_scheduler', **kwargs)
-        shared = declare_shared_limits(self, 'joint_name', 'T_s_s')
+        shared = declare_shared_limits(self, 'joint_name', 'sample_period_s')
         self.muscles, self.output_unit = declare_layout(self)
         self.joint_name = shared['joint_name']
         self.mode = declare(self, 'mode', 'ff+fb', f'controller mode, one of {list(MODES)}',
                             read_only=True)
         if self.mode not in MODES:
             raise ValueError(f'parameter mode must be one of {MODES}, got {self.mode!r}')
-        T_s = shared['T_s_s']
+        T_s = shared['sample_period_s']
         params = SchedulerParams(
             tau_eng_s=declare(self, 'tau_eng_s', 0.03, 'engagement wait tau_eng in s', 0.0,
                               10.0, read_only=True),
@@ -80,7 +80,8 @@ class ClutchSchedulerNode(Node):
             tau_cool_s=declare(self, 'tau_cool_s', 0.1, 'cooldown tau_cool in s', 0.0, 100.0,
                                read_only=True),
             T_s_s=T_s)
-        eps_V = declare(self, 'eps_V', 300.0, 'dead zone on |V_ff| (or |u|) in V', 0.0, 1e5,
+        eps_V = declare(self, 'dead_zone_v', 300.0, 'dead zone eps in V on |V_ff| (or |u| in '
+                        'open_loop): below it no side is requested', 0.0, 1e5,
                         read_only=True)
         eps_theta = declare(self, 'eps_theta_rad', math.radians(0.5), 'dead zone on '
                             "|theta_d| in rad ('fb' mode; 0.5 deg)", 0.0, 1.0, read_only=True)

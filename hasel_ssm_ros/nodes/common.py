@@ -22,6 +22,11 @@ and the old value stays in force; no exception of a check or of applying a value
 ``use_sim_time`` cannot change after start-up.  At start-up, :func:`declare` turns a value of
 the wrong type or out of range into one line naming the parameter, the value and what is
 allowed, and :func:`run` prints that line (no traceback) and exits with status 2.
+
+Parameters that were renamed (:data:`RENAMED_PARAMETERS`, e.g. ``V_max_V`` ->
+``voltage_max_v``) are refused under their old name, at start-up (:class:`ParameterError`
+naming the new one) and by ``SetParameters`` (the reason names the new one), never silently
+ignored.
 """
 
 from __future__ import annotations
@@ -42,7 +47,8 @@ from hasel_ssm_ros.interfaces import (BadMessage, decode_muscles, encode_muscles
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 SetParametersResult)
 import rclpy
-from rclpy.exceptions import InvalidParameterTypeException, ParameterException
+from rclpy.exceptions import (InvalidParameterTypeException, ParameterException,
+                              ParameterNotDeclaredException)
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -107,8 +113,92 @@ MAX_REASON_CHARS = 300
 """Longest refusal reason or start-up error line (a value is never echoed in full)."""
 
 
+RENAMED_PARAMETERS: Dict[str, str] = {
+    'T_s_s': 'sample_period_s',
+    'V_max_V': 'voltage_max_v',
+    'V_min_V': 'voltage_min_v',
+    'dV_max_V': 'voltage_step_max_v',
+    'amplitude_V': 'amplitude_v',
+    'eps_V': 'dead_zone_v',
+    'kp_V_per_rad': 'kp',
+    'kp_V_per_m': 'kp',
+    'ki_V_per_rad_s': 'ki',
+    'ki_V_per_m_s': 'ki',
+}
+"""
+Old ROS parameter name -> its new name.  A node that declares the new name refuses the old
+one (the core's Python identifiers keep the paper's symbols: ``SafetyLimits.V_max_V``).
+"""
+
+
 class ParameterError(ValueError):
     """A start-up parameter is refused; the one-line message names it, its value and why."""
+
+
+def renamed_text(old: str) -> str:
+    """
+    Return the one line that refuses the old parameter name ``old`` and names the new one.
+
+    Parameters
+    ----------
+    old : str
+        A key of :data:`RENAMED_PARAMETERS`.
+
+    """
+    new = RENAMED_PARAMETERS[old]
+    unit = ' (in V per unit of output_unit)' if new in ('kp', 'ki') else ''
+    return f'parameter {old} was renamed to {new}{unit}: set {new} instead'
+
+
+class RenamedParameterRefused(ParameterNotDeclaredException):
+    """An old parameter name was set at run time; ``str()`` names the new one."""
+
+    def __init__(self, names):
+        """Keep the refusal lines of the old ``names``."""
+        super().__init__(list(names))
+        self.text = '; '.join(renamed_text(n) for n in names)
+
+    def __str__(self):
+        """Return the refusal lines (``SetParametersResult.reason`` of the service)."""
+        return self.text
+
+
+def _refuse_renamed(params):
+    """Pre-set callback: raise :class:`RenamedParameterRefused` for an old name."""
+    old = [p.name for p in params if p.name in RENAMED_PARAMETERS]
+    if old:
+        raise RenamedParameterRefused(old)
+    return params
+
+
+def _guard_renamed(node: Node, name: str):
+    """
+    Refuse the old names of ``name``: given at start-up now, set at run time later.
+
+    Parameters
+    ----------
+    node : Node
+        The node that declares ``name``.
+    name : str
+        The parameter being declared.
+
+    Raises
+    ------
+    ParameterError
+        A start-up value (``-p``, ``--params-file``, ``parameter_overrides``) under an old name.
+
+    """
+    overrides = getattr(node, '_parameter_overrides', {})
+    for old, new in RENAMED_PARAMETERS.items():
+        if new == name and old in overrides:
+            raise ParameterError(_one_line(
+                f'{renamed_text(old)} (got {old}: {_short(overrides[old].value)})'))
+    if any(new == name for new in RENAMED_PARAMETERS.values()) \
+            and not getattr(node, '_hasel_renamed_guard', False):
+        # rclpy calls the pre-set callbacks before it checks that the names are declared and
+        # its parameter services turn this exception into a refusal with str() as reason
+        node.add_pre_set_parameters_callback(_refuse_renamed)
+        node._hasel_renamed_guard = True
 
 
 def _short(value) -> str:
@@ -159,9 +249,11 @@ def declare(node: Node, name: str, default, description: str, lo=None, hi=None,
     Raises
     ------
     ParameterError
-        The start-up value is refused.
+        The start-up value is refused, or given under the parameter's old name
+        (:data:`RENAMED_PARAMETERS`).
 
     """
+    _guard_renamed(node, name)
     desc = ParameterDescriptor(description=description, read_only=read_only)
     if lo is not None or hi is not None:
         if isinstance(default, bool):

@@ -15,8 +15,8 @@
 """
 ``excitation``: the random, slowly varying forcing for forced-response recordings.
 
-A seeded random PCHIP voltage ``u(t)`` in ``[-amplitude_V, amplitude_V]`` (signed: > 0 right
-muscle, < 0 left; ``[0, amplitude_V]`` with ``muscles: single``;
+A seeded random PCHIP voltage ``u(t)`` in ``[-amplitude_v, amplitude_v]`` (signed: > 0 right
+muscle, < 0 left; ``[0, amplitude_v]`` with ``muscles: single``;
 :func:`~hasel_ssm_ros.model.excitation.random_excitation`) with knots every
 ``knot_spacing_s``, or, when ``target_rho > 0``, with the knot spacing chosen so that the
 signal's normalised rate, its time mean removed, equals ``target_rho * decay_rate_per_s`` (the
@@ -49,7 +49,7 @@ class Excitation(Node):
                        'joint_states rate)', 1.0, 5000.0, read_only=True)
         duration = declare(self, 'duration_s', 90.0, 'signal length in s (then 0 V)', 0.01,
                            1e5, read_only=True)
-        amp = declare(self, 'amplitude_V', V_MAX_V, 'amplitude A in V: the signal spans [-A, A] '
+        amp = declare(self, 'amplitude_v', V_MAX_V, 'amplitude A in V: the signal spans [-A, A] '
                       'on the antagonistic joint, [0, A] for a single muscle', 0.0, 1e4,
                       read_only=True)
         seed = declare(self, 'seed', 0, 'seed of the random knots', 0, 2 ** 31 - 1,

@@ -84,10 +84,10 @@ class Feedforward(Node):
     def __init__(self, **kwargs):
         """Declare the parameters and load the model given at start-up."""
         super().__init__('feedforward', **kwargs)
-        shared = declare_shared_limits(self, 'joint_name', 'V_max_V')
+        shared = declare_shared_limits(self, 'joint_name', 'voltage_max_v')
         self.muscles, self.output_unit = declare_layout(self)
         self.joint_name = shared['joint_name']
-        v_max = shared['V_max_V']
+        v_max = shared['voltage_max_v']
         text = declare(self, 'model', '', 'slow-manifold model s = g(V) (V -> output_unit: '
                        'rad, or m for a stroke) as the JSON of SlowManifold.to_json(), or a '
                        'rate-aware model (RateAwareModel.to_json(), model_type '

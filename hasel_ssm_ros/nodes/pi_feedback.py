@@ -30,10 +30,9 @@ one sample older; ``mode``).
 With ``muscles: single`` the muscle is the right side for good: ``sigma = +1`` always, never
 held, and the voltage applied at the previous sample is the one muscle's (``muscle_command``
 effort ``[V]``), so the conditional integration runs against ``[0, V_max]`` (a muscle only
-pulls).  The gains are in V per unit of the observable: ``kp_V_per_rad`` / ``ki_V_per_rad_s``
-for ``output_unit: rad``, ``kp_V_per_m`` / ``ki_V_per_m_s`` for ``output_unit: m`` (a stroke);
-a non-zero gain of the other unit is refused, at start-up and when set, with one line naming
-both parameters.
+pulls).  The gains ``kp`` and ``ki`` are in V per unit of the observable: V/rad and V/(rad s)
+for ``output_unit: rad``, V/m and V/(m s) for ``output_unit: m`` (a stroke), each with the
+range of its unit (:data:`GAIN_RANGES`).
 """
 
 from hasel_ssm_interfaces.msg import ControllerState
@@ -45,8 +44,8 @@ from hasel_ssm_ros.nodes.shared_limits import declare_layout, declare_shared_lim
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
-GAINS = {'rad': ('kp_V_per_rad', 'ki_V_per_rad_s'), 'm': ('kp_V_per_m', 'ki_V_per_m_s')}
-"""The PI gain parameters (k_p, k_i) per ``output_unit``: V per unit of the observable."""
+GAIN_RANGES = {'rad': (1e8, 1e9), 'm': (1e10, 1e11)}
+"""Upper bound of ``kp`` and ``ki`` per ``output_unit`` (V/rad, V/(rad s); V/m, V/(m s))."""
 
 
 class PiFeedback(Node):
@@ -55,30 +54,28 @@ class PiFeedback(Node):
     def __init__(self, **kwargs):
         """Declare the parameters and subscribe."""
         super().__init__('pi_feedback', **kwargs)
-        shared = declare_shared_limits(self, 'joint_name', 'T_s_s', 'V_max_V', 'dV_max_V')
+        shared = declare_shared_limits(self, 'joint_name', 'sample_period_s', 'voltage_max_v',
+                                       'voltage_step_max_v')
         self.muscles, self.output_unit = declare_layout(self)
         self.joint_name = shared['joint_name']
         self.mode = declare(self, 'mode', 'ff+fb', "'fb' (runs on joint_states) or 'ff+fb' "
                             '(runs on feedforward)', read_only=True)
         if self.mode not in ('fb', 'ff+fb'):
             raise ValueError(f"parameter mode must be 'fb' or 'ff+fb', got {self.mode!r}")
-        declare(self, 'kp_V_per_rad', 0.0, "proportional gain k_p in V/rad (output_unit 'rad')",
-                0.0, 1e8)
-        declare(self, 'ki_V_per_rad_s', 0.0, 'integral gain k_i in V/(rad s) (output_unit '
-                "'rad')", 0.0, 1e9)
-        declare(self, 'kp_V_per_m', 0.0, "proportional gain k_p in V/m (output_unit 'm', a "
-                'stroke)', 0.0, 1e10)
-        declare(self, 'ki_V_per_m_s', 0.0, "integral gain k_i in V/(m s) (output_unit 'm')",
-                0.0, 1e11)
-        self._gain_names = GAINS[self.output_unit]
-        values = {n: self.get_parameter(n).value for pair in GAINS.values() for n in pair}
-        self._check_gains(values)
-        kp, ki = (values[n] for n in self._gain_names)
+        kp_max, ki_max = GAIN_RANGES[self.output_unit]
+        kp = declare(self, 'kp', 0.0, 'proportional gain k_p in V per unit of output_unit: V/rad '
+                     f"(output_unit 'rad', range [0, {GAIN_RANGES['rad'][0]:g}]) or V/m "
+                     f"(output_unit 'm', a stroke, range [0, {GAIN_RANGES['m'][0]:g}])",
+                     0.0, kp_max)
+        ki = declare(self, 'ki', 0.0, 'integral gain k_i in V per unit of output_unit and s: '
+                     f"V/(rad s) (output_unit 'rad', range [0, {GAIN_RANGES['rad'][1]:g}]) "
+                     f"or V/(m s) (output_unit 'm', range [0, {GAIN_RANGES['m'][1]:g}])",
+                     0.0, ki_max)
         alpha = declare(self, 'ema_alpha', 0.05, 'EMA factor alpha of the measurement filter',
                         1e-6, 1.0)
-        self.T_s = shared['T_s_s']
-        self.stage = FeedbackStage(kp, ki, self.T_s, alpha, shared['V_max_V'],
-                                   shared['dV_max_V'])
+        self.T_s = shared['sample_period_s']
+        self.stage = FeedbackStage(kp, ki, self.T_s, alpha, shared['voltage_max_v'],
+                                   shared['voltage_step_max_v'])
         self._names = itf.muscle_names(self.joint_name, self.muscles)
         self._theta = None
         self._theta_d = None
@@ -102,23 +99,11 @@ class PiFeedback(Node):
         else:
             subscribe(self, itf.TOPIC_FEEDFORWARD, lambda m: itf.decode_feedforward(m, name),
                       self._on_feedforward, self.reject)
-        ParamGuard(self, self._check_gains, self._apply)
-
-    def _check_gains(self, values):
-        """Refuse a non-zero gain of the unit the observable is not in (one line)."""
-        for unit, pair in GAINS.items():
-            if unit == self.output_unit:
-                continue
-            for name, mine in zip(pair, self._gain_names):
-                if values[name] != 0.0:
-                    raise ValueError(f'parameter {name}: {values[name]!r} is a gain per {unit}, '
-                                     f'but output_unit is {self.output_unit!r}: set {mine} '
-                                     f'instead and leave {name} at 0')
+        ParamGuard(self, apply=self._apply)
 
     def _apply(self, values, changed):
-        kp, ki = self._gain_names
-        if changed & {kp, ki, 'ema_alpha'}:
-            self.stage.retune(values[kp], values[ki], values['ema_alpha'])
+        if changed & {'kp', 'ki', 'ema_alpha'}:
+            self.stage.retune(values['kp'], values['ki'], values['ema_alpha'])
 
     def _on_reference(self, theta_d, stamp):
         self._theta_d = theta_d

@@ -57,11 +57,12 @@ the last command published:
   effort ``[0]``; with ``output_unit: m`` the observable is the stroke ``s`` in m and its
   bounds are ``s_min_m``, ``s_max_m``, ``max_step_m``, ``max_speed_m_per_s`` instead of the
   ``*_rad`` ones (which stay for ``output_unit: rad``);
-* the shared limits (``V_max_V``, ``dV_max_V``, ``joint_name``, from the ``/**:`` section of
-  the params file) are compared with those of ``limits_peer`` (``pi_feedback`` in this
-  namespace, whose anti-windup assumes them) through its GetParameters service, off the
-  control path: a mismatch trips with one line naming both values and no reset is accepted
-  while it lasts; a peer that is not there is reported once at WARN.
+* the shared limits (``voltage_max_v``, ``voltage_step_max_v``, ``joint_name``, from the
+  ``/**:`` section of the params file) are compared with those of ``limits_peer``
+  (``pi_feedback`` in this namespace, whose anti-windup assumes them) through its
+  GetParameters service, off the control path: a mismatch trips with one line naming both
+  values and no reset is accepted while it lasts; a peer that is not there is reported once
+  at WARN.
 """
 
 import math
@@ -114,11 +115,12 @@ class SafetySupervisor(ManagedNode):
     def __init__(self, **kwargs):
         """Declare the limits and timeouts, start the tick (safe state); autostart."""
         super().__init__('safety_supervisor', **kwargs)
-        shared = declare_shared_limits(self, 'joint_name', 'V_max_V', 'dV_max_V')
+        shared = declare_shared_limits(self, 'joint_name', 'voltage_max_v',
+                                       'voltage_step_max_v')
         self.muscles, self.output_unit = declare_layout(self)
         self.joint_name = shared['joint_name']
-        v_min = declare(self, 'V_min_V', lim.V_MIN_V, 'lowest muscle voltage V_min in V', 0.0,
-                        1e5, read_only=True)
+        v_min = declare(self, 'voltage_min_v', lim.V_MIN_V, 'lowest muscle voltage V_min in V',
+                        0.0, 1e5, read_only=True)
         bounds = (
             declare(self, 'theta_min_rad', lim.THETA_MIN_RAD, 'lower joint bound theta_min in '
                     'rad', -math.pi, math.pi, read_only=True),
@@ -142,8 +144,8 @@ class SafetySupervisor(ManagedNode):
             declare(self, 'max_speed_m_per_s', MAX_SPEED_M_PER_S, 'fastest stroke motion in m/s '
                     "(the jump check; output_unit 'm' only)", 1e-4, 100.0, read_only=True))
         s_min, s_max, max_step, max_speed = bounds_m if self.output_unit == 'm' else bounds
-        limits = SafetyLimits(V_min_V=v_min, V_max_V=shared['V_max_V'],
-                              dV_max_V=shared['dV_max_V'], theta_min_rad=s_min,
+        limits = SafetyLimits(V_min_V=v_min, V_max_V=shared['voltage_max_v'],
+                              dV_max_V=shared['voltage_step_max_v'], theta_min_rad=s_min,
                               theta_max_rad=s_max, observable_unit=self.output_unit)
         watchdog = WatchdogLimits(
             joint_state_timeout_s=declare(
@@ -172,9 +174,9 @@ class SafetySupervisor(ManagedNode):
                         'second publisher on muscle_command (steady clock)', 1e-3, 10.0,
                         read_only=True)
         peer = declare(self, 'limits_peer', 'pi_feedback', 'node (name in this namespace, or '
-                       '/ns/name) whose shared limits V_max_V, dV_max_V, joint_name must equal '
-                       'these (its anti-windup assumes them): a mismatch trips; empty = no check',
-                       read_only=True)
+                       '/ns/name) whose shared limits voltage_max_v, voltage_step_max_v, '
+                       'joint_name must equal these (its anti-windup assumes them): a '
+                       'mismatch trips; empty = no check', read_only=True)
         self.declare_autostart()
         self.sup = Supervisor(limits, watchdog)
         self.sup.hold('unconfigured (lifecycle): safe state until configured and activated')

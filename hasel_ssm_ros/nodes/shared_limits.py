@@ -15,8 +15,9 @@
 """
 The parameters every node of one joint's graph shares, declared once, and their agreement.
 
-:data:`SHARED` is the one description of each shared parameter (``joint_name``, ``V_max_V``,
-``dV_max_V``, ``T_s_s``, the layout ``muscles`` and ``output_unit``; defaults from
+:data:`SHARED` is the one description of each shared parameter (``joint_name``,
+``voltage_max_v``, ``voltage_step_max_v``, ``sample_period_s``, the layout ``muscles`` and
+``output_unit``; defaults from
 :mod:`hasel_ssm_ros.limits` and :mod:`hasel_ssm_ros.interfaces`): every node that uses one
 declares it with :func:`declare_shared_limits`, read-only, and ``config/nodes.yaml`` sets them
 in its ``/**:`` section, which every node under any namespace reads.
@@ -49,13 +50,15 @@ from rclpy.parameter import parameter_value_to_python
 SHARED: Dict[str, tuple] = {
     'joint_name': (itf.DEFAULT_JOINT_NAME, 'joint name in the messages (the same in every '
                    'node of the joint)', None, None),
-    'V_max_V': (lim.V_MAX_V, 'voltage bound V_max in V: the supervisor saturates each muscle '
-                'to [V_min, V_max], V_ff and the PI are clipped to [-V_max, V_max], the trainer '
-                'fits the SM over [-V_max, V_max]', 1.0, 1e5),
-    'dV_max_V': (lim.DV_MAX_V, "slew bound dV_max in V per sample: the supervisor's clamp and "
-                 "the PI's conditional integration (anti-windup), which must agree", 1e-3, 1e5),
-    'T_s_s': (lim.T_S_S, 'sampling period T_s in s (the joint_states period; the scheduler '
-              'counts samples, the PI integrates over it)', 1e-5, 1.0),
+    'voltage_max_v': (lim.V_MAX_V, 'voltage bound V_max in V: the supervisor saturates each '
+                      'muscle to [V_min, V_max], V_ff and the PI are clipped to [-V_max, '
+                      'V_max], the trainer fits the SM over [-V_max, V_max]', 1.0, 1e5),
+    'voltage_step_max_v': (lim.DV_MAX_V, 'slew bound dV_max in V per sample (the largest '
+                           'change of a muscle voltage from one sample to the next): the '
+                           "supervisor's clamp and the PI's conditional integration "
+                           '(anti-windup), which must agree', 1e-3, 1e5),
+    'sample_period_s': (lim.T_S_S, 'sampling period T_s in s (the joint_states period; the '
+                        'scheduler counts samples, the PI integrates over it)', 1e-5, 1.0),
     'muscles': (itf.ANTAGONISTIC, "layout: 'antagonistic' (two muscles and clutches on a "
                 "joint) or 'single' (one muscle on a load, no clutch; interfaces.MUSCLES)",
                 None, None),

@@ -77,7 +77,7 @@ class Trainer(Node):
                                    'topic of the applied muscle command in the bag')
         self.output_topic = declare(self, 'output_topic', itf.TOPIC_JOINT_STATES,
                                     'topic of the joint states in the bag')
-        shared = declare_shared_limits(self, 'joint_name', 'V_max_V')
+        shared = declare_shared_limits(self, 'joint_name', 'voltage_max_v')
         self.muscles, self.output_unit = declare_layout(self)
         self.joint_name = shared['joint_name']
         self.order = self._declare_order()
@@ -90,12 +90,12 @@ class Trainer(Node):
         except ModelError:
             raise ValueError(f'parameter model_type: {self.model_type!r} is refused: one of '
                              f'{list(MODEL_TYPES)}') from None
-        self.V_min = declare(self, 'V_min_V', V_MIN_V, 'lowest voltage V_min in V of the range '
-                             'a single muscle was driven over (muscles: single; the joint '
-                             'uses [-V_max, V_max])', 0.0, 1e5)
+        self.V_min = declare(self, 'voltage_min_v', V_MIN_V, 'lowest voltage V_min in V of the '
+                             'range a single muscle was driven over (muscles: single; the '
+                             'joint uses [-V_max, V_max])', 0.0, 1e5)
         self.holdout = declare(self, 'holdout_fraction', 0.25, 'held-out last fraction of the '
                                'recording for the NMTE', 0.05, 0.9)
-        self.V_max = shared['V_max_V']
+        self.V_max = shared['voltage_max_v']
         self.target = declare(self, 'target_node', 'feedforward', 'node to push the model to '
                               '(SetParameters); empty = none')
         self.params_node = declare(self, 'params_node_name', '/**/feedforward', 'key of the '
@@ -166,9 +166,9 @@ class Trainer(Node):
             raise ValueError('model is set by the trainer itself (read-only from outside)')
         parse_order(values['order'])
         parse_model_type(values['model_type'])
-        if values['V_min_V'] >= values['V_max_V']:
-            raise ValueError(f"V_min_V ({values['V_min_V']}) must be below V_max_V "
-                             f"({values['V_max_V']})")
+        if values['voltage_min_v'] >= values['voltage_max_v']:
+            raise ValueError(f"voltage_min_v ({values['voltage_min_v']}) must be below "
+                             f"voltage_max_v ({values['voltage_max_v']})")
 
     def _apply(self, values, changed):
         for name in ('bag', 'output_yaml', 'input_topic', 'output_topic', 'joint_name',
@@ -180,8 +180,8 @@ class Trainer(Node):
         self.order = values['order']
         self.model_type = values['model_type']
         self.holdout = values['holdout_fraction']
-        self.V_max = values['V_max_V']
-        self.V_min = values['V_min_V']
+        self.V_max = values['voltage_max_v']
+        self.V_min = values['voltage_min_v']
         self.push_timeout_s = values['push_timeout_s']
         if not self.one_shot and 'bag' in changed and values['bag']:
             self._pending = True
