@@ -15,12 +15,14 @@
 """
 The package's wire conventions: topic names, message types and field layouts (no rclpy here).
 
-The muscle topics carry the typed ``hasel_ssm_interfaces/MuscleCommand`` (the rosidl package
-built from ``msg_defs/``); the other control-path topics still carry a ``sensor_msgs/JointState``
-as a container (the package's other typed messages, ``msg_defs/msg/*.msg``, are defined but not
-yet sent).  Every control-path message has a ``header.stamp`` that is the stamp of the
-joint-state sample that caused it (carried forward hop by hop, so end-to-end latency and stale
-data can be measured anywhere).  Names are relative, so a namespace (``--ros-args -r
+The muscle topics carry the typed ``hasel_ssm_interfaces/MuscleCommand`` and ``feedforward``
+the typed ``FeedforwardState`` (the rosidl package built from ``msg_defs/``); ``reference``,
+``feedback`` and ``excitation`` still carry a ``sensor_msgs/JointState`` as a container (their
+typed messages, ``JointReference``, ``FeedbackState`` and ``Excitation`` in
+``msg_defs/msg/``, are defined but not yet sent).  Every control-path message has a
+``header.stamp`` that is the stamp of the joint-state sample that caused it (carried forward
+hop by hop, so end-to-end latency and stale data can be measured anywhere).  Names are
+relative, so a namespace (``--ros-args -r
 __ns:=/elbow``) or a remapping moves a whole joint.  Layouts (``<j>`` is the joint name
 parameter, default ``elbow``):
 
@@ -30,7 +32,9 @@ topic              name[]                      fields used
 joint_states       [<j>]                       position [theta rad]
 reference          [<j>]                       position [theta_d rad], velocity [theta_d'
                                                rad/s] (optional: the reference's rate)
-feedforward        [<j>]                       position [theta_d rad], effort [V_ff V]
+feedforward        joint_name <j>              FeedforwardState: output_unit, theta_d,
+                                               theta_d_dot, v_ff_v (V), model_type ('' =
+                                               no model, V_ff = 0)
 feedback           [<j>]                       position [theta~ rad], effort [V_fb V]
 excitation         [<j>]                       effort [u V] (signed: > 0 right, < 0 left)
 muscle_request     [<j>_right, <j>_left]       MuscleCommand: voltage_v [V_R, V_L] (V),
@@ -65,8 +69,9 @@ Each topic has one decoder here (``decode_<topic>``), used by every node that su
 it: it checks the names and array lengths of the layout above (and, where the receiver needs
 it, that the values are finite) and returns the values, or raises :class:`BadMessage` naming
 what is wrong; the node ignores and counts such a message.  The muscle topics have one encoder,
-:func:`encode_muscles`.  The decoders read the fields by name, so any object with the fields of
-the topic's message will do (no ROS import here).  Bags written before the typed muscle
+:func:`encode_muscles`, ``feedforward`` :func:`encode_feedforward`.  The decoders read the
+fields by name, so any object with the fields of the topic's message will do (no ROS import
+here).  Bags written before the typed muscle
 messages hold ``muscle_command`` as a ``JointState`` (voltages in effort, clutch 0 / 1 in
 position, ramp gains in velocity): :func:`legacy_muscle_arrays` reads that layout.
 """
@@ -115,8 +120,15 @@ CONTROLLER_STATE_TYPE = interface_type('ControllerState')
 LEGACY_CONTROLLER_STATE_TYPE = 'hasel_ssm_ros/msg/ControllerState'
 """The same record's type name in bags written before the interfaces package (read only)."""
 
+FEEDFORWARD_STATE_TYPE = interface_type('FeedforwardState')
+"""Type of ``feedforward``."""
+
 MUSCLE_TOPICS = (TOPIC_MUSCLE_REQUEST, TOPIC_MUSCLE_COMMAND)
 """The topics of type :data:`MUSCLE_COMMAND_TYPE`."""
+
+_TOPIC_TYPES = {TOPIC_MUSCLE_REQUEST: MUSCLE_COMMAND_TYPE,
+                TOPIC_MUSCLE_COMMAND: MUSCLE_COMMAND_TYPE,
+                TOPIC_FEEDFORWARD: FEEDFORWARD_STATE_TYPE}
 
 
 def topic_type(topic: str) -> str:
@@ -131,10 +143,11 @@ def topic_type(topic: str) -> str:
     Returns
     -------
     str
-        :data:`MUSCLE_COMMAND_TYPE` for the muscle topics, else :data:`JOINT_STATE_TYPE`.
+        :data:`MUSCLE_COMMAND_TYPE` for the muscle topics, :data:`FEEDFORWARD_STATE_TYPE`
+        for ``feedforward``, else :data:`JOINT_STATE_TYPE`.
 
     """
-    return MUSCLE_COMMAND_TYPE if topic.rsplit('/', 1)[-1] in MUSCLE_TOPICS else JOINT_STATE_TYPE
+    return _TOPIC_TYPES.get(topic.rsplit('/', 1)[-1], JOINT_STATE_TYPE)
 
 
 DEFAULT_JOINT_NAME = 'elbow'
@@ -487,9 +500,84 @@ def _angle_and_volts(msg, joint_name: str, what: str) -> tuple[float, float]:
     return _finite(theta, 'angle'), _finite(volts[0], what)
 
 
-def decode_feedforward(msg, joint_name: str) -> tuple[float, float]:
-    """Return ``(theta_d rad, V_ff V)`` of a ``feedforward`` message, both finite."""
-    return _angle_and_volts(msg, joint_name, 'V_ff')
+class Feedforward(NamedTuple):
+    """
+    The fields of a ``feedforward`` message (``FeedforwardState``, :func:`decode_feedforward`).
+
+    Attributes
+    ----------
+    theta_d : float
+        Desired output in the message's ``output_unit`` (rad, or m for a stroke).
+    V_ff_V : float
+        Feedforward voltage ``V_ff = g^-1(theta_d)`` in V.
+    theta_d_dot : float
+        The rate of ``theta_d`` per s (0 for a static model).
+    model_type : str
+        The model in force; ``''`` means no model (``V_ff = 0``).
+
+    """
+
+    theta_d: float
+    V_ff_V: float
+    theta_d_dot: float
+    model_type: str
+
+
+def encode_feedforward(joint_name: str, output_unit: str, theta_d: float, theta_d_dot: float,
+                       v_ff_V: float, model_type: str) -> dict:
+    """
+    Return the fields of a ``feedforward`` message (the header is the caller's).
+
+    The one encoder of the topic (``FeedforwardState``; the inverse of
+    :func:`decode_feedforward`).
+
+    Parameters
+    ----------
+    joint_name : str
+        The joint (or the single muscle).
+    output_unit : str
+        ``'rad'`` or ``'m'``: the unit of ``theta_d``.
+    theta_d, theta_d_dot : float
+        Desired output and its rate per s.
+    v_ff_V : float
+        Feedforward voltage ``V_ff`` in V.
+    model_type : str
+        The model in force, ``''`` without one.
+
+    """
+    return {'joint_name': str(joint_name), 'output_unit': str(output_unit),
+            'theta_d': float(theta_d), 'theta_d_dot': float(theta_d_dot),
+            'v_ff_v': float(v_ff_V), 'model_type': str(model_type)}
+
+
+def decode_feedforward(msg, joint_name: str, output_unit: Optional[str] = None) -> Feedforward:
+    """
+    Return the fields of a ``feedforward`` message (``FeedforwardState``), all finite.
+
+    Parameters
+    ----------
+    msg : hasel_ssm_interfaces/FeedforwardState
+        The message (any object with its fields).
+    joint_name : str
+        The joint's name.
+    output_unit : str, optional
+        The receiver's ``output_unit``; None accepts either.
+
+    Raises
+    ------
+    BadMessage
+        Another ``joint_name``, another ``output_unit``, or a non-finite ``theta_d``,
+        ``theta_d_dot`` or ``v_ff_v``.
+
+    """
+    if msg.joint_name != joint_name:
+        raise BadMessage(f'joint_name {str(msg.joint_name)[:40]!r} is not {joint_name!r}')
+    unit = msg.output_unit
+    if unit not in OUTPUT_UNITS or (output_unit is not None and unit != output_unit):
+        want = list(OUTPUT_UNITS) if output_unit is None else repr(output_unit)
+        raise BadMessage(f'output_unit {str(unit)[:40]!r} is not {want}')
+    return Feedforward(_finite(msg.theta_d, 'theta_d'), _finite(msg.v_ff_v, 'v_ff_v'),
+                       _finite(msg.theta_d_dot, 'theta_d_dot'), str(msg.model_type))
 
 
 def decode_feedback(msg, joint_name: str) -> tuple[float, float]:

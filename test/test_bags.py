@@ -18,7 +18,8 @@ import os
 from pathlib import Path
 import shutil
 
-from hasel_ssm_ros.interfaces import CONTROLLER_STATE_TYPE, JOINT_STATE_TYPE
+from hasel_ssm_ros.interfaces import (CONTROLLER_STATE_TYPE, FEEDFORWARD_STATE_TYPE,
+                                      JOINT_STATE_TYPE)
 from hasel_ssm_ros.io import bags
 from hasel_ssm_ros.io.bags import BagError, BagWriter
 from hasel_ssm_ros.io.loss import encode_loss_record, LOSS_RECORD_KEY
@@ -473,3 +474,37 @@ def test_parse_joint_state_cdr_of_garbage_returns_or_refuses_never_crashes(data)
         assert 'not a serialised JointState' in str(err) and '\n' not in str(err)
     else:
         assert len(got.position) * 8 <= len(data)
+
+
+# ---------------------------------------------------------------------------- raw FeedforwardState
+@settings(max_examples=200, deadline=None)
+@given(stamp=st.integers(0, 2 ** 31 * 10 ** 9 - 1), frame=st.text(max_size=9),
+       joint=st.text(max_size=9), unit=st.sampled_from(['rad', 'm', '']),
+       values=st.tuples(_finite, _finite, _finite), model=st.text(max_size=30),
+       little=st.booleans())
+def test_parse_feedforward_cdr_reads_what_the_serialiser_wrote(stamp, frame, joint, unit,
+                                                               values, model, little):
+    store = bags.typestore()
+    types = store.types
+    sec, nanosec = divmod(stamp, 1_000_000_000)
+    header = types['std_msgs/msg/Header'](
+        stamp=types['builtin_interfaces/msg/Time'](sec=sec, nanosec=nanosec), frame_id=frame)
+    msg = types[FEEDFORWARD_STATE_TYPE](header=header, joint_name=joint, output_unit=unit,
+                                        theta_d=values[0], theta_d_dot=values[1],
+                                        v_ff_v=values[2], model_type=model)
+    data = bytes(store.serialize_cdr(msg, FEEDFORWARD_STATE_TYPE, little_endian=little))
+    got = bags.parse_feedforward_cdr(data)
+    assert got == bags.FeedforwardCdr(stamp, *values)
+    for cut in range(0, len(data), max(1, len(data) // 7)):      # truncated: refused
+        if cut < len(data) - 4 - len(model.encode()) - 4:          # the numbers cut off
+            with pytest.raises(ValueError, match='not a serialised FeedforwardState'):
+                bags.parse_feedforward_cdr(data[:cut])
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.binary(max_size=200))
+def test_parse_feedforward_cdr_of_garbage_returns_or_refuses_never_crashes(data):
+    try:
+        bags.parse_feedforward_cdr(data)
+    except ValueError as err:
+        assert 'not a serialised FeedforwardState' in str(err) and '\n' not in str(err)

@@ -16,9 +16,10 @@
 
 import time
 
-from hasel_ssm_interfaces.msg import ControllerState, MuscleCommand
+from hasel_ssm_interfaces.msg import ControllerState, FeedforwardState, MuscleCommand
 from hasel_ssm_ros import interfaces as itf
-from hasel_ssm_ros.nodes.common import CONTROL_QOS, joint_state, make_executor, muscle_command
+from hasel_ssm_ros.nodes.common import (CONTROL_QOS, feedforward_state, joint_state,
+                                        make_executor, muscle_command)
 from hasel_ssm_ros.nodes.pi_feedback import PiFeedback
 import pytest
 import rclpy
@@ -51,7 +52,7 @@ class Bench(Node):
     def __init__(self, context):
         super().__init__('bench', context=context)
         self.js = self.create_publisher(JointState, itf.TOPIC_JOINT_STATES, CONTROL_QOS)
-        self.ff = self.create_publisher(JointState, itf.TOPIC_FEEDFORWARD, CONTROL_QOS)
+        self.ff = self.create_publisher(FeedforwardState, itf.TOPIC_FEEDFORWARD, CONTROL_QOS)
         self.cmd = self.create_publisher(MuscleCommand, itf.TOPIC_MUSCLE_COMMAND, CONTROL_QOS)
         self.feedback, self.states = [], []
         self.create_subscription(JointState, itf.TOPIC_FEEDBACK, self.feedback.append,
@@ -79,7 +80,8 @@ def test_each_feedback_comes_with_a_controller_state_of_the_same_sample(ros):
         bench.cmd.publish(muscle_command(stamp, names, (2500.0, 0.0, 1, 0), (1.0, 0.0)))
         bench.js.publish(joint_state(stamp, ['elbow'], [0.1]))
         _spin_until(ex, lambda: pi._raw_theta == 0.1 and pi._applied.V_right_V == 2500.0, 1.0)
-        bench.ff.publish(joint_state(stamp, ['elbow'], [0.3], effort=[1000.0]))
+        bench.ff.publish(feedforward_state(stamp, 'elbow', 'rad', 0.3, 0.0, 1000.0,
+                                           'slow_manifold'))
         stamps.append(stamp)
 
     assert _spin_until(ex, lambda: len(bench.states) >= 3 and len(bench.feedback) >= 3,

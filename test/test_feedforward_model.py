@@ -29,6 +29,7 @@ import sys
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from hasel_ssm_interfaces.msg import FeedforwardState
 from hasel_ssm_ros import interfaces as itf
 from hasel_ssm_ros.bringup import NODES
 from hasel_ssm_ros.control.stages import FeedforwardStage
@@ -228,14 +229,14 @@ class _Probe(Node):
         super().__init__('stall_probe', context=context)
         self.stamps = []
         self.v_ff = None
-        self.create_subscription(JointState, itf.TOPIC_FEEDFORWARD, self._on_ff,
+        self.create_subscription(FeedforwardState, itf.TOPIC_FEEDFORWARD, self._on_ff,
                                  control_qos(100_000))
         self.pub = self.create_publisher(JointState, itf.TOPIC_REFERENCE, control_qos(10))
         self.create_timer(0.1, self._send)
 
     def _on_ff(self, msg):
         self.stamps.append(itf.stamp_to_ns(msg.header.stamp.sec, msg.header.stamp.nanosec))
-        self.v_ff = msg.effort[0]
+        self.v_ff = msg.v_ff_v
 
     def _send(self):
         msg = JointState()

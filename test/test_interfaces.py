@@ -40,12 +40,19 @@ def _mc(name=(), voltage_v=(), clutch_engaged=(), ramp_gain=(), sec=1, nanosec=0
                                stamp=SimpleNamespace(sec=sec, nanosec=nanosec)))
 
 
+def _ff(joint_name='elbow', output_unit='rad', theta_d=0.1, theta_d_dot=0.0, v_ff_v=900.0,
+        model_type='slow_manifold', sec=1, nanosec=0):
+    return SimpleNamespace(joint_name=joint_name, output_unit=output_unit, theta_d=theta_d,
+                           theta_d_dot=theta_d_dot, v_ff_v=v_ff_v, model_type=model_type,
+                           header=SimpleNamespace(
+                               stamp=SimpleNamespace(sec=sec, nanosec=nanosec)))
+
+
 def test_each_topic_layout_is_decoded():
     assert itf.decode_joint_state(_msg(['elbow'], [0.3]), 'elbow') == 0.3
     assert itf.decode_reference(_msg(['elbow'], [-0.2]), 'elbow') == -0.2
     assert itf.decode_excitation(_msg(['elbow'], effort=[4000.0]), 'elbow') == 4000.0
-    assert itf.decode_feedforward(_msg(['elbow'], [0.1], effort=[900.0]), 'elbow') == \
-        (0.1, 900.0)
+    assert itf.decode_feedforward(_ff(), 'elbow') == (0.1, 900.0, 0.0, 'slow_manifold')
     assert itf.decode_feedback(_msg(['elbow'], [0.1], effort=[-50.0]), 'elbow') == \
         (0.1, -50.0)
     m = itf.decode_muscles(_mc(NAMES, (3000.0, 0.0), (True, False), (0.5, 0.0)), NAMES)
@@ -119,6 +126,10 @@ DECODERS = [lambda m: itf.decode_joint_state(m, 'elbow'),
 def test_any_message_is_decoded_or_refused_never_an_other_exception(
         names, position, velocity, effort, k):
     msg = _msg(names, position, velocity, effort)
+    if k == 4:                                                   # FeedforwardState
+        theta_d, theta_d_dot, v_ff = (position + [0.0, 0.0, 0.0])[:3]
+        msg = _ff(names[0] if names else 'elbow', ('rad', 'm', 'mm', '')[len(velocity)],
+                  theta_d, theta_d_dot, v_ff, '' if effort else 'slow_manifold')
     if k >= 6:                                                   # the muscle topics
         msg = _mc(names, effort, [p == 1.0 for p in position], velocity)
     try:
@@ -127,6 +138,9 @@ def test_any_message_is_decoded_or_refused_never_an_other_exception(
         assert str(exc)                                          # with a reason
         return
     values = out if isinstance(out, tuple) else (out,)
+    if k == 4:
+        assert out.model_type in ('', 'slow_manifold')
+        values = values[:3]
     if k in (0, 2, 3, 4, 5, 6, 7):                               # the strict decoders
         assert all(v is None or math.isfinite(v) for v in values)
     if k in (7, 9):                     # one muscle: the right side, engaged, nothing else
@@ -187,3 +201,32 @@ def test_a_plant_fault_is_encoded_decoded_and_an_empty_name_refused():
     assert itf.decode_plant_fault(SimpleNamespace(faults=[], device_status=0)) == ''
     with pytest.raises(itf.BadMessage, match=re.escape('faults[1] is empty')):
         itf.decode_plant_fault(SimpleNamespace(faults=['ESTOP', ''], device_status=1))
+
+
+def test_a_feedforward_state_is_encoded_and_decoded_in_either_unit():
+    lag = 'rate_aware_first_order_lag'
+    fields = itf.encode_feedforward('elbow', 'rad', 0.2, -0.5, 1200.0, lag)
+    assert fields == {'joint_name': 'elbow', 'output_unit': 'rad', 'theta_d': 0.2,
+                      'theta_d_dot': -0.5, 'v_ff_v': 1200.0,
+                      'model_type': lag}
+    got = itf.decode_feedforward(_ff(**fields), 'elbow', 'rad')
+    assert got == itf.Feedforward(0.2, 1200.0, -0.5, lag)
+    # one muscle: a stroke in m, and no model (V_ff = 0) is a valid message that says so
+    one = itf.encode_feedforward('hasel', 'm', 0.004, 0.0, 0.0, '')
+    got = itf.decode_feedforward(_ff(**one), 'hasel', 'm')
+    assert got == itf.Feedforward(0.004, 0.0, 0.0, '') and got.model_type == ''
+    assert itf.decode_feedforward(_ff(**one), 'hasel') == got      # either unit accepted
+    assert itf.topic_type('/elbow/feedforward') == itf.FEEDFORWARD_STATE_TYPE
+
+
+@pytest.mark.parametrize('fields, unit, why', [
+    ({'joint_name': 'knee'}, 'rad', "joint_name 'knee' is not 'elbow'"),
+    ({'output_unit': 'm'}, 'rad', "output_unit 'm' is not 'rad'"),
+    ({'output_unit': 'mm'}, None, "output_unit 'mm' is not ['rad', 'm']"),
+    ({'theta_d': math.nan}, 'rad', 'non-finite theta_d'),
+    ({'theta_d_dot': math.inf}, 'rad', 'non-finite theta_d_dot'),
+    ({'v_ff_v': -math.inf}, 'rad', 'non-finite v_ff_v'),
+])
+def test_a_feedforward_state_that_does_not_fit_is_refused_naming_the_field(fields, unit, why):
+    with pytest.raises(itf.BadMessage, match=re.escape(why)):
+        itf.decode_feedforward(_ff(**fields), 'elbow', unit)

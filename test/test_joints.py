@@ -29,18 +29,18 @@ import subprocess
 import sys
 import time
 
+from hasel_ssm_interfaces.msg import FeedforwardState
 from hasel_ssm_ros import bringup
 from hasel_ssm_ros import interfaces as itf
 from hasel_ssm_ros.control.stages import FeedforwardStage
 from hasel_ssm_ros.io.files import read_yaml
 from hasel_ssm_ros.io.params import write_params_yaml
-from hasel_ssm_ros.model.slow_manifold import SlowManifold
+from hasel_ssm_ros.model.slow_manifold import MODEL_TYPE, SlowManifold
 from hasel_ssm_ros.nodes.common import CONTROL_QOS, make_executor
 import pytest
 from rcl_interfaces.srv import GetParameters
 import rclpy
 from rclpy.node import Node
-from sensor_msgs.msg import JointState
 
 ROOT = Path(__file__).resolve().parents[1]
 V_MAX = 8000.0
@@ -85,7 +85,7 @@ class _Probe(Node):
         self.clients_ = {j: self.create_client(GetParameters, f'/{j}/feedforward/get_parameters')
                          for j in joints}
         for j in joints:
-            self.create_subscription(JointState, f'/{j}/{itf.TOPIC_FEEDFORWARD}',
+            self.create_subscription(FeedforwardState, f'/{j}/{itf.TOPIC_FEEDFORWARD}',
                                      lambda m, j=j: self.out[j].append(m), CONTROL_QOS)
 
 
@@ -106,14 +106,15 @@ def _check_each_feedforward_has_its_model(ex, probe, joints):
         assert text and SlowManifold.from_json(text).coefficients.tolist() == \
             MODELS[joint].coefficients.tolist(), f'/{joint}/feedforward model: {text[:80]!r}'
     assert _spin_until(ex, lambda: all(
-        sum(abs(m.position[0]) > 0.05 for m in probe.out[j]) >= 20 for j in joints), 60.0)
+        sum(abs(m.theta_d) > 0.05 for m in probe.out[j]) >= 20 for j in joints), 60.0)
     for joint in joints:
         stage = FeedforwardStage(MODELS[joint], V_MAX)
-        moving = [m for m in probe.out[joint] if abs(m.position[0]) > 0.05]
+        moving = [m for m in probe.out[joint] if abs(m.theta_d) > 0.05]
         for m in moving:
-            assert m.name[0] == joint                        # joint_name set per joint
-            assert m.effort[0] != 0.0
-            assert m.effort[0] == pytest.approx(stage.compute(m.position[0]), rel=1e-9)
+            assert m.joint_name == joint                     # joint_name set per joint
+            assert m.model_type == MODEL_TYPE and m.output_unit == 'rad'
+            assert m.v_ff_v != 0.0
+            assert m.v_ff_v == pytest.approx(stage.compute(m.theta_d), rel=1e-9)
 
 
 @pytest.mark.parametrize('joints', [['elbow'], ['elbow', 'wrist']], ids=['one', 'two'])

@@ -24,7 +24,7 @@ from hasel_ssm_ros import interfaces as itf
 from hasel_ssm_ros.bench.control import record_forced
 from hasel_ssm_ros.model.slow_manifold import SlowManifold
 from hasel_ssm_ros.nodes.clutch_scheduler import ClutchSchedulerNode
-from hasel_ssm_ros.nodes.common import CONTROL_QOS, make_executor, muscle_command
+from hasel_ssm_ros.nodes.common import CONTROL_QOS, make_executor, message_class, muscle_command
 from hasel_ssm_ros.nodes.feedforward import Feedforward
 from hasel_ssm_ros.nodes.joint_sim import JointSim
 from hasel_ssm_ros.nodes.pi_feedback import PiFeedback
@@ -36,7 +36,6 @@ import pytest
 import rclpy
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from sensor_msgs.msg import JointState
 
 
 @pytest.fixture(scope='module')
@@ -65,8 +64,7 @@ class Monitor(Node):
         self.msgs = {t: [] for t in (itf.TOPIC_JOINT_STATES, itf.TOPIC_REFERENCE,
                                      itf.TOPIC_MUSCLE_COMMAND, itf.TOPIC_FEEDFORWARD)}
         for topic in self.msgs:
-            cls = MuscleCommand if topic in itf.MUSCLE_TOPICS else JointState
-            self.create_subscription(cls, topic,
+            self.create_subscription(message_class(topic), topic,
                                      lambda m, t=topic: self.msgs[t].append(m), CONTROL_QOS)
 
 
@@ -143,9 +141,9 @@ def test_two_joints_side_by_side_in_namespaces_do_not_cross_talk(ros, model_json
     _spin(ros, a + b + [mon_a, mon_b], [a[0], b[0]], 2500)
     assert _tracking(mon_a)[1] > math.radians(8.0)
     assert _tracking(mon_b)[1] < math.radians(0.5)   # nothing from /left_arm reached it
-    assert max(abs(m.position[0]) for m in mon_a.msgs[itf.TOPIC_FEEDFORWARD]) > 0.2
+    assert max(abs(m.theta_d) for m in mon_a.msgs[itf.TOPIC_FEEDFORWARD]) > 0.2
     assert mon_b.msgs[itf.TOPIC_FEEDFORWARD]
-    assert all(m.position[0] == 0.0 for m in mon_b.msgs[itf.TOPIC_FEEDFORWARD])
+    assert all(m.theta_d == 0.0 for m in mon_b.msgs[itf.TOPIC_FEEDFORWARD])
 
 
 def test_feedforward_refuses_a_malformed_model_and_keeps_the_old_one(ros, model_json):

@@ -20,7 +20,7 @@ import time
 from hasel_ssm_ros import interfaces as itf
 from hasel_ssm_ros.model.rate_aware import RateAwareModel
 from hasel_ssm_ros.model.slow_manifold import SlowManifold
-from hasel_ssm_ros.nodes.common import CONTROL_QOS, joint_state, make_executor
+from hasel_ssm_ros.nodes.common import CONTROL_QOS, joint_state, make_executor, message_class
 from hasel_ssm_ros.nodes.feedforward import Feedforward
 from hasel_ssm_ros.nodes.reference import Reference
 from hasel_ssm_ros.nodes.trainer import Trainer
@@ -57,7 +57,7 @@ class Player(Node):
         self.ref = self.create_publisher(JointState, itf.TOPIC_REFERENCE, CONTROL_QOS)
         self.out = {itf.TOPIC_FEEDFORWARD: [], itf.TOPIC_REFERENCE: []}
         for topic in self.out:
-            self.create_subscription(JointState, topic,
+            self.create_subscription(message_class(topic), topic,
                                      lambda m, t=topic: self.out[t].append(m), CONTROL_QOS)
 
     def stamp(self):
@@ -122,7 +122,7 @@ def test_feedforward_with_a_rate_aware_model_uses_the_reference_velocity(ros):
         n = len(out)
         player.js.publish(joint_state(player.stamp(), ['elbow'], [0.0]))
         assert _spin_until(ex, lambda: len(out) > n)
-        return out[-1].effort[0]
+        return out[-1].v_ff_v
 
     assert answer([0.1], [0.5]) == pytest.approx(2000.0)     # g^-1(0.1 + 0.2 * 0.5)
     assert answer([0.1], [-0.5]) == pytest.approx(0.0)

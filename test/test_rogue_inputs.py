@@ -22,9 +22,10 @@ interlocks, its second-publisher check and every node's one decoder per topic ar
 
 import time
 
-from hasel_ssm_interfaces.msg import MuscleCommand, PlantFault
+from hasel_ssm_interfaces.msg import FeedforwardState, MuscleCommand, PlantFault
 from hasel_ssm_ros import interfaces as itf
-from hasel_ssm_ros.nodes.common import CONTROL_QOS, joint_state, make_executor, muscle_command
+from hasel_ssm_ros.nodes.common import (CONTROL_QOS, feedforward_state, joint_state,
+                                        make_executor, message_class, muscle_command)
 from hasel_ssm_ros.nodes.excitation import Excitation
 from hasel_ssm_ros.nodes.feedforward import Feedforward
 from hasel_ssm_ros.nodes.joint_sim import JointSim
@@ -135,11 +136,11 @@ class Player(Node):
         super().__init__('player', context=context)
         self.js = self.create_publisher(JointState, itf.TOPIC_JOINT_STATES, CONTROL_QOS)
         self.ref = self.create_publisher(JointState, itf.TOPIC_REFERENCE, CONTROL_QOS)
-        self.ff = self.create_publisher(JointState, itf.TOPIC_FEEDFORWARD, CONTROL_QOS)
+        self.ff = self.create_publisher(FeedforwardState, itf.TOPIC_FEEDFORWARD, CONTROL_QOS)
         self.out = {t: [] for t in (itf.TOPIC_FEEDFORWARD, itf.TOPIC_EXCITATION,
                                     itf.TOPIC_FEEDBACK)}
         for topic in self.out:
-            self.create_subscription(JointState, topic,
+            self.create_subscription(message_class(topic), topic,
                                      lambda m, t=topic: self.out[t].append(m), CONTROL_QOS)
 
     def stamp(self):
@@ -167,12 +168,12 @@ def test_every_node_ignores_and_counts_joint_states_that_are_not_its_joints(ros)
     _spin_until(ex, lambda: ff._reference is not None)
     for names, position in BAD_JOINT_STATES:
         player.js.publish(joint_state(player.stamp(), names, position))
-    player.ff.publish(joint_state(player.stamp(), ['knee'], [0.1], effort=[100.0]))
+    player.ff.publish(feedforward_state(player.stamp(), 'knee', 'rad', 0.1, 0.0, 100.0, ''))
     bad = len(BAD_JOINT_STATES)
     assert _spin_until(ex, lambda: ff.reject.total == bad and exc.reject.total == bad
                        and pi.reject.total == bad + 1)
     _spin_until(ex, lambda: False, timeout_s=0.2)
-    answered = [m for m in player.out[itf.TOPIC_FEEDFORWARD] if list(m.name) != ['knee']]
+    answered = [m for m in player.out[itf.TOPIC_FEEDFORWARD] if m.joint_name != 'knee']
     assert answered == []                                    # nothing answered them
     assert player.out[itf.TOPIC_EXCITATION] == []
     assert pi._theta is None                                 # the filter never saw them

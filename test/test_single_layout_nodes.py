@@ -28,11 +28,12 @@ import time
 from conftest import tracking_errors
 from hasel_ssm_interfaces.msg import MuscleCommand
 from hasel_ssm_ros import interfaces as itf
-from hasel_ssm_ros.io.bags import JointStateCdr, MuscleCommandCdr, read_messages
+from hasel_ssm_ros.io.bags import FeedforwardCdr, JointStateCdr, MuscleCommandCdr, read_messages
 from hasel_ssm_ros.model.slow_manifold import SlowManifold
 from hasel_ssm_ros.nodes import joint_sim
 from hasel_ssm_ros.nodes.clutch_scheduler import ClutchSchedulerNode
-from hasel_ssm_ros.nodes.common import CONTROL_QOS, control_qos, joint_state, make_executor
+from hasel_ssm_ros.nodes.common import (CONTROL_QOS, control_qos, feedforward_state, joint_state,
+                                        make_executor, message_class)
 from hasel_ssm_ros.nodes.excitation import Excitation
 from hasel_ssm_ros.nodes.feedforward import Feedforward
 from hasel_ssm_ros.nodes.hardware_bridge import HardwareBridge
@@ -45,7 +46,6 @@ import pytest
 import rclpy
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from sensor_msgs.msg import JointState
 
 NAME = 'hasel'
 NAMES = [NAME]
@@ -119,11 +119,15 @@ class Bench(Node):
             msg.header.stamp = stamp
             self.pubs[topic].publish(msg)
             return
+        if topic == itf.TOPIC_FEEDFORWARD:   # a stroke in m and V_ff
+            self.pubs[topic].publish(feedforward_state(stamp, names[0], 'm', position[0], 0.0,
+                                                       effort[0], 'slow_manifold'))
+            return
         self.pubs[topic].publish(joint_state(stamp, names, position, (), effort))
 
 
 def _type(topic):
-    return MuscleCommand if topic in itf.MUSCLE_TOPICS else JointState
+    return message_class(topic)
 
 
 def _spin_until(context, nodes, done, timeout_s=20.0, each=None):
@@ -427,8 +431,7 @@ def test_the_recorder_writes_a_one_muscle_command_as_decoded(ros, tmp_path):
         Parameter('bag', value=str(tmp_path / 'bag')), Parameter('mode', value='ff+fb')])
     stamp = 1_000_000_000
     rec._latest[itf.TOPIC_JOINT_STATES][stamp] = JointStateCdr(stamp, 1, (0.003,), (), ())
-    rec._latest[itf.TOPIC_FEEDFORWARD][stamp] = JointStateCdr(stamp, 1, (0.004,), (),
-                                                              (2000.0,))
+    rec._latest[itf.TOPIC_FEEDFORWARD][stamp] = FeedforwardCdr(stamp, 0.004, 0.0, 2000.0)
     assert rec._write_state(stamp + 5, MuscleCommandCdr(stamp, 1, (2100.0,), (), ()))
     assert rec.received['/controller_state'] == 1
     rec.destroy_node()

@@ -54,6 +54,7 @@ import sys
 import tempfile
 import time
 
+from hasel_ssm_interfaces.msg import FeedforwardState
 from hasel_ssm_ros import interfaces as itf
 from hasel_ssm_ros.bench import common
 from hasel_ssm_ros.bench.ros_graph import _stamp_ns, _stop_process
@@ -342,8 +343,8 @@ def graph_run(case_list, busy: int, repeats: int, settle_s: float = 0.5) -> list
         probe.create_subscription(JointState, itf.TOPIC_JOINT_STATES,
                                   lambda d: js.append((clock(), _stamp_ns(d))), qos, raw=True)
         probe.create_subscription(
-            JointState, itf.TOPIC_FEEDFORWARD, lambda m: ff.append((clock(), itf.stamp_to_ns(
-                m.header.stamp.sec, m.header.stamp.nanosec), m.effort[0])), qos)
+            FeedforwardState, itf.TOPIC_FEEDFORWARD, lambda m: ff.append((clock(), itf.stamp_to_ns(
+                m.header.stamp.sec, m.header.stamp.nanosec), m.v_ff_v)), qos)
         ref = probe.create_publisher(JointState, itf.TOPIC_REFERENCE, control_qos(10))
 
         def send_ref():

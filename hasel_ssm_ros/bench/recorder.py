@@ -58,14 +58,14 @@ import subprocess
 import sys
 import time
 
-from hasel_ssm_interfaces.msg import MuscleCommand
 from hasel_ssm_ros import interfaces as itf
 from hasel_ssm_ros.bench import common
 from hasel_ssm_ros.bench.ros_graph import cpu_seconds
 from hasel_ssm_ros.io.bags import (read_joint_states, read_loss_record, read_messages,
                                    read_muscle_commands)
-from hasel_ssm_ros.nodes.common import (CONTROL_PUBLISHER_QOS, control_qos, joint_state,
-                                        make_executor, muscle_command)
+from hasel_ssm_ros.nodes.common import (CONTROL_PUBLISHER_QOS, control_qos,
+                                        feedforward_state, joint_state, make_executor,
+                                        message_class, muscle_command)
 import numpy as np
 import rclpy
 from rclpy.duration import Duration
@@ -290,22 +290,29 @@ def _topic_rows(bag: str, published: dict, rogue_published: int) -> list:
     rows = []
     for topic in LOADED_TOPICS:
         name = '/' + topic
-        read = read_muscle_commands if topic in _TWO_SIDED else read_joint_states
-        series = read(bag, name)
-        num = np.rint(series.velocity[:, 0]).astype(np.int64)
+        if topic == itf.TOPIC_FEEDFORWARD:          # numbered in theta_d_dot
+            msgs = read_messages(bag, name)
+            num = np.rint([m.theta_d_dot for _, m in msgs]).astype(np.int64)
+            recv_ns = np.array([t for t, _ in msgs], dtype=np.int64)
+            stamp_ns = np.array([itf.stamp_of(m) for _, m in msgs], dtype=np.int64)
+        else:
+            read = read_muscle_commands if topic in _TWO_SIDED else read_joint_states
+            series = read(bag, name)
+            num = np.rint(series.velocity[:, 0]).astype(np.int64)
+            recv_ns, stamp_ns = series.recv_ns, series.stamp_ns
         own = np.sort(num[num >= 0])
         rogue = num[num < 0]
         n_pub = published[topic] + (rogue_published if topic == 'muscle_request' else 0)
         loss = (record or {}).get(name)
         counted = None if loss is None else int(loss['lost'])
-        row = {'topic': topic, 'published': n_pub, 'in_bag': len(series),
+        row = {'topic': topic, 'published': n_pub, 'in_bag': len(num),
                'in_metadata': int(in_meta.get(name, -1)), 'counted_lost': counted,
-               'missing': n_pub - len(series),
+               'missing': n_pub - len(num),
                'gap_free': bool(np.array_equal(own, np.arange(published[topic]))),
                'rogue_published': rogue_published if topic == 'muscle_request' else None,
                'rogue_in_bag': int(rogue.size) if topic == 'muscle_request' else None,
                'loss_record': loss,
-               '_recv_ns': series.recv_ns, '_lag_ns': series.recv_ns - series.stamp_ns}
+               '_recv_ns': recv_ns, '_lag_ns': recv_ns - stamp_ns}
         row['exact'] = None if loss is None else loss['exact']
         if counted is None or row['in_bag'] != row['in_metadata']:
             row['accounted'] = False
@@ -378,8 +385,7 @@ def run_loaded(out_dir: str, duration_s: float, load: int = 0, flood: bool = Fal
         started.append(rogue)
     context, node, ex = _publisher_node('graph_stand_in', domain_id)
     qos = control_qos(publisher_depth)
-    pubs = {t: node.create_publisher(MuscleCommand if t in _TWO_SIDED else JointState, t, qos)
-            for t in LOADED_TOPICS}
+    pubs = {t: node.create_publisher(message_class(t), t, qos) for t in LOADED_TOPICS}
     one = [itf.DEFAULT_JOINT_NAME]
     two = list(itf.side_names(itf.DEFAULT_JOINT_NAME))
     state = {'k': 0, 'on': False}
@@ -392,6 +398,8 @@ def run_loaded(out_dir: str, duration_s: float, load: int = 0, flood: bool = Fal
         for topic, pub in pubs.items():
             if topic in _TWO_SIDED:
                 pub.publish(muscle_command(stamp, two, (100.0, 0.0, 1, 0), (k, k)))
+            elif topic == itf.TOPIC_FEEDFORWARD:       # numbered in theta_d_dot
+                pub.publish(feedforward_state(stamp, one[0], 'rad', 0.1, k, 50.0, 'bench'))
             else:
                 pub.publish(joint_state(stamp, one, (0.1,), (k,), (50.0,)))
         state['k'] += 1

@@ -61,7 +61,6 @@ import sys
 import tempfile
 import time
 
-from hasel_ssm_interfaces.msg import MuscleCommand
 from hasel_ssm_ros import bringup
 from hasel_ssm_ros import interfaces as itf
 from hasel_ssm_ros.bench import common
@@ -69,13 +68,12 @@ from hasel_ssm_ros.bench.control import record_forced
 from hasel_ssm_ros.io.params import write_params_yaml
 from hasel_ssm_ros.limits import V_MAX_V
 from hasel_ssm_ros.model.slow_manifold import SlowManifold
-from hasel_ssm_ros.nodes.common import control_qos, make_executor
+from hasel_ssm_ros.nodes.common import control_qos, make_executor, message_class
 from hasel_ssm_ros.plant.joint import JointParams
 import numpy as np
 import rclpy
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
-from sensor_msgs.msg import JointState
 import yaml
 
 PERIOD_S = 1e-3
@@ -214,8 +212,7 @@ def make_probe(context):
     clock = time.time_ns
     for topic in TOPICS:
         append = log[topic].append
-        cls = MuscleCommand if topic in itf.MUSCLE_TOPICS else JointState
-        node.create_subscription(cls, topic,
+        node.create_subscription(message_class(topic), topic,
                                  lambda data, a=append: a((clock(), data)), qos, raw=True)
     return node, log
 

@@ -807,6 +807,50 @@ def parse_muscle_command_cdr(data) -> MuscleCommandCdr:
     return MuscleCommandCdr(stamp_ns, n_names, *arrays)
 
 
+class FeedforwardCdr(NamedTuple):
+    """Stamp and numbers of one serialised ``hasel_ssm_interfaces/FeedforwardState``."""
+
+    stamp_ns: int
+    theta_d: float
+    theta_d_dot: float
+    v_ff_v: float
+
+
+def parse_feedforward_cdr(data) -> FeedforwardCdr:
+    """
+    Read stamp, ``theta_d``, ``theta_d_dot``, ``v_ff_v`` of a serialised ``FeedforwardState``.
+
+    As :func:`parse_joint_state_cdr` (XCDR1, without rclpy), for ``feedforward``:
+    the header, the strings ``joint_name`` and ``output_unit``, then the three float64.
+
+    Raises
+    ------
+    ValueError
+        If the data is truncated or not a FeedforwardState (one line).
+
+    """
+    try:
+        if len(data) < 16 or data[0] != 0 or data[1] > 1:
+            raise ValueError('not XCDR1 data')
+        end = '<' if data[1] else '>'
+        u32 = struct.Struct(end + 'I').unpack_from
+        sec, nanosec = struct.unpack_from(end + 'iI', data, 4)
+        size = len(data) - 4
+        off = 8 + 4 + u32(data, 12)[0]                       # frame_id (length with NUL)
+        for _ in range(2):                                   # joint_name, output_unit
+            off = (off + 3) & ~3
+            off += 4 + u32(data, 4 + off)[0]
+        off = (off + 7) & ~7
+        if off + 24 > size:
+            raise ValueError('truncated')
+        theta_d, theta_d_dot, v_ff = struct.unpack_from(end + '3d', data, 4 + off)
+    except (struct.error, TypeError, IndexError) as err:
+        raise ValueError(f'not a serialised FeedforwardState ({_one_line(err)})') from None
+    except ValueError as err:
+        raise ValueError(f'not a serialised FeedforwardState ({err})') from None
+    return FeedforwardCdr(sec * 1_000_000_000 + nanosec, theta_d, theta_d_dot, v_ff)
+
+
 # ---------------------------------------------------------------------------- writing
 def _time(stamp_ns: int):
     """Return a ``builtin_interfaces/msg/Time`` typestore object for ``stamp_ns``."""

@@ -51,7 +51,7 @@ from hasel_ssm_ros.control.scheduler import SchedulerParams
 from hasel_ssm_ros.control.stages import SideMapper
 from hasel_ssm_ros.nodes.common import (CONTROL_PUBLISHER_QOS, declare, muscle_command,
                                         ParamGuard, RejectCounter, remember_by_stamp, run,
-                                        subscribe, subscribe_muscles)
+                                        subscribe, subscribe_feedforward, subscribe_muscles)
 from hasel_ssm_ros.nodes.shared_limits import declare_layout, declare_shared_limits
 from rclpy.node import Node
 
@@ -104,8 +104,8 @@ class ClutchSchedulerNode(Node):
             subscribe_muscles(self, itf.TOPIC_MUSCLE_COMMAND, self._names, self._on_applied,
                               self.reject)
         if self.mode in ('ff', 'ff+fb'):
-            sub(itf.TOPIC_FEEDFORWARD, lambda m: itf.decode_feedforward(m, name)[1],
-                self._on_feedforward)
+            subscribe_feedforward(self, name, self.output_unit, self._on_feedforward,
+                                  self.reject)
         if self.mode in ('fb', 'ff+fb'):
             sub(itf.TOPIC_FEEDBACK, lambda m: itf.decode_feedback(m, name)[1],
                 self._on_feedback)
@@ -119,7 +119,8 @@ class ClutchSchedulerNode(Node):
     def _on_reference(self, theta_d, stamp):
         self._theta_d = theta_d
 
-    def _on_feedforward(self, v_ff, stamp):
+    def _on_feedforward(self, ff, stamp):
+        v_ff = ff.V_ff_V
         if self.mode == 'ff':
             self._emit(stamp, self.mapper.request_from_voltage(v_ff), v_ff)
             return

@@ -36,9 +36,12 @@ import time
 from typing import Callable, Dict, Optional
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from hasel_ssm_interfaces.msg import MuscleCommand
-from hasel_ssm_ros.interfaces import (BadMessage, decode_muscles, encode_muscles,
-                                      joint_state_fields, stamp_to_ns)
+from hasel_ssm_interfaces.msg import FeedforwardState, MuscleCommand
+from hasel_ssm_ros.interfaces import (BadMessage, decode_feedforward, decode_muscles,
+                                      encode_feedforward, encode_muscles,
+                                      FEEDFORWARD_STATE_TYPE, joint_state_fields,
+                                      MUSCLE_COMMAND_TYPE, stamp_to_ns, TOPIC_FEEDFORWARD,
+                                      topic_type)
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 SetParametersResult)
 import rclpy
@@ -323,7 +326,7 @@ def subscribe(node: Node, topic: str, decode: Callable, callback: Callable,
         Default: the control-path QoS.
     msg_type : type, optional
         The topic's message type (default ``sensor_msgs/JointState``; the muscle topics:
-        ``hasel_ssm_interfaces/MuscleCommand``).
+        ``hasel_ssm_interfaces/MuscleCommand``, ``feedforward``: ``FeedforwardState``).
 
     """
     def on_message(msg):
@@ -436,6 +439,39 @@ def subscribe_muscles(node: Node, topic: str, names: tuple, callback: Callable,
     """Subscribe a muscle topic (``MuscleCommand``) through :func:`decode_muscles`."""
     return subscribe(node, topic, lambda m: decode_muscles(m, names, strict=strict), callback,
                      reject, msg_type=MuscleCommand)
+
+
+def message_class(topic: str) -> type:
+    """Return the rclpy message class of a control-path topic (:func:`topic_type`)."""
+    return {MUSCLE_COMMAND_TYPE: MuscleCommand,
+            FEEDFORWARD_STATE_TYPE: FeedforwardState}.get(topic_type(topic), JointState)
+
+
+def feedforward_state(stamp, joint_name: str, output_unit: str, theta_d: float,
+                      theta_d_dot: float, v_ff_V: float, model_type: str) -> FeedforwardState:
+    """
+    Build a ``hasel_ssm_interfaces/FeedforwardState`` (the ``feedforward`` topic).
+
+    Parameters
+    ----------
+    stamp : builtin_interfaces.msg.Time
+        Header stamp (the joint-state sample that caused it).
+    joint_name, output_unit, theta_d, theta_d_dot, v_ff_V, model_type
+        As :func:`hasel_ssm_ros.interfaces.encode_feedforward`.
+
+    """
+    msg = FeedforwardState(**encode_feedforward(joint_name, output_unit, theta_d, theta_d_dot,
+                                                v_ff_V, model_type))
+    msg.header.stamp = stamp
+    return msg
+
+
+def subscribe_feedforward(node: Node, joint_name: str, output_unit: Optional[str],
+                          callback: Callable, reject: 'RejectCounter'):
+    """Subscribe ``feedforward`` (``FeedforwardState``) through :func:`decode_feedforward`."""
+    return subscribe(node, TOPIC_FEEDFORWARD,
+                     lambda m: decode_feedforward(m, joint_name, output_unit), callback,
+                     reject, msg_type=FeedforwardState)
 
 
 def joint_state(stamp, names, position=(), velocity=(), effort=()) -> JointState:

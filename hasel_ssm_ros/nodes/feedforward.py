@@ -49,8 +49,10 @@ bound is rclpy's own work on a request before any callback: taking and convertin
 (``bench_model_update``).
 
 On every ``joint_states`` sample of its joint (a sample with other names, other lengths or a
-non-finite angle is ignored and counted) it publishes ``feedforward`` (position ``[theta_d]``,
-effort ``[V_ff]``) stamped with that sample's stamp, from the latest ``reference``.
+non-finite angle is ignored and counted) it publishes ``feedforward``
+(``hasel_ssm_interfaces/FeedforwardState``: ``theta_d`` in ``output_unit``, ``theta_d_dot``
+the rate a rate-aware model used (0 for a static one), ``v_ff_v``, and ``model_type``, ``''``
+without a model) stamped with that sample's stamp, from the latest ``reference``.
 
 The model must carry the node's ``output_unit`` (V -> rad for the antagonistic joint's angle,
 V -> m for a single muscle's stroke ``s``): a model of another unit is refused, at start-up
@@ -62,15 +64,15 @@ antagonistic joint's signed ``V_ff`` is clipped to ``[-V_max, V_max]``.
 
 import threading
 
+from hasel_ssm_interfaces.msg import FeedforwardState
 from hasel_ssm_ros import interfaces as itf
 from hasel_ssm_ros.control.stages import FeedforwardStage, ModelLoader
 from hasel_ssm_ros.model.rate_aware import model_from_parameter, model_type_of
 from hasel_ssm_ros.nodes.common import (CONTROL_PUBLISHER_QOS, declare, Diagnostics,
-                                        joint_state, OK, ParamGuard, RejectCounter, run,
+                                        feedforward_state, OK, ParamGuard, RejectCounter, run,
                                         subscribe, WARN)
 from hasel_ssm_ros.nodes.shared_limits import declare_layout, declare_shared_limits
 from rclpy.node import Node
-from sensor_msgs.msg import JointState
 
 _UNCHANGED = object()
 
@@ -113,7 +115,8 @@ class Feedforward(Node):
         self.n_model_failures = 0
         self.reject = RejectCounter(self)
         self._reference = None             # (theta_d, theta_d_dot): one atomic swap
-        self.pub = self.create_publisher(JointState, itf.TOPIC_FEEDFORWARD, CONTROL_PUBLISHER_QOS)
+        self.pub = self.create_publisher(FeedforwardState, itf.TOPIC_FEEDFORWARD,
+                                         CONTROL_PUBLISHER_QOS)
         subscribe(self, itf.TOPIC_REFERENCE,
                   lambda m: itf.decode_reference_with_rate(m, self.joint_name),
                   self._on_reference,
@@ -202,8 +205,13 @@ class Feedforward(Node):
         if reference is None:
             return
         theta_d, theta_d_dot = reference
+        model = self.stage.model
         v_ff = self.stage.compute(theta_d, theta_d_dot)
-        self.pub.publish(joint_state(stamp, [self.joint_name], [theta_d], effort=[v_ff]))
+        rate_aware = getattr(model, 'tau_coefficients', None) is not None
+        self.pub.publish(feedforward_state(
+            stamp, self.joint_name, self.output_unit, theta_d,
+            theta_d_dot if rate_aware else 0.0, v_ff,
+            '' if model is None else model_type_of(model)))
 
 
 def _tau_text(model) -> str:

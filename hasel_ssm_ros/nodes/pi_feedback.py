@@ -40,7 +40,8 @@ from hasel_ssm_interfaces.msg import ControllerState
 from hasel_ssm_ros import interfaces as itf
 from hasel_ssm_ros.control.stages import FeedbackStage
 from hasel_ssm_ros.nodes.common import (CONTROL_PUBLISHER_QOS, declare, joint_state, ParamGuard,
-                                        RejectCounter, run, subscribe, subscribe_muscles)
+                                        RejectCounter, run, subscribe, subscribe_feedforward,
+                                        subscribe_muscles)
 from hasel_ssm_ros.nodes.shared_limits import declare_layout, declare_shared_limits
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
@@ -100,8 +101,8 @@ class PiFeedback(Node):
             subscribe(self, itf.TOPIC_REFERENCE, lambda m: itf.decode_reference(m, name),
                       self._on_reference, self.reject)
         else:
-            subscribe(self, itf.TOPIC_FEEDFORWARD, lambda m: itf.decode_feedforward(m, name),
-                      self._on_feedforward, self.reject)
+            subscribe_feedforward(self, name, self.output_unit, self._on_feedforward,
+                                  self.reject)
         ParamGuard(self, self._check_gains, self._apply)
 
     def _check_gains(self, values):
@@ -139,7 +140,7 @@ class PiFeedback(Node):
 
     def _on_feedforward(self, ff, stamp):
         if self._theta is not None:
-            self._publish(stamp, ff[0], ff[1])
+            self._publish(stamp, ff.theta_d, ff.V_ff_V)
 
     def _publish(self, stamp, theta_d, v_ff):
         v_fb = self.stage.update(theta_d, self._theta, v_ff, self._sigma, self._hold,

@@ -17,7 +17,8 @@
 
 mcap (default) or sqlite3, metadata version 9 as Jazzy's ``ros2 bag record`` writes it.  The
 control-path topics (``sensor_msgs/JointState``; ``muscle_request`` and ``muscle_command``
-``hasel_ssm_interfaces/MuscleCommand``, chosen by the topic's last name component:
+``hasel_ssm_interfaces/MuscleCommand``, ``feedforward`` ``FeedforwardState``, chosen by the
+topic's last name component:
 :func:`~hasel_ssm_ros.interfaces.topic_type`) are taken as raw CDR and written unchanged,
 stamped with the reception time (the middleware's, on the system clock; the node's clock under
 sim time; strictly increasing per topic); the message count per topic in
@@ -60,16 +61,15 @@ import signal
 import sys
 import time
 
-from hasel_ssm_interfaces.msg import MuscleCommand
 from hasel_ssm_ros import interfaces as itf
 from hasel_ssm_ros.io.bags import (BagError, BagWriter, controller_state,
-                                   parse_joint_state_cdr, parse_muscle_command_cdr)
+                                   parse_feedforward_cdr, parse_joint_state_cdr,
+                                   parse_muscle_command_cdr)
 from hasel_ssm_ros.io.loss import encode_loss_record, LOSS_RECORD_KEY, TopicLoss
-from hasel_ssm_ros.nodes.common import control_qos, declare, ParamGuard, run
+from hasel_ssm_ros.nodes.common import control_qos, declare, message_class, ParamGuard, run
 from rclpy.clock import Clock, ClockType
 from rclpy.event_handler import QoSSubscriptionEventType, SubscriptionEventCallbacks
 from rclpy.node import Node
-from sensor_msgs.msg import JointState
 
 DEFAULT_TOPICS = [itf.TOPIC_JOINT_STATES, itf.TOPIC_REFERENCE, itf.TOPIC_FEEDFORWARD,
                   itf.TOPIC_FEEDBACK, itf.TOPIC_EXCITATION, itf.TOPIC_MUSCLE_REQUEST,
@@ -107,7 +107,8 @@ class Recorder(Node):
         path = declare(self, 'bag', '', 'output bag folder (must not exist)', read_only=True)
         storage = declare(self, 'storage', 'mcap', "'mcap' or 'sqlite3'", read_only=True)
         topics = declare(self, 'topics', list(DEFAULT_TOPICS), 'topics to record (*muscle_'
-                         'request and *muscle_command: MuscleCommand, others: JointState), '
+                         'request and *muscle_command: MuscleCommand, *feedforward: '
+                         'FeedforwardState, others: JointState), '
                          'relative names resolve in the namespace',
                          read_only=True)
         self.with_state = declare(self, 'controller_state', True, 'also write one '
@@ -142,7 +143,7 @@ class Recorder(Node):
         taps = []
         for topic, name in zip(topics, names):
             msgtype = itf.topic_type(name)
-            cls = MuscleCommand if msgtype == itf.MUSCLE_COMMAND_TYPE else JointState
+            cls = message_class(name)
             self.bag.add_topic(name, msgtype)
             self.received[name] = 0
             self._last_log[name] = -1
@@ -273,6 +274,8 @@ class Recorder(Node):
         try:
             if topic == itf.TOPIC_MUSCLE_COMMAND:
                 msg = parse_muscle_command_cdr(data)
+            elif topic == itf.TOPIC_FEEDFORWARD:
+                msg = parse_feedforward_cdr(data)
             else:
                 msg = parse_joint_state_cdr(data)
         except ValueError:
@@ -335,8 +338,8 @@ class Recorder(Node):
                 break
             if i == 64:
                 break
-        if ff is not None and ff.position:
-            theta_d = ff.position[0]
+        if ff is not None:
+            theta_d = ff.theta_d
         elif ref is not None and ref.position:
             theta_d = ref.position[0]
         else:
@@ -349,7 +352,7 @@ class Recorder(Node):
             now, key, theta_d_rad=theta_d, theta_rad=js.position[0],
             theta_filtered_rad=fb.position[0] if fb is not None and fb.position
             else float('nan'),
-            v_ff_v=ff.effort[0] if ff is not None and ff.effort else 0.0,
+            v_ff_v=ff.v_ff_v if ff is not None else 0.0,
             v_fb_v=fb.effort[0] if fb is not None and fb.effort else 0.0,
             v_right_v=muscles.V_right_V, v_left_v=muscles.V_left_V,
             clutch_right=clutches[0], clutch_left=clutches[1], mode=self.mode)
