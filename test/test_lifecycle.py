@@ -28,10 +28,12 @@ import socket
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from hasel_ssm_interfaces.msg import MuscleCommand
 from hasel_ssm_ros import bringup
 from hasel_ssm_ros import interfaces as itf
 from hasel_ssm_ros.device.fake_device import FakeDevice
-from hasel_ssm_ros.nodes.common import CONTROL_QOS, control_qos, joint_state, make_executor
+from hasel_ssm_ros.nodes.common import (CONTROL_QOS, control_qos, joint_state, make_executor,
+                                        muscle_command)
 from hasel_ssm_ros.nodes.hardware_bridge import HardwareBridge
 from hasel_ssm_ros.nodes.lifecycle import FAILURE, SUCCESS
 from hasel_ssm_ros.nodes.safety_supervisor import SafetySupervisor
@@ -55,9 +57,9 @@ class _Bench(Node):
     def __init__(self, context, ns=''):
         super().__init__('bench', context=context, namespace=ns)
         self.js = self.create_publisher(JointState, itf.TOPIC_JOINT_STATES, CONTROL_QOS)
-        self.req = self.create_publisher(JointState, itf.TOPIC_MUSCLE_REQUEST, CONTROL_QOS)
+        self.req = self.create_publisher(MuscleCommand, itf.TOPIC_MUSCLE_REQUEST, CONTROL_QOS)
         self.cmds, self.diag = [], []
-        self.create_subscription(JointState, itf.TOPIC_MUSCLE_COMMAND,
+        self.create_subscription(MuscleCommand, itf.TOPIC_MUSCLE_COMMAND,
                                  lambda m: self.cmds.append((time.monotonic(), m)),
                                  control_qos(1000))
         self.create_subscription(DiagnosticArray, '/diagnostics',
@@ -68,12 +70,11 @@ class _Bench(Node):
     def sample(self, theta=0.1, volts=3000.0):
         stamp = self.last_stamp = self.get_clock().now().to_msg()
         self.js.publish(joint_state(stamp, ['elbow'], [theta]))
-        self.req.publish(joint_state(stamp, self.names, (1.0, 0.0), (1.0, 0.0),
-                                     (volts, 0.0)))
+        self.req.publish(muscle_command(stamp, self.names, (volts, 0.0, 1, 0), (1.0, 0.0)))
 
 
 def _is_safe(msg):
-    return all(v == 0.0 for v in msg.effort) and all(c == 0.0 for c in msg.position)
+    return all(v == 0.0 for v in msg.voltage_v) and not any(msg.clutch_engaged)
 
 
 def _stamp_ns(msg):
@@ -180,7 +181,7 @@ def test_supervisor_transitions_and_the_plant_gets_the_safe_state_unless_active(
     assert len(inactive) >= 20 and all(_is_safe(m) for m in inactive)
     # activate: commands pass
     assert sup.trigger_activate() == SUCCESS and sup.lifecycle_state == 'active'
-    assert _spin_until(ex, lambda: any(m.effort[0] == 3000.0 for m in _since(bench, t1)),
+    assert _spin_until(ex, lambda: any(m.voltage_v[0] == 3000.0 for m in _since(bench, t1)),
                        5.0, bench.sample), 'no command passed once active'
     assert sup.sup.state == 'RUNNING'
     # deactivate: the safe state goes out in the transition, then for every later sample
@@ -206,7 +207,7 @@ def test_supervisor_transitions_and_the_plant_gets_the_safe_state_unless_active(
     # activate again: it waits for fresh inputs, then commands pass again
     t2 = time.monotonic()
     assert sup.trigger_activate() == SUCCESS
-    assert _spin_until(ex, lambda: any(m.effort[0] == 3000.0 for m in _since(bench, t2)),
+    assert _spin_until(ex, lambda: any(m.voltage_v[0] == 3000.0 for m in _since(bench, t2)),
                        5.0, bench.sample), 'no command passed after activating again'
     # cleanup: unsubscribed, safe state; configure + activate again works
     assert sup.trigger_deactivate() == SUCCESS and sup.trigger_cleanup() == SUCCESS
@@ -216,7 +217,7 @@ def test_supervisor_transitions_and_the_plant_gets_the_safe_state_unless_active(
     assert _after(bench, n3) and all(_is_safe(m) for m in _after(bench, n3))
     assert sup.trigger_configure() == SUCCESS and sup.trigger_activate() == SUCCESS
     t4 = time.monotonic()
-    assert _spin_until(ex, lambda: any(m.effort[0] == 3000.0 for m in _since(bench, t4)),
+    assert _spin_until(ex, lambda: any(m.voltage_v[0] == 3000.0 for m in _since(bench, t4)),
                        5.0, bench.sample)
     # shutdown from active: the safe state at once, and it stays
     _spin(ex, 0.05, bench.sample)
@@ -250,7 +251,7 @@ def test_a_trip_latches_through_deactivate_and_activate_and_the_reset_service_le
             break
     assert res.success and 'commands pass again' in res.message, res.message
     t1 = time.monotonic()
-    assert _spin_until(ex, lambda: any(m.effort[0] == 3000.0 for m in _since(bench, t1)),
+    assert _spin_until(ex, lambda: any(m.voltage_v[0] == 3000.0 for m in _since(bench, t1)),
                        5.0, bench.sample)
 
 
@@ -291,7 +292,7 @@ class _Commander(Node):
 
     def __init__(self, context):
         super().__init__('commander', context=context)
-        self.pub = self.create_publisher(JointState, itf.TOPIC_MUSCLE_COMMAND, CONTROL_QOS)
+        self.pub = self.create_publisher(MuscleCommand, itf.TOPIC_MUSCLE_COMMAND, CONTROL_QOS)
         self.theta, self.diag = [], []
         self.create_subscription(JointState, itf.TOPIC_JOINT_STATES,
                                  lambda m: self.theta.append(m.position[0]), CONTROL_QOS)
@@ -300,9 +301,9 @@ class _Commander(Node):
                                      s for s in m.status if s.name.endswith(': device')), 100)
 
     def command(self, volts=2000.0, clutch=1.0):
-        self.pub.publish(joint_state(self.get_clock().now().to_msg(),
-                                     list(itf.side_names('elbow')), (clutch, 0.0), (0.0, 0.0),
-                                     (volts, 0.0)))
+        self.pub.publish(muscle_command(self.get_clock().now().to_msg(),
+                                        list(itf.side_names('elbow')),
+                                        (volts, 0.0, int(clutch), 0), (0.0, 0.0)))
 
 
 def test_bridge_configure_fails_without_a_device_says_why_and_works_when_retried(ros):
