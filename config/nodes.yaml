@@ -96,6 +96,7 @@ safety_supervisor:
     max_speed_m_per_s: 0.5
     max_stamp_lead_s: 0.05
     max_step_m: 0.002
+    mode: ''
     s_max_m: 0.03
     s_min_m: -0.002
     theta_max_rad: 1.2

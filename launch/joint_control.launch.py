@@ -82,11 +82,12 @@ def _joint_nodes(mode, ns, model, gains, first):
     nodes = [Node(executable='joint_sim', parameters=first, **common),
              Node(executable='clutch_scheduler', parameters=first + [{'mode': mode}],
                   **common),
-             # the supervisor checks pi_feedback's limits when there is one; the launch drives
-             # its lifecycle (configure, then activate once inactive)
+             # the supervisor checks pi_feedback's limits when there is one, and in ff modes
+             # holds the safe state while feedforward has no model; the launch drives its
+             # lifecycle (configure, then activate once inactive)
              *_managed('safety_supervisor', parameters=first + [
                  {'limits_peer': 'pi_feedback' if mode in ('fb', 'ff+fb') else '',
-                  'autostart': False}], **common)]
+                  'mode': mode, 'autostart': False}], **common)]
     if mode == 'open_loop':
         nodes.append(Node(executable='excitation', parameters=first, **common))
         return nodes

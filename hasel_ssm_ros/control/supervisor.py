@@ -484,3 +484,60 @@ def _count_recent(arrivals: deque, now_s: float, window_s: float, arrived: bool 
     while arrivals and arrivals[0] < now_s - window_s:
         arrivals.popleft()
     return len(arrivals)
+
+
+FF_MODES = ('ff', 'ff+fb')
+"""Controller modes whose command is built on the feedforward ``V_ff = g^-1(theta_d)``."""
+CONTROLLER_MODES = ('', 'fb', 'ff', 'ff+fb', 'open_loop')
+"""Values of the supervisor's ``mode`` parameter (``''``: not told, no model interlock)."""
+
+
+class ModelInterlock:
+    """
+    The no-model interlock: in an ff mode, hold the safe state while there is no model.
+
+    Without a model the feedforward node sends ``V_ff = 0`` (``model_type ''``); in the modes
+    :data:`FF_MODES` the plant would then get a command built on nothing.  The interlock
+    starts engaged in those modes (no ``feedforward`` seen yet), lets go when a ``feedforward``
+    message names a model, and engages again when one says there is none (the model was
+    cleared).  In the other modes it never engages.
+
+    Parameters
+    ----------
+    mode : str
+        The graph's controller mode (one of :data:`CONTROLLER_MODES`).
+
+    """
+
+    def __init__(self, mode: str):
+        """Engage in an ff mode; refuse an unknown mode."""
+        if mode not in CONTROLLER_MODES:
+            raise ValueError(f'parameter mode must be one of {list(CONTROLLER_MODES)}, got '
+                             f'{mode!r}')
+        self.mode = mode
+        self.reason: Optional[str] = (
+            f'mode {mode}: no feedforward with a model yet (safe state until feedforward '
+            'names a model_type)' if mode in FF_MODES else None)
+
+    @property
+    def engaged(self) -> bool:
+        """Tell whether the safe state must hold (:attr:`reason` says why)."""
+        return self.reason is not None
+
+    def on_feedforward(self, model_type: str) -> bool:
+        """
+        Take the ``model_type`` of one ``feedforward`` message; return True if the reason changed.
+
+        Parameters
+        ----------
+        model_type : str
+            The message's ``model_type``: ``''`` = the feedforward node has no model.
+
+        """
+        if self.mode not in FF_MODES:
+            return False
+        was = self.reason
+        self.reason = None if model_type else (
+            f"mode {self.mode}: the feedforward node has no model (model_type '', V_ff = 0): "
+            'safe state until it has one')
+        return was != self.reason

@@ -51,6 +51,13 @@ the last command published:
   command), its diagnostics say so at WARN, and a trip latches through any transition (only
   ``~/reset`` leaves it); with ``autostart`` (default true) it configures and activates
   itself at start;
+* the no-model interlock (:class:`~hasel_ssm_ros.control.supervisor.ModelInterlock`): with
+  ``mode`` ``ff`` or ``ff+fb`` (the graph's controller mode; the launch file sets it, the
+  default ``''`` means not told and no check) it subscribes ``feedforward``
+  (``FeedforwardState``) and holds the safe state until a message names a model
+  (``model_type`` not empty), and again whenever one says there is none: the reason is
+  logged (WARN), is its ``/diagnostics`` message (WARN) and is the ``~/reset`` refusal; a
+  model arriving releases the hold, after which commands pass once fresh inputs came;
 * with ``muscles: single`` the one muscle's ``muscle_request`` / ``muscle_command`` are name
   ``[<j>]``, effort ``[V]`` (decoded as the right side with its clutch engaged): the voltage
   is saturated to ``[V_min, V_max]`` and slewed as an engaged side's, the safe state is
@@ -71,11 +78,13 @@ from hasel_ssm_interfaces.msg import MuscleCommand, PlantFault
 from hasel_ssm_ros import interfaces as itf
 from hasel_ssm_ros import limits as lim
 from hasel_ssm_ros.control.safety import SAFE_COMMAND, SafetyLimits, SideCommand
-from hasel_ssm_ros.control.supervisor import (INACTIVE, RUNNING, Supervisor, TRIPPED,
+from hasel_ssm_ros.control.supervisor import (CONTROLLER_MODES, FF_MODES, INACTIVE,
+                                              ModelInterlock, RUNNING, Supervisor, TRIPPED,
                                               WatchdogLimits)
 from hasel_ssm_ros.nodes.common import (CONTROL_PUBLISHER_QOS, declare, Diagnostics, ERROR,
                                         muscle_command, OK, ParamGuard, publishers_of,
-                                        RejectCounter, run, subscribe, subscribe_muscles, WARN)
+                                        RejectCounter, run, subscribe, subscribe_feedforward,
+                                        subscribe_muscles, WARN)
 from hasel_ssm_ros.nodes.lifecycle import ManagedNode
 from hasel_ssm_ros.nodes.shared_limits import (declare_layout, declare_shared_limits,
                                                PeerLimitsCheck)
@@ -175,9 +184,18 @@ class SafetySupervisor(ManagedNode):
                        '/ns/name) whose shared limits V_max_V, dV_max_V, joint_name must equal '
                        'these (its anti-windup assumes them): a mismatch trips; empty = no check',
                        read_only=True)
+        mode = declare(self, 'mode', '', 'controller mode of the graph (the clutch_scheduler / '
+                       f'pi_feedback mode, one of {list(CONTROLLER_MODES)}): in ff or ff+fb the '
+                       'safe state holds while feedforward has no model (model_type empty); '
+                       "'' = not told, no such check", read_only=True)
+        self.interlock = ModelInterlock(mode)
         self.declare_autostart()
         self.sup = Supervisor(limits, watchdog)
-        self.sup.hold('unconfigured (lifecycle): safe state until configured and activated')
+        self._lifecycle_hold = 'unconfigured (lifecycle): safe state until configured and ' \
+            'activated'
+        self.sup.hold(self._lifecycle_hold)
+        if self.interlock.engaged:
+            self.get_logger().warning(f'safe state: {self.interlock.reason}')
         self._names = itf.muscle_names(self.joint_name, self.muscles)
         # stamp of the safe state sent on the tick: the last request's (0 before the first),
         # so that muscle_command stamps never go back (a bag of it trains the SM)
@@ -215,6 +233,9 @@ class SafetySupervisor(ManagedNode):
                               self.reject, strict=False),
             subscribe(self, itf.TOPIC_PLANT_FAULT, itf.decode_plant_fault, self._on_plant_fault,
                       self.reject, msg_type=PlantFault)]
+        if self.interlock.mode in FF_MODES:
+            self._subscriptions_made.append(subscribe_feedforward(
+                self, self.joint_name, self.output_unit, self._on_feedforward, self.reject))
         self._hold('inactive (lifecycle): safe state until activated')
 
     def on_activate(self, state):
@@ -222,9 +243,8 @@ class SafetySupervisor(ManagedNode):
         return self.transition('activate', self._activate)
 
     def _activate(self):
-        self.sup.release()
-        self._on_tick()
-        self._publish_diagnostics()
+        self._lifecycle_hold = None
+        self._apply_hold()
 
     def on_deactivate(self, state):
         """Send the safe state now and hold it."""
@@ -258,9 +278,28 @@ class SafetySupervisor(ManagedNode):
 
     def _hold(self, reason):
         """Hold the safe state: it goes out in this call, then every 10 ms on the tick."""
-        self.sup.hold(reason)
+        self._lifecycle_hold = reason
+        self._apply_hold()
+
+    def _apply_hold(self):
+        """Hold for the lifecycle or the no-model interlock, else release; publish, report."""
+        reason = self._lifecycle_hold or self.interlock.reason
+        if reason is not None:
+            self.sup.hold(reason)
+        elif self.sup.hold_reason is not None:
+            self.sup.release()
         self._on_tick()
         self._publish_diagnostics()
+
+    def _on_feedforward(self, ff, stamp):
+        if not self.interlock.on_feedforward(ff.model_type):
+            return
+        if self.interlock.engaged:
+            self.get_logger().warning(f'safe state: {self.interlock.reason}')
+        else:
+            self.get_logger().info(f'feedforward model in force (model_type {ff.model_type}): '
+                                   'the no-model interlock lets go')
+        self._apply_hold()
 
     def _unsubscribe(self):
         for sub in self._subscriptions_made:
@@ -283,6 +322,8 @@ class SafetySupervisor(ManagedNode):
         """
         if self._limits_mismatch is not None:
             return False, f'cannot reset: {self._limits_mismatch}'
+        if self.interlock.engaged:
+            return False, f'cannot reset: {self.interlock.reason}'
         if self.sup.trip_reason is None:
             return True, f'not tripped: nothing to reset (state {self.sup.state})'
         done, why = self.sup.reset(self._now(), self._steady_s())
