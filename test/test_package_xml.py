@@ -53,7 +53,7 @@ ROSDEP_KEYS = {
     'diagnostic_msgs': 'diagnostic_msgs', 'ament_index_python': 'ament_index_python',
     'launch': 'launch', 'launch_ros': 'launch_ros', 'ament_copyright': 'ament_copyright',
     'ament_flake8': 'ament_flake8', 'ament_pep257': 'ament_pep257', 'std_srvs': 'std_srvs',
-    'lifecycle_msgs': 'lifecycle_msgs',
+    'lifecycle_msgs': 'lifecycle_msgs', 'hasel_ssm_interfaces': 'hasel_ssm_interfaces',
 }
 """Import name -> rosdep key of every third-party module the package or its tests import."""
 EMAIL = re.compile(r'^[A-Za-z0-9._%+-]+@[A-Za-z0-9-]+(?:\.[A-Za-z0-9-]+)*\.[A-Za-z]{2,}$')
