@@ -303,7 +303,7 @@ class _Commander(Node):
     def command(self, volts=2000.0, clutch=1.0):
         self.pub.publish(muscle_command(self.get_clock().now().to_msg(),
                                         list(itf.side_names('elbow')),
-                                        (volts, 0.0, int(clutch), 0)))
+                                        (volts, 0.0, int(clutch), 0), (0.0, 0.0)))
 
 
 def test_bridge_configure_fails_without_a_device_says_why_and_works_when_retried(ros):
