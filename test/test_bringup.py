@@ -130,8 +130,12 @@ class _Listener(Node):
     def __init__(self, context):
         super().__init__('listener', context=context)
         self.theta = []
-        self.create_subscription(JointState, itf.TOPIC_JOINT_STATES,
-                                 lambda m: self.theta.append(m.position[0]), CONTROL_QOS)
+        self.peak_rad = 0.0
+        self.create_subscription(JointState, itf.TOPIC_JOINT_STATES, self._on_joint, CONTROL_QOS)
+
+    def _on_joint(self, msg):
+        self.theta.append(msg.position[0])
+        self.peak_rad = max(self.peak_rad, abs(msg.position[0]))
 
 
 def test_isolated_layout_runs_one_process_per_node_over_dds_and_stops_cleanly():
@@ -146,7 +150,10 @@ def test_isolated_layout_runs_one_process_per_node_over_dds_and_stops_cleanly():
     graph.start()
     try:
         t0 = time.monotonic()
-        while time.monotonic() - t0 < 90.0 and len(listener.theta) < 4000:
+        # until the loop has closed: on a loaded machine the processes come up seconds apart,
+        # so a fixed sample count can end before the last of them joined (CI run of stop 21)
+        while time.monotonic() - t0 < 90.0 and not (
+                len(listener.theta) >= 4000 and listener.peak_rad > math.radians(3.0)):
             ex.spin_once(timeout_sec=0.05)
             assert graph.poll() is None
     finally:
@@ -155,7 +162,7 @@ def test_isolated_layout_runs_one_process_per_node_over_dds_and_stops_cleanly():
         listener.destroy_node()
         rclpy.try_shutdown(context=context)
     assert len(listener.theta) >= 4000                    # joint_sim published over DDS
-    assert max(abs(t) for t in listener.theta) > math.radians(3.0)   # and the loop closed
+    assert listener.peak_rad > math.radians(3.0)           # and the loop closed
     assert statuses == [0] * len(specs)                   # SIGINT: every node exits cleanly
 
 
