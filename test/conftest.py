@@ -18,6 +18,7 @@ import importlib.util
 import itertools
 import os
 import sys
+import time
 import types
 
 import pytest
@@ -37,6 +38,45 @@ def fresh_domain():
     Ids 100 and up are used by no fixed-id test or bench.
     """
     return next(_DOMAINS)
+
+
+@pytest.fixture()
+def ros(fresh_domain):
+    """Yield an rclpy context initialised on a domain of its own; shut it down after the test."""
+    import rclpy
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=fresh_domain)
+    yield context
+    rclpy.try_shutdown(context=context)
+
+
+@pytest.fixture()
+def ros_nodes(ros):
+    """Yield ``(context, made)``: the nodes a test appends to ``made`` are destroyed after it."""
+    made = []
+    yield ros, made
+    for node in made:
+        node.destroy_node()
+
+
+def spin_until(ex, done, timeout_s=10.0, each=None, period_s=0.001):
+    """
+    Spin ``ex`` until ``done()`` or ``timeout_s`` (wall time in s); return ``done()``.
+
+    ``each`` is called before every spin (a test's publisher); ``period_s`` is the longest a
+    single spin waits for work, in s.
+    """
+    t_end = time.monotonic() + timeout_s
+    while time.monotonic() < t_end and not done():
+        if each is not None:
+            each()
+        ex.spin_once(timeout_sec=period_s)
+    return done()
+
+
+def spin_for(ex, seconds, each=None, period_s=0.001):
+    """Spin ``ex`` for ``seconds`` of wall time, calling ``each`` before every spin."""
+    spin_until(ex, lambda: False, seconds, each, period_s)
 
 
 def _is_our_child(pid):

@@ -14,36 +14,16 @@
 
 """``pi_feedback`` publishes a live ``ControllerState`` on ``~/controller_state``."""
 
-import time
 
+from conftest import spin_until
 from hasel_ssm_interfaces.msg import ControllerState, FeedforwardState, MuscleCommand
 from hasel_ssm_ros import interfaces as itf
 from hasel_ssm_ros.nodes.common import (CONTROL_QOS, feedforward_state, joint_state,
                                         make_executor, muscle_command)
 from hasel_ssm_ros.nodes.pi_feedback import PiFeedback
-import pytest
-import rclpy
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
-
-
-@pytest.fixture()
-def ros(fresh_domain):
-    """Initialise rclpy on a domain of its own for one test."""
-    context = rclpy.Context()
-    rclpy.init(context=context, domain_id=fresh_domain)
-    yield context
-    rclpy.try_shutdown(context=context)
-
-
-def _spin_until(ex, done, timeout_s=5.0, each=None):
-    t_end = time.monotonic() + timeout_s
-    while time.monotonic() < t_end and not done():
-        if each is not None:
-            each()
-        ex.spin_once(timeout_sec=0.002)
-    return done()
 
 
 class Bench(Node):
@@ -69,8 +49,8 @@ def test_each_feedback_comes_with_a_controller_state_of_the_same_sample(ros):
     for n in (pi, bench):
         ex.add_node(n)
     names = itf.side_names('elbow')
-    assert _spin_until(ex, lambda: bench.ff.get_subscription_count() >= 1
-                       and bench.count_publishers('/pi_feedback/controller_state') >= 1)
+    assert spin_until(ex, lambda: bench.ff.get_subscription_count() >= 1
+                      and bench.count_publishers('/pi_feedback/controller_state') >= 1)
     stamps = []
 
     def each():
@@ -79,13 +59,13 @@ def test_each_feedback_comes_with_a_controller_state_of_the_same_sample(ros):
         stamp = bench.get_clock().now().to_msg()
         bench.cmd.publish(muscle_command(stamp, names, (2500.0, 0.0, 1, 0), (1.0, 0.0)))
         bench.js.publish(joint_state(stamp, ['elbow'], [0.1]))
-        _spin_until(ex, lambda: pi._raw_theta == 0.1 and pi._applied.V_right_V == 2500.0, 1.0)
+        spin_until(ex, lambda: pi._raw_theta == 0.1 and pi._applied.V_right_V == 2500.0, 1.0)
         bench.ff.publish(feedforward_state(stamp, 'elbow', 'rad', 0.3, 0.0, 1000.0,
                                            'slow_manifold'))
         stamps.append(stamp)
 
-    assert _spin_until(ex, lambda: len(bench.states) >= 3 and len(bench.feedback) >= 3,
-                       each=each)
+    assert spin_until(ex, lambda: len(bench.states) >= 3 and len(bench.feedback) >= 3,
+                      each=each)
     for fb, state in zip(bench.feedback, bench.states):
         assert state.source_stamp == fb.header.stamp and state.source_stamp in stamps
         assert (state.theta_d_rad, state.theta_rad, state.v_ff_v) == (0.3, 0.1, 1000.0)

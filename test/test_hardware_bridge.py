@@ -24,7 +24,6 @@ from hasel_ssm_ros.nodes.common import CONTROL_QOS, make_executor, muscle_comman
 from hasel_ssm_ros.nodes.hardware_bridge import HardwareBridge
 from hasel_ssm_ros.plant.joint import JointParams
 import pytest
-import rclpy
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
@@ -37,20 +36,6 @@ from sensor_msgs.msg import JointState
 #: safe state after 38-107 ms of wall time.  At 5 ms it keeps up under the same load (204
 #: commands a second, at most 2 samples per poll; the safe state 4-22 ms after the fault).
 PERIOD_S = 0.005
-
-
-@pytest.fixture()
-def context(fresh_domain):
-    """
-    Return an rclpy context on a domain no earlier test used.
-
-    The supervisor's graph check would rightly trip on the previous test's muscle_command
-    publisher if it were still in the graph of a shared domain.
-    """
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx, domain_id=fresh_domain)
-    yield ctx
-    rclpy.try_shutdown(context=ctx)
 
 
 class _Rig(Node):
@@ -77,14 +62,14 @@ def _device(**kwargs):
     return FakeDevice(seed=2, period_s=PERIOD_S, params=params, **kwargs)
 
 
-def test_bridge_closes_the_loop_with_the_fake_device(context):
+def test_bridge_closes_the_loop_with_the_fake_device(ros):
     # the device's command watchdog at 0.5 s: this test checks the loop, not the watchdog
     with _device(watchdog_s=0.5) as dev:
         host, port = dev.address
-        bridge = HardwareBridge(context=context, parameter_overrides=[
+        bridge = HardwareBridge(context=ros, parameter_overrides=[
             Parameter('device_host', value=host), Parameter('device_port', value=port)])
-        rig = _Rig(context)
-        ex = make_executor(context)
+        rig = _Rig(ros)
+        ex = make_executor(ros)
         ex.add_node(bridge)
         ex.add_node(rig)
 
@@ -133,21 +118,21 @@ class _Controller(Node):
 @pytest.mark.parametrize('fault, name', [({'estop': True}, 'ESTOP'),
                                          ({'over_voltage': True}, 'OVER_VOLTAGE'),
                                          ({'encoder_fault': True}, 'ENCODER_FAULT')])
-def test_a_fault_the_device_reports_trips_the_supervisor(context, fault, name):
+def test_a_fault_the_device_reports_trips_the_supervisor(ros, fault, name):
     from hasel_ssm_ros.nodes.safety_supervisor import SafetySupervisor
     # the device's own command watchdog at 0.5 s like the supervisor's timeouts here: at its
     # 20 ms default a scheduling gap of this one-process test on a loaded machine trips the
     # device (WATCHDOG, a plant fault too) before the fault under test is injected
     with _device(watchdog_s=0.5) as dev:
         host, port = dev.address
-        nodes = [HardwareBridge(context=context, parameter_overrides=[
+        nodes = [HardwareBridge(context=ros, parameter_overrides=[
                      Parameter('device_host', value=host), Parameter('device_port', value=port)]),
-                 SafetySupervisor(context=context, parameter_overrides=[
+                 SafetySupervisor(context=ros, parameter_overrides=[
                      Parameter('joint_state_timeout_s', value=0.5),
                      Parameter('command_timeout_s', value=0.5)]),
-                 _Controller(context)]
+                 _Controller(ros)]
         bridge, sup, ctl = nodes
-        ex = make_executor(context)
+        ex = make_executor(ros)
         for n in nodes:
             ex.add_node(n)
 

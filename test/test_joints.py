@@ -27,8 +27,8 @@ import os
 from pathlib import Path
 import subprocess
 import sys
-import time
 
+from conftest import spin_until
 from hasel_ssm_interfaces.msg import FeedforwardState
 from hasel_ssm_ros import bringup
 from hasel_ssm_ros import interfaces as itf
@@ -89,23 +89,16 @@ class _Probe(Node):
                                      lambda m, j=j: self.out[j].append(m), CONTROL_QOS)
 
 
-def _spin_until(ex, done, timeout_s):
-    t_end = time.monotonic() + timeout_s
-    while time.monotonic() < t_end and not done():
-        ex.spin_once(timeout_sec=0.01)
-    return done()
-
-
 def _check_each_feedforward_has_its_model(ex, probe, joints):
     for joint in joints:
         client = probe.clients_[joint]
-        assert _spin_until(ex, client.service_is_ready, 30.0), f'/{joint}/feedforward'
+        assert spin_until(ex, client.service_is_ready, 30.0), f'/{joint}/feedforward'
         future = client.call_async(GetParameters.Request(names=['model']))
-        assert _spin_until(ex, future.done, 30.0)
+        assert spin_until(ex, future.done, 30.0)
         text = future.result().values[0].string_value
         assert text and SlowManifold.from_json(text).coefficients.tolist() == \
             MODELS[joint].coefficients.tolist(), f'/{joint}/feedforward model: {text[:80]!r}'
-    assert _spin_until(ex, lambda: all(
+    assert spin_until(ex, lambda: all(
         sum(abs(m.theta_d) > 0.05 for m in probe.out[j]) >= 20 for j in joints), 60.0)
     for joint in joints:
         stage = FeedforwardStage(MODELS[joint], V_MAX)

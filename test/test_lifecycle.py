@@ -27,6 +27,7 @@ import gc
 import socket
 import time
 
+from conftest import spin_for, spin_until
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from hasel_ssm_interfaces.msg import MuscleCommand
 from hasel_ssm_ros import bringup
@@ -41,7 +42,6 @@ from hasel_ssm_ros.nodes.trainer import Trainer
 from lifecycle_msgs.msg import Transition
 from lifecycle_msgs.srv import ChangeState, GetState
 import pytest
-import rclpy
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
@@ -81,27 +81,10 @@ def _stamp_ns(msg):
     return itf.stamp_to_ns(msg.header.stamp.sec, msg.header.stamp.nanosec)
 
 
-def _spin(ex, seconds, each=None):
-    t_end = time.monotonic() + seconds
-    while time.monotonic() < t_end:
-        if each is not None:
-            each()
-        ex.spin_once(timeout_sec=0.001)
-
-
-def _spin_until(ex, cond, timeout_s=10.0, each=None):
-    t_end = time.monotonic() + timeout_s
-    while not cond() and time.monotonic() < t_end:
-        if each is not None:
-            each()
-        ex.spin_once(timeout_sec=0.002)
-    return cond()
-
-
 def _call(ex, client, request, timeout_s=10.0):
     assert client.wait_for_service(timeout_sec=timeout_s), f'no {client.srv_name}'
     future = client.call_async(request)
-    assert _spin_until(ex, future.done, timeout_s), f'no answer from {client.srv_name}'
+    assert spin_until(ex, future.done, timeout_s), f'no answer from {client.srv_name}'
     return future.result()
 
 
@@ -112,18 +95,6 @@ def _heap_frozen():
     gc.freeze()
     yield
     gc.unfreeze()
-
-
-@pytest.fixture()
-def ros(fresh_domain):
-    """Yield (context, made nodes); destroy them and shut the context down."""
-    context = rclpy.Context()
-    rclpy.init(context=context, domain_id=fresh_domain)
-    made = []
-    yield context, made
-    for n in made:
-        n.destroy_node()
-    rclpy.try_shutdown(context=context)
 
 
 def _supervisor_rig(context, made, autostart=False, timeout_s=0.5):
@@ -149,9 +120,9 @@ def _since(bench, t):
 def _mark(ex, bench):
     """Return how many commands the bench has once it got all that were sent before."""
     if bench.last_stamp is not None:          # the answer to its last sample has come
-        _spin_until(ex, lambda: any(m.header.stamp == bench.last_stamp
-                                    for _, m in bench.cmds[-5:]), 2.0)
-    _spin(ex, 0.02)                           # and a tick's safe-state repeat, if any
+        spin_until(ex, lambda: any(m.header.stamp == bench.last_stamp
+                                   for _, m in bench.cmds[-5:]), 2.0)
+    spin_for(ex, 0.02)                         # and a tick's safe-state repeat, if any
     return len(bench.cmds)
 
 
@@ -159,45 +130,45 @@ def _after(bench, n):
     return [m for _, m in bench.cmds[n:]]
 
 
-def test_supervisor_transitions_and_the_plant_gets_the_safe_state_unless_active(ros):
-    context, made = ros
+def test_supervisor_transitions_and_the_plant_gets_the_safe_state_unless_active(ros_nodes):
+    context, made = ros_nodes
     ex, sup, bench = _supervisor_rig(context, made)
     assert sup.lifecycle_state == 'unconfigured' and sup.sup.state == 'INACTIVE'
     # unconfigured: no input is taken, and the plant gets the safe state every 10 ms
     t0 = time.monotonic()
-    _spin(ex, 0.3, bench.sample)
+    spin_for(ex, 0.3, bench.sample)
     unconfigured = _since(bench, t0)
     assert len(unconfigured) >= 5 and all(_is_safe(m) for m in unconfigured)
     assert sup.sup._joint_rx_s is None                     # not subscribed yet
-    assert _spin_until(ex, lambda: any(s.name.endswith(': safety') for s in bench.diag), 5.0)
+    assert spin_until(ex, lambda: any(s.name.endswith(': safety') for s in bench.diag), 5.0)
     warn = [s for s in bench.diag if s.name.endswith(': safety')]
     assert warn[-1].level == DiagnosticStatus.WARN and 'unconfigured' in warn[-1].message
     # configure: subscribed, still the safe state (inactive), answering each request safely
     assert sup.trigger_configure() == SUCCESS and sup.lifecycle_state == 'inactive'
     t1 = time.monotonic()
     n1 = _mark(ex, bench)
-    _spin(ex, 0.3, bench.sample)
+    spin_for(ex, 0.3, bench.sample)
     inactive = _after(bench, n1)
     assert len(inactive) >= 20 and all(_is_safe(m) for m in inactive)
     # activate: commands pass
     assert sup.trigger_activate() == SUCCESS and sup.lifecycle_state == 'active'
-    assert _spin_until(ex, lambda: any(m.voltage_v[0] == 3000.0 for m in _since(bench, t1)),
-                       5.0, bench.sample), 'no command passed once active'
+    assert spin_until(ex, lambda: any(m.voltage_v[0] == 3000.0 for m in _since(bench, t1)),
+                      5.0, bench.sample), 'no command passed once active'
     assert sup.sup.state == 'RUNNING'
     # deactivate: the safe state goes out in the transition, then for every later sample
-    _spin(ex, 0.1, bench.sample)
+    spin_for(ex, 0.1, bench.sample)
     # the bench has every command sent so far once it has the answer to its last sample
-    assert _spin_until(ex, lambda: any(m.header.stamp == bench.last_stamp
-                                       for _, m in bench.cmds[-5:]), 5.0)
+    assert spin_until(ex, lambda: any(m.header.stamp == bench.last_stamp
+                                      for _, m in bench.cmds[-5:]), 5.0)
     t_d_ns = sup.get_clock().now().nanoseconds
     n_before = len(bench.cmds)
     last_stamp = _stamp_ns(bench.cmds[-1][1])
     assert sup.trigger_deactivate() == SUCCESS and sup.lifecycle_state == 'inactive'
-    assert _spin_until(ex, lambda: len(bench.cmds) > n_before, 5.0)
+    assert spin_until(ex, lambda: len(bench.cmds) > n_before, 5.0)
     first = bench.cmds[n_before][1]
     assert _is_safe(first), 'the first command after deactivate is not the safe state'
     assert last_stamp <= _stamp_ns(first) <= t_d_ns + int(SAFE_BOUND_S * 1e9)
-    _spin(ex, 0.3, bench.sample)
+    spin_for(ex, 0.3, bench.sample)
     after = [m for _, m in bench.cmds[n_before:]]
     late = [m for m in after if _stamp_ns(m) > t_d_ns + int(SAFE_BOUND_S * 1e9)]
     assert len(late) >= 20 and all(_is_safe(m) for m in late)
@@ -207,56 +178,56 @@ def test_supervisor_transitions_and_the_plant_gets_the_safe_state_unless_active(
     # activate again: it waits for fresh inputs, then commands pass again
     t2 = time.monotonic()
     assert sup.trigger_activate() == SUCCESS
-    assert _spin_until(ex, lambda: any(m.voltage_v[0] == 3000.0 for m in _since(bench, t2)),
-                       5.0, bench.sample), 'no command passed after activating again'
+    assert spin_until(ex, lambda: any(m.voltage_v[0] == 3000.0 for m in _since(bench, t2)),
+                      5.0, bench.sample), 'no command passed after activating again'
     # cleanup: unsubscribed, safe state; configure + activate again works
     assert sup.trigger_deactivate() == SUCCESS and sup.trigger_cleanup() == SUCCESS
     assert sup.lifecycle_state == 'unconfigured'
     n3 = _mark(ex, bench)
-    _spin(ex, 0.2, bench.sample)
+    spin_for(ex, 0.2, bench.sample)
     assert _after(bench, n3) and all(_is_safe(m) for m in _after(bench, n3))
     assert sup.trigger_configure() == SUCCESS and sup.trigger_activate() == SUCCESS
     t4 = time.monotonic()
-    assert _spin_until(ex, lambda: any(m.voltage_v[0] == 3000.0 for m in _since(bench, t4)),
-                       5.0, bench.sample)
+    assert spin_until(ex, lambda: any(m.voltage_v[0] == 3000.0 for m in _since(bench, t4)),
+                      5.0, bench.sample)
     # shutdown from active: the safe state at once, and it stays
-    _spin(ex, 0.05, bench.sample)
+    spin_for(ex, 0.05, bench.sample)
     n_before = _mark(ex, bench)
     assert sup.trigger_shutdown() == SUCCESS and sup.lifecycle_state == 'finalized'
-    _spin(ex, 0.2, bench.sample)
+    spin_for(ex, 0.2, bench.sample)
     assert bench.cmds[n_before:] and all(_is_safe(m) for _, m in bench.cmds[n_before:])
 
 
-def test_a_trip_latches_through_deactivate_and_activate_and_the_reset_service_leaves_it(ros):
-    context, made = ros
+def test_a_trip_latches_through_deactivate_and_activate_and_the_reset_service_leaves_it(ros_nodes):
+    context, made = ros_nodes
     ex, sup, bench = _supervisor_rig(context, made, autostart=True)
     assert sup.lifecycle_state == 'active'
     reset = bench.create_client(Trigger, '/safety_supervisor/reset')
     res = _call(ex, reset, Trigger.Request())
     assert res.success and 'nothing to reset' in res.message
-    _spin(ex, 0.3, bench.sample)
-    _spin(ex, 0.8)                                         # silence: it trips
+    spin_for(ex, 0.3, bench.sample)
+    spin_for(ex, 0.8)                                         # silence: it trips
     assert sup.sup.state == 'TRIPPED'
     res = _call(ex, reset, Trigger.Request())
     assert not res.success and 'no fresh joint state' in res.message
     assert sup.trigger_deactivate() == SUCCESS and sup.trigger_activate() == SUCCESS
     assert sup.sup.state == 'TRIPPED'                      # a transition does not clear it
     n0 = _mark(ex, bench)
-    _spin(ex, 0.2, bench.sample)
+    spin_for(ex, 0.2, bench.sample)
     assert _after(bench, n0) and all(_is_safe(m) for m in _after(bench, n0))
     for _ in range(20):                                    # fresh inputs: the reset works
-        _spin(ex, 0.05, bench.sample)
+        spin_for(ex, 0.05, bench.sample)
         res = _call(ex, reset, Trigger.Request())
         if res.success:
             break
     assert res.success and 'commands pass again' in res.message, res.message
     t1 = time.monotonic()
-    assert _spin_until(ex, lambda: any(m.voltage_v[0] == 3000.0 for m in _since(bench, t1)),
-                       5.0, bench.sample)
+    assert spin_until(ex, lambda: any(m.voltage_v[0] == 3000.0 for m in _since(bench, t1)),
+                      5.0, bench.sample)
 
 
-def test_change_state_over_the_service_and_an_impossible_transition_does_not_kill_it(ros):
-    context, made = ros
+def test_change_state_over_the_service_and_an_impossible_transition_does_not_kill_it(ros_nodes):
+    context, made = ros_nodes
     ex, sup, bench = _supervisor_rig(context, made)
     change = bench.create_client(ChangeState, '/safety_supervisor/change_state')
     get = bench.create_client(GetState, '/safety_supervisor/get_state')
@@ -306,8 +277,8 @@ class _Commander(Node):
                                         (volts, 0.0, int(clutch), 0), (0.0, 0.0)))
 
 
-def test_bridge_configure_fails_without_a_device_says_why_and_works_when_retried(ros):
-    context, made = ros
+def test_bridge_configure_fails_without_a_device_says_why_and_works_when_retried(ros_nodes):
+    context, made = ros_nodes
     port = _free_udp_port()
     bridge = _bridge(context, made, port)
     probe = _Commander(context)
@@ -318,26 +289,26 @@ def test_bridge_configure_fails_without_a_device_says_why_and_works_when_retried
     assert bridge.trigger_configure() == FAILURE
     assert bridge.lifecycle_state == 'unconfigured' and bridge.client is None
     assert f'no device at 127.0.0.1:{port}' in bridge.configure_error
-    assert _spin_until(ex, lambda: any(s.level == DiagnosticStatus.ERROR and 'no device'
-                                       in s.message for s in probe.diag), 5.0)
+    assert spin_until(ex, lambda: any(s.level == DiagnosticStatus.ERROR and 'no device'
+                                      in s.message for s in probe.diag), 5.0)
     with FakeDevice(bind_addr=('127.0.0.1', port), watchdog_s=0.5) as dev:
         assert dev.address[1] == port
         assert bridge.trigger_configure() == SUCCESS          # retried: the device answers
         assert bridge.lifecycle_state == 'inactive' and bridge.configure_error is None
         # inactive: samples are published, commands are not forwarded
         n = len(probe.theta)
-        assert _spin_until(ex, lambda: len(probe.theta) > n + 50, 10.0, probe.command)
+        assert spin_until(ex, lambda: len(probe.theta) > n + 50, 10.0, probe.command)
         assert bridge.n_dropped_inactive > 0 and dev.applied[0] == 0.0
         probe.diag.clear()
-        assert _spin_until(ex, lambda: any(s.level == DiagnosticStatus.WARN and 'inactive'
-                                           in s.message for s in probe.diag), 5.0)
+        assert spin_until(ex, lambda: any(s.level == DiagnosticStatus.WARN and 'inactive'
+                                          in s.message for s in probe.diag), 5.0)
         # active: forwarded (the device applies the voltage), diagnostics OK with the latency
         assert bridge.trigger_activate() == SUCCESS
-        assert _spin_until(ex, lambda: dev.applied[0] == 2000.0, 10.0, probe.command), \
+        assert spin_until(ex, lambda: dev.applied[0] == 2000.0, 10.0, probe.command), \
             f'the device did not apply the command: {dev.applied}'
         probe.diag.clear()
-        assert _spin_until(ex, lambda: any(s.level == DiagnosticStatus.OK
-                                           for s in probe.diag), 5.0, probe.command)
+        assert spin_until(ex, lambda: any(s.level == DiagnosticStatus.OK
+                                          for s in probe.diag), 5.0, probe.command)
         ok = [s for s in probe.diag if s.level == DiagnosticStatus.OK][-1]
         values = {kv.key: kv.value for kv in ok.values}
         assert values['link'] == 'up' and values['lifecycle_state'] == 'active'
@@ -345,23 +316,23 @@ def test_bridge_configure_fails_without_a_device_says_why_and_works_when_retried
         assert float(values['loss']) >= 0.0 and values['status'] == ''
         # deactivate: one safe COMMAND at once; later commands are dropped
         assert bridge.trigger_deactivate() == SUCCESS
-        assert _spin_until(ex, lambda: dev.applied[0] == 0.0, 5.0, probe.command), \
+        assert spin_until(ex, lambda: dev.applied[0] == 0.0, 5.0, probe.command), \
             f'the device still applies {dev.applied} after deactivate'
-        _spin(ex, 0.1, probe.command)
+        spin_for(ex, 0.1, probe.command)
         assert dev.applied[0] == 0.0
         assert bridge.trigger_cleanup() == SUCCESS and bridge.client is None
     # a link that goes down while configured is an ERROR on /diagnostics
     with FakeDevice(bind_addr=('127.0.0.1', port), watchdog_s=0.5) as dev:
         assert bridge.trigger_configure() == SUCCESS
     probe.diag.clear()
-    assert _spin_until(ex, lambda: any(s.level == DiagnosticStatus.ERROR and 'link down'
-                                       in s.message for s in probe.diag), 5.0)
+    assert spin_until(ex, lambda: any(s.level == DiagnosticStatus.ERROR and 'link down'
+                                      in s.message for s in probe.diag), 5.0)
     for n in (bridge, probe):
         ex.remove_node(n)
 
 
-def test_composed_bringup_drives_the_transitions_and_retries_a_failed_configure(ros):
-    context, made = ros
+def test_composed_bringup_drives_the_transitions_and_retries_a_failed_configure(ros_nodes):
+    context, made = ros_nodes
     port = _free_udp_port()
     specs = bringup.parse_graph({'nodes': [
         {'executable': 'hardware_bridge', 'parameters': {'device_port': port,
@@ -384,8 +355,8 @@ def test_composed_bringup_drives_the_transitions_and_retries_a_failed_configure(
     assert sup.lifecycle_state == 'finalized'
 
 
-def test_trainer_retrain_service_answers_the_refusal_reason(ros):
-    context, made = ros
+def test_trainer_retrain_service_answers_the_refusal_reason(ros_nodes):
+    context, made = ros_nodes
     trainer = Trainer(context=context, parameter_overrides=[
         Parameter('target_node', value='')])
     client = Node('client', context=context)

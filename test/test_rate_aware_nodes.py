@@ -15,8 +15,8 @@
 """The reference's velocity and the rate-aware feedforward node, over the real rclpy."""
 
 import json
-import time
 
+from conftest import spin_until
 from hasel_ssm_ros import interfaces as itf
 from hasel_ssm_ros.model.rate_aware import RateAwareModel
 from hasel_ssm_ros.model.slow_manifold import SlowManifold
@@ -26,26 +26,9 @@ from hasel_ssm_ros.nodes.reference import Reference
 from hasel_ssm_ros.nodes.trainer import Trainer
 import numpy as np
 import pytest
-import rclpy
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
-
-
-@pytest.fixture()
-def ros(fresh_domain):
-    """Initialise rclpy on a domain of its own for one test."""
-    context = rclpy.Context()
-    rclpy.init(context=context, domain_id=fresh_domain)
-    yield context
-    rclpy.try_shutdown(context=context)
-
-
-def _spin_until(ex, done, timeout_s=3.0):
-    t_end = time.monotonic() + timeout_s
-    while time.monotonic() < t_end and not done():
-        ex.spin_once(timeout_sec=0.001)
-    return done()
 
 
 class Player(Node):
@@ -80,9 +63,9 @@ def test_reference_publishes_its_rate_equal_to_the_difference_of_its_positions(r
     ex.add_node(ref)
     ex.add_node(player)
     msgs = player.out[itf.TOPIC_REFERENCE]
-    assert _spin_until(ex, lambda: ref.finished and len(msgs) > 40, 10.0), len(msgs)
+    assert spin_until(ex, lambda: ref.finished and len(msgs) > 40, 10.0), len(msgs)
     held = len(msgs)
-    assert _spin_until(ex, lambda: len(msgs) > held + 2)       # messages after the end
+    assert spin_until(ex, lambda: len(msgs) > held + 2)       # messages after the end
     theta = np.array(ref.theta_d)
     fd = np.gradient(theta, 1.0 / rate_hz)
     scale = np.max(np.abs(fd))
@@ -111,17 +94,17 @@ def test_feedforward_with_a_rate_aware_model_uses_the_reference_velocity(ros):
     ex.add_node(ff)
     ex.add_node(player)
     out = player.out[itf.TOPIC_FEEDFORWARD]
-    _spin_until(ex, lambda: player.js.get_subscription_count() >= 1
-                and player.ref.get_subscription_count() >= 1, 2.0)
+    spin_until(ex, lambda: player.js.get_subscription_count() >= 1
+               and player.ref.get_subscription_count() >= 1, 2.0)
 
     def answer(position, velocity):
         player.ref.publish(joint_state(player.stamp(), ['elbow'], position, velocity))
-        _spin_until(ex, lambda: ff._reference is not None
-                    and ff._reference[0] == position[0]
-                    and ff._reference[1] == (velocity[0] if velocity else 0.0))
+        spin_until(ex, lambda: ff._reference is not None
+                   and ff._reference[0] == position[0]
+                   and ff._reference[1] == (velocity[0] if velocity else 0.0))
         n = len(out)
         player.js.publish(joint_state(player.stamp(), ['elbow'], [0.0]))
-        assert _spin_until(ex, lambda: len(out) > n)
+        assert spin_until(ex, lambda: len(out) > n)
         return out[-1].v_ff_v
 
     assert answer([0.1], [0.5]) == pytest.approx(2000.0)     # g^-1(0.1 + 0.2 * 0.5)
@@ -130,7 +113,7 @@ def test_feedforward_with_a_rate_aware_model_uses_the_reference_velocity(ros):
     # a non-finite velocity is refused and counted; the last good reference stays
     before = ff.reject.total
     player.ref.publish(joint_state(player.stamp(), ['elbow'], [0.3], [float('nan')]))
-    assert _spin_until(ex, lambda: ff.reject.total > before)
+    assert spin_until(ex, lambda: ff.reject.total > before)
     assert ff._reference == (0.1, 0.0)
     # a bad rate-aware model is refused as a whole: the one in force stays
     bad = dict(model.to_dict(), tau_coefficients=[-1.0])

@@ -14,9 +14,9 @@
 
 """The ``reference`` node follows a planner's ``trajectory_msgs/JointTrajectory`` (real rclpy)."""
 
-import time
 
 from builtin_interfaces.msg import Duration
+from conftest import spin_until
 from hasel_ssm_ros import interfaces as itf
 from hasel_ssm_ros.nodes.common import CONTROL_QOS, make_executor
 from hasel_ssm_ros.nodes.reference import Reference
@@ -29,15 +29,6 @@ from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 RATE_HZ = 200.0
-
-
-@pytest.fixture()
-def ros(fresh_domain):
-    """Initialise rclpy on a domain of its own for one test."""
-    context = rclpy.Context()
-    rclpy.init(context=context, domain_id=fresh_domain)
-    yield context
-    rclpy.try_shutdown(context=context)
 
 
 class Planner(Node):
@@ -62,13 +53,6 @@ class Planner(Node):
         self.pub.publish(msg)
 
 
-def _spin_until(ex, done, timeout_s=10.0):
-    t_end = time.monotonic() + timeout_s
-    while time.monotonic() < t_end and not done():
-        ex.spin_once(timeout_sec=0.005)
-    return done()
-
-
 def _graph(ros, **params):
     ref = Reference(context=ros, parameter_overrides=[
         Parameter('rate_hz', value=RATE_HZ), Parameter('kind', value='hold'),
@@ -77,8 +61,8 @@ def _graph(ros, **params):
     ex = make_executor(ros)
     ex.add_node(ref)
     ex.add_node(planner)
-    assert _spin_until(ex, lambda: ref.count_publishers(itf.TOPIC_TRAJECTORY) >= 1
-                       and len(planner.refs) >= 5)
+    assert spin_until(ex, lambda: ref.count_publishers(itf.TOPIC_TRAJECTORY) >= 1
+                      and len(planner.refs) >= 5)
     return ref, planner, ex
 
 
@@ -95,11 +79,11 @@ def test_the_reference_follows_a_trajectory_of_its_joint_with_its_rate_and_holds
         # the wrist's column is ignored; velocities given: cubic Hermite through them
         planner.send(['wrist', 'elbow'], [(0.3, [9.0, 0.4], [0.0, 1.0]),
                                           (0.6, [9.0, -0.2], [0.0, 0.0])])
-        assert _spin_until(ex, lambda: ref.n_trajectories == 1)
+        assert spin_until(ex, lambda: ref.n_trajectories == 1)
         path = ref.follower.path
         mark = len(planner.refs)
-        assert _spin_until(ex, lambda: itf.stamp_of(planner.refs[-1]) * 1e-9
-                           > ref._t0.nanoseconds * 1e-9 + path.end_s + 0.2)
+        assert spin_until(ex, lambda: itf.stamp_of(planner.refs[-1]) * 1e-9
+                          > ref._t0.nanoseconds * 1e-9 + path.end_s + 0.2)
         got = planner.refs[mark:]
         t = np.array([(itf.stamp_of(m) - ref._t0.nanoseconds) * 1e-9 for m in got])
         theta = np.array([m.position[0] for m in got])
@@ -126,7 +110,7 @@ def test_bad_trajectories_are_refused_with_the_reason_and_the_running_motion_goe
     ref, planner, ex = _graph(ros)
     try:
         planner.send(['elbow'], [(1.0, [0.5], [])])
-        assert _spin_until(ex, lambda: ref.n_trajectories == 1)
+        assert spin_until(ex, lambda: ref.n_trajectories == 1)
         path = ref.follower.path
         bad = [
             (['wrist'], [(0.5, [0.1], [])], "do not include 'elbow'"),
@@ -137,17 +121,17 @@ def test_bad_trajectories_are_refused_with_the_reason_and_the_running_motion_goe
         ]
         for k, (names, points, why) in enumerate(bad, start=1):
             planner.send(names, points)
-            assert _spin_until(ex, lambda: ref.n_refused == k), why
+            assert spin_until(ex, lambda: ref.n_refused == k), why
             assert why in ref.last_refusal, ref.last_refusal
             assert ref.follower.path is path                 # the running one goes on
         mark = len(planner.refs)
-        assert _spin_until(ex, lambda: len(planner.refs) > mark + 10)
+        assert spin_until(ex, lambda: len(planner.refs) > mark + 10)
         for m in planner.refs[mark:]:
             t = (itf.stamp_of(m) - ref._t0.nanoseconds) * 1e-9
             assert m.position[0] == pytest.approx(path.sample(t)[0], abs=1e-12)
         # a new good one replaces it at once (stamp 0), from the state it was in
         planner.send(['elbow'], [(0.2, [-0.3], [])])
-        assert _spin_until(ex, lambda: ref.n_trajectories == 2)
+        assert spin_until(ex, lambda: ref.n_trajectories == 2)
         new = ref.follower.path
         assert new is not path and new.sample(new.t_s[0]) == pytest.approx(
             path.sample(new.t_s[0]))
@@ -160,15 +144,15 @@ def test_a_stamped_trajectory_waits_for_its_start_on_the_node_clock(ros):
     ref, planner, ex = _graph(ros, theta_max_rad=0.5)
     try:
         planner.send(['elbow'], [(0.2, [0.6], [])])              # beyond the bound set here
-        assert _spin_until(ex, lambda: ref.n_refused == 1)
+        assert spin_until(ex, lambda: ref.n_refused == 1)
         start = ref.get_clock().now().nanoseconds + 500_000_000
         stamp = rclpy.time.Time(nanoseconds=start).to_msg()
         planner.send(['elbow'], [(0.2, [0.45], [])], stamp=stamp)
-        assert _spin_until(ex, lambda: ref.n_trajectories == 1)
+        assert spin_until(ex, lambda: ref.n_trajectories == 1)
         assert ref.follower.pending is not None and ref.follower.path is None
-        assert _spin_until(ex, lambda: ref.follower.path is not None)
+        assert spin_until(ex, lambda: ref.follower.path is not None)
         mark = len(planner.refs)
-        assert _spin_until(ex, lambda: planner.refs[-1].position[0] == pytest.approx(0.45))
+        assert spin_until(ex, lambda: planner.refs[-1].position[0] == pytest.approx(0.45))
         first = [m for m in planner.refs[:mark] if m.position[0] != pytest.approx(0.1)]
         assert all(itf.stamp_of(m) >= start for m in first)     # nothing moved before it
     finally:

@@ -25,8 +25,8 @@ import importlib
 import os
 import subprocess
 import sys
-import time
 
+from conftest import spin_until
 from hasel_ssm_ros.bringup import NODES
 from hasel_ssm_ros.nodes.common import make_executor, RENAMED_PARAMETERS
 from hasel_ssm_ros.nodes.pi_feedback import PiFeedback
@@ -110,13 +110,6 @@ def test_the_old_name_and_the_new_one_together_are_still_refused(context, tmp_pa
             Parameter('voltage_max_v', value=6000.0), Parameter('V_max_V', value=6000.0)])
 
 
-def _spin_until(ex, done, timeout_s=10.0):
-    end = time.monotonic() + timeout_s
-    while not done() and time.monotonic() < end:
-        ex.spin_once(timeout_sec=0.05)
-    return done()
-
-
 def test_set_parameters_services_refuse_an_old_name_naming_the_new_one(context):
     pi = PiFeedback(context=context, parameter_overrides=[Parameter('mode', value='fb'),
                                                           Parameter('kp', value=100.0)])
@@ -128,12 +121,12 @@ def test_set_parameters_services_refuse_an_old_name_naming_the_new_one(context):
         one = client_node.create_client(SetParameters, '/pi_feedback/set_parameters')
         atomic = client_node.create_client(SetParametersAtomically,
                                            '/pi_feedback/set_parameters_atomically')
-        assert _spin_until(ex, lambda: one.service_is_ready() and atomic.service_is_ready())
+        assert spin_until(ex, lambda: one.service_is_ready() and atomic.service_is_ready())
         req = SetParameters.Request(parameters=[
             Parameter('kp_V_per_rad', value=5.0).to_parameter_msg(),
             Parameter('ki', value=7.0).to_parameter_msg()])
         future = one.call_async(req)
-        assert _spin_until(ex, future.done)
+        assert spin_until(ex, future.done)
         old, new = future.result().results
         assert not old.successful
         assert 'parameter kp_V_per_rad was renamed to kp' in old.reason, old.reason
@@ -142,7 +135,7 @@ def test_set_parameters_services_refuse_an_old_name_naming_the_new_one(context):
             Parameter('kp', value=9.0).to_parameter_msg(),
             Parameter('dV_max_V', value=5.0).to_parameter_msg()])
         future = atomic.call_async(req)
-        assert _spin_until(ex, future.done)
+        assert spin_until(ex, future.done)
         result = future.result().result
         assert not result.successful
         assert 'dV_max_V was renamed to voltage_step_max_v' in result.reason, result.reason

@@ -20,8 +20,8 @@ Issue 9: a second publisher on ``muscle_command`` drove the plant (finding 6), a
 interlocks, its second-publisher check and every node's one decoder per topic are tried.
 """
 
-import time
 
+from conftest import spin_until
 from hasel_ssm_interfaces.msg import FeedforwardState, MuscleCommand, PlantFault
 from hasel_ssm_ros import interfaces as itf
 from hasel_ssm_ros.nodes.common import (CONTROL_QOS, feedforward_state, joint_state,
@@ -31,22 +31,12 @@ from hasel_ssm_ros.nodes.feedforward import Feedforward
 from hasel_ssm_ros.nodes.joint_sim import JointSim
 from hasel_ssm_ros.nodes.pi_feedback import PiFeedback
 import pytest
-import rclpy
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 
 NAMES = list(itf.side_names(itf.DEFAULT_JOINT_NAME))
 SAFE = (0.0, 0.0, 0, 0)
-
-
-@pytest.fixture()
-def ros(fresh_domain):
-    """Initialise rclpy on a domain of its own for one test."""
-    context = rclpy.Context()
-    rclpy.init(context=context, domain_id=fresh_domain)
-    yield context
-    rclpy.try_shutdown(context=context)
 
 
 class Commander(Node):
@@ -62,15 +52,6 @@ class Commander(Node):
     def command(self, v_r, v_l, c_r, c_l):
         self.pub.publish(muscle_command(self.get_clock().now().to_msg(), NAMES,
                                         (v_r, v_l, c_r, c_l), (1.0, 0.0)))
-
-
-def _spin_until(ex, done, timeout_s=3.0, each=None):
-    t_end = time.monotonic() + timeout_s
-    while time.monotonic() < t_end and not done():
-        if each is not None:
-            each()
-        ex.spin_once(timeout_sec=0.001)
-    return done()
 
 
 def _rig(ros, *nodes):
@@ -97,15 +78,15 @@ def test_the_plant_refuses_what_no_supervisor_sends_and_reports_it(ros, command,
     cmd = Commander(ros)
     ex = _rig(ros, sim, cmd)
     on = (3000.0, 0.0, 1, 0)
-    assert _spin_until(ex, lambda: sim._command == on, each=lambda: cmd.command(*on))
-    assert _spin_until(ex, lambda: cmd.faults, each=lambda: cmd.command(*command))
+    assert spin_until(ex, lambda: sim._command == on, each=lambda: cmd.command(*on))
+    assert spin_until(ex, lambda: cmd.faults, each=lambda: cmd.command(*command))
     assert sim._command == SAFE and sim.n_interlock > 0
     assert cmd.faults[0].startswith(fault), cmd.faults
     n_faults = len(cmd.faults)
-    _spin_until(ex, lambda: False, timeout_s=0.3, each=lambda: cmd.command(*command))
+    spin_until(ex, lambda: False, timeout_s=0.3, each=lambda: cmd.command(*command))
     assert sim._command == SAFE                              # it holds while they come
     assert 1 < len(cmd.faults) - n_faults + 1 <= 5           # reported every 100 ms
-    assert _spin_until(ex, lambda: sim._command == on, each=lambda: cmd.command(*on))
+    assert spin_until(ex, lambda: sim._command == on, each=lambda: cmd.command(*on))
     _teardown(ex, sim, cmd)
 
 
@@ -115,17 +96,17 @@ def test_the_plant_refuses_every_command_while_a_second_publisher_is_on_the_topi
     good = Commander(ros, 'safety_supervisor')
     ex = _rig(ros, sim, good)
     on = (3000.0, 0.0, 1, 0)
-    assert _spin_until(ex, lambda: sim._command == on, each=lambda: good.command(*on))
+    assert spin_until(ex, lambda: sim._command == on, each=lambda: good.command(*on))
     rogue = Commander(ros, 'rogue')
     ex.add_node(rogue)
-    assert _spin_until(ex, lambda: good.faults, each=lambda: good.command(*on))
+    assert spin_until(ex, lambda: good.faults, each=lambda: good.command(*on))
     assert sim._command == SAFE
     assert good.faults[0].startswith('SECOND_PUBLISHER: 2 publishers on muscle_command')
-    _spin_until(ex, lambda: False, timeout_s=0.2, each=lambda: rogue.command(2000.0, 0, 1, 0))
+    spin_until(ex, lambda: False, timeout_s=0.2, each=lambda: rogue.command(2000.0, 0, 1, 0))
     assert sim._command == SAFE                              # the rogue's commands too
     ex.remove_node(rogue)
     rogue.destroy_node()                                     # the rogue leaves
-    assert _spin_until(ex, lambda: sim._command == on, each=lambda: good.command(*on))
+    assert spin_until(ex, lambda: sim._command == on, each=lambda: good.command(*on))
     _teardown(ex, sim, good)
 
 
@@ -163,23 +144,23 @@ def test_every_node_ignores_and_counts_joint_states_that_are_not_its_joints(ros)
     player = Player(ros)
     nodes = (ff, exc, pi, player)
     ex = _rig(ros, *nodes)
-    _spin_until(ex, lambda: ff.count_subscribers(itf.TOPIC_JOINT_STATES) >= 3, 2.0)
+    spin_until(ex, lambda: ff.count_subscribers(itf.TOPIC_JOINT_STATES) >= 3, 2.0)
     player.ref.publish(joint_state(player.stamp(), ['elbow'], [0.1]))
-    _spin_until(ex, lambda: ff._reference is not None)
+    spin_until(ex, lambda: ff._reference is not None)
     for names, position in BAD_JOINT_STATES:
         player.js.publish(joint_state(player.stamp(), names, position))
     player.ff.publish(feedforward_state(player.stamp(), 'knee', 'rad', 0.1, 0.0, 100.0, ''))
     bad = len(BAD_JOINT_STATES)
-    assert _spin_until(ex, lambda: ff.reject.total == bad and exc.reject.total == bad
-                       and pi.reject.total == bad + 1)
-    _spin_until(ex, lambda: False, timeout_s=0.2)
+    assert spin_until(ex, lambda: ff.reject.total == bad and exc.reject.total == bad
+                      and pi.reject.total == bad + 1)
+    spin_until(ex, lambda: False, timeout_s=0.2)
     answered = [m for m in player.out[itf.TOPIC_FEEDFORWARD] if m.joint_name != 'knee']
     assert answered == []                                    # nothing answered them
     assert player.out[itf.TOPIC_EXCITATION] == []
     assert pi._theta is None                                 # the filter never saw them
     player.js.publish(joint_state(player.stamp(), ['elbow'], [0.1]))   # a good one is answered
-    assert _spin_until(ex, lambda: player.out[itf.TOPIC_FEEDFORWARD]
-                       and player.out[itf.TOPIC_EXCITATION])
+    assert spin_until(ex, lambda: player.out[itf.TOPIC_FEEDFORWARD]
+                      and player.out[itf.TOPIC_EXCITATION])
     _teardown(ex, *nodes)
 
 
@@ -210,10 +191,10 @@ def test_a_flood_of_distinct_bad_messages_is_counted_in_a_bounded_table(ros):
     ff = Feedforward(context=ros)
     player = Player(ros)
     ex = _rig(ros, ff, player)
-    _spin_until(ex, lambda: player.js.get_subscription_count() >= 1, 2.0)
+    spin_until(ex, lambda: player.js.get_subscription_count() >= 1, 2.0)
     for k in range(300):
         player.js.publish(joint_state(player.stamp(), [f'joint_{k}'], [0.1]))
         ex.spin_once(timeout_sec=0.0)
-    assert _spin_until(ex, lambda: ff.reject.total == 300, 5.0), ff.reject.total
+    assert spin_until(ex, lambda: ff.reject.total == 300, 5.0), ff.reject.total
     assert len(ff.reject.counts) <= 33 and 'joint_states: other reasons' in ff.reject.counts
     _teardown(ex, ff, player)

@@ -43,7 +43,6 @@ from hasel_ssm_ros.nodes.reference import Reference
 from hasel_ssm_ros.nodes.safety_supervisor import SafetySupervisor
 import numpy as np
 import pytest
-import rclpy
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
@@ -83,18 +82,6 @@ class StandInMuscle:
 
     def reset(self):
         self.stroke_m = 0.0
-
-
-@pytest.fixture()
-def ros(fresh_domain):
-    """Initialise rclpy on an isolated domain; yield (context, the nodes to destroy)."""
-    context = rclpy.Context()
-    rclpy.init(context=context, domain_id=fresh_domain)
-    nodes = []
-    yield context, nodes
-    for n in nodes:
-        n.destroy_node()
-    rclpy.try_shutdown(context=context)
 
 
 class Bench(Node):
@@ -150,8 +137,8 @@ def _connected(bench, node_pub_topics):
     return lambda: all(bench.count_subscribers(t) >= 1 for t in node_pub_topics)
 
 
-def test_the_scheduler_sums_ff_and_fb_of_one_stamp_into_one_muscle(ros):
-    context, nodes = ros
+def test_the_scheduler_sums_ff_and_fb_of_one_stamp_into_one_muscle(ros_nodes):
+    context, nodes = ros_nodes
     sched = ClutchSchedulerNode(context=context, parameter_overrides=_layout(mode='ff+fb'))
     bench = Bench(context, listen=(itf.TOPIC_MUSCLE_REQUEST,))
     nodes += [sched, bench]
@@ -181,8 +168,8 @@ def test_the_scheduler_sums_ff_and_fb_of_one_stamp_into_one_muscle(ros):
     assert [m.header.stamp for m in got] == [stamp for stamp, _ in sent]
 
 
-def test_the_supervisor_clamps_slews_trips_on_the_stroke_and_sends_voltage_0(ros):
-    context, nodes = ros
+def test_the_supervisor_clamps_slews_trips_on_the_stroke_and_sends_voltage_0(ros_nodes):
+    context, nodes = ros_nodes
     sup = SafetySupervisor(context=context, parameter_overrides=_layout(
         voltage_step_max_v=1000.0, voltage_min_v=0.0, joint_state_timeout_s=0.5,
         command_timeout_s=0.5,
@@ -229,8 +216,8 @@ def test_the_supervisor_clamps_slews_trips_on_the_stroke_and_sends_voltage_0(ros
             not msg.clutch_engaged
 
 
-def test_the_supervisor_trips_on_a_stroke_outside_its_bounds_in_m(ros):
-    context, nodes = ros
+def test_the_supervisor_trips_on_a_stroke_outside_its_bounds_in_m(ros_nodes):
+    context, nodes = ros_nodes
     sup = SafetySupervisor(context=context, parameter_overrides=_layout(
         s_min_m=-0.001, s_max_m=0.012, max_step_m=0.05, joint_state_timeout_s=0.2,
         command_timeout_s=0.2, limits_peer=''))
@@ -252,8 +239,8 @@ def test_the_supervisor_trips_on_a_stroke_outside_its_bounds_in_m(ros):
     assert sup.sup.trip_reason == 'stroke 0.020000 m outside [-0.001, 0.012]'
 
 
-def test_pi_feedback_takes_kp_ki_in_the_unit_and_range_of_its_output_unit(ros):
-    context, nodes = ros
+def test_pi_feedback_takes_kp_ki_in_the_unit_and_range_of_its_output_unit(ros_nodes):
+    context, nodes = ros_nodes
     # kp 1e9 V/m is in the stroke's range [0, 1e10], 1e9 V/rad is outside [0, 1e8]
     with pytest.raises(ValueError) as err:
         PiFeedback(context=context, parameter_overrides=_layout(
@@ -294,8 +281,8 @@ def test_pi_feedback_takes_kp_ki_in_the_unit_and_range_of_its_output_unit(ros):
     assert 200.0 <= v_fb < 210.0           # k_p e = 2e5 V/m * 1 mm, plus a little integral
 
 
-def test_feedforward_refuses_a_model_of_the_other_unit_or_a_signed_range(ros):
-    context, nodes = ros
+def test_feedforward_refuses_a_model_of_the_other_unit_or_a_signed_range(ros_nodes):
+    context, nodes = ros_nodes
     with pytest.raises(ValueError) as err:
         Feedforward(context=context, parameter_overrides=_layout(model=_model_json(unit='rad')))
     msg = str(err.value)
@@ -312,8 +299,8 @@ def test_feedforward_refuses_a_model_of_the_other_unit_or_a_signed_range(ros):
     assert ff.stage.compute(-0.01) == pytest.approx(0.0)
 
 
-def test_the_reference_plays_a_stroke_around_its_offset_in_m(ros):
-    context, nodes = ros
+def test_the_reference_plays_a_stroke_around_its_offset_in_m(ros_nodes):
+    context, nodes = ros_nodes
     ref = Reference(context=context, parameter_overrides=_layout(kind='sine', duration_s=10.0,
                                                                  frequency_hz=1.0))
     nodes.append(ref)
@@ -326,8 +313,8 @@ def test_the_reference_plays_a_stroke_around_its_offset_in_m(ros):
     assert max(joint.theta_d) == pytest.approx(np.radians(30.0))     # rad: unchanged
 
 
-def test_the_excitation_of_a_single_muscle_is_one_sided(ros):
-    context, nodes = ros
+def test_the_excitation_of_a_single_muscle_is_one_sided(ros_nodes):
+    context, nodes = ros_nodes
     one = Excitation(context=context, parameter_overrides=_layout(duration_s=60.0, seed=2))
     two = Excitation(context=context, parameter_overrides=[
         Parameter('duration_s', value=60.0), Parameter('seed', value=2)])
@@ -336,8 +323,8 @@ def test_the_excitation_of_a_single_muscle_is_one_sided(ros):
     assert min(two.u) < -6000.0 and max(two.u) > 6000.0      # the joint: signed
 
 
-def test_joint_sim_drives_its_single_muscle_with_the_one_voltage(ros, monkeypatch):
-    context, nodes = ros
+def test_joint_sim_drives_its_single_muscle_with_the_one_voltage(ros_nodes, monkeypatch):
+    context, nodes = ros_nodes
     made = []
 
     def make(muscles, T_s_s, seed, *args):
@@ -361,8 +348,8 @@ def test_joint_sim_drives_its_single_muscle_with_the_one_voltage(ros, monkeypatc
     assert sim._command == (0.0, 0.0, 0, 0)
 
 
-def test_the_hardware_bridge_refuses_the_single_layout_in_one_line(ros):
-    context, _ = ros
+def test_the_hardware_bridge_refuses_the_single_layout_in_one_line(ros_nodes):
+    context, _ = ros_nodes
     with pytest.raises(ValueError) as err:
         HardwareBridge(context=context, parameter_overrides=_layout())
     msg = str(err.value)
@@ -390,8 +377,8 @@ def test_start_up_refusals_of_the_single_layout_are_one_line_and_status_2(fresh_
             assert w in lines[0], (exe, w, lines[0])
 
 
-def test_a_composed_single_muscle_graph_closes_the_loop_and_tracks(ros, monkeypatch):
-    context, nodes = ros
+def test_a_composed_single_muscle_graph_closes_the_loop_and_tracks(ros_nodes, monkeypatch):
+    context, nodes = ros_nodes
     plants = []
 
     def make(muscles, T_s_s, seed, *args):
@@ -429,8 +416,8 @@ def test_a_composed_single_muscle_graph_closes_the_loop_and_tracks(ros, monkeypa
     assert float(np.sqrt(np.mean(err ** 2))) < 0.0003        # ... within 0.3 mm RMS
 
 
-def test_the_recorder_writes_a_one_muscle_command_as_decoded(ros, tmp_path):
-    context, _ = ros
+def test_the_recorder_writes_a_one_muscle_command_as_decoded(ros_nodes, tmp_path):
+    context, _ = ros_nodes
     rec = Recorder(context=context, parameter_overrides=[
         Parameter('bag', value=str(tmp_path / 'bag')), Parameter('mode', value='ff+fb')])
     stamp = 1_000_000_000
