@@ -275,7 +275,8 @@ def parse_joints(text) -> List[str]:
     return joints
 
 
-def joint_model_files(joints: List[str], model_params) -> Dict[str, Optional[str]]:
+def joint_model_files(joints: List[str], model_params,
+                      what: str = 'model params') -> Dict[str, Optional[str]]:
     """
     Return each joint's trainer params file (absolute), or None for every joint.
 
@@ -288,6 +289,8 @@ def joint_model_files(joints: List[str], model_params) -> Dict[str, Optional[str
         joint.  Files (a list, or a YAML flow list as text): one per joint, in the joints'
         order; a single file therefore only for a single joint (another joint would
         silently get the first one's model).
+    what : str
+        What the files are, for the messages (the launch file's ``hardware params`` too).
 
     Raises
     ------
@@ -301,24 +304,24 @@ def joint_model_files(joints: List[str], model_params) -> Dict[str, Optional[str
         try:
             paths = (yaml.safe_load(text) if text.startswith('[') else [text]) if text else []
         except yaml.YAMLError:
-            raise GraphError(f'model params {model_params!r} is not a list like [a.yaml, '
+            raise GraphError(f'{what} {model_params!r} is not a list like [a.yaml, '
                              'b.yaml]') from None
     if not isinstance(paths, list):
-        raise GraphError(f'model params {model_params!r} is not a file, directory or list')
+        raise GraphError(f'{what} {model_params!r} is not a file, directory or list')
     paths = [str(p) for p in paths]
     if not paths:
         return dict.fromkeys(joints)
     if len(paths) == 1 and os.path.isdir(paths[0]):
         files = {j: os.path.join(paths[0], f'{j}.yaml') for j in joints}
     elif len(paths) != len(joints):
-        raise GraphError(f'{len(paths)} model params files for {len(joints)} joints {joints} '
+        raise GraphError(f'{len(paths)} {what} files for {len(joints)} joints {joints} '
                          '(give one per joint, in their order, or a directory of '
                          '<joint>.yaml)')
     else:
         files = dict(zip(joints, paths))
     for joint, path in files.items():
         if not os.path.isfile(path):
-            raise GraphError(f'model params of joint {joint!r}: {path} does not exist')
+            raise GraphError(f'{what} of joint {joint!r}: {path} does not exist')
     return {joint: os.path.abspath(path) for joint, path in files.items()}
 
 

@@ -24,16 +24,22 @@ writes (needed for ff and ff+fb); ``gains_params`` an optional params YAML for p
 ``params_file`` (optional) is given to every node first: a ``/**:`` section there (the shared
 limits, see config/nodes.yaml) is the same in all of them.  Keep node-name sections out of it:
 they would beat the launch's own parameter dicts (rcl precedence).
-``safety_supervisor`` is a managed node (``launch_ros`` ``LifecycleNode``, ``autostart:
-false``): the launch emits *configure* when it starts and *activate* when it reaches
-*inactive*; until then it sends the plant the safe state.
+``plant`` is sim (``joint_sim``, the default) or hardware (``hardware_bridge`` to the rig's DAQ
+instead; ``hardware_params`` is a params YAML for it: ``device_host``, ``device_port``, ...).
+``safety_supervisor`` and ``hardware_bridge`` are managed nodes (``launch_ros``
+``LifecycleNode``, ``autostart: false``): the launch emits *configure* when each starts and
+*activate* when it reaches *inactive*; until then the supervisor sends the plant the safe
+state, and the bridge (configure opens the socket and waits for the device's hello) sends the
+device nothing.
 The same graph can be started without ``launch`` by ``bringup`` (see config/sim_graph.yaml).
 
 Many joints: ``joints:=[elbow, wrist]`` starts the graph once per joint, under the namespace
 ``<joint>`` (inside ``namespace`` when that is set), with ``joint_name`` set to the joint;
 ``model_params`` is then a directory holding the trainer's ``<joint>.yaml`` for every joint or
 a list ``[elbow.yaml, wrist.yaml]`` in the joints' order (the trainer writes
-``/**/feedforward:``, which applies under any namespace).  ``bringup --joints`` does the same.
+``/**/feedforward:``, which applies under any namespace); with ``plant:=hardware``,
+``hardware_params`` is likewise a directory of ``<joint>.yaml`` or a list, one device per joint.
+``bringup --joints`` does the same for the simulated joint.
 """
 
 from hasel_ssm_ros.bringup import joint_model_files, parse_joints
@@ -65,21 +71,40 @@ def _nodes(context):
     model = LaunchConfiguration('model_params').perform(context)
     gains = LaunchConfiguration('gains_params').perform(context)
     shared = LaunchConfiguration('params_file').perform(context)
+    plant = LaunchConfiguration('plant').perform(context)
+    if plant not in PLANTS:
+        raise ValueError(f'plant:={plant!r}: expected one of {", ".join(PLANTS)}')
+    hardware = LaunchConfiguration('hardware_params').perform(context)
     first = [shared] if shared else []
     joints = parse_joints(LaunchConfiguration('joints').perform(context))
     if not joints:
-        return _joint_nodes(mode, ns, model, gains, first)
+        return _joint_nodes(mode, ns, model, gains, first, _plant(plant, hardware))
     models = joint_model_files(joints, model)
+    devices = joint_model_files(joints, hardware, what='hardware params')
     nodes = []
     for joint in joints:
         nodes += _joint_nodes(mode, f'{ns.rstrip("/")}/{joint}' if ns else joint,
-                              models[joint] or '', gains, first + [{'joint_name': joint}])
+                              models[joint] or '', gains, first + [{'joint_name': joint}],
+                              _plant(plant, devices[joint] or ''))
     return nodes
 
 
-def _joint_nodes(mode, ns, model, gains, first):
+PLANTS = ('sim', 'hardware')
+
+
+def _plant(plant, hardware):
+    """Return ``make(common, first) -> actions``: joint_sim, or the managed hardware_bridge."""
+    def make(common, first):
+        if plant == 'hardware':
+            return _managed('hardware_bridge', parameters=first + ([hardware] if hardware else [])
+                            + [{'autostart': False}], **common)
+        return [Node(executable='joint_sim', parameters=first, **common)]
+    return make
+
+
+def _joint_nodes(mode, ns, model, gains, first, plant_nodes):
     common = {'package': 'hasel_ssm_ros', 'namespace': ns, 'output': 'screen'}
-    nodes = [Node(executable='joint_sim', parameters=first, **common),
+    nodes = [*plant_nodes(common, first),
              Node(executable='clutch_scheduler', parameters=first + [{'mode': mode}],
                   **common),
              # the supervisor checks pi_feedback's limits when there is one, and in ff modes
@@ -116,6 +141,11 @@ def generate_launch_description():
                               'a directory of <joint>.yaml or a list, one per joint'),
         DeclareLaunchArgument('gains_params', default_value='',
                               description='params YAML for pi_feedback (gains)'),
+        DeclareLaunchArgument('plant', default_value='sim',
+                              description='sim (joint_sim) or hardware (hardware_bridge)'),
+        DeclareLaunchArgument('hardware_params', default_value='',
+                              description='params YAML for hardware_bridge (device_host, '
+                              'device_port, ...)'),
         DeclareLaunchArgument('params_file', default_value='',
                               description='params YAML given to every node first (a /**: '
                               'section: the shared limits); empty = the nodes defaults'),

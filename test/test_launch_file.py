@@ -22,10 +22,12 @@ classes it calls, with their arguments), so the test checks that ``safety_superv
 launch_ros documents them; a real ``ros2 launch`` is the colcon route's).
 """
 
+from hasel_ssm_ros.bringup import GraphError
 from lifecycle_msgs.msg import Transition
+import pytest
 
 CONFIG = {'mode': 'ff+fb', 'namespace': 'elbow', 'joints': '', 'model_params': '',
-          'gains_params': '', 'params_file': ''}
+          'gains_params': '', 'params_file': '', 'plant': 'sim', 'hardware_params': ''}
 
 
 def test_the_supervisor_is_a_lifecycle_node_the_launch_configures_then_activates(
@@ -67,3 +69,53 @@ def test_open_loop_has_the_managed_supervisor_too_without_a_peer(launch_module):
     assert params['limits_peer'] == '' and params['autostart'] is False
     assert 'excitation' in {a.kwargs['executable'] for a in actions
                             if type(a).__name__ == 'Node'}
+
+
+def _managed_steps(actions, node):
+    """Return (configure, activate) transition ids the launch emits for the managed ``node``."""
+    emits = [a.kwargs['event'] for a in actions if type(a).__name__ == 'EmitEvent'
+             and a.kwargs['event'].kwargs['lifecycle_node_matcher'] == ('matches', node)]
+    handlers = [a.args[0] for a in actions if type(a).__name__ == 'RegisterEventHandler'
+                and a.args[0].kwargs['target_lifecycle_node'] is node]
+    return ([e.kwargs['transition_id'] for e in emits],
+            [h.kwargs['entities'][0].kwargs['event'].kwargs['transition_id'] for h in handlers])
+
+
+def test_plant_hardware_starts_the_managed_bridge_with_its_params_instead_of_joint_sim(
+        launch_module, tmp_path):
+    device = tmp_path / 'rig.yaml'
+    device.write_text('/**/hardware_bridge:\n  ros__parameters: {device_host: 10.0.0.7}\n')
+    module = launch_module({**CONFIG, 'plant': 'hardware', 'hardware_params': str(device)})
+    actions = module._nodes(None)
+    managed = {a.kwargs['executable']: a for a in actions
+               if type(a).__name__ == 'LifecycleNode'}
+    assert set(managed) == {'hardware_bridge', 'safety_supervisor'}
+    bridge = managed['hardware_bridge']
+    assert bridge.kwargs['namespace'] == 'elbow'
+    assert str(device) in bridge.kwargs['parameters']
+    assert {'autostart': False} in bridge.kwargs['parameters']
+    assert _managed_steps(actions, bridge) == ([Transition.TRANSITION_CONFIGURE],
+                                               [Transition.TRANSITION_ACTIVATE])
+    plain = {a.kwargs['executable'] for a in actions if type(a).__name__ == 'Node'}
+    assert 'joint_sim' not in plain and 'clutch_scheduler' in plain
+
+
+def test_many_joints_on_hardware_get_one_device_file_each_and_a_wrong_count_is_refused(
+        launch_module, tmp_path):
+    for joint in ('elbow', 'wrist'):
+        (tmp_path / f'{joint}.yaml').write_text('{}\n')
+    config = {**CONFIG, 'namespace': '', 'joints': '[elbow, wrist]', 'plant': 'hardware',
+              'hardware_params': str(tmp_path)}
+    actions = launch_module(config)._nodes(None)
+    bridges = [a for a in actions if type(a).__name__ == 'LifecycleNode'
+               and a.kwargs['executable'] == 'hardware_bridge']
+    assert {b.kwargs['namespace']: str(tmp_path / f"{b.kwargs['namespace']}.yaml") in
+            b.kwargs['parameters'] for b in bridges} == {'elbow': True, 'wrist': True}
+    config['hardware_params'] = str(tmp_path / 'elbow.yaml')
+    with pytest.raises(GraphError, match=r'^1 hardware params files for 2 joints'):
+        launch_module(config)._nodes(None)
+
+
+def test_an_unknown_plant_is_refused_naming_the_argument(launch_module):
+    with pytest.raises(ValueError, match=r"^plant:='rig': expected one of sim, hardware$"):
+        launch_module({**CONFIG, 'plant': 'rig'})._nodes(None)
