@@ -23,8 +23,10 @@ joint_sim:
     command_timeout_samples: 100
     hasel_params_file: ''
     joint_params_file: ''
+    lock_memory: false
     publish_clock: false
     rate_hz: 1000.0
+    realtime_priority: 0
     seed: 0
     variant: 0
 
@@ -37,10 +39,12 @@ reference:
     frequency_hz: 0.2
     kind: random
     knot_spacing_s: 2.5
+    lock_memory: false
     loop: false
     offset_m: 0.0025
     offset_rad: 0.0
     rate_hz: 1000.0
+    realtime_priority: 0
     s_max_m: 0.03
     s_min_m: -0.002
     seed: 0
@@ -54,26 +58,34 @@ excitation:
     decay_rate_per_s: 5.6
     duration_s: 90.0
     knot_spacing_s: 2.0
+    lock_memory: false
     rate_hz: 1000.0
+    realtime_priority: 0
     seed: 0
     target_rho: 0.0
 
 feedforward:
   ros__parameters:
+    lock_memory: false
     model: ''
+    realtime_priority: 0
 
 pi_feedback:
   ros__parameters:
     ema_alpha: 0.05
     ki: 0.0
     kp: 0.0
+    lock_memory: false
     mode: ff+fb
+    realtime_priority: 0
 
 clutch_scheduler:
   ros__parameters:
     dead_zone_v: 300.0
     eps_theta_rad: 0.008726646259971648
+    lock_memory: false
     mode: ff+fb
+    realtime_priority: 0
     tau_cool_s: 0.1
     tau_eng_s: 0.03
     tau_ramp_s: 0.05
@@ -88,12 +100,14 @@ safety_supervisor:
     graph_check_period_s: 0.01
     joint_state_timeout_s: 0.05
     limits_peer: pi_feedback
+    lock_memory: false
     max_angle_step_rad: 0.02
     max_speed_rad_per_s: 10.0
     max_speed_m_per_s: 0.5
     max_stamp_lead_s: 0.05
     max_step_m: 0.002
     mode: ''
+    realtime_priority: 0
     s_max_m: 0.03
     s_min_m: -0.002
     theta_max_rad: 1.2
@@ -110,7 +124,9 @@ hardware_bridge:
     diagnostics_period_s: 1.0
     hello_timeout_s: 1.0
     link_timeout_s: 0.1
+    lock_memory: false
     poll_period_s: 0.0005
+    realtime_priority: 0
 
 recorder:
   ros__parameters:

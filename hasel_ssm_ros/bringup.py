@@ -32,14 +32,18 @@ hasel_ssm_ros.nodes.<executable> --ros-args ...`` with the whole environment pas
         remappings: {joint_states: /elbow/encoder}   # optional: from -> to
 
 Run ``bringup graph.yaml [--layout composed|isolated] [--duration S] [--params-file F]...
-[--joints elbow,wrist [--model-params DIR | --model-params F1 --model-params F2 ...]]``
+[--joints elbow,wrist [--model-params DIR | --model-params F1 --model-params F2 ...]]
+[--realtime-priority P] [--lock-memory]``
 (each ``--params-file`` goes to every node, after the graph's and the node's own, e.g. the
 trainer's params file for ``feedforward``).  ``--joints`` starts the graph once per joint,
 each copy under the namespace ``/<joint>`` (before a node's own namespace) with ``joint_name``
 set to the joint (unless the node sets it); ``--model-params`` gives each joint's nodes its
 own trainer params file: a directory holding ``<joint>.yaml`` for every joint, or one file per
 joint in the order of ``--joints`` (the trainer writes ``/**/feedforward:``, which applies
-under any namespace; see :func:`joint_model_files`).  SIGINT stops it (the
+under any namespace; see :func:`joint_model_files`).  ``--realtime-priority P`` and
+``--lock-memory`` set ``realtime_priority`` / ``lock_memory`` on every control-path node
+(:func:`with_realtime`; :mod:`hasel_ssm_ros.nodes.realtime`): each process of the isolated
+layout, and the one process of the composed layout, then runs SCHED_FIFO.  SIGINT stops it (the
 children get SIGINT, then SIGKILL after a grace period).  A bad file is refused with one line
 naming the problem, before anything starts; so is a composed graph whose nodes of one namespace
 disagree on a shared parameter (``voltage_max_v``, ``voltage_step_max_v``,
@@ -529,6 +533,44 @@ class ComposedGraph:
         self.nodes = []
 
 
+#: The executables that declare ``realtime_priority`` and ``lock_memory`` (the control path;
+#: see :mod:`hasel_ssm_ros.nodes.realtime`).
+REALTIME_EXECUTABLES = ('joint_sim', 'hardware_bridge', 'reference', 'excitation', 'feedforward',
+                        'pi_feedback', 'clutch_scheduler', 'safety_supervisor')
+
+
+def with_realtime(specs: List[NodeSpec], priority: Optional[int] = None,
+                  lock_memory: bool = False) -> List[NodeSpec]:
+    """
+    Give every control-path node of ``specs`` ``realtime_priority`` / ``lock_memory``.
+
+    Parameters
+    ----------
+    specs : list of NodeSpec
+        The graph, changed in place (and returned).
+    priority : int, optional
+        SCHED_FIFO priority 0..99 (None: leave the nodes' own values).
+    lock_memory : bool, optional
+        Lock their memory (False: leave the nodes' own values).
+
+    Raises
+    ------
+    GraphError
+        A priority outside 0..99.
+
+    """
+    if priority is not None and not 0 <= priority <= 99:
+        raise GraphError(f'--realtime-priority {priority}: expected 0..99 (0 = normal '
+                         'scheduling)')
+    for spec in specs:
+        if spec.executable in REALTIME_EXECUTABLES:
+            if priority is not None:
+                spec.parameters['realtime_priority'] = priority
+            if lock_memory:
+                spec.parameters['lock_memory'] = True
+    return specs
+
+
 def main(argv=None) -> int:
     """
     Run ``bringup``.
@@ -554,6 +596,11 @@ def main(argv=None) -> int:
     parser.add_argument('--model-params', action='append', default=[], metavar='PATH',
                         help="with --joints: each joint's trainer params file, one per joint "
                         'in order (repeat the option), or a directory of <joint>.yaml')
+    parser.add_argument('--realtime-priority', type=int, default=None, metavar='P',
+                        help='SCHED_FIFO priority 1..99 of every control-path node (their '
+                        'realtime_priority; composed: the whole process); 0 = normal')
+    parser.add_argument('--lock-memory', action='store_true',
+                        help='lock the memory of every control-path node (lock_memory)')
     args = parser.parse_args(argv)
     try:
         layout, specs = load_graph(args.graph)
@@ -568,6 +615,7 @@ def main(argv=None) -> int:
                              'graph without namespaces use --params-file)')
         if joints:
             specs = for_joints(specs, joints, joint_model_files(joints, args.model_params))
+        with_realtime(specs, args.realtime_priority, args.lock_memory)
     except GraphError as exc:
         print(f'bringup: {exc}', file=sys.stderr)
         return 2

@@ -40,6 +40,10 @@ a list ``[elbow.yaml, wrist.yaml]`` in the joints' order (the trainer writes
 ``/**/feedforward:``, which applies under any namespace); with ``plant:=hardware``,
 ``hardware_params`` is likewise a directory of ``<joint>.yaml`` or a list, one device per joint.
 ``bringup --joints`` does the same for the simulated joint.
+
+Real time: ``realtime_priority:=50 lock_memory:=true`` gives every node those parameters
+(SCHED_FIFO on all the threads of each node's process, locked memory; see
+``hasel_ssm_ros.nodes.realtime``; without the privilege each node warns and runs normally).
 """
 
 from hasel_ssm_ros.bringup import joint_model_files, parse_joints
@@ -75,7 +79,9 @@ def _nodes(context):
     if plant not in PLANTS:
         raise ValueError(f'plant:={plant!r}: expected one of {", ".join(PLANTS)}')
     hardware = LaunchConfiguration('hardware_params').perform(context)
-    first = [shared] if shared else []
+    first = ([shared] if shared else []) + _realtime(
+        LaunchConfiguration('realtime_priority').perform(context),
+        LaunchConfiguration('lock_memory').perform(context))
     joints = parse_joints(LaunchConfiguration('joints').perform(context))
     if not joints:
         return _joint_nodes(mode, ns, model, gains, first, _plant(plant, hardware))
@@ -90,6 +96,24 @@ def _nodes(context):
 
 
 PLANTS = ('sim', 'hardware')
+
+
+def _realtime(priority, lock):
+    """Return the parameter dicts of ``realtime_priority:=P lock_memory:=true`` (none if unset)."""
+    params = {}
+    if priority != '':
+        try:
+            params['realtime_priority'] = int(priority)
+        except ValueError:
+            params['realtime_priority'] = -1
+        if not 0 <= params['realtime_priority'] <= 99:
+            raise ValueError(f'realtime_priority:={priority!r}: expected an int in 0..99 '
+                             '(0 = normal scheduling)')
+    if lock not in ('', 'true', 'false'):
+        raise ValueError(f"lock_memory:={lock!r}: expected 'true' or 'false'")
+    if lock:
+        params['lock_memory'] = lock == 'true'
+    return [params] if params else []
 
 
 def _plant(plant, hardware):
@@ -146,6 +170,12 @@ def generate_launch_description():
         DeclareLaunchArgument('hardware_params', default_value='',
                               description='params YAML for hardware_bridge (device_host, '
                               'device_port, ...)'),
+        DeclareLaunchArgument('realtime_priority', default_value='',
+                              description='SCHED_FIFO priority 1..99 of every node (0 = '
+                              "normal; empty = the nodes' own realtime_priority)"),
+        DeclareLaunchArgument('lock_memory', default_value='',
+                              description="true: every node locks its memory (empty = the "
+                              "nodes' own lock_memory)"),
         DeclareLaunchArgument('params_file', default_value='',
                               description='params YAML given to every node first (a /**: '
                               'section: the shared limits); empty = the nodes defaults'),

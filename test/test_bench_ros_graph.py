@@ -15,10 +15,13 @@
 """Tests of the ROS 2 graph timing benchmark: a short run of both layouts, and its analysis."""
 
 import json
+import os
 import struct
+import subprocess
+import sys
 
 from hasel_ssm_ros import interfaces as itf
-from hasel_ssm_ros.bench import ros_graph
+from hasel_ssm_ros.bench import common, ros_graph
 import pytest
 
 
@@ -79,3 +82,34 @@ def test_a_node_that_dies_stops_the_run_and_every_process(tmp_path, living_child
         ros_graph.measure_layout('isolated', str(graph), 1.0, 0.0, domain_id=97,
                                  startup_timeout_s=60.0)
     assert not living_children()
+
+
+def test_load_and_realtime_options_start_the_loops_and_put_every_graph_thread_at_the_priority(
+        tmp_path, fresh_domain):
+    # a child process: the option makes the bench process itself SCHED_FIFO
+    out = tmp_path / 'out'
+    proc = subprocess.run([sys.executable, '-m', 'hasel_ssm_ros.bench.ros_graph', '--duration',
+                           '2', '--warmup', '0.5', '--layout', 'composed', '--load', '1',
+                           '--realtime-priority', '20', '--domain-id', str(fresh_domain),
+                           '--out', str(out)], capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    assert '1 extra busy loops; graph and probe SCHED_FIFO priority 20' in proc.stdout
+    row, = json.loads((out / 'ros_graph.json').read_text())
+    assert row['load_busy_loops'] == 1 and row['realtime_priority'] == 20
+    assert row['busy_loops_normal_scheduling']     # the load itself is not made real-time
+    n_rt, n_all = row['fifo_threads']['graph']
+    assert n_all >= 3 and n_rt == n_all, row['fifo_threads']
+    assert row['rate_hz'] > 100.0
+    assert not _busy_loops()                       # the busy loop is gone with the bench
+
+
+def _busy_loops():
+    loops = []
+    for pid in filter(str.isdigit, os.listdir('/proc')):
+        try:
+            with open(f'/proc/{pid}/cmdline', 'rb') as f:
+                if common.BUSY_LOOP_MARK.encode() in f.read():
+                    loops.append(int(pid))
+        except OSError:
+            pass
+    return loops

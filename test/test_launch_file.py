@@ -27,7 +27,8 @@ from lifecycle_msgs.msg import Transition
 import pytest
 
 CONFIG = {'mode': 'ff+fb', 'namespace': 'elbow', 'joints': '', 'model_params': '',
-          'gains_params': '', 'params_file': '', 'plant': 'sim', 'hardware_params': ''}
+          'gains_params': '', 'params_file': '', 'plant': 'sim', 'hardware_params': '',
+          'realtime_priority': '', 'lock_memory': ''}
 
 
 def test_the_supervisor_is_a_lifecycle_node_the_launch_configures_then_activates(
@@ -119,3 +120,20 @@ def test_many_joints_on_hardware_get_one_device_file_each_and_a_wrong_count_is_r
 def test_an_unknown_plant_is_refused_naming_the_argument(launch_module):
     with pytest.raises(ValueError, match=r"^plant:='rig': expected one of sim, hardware$"):
         launch_module({**CONFIG, 'plant': 'rig'})._nodes(None)
+
+
+def test_realtime_arguments_reach_every_node_and_bad_ones_are_refused(launch_module):
+    actions = launch_module({**CONFIG, 'realtime_priority': '50', 'lock_memory': 'true'})._nodes(
+        None)
+    nodes = [a for a in actions if type(a).__name__ in ('Node', 'LifecycleNode')]
+    assert len(nodes) == 6
+    for node in nodes:
+        assert {'realtime_priority': 50, 'lock_memory': True} in node.kwargs['parameters']
+    unset = launch_module(CONFIG)._nodes(None)
+    assert not any('realtime_priority' in d for a in unset if hasattr(a, 'kwargs')
+                   for d in a.kwargs.get('parameters', []) if isinstance(d, dict))
+    for bad in ('100', 'high', '-1'):
+        with pytest.raises(ValueError, match=rf"^realtime_priority:='{bad}': expected an int"):
+            launch_module({**CONFIG, 'realtime_priority': bad})._nodes(None)
+    with pytest.raises(ValueError, match=r"^lock_memory:='yes': expected 'true' or 'false'"):
+        launch_module({**CONFIG, 'lock_memory': 'yes'})._nodes(None)

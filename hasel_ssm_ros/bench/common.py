@@ -15,9 +15,12 @@
 """What every benchmark's ``main`` does alike: its command line, its JSON and PNG, its plot."""
 
 import argparse
+import contextlib
 import json
 import math
 import os
+import subprocess
+import sys
 import time
 
 import numpy as np
@@ -42,6 +45,41 @@ def parser(doc: str, out_default, out_help: str, quick_help: str) -> argparse.Ar
     parser.add_argument('--out', default=out_default, help=out_help)
     parser.add_argument('--quick', action='store_true', help=quick_help)
     return parser
+
+
+BUSY_LOOP_MARK = 'hasel_ssm_ros busy loop'
+"""In the command line of every :func:`busy_loops` process (to find one left behind)."""
+
+
+@contextlib.contextmanager
+def busy_loops(n: int):
+    """
+    Run ``n`` busy loops (one process each, always normal scheduling) while the block runs.
+
+    The load a musculoskeletal robot's other software puts on the control computer, as the
+    benches measure it (``--load N``): each loop wants a whole core.  They are killed when
+    the block ends, however it ends.
+
+    Parameters
+    ----------
+    n : int
+        Number of loops (0: none).
+
+    """
+    if n < 0:
+        raise ValueError(f'--load {n}: expected a number of busy loops >= 0')
+    # normal scheduling even when started by a SCHED_FIFO process (which they would inherit)
+    code = ('import os; os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))\n'
+            f'while True: pass  # {BUSY_LOOP_MARK}')
+    procs = [subprocess.Popen([sys.executable, '-c', code],
+                              stdin=subprocess.DEVNULL) for _ in range(n)]
+    try:
+        yield procs
+    finally:
+        for proc in procs:
+            proc.kill()
+        for proc in procs:
+            proc.wait()
 
 
 def write_json(path: str, data, indent: int = 1, **kwargs) -> None:

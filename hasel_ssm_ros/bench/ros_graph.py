@@ -69,6 +69,7 @@ from hasel_ssm_ros.io.params import write_params_yaml
 from hasel_ssm_ros.limits import V_MAX_V
 from hasel_ssm_ros.model.slow_manifold import SlowManifold
 from hasel_ssm_ros.nodes.common import control_qos, make_executor, message_class
+from hasel_ssm_ros.nodes.realtime import apply_realtime
 from hasel_ssm_ros.plant.joint import JointParams
 import numpy as np
 import rclpy
@@ -180,6 +181,35 @@ def cpu_seconds(pid: int, children: bool = True) -> float:
     except (OSError, IndexError, ValueError):
         return 0.0
     return ticks / os.sysconf('SC_CLK_TCK') + sum(cpu_seconds(c) for c in kids)
+
+
+def fifo_threads(pid: int, priority: int) -> list:
+    """
+    Return ``[n_at_priority, n_threads]`` of process ``pid`` and its children's threads.
+
+    ``n_at_priority`` counts the threads running SCHED_FIFO at ``priority`` (with 0: those
+    running normal scheduling), as the kernel reports them at the call.
+    """
+    pids, n_at, n_all = [pid], 0, 0
+    try:
+        with open(f'/proc/{pid}/task/{pid}/children') as f:
+            pids += [int(c) for c in f.read().split()]
+    except OSError:
+        pass
+    for p in pids:
+        try:
+            tids = [int(t) for t in os.listdir(f'/proc/{p}/task')]
+        except OSError:
+            continue
+        for tid in tids:
+            try:
+                policy, prio = os.sched_getscheduler(tid), os.sched_getparam(tid).sched_priority
+            except OSError:
+                continue
+            n_all += 1
+            n_at += (policy == os.SCHED_FIFO and prio == priority) if priority else \
+                policy == os.SCHED_OTHER
+    return [n_at, n_all]
 
 
 def _stamp_ns(data: bytes) -> int:
@@ -294,7 +324,8 @@ def _stop_process(proc: subprocess.Popen, grace_s: float = 5.0):
 
 
 def measure_layout(layout: str, graph_file: str, duration_s: float, warmup_s: float = 2.0,
-                   domain_id: int = 94, startup_timeout_s: float = 90.0) -> tuple:
+                   domain_id: int = 94, startup_timeout_s: float = 90.0,
+                   realtime_priority: int = 0) -> tuple:
     """
     Start the graph in one layout, probe it for a window, stop it; return the statistics.
 
@@ -312,6 +343,9 @@ def measure_layout(layout: str, graph_file: str, duration_s: float, warmup_s: fl
         ``ROS_DOMAIN_ID`` of the graph and the probe.
     startup_timeout_s : float, optional
         Give up if no ``muscle_command`` reaches the probe within this long.
+    realtime_priority : int, optional
+        SCHED_FIFO priority of every graph node (``bringup --realtime-priority``); 0 = normal
+        scheduling.  The bench process (the probe) is given it by :func:`run`.
 
     Returns
     -------
@@ -330,6 +364,7 @@ def measure_layout(layout: str, graph_file: str, duration_s: float, warmup_s: fl
     if layout not in LAYOUTS:
         raise ValueError(f'layout must be one of {LAYOUTS}, got {layout!r}')
     _, specs = bringup.load_graph(graph_file)
+    bringup.with_realtime(specs, realtime_priority)
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id))
     context = rclpy.Context()
     rclpy.init(context=context, domain_id=domain_id,
@@ -341,7 +376,8 @@ def measure_layout(layout: str, graph_file: str, duration_s: float, warmup_s: fl
         executor.add_node(probe)
         if layout == 'composed':
             proc = subprocess.Popen([sys.executable, '-m', 'hasel_ssm_ros.bringup', graph_file,
-                                     '--layout', 'composed'], env=env)
+                                     '--layout', 'composed', '--realtime-priority',
+                                     str(realtime_priority)], env=env)
             procs = {'graph': proc}
 
             def dead():
@@ -386,6 +422,8 @@ def measure_layout(layout: str, graph_file: str, duration_s: float, warmup_s: fl
         spin_until(m0 + duration_s)
         t1_ns, m1 = time.time_ns(), time.monotonic()
         cpu1 = cpu()
+        loadavg_1min = os.getloadavg()[0]
+        scheduling = {name: fifo_threads(pid, realtime_priority) for name, pid in pids.items()}
         spin_until(m1 + GRACE_S)
     finally:
         if graph is not None:
@@ -401,12 +439,14 @@ def measure_layout(layout: str, graph_file: str, duration_s: float, warmup_s: fl
     usage = {name: 100.0 * (cpu1[name] - cpu0[name]) / (m1 - m0) for name in cpu0}
     row = {'layout': layout, **stats, 'cpu_percent': usage,
            'cpu_total_percent': float(sum(usage.values())),
+           'realtime_priority': realtime_priority, 'loadavg_1min_end': loadavg_1min,
+           'fifo_threads': scheduling,
            'probe': 'raw subscriptions in the bench process (its own EventsExecutor)'}
     return row, e2e
 
 
 def run(duration_s: float = 30.0, warmup_s: float = 2.0, layouts=LAYOUTS,
-        domain_id: int = 94) -> tuple:
+        domain_id: int = 94, load: int = 0, realtime_priority: int = 0) -> tuple:
     """
     Fit the model, then measure each layout in turn; return ``(rows, e2e per layout)``.
 
@@ -420,14 +460,34 @@ def run(duration_s: float = 30.0, warmup_s: float = 2.0, layouts=LAYOUTS,
         Layouts to measure, in order.
     domain_id : int, optional
         ``ROS_DOMAIN_ID`` (use one no other run on the machine uses).
+    load : int, optional
+        Busy loops run during the measurements (:func:`~hasel_ssm_ros.bench.common.busy_loops`,
+        started after the model fit, stopped at the end).
+    realtime_priority : int, optional
+        SCHED_FIFO priority of the graph's nodes and of this process (the probe), 0 = none;
+        without the privilege the graph's nodes warn and this raises.
+
+    Raises
+    ------
+    RuntimeError
+        ``realtime_priority`` was not granted to the bench process.
 
     """
     model = fit_model()
     rows, e2e = [], {}
-    with tempfile.TemporaryDirectory(prefix='bench_ros_graph_') as folder:
+    with tempfile.TemporaryDirectory(prefix='bench_ros_graph_') as folder, \
+            common.busy_loops(load) as loops:
+        if realtime_priority:
+            granted = apply_realtime(realtime_priority)
+            if granted.problems:
+                raise RuntimeError(f'bench_ros_graph: {granted.problems[0]}')
         graph_file = write_graph(folder, model)
         for layout in layouts:
-            row, lat = measure_layout(layout, graph_file, duration_s, warmup_s, domain_id)
+            row, lat = measure_layout(layout, graph_file, duration_s, warmup_s, domain_id,
+                                      realtime_priority=realtime_priority)
+            row['load_busy_loops'] = load
+            row['busy_loops_normal_scheduling'] = all(
+                os.sched_getscheduler(p.pid) == os.SCHED_OTHER for p in loops)
             row['duration_s'] = duration_s
             row['warmup_s'] = warmup_s
             row['targets'] = TARGETS[layout]
@@ -492,6 +552,12 @@ def print_table(rows):
           f'pi_feedback, clutch_scheduler, safety_supervisor): {r0["duration_s"]:g} s per '
           f'layout after {r0["warmup_s"]:g} s warm-up; probe = raw subscriptions in the bench '
           f'process (latencies include its receive latency)')
+    rt = r0.get('realtime_priority', 0)
+    print(f'machine: {os.cpu_count()} cores; {r0.get("load_busy_loops", 0)} extra busy loops; '
+          + (f'graph and probe SCHED_FIFO priority {rt}' if rt else 'normal scheduling')
+          + '; load average (1 min) at the end of each window: '
+          + ', '.join(f'{r["layout"]} {r.get("loadavg_1min_end", float("nan")):.2f}'
+                      for r in rows))
     print(f'{"layout":<10}{"rate Hz":>9}{"period p50/p99/max ms":>24}'
           f'{"e2e p50/p99/max ms":>22}{"late %":>8}{"missing":>9}  target')
     for r in rows:
@@ -571,12 +637,21 @@ def main(argv=None):
                         help='measure only this layout (repeatable; default both)')
     parser.add_argument('--domain-id', type=int, default=94,
                         help='ROS_DOMAIN_ID of the graph and the probe (default %(default)s)')
+    parser.add_argument('--load', type=int, default=0, metavar='N',
+                        help='run N busy loops during the measurement (default 0)')
+    parser.add_argument('--realtime-priority', type=int, default=0, metavar='P',
+                        help='SCHED_FIFO priority 1..99 of the graph and the probe (default 0: '
+                        'normal scheduling)')
     args = parser.parse_args(argv)
+    if args.load < 0 or not 0 <= args.realtime_priority <= 99:
+        parser.exit(2, 'bench_ros_graph: --load must be >= 0 and --realtime-priority in '
+                    '0..99\n')
     duration = args.duration if args.duration is not None else (10.0 if args.quick else 30.0)
     if duration <= 0 or args.warmup < 0:
         parser.exit(2, 'bench_ros_graph: --duration must be > 0 and --warmup >= 0\n')
     t0 = time.perf_counter()
-    rows, e2e = run(duration, args.warmup, tuple(args.layout or LAYOUTS), args.domain_id)
+    rows, e2e = run(duration, args.warmup, tuple(args.layout or LAYOUTS), args.domain_id,
+                    args.load, args.realtime_priority)
     print_table(rows)
     if args.out:
         common.write_results(args.out, 'ros_graph', rows, lambda png: plot(e2e, png), t0)

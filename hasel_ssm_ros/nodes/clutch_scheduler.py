@@ -52,6 +52,7 @@ from hasel_ssm_ros.control.stages import SideMapper
 from hasel_ssm_ros.nodes.common import (CONTROL_PUBLISHER_QOS, declare, muscle_command,
                                         ParamGuard, RejectCounter, remember_by_stamp, run,
                                         subscribe, subscribe_feedforward, subscribe_muscles)
+from hasel_ssm_ros.nodes.realtime import declare_realtime
 from hasel_ssm_ros.nodes.shared_limits import declare_layout, declare_shared_limits
 from rclpy.node import Node
 
@@ -64,6 +65,7 @@ class ClutchSchedulerNode(Node):
     def __init__(self, **kwargs):
         """Declare the parameters and subscribe for the mode."""
         super().__init__('clutch_scheduler', **kwargs)
+        declare_realtime(self)   # realtime_priority, lock_memory
         shared = declare_shared_limits(self, 'joint_name', 'sample_period_s')
         self.muscles, self.output_unit = declare_layout(self)
         self.joint_name = shared['joint_name']

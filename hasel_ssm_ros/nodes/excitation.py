@@ -32,6 +32,7 @@ from hasel_ssm_ros.limits import RATE_HZ, V_MAX_V
 from hasel_ssm_ros.model.excitation import excitation_for_rate, random_excitation
 from hasel_ssm_ros.nodes.common import (CONTROL_PUBLISHER_QOS, declare, joint_state, ParamGuard,
                                         RejectCounter, run, subscribe)
+from hasel_ssm_ros.nodes.realtime import declare_realtime
 from hasel_ssm_ros.nodes.shared_limits import declare_layout, declare_shared_limits
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
@@ -43,6 +44,7 @@ class Excitation(Node):
     def __init__(self, **kwargs):
         """Declare the parameters and build the signal."""
         super().__init__('excitation', **kwargs)
+        declare_realtime(self)   # realtime_priority, lock_memory
         self.joint_name = declare_shared_limits(self, 'joint_name')['joint_name']
         self.muscles, _ = declare_layout(self)
         rate = declare(self, 'rate_hz', RATE_HZ, 'sample rate of the signal in Hz (the '

@@ -71,6 +71,7 @@ from hasel_ssm_ros.model.rate_aware import model_from_parameter, model_type_of
 from hasel_ssm_ros.nodes.common import (CONTROL_PUBLISHER_QOS, declare, Diagnostics,
                                         feedforward_state, OK, ParamGuard, RejectCounter, run,
                                         subscribe, WARN)
+from hasel_ssm_ros.nodes.realtime import declare_realtime
 from hasel_ssm_ros.nodes.shared_limits import declare_layout, declare_shared_limits
 from rclpy.node import Node
 
@@ -86,6 +87,7 @@ class Feedforward(Node):
     def __init__(self, **kwargs):
         """Declare the parameters and load the model given at start-up."""
         super().__init__('feedforward', **kwargs)
+        declare_realtime(self)   # realtime_priority, lock_memory
         shared = declare_shared_limits(self, 'joint_name', 'voltage_max_v')
         self.muscles, self.output_unit = declare_layout(self)
         self.joint_name = shared['joint_name']

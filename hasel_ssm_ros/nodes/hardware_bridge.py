@@ -66,6 +66,7 @@ from hasel_ssm_ros.nodes.common import (CONTROL_PUBLISHER_QOS, declare, Diagnost
                                         joint_state, OK, ParamGuard, RejectCounter, run,
                                         subscribe_muscles, WARN)
 from hasel_ssm_ros.nodes.lifecycle import ManagedNode
+from hasel_ssm_ros.nodes.realtime import declare_realtime
 from hasel_ssm_ros.nodes.shared_limits import declare_layout, declare_shared_limits
 from rclpy.clock import Clock, ClockType
 from sensor_msgs.msg import JointState
@@ -83,6 +84,7 @@ class HardwareBridge(ManagedNode):
     def __init__(self, **kwargs):
         """Declare the parameters; autostart (configure: open the socket, greet the device)."""
         super().__init__('hardware_bridge', **kwargs)
+        declare_realtime(self)   # realtime_priority, lock_memory
         self.joint_name = declare_shared_limits(self, 'joint_name')['joint_name']
         self.muscles, self.output_unit = declare_layout(self)
         if self.muscles != itf.ANTAGONISTIC:

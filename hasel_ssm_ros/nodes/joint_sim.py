@@ -49,6 +49,7 @@ from hasel_ssm_ros.io.files import read_yaml
 from hasel_ssm_ros.limits import RATE_HZ
 from hasel_ssm_ros.nodes.common import (CONTROL_PUBLISHER_QOS, declare, joint_state, ParamGuard,
                                         publishers_of, RejectCounter, run, subscribe_muscles)
+from hasel_ssm_ros.nodes.realtime import declare_realtime
 from hasel_ssm_ros.nodes.shared_limits import declare_layout, declare_shared_limits
 from hasel_ssm_ros.plant.hasel import HaselParams
 from hasel_ssm_ros.plant.joint import AntagonisticJoint, command_interlock, JointParams
@@ -146,6 +147,7 @@ class JointSim(Node):
     def __init__(self, **kwargs):
         """Declare the parameters, build the plant, start the 1 kHz timer."""
         super().__init__('joint_sim', **kwargs)
+        declare_realtime(self)   # realtime_priority, lock_memory
         self.joint_name = declare_shared_limits(self, 'joint_name')['joint_name']
         self.muscles, self.output_unit = declare_layout(self)
         rate = declare(self, 'rate_hz', RATE_HZ, 'simulation and publishing rate in Hz '

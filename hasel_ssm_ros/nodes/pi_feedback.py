@@ -41,6 +41,7 @@ from hasel_ssm_ros.control.stages import FeedbackStage
 from hasel_ssm_ros.nodes.common import (CONTROL_PUBLISHER_QOS, declare, joint_state, ParamGuard,
                                         RejectCounter, run, subscribe, subscribe_feedforward,
                                         subscribe_muscles)
+from hasel_ssm_ros.nodes.realtime import declare_realtime
 from hasel_ssm_ros.nodes.shared_limits import declare_layout, declare_shared_limits
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
@@ -55,6 +56,7 @@ class PiFeedback(Node):
     def __init__(self, **kwargs):
         """Declare the parameters and subscribe."""
         super().__init__('pi_feedback', **kwargs)
+        declare_realtime(self)   # realtime_priority, lock_memory
         shared = declare_shared_limits(self, 'joint_name', 'sample_period_s', 'voltage_max_v',
                                        'voltage_step_max_v')
         self.muscles, self.output_unit = declare_layout(self)

@@ -54,6 +54,7 @@ from hasel_ssm_ros.control.trajectory import TrajectoryError, TrajectoryFollower
 from hasel_ssm_ros.limits import RATE_HZ
 from hasel_ssm_ros.nodes.common import (CONTROL_PUBLISHER_QOS, CONTROL_QOS, declare,
                                         joint_state, ParamGuard, run)
+from hasel_ssm_ros.nodes.realtime import declare_realtime
 # the supervisor's stroke bounds are the defaults of a trajectory's
 from hasel_ssm_ros.nodes.safety_supervisor import S_MAX_M, S_MIN_M
 from hasel_ssm_ros.nodes.shared_limits import declare_layout, declare_shared_limits
@@ -77,6 +78,7 @@ class Reference(Node):
     def __init__(self, **kwargs):
         """Declare the parameters, build the trajectory, start the timer."""
         super().__init__('reference', **kwargs)
+        declare_realtime(self)   # realtime_priority, lock_memory
         self.joint_name = declare_shared_limits(self, 'joint_name')['joint_name']
         self.muscles, self.output_unit = declare_layout(self)
         self.rate_hz = declare(self, 'rate_hz', RATE_HZ, 'publishing rate in Hz', 1.0, 5000.0,

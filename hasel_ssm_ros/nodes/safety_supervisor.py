@@ -87,6 +87,7 @@ from hasel_ssm_ros.nodes.common import (CONTROL_PUBLISHER_QOS, declare, Diagnost
                                         RejectCounter, run, subscribe, subscribe_feedforward,
                                         subscribe_muscles, WARN)
 from hasel_ssm_ros.nodes.lifecycle import ManagedNode
+from hasel_ssm_ros.nodes.realtime import declare_realtime
 from hasel_ssm_ros.nodes.shared_limits import (declare_layout, declare_shared_limits,
                                                PeerLimitsCheck)
 from rclpy.clock import Clock, ClockType
@@ -124,6 +125,7 @@ class SafetySupervisor(ManagedNode):
     def __init__(self, **kwargs):
         """Declare the limits and timeouts, start the tick (safe state); autostart."""
         super().__init__('safety_supervisor', **kwargs)
+        declare_realtime(self)   # realtime_priority, lock_memory
         shared = declare_shared_limits(self, 'joint_name', 'voltage_max_v',
                                        'voltage_step_max_v')
         self.muscles, self.output_unit = declare_layout(self)
