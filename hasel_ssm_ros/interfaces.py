@@ -15,34 +15,38 @@
 """
 The package's wire conventions: topic names, message types and field layouts (no rclpy here).
 
-The muscle topics carry the typed ``hasel_ssm_interfaces/MuscleCommand`` and ``feedforward``
-the typed ``FeedforwardState`` (the rosidl package built from ``msg_defs/``); ``reference``,
-``feedback`` and ``excitation`` still carry a ``sensor_msgs/JointState`` as a container (their
-typed messages, ``JointReference``, ``FeedbackState`` and ``Excitation`` in
-``msg_defs/msg/``, are defined but not yet sent).  Every control-path message has a
-``header.stamp`` that is the stamp of the joint-state sample that caused it (carried forward
-hop by hop, so end-to-end latency and stale data can be measured anywhere).  Names are
-relative, so a namespace (``--ros-args -r
-__ns:=/elbow``) or a remapping moves a whole joint.  Layouts (``<j>`` is the joint name
-parameter, default ``elbow``):
+Every control-path topic but ``joint_states`` carries a typed message of
+``hasel_ssm_interfaces`` (the rosidl package built from ``msg_defs/``): ``reference``
+``JointReference``, ``feedforward`` ``FeedforwardState``, ``feedback`` ``FeedbackState``,
+``excitation`` ``Excitation``, the muscle topics ``MuscleCommand``; ``joint_states`` stays a
+``sensor_msgs/JointState`` (what every joint-state consumer reads).  Every control-path message
+has a ``header.stamp`` that is the stamp of the joint-state sample that caused it (carried
+forward hop by hop, so end-to-end latency and stale data can be measured anywhere).  Names are
+relative, so a namespace (``--ros-args -r __ns:=/elbow``) or a remapping moves a whole joint.
+Layouts (``<j>`` is the joint name parameter, default ``elbow``; ``<u>`` the ``output_unit``,
+rad or m):
 
-=================  =========================  ==============================================
-topic              name[]                      fields used
-=================  =========================  ==============================================
-joint_states       [<j>]                       position [theta rad]
-reference          [<j>]                       position [theta_d rad], velocity [theta_d'
-                                               rad/s] (optional: the reference's rate)
-feedforward        joint_name <j>              FeedforwardState: output_unit, theta_d,
-                                               theta_d_dot, v_ff_v (V), model_type ('' =
-                                               no model, V_ff = 0)
-feedback           [<j>]                       position [theta~ rad], effort [V_fb V]
-excitation         [<j>]                       effort [u V] (signed: > 0 right, < 0 left)
-muscle_request     [<j>_right, <j>_left]       MuscleCommand: voltage_v [V_R, V_L] (V),
-                                               clutch_engaged [bool, bool], ramp_gain
-                                               [gain_R, gain_L] (or empty)
-muscle_command     [<j>_right, <j>_left]       same type and layout; the safety supervisor's
-                                               output, the only topic the plant obeys
-=================  =========================  ==============================================
+=================  ============================  ==============================================
+topic              names                         fields used
+=================  ============================  ==============================================
+joint_states       name [<j>]                    JointState: position [theta rad]
+reference          joint_name <j>                JointReference: output_unit, position
+                                                 (theta_d <u>), velocity (theta_d_dot <u>/s;
+                                                 0 for a set point without a rate)
+feedforward        joint_name <j>                FeedforwardState: output_unit, theta_d,
+                                                 theta_d_dot, v_ff_v (V), model_type ('' =
+                                                 no model, V_ff = 0)
+feedback           joint_name <j>                FeedbackState: output_unit, theta_filtered
+                                                 (theta~ <u>), error (theta_d - theta~ <u>),
+                                                 v_fb_v (V_fb V)
+excitation         joint_name <j>                Excitation: u_v (u V; signed: > 0 right,
+                                                 < 0 left)
+muscle_request     name [<j>_right, <j>_left]    MuscleCommand: voltage_v [V_R, V_L] (V),
+                                                 clutch_engaged [bool, bool], ramp_gain
+                                                 [gain_R, gain_L] (or empty)
+muscle_command     name [<j>_right, <j>_left]    same type and layout; the safety supervisor's
+                                                 output, the only topic the plant obeys
+=================  ============================  ==============================================
 
 With ``muscles: single`` (one muscle on a load, no clutch: :data:`MUSCLES`) the observable
 is the muscle's stroke ``s`` in m (``output_unit: m``) or an angle in rad, and the two muscle
@@ -66,14 +70,20 @@ The ``reference`` stamp is the reference's own sample time (it is a set-point st
 caused by a sensor sample); every other topic carries the joint-state stamp.
 
 Each topic has one decoder here (``decode_<topic>``), used by every node that subscribes to
-it: it checks the names and array lengths of the layout above (and, where the receiver needs
-it, that the values are finite) and returns the values, or raises :class:`BadMessage` naming
-what is wrong; the node ignores and counts such a message.  The muscle topics have one encoder,
-:func:`encode_muscles`, ``feedforward`` :func:`encode_feedforward`.  The decoders read the
-fields by name, so any object with the fields of the topic's message will do (no ROS import
-here).  Bags written before the typed muscle
-messages hold ``muscle_command`` as a ``JointState`` (voltages in effort, clutch 0 / 1 in
-position, ramp gains in velocity): :func:`legacy_muscle_arrays` reads that layout.
+it: it checks the names (and, for the muscle topics, the array lengths) of the layout above,
+the ``output_unit`` where the receiver has one, and (where the receiver needs it) that the
+values are finite, and returns the values, or raises :class:`BadMessage` naming the field
+that is wrong; the node ignores and counts such a message.  Each typed topic has one encoder
+(``encode_<topic>``; :func:`encode_muscles` for both muscle topics) returning the message's
+fields.  The decoders read the fields by name, so any object with the fields of the topic's
+message will do (no ROS import here).
+
+Bags written before the typed messages hold these topics as ``JointState``: ``muscle_command``
+with the voltages in effort, clutch 0 / 1 in position and ramp gains in velocity
+(:func:`legacy_muscle_arrays`); ``reference`` position ``[theta_d]``, velocity
+``[theta_d_dot]`` or empty; ``feedforward`` position ``[theta_d]``, effort ``[V_ff]``;
+``feedback`` position ``[theta~]``, effort ``[V_fb]``; ``excitation`` effort ``[u]``
+(:func:`legacy_fields` reads them as the typed fields).
 """
 
 from __future__ import annotations
@@ -82,7 +92,8 @@ import math
 from typing import NamedTuple, Optional
 
 JOINT_STATE_TYPE = 'sensor_msgs/msg/JointState'
-"""ROS 2 type name of every control-path message (rosbag2 / rosbags spelling)."""
+"""ROS 2 type name of ``joint_states`` (rosbag2 / rosbags spelling), and of the other
+control-path topics in bags written before the typed messages."""
 
 TOPIC_JOINT_STATES = 'joint_states'
 TOPIC_REFERENCE = 'reference'
@@ -126,9 +137,19 @@ FEEDFORWARD_STATE_TYPE = interface_type('FeedforwardState')
 MUSCLE_TOPICS = (TOPIC_MUSCLE_REQUEST, TOPIC_MUSCLE_COMMAND)
 """The topics of type :data:`MUSCLE_COMMAND_TYPE`."""
 
+JOINT_REFERENCE_TYPE = interface_type('JointReference')
+"""Type of ``reference``."""
+FEEDBACK_STATE_TYPE = interface_type('FeedbackState')
+"""Type of ``feedback``."""
+EXCITATION_TYPE = interface_type('Excitation')
+"""Type of ``excitation``."""
+
 _TOPIC_TYPES = {TOPIC_MUSCLE_REQUEST: MUSCLE_COMMAND_TYPE,
                 TOPIC_MUSCLE_COMMAND: MUSCLE_COMMAND_TYPE,
-                TOPIC_FEEDFORWARD: FEEDFORWARD_STATE_TYPE}
+                TOPIC_REFERENCE: JOINT_REFERENCE_TYPE,
+                TOPIC_FEEDFORWARD: FEEDFORWARD_STATE_TYPE,
+                TOPIC_FEEDBACK: FEEDBACK_STATE_TYPE,
+                TOPIC_EXCITATION: EXCITATION_TYPE}
 
 
 def topic_type(topic: str) -> str:
@@ -143,8 +164,10 @@ def topic_type(topic: str) -> str:
     Returns
     -------
     str
-        :data:`MUSCLE_COMMAND_TYPE` for the muscle topics, :data:`FEEDFORWARD_STATE_TYPE`
-        for ``feedforward``, else :data:`JOINT_STATE_TYPE`.
+        :data:`MUSCLE_COMMAND_TYPE` for the muscle topics, :data:`JOINT_REFERENCE_TYPE`
+        for ``reference``, :data:`FEEDFORWARD_STATE_TYPE` for ``feedforward``,
+        :data:`FEEDBACK_STATE_TYPE` for ``feedback``, :data:`EXCITATION_TYPE` for
+        ``excitation``, else :data:`JOINT_STATE_TYPE` (``joint_states``).
 
     """
     return _TOPIC_TYPES.get(topic.rsplit('/', 1)[-1], JOINT_STATE_TYPE)
@@ -359,50 +382,82 @@ def decode_joint_state(msg, joint_name: str, allow_non_finite: bool = False) -> 
     return theta if allow_non_finite else _finite(theta, 'joint angle')
 
 
-def decode_reference(msg, joint_name: str) -> float:
-    """Return the finite ``theta_d`` in rad of a ``reference`` message (else BadMessage)."""
-    return _finite(_one_entry(msg, joint_name, 'position', 'theta_d in rad'),
-                   'reference angle')
-
-
-def decode_reference_with_rate(msg, joint_name: str) -> tuple[float, float]:
+class Reference(NamedTuple):
     """
-    Return ``(theta_d, theta_d_dot)`` of a ``reference`` message, in rad and rad/s.
+    The fields of a ``reference`` message (``JointReference``, :func:`decode_reference`).
 
-    The rate is the message's ``velocity[0]`` (m/s in the single-muscle layout, whose
-    ``theta_d`` is a stroke in m); a message without velocity (an older publisher, a
-    hand-written set point) gives ``theta_d_dot = 0``.
+    Attributes
+    ----------
+    theta_d : float
+        Desired output in the message's ``output_unit`` (rad, or m for a stroke).
+    theta_d_dot : float
+        Its rate per s (rad/s or m/s); 0 for a set point (a sample without a rate).
+
+    """
+
+    theta_d: float
+    theta_d_dot: float
+
+
+def encode_reference(joint_name: str, output_unit: str, theta_d: float,
+                     theta_d_dot: float = 0.0) -> dict:
+    """
+    Return the fields of a ``reference`` message (the header is the caller's).
+
+    The one encoder of the topic (``JointReference``; the inverse of
+    :func:`decode_reference`).
+
+    Parameters
+    ----------
+    joint_name : str
+        The joint (or the single muscle).
+    output_unit : str
+        ``'rad'`` or ``'m'``: the unit of ``theta_d``.
+    theta_d : float
+        Desired output, in ``position``.
+    theta_d_dot : float, optional
+        Its rate per s, in ``velocity``; 0 (the default) for a set point without a rate.
+
+    """
+    return {'joint_name': str(joint_name), 'output_unit': str(output_unit),
+            'position': float(theta_d), 'velocity': float(theta_d_dot)}
+
+
+def _check_joint_and_unit(msg, joint_name: str, output_unit: Optional[str]) -> None:
+    """Refuse another ``joint_name`` or an ``output_unit`` other than the receiver's."""
+    if msg.joint_name != joint_name:
+        raise BadMessage(f'joint_name {str(msg.joint_name)[:40]!r} is not {joint_name!r}')
+    unit = msg.output_unit
+    if unit not in OUTPUT_UNITS or (output_unit is not None and unit != output_unit):
+        want = list(OUTPUT_UNITS) if output_unit is None else repr(output_unit)
+        raise BadMessage(f'output_unit {str(unit)[:40]!r} is not {want}')
+
+
+def decode_reference(msg, joint_name: str, output_unit: Optional[str] = None) -> Reference:
+    """
+    Return ``(theta_d, theta_d_dot)`` of a ``reference`` message (``JointReference``).
+
+    ``theta_d`` is the message's ``position``, ``theta_d_dot`` its ``velocity`` (0 for a
+    set point: a rate-aware feedforward then uses ``theta_d`` alone).
+
+    Parameters
+    ----------
+    msg : hasel_ssm_interfaces/JointReference
+        The message (any object with its fields).
+    joint_name : str
+        The joint's name.
+    output_unit : str, optional
+        The receiver's ``output_unit``; None accepts either.
 
     Raises
     ------
     BadMessage
-        What :func:`decode_reference` refuses, a velocity of other than 0 or 1 values, or
-        a non-finite one.
+        Another ``joint_name``, another ``output_unit``, or a non-finite ``position`` or
+        ``velocity``.
 
     """
-    theta_d = decode_reference(msg, joint_name)
-    velocity = msg.velocity
-    if len(velocity) == 0:
-        return theta_d, 0.0
-    if len(velocity) != 1:
-        raise BadMessage(f'{len(velocity)} velocity values, need 0 or 1 (theta_d rate in '
-                         'rad/s)')
-    return theta_d, _finite(velocity[0], 'reference rate')
-
-
-def encode_reference(theta_d: float, theta_d_dot: float) -> dict:
-    """
-    Return the ``reference`` fields (position, velocity) of one sample.
-
-    Parameters
-    ----------
-    theta_d : float
-        Desired angle in rad (or stroke in m).
-    theta_d_dot : float
-        Its rate in rad/s (or m/s).
-
-    """
-    return {'position': [float(theta_d)], 'velocity': [float(theta_d_dot)]}
+    _check_joint_and_unit(msg, joint_name, output_unit)
+    return Reference(_finite(msg.position, 'position'), _finite(msg.velocity, 'velocity'))
 
 
 MAX_TRAJECTORY_POINTS = 10_000
@@ -487,17 +542,34 @@ def decode_trajectory(msg, joint_name: str) -> TrajectoryPoints:
                             tuple(theta_dot) if theta_dot else None)
 
 
+def encode_excitation(joint_name: str, u_V: float) -> dict:
+    """
+    Return the fields of an ``excitation`` message (``Excitation``; the header is the caller's).
+
+    Parameters
+    ----------
+    joint_name : str
+        The joint (or the single muscle).
+    u_V : float
+        The input ``u`` in V (signed: > 0 right muscle, < 0 left), in ``u_v``.
+
+    """
+    return {'joint_name': str(joint_name), 'u_v': float(u_V)}
+
+
 def decode_excitation(msg, joint_name: str) -> float:
-    """Return the finite input ``u`` in V of an ``excitation`` message (else BadMessage)."""
-    return _finite(_one_entry(msg, joint_name, 'effort', 'u in V'), 'excitation voltage')
+    """
+    Return the input ``u`` in V of an ``excitation`` message (``Excitation``), finite.
 
+    Raises
+    ------
+    BadMessage
+        Another ``joint_name``, or a non-finite ``u_v``.
 
-def _angle_and_volts(msg, joint_name: str, what: str) -> tuple[float, float]:
-    theta = _one_entry(msg, joint_name, 'position', 'an angle in rad')
-    volts = msg.effort
-    if len(volts) != 1:
-        raise BadMessage(f'{len(volts)} effort values, need 1 ({what} in V)')
-    return _finite(theta, 'angle'), _finite(volts[0], what)
+    """
+    if msg.joint_name != joint_name:
+        raise BadMessage(f'joint_name {str(msg.joint_name)[:40]!r} is not {joint_name!r}')
+    return _finite(msg.u_v, 'u_v')
 
 
 class Feedforward(NamedTuple):
@@ -570,19 +642,76 @@ def decode_feedforward(msg, joint_name: str, output_unit: Optional[str] = None) 
         ``theta_d_dot`` or ``v_ff_v``.
 
     """
-    if msg.joint_name != joint_name:
-        raise BadMessage(f'joint_name {str(msg.joint_name)[:40]!r} is not {joint_name!r}')
-    unit = msg.output_unit
-    if unit not in OUTPUT_UNITS or (output_unit is not None and unit != output_unit):
-        want = list(OUTPUT_UNITS) if output_unit is None else repr(output_unit)
-        raise BadMessage(f'output_unit {str(unit)[:40]!r} is not {want}')
+    _check_joint_and_unit(msg, joint_name, output_unit)
     return Feedforward(_finite(msg.theta_d, 'theta_d'), _finite(msg.v_ff_v, 'v_ff_v'),
                        _finite(msg.theta_d_dot, 'theta_d_dot'), str(msg.model_type))
 
 
-def decode_feedback(msg, joint_name: str) -> tuple[float, float]:
-    """Return ``(theta~ rad, V_fb V)`` of a ``feedback`` message, both finite."""
-    return _angle_and_volts(msg, joint_name, 'V_fb')
+class Feedback(NamedTuple):
+    """
+    The fields of a ``feedback`` message (``FeedbackState``, :func:`decode_feedback`).
+
+    Attributes
+    ----------
+    theta_filtered : float
+        EMA-filtered measurement ``theta~`` in the message's ``output_unit``.
+    error : float
+        Tracking error ``theta_d - theta~`` in the same unit.
+    V_fb_V : float
+        PI feedback voltage ``V_fb`` in V.
+
+    """
+
+    theta_filtered: float
+    error: float
+    V_fb_V: float
+
+
+def encode_feedback(joint_name: str, output_unit: str, theta_filtered: float, error: float,
+                    v_fb_V: float) -> dict:
+    """
+    Return the fields of a ``feedback`` message (``FeedbackState``; the header is the caller's).
+
+    Parameters
+    ----------
+    joint_name : str
+        The joint (or the single muscle).
+    output_unit : str
+        ``'rad'`` or ``'m'``: the unit of ``theta_filtered`` and ``error``.
+    theta_filtered, error : float
+        Filtered measurement ``theta~`` and tracking error ``theta_d - theta~``.
+    v_fb_V : float
+        Feedback voltage ``V_fb`` in V.
+
+    """
+    return {'joint_name': str(joint_name), 'output_unit': str(output_unit),
+            'theta_filtered': float(theta_filtered), 'error': float(error),
+            'v_fb_v': float(v_fb_V)}
+
+
+def decode_feedback(msg, joint_name: str, output_unit: Optional[str] = None) -> Feedback:
+    """
+    Return the fields of a ``feedback`` message (``FeedbackState``), all finite.
+
+    Parameters
+    ----------
+    msg : hasel_ssm_interfaces/FeedbackState
+        The message (any object with its fields).
+    joint_name : str
+        The joint's name.
+    output_unit : str, optional
+        The receiver's ``output_unit``; None accepts either.
+
+    Raises
+    ------
+    BadMessage
+        Another ``joint_name``, another ``output_unit``, or a non-finite ``theta_filtered``,
+        ``error`` or ``v_fb_v``.
+
+    """
+    _check_joint_and_unit(msg, joint_name, output_unit)
+    return Feedback(_finite(msg.theta_filtered, 'theta_filtered'), _finite(msg.error, 'error'),
+                    _finite(msg.v_fb_v, 'v_fb_v'))
 
 
 def decode_muscles(msg, names: tuple, strict: bool = True) -> Muscles:
@@ -787,6 +916,70 @@ def legacy_muscle_arrays(position, velocity, effort) -> tuple:
     if any(c not in (0.0, 1.0) for c in position):
         raise BadMessage(f'clutch outputs {list(position)!r} are not 0 or 1')
     return [c == 1.0 for c in position], list(velocity), list(effort)
+
+
+NUMERIC_FIELDS = {TOPIC_REFERENCE: ('position', 'velocity'),
+                  TOPIC_FEEDFORWARD: ('theta_d', 'theta_d_dot', 'v_ff_v'),
+                  TOPIC_FEEDBACK: ('theta_filtered', 'error', 'v_fb_v'),
+                  TOPIC_EXCITATION: ('u_v',)}
+"""The float64 fields of the typed single-joint topics' messages, in message order."""
+LEGACY_TOPICS = tuple(NUMERIC_FIELDS)
+"""The typed topics :func:`legacy_fields` reads from a ``JointState`` of an older bag."""
+
+
+def legacy_fields(topic: str, position, velocity, effort) -> dict:
+    """
+    Return the typed message's numeric fields of a ``JointState`` of the old layout.
+
+    Bags written before the typed messages carry :data:`LEGACY_TOPICS` as a
+    ``sensor_msgs/JointState`` with one name: ``reference`` position ``[theta_d]`` and
+    velocity ``[theta_d_dot]`` (or empty: a set point, rate 0); ``feedforward`` position
+    ``[theta_d]``, effort ``[V_ff]`` (no rate: 0); ``feedback`` position ``[theta~]``,
+    effort ``[V_fb]`` (no error was sent: NaN); ``excitation`` effort ``[u]``.  Read only
+    (nothing sends that layout).
+
+    Parameters
+    ----------
+    topic : str
+        The topic, by its last name component.
+    position, velocity, effort : sequence of float
+        The message's arrays.
+
+    Returns
+    -------
+    dict
+        The numeric fields of the topic's typed message by name (``JointReference``:
+        position, velocity; ``FeedforwardState``: theta_d, theta_d_dot, v_ff_v;
+        ``FeedbackState``: theta_filtered, error, v_fb_v; ``Excitation``: u_v).
+
+    Raises
+    ------
+    BadMessage
+        Another topic, or arrays of other lengths than the layout's (one value, velocity
+        of ``reference`` also none).
+
+    """
+    base = topic.rsplit('/', 1)[-1]
+
+    def one(values, field):
+        if len(values) != 1:
+            raise BadMessage(f'{len(values)} {field} values in an old-layout {base} message, '
+                             'need 1')
+        return float(values[0])
+
+    if base == TOPIC_REFERENCE:
+        rate = 0.0 if len(velocity) == 0 else one(velocity, 'velocity')
+        return {'position': one(position, 'position'), 'velocity': rate}
+    if base == TOPIC_FEEDFORWARD:
+        return {'theta_d': one(position, 'position'), 'theta_d_dot': 0.0,
+                'v_ff_v': one(effort, 'effort')}
+    if base == TOPIC_FEEDBACK:
+        return {'theta_filtered': one(position, 'position'), 'error': math.nan,
+                'v_fb_v': one(effort, 'effort')}
+    if base == TOPIC_EXCITATION:
+        return {'u_v': one(effort, 'effort')}
+    raise BadMessage(f'topic {topic!r} has no old JointState layout to read (one of '
+                     f'{list(LEGACY_TOPICS)})')
 
 
 def stamp_of(msg) -> int:

@@ -59,17 +59,15 @@ def tracking_errors(reference_msgs, joint_msgs):
     """
     Return ``(s_d - s, s)`` of received joint states against the latest reference before each.
 
-    Both are lists of received ``sensor_msgs/JointState``; joint states before the first
-    reference are left out.  Units are those of the messages (rad or m).
+    ``reference_msgs`` are received ``JointReference`` messages (``position`` = s_d),
+    ``joint_msgs`` received ``sensor_msgs/JointState`` (``position[0]`` = s); joint states
+    before the first reference are left out.  Units are those of the messages (rad or m).
     """
     import numpy as np
     from hasel_ssm_ros import interfaces as itf
 
-    def series(msgs):
-        return np.array([(itf.stamp_of(m), m.position[0]) for m in msgs]).T
-
-    t_ref, v_ref = series(reference_msgs)
-    t_js, v_js = series(joint_msgs)
+    t_ref, v_ref = np.array([(itf.stamp_of(m), m.position) for m in reference_msgs]).T
+    t_js, v_js = np.array([(itf.stamp_of(m), m.position[0]) for m in joint_msgs]).T
     idx = np.searchsorted(t_ref, t_js, side='right') - 1
     ok = idx >= 0
     return v_ref[idx[ok]] - v_js[ok], v_js

@@ -18,8 +18,9 @@ import os
 from pathlib import Path
 import shutil
 
-from hasel_ssm_ros.interfaces import (CONTROLLER_STATE_TYPE, FEEDFORWARD_STATE_TYPE,
-                                      JOINT_STATE_TYPE)
+from hasel_ssm_ros.interfaces import (CONTROLLER_STATE_TYPE, EXCITATION_TYPE,
+                                      FEEDBACK_STATE_TYPE, FEEDFORWARD_STATE_TYPE,
+                                      JOINT_REFERENCE_TYPE, JOINT_STATE_TYPE)
 from hasel_ssm_ros.io import bags
 from hasel_ssm_ros.io.bags import BagError, BagWriter
 from hasel_ssm_ros.io.loss import encode_loss_record, LOSS_RECORD_KEY
@@ -508,3 +509,125 @@ def test_parse_feedforward_cdr_of_garbage_returns_or_refuses_never_crashes(data)
         bags.parse_feedforward_cdr(data)
     except ValueError as err:
         assert 'not a serialised FeedforwardState' in str(err) and '\n' not in str(err)
+
+
+# ----------------------------------------------------------- raw JointReference, FeedbackState
+def _typed(msgtype, stamp_ns, frame='', **fields):
+    """Return a typestore message of ``msgtype`` with a header and these fields."""
+    types = bags.typestore().types
+    sec, nanosec = divmod(stamp_ns, 1_000_000_000)
+    header = types['std_msgs/msg/Header'](
+        stamp=types['builtin_interfaces/msg/Time'](sec=sec, nanosec=nanosec), frame_id=frame)
+    return types[msgtype](header=header, **fields)
+
+
+_SINGLE_JOINT = {  # parser, type, its float64 fields, the Cdr tuple
+    'reference': (bags.parse_reference_cdr, JOINT_REFERENCE_TYPE, ('position', 'velocity'),
+                  bags.ReferenceCdr, 'JointReference'),
+    'feedback': (bags.parse_feedback_cdr, FEEDBACK_STATE_TYPE,
+                 ('theta_filtered', 'error', 'v_fb_v'), bags.FeedbackCdr, 'FeedbackState'),
+}
+
+
+@settings(max_examples=200, deadline=None)
+@given(topic=st.sampled_from(sorted(_SINGLE_JOINT)),
+       stamp=st.integers(0, 2 ** 31 * 10 ** 9 - 1), frame=st.text(max_size=9),
+       joint=st.text(max_size=9), unit=st.sampled_from(['rad', 'm', '']),
+       values=st.lists(_finite, min_size=3, max_size=3), little=st.booleans())
+def test_parse_reference_and_feedback_cdr_read_what_the_serialiser_wrote(
+        topic, stamp, frame, joint, unit, values, little):
+    parse, msgtype, fields, cdr, what = _SINGLE_JOINT[topic]
+    values = values[:len(fields)]
+    msg = _typed(msgtype, stamp, frame, joint_name=joint, output_unit=unit,
+                 **dict(zip(fields, values)))
+    data = bytes(bags.typestore().serialize_cdr(msg, msgtype, little_endian=little))
+    assert parse(data) == cdr(stamp, *values)
+    for cut in range(0, len(data), max(1, len(data) // 7)):      # truncated: refused
+        with pytest.raises(ValueError, match=f'not a serialised {what}'):
+            parse(data[:cut])
+
+
+@settings(max_examples=300, deadline=None)
+@given(topic=st.sampled_from(sorted(_SINGLE_JOINT)), data=st.binary(max_size=200))
+def test_parse_reference_and_feedback_cdr_of_garbage_returns_or_refuses_never_crashes(topic,
+                                                                                      data):
+    parse, _, _, _, what = _SINGLE_JOINT[topic]
+    try:
+        parse(data)
+    except ValueError as err:
+        assert f'not a serialised {what}' in str(err) and '\n' not in str(err)
+
+
+# ---------------------------------------------------------------------- typed single-joint topics
+_TYPED_SAMPLES = {  # topic: (type, typed fields of sample k, old JointState arrays of sample k)
+    'reference': (JOINT_REFERENCE_TYPE,
+                  lambda k: {'output_unit': 'rad', 'position': 0.01 * k, 'velocity': 0.5},
+                  lambda k: ([0.01 * k], [0.5], [])),
+    'feedforward': (FEEDFORWARD_STATE_TYPE,
+                    lambda k: {'output_unit': 'rad', 'theta_d': 0.01 * k, 'theta_d_dot': 0.0,
+                               'v_ff_v': 100.0 * k, 'model_type': 'slow_manifold'},
+                    lambda k: ([0.01 * k], [], [100.0 * k])),
+    'feedback': (FEEDBACK_STATE_TYPE,
+                 lambda k: {'output_unit': 'rad', 'theta_filtered': 0.01 * k,
+                            'error': float('nan'), 'v_fb_v': -3.0 * k},
+                 lambda k: ([0.01 * k], [], [-3.0 * k])),
+    'excitation': (EXCITATION_TYPE, lambda k: {'u_v': 250.0 * k},
+                   lambda k: ([], [], [250.0 * k])),
+}
+
+
+def _write_single_joint_bag(path, storage, legacy, n=12):
+    with BagWriter(path, storage) as bag:
+        for topic, (msgtype, typed, old) in _TYPED_SAMPLES.items():
+            bag.add_topic('/' + topic, JOINT_STATE_TYPE if legacy else msgtype)
+            for k in range(n):
+                stamp = 1_000_000_000 + k * 1_000_000
+                msg = bags.joint_state(stamp, ['elbow'], *old(k)) if legacy else \
+                    _typed(msgtype, stamp, joint_name='elbow', **typed(k))
+                bag.write('/' + topic, stamp + 7, msg)
+
+
+@pytest.mark.parametrize('storage', STORAGES)
+def test_typed_single_joint_topics_and_their_old_joint_state_layout_read_the_same(tmp_path,
+                                                                                  storage):
+    _write_single_joint_bag(tmp_path / 'typed', storage, legacy=False)
+    _write_single_joint_bag(tmp_path / 'old', storage, legacy=True)
+    for topic, (msgtype, typed, _) in _TYPED_SAMPLES.items():
+        new = bags.read_topic_series(tmp_path / 'typed', topic)
+        old = bags.read_topic_series(tmp_path / 'old', '/' + topic)
+        assert (new.msgtype, old.msgtype) == (msgtype, JOINT_STATE_TYPE)
+        assert new.joint_name == old.joint_name == 'elbow' and len(new) == len(old) == 12
+        np.testing.assert_array_equal(new.stamp_ns, 1_000_000_000 + np.arange(12) * 1_000_000)
+        np.testing.assert_array_equal(new.stamp_ns, old.stamp_ns)
+        np.testing.assert_array_equal(new.recv_ns, new.stamp_ns + 7)
+        assert tuple(new.fields) == tuple(old.fields)
+        for field, values in new.fields.items():
+            want = [typed(k)[field] for k in range(12)]
+            np.testing.assert_array_equal(values, want)            # NaN error as written
+            np.testing.assert_array_equal(old.fields[field], want)  # old: no rate, no error
+
+
+def test_typed_single_joint_series_refusals(tmp_path):
+    path = tmp_path / 'bag'
+    with BagWriter(path) as bag:
+        bag.add_topic('/reference', JOINT_REFERENCE_TYPE)
+        bag.add_topic('/feedback', JOINT_STATE_TYPE)
+        bag.add_topic('/excitation', CONTROLLER_STATE_TYPE)
+        for k, joint in enumerate(('elbow', 'knee')):
+            bag.write('/reference', k + 1, _typed(JOINT_REFERENCE_TYPE, k + 1, joint_name=joint,
+                                                  output_unit='rad', position=0.0,
+                                                  velocity=0.0))
+        bag.write('/feedback', 1, bags.joint_state(1, ['elbow'], [0.1]))     # no effort
+        bag.write('/excitation', 1, bags.controller_state(1, 1))
+    with pytest.raises(BagError) as exc:
+        bags.read_topic_series(path, 'reference')
+    _refused(exc, "message 1 names 'knee'", "message 0 names 'elbow'")
+    with pytest.raises(BagError) as exc:
+        bags.read_topic_series(path, 'feedback')
+    _refused(exc, 'message 0', '0 effort values in an old-layout feedback message')
+    with pytest.raises(BagError) as exc:
+        bags.read_topic_series(path, 'excitation')
+    _refused(exc, CONTROLLER_STATE_TYPE, f'not {EXCITATION_TYPE}')
+    with pytest.raises(BagError) as exc:
+        bags.read_topic_series(path, 'joint_states')
+    _refused(exc, 'topic joint_states is not one of')

@@ -16,7 +16,8 @@
 
 import time
 
-from hasel_ssm_interfaces.msg import ControllerState, FeedforwardState, MuscleCommand
+from hasel_ssm_interfaces.msg import (ControllerState, FeedbackState, FeedforwardState,
+                                      MuscleCommand)
 from hasel_ssm_ros import interfaces as itf
 from hasel_ssm_ros.nodes.common import (CONTROL_QOS, feedforward_state, joint_state,
                                         make_executor, muscle_command)
@@ -55,7 +56,7 @@ class Bench(Node):
         self.ff = self.create_publisher(FeedforwardState, itf.TOPIC_FEEDFORWARD, CONTROL_QOS)
         self.cmd = self.create_publisher(MuscleCommand, itf.TOPIC_MUSCLE_COMMAND, CONTROL_QOS)
         self.feedback, self.states = [], []
-        self.create_subscription(JointState, itf.TOPIC_FEEDBACK, self.feedback.append,
+        self.create_subscription(FeedbackState, itf.TOPIC_FEEDBACK, self.feedback.append,
                                  CONTROL_QOS)
         self.create_subscription(ControllerState, '/pi_feedback/controller_state',
                                  self.states.append, CONTROL_QOS)
@@ -89,7 +90,8 @@ def test_each_feedback_comes_with_a_controller_state_of_the_same_sample(ros):
     for fb, state in zip(bench.feedback, bench.states):
         assert state.source_stamp == fb.header.stamp and state.source_stamp in stamps
         assert (state.theta_d_rad, state.theta_rad, state.v_ff_v) == (0.3, 0.1, 1000.0)
-        assert state.theta_filtered_rad == fb.position[0] and state.v_fb_v == fb.effort[0]
+        assert state.theta_filtered_rad == fb.theta_filtered and state.v_fb_v == fb.v_fb_v
+        assert fb.error == pytest.approx(0.3 - fb.theta_filtered) and fb.output_unit == 'rad'
         assert state.v_fb_v > 0.0                                # theta_d > theta: it pushes
         assert (state.v_right_v, state.v_left_v) == (2500.0, 0.0)
         assert (state.clutch_right, state.clutch_left, state.mode) == (1, 0, 'ff+fb')

@@ -29,12 +29,12 @@ import sys
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
-from hasel_ssm_interfaces.msg import FeedforwardState
+from hasel_ssm_interfaces.msg import FeedforwardState, JointReference
 from hasel_ssm_ros import interfaces as itf
 from hasel_ssm_ros.bringup import NODES
 from hasel_ssm_ros.control.stages import FeedforwardStage
 from hasel_ssm_ros.model import slow_manifold as sm_mod
-from hasel_ssm_ros.nodes.common import control_qos, make_executor, ParamGuard
+from hasel_ssm_ros.nodes.common import control_qos, joint_reference, make_executor, ParamGuard
 from hasel_ssm_ros.nodes.feedforward import Feedforward
 import numpy as np
 import pytest
@@ -43,7 +43,6 @@ import rclpy
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile
-from sensor_msgs.msg import JointState
 
 GOOD = {'model_type': sm_mod.MODEL_TYPE, 'coefficients': [0.0, 1.2e-4, 0.0, 1e-13],
         'u_min': -8000.0, 'u_max': 8000.0, 'input_unit': 'V', 'output_unit': 'rad'}
@@ -231,7 +230,7 @@ class _Probe(Node):
         self.v_ff = None
         self.create_subscription(FeedforwardState, itf.TOPIC_FEEDFORWARD, self._on_ff,
                                  control_qos(100_000))
-        self.pub = self.create_publisher(JointState, itf.TOPIC_REFERENCE, control_qos(10))
+        self.pub = self.create_publisher(JointReference, itf.TOPIC_REFERENCE, control_qos(10))
         self.create_timer(0.1, self._send)
 
     def _on_ff(self, msg):
@@ -239,10 +238,8 @@ class _Probe(Node):
         self.v_ff = msg.v_ff_v
 
     def _send(self):
-        msg = JointState()
-        msg.name = [itf.DEFAULT_JOINT_NAME]
-        msg.position = [0.3]
-        self.pub.publish(msg)
+        self.pub.publish(joint_reference(self.get_clock().now().to_msg(),
+                                         itf.DEFAULT_JOINT_NAME, 'rad', 0.3))
 
 
 def _missed_samples(stamps_ns, period_ns=1_000_000) -> int:

@@ -48,13 +48,32 @@ def _ff(joint_name='elbow', output_unit='rad', theta_d=0.1, theta_d_dot=0.0, v_f
                                stamp=SimpleNamespace(sec=sec, nanosec=nanosec)))
 
 
+def _typed(**fields):
+    """Return a stand-in of a typed message with these fields and a header."""
+    return SimpleNamespace(header=SimpleNamespace(stamp=SimpleNamespace(sec=1, nanosec=0)),
+                           **fields)
+
+
+def _ref(joint_name='elbow', output_unit='rad', position=-0.2, velocity=0.0):
+    return _typed(joint_name=joint_name, output_unit=output_unit, position=position,
+                  velocity=velocity)
+
+
+def _fb(joint_name='elbow', output_unit='rad', theta_filtered=0.1, error=0.05, v_fb_v=-50.0):
+    return _typed(joint_name=joint_name, output_unit=output_unit,
+                  theta_filtered=theta_filtered, error=error, v_fb_v=v_fb_v)
+
+
+def _exc(joint_name='elbow', u_v=4000.0):
+    return _typed(joint_name=joint_name, u_v=u_v)
+
+
 def test_each_topic_layout_is_decoded():
     assert itf.decode_joint_state(_msg(['elbow'], [0.3]), 'elbow') == 0.3
-    assert itf.decode_reference(_msg(['elbow'], [-0.2]), 'elbow') == -0.2
-    assert itf.decode_excitation(_msg(['elbow'], effort=[4000.0]), 'elbow') == 4000.0
+    assert itf.decode_reference(_ref(), 'elbow') == (-0.2, 0.0)
+    assert itf.decode_excitation(_exc(), 'elbow') == 4000.0
     assert itf.decode_feedforward(_ff(), 'elbow') == (0.1, 900.0, 0.0, 'slow_manifold')
-    assert itf.decode_feedback(_msg(['elbow'], [0.1], effort=[-50.0]), 'elbow') == \
-        (0.1, -50.0)
+    assert itf.decode_feedback(_fb(), 'elbow') == (0.1, 0.05, -50.0)
     m = itf.decode_muscles(_mc(NAMES, (3000.0, 0.0), (True, False), (0.5, 0.0)), NAMES)
     assert m == itf.Muscles(3000.0, 0.0, 1, 0, 0.5, 0.0) and type(m.clutch_right) is int
     bare = itf.decode_muscles(_mc(NAMES, (0.0, 20.0), (False, True)), NAMES)
@@ -126,10 +145,17 @@ DECODERS = [lambda m: itf.decode_joint_state(m, 'elbow'),
 def test_any_message_is_decoded_or_refused_never_an_other_exception(
         names, position, velocity, effort, k):
     msg = _msg(names, position, velocity, effort)
+    joint = names[0] if names else 'elbow'
+    unit = ('rad', 'm', 'mm', '')[len(velocity)]
+    a, b, c = (position + [0.0, 0.0, 0.0])[:3]
+    if k == 2:                                                   # JointReference
+        msg = _ref(joint, unit, a, b)
+    if k == 3:                                                   # Excitation
+        msg = _exc(joint, a)
     if k == 4:                                                   # FeedforwardState
-        theta_d, theta_d_dot, v_ff = (position + [0.0, 0.0, 0.0])[:3]
-        msg = _ff(names[0] if names else 'elbow', ('rad', 'm', 'mm', '')[len(velocity)],
-                  theta_d, theta_d_dot, v_ff, '' if effort else 'slow_manifold')
+        msg = _ff(joint, unit, a, b, c, '' if effort else 'slow_manifold')
+    if k == 5:                                                   # FeedbackState
+        msg = _fb(joint, unit, a, b, c)
     if k >= 6:                                                   # the muscle topics
         msg = _mc(names, effort, [p == 1.0 for p in position], velocity)
     try:
@@ -230,3 +256,97 @@ def test_a_feedforward_state_is_encoded_and_decoded_in_either_unit():
 def test_a_feedforward_state_that_does_not_fit_is_refused_naming_the_field(fields, unit, why):
     with pytest.raises(itf.BadMessage, match=re.escape(why)):
         itf.decode_feedforward(_ff(**fields), 'elbow', unit)
+
+
+@pytest.mark.parametrize('unit', ['rad', 'm'])
+def test_a_joint_reference_is_encoded_and_decoded_and_a_set_point_has_rate_0(unit):
+    fields = itf.encode_reference('elbow', unit, 0.2, -0.5)
+    assert fields == {'joint_name': 'elbow', 'output_unit': unit, 'position': 0.2,
+                      'velocity': -0.5}
+    assert itf.decode_reference(_ref(**fields), 'elbow', unit) == itf.Reference(0.2, -0.5)
+    set_point = itf.encode_reference('elbow', unit, 0.004)          # no rate given: 0
+    assert set_point['velocity'] == 0.0
+    assert itf.decode_reference(_ref(**set_point), 'elbow') == itf.Reference(0.004, 0.0)
+    assert itf.topic_type('/elbow/reference') == itf.JOINT_REFERENCE_TYPE
+
+
+@pytest.mark.parametrize('fields, unit, why', [
+    ({'joint_name': 'knee'}, 'rad', "joint_name 'knee' is not 'elbow'"),
+    ({'output_unit': 'm'}, 'rad', "output_unit 'm' is not 'rad'"),
+    ({'output_unit': ''}, None, "output_unit '' is not ['rad', 'm']"),
+    ({'position': math.nan}, 'rad', 'non-finite position'),
+    ({'velocity': -math.inf}, 'rad', 'non-finite velocity'),
+])
+def test_a_joint_reference_that_does_not_fit_is_refused_naming_the_field(fields, unit, why):
+    with pytest.raises(itf.BadMessage, match=re.escape(why)):
+        itf.decode_reference(_ref(**fields), 'elbow', unit)
+
+
+def test_a_feedback_state_is_encoded_and_decoded_in_either_unit():
+    fields = itf.encode_feedback('elbow', 'rad', 0.1, 0.02, 350.0)
+    assert fields == {'joint_name': 'elbow', 'output_unit': 'rad', 'theta_filtered': 0.1,
+                      'error': 0.02, 'v_fb_v': 350.0}
+    assert itf.decode_feedback(_fb(**fields), 'elbow', 'rad') == itf.Feedback(0.1, 0.02, 350.0)
+    one = itf.encode_feedback('hasel', 'm', 0.003, 0.001, 90.0)       # a stroke in m
+    assert itf.decode_feedback(_fb(**one), 'hasel', 'm') == itf.Feedback(0.003, 0.001, 90.0)
+    assert itf.topic_type('feedback') == itf.FEEDBACK_STATE_TYPE
+
+
+@pytest.mark.parametrize('fields, unit, why', [
+    ({'joint_name': 'knee'}, 'rad', "joint_name 'knee' is not 'elbow'"),
+    ({'output_unit': 'rad'}, 'm', "output_unit 'rad' is not 'm'"),
+    ({'theta_filtered': math.nan}, 'rad', 'non-finite theta_filtered'),
+    ({'error': math.inf}, 'rad', 'non-finite error'),
+    ({'v_fb_v': math.nan}, 'rad', 'non-finite v_fb_v'),
+])
+def test_a_feedback_state_that_does_not_fit_is_refused_naming_the_field(fields, unit, why):
+    with pytest.raises(itf.BadMessage, match=re.escape(why)):
+        itf.decode_feedback(_fb(**fields), 'elbow', unit)
+
+
+def test_an_excitation_is_encoded_decoded_and_refused_naming_the_field():
+    fields = itf.encode_excitation('elbow', -4000.0)
+    assert fields == {'joint_name': 'elbow', 'u_v': -4000.0}
+    assert itf.decode_excitation(_exc(**fields), 'elbow') == -4000.0
+    assert itf.topic_type('/arm/excitation') == itf.EXCITATION_TYPE
+    with pytest.raises(itf.BadMessage, match=re.escape("joint_name 'knee' is not 'elbow'")):
+        itf.decode_excitation(_exc('knee'), 'elbow')
+    with pytest.raises(itf.BadMessage, match='non-finite u_v'):
+        itf.decode_excitation(_exc(u_v=math.inf), 'elbow')
+
+
+def test_only_joint_states_stays_a_joint_state():
+    typed = {t: itf.topic_type(t) for t in (itf.TOPIC_REFERENCE, itf.TOPIC_FEEDFORWARD,
+                                            itf.TOPIC_FEEDBACK, itf.TOPIC_EXCITATION,
+                                            itf.TOPIC_MUSCLE_REQUEST, itf.TOPIC_MUSCLE_COMMAND)}
+    assert all(t.startswith(itf.INTERFACES_PACKAGE + '/msg/') for t in typed.values())
+    assert itf.topic_type(itf.TOPIC_JOINT_STATES) == itf.JOINT_STATE_TYPE
+
+
+@pytest.mark.parametrize('topic, arrays, fields', [
+    ('reference', ([0.2], [0.5], []), {'position': 0.2, 'velocity': 0.5}),
+    ('/elbow/reference', ([0.2], [], []), {'position': 0.2, 'velocity': 0.0}),
+    ('feedforward', ([0.3], [], [1200.0]), {'theta_d': 0.3, 'theta_d_dot': 0.0,
+                                            'v_ff_v': 1200.0}),
+    ('feedback', ([0.1], [], [-40.0]), {'theta_filtered': 0.1, 'v_fb_v': -40.0}),
+    ('excitation', ([], [], [3000.0]), {'u_v': 3000.0}),
+])
+def test_old_bags_single_joint_layouts_read_as_the_typed_fields(topic, arrays, fields):
+    got = itf.legacy_fields(topic, *arrays)
+    base = topic.rsplit('/', 1)[-1]
+    assert tuple(got) == itf.NUMERIC_FIELDS[base]
+    assert {k: v for k, v in got.items() if k in fields} == fields
+    if base == 'feedback':
+        assert math.isnan(got['error'])                  # the old layout sent no error
+
+
+@pytest.mark.parametrize('topic, arrays, why', [
+    ('reference', ([], [], []), '0 position values in an old-layout reference message'),
+    ('reference', ([0.1], [0.1, 0.2], []), '2 velocity values'),
+    ('feedback', ([0.1], [], []), '0 effort values'),
+    ('excitation', ([], [], [1.0, 2.0]), '2 effort values'),
+    ('joint_states', ([0.1], [], []), 'has no old JointState layout'),
+])
+def test_old_layout_messages_that_do_not_fit_are_refused(topic, arrays, why):
+    with pytest.raises(itf.BadMessage, match=re.escape(why)):
+        itf.legacy_fields(topic, *arrays)

@@ -17,10 +17,12 @@
 import json
 import time
 
+from hasel_ssm_interfaces.msg import JointReference
 from hasel_ssm_ros import interfaces as itf
 from hasel_ssm_ros.model.rate_aware import RateAwareModel
 from hasel_ssm_ros.model.slow_manifold import SlowManifold
-from hasel_ssm_ros.nodes.common import CONTROL_QOS, joint_state, make_executor, message_class
+from hasel_ssm_ros.nodes.common import (CONTROL_QOS, joint_reference, joint_state, make_executor,
+                                        message_class)
 from hasel_ssm_ros.nodes.feedforward import Feedforward
 from hasel_ssm_ros.nodes.reference import Reference
 from hasel_ssm_ros.nodes.trainer import Trainer
@@ -54,7 +56,7 @@ class Player(Node):
     def __init__(self, context):
         super().__init__('player', context=context)
         self.js = self.create_publisher(JointState, itf.TOPIC_JOINT_STATES, CONTROL_QOS)
-        self.ref = self.create_publisher(JointState, itf.TOPIC_REFERENCE, CONTROL_QOS)
+        self.ref = self.create_publisher(JointReference, itf.TOPIC_REFERENCE, CONTROL_QOS)
         self.out = {itf.TOPIC_FEEDFORWARD: [], itf.TOPIC_REFERENCE: []}
         for topic in self.out:
             self.create_subscription(message_class(topic), topic,
@@ -88,15 +90,15 @@ def test_reference_publishes_its_rate_equal_to_the_difference_of_its_positions(r
     scale = np.max(np.abs(fd))
     checked = 0
     for m in msgs:
-        assert len(m.velocity) == 1
-        k = int(np.flatnonzero(theta == m.position[0])[0])
+        assert m.joint_name == 'elbow' and m.output_unit == 'rad'
+        k = int(np.flatnonzero(theta == m.position)[0])
         if 0 < k < theta.size - 1:
-            assert abs(m.velocity[0] - fd[k]) < 0.03 * scale, (k, m.velocity[0], fd[k])
+            assert abs(m.velocity - fd[k]) < 0.03 * scale, (k, m.velocity, fd[k])
             checked += 1
     assert checked > 20
     # once the last value is held, the rate is 0
     last = msgs[-1]
-    assert last.position[0] == theta[-1] and last.velocity[0] == 0.0
+    assert last.position == theta[-1] and last.velocity == 0.0
     for n in (ref, player):
         ex.remove_node(n)
         n.destroy_node()
@@ -114,22 +116,20 @@ def test_feedforward_with_a_rate_aware_model_uses_the_reference_velocity(ros):
     _spin_until(ex, lambda: player.js.get_subscription_count() >= 1
                 and player.ref.get_subscription_count() >= 1, 2.0)
 
-    def answer(position, velocity):
-        player.ref.publish(joint_state(player.stamp(), ['elbow'], position, velocity))
-        _spin_until(ex, lambda: ff._reference is not None
-                    and ff._reference[0] == position[0]
-                    and ff._reference[1] == (velocity[0] if velocity else 0.0))
+    def answer(position, velocity=0.0):
+        player.ref.publish(joint_reference(player.stamp(), 'elbow', 'rad', position, velocity))
+        _spin_until(ex, lambda: ff._reference == (position, velocity))
         n = len(out)
         player.js.publish(joint_state(player.stamp(), ['elbow'], [0.0]))
         assert _spin_until(ex, lambda: len(out) > n)
         return out[-1].v_ff_v
 
-    assert answer([0.1], [0.5]) == pytest.approx(2000.0)     # g^-1(0.1 + 0.2 * 0.5)
-    assert answer([0.1], [-0.5]) == pytest.approx(0.0)
-    assert answer([0.1], []) == pytest.approx(1000.0)        # no velocity: the static inverse
+    assert answer(0.1, 0.5) == pytest.approx(2000.0)         # g^-1(0.1 + 0.2 * 0.5)
+    assert answer(0.1, -0.5) == pytest.approx(0.0)
+    assert answer(0.1) == pytest.approx(1000.0)              # a set point (rate 0): static
     # a non-finite velocity is refused and counted; the last good reference stays
     before = ff.reject.total
-    player.ref.publish(joint_state(player.stamp(), ['elbow'], [0.3], [float('nan')]))
+    player.ref.publish(joint_reference(player.stamp(), 'elbow', 'rad', 0.3, float('nan')))
     assert _spin_until(ex, lambda: ff.reject.total > before)
     assert ff._reference == (0.1, 0.0)
     # a bad rate-aware model is refused as a whole: the one in force stays
@@ -141,7 +141,7 @@ def test_feedforward_with_a_rate_aware_model_uses_the_reference_velocity(ros):
     result = ff.set_parameters([Parameter('model', value=model.slow_manifold.to_json())])[0]
     assert result.successful, result.reason
     assert ff.wait_for_model(5.0) and isinstance(ff.stage.model, SlowManifold)
-    assert answer([0.1], [0.5]) == pytest.approx(1000.0)
+    assert answer(0.1, 0.5) == pytest.approx(1000.0)
     for n in (ff, player):
         ex.remove_node(n)
         n.destroy_node()

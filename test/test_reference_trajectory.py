@@ -17,6 +17,7 @@
 import time
 
 from builtin_interfaces.msg import Duration
+from hasel_ssm_interfaces.msg import JointReference
 from hasel_ssm_ros import interfaces as itf
 from hasel_ssm_ros.nodes.common import CONTROL_QOS, make_executor
 from hasel_ssm_ros.nodes.reference import Reference
@@ -25,7 +26,6 @@ import pytest
 import rclpy
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 RATE_HZ = 200.0
@@ -47,7 +47,7 @@ class Planner(Node):
         super().__init__('planner', context=context)
         self.pub = self.create_publisher(JointTrajectory, itf.TOPIC_TRAJECTORY, CONTROL_QOS)
         self.refs = []
-        self.create_subscription(JointState, itf.TOPIC_REFERENCE, self.refs.append,
+        self.create_subscription(JointReference, itf.TOPIC_REFERENCE, self.refs.append,
                                  CONTROL_QOS)
 
     def send(self, names, points, stamp=None):
@@ -91,7 +91,7 @@ def _close(ex, *nodes):
 def test_the_reference_follows_a_trajectory_of_its_joint_with_its_rate_and_holds_the_end(ros):
     ref, planner, ex = _graph(ros)
     try:
-        assert all(m.position[0] == pytest.approx(0.1) for m in planner.refs)   # hold: offset
+        assert all(m.position == pytest.approx(0.1) for m in planner.refs)   # hold: offset
         # the wrist's column is ignored; velocities given: cubic Hermite through them
         planner.send(['wrist', 'elbow'], [(0.3, [9.0, 0.4], [0.0, 1.0]),
                                           (0.6, [9.0, -0.2], [0.0, 0.0])])
@@ -102,8 +102,8 @@ def test_the_reference_follows_a_trajectory_of_its_joint_with_its_rate_and_holds
                            > ref._t0.nanoseconds * 1e-9 + path.end_s + 0.2)
         got = planner.refs[mark:]
         t = np.array([(itf.stamp_of(m) - ref._t0.nanoseconds) * 1e-9 for m in got])
-        theta = np.array([m.position[0] for m in got])
-        rate = np.array([m.velocity[0] for m in got])
+        theta = np.array([m.position for m in got])
+        rate = np.array([m.velocity for m in got])
         want = np.array([path.sample(x) for x in t])
         np.testing.assert_allclose(theta, want[:, 0], atol=1e-12)       # the interpolant
         np.testing.assert_allclose(rate, want[:, 1], atol=1e-12)        # with its rate
@@ -144,7 +144,7 @@ def test_bad_trajectories_are_refused_with_the_reason_and_the_running_motion_goe
         assert _spin_until(ex, lambda: len(planner.refs) > mark + 10)
         for m in planner.refs[mark:]:
             t = (itf.stamp_of(m) - ref._t0.nanoseconds) * 1e-9
-            assert m.position[0] == pytest.approx(path.sample(t)[0], abs=1e-12)
+            assert m.position == pytest.approx(path.sample(t)[0], abs=1e-12)
         # a new good one replaces it at once (stamp 0), from the state it was in
         planner.send(['elbow'], [(0.2, [-0.3], [])])
         assert _spin_until(ex, lambda: ref.n_trajectories == 2)
@@ -168,8 +168,8 @@ def test_a_stamped_trajectory_waits_for_its_start_on_the_node_clock(ros):
         assert ref.follower.pending is not None and ref.follower.path is None
         assert _spin_until(ex, lambda: ref.follower.path is not None)
         mark = len(planner.refs)
-        assert _spin_until(ex, lambda: planner.refs[-1].position[0] == pytest.approx(0.45))
-        first = [m for m in planner.refs[:mark] if m.position[0] != pytest.approx(0.1)]
+        assert _spin_until(ex, lambda: planner.refs[-1].position == pytest.approx(0.45))
+        first = [m for m in planner.refs[:mark] if m.position != pytest.approx(0.1)]
         assert all(itf.stamp_of(m) >= start for m in first)     # nothing moved before it
     finally:
         _close(ex, ref, planner)

@@ -22,9 +22,13 @@ interlocks, its second-publisher check and every node's one decoder per topic ar
 
 import time
 
-from hasel_ssm_interfaces.msg import FeedforwardState, MuscleCommand, PlantFault
+from hasel_ssm_interfaces.msg import (Excitation as ExcitationMsg, FeedbackState,
+                                      FeedforwardState, JointReference, MuscleCommand,
+                                      PlantFault)
 from hasel_ssm_ros import interfaces as itf
-from hasel_ssm_ros.nodes.common import (CONTROL_QOS, feedforward_state, joint_state,
+from hasel_ssm_ros.nodes.clutch_scheduler import ClutchSchedulerNode
+from hasel_ssm_ros.nodes.common import (CONTROL_QOS, excitation, feedback_state,
+                                        feedforward_state, joint_reference, joint_state,
                                         make_executor, message_class, muscle_command)
 from hasel_ssm_ros.nodes.excitation import Excitation
 from hasel_ssm_ros.nodes.feedforward import Feedforward
@@ -135,7 +139,7 @@ class Player(Node):
     def __init__(self, context):
         super().__init__('player', context=context)
         self.js = self.create_publisher(JointState, itf.TOPIC_JOINT_STATES, CONTROL_QOS)
-        self.ref = self.create_publisher(JointState, itf.TOPIC_REFERENCE, CONTROL_QOS)
+        self.ref = self.create_publisher(JointReference, itf.TOPIC_REFERENCE, CONTROL_QOS)
         self.ff = self.create_publisher(FeedforwardState, itf.TOPIC_FEEDFORWARD, CONTROL_QOS)
         self.out = {t: [] for t in (itf.TOPIC_FEEDFORWARD, itf.TOPIC_EXCITATION,
                                     itf.TOPIC_FEEDBACK)}
@@ -164,7 +168,7 @@ def test_every_node_ignores_and_counts_joint_states_that_are_not_its_joints(ros)
     nodes = (ff, exc, pi, player)
     ex = _rig(ros, *nodes)
     _spin_until(ex, lambda: ff.count_subscribers(itf.TOPIC_JOINT_STATES) >= 3, 2.0)
-    player.ref.publish(joint_state(player.stamp(), ['elbow'], [0.1]))
+    player.ref.publish(joint_reference(player.stamp(), 'elbow', 'rad', 0.1))
     _spin_until(ex, lambda: ff._reference is not None)
     for names, position in BAD_JOINT_STATES:
         player.js.publish(joint_state(player.stamp(), names, position))
@@ -180,6 +184,67 @@ def test_every_node_ignores_and_counts_joint_states_that_are_not_its_joints(ros)
     player.js.publish(joint_state(player.stamp(), ['elbow'], [0.1]))   # a good one is answered
     assert _spin_until(ex, lambda: player.out[itf.TOPIC_FEEDFORWARD]
                        and player.out[itf.TOPIC_EXCITATION])
+    _teardown(ex, *nodes)
+
+
+BAD_REFERENCES = [('knee', 'rad', 0.1, 0.0),             # another joint
+                  ('elbow', 'm', 0.1, 0.0),              # another output_unit
+                  ('elbow', 'rad', float('nan'), 0.0),   # a non-finite theta_d
+                  ('elbow', 'rad', 0.1, float('inf'))]   # a non-finite rate
+BAD_FEEDBACK = [('knee', 'rad', 0.1, 0.0, 10.0), ('elbow', 'm', 0.1, 0.0, 10.0),
+                ('elbow', 'rad', 0.1, float('inf'), 10.0),
+                ('elbow', 'rad', 0.1, 0.0, float('nan'))]
+BAD_EXCITATIONS = [('knee', 1000.0), ('elbow', float('-inf'))]
+
+
+def test_typed_reference_feedback_and_excitation_that_do_not_fit_are_ignored_and_counted(ros):
+    ff = Feedforward(context=ros)
+    pi = PiFeedback(context=ros, parameter_overrides=[Parameter('mode', value='fb')])
+    cs_fb = ClutchSchedulerNode(context=ros, parameter_overrides=[Parameter('mode', value='fb')])
+    cs_ol = ClutchSchedulerNode(context=ros, cli_args=['--ros-args', '-r', '__node:=cs_ol'],
+                                parameter_overrides=[Parameter('mode', value='open_loop')])
+    player = Node('typed_player', context=ros)
+    pubs = {t: player.create_publisher(cls, t, CONTROL_QOS) for t, cls in (
+        (itf.TOPIC_REFERENCE, JointReference), (itf.TOPIC_FEEDBACK, FeedbackState),
+        (itf.TOPIC_EXCITATION, ExcitationMsg))}
+    requests = []
+    player.create_subscription(MuscleCommand, itf.TOPIC_MUSCLE_REQUEST, requests.append,
+                               CONTROL_QOS)
+    nodes = (ff, pi, cs_fb, cs_ol, player)
+    ex = _rig(ros, *nodes)
+    assert _spin_until(ex, lambda: pubs[itf.TOPIC_REFERENCE].get_subscription_count() >= 3
+                       and pubs[itf.TOPIC_FEEDBACK].get_subscription_count() >= 1
+                       and pubs[itf.TOPIC_EXCITATION].get_subscription_count() >= 1
+                       and player.count_publishers(itf.TOPIC_MUSCLE_REQUEST) >= 2, 3.0)
+
+    def stamp():
+        return player.get_clock().now().to_msg()
+
+    pubs[itf.TOPIC_REFERENCE].publish(joint_reference(stamp(), 'elbow', 'rad', 0.2, 0.5))
+    assert _spin_until(ex, lambda: ff._reference == (0.2, 0.5) and pi._theta_d == 0.2
+                       and cs_fb._theta_d == 0.2)
+    for fields in BAD_REFERENCES:
+        pubs[itf.TOPIC_REFERENCE].publish(joint_reference(stamp(), *fields))
+    for fields in BAD_FEEDBACK:
+        pubs[itf.TOPIC_FEEDBACK].publish(feedback_state(stamp(), *fields))
+    for fields in BAD_EXCITATIONS:
+        pubs[itf.TOPIC_EXCITATION].publish(excitation(stamp(), *fields))
+    n_ref, n_fb = len(BAD_REFERENCES), len(BAD_FEEDBACK)
+    assert _spin_until(ex, lambda: ff.reject.total == n_ref and pi.reject.total == n_ref
+                       and cs_fb.reject.total == n_ref + n_fb
+                       and cs_ol.reject.total == len(BAD_EXCITATIONS))
+    _spin_until(ex, lambda: False, timeout_s=0.2)
+    # the last good reference stays; nothing answered the bad feedback or excitation
+    assert ff._reference == (0.2, 0.5) and pi._theta_d == 0.2 and cs_fb._theta_d == 0.2
+    assert requests == []
+    reasons = ' '.join(str(r) for n in (ff, cs_fb, cs_ol) for r in n.reject.counts)
+    for why in ("joint_name 'knee'", "output_unit 'm' is not 'rad'", 'non-finite position',
+                'non-finite velocity', 'non-finite error', 'non-finite v_fb_v',
+                'non-finite u_v'):
+        assert why in reasons, (why, reasons)
+    pubs[itf.TOPIC_FEEDBACK].publish(feedback_state(stamp(), 'elbow', 'rad', 0.1, 0.1, 10.0))
+    pubs[itf.TOPIC_EXCITATION].publish(excitation(stamp(), 'elbow', 1000.0))
+    assert _spin_until(ex, lambda: len(requests) >= 2)        # good ones are answered
     _teardown(ex, *nodes)
 
 

@@ -32,7 +32,8 @@ from hasel_ssm_ros.io.bags import FeedforwardCdr, JointStateCdr, MuscleCommandCd
 from hasel_ssm_ros.model.slow_manifold import SlowManifold
 from hasel_ssm_ros.nodes import joint_sim
 from hasel_ssm_ros.nodes.clutch_scheduler import ClutchSchedulerNode
-from hasel_ssm_ros.nodes.common import (CONTROL_QOS, control_qos, feedforward_state, joint_state,
+from hasel_ssm_ros.nodes.common import (CONTROL_QOS, control_qos, feedback_state,
+                                        feedforward_state, joint_reference, joint_state,
                                         make_executor, message_class)
 from hasel_ssm_ros.nodes.excitation import Excitation
 from hasel_ssm_ros.nodes.feedforward import Feedforward
@@ -122,6 +123,13 @@ class Bench(Node):
         if topic == itf.TOPIC_FEEDFORWARD:   # a stroke in m and V_ff
             self.pubs[topic].publish(feedforward_state(stamp, names[0], 'm', position[0], 0.0,
                                                        effort[0], 'slow_manifold'))
+            return
+        if topic == itf.TOPIC_FEEDBACK:      # a filtered stroke in m and V_fb
+            self.pubs[topic].publish(feedback_state(stamp, names[0], 'm', position[0], 0.0,
+                                                    effort[0]))
+            return
+        if topic == itf.TOPIC_REFERENCE:     # a set point: a stroke in m
+            self.pubs[topic].publish(joint_reference(stamp, names[0], 'm', position[0]))
             return
         self.pubs[topic].publish(joint_state(stamp, names, position, (), effort))
 
@@ -290,7 +298,9 @@ def test_pi_feedback_takes_kp_ki_in_the_unit_and_range_of_its_output_unit(ros):
 
     assert _spin_until(context, nodes, lambda: len(got) >= 3, each=each)
     assert pi._v_prev == 1500.0 and (pi._sigma, pi._hold) == (1, False)
-    v_fb = got[-1].effort[0]
+    assert got[-1].output_unit == 'm' and got[-1].joint_name == NAME
+    assert got[-1].theta_filtered == 0.003 and got[-1].error == pytest.approx(0.001)
+    v_fb = got[-1].v_fb_v
     assert 200.0 <= v_fb < 210.0           # k_p e = 2e5 V/m * 1 mm, plus a little integral
 
 

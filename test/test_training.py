@@ -16,12 +16,14 @@
 
 import os
 
+from hasel_ssm_ros import interfaces as itf
 from hasel_ssm_ros import training
 from hasel_ssm_ros.bench import control
 from hasel_ssm_ros.control.pipeline import ControlPipeline
 from hasel_ssm_ros.interfaces import JOINT_STATE_TYPE, MUSCLE_COMMAND_TYPE
 from hasel_ssm_ros.io import params
-from hasel_ssm_ros.io.bags import BagError, BagWriter, joint_state, muscle_command
+from hasel_ssm_ros.io.bags import (BagError, BagWriter, joint_state, muscle_command,
+                                   read_topic_series, typestore)
 from hasel_ssm_ros.model.excitation import random_excitation
 from hasel_ssm_ros.model.slow_manifold import ModelError, NonMonotoneError, SlowManifold
 from hasel_ssm_ros.plant.joint import AntagonisticJoint, JointParams
@@ -70,17 +72,53 @@ def _simulate(duration_s, seed):
     return samples, commands
 
 
+def _typed(msgtype, stamp_ns, **fields):
+    types = typestore().types
+    sec, nanosec = divmod(stamp_ns, 1_000_000_000)
+    header = types['std_msgs/msg/Header'](
+        stamp=types['builtin_interfaces/msg/Time'](sec=sec, nanosec=nanosec), frame_id='')
+    return types[msgtype](header=header, joint_name='elbow', **fields)
+
+
+def _write_graph_topics(bag, commands, legacy):
+    """Add what the rest of the graph sends for each command: excitation, reference, ..."""
+    for topic in itf.LEGACY_TOPICS:
+        bag.add_topic('/' + topic, JOINT_STATE_TYPE if legacy else itf.topic_type(topic))
+    for stamp, v_r, v_l, _, _ in commands:
+        u, t = v_r - v_l, stamp + 300_000
+        if legacy:      # the old layout: one name, the values in position / velocity / effort
+            msgs = {'excitation': joint_state(stamp, ['elbow'], effort=[u]),
+                    'reference': joint_state(stamp, ['elbow'], [0.1]),      # no velocity
+                    'feedforward': joint_state(stamp, ['elbow'], [0.1], effort=[u]),
+                    'feedback': joint_state(stamp, ['elbow'], [0.05], effort=[0.0])}
+        else:
+            msgs = {'excitation': _typed(itf.EXCITATION_TYPE, stamp, u_v=u),
+                    'reference': _typed(itf.JOINT_REFERENCE_TYPE, stamp, output_unit='rad',
+                                        position=0.1, velocity=0.0),
+                    'feedforward': _typed(itf.FEEDFORWARD_STATE_TYPE, stamp, output_unit='rad',
+                                          theta_d=0.1, theta_d_dot=0.0, v_ff_v=u,
+                                          model_type=''),
+                    'feedback': _typed(itf.FEEDBACK_STATE_TYPE, stamp, output_unit='rad',
+                                       theta_filtered=0.05, error=float('nan'), v_fb_v=0.0)}
+        for topic, msg in msgs.items():
+            bag.write('/' + topic, t, msg)
+
+
 def _write(path, samples, commands, storage='mcap', js_names=('elbow',),
-           cmd_names=RIGHT_LEFT, legacy=False):
+           cmd_names=RIGHT_LEFT, legacy=False, graph=False):
     """
     Write joint_states and muscle_command as the plant and supervisor nodes publish them.
 
-    ``legacy``: muscle_command as a ``sensor_msgs/JointState`` (voltages in effort, clutches
-    in position), the layout of bags written before the typed messages.
+    ``legacy``: muscle_command (and with ``graph`` the other topics) as a
+    ``sensor_msgs/JointState`` (voltages in effort, clutches in position), the layout of bags
+    written before the typed messages.  ``graph``: also the excitation, reference,
+    feedforward and feedback a recording of the whole graph holds.
     """
     with BagWriter(path, storage=storage) as bag:
         bag.add_topic('/joint_states', JOINT_STATE_TYPE)
         bag.add_topic('/muscle_command', JOINT_STATE_TYPE if legacy else MUSCLE_COMMAND_TYPE)
+        if graph:
+            _write_graph_topics(bag, commands, legacy)
         events = [(stamp + 150_000, 0, stamp, theta) for stamp, theta in samples]
         events += [(c[0] + 400_000, 1) + tuple(c) for c in commands]
         for event in sorted(events, key=lambda e: (e[0], e[1])):
@@ -106,6 +144,24 @@ def test_a_bag_of_the_old_joint_state_layout_reads_as_the_typed_one(tmp_path):
     for a, b in zip(typed, old):
         np.testing.assert_array_equal(a, b)
     assert typed[0].size > 100 and np.ptp(typed[1]) > 1000.0
+
+
+def test_a_whole_graph_bag_of_the_old_layout_trains_as_the_typed_one(tmp_path):
+    samples, commands = _simulate(6.0, SEED)
+    bags = {legacy: _write(tmp_path / str(legacy), samples, commands, legacy=legacy,
+                           graph=True) for legacy in (False, True)}
+    typed, old = (training.train(bags[legacy], order=3, holdout_fraction=0.25)
+                  for legacy in (False, True))
+    assert typed.model.coefficients.tolist() == old.model.coefficients.tolist()
+    assert typed.nmte_holdout == old.nmte_holdout and typed.u_range == old.u_range
+    # the other topics read alike in both layouts (the excitation is the u trained on)
+    u = [c[1] - c[2] for c in commands]
+    for legacy, path in bags.items():
+        exc = read_topic_series(path, itf.TOPIC_EXCITATION)
+        assert exc.msgtype == (JOINT_STATE_TYPE if legacy else itf.EXCITATION_TYPE)
+        assert exc.fields['u_v'].tolist() == u
+        ref = read_topic_series(path, itf.TOPIC_REFERENCE)
+        assert set(ref.fields['velocity'].tolist()) == {0.0}      # a set point: rate 0
 
 
 @pytest.fixture(scope='module')

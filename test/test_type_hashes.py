@@ -124,3 +124,23 @@ def test_a_bag_records_the_type_hashes_and_the_distro_as_rosbag2_does(tmp_path):
     # and the bag still reads (the message written round-trips)
     cmd = bags.read_muscle_commands(tmp_path / 'bag', 'musclecommand')
     assert cmd.effort.tolist() == [[100.0, 0.0]] and cmd.position.tolist() == [[1.0, 0.0]]
+
+
+def test_the_recorders_bag_carries_the_typed_hash_of_every_control_path_topic(tmp_path):
+    from hasel_ssm_ros.nodes.recorder import DEFAULT_TOPICS
+
+    with bags.BagWriter(tmp_path / 'bag') as bag:        # what the recorder adds, by name
+        for topic in DEFAULT_TOPICS:
+            bag.add_topic('/elbow/' + topic, itf.topic_type(topic))
+    info = yaml.safe_load((tmp_path / 'bag' / 'metadata.yaml').read_text())
+    recorded = {t['topic_metadata']['name'].rsplit('/', 1)[-1]:
+                (t['topic_metadata']['type'], t['topic_metadata']['type_description_hash'])
+                for t in info['rosbag2_bagfile_information']['topics_with_message_count']}
+    typed = {itf.TOPIC_REFERENCE: 'JointReference', itf.TOPIC_FEEDFORWARD: 'FeedforwardState',
+             itf.TOPIC_FEEDBACK: 'FeedbackState', itf.TOPIC_EXCITATION: 'Excitation',
+             itf.TOPIC_MUSCLE_REQUEST: 'MuscleCommand', itf.TOPIC_MUSCLE_COMMAND: 'MuscleCommand'}
+    assert set(recorded) == set(typed) | {itf.TOPIC_JOINT_STATES}
+    for topic, name in typed.items():
+        assert recorded[topic] == (itf.interface_type(name), _installed_hash(name)), topic
+    assert recorded[itf.TOPIC_JOINT_STATES] == (
+        itf.JOINT_STATE_TYPE, bags.typestore().hash_rihs01(itf.JOINT_STATE_TYPE))

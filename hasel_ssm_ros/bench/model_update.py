@@ -54,7 +54,7 @@ import sys
 import tempfile
 import time
 
-from hasel_ssm_interfaces.msg import FeedforwardState
+from hasel_ssm_interfaces.msg import FeedforwardState, JointReference
 from hasel_ssm_ros import interfaces as itf
 from hasel_ssm_ros.bench import common
 from hasel_ssm_ros.bench.ros_graph import _stamp_ns, _stop_process
@@ -62,7 +62,7 @@ from hasel_ssm_ros.control.stages import FeedforwardStage
 from hasel_ssm_ros.io.params import write_params_yaml
 from hasel_ssm_ros.limits import V_MAX_V
 from hasel_ssm_ros.model import slow_manifold as sm_mod
-from hasel_ssm_ros.nodes.common import control_qos, make_executor
+from hasel_ssm_ros.nodes.common import control_qos, joint_reference, make_executor
 from hasel_ssm_ros.nodes.feedforward import Feedforward
 import numpy as np
 from rcl_interfaces.msg import Parameter as ParameterMsg, ParameterType, ParameterValue
@@ -345,13 +345,11 @@ def graph_run(case_list, busy: int, repeats: int, settle_s: float = 0.5) -> list
         probe.create_subscription(
             FeedforwardState, itf.TOPIC_FEEDFORWARD, lambda m: ff.append((clock(), itf.stamp_to_ns(
                 m.header.stamp.sec, m.header.stamp.nanosec), m.v_ff_v)), qos)
-        ref = probe.create_publisher(JointState, itf.TOPIC_REFERENCE, control_qos(10))
+        ref = probe.create_publisher(JointReference, itf.TOPIC_REFERENCE, control_qos(10))
 
-        def send_ref():
-            msg = JointState()
-            msg.name = [itf.DEFAULT_JOINT_NAME]
-            msg.position = [THETA_D_RAD]
-            ref.publish(msg)
+        def send_ref():           # a set point: rate 0
+            ref.publish(joint_reference(probe.get_clock().now().to_msg(),
+                                        itf.DEFAULT_JOINT_NAME, 'rad', THETA_D_RAD))
 
         probe.create_timer(0.1, send_ref)
         ex = make_executor(context)

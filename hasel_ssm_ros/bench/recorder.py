@@ -30,11 +30,13 @@ process (``python -m hasel_ssm_ros.nodes.recorder``, the executable users run). 
 ``--load N`` and/or ``--flood`` run the ``loaded`` check instead: the recorder records every
 control-path topic (its defaults, ``controller_state`` records included) while a stand-in for
 the graph in this process publishes all seven topics at 1 kHz from one timer with the package's
-control-path publisher QoS (each message numbered in ``velocity``, in ``ramp_gain`` on the
-muscle topics, all with one stamp, so the recorder joins them into ``controller_state`` records
-as in the real graph); ``--load N`` starts N busy loops (``sh -c 'while :; do :; done'``) for
-the run and stops them after it; ``--flood`` adds a rogue publisher process on
-``muscle_request`` (keep-last 10, like a careless user's node) that sends at 10x the joint rate
+control-path publisher QoS (each message numbered: ``joint_states`` in ``velocity``,
+``reference`` in ``velocity``, ``feedforward`` in ``theta_d_dot``, ``feedback`` in ``error``,
+``excitation`` in ``u_v``, the muscle topics in ``ramp_gain``; all with one stamp, so the
+recorder joins them into ``controller_state`` records as in the real graph); ``--load N``
+starts N busy loops (``sh -c 'while :; do :; done'``) for the run and stops them after it;
+``--flood`` adds a rogue publisher process on ``muscle_request`` (keep-last 10, like a
+careless user's node) that sends at 10x the joint rate
 (10 per ms, numbered negative) for ``--flood-s`` seconds every ``--flood-every`` seconds. Per
 topic it reports what was published, what the bag holds and its metadata count, what the
 recorder counted as lost (its loss record in the bag,
@@ -62,10 +64,11 @@ from hasel_ssm_ros import interfaces as itf
 from hasel_ssm_ros.bench import common
 from hasel_ssm_ros.bench.ros_graph import cpu_seconds
 from hasel_ssm_ros.io.bags import (read_joint_states, read_loss_record, read_messages,
-                                   read_muscle_commands)
-from hasel_ssm_ros.nodes.common import (CONTROL_PUBLISHER_QOS, control_qos,
-                                        feedforward_state, joint_state, make_executor,
-                                        message_class, muscle_command)
+                                   read_muscle_commands, read_topic_series)
+from hasel_ssm_ros.nodes.common import (CONTROL_PUBLISHER_QOS, control_qos, excitation,
+                                        feedback_state, feedforward_state, joint_reference,
+                                        joint_state, make_executor, message_class,
+                                        muscle_command)
 import numpy as np
 import rclpy
 from rclpy.duration import Duration
@@ -203,6 +206,9 @@ LOADED_TOPICS = ('joint_states', 'reference', 'feedforward', 'feedback', 'excita
                  'muscle_request', 'muscle_command')
 """The control-path topics of the loaded run (the recorder's defaults), in chain order."""
 _TWO_SIDED = ('muscle_request', 'muscle_command')
+_NUMBERED = {itf.TOPIC_REFERENCE: 'velocity', itf.TOPIC_FEEDFORWARD: 'theta_d_dot',
+             itf.TOPIC_FEEDBACK: 'error', itf.TOPIC_EXCITATION: 'u_v'}
+"""The field each typed single-joint topic carries the sample number in."""
 
 ROGUE = """
 import json, sys, time
@@ -290,11 +296,10 @@ def _topic_rows(bag: str, published: dict, rogue_published: int) -> list:
     rows = []
     for topic in LOADED_TOPICS:
         name = '/' + topic
-        if topic == itf.TOPIC_FEEDFORWARD:          # numbered in theta_d_dot
-            msgs = read_messages(bag, name)
-            num = np.rint([m.theta_d_dot for _, m in msgs]).astype(np.int64)
-            recv_ns = np.array([t for t, _ in msgs], dtype=np.int64)
-            stamp_ns = np.array([itf.stamp_of(m) for _, m in msgs], dtype=np.int64)
+        if topic in _NUMBERED:
+            typed = read_topic_series(bag, name)
+            num = np.rint(typed.fields[_NUMBERED[topic]]).astype(np.int64)
+            recv_ns, stamp_ns = typed.recv_ns, typed.stamp_ns
         else:
             read = read_muscle_commands if topic in _TWO_SIDED else read_joint_states
             series = read(bag, name)
@@ -398,8 +403,14 @@ def run_loaded(out_dir: str, duration_s: float, load: int = 0, flood: bool = Fal
         for topic, pub in pubs.items():
             if topic in _TWO_SIDED:
                 pub.publish(muscle_command(stamp, two, (100.0, 0.0, 1, 0), (k, k)))
-            elif topic == itf.TOPIC_FEEDFORWARD:       # numbered in theta_d_dot
+            elif topic == itf.TOPIC_REFERENCE:         # numbered as _NUMBERED says
+                pub.publish(joint_reference(stamp, one[0], 'rad', 0.1, k))
+            elif topic == itf.TOPIC_FEEDFORWARD:
                 pub.publish(feedforward_state(stamp, one[0], 'rad', 0.1, k, 50.0, 'bench'))
+            elif topic == itf.TOPIC_FEEDBACK:
+                pub.publish(feedback_state(stamp, one[0], 'rad', 0.1, k, 50.0))
+            elif topic == itf.TOPIC_EXCITATION:
+                pub.publish(excitation(stamp, one[0], k))
             else:
                 pub.publish(joint_state(stamp, one, (0.1,), (k,), (50.0,)))
         state['k'] += 1

@@ -34,7 +34,10 @@ hash in ``metadata.yaml`` (``type_description_hash``) and, in mcap, in its chann
 Messages are typestore objects of :func:`typestore` (ROS 2 Jazzy types plus the package's
 messages of ``hasel_ssm_interfaces``, registered from ``msg_defs/msg/*.msg``; the
 ``ControllerState`` also under its pre-interfaces name ``hasel_ssm_ros/msg/ControllerState``,
-so older bags still read).
+so older bags still read).  Bags written before the typed messages hold the control-path
+topics as ``sensor_msgs/msg/JointState``: :func:`read_muscle_commands` and
+:func:`read_topic_series` (``reference``, ``feedforward``, ``feedback``, ``excitation``) read
+either layout into the same arrays.
 
 Bags of the package's ``recorder`` carry its loss record (per topic: samples received, and
 lost as counted from message-lost events and sequence gaps, :mod:`hasel_ssm_ros.io.loss`) in
@@ -56,8 +59,9 @@ from typing import Any, NamedTuple, Optional, Sequence
 
 from hasel_ssm_ros.interfaces import (BadMessage, CONTROLLER_STATE_TYPE, encode_muscles,
                                       interface_type, joint_state_fields, JOINT_STATE_TYPE,
-                                      LEGACY_CONTROLLER_STATE_TYPE, legacy_muscle_arrays,
-                                      MESSAGE_NAMES, MUSCLE_COMMAND_TYPE, ns_to_stamp)
+                                      LEGACY_CONTROLLER_STATE_TYPE, legacy_fields,
+                                      legacy_muscle_arrays, MESSAGE_NAMES, MUSCLE_COMMAND_TYPE,
+                                      ns_to_stamp, NUMERIC_FIELDS, topic_type)
 from hasel_ssm_ros.io.files import package_file, PathLike
 from hasel_ssm_ros.io.loss import decode_loss_record, LOSS_RECORD_KEY
 import numpy as np
@@ -694,6 +698,97 @@ def read_muscle_commands(path: PathLike, topic: str) -> JointSeries:
                        fields['velocity'], fields['effort'])
 
 
+@dataclass(frozen=True)
+class TopicSeries:
+    """
+    The messages of one typed single-joint topic as arrays, by the message's field names.
+
+    The topics ``reference``, ``feedforward``, ``feedback`` and ``excitation``
+    (:func:`read_topic_series`).
+
+    Attributes
+    ----------
+    topic : str
+        Topic name as recorded.
+    msgtype : str
+        Its type as recorded: the typed message, or ``sensor_msgs/msg/JointState`` in a bag
+        of the old layout.
+    joint_name : str
+        The joint the messages name (the same in every message).
+    stamp_ns, recv_ns : numpy.ndarray of int64, shape (N,)
+        ``header.stamp`` and the bag's log time (reception) of each message in ns.
+    fields : dict
+        Field name -> numpy.ndarray of float, shape (N,):
+        :data:`~hasel_ssm_ros.interfaces.NUMERIC_FIELDS` of the topic (old layout: read by
+        :func:`~hasel_ssm_ros.interfaces.legacy_fields`).
+
+    """
+
+    topic: str
+    msgtype: str
+    joint_name: str
+    stamp_ns: np.ndarray
+    recv_ns: np.ndarray
+    fields: dict
+
+    def __len__(self) -> int:
+        """Return the number of messages."""
+        return int(self.stamp_ns.size)
+
+
+def read_topic_series(path: PathLike, topic: str) -> TopicSeries:
+    """
+    Read a ``reference``, ``feedforward``, ``feedback`` or ``excitation`` topic into arrays.
+
+    Reads the typed message (``JointReference``, ``FeedforwardState``, ``FeedbackState``,
+    ``Excitation``; the topic is known by its last name component) and the
+    ``sensor_msgs/msg/JointState`` layout of bags written before them
+    (:func:`~hasel_ssm_ros.interfaces.legacy_fields`: a reference without velocity has rate
+    0, an old feedback no error, NaN).
+
+    Raises
+    ------
+    BagError
+        What :func:`read_joint_states` refuses; a topic that is not one of these four, or
+        of another type; messages that name different joints; an old-layout message whose
+        arrays do not fit its topic's layout (naming the message).
+
+    """
+    bag = _bag_path(path)
+    base = topic.rsplit('/', 1)[-1]
+    if base not in NUMERIC_FIELDS:
+        raise BagError(f'bag {bag}: topic {topic} is not one of {list(NUMERIC_FIELDS)}')
+    data = _read_topic(bag, topic)
+    want = topic_type(base)
+    if data.msgtype not in (want, JOINT_STATE_TYPE):
+        raise BagError(f'bag {bag}: topic {data.name} is {data.msgtype}, not {want} (or '
+                       f'{JOINT_STATE_TYPE} of older bags)')
+    msgs = _decode(bag, data)
+    where = f'bag {bag}: topic {data.name}'
+    rows, names = [], []
+    for i, (_, m) in enumerate(msgs):
+        if data.msgtype == want:
+            names.append(str(m.joint_name))
+            rows.append([float(getattr(m, f)) for f in NUMERIC_FIELDS[base]])
+            continue
+        names.append(str(m.name[0]) if len(m.name) == 1 else repr(list(m.name)))
+        try:
+            old = legacy_fields(base, m.position, m.velocity, m.effort)
+        except BadMessage as exc:
+            raise BagError(f'{where}: message {i}: {exc}') from None
+        rows.append([old[f] for f in NUMERIC_FIELDS[base]])
+    bad = next((i for i, n in enumerate(names) if n != names[0]), None)
+    if bad is not None:
+        raise BagError(f'{where}: message {bad} names {names[bad]!r} but message 0 names '
+                       f'{names[0]!r}')
+    values = np.array(rows, dtype=float).reshape(len(rows), len(NUMERIC_FIELDS[base]))
+    stamps = np.array([m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec
+                       for _, m in msgs], dtype=np.int64)
+    recv = np.array([t for t, _ in msgs], dtype=np.int64)
+    return TopicSeries(data.name, data.msgtype, names[0] if names else '', stamps, recv,
+                       {f: values[:, k] for k, f in enumerate(NUMERIC_FIELDS[base])})
+
+
 class JointStateCdr(NamedTuple):
     """Stamp and arrays of one serialised ``sensor_msgs/JointState`` (see below)."""
 
@@ -759,7 +854,8 @@ def parse_joint_state_cdr(data) -> JointStateCdr:
     Read stamp and arrays of a CDR-serialised ``sensor_msgs/JointState``, without rclpy.
 
     About twenty times cheaper than deserialising a message object (the recorder joins four
-    topics per control sample with it).  XCDR1 (``CDR_LE`` / ``CDR_BE``), as rmw sends it.
+    topics per control sample with it and the typed parsers below).  XCDR1 (``CDR_LE`` /
+    ``CDR_BE``), as rmw sends it.
 
     Parameters
     ----------
@@ -807,6 +903,35 @@ def parse_muscle_command_cdr(data) -> MuscleCommandCdr:
     return MuscleCommandCdr(stamp_ns, n_names, *arrays)
 
 
+def _parse_fixed_cdr(data, n_strings: int, n_doubles: int, what: str):
+    """
+    Read ``header.stamp`` and the float64 fields after ``n_strings`` strings (XCDR1).
+
+    The layout of the typed single-joint messages: the header, the strings (``joint_name``,
+    ``output_unit``), then ``n_doubles`` float64 (the strings after them are not read).
+    """
+    try:
+        if len(data) < 16 or data[0] != 0 or data[1] > 1:
+            raise ValueError('not XCDR1 data')
+        end = '<' if data[1] else '>'
+        u32 = struct.Struct(end + 'I').unpack_from
+        sec, nanosec = struct.unpack_from(end + 'iI', data, 4)
+        size = len(data) - 4
+        off = 8 + 4 + u32(data, 12)[0]                       # frame_id (length with NUL)
+        for _ in range(n_strings):
+            off = (off + 3) & ~3
+            off += 4 + u32(data, 4 + off)[0]
+        off = (off + 7) & ~7
+        if off + 8 * n_doubles > size:
+            raise ValueError('truncated')
+        values = struct.unpack_from(f'{end}{n_doubles}d', data, 4 + off)
+    except (struct.error, TypeError, IndexError) as err:
+        raise ValueError(f'not a serialised {what} ({_one_line(err)})') from None
+    except ValueError as err:
+        raise ValueError(f'not a serialised {what} ({err})') from None
+    return (sec * 1_000_000_000 + nanosec, *values)
+
+
 class FeedforwardCdr(NamedTuple):
     """Stamp and numbers of one serialised ``hasel_ssm_interfaces/FeedforwardState``."""
 
@@ -829,26 +954,56 @@ def parse_feedforward_cdr(data) -> FeedforwardCdr:
         If the data is truncated or not a FeedforwardState (one line).
 
     """
-    try:
-        if len(data) < 16 or data[0] != 0 or data[1] > 1:
-            raise ValueError('not XCDR1 data')
-        end = '<' if data[1] else '>'
-        u32 = struct.Struct(end + 'I').unpack_from
-        sec, nanosec = struct.unpack_from(end + 'iI', data, 4)
-        size = len(data) - 4
-        off = 8 + 4 + u32(data, 12)[0]                       # frame_id (length with NUL)
-        for _ in range(2):                                   # joint_name, output_unit
-            off = (off + 3) & ~3
-            off += 4 + u32(data, 4 + off)[0]
-        off = (off + 7) & ~7
-        if off + 24 > size:
-            raise ValueError('truncated')
-        theta_d, theta_d_dot, v_ff = struct.unpack_from(end + '3d', data, 4 + off)
-    except (struct.error, TypeError, IndexError) as err:
-        raise ValueError(f'not a serialised FeedforwardState ({_one_line(err)})') from None
-    except ValueError as err:
-        raise ValueError(f'not a serialised FeedforwardState ({err})') from None
-    return FeedforwardCdr(sec * 1_000_000_000 + nanosec, theta_d, theta_d_dot, v_ff)
+    return FeedforwardCdr(*_parse_fixed_cdr(data, 2, 3, 'FeedforwardState'))
+
+
+class ReferenceCdr(NamedTuple):
+    """Stamp and numbers of one serialised ``hasel_ssm_interfaces/JointReference``."""
+
+    stamp_ns: int
+    position: float
+    velocity: float
+
+
+def parse_reference_cdr(data) -> ReferenceCdr:
+    """
+    Read stamp, ``position`` (theta_d) and ``velocity`` of a serialised ``JointReference``.
+
+    As :func:`parse_feedforward_cdr`, for ``reference``: the header, ``joint_name`` and
+    ``output_unit``, then the two float64.
+
+    Raises
+    ------
+    ValueError
+        If the data is truncated or not a JointReference (one line).
+
+    """
+    return ReferenceCdr(*_parse_fixed_cdr(data, 2, 2, 'JointReference'))
+
+
+class FeedbackCdr(NamedTuple):
+    """Stamp and numbers of one serialised ``hasel_ssm_interfaces/FeedbackState``."""
+
+    stamp_ns: int
+    theta_filtered: float
+    error: float
+    v_fb_v: float
+
+
+def parse_feedback_cdr(data) -> FeedbackCdr:
+    """
+    Read stamp, ``theta_filtered``, ``error``, ``v_fb_v`` of a serialised ``FeedbackState``.
+
+    As :func:`parse_feedforward_cdr`, for ``feedback``: the header, ``joint_name`` and
+    ``output_unit``, then the three float64.
+
+    Raises
+    ------
+    ValueError
+        If the data is truncated or not a FeedbackState (one line).
+
+    """
+    return FeedbackCdr(*_parse_fixed_cdr(data, 2, 3, 'FeedbackState'))
 
 
 # ---------------------------------------------------------------------------- writing

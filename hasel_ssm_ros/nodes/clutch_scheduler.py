@@ -20,10 +20,11 @@ Mode ``ff``: runs on ``feedforward`` (``V_tot = V_ff``); ``fb``: on ``feedback``
 with the ``V_ff`` of the same joint-state stamp (``V_tot = V_ff + V_fb``); ``open_loop``: on
 ``excitation`` (``V_tot = u``).  The state machine (trigger, engagement wait ``tau_eng``,
 ramp ``tau_ramp``, cooldown ``tau_cool``) is
-:class:`~hasel_ssm_ros.control.stages.SideMapper`; ``muscle_request`` carries effort
-``[V_R, V_L]`` (V), position ``[clutch_R, clutch_L]`` (0/1) and velocity ``[gain_R, gain_L]``
-(the ramp gain of the active side, 0 otherwise: 0 on the active side means "held"), stamped
-with the joint-state stamp.
+:class:`~hasel_ssm_ros.control.stages.SideMapper`; ``muscle_request`` (``MuscleCommand``)
+carries voltage_v ``[V_R, V_L]`` (V), clutch_engaged ``[clutch_R, clutch_L]`` and ramp_gain
+``[gain_R, gain_L]`` (the ramp gain of the active side, 0 otherwise: 0 on the active side
+means "held"), stamped with the joint-state stamp.  ``reference`` and ``feedback`` of another
+``output_unit`` than the node's are ignored and counted.
 
 It also listens to ``muscle_command`` (what the safety supervisor let through): when a clutch
 it asked to engage was released there (the supervisor's safe state), the state machine returns
@@ -34,7 +35,7 @@ gain.
 With ``muscles: single`` (one muscle on a load, no clutch) there is no state machine: the node
 is the summing junction and the muscle mapping only.  ``V_tot`` is formed as above (``fb``:
 ``V_tot = V_fb``, no ``reference`` needed; ``ff+fb``: the ``V_ff`` of the same stamp, else the
-latest) and sent as the one muscle's voltage, ``muscle_request`` name ``[<j>]``, effort
+latest) and sent as the one muscle's voltage, ``muscle_request`` name ``[<j>]``, voltage_v
 ``[max(0, V_tot)]`` (a muscle only pulls; a non-finite ``V_tot`` passes, for the supervisor to
 trip on).  No upper clip here: the safety supervisor saturates to ``[V_min, V_max]`` and
 slews.  ``tau_eng_s``, ``tau_ramp_s``, ``tau_cool_s``, ``dead_zone_v`` and ``eps_theta_rad`` are
@@ -108,10 +109,12 @@ class ClutchSchedulerNode(Node):
             subscribe_feedforward(self, name, self.output_unit, self._on_feedforward,
                                   self.reject)
         if self.mode in ('fb', 'ff+fb'):
-            sub(itf.TOPIC_FEEDBACK, lambda m: itf.decode_feedback(m, name)[1],
+            sub(itf.TOPIC_FEEDBACK,
+                lambda m: itf.decode_feedback(m, name, self.output_unit).V_fb_V,
                 self._on_feedback)
         if self.mode == 'fb' and not self.single:
-            sub(itf.TOPIC_REFERENCE, lambda m: itf.decode_reference(m, name),
+            sub(itf.TOPIC_REFERENCE,
+                lambda m: itf.decode_reference(m, name, self.output_unit).theta_d,
                 self._on_reference)
         if self.mode == 'open_loop':
             sub(itf.TOPIC_EXCITATION, lambda m: itf.decode_excitation(m, name),

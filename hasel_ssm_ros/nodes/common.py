@@ -41,10 +41,13 @@ import time
 from typing import Callable, Dict, Optional
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from hasel_ssm_interfaces.msg import FeedforwardState, MuscleCommand
+from hasel_ssm_interfaces.msg import (Excitation, FeedbackState, FeedforwardState,
+                                      JointReference, MuscleCommand)
 from hasel_ssm_ros.interfaces import (BadMessage, decode_feedforward, decode_muscles,
-                                      encode_feedforward, encode_muscles,
-                                      FEEDFORWARD_STATE_TYPE, joint_state_fields,
+                                      encode_excitation, encode_feedback, encode_feedforward,
+                                      encode_muscles, encode_reference, EXCITATION_TYPE,
+                                      FEEDBACK_STATE_TYPE, FEEDFORWARD_STATE_TYPE,
+                                      JOINT_REFERENCE_TYPE, joint_state_fields,
                                       MUSCLE_COMMAND_TYPE, stamp_to_ns, TOPIC_FEEDFORWARD,
                                       topic_type)
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
@@ -396,7 +399,7 @@ def remember_by_stamp(store, stamp, value, limit: int):
 
 
 def subscribe(node: Node, topic: str, decode: Callable, callback: Callable,
-              reject: 'RejectCounter', qos: QoSProfile = CONTROL_QOS, msg_type=JointState):
+              reject: 'RejectCounter', qos: QoSProfile = CONTROL_QOS, msg_type=None):
     """
     Subscribe a control-path topic through its decoder; bad messages are ignored and counted.
 
@@ -417,8 +420,9 @@ def subscribe(node: Node, topic: str, decode: Callable, callback: Callable,
     qos : QoSProfile, optional
         Default: the control-path QoS.
     msg_type : type, optional
-        The topic's message type (default ``sensor_msgs/JointState``; the muscle topics:
-        ``hasel_ssm_interfaces/MuscleCommand``, ``feedforward``: ``FeedforwardState``).
+        The topic's message type; default :func:`message_class` of ``topic`` (by its last
+        name component: ``joint_states`` ``sensor_msgs/JointState``, the others their
+        ``hasel_ssm_interfaces`` message).
 
     """
     def on_message(msg):
@@ -429,7 +433,7 @@ def subscribe(node: Node, topic: str, decode: Callable, callback: Callable,
             return
         callback(values, msg.header.stamp)
 
-    return node.create_subscription(msg_type, topic, on_message, qos)
+    return node.create_subscription(msg_type or message_class(topic), topic, on_message, qos)
 
 
 TOPIC_DIAGNOSTICS = '/diagnostics'
@@ -535,8 +539,66 @@ def subscribe_muscles(node: Node, topic: str, names: tuple, callback: Callable,
 
 def message_class(topic: str) -> type:
     """Return the rclpy message class of a control-path topic (:func:`topic_type`)."""
-    return {MUSCLE_COMMAND_TYPE: MuscleCommand,
-            FEEDFORWARD_STATE_TYPE: FeedforwardState}.get(topic_type(topic), JointState)
+    return _MESSAGE_CLASSES.get(topic_type(topic), JointState)
+
+
+_MESSAGE_CLASSES = {MUSCLE_COMMAND_TYPE: MuscleCommand, JOINT_REFERENCE_TYPE: JointReference,
+                    FEEDFORWARD_STATE_TYPE: FeedforwardState,
+                    FEEDBACK_STATE_TYPE: FeedbackState, EXCITATION_TYPE: Excitation}
+
+
+def _stamped(msg, stamp):
+    msg.header.stamp = stamp
+    return msg
+
+
+def joint_reference(stamp, joint_name: str, output_unit: str, theta_d: float,
+                    theta_d_dot: float = 0.0) -> JointReference:
+    """
+    Build a ``hasel_ssm_interfaces/JointReference`` (the ``reference`` topic).
+
+    Parameters
+    ----------
+    stamp : builtin_interfaces.msg.Time
+        Header stamp (the reference's own sample time).
+    joint_name, output_unit, theta_d, theta_d_dot
+        As :func:`hasel_ssm_ros.interfaces.encode_reference` (``theta_d_dot`` 0: a set point).
+
+    """
+    return _stamped(JointReference(**encode_reference(joint_name, output_unit, theta_d,
+                                                      theta_d_dot)), stamp)
+
+
+def feedback_state(stamp, joint_name: str, output_unit: str, theta_filtered: float,
+                   error: float, v_fb_V: float) -> FeedbackState:
+    """
+    Build a ``hasel_ssm_interfaces/FeedbackState`` (the ``feedback`` topic).
+
+    Parameters
+    ----------
+    stamp : builtin_interfaces.msg.Time
+        Header stamp (the joint-state sample that caused it).
+    joint_name, output_unit, theta_filtered, error, v_fb_V
+        As :func:`hasel_ssm_ros.interfaces.encode_feedback`.
+
+    """
+    return _stamped(FeedbackState(**encode_feedback(joint_name, output_unit, theta_filtered,
+                                                    error, v_fb_V)), stamp)
+
+
+def excitation(stamp, joint_name: str, u_V: float) -> Excitation:
+    """
+    Build a ``hasel_ssm_interfaces/Excitation`` (the ``excitation`` topic).
+
+    Parameters
+    ----------
+    stamp : builtin_interfaces.msg.Time
+        Header stamp (the joint-state sample that caused it).
+    joint_name, u_V
+        As :func:`hasel_ssm_ros.interfaces.encode_excitation`.
+
+    """
+    return _stamped(Excitation(**encode_excitation(joint_name, u_V)), stamp)
 
 
 def feedforward_state(stamp, joint_name: str, output_unit: str, theta_d: float,

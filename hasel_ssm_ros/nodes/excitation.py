@@ -21,20 +21,21 @@ muscle, < 0 left; ``[0, amplitude_v]`` with ``muscles: single``;
 ``knot_spacing_s``, or, when ``target_rho > 0``, with the knot spacing chosen so that the
 signal's normalised rate, its time mean removed, equals ``target_rho * decay_rate_per_s`` (the
 slowness measure rho against an autonomous decay of that rate; :func:`excitation_for_rate`).
-Published on ``excitation`` once per ``joint_states`` sample of its joint (other names, other
+Published on ``excitation`` (``hasel_ssm_interfaces/Excitation``: ``joint_name``, ``u_v``
+in V) once per ``joint_states`` sample of its joint (other names, other
 lengths or a non-finite angle: ignored and counted), stamped with that sample's stamp (it takes
 the feedforward/feedback place on the control path); the clutch scheduler in ``open_loop`` mode
 turns it into side voltages.
 """
 
+from hasel_ssm_interfaces.msg import Excitation as ExcitationMsg
 from hasel_ssm_ros import interfaces as itf
 from hasel_ssm_ros.limits import RATE_HZ, V_MAX_V
 from hasel_ssm_ros.model.excitation import excitation_for_rate, random_excitation
-from hasel_ssm_ros.nodes.common import (CONTROL_PUBLISHER_QOS, declare, joint_state, ParamGuard,
+from hasel_ssm_ros.nodes.common import (CONTROL_PUBLISHER_QOS, declare, excitation, ParamGuard,
                                         RejectCounter, run, subscribe)
 from hasel_ssm_ros.nodes.shared_limits import declare_layout, declare_shared_limits
 from rclpy.node import Node
-from sensor_msgs.msg import JointState
 
 
 class Excitation(Node):
@@ -77,7 +78,8 @@ class Excitation(Node):
         self.u = u
         self.k = 0
         self.finished = False
-        self.pub = self.create_publisher(JointState, itf.TOPIC_EXCITATION, CONTROL_PUBLISHER_QOS)
+        self.pub = self.create_publisher(ExcitationMsg, itf.TOPIC_EXCITATION,
+                                         CONTROL_PUBLISHER_QOS)
         self.reject = RejectCounter(self)
         subscribe(self, itf.TOPIC_JOINT_STATES,
                   lambda m: itf.decode_joint_state(m, self.joint_name), self._on_joint,
@@ -90,7 +92,7 @@ class Excitation(Node):
         else:
             u = 0.0
             self.finished = True
-        self.pub.publish(joint_state(stamp, [self.joint_name], effort=[u]))
+        self.pub.publish(excitation(stamp, self.joint_name, u))
 
 
 def main(args=None):

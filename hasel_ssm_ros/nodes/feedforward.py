@@ -21,11 +21,11 @@ its params YAML and pushes with SetParameters), or of a rate-aware model
 (:class:`~hasel_ssm_ros.model.rate_aware.RateAwareModel`, ``model_type:
 rate_aware_first_order_lag``; our extension), which gives ``V_ff = g^-1(theta_d +
 tau(theta_d) * theta_d_dot)`` with the rate ``theta_d_dot`` read from the reference's
-``velocity`` (0 when it has none).  The node logs which ``model_type`` is in force.  One
-parameter, so a new model is taken or refused as a whole: a malformed one (longer than
-``MAX_JSON_CHARS``, nested, bad JSON, wrong keys, lengths or types, a ``tau`` negative or
-above 60 s on the image of ``g``, a dict mixing the two model types, more than
-``MAX_COEFFICIENTS`` coefficients, non-finite or huge numbers, ``n_grid`` outside
+``velocity`` (a ``JointReference``; 0 for a set point).  The node logs which
+``model_type`` is in force.  One parameter, so a new model is taken or refused as a whole: a
+malformed one (longer than ``MAX_JSON_CHARS``, nested, bad JSON, wrong keys, lengths or
+types, a ``tau`` negative or above 60 s on the image of ``g``, a dict mixing the two model
+types, more than ``MAX_COEFFICIENTS`` coefficients, non-finite or huge numbers, ``n_grid`` outside
 ``[MIN_N_GRID, MAX_N_GRID]``, an empty or reversed range, a map that is not monotone on its
 range, units other than V -> ``output_unit``) is refused with the reason and the model in
 force stays.  Empty = no model (``V_ff = 0``, at once).
@@ -52,7 +52,9 @@ On every ``joint_states`` sample of its joint (a sample with other names, other 
 non-finite angle is ignored and counted) it publishes ``feedforward``
 (``hasel_ssm_interfaces/FeedforwardState``: ``theta_d`` in ``output_unit``, ``theta_d_dot``
 the rate a rate-aware model used (0 for a static one), ``v_ff_v``, and ``model_type``, ``''``
-without a model) stamped with that sample's stamp, from the latest ``reference``.
+without a model) stamped with that sample's stamp, from the latest ``reference`` (one of
+another ``joint_name`` or ``output_unit``, or with a non-finite value, is ignored and
+counted).
 
 The model must carry the node's ``output_unit`` (V -> rad for the antagonistic joint's angle,
 V -> m for a single muscle's stroke ``s``): a model of another unit is refused, at start-up
@@ -118,7 +120,7 @@ class Feedforward(Node):
         self.pub = self.create_publisher(FeedforwardState, itf.TOPIC_FEEDFORWARD,
                                          CONTROL_PUBLISHER_QOS)
         subscribe(self, itf.TOPIC_REFERENCE,
-                  lambda m: itf.decode_reference_with_rate(m, self.joint_name),
+                  lambda m: itf.decode_reference(m, self.joint_name, self.output_unit),
                   self._on_reference,
                   self.reject)
         subscribe(self, itf.TOPIC_JOINT_STATES,

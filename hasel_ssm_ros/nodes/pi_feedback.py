@@ -20,8 +20,11 @@ In ``fb`` mode it runs on every ``joint_states`` sample with the latest ``refere
 joint-state stamp) with the latest ``joint_states``, so that the conditional integration sees
 the total ``V_ff + V_fb``.  The active side, the scheduler's hold (ramp gain 0) and the voltage
 applied at the previous sample come from ``muscle_command`` (the safety supervisor's output):
-one sample older than in the single-process pipeline.  Publishes ``feedback`` (position
-``[theta~]``, effort ``[V_fb]``) with the joint-state stamp, and with it one
+one sample older than in the single-process pipeline.  In ``fb`` mode a ``reference`` of
+another ``output_unit`` is refused (ignored and counted), as a ``feedforward`` of another is in
+``ff+fb``.  Publishes ``feedback`` (``hasel_ssm_interfaces/FeedbackState``: ``output_unit``,
+``theta_filtered`` ``theta~``, ``error`` ``theta_d - theta~``, ``v_fb_v`` ``V_fb``) with the
+joint-state stamp, and with it one
 ``hasel_ssm_interfaces/ControllerState`` on ``~/controller_state`` (header stamp: the node's
 clock; ``source_stamp``: the joint-state sample's; ``theta_d``, the last measured ``theta``,
 ``theta~``, ``V_ff``, ``V_fb``, and the voltages and clutches of the last ``muscle_command``,
@@ -35,15 +38,14 @@ for ``output_unit: rad``, V/m and V/(m s) for ``output_unit: m`` (a stroke), eac
 range of its unit (:data:`GAIN_RANGES`).
 """
 
-from hasel_ssm_interfaces.msg import ControllerState
+from hasel_ssm_interfaces.msg import ControllerState, FeedbackState
 from hasel_ssm_ros import interfaces as itf
 from hasel_ssm_ros.control.stages import FeedbackStage
-from hasel_ssm_ros.nodes.common import (CONTROL_PUBLISHER_QOS, declare, joint_state, ParamGuard,
-                                        RejectCounter, run, subscribe, subscribe_feedforward,
-                                        subscribe_muscles)
+from hasel_ssm_ros.nodes.common import (CONTROL_PUBLISHER_QOS, declare, feedback_state,
+                                        ParamGuard, RejectCounter, run, subscribe,
+                                        subscribe_feedforward, subscribe_muscles)
 from hasel_ssm_ros.nodes.shared_limits import declare_layout, declare_shared_limits
 from rclpy.node import Node
-from sensor_msgs.msg import JointState
 
 GAIN_RANGES = {'rad': (1e8, 1e9), 'm': (1e10, 1e11)}
 """Upper bound of ``kp`` and ``ki`` per ``output_unit`` (V/rad, V/(rad s); V/m, V/(m s))."""
@@ -84,7 +86,8 @@ class PiFeedback(Node):
         self._sigma, self._hold, self._v_prev = ((1, False, 0.0) if self.muscles == itf.SINGLE
                                                  else (0, True, 0.0))
         self.reject = RejectCounter(self)
-        self.pub = self.create_publisher(JointState, itf.TOPIC_FEEDBACK, CONTROL_PUBLISHER_QOS)
+        self.pub = self.create_publisher(FeedbackState, itf.TOPIC_FEEDBACK,
+                                         CONTROL_PUBLISHER_QOS)
         self.state_pub = self.create_publisher(ControllerState, '~/' + itf.TOPIC_CONTROLLER_STATE,
                                                CONTROL_PUBLISHER_QOS)
         self._raw_theta = float('nan')
@@ -95,7 +98,8 @@ class PiFeedback(Node):
         subscribe_muscles(self, itf.TOPIC_MUSCLE_COMMAND, self._names, self._on_command,
                           self.reject)
         if self.mode == 'fb':
-            subscribe(self, itf.TOPIC_REFERENCE, lambda m: itf.decode_reference(m, name),
+            subscribe(self, itf.TOPIC_REFERENCE,
+                      lambda m: itf.decode_reference(m, name, self.output_unit).theta_d,
                       self._on_reference, self.reject)
         else:
             subscribe_feedforward(self, name, self.output_unit, self._on_feedforward,
@@ -130,7 +134,8 @@ class PiFeedback(Node):
     def _publish(self, stamp, theta_d, v_ff):
         v_fb = self.stage.update(theta_d, self._theta, v_ff, self._sigma, self._hold,
                                  self._v_prev)
-        self.pub.publish(joint_state(stamp, [self.joint_name], [self._theta], effort=[v_fb]))
+        self.pub.publish(feedback_state(stamp, self.joint_name, self.output_unit, self._theta,
+                                        theta_d - self._theta, v_fb))
         fields = itf.encode_controller_state(
             itf.stamp_to_ns(stamp.sec, stamp.nanosec), theta_d, self._raw_theta, self._theta,
             v_ff, v_fb, self._applied, self.mode)

@@ -16,9 +16,10 @@
 ``recorder``: writes rosbag2 bags of chosen topics, for machines without ``ros2 bag``.
 
 mcap (default) or sqlite3, metadata version 9 as Jazzy's ``ros2 bag record`` writes it.  The
-control-path topics (``sensor_msgs/JointState``; ``muscle_request`` and ``muscle_command``
-``hasel_ssm_interfaces/MuscleCommand``, ``feedforward`` ``FeedforwardState``, chosen by the
-topic's last name component:
+control-path topics (``joint_states`` ``sensor_msgs/JointState``; ``reference``
+``hasel_ssm_interfaces/JointReference``, ``feedforward`` ``FeedforwardState``, ``feedback``
+``FeedbackState``, ``excitation`` ``Excitation``, ``muscle_request`` and ``muscle_command``
+``MuscleCommand``; chosen by the topic's last name component:
 :func:`~hasel_ssm_ros.interfaces.topic_type`) are taken as raw CDR and written unchanged,
 stamped with the reception time (the middleware's, on the system clock; the node's clock under
 sim time; strictly increasing per topic); the message count per topic in
@@ -63,8 +64,9 @@ import time
 
 from hasel_ssm_ros import interfaces as itf
 from hasel_ssm_ros.io.bags import (BagError, BagWriter, controller_state,
-                                   parse_feedforward_cdr, parse_joint_state_cdr,
-                                   parse_muscle_command_cdr)
+                                   parse_feedback_cdr, parse_feedforward_cdr,
+                                   parse_joint_state_cdr, parse_muscle_command_cdr,
+                                   parse_reference_cdr)
 from hasel_ssm_ros.io.loss import encode_loss_record, LOSS_RECORD_KEY, TopicLoss
 from hasel_ssm_ros.nodes.common import control_qos, declare, message_class, ParamGuard, run
 from rclpy.clock import Clock, ClockType
@@ -78,6 +80,11 @@ DEFAULT_TOPICS = [itf.TOPIC_JOINT_STATES, itf.TOPIC_REFERENCE, itf.TOPIC_FEEDFOR
 
 _JOIN = (itf.TOPIC_JOINT_STATES, itf.TOPIC_FEEDFORWARD, itf.TOPIC_FEEDBACK,
          itf.TOPIC_REFERENCE)
+_PARSERS = {itf.TOPIC_JOINT_STATES: parse_joint_state_cdr,
+            itf.TOPIC_FEEDFORWARD: parse_feedforward_cdr,
+            itf.TOPIC_FEEDBACK: parse_feedback_cdr, itf.TOPIC_REFERENCE: parse_reference_cdr,
+            itf.TOPIC_MUSCLE_COMMAND: parse_muscle_command_cdr}
+"""The raw-CDR reader of each topic the ControllerState records join."""
 JOIN_DEPTH = 2000
 """Stamps kept per joined topic for the ControllerState records (2 s at 1 kHz)."""
 JOIN_WAIT_S = 1.0
@@ -106,11 +113,11 @@ class Recorder(Node):
         super().__init__('recorder', **kwargs)
         path = declare(self, 'bag', '', 'output bag folder (must not exist)', read_only=True)
         storage = declare(self, 'storage', 'mcap', "'mcap' or 'sqlite3'", read_only=True)
-        topics = declare(self, 'topics', list(DEFAULT_TOPICS), 'topics to record (*muscle_'
-                         'request and *muscle_command: MuscleCommand, *feedforward: '
-                         'FeedforwardState, others: JointState), '
-                         'relative names resolve in the namespace',
-                         read_only=True)
+        topics = declare(self, 'topics', list(DEFAULT_TOPICS), 'topics to record (*reference: '
+                         'JointReference, *feedforward: FeedforwardState, *feedback: '
+                         'FeedbackState, *excitation: Excitation, *muscle_request and '
+                         '*muscle_command: MuscleCommand, others: JointState), relative '
+                         'names resolve in the namespace', read_only=True)
         self.with_state = declare(self, 'controller_state', True, 'also write one '
                                   'ControllerState record per muscle_command', read_only=True)
         self.mode = declare(self, 'mode', '', 'mode string stored in the ControllerState '
@@ -272,12 +279,7 @@ class Recorder(Node):
                                              or topic == itf.TOPIC_MUSCLE_COMMAND):
             return None
         try:
-            if topic == itf.TOPIC_MUSCLE_COMMAND:
-                msg = parse_muscle_command_cdr(data)
-            elif topic == itf.TOPIC_FEEDFORWARD:
-                msg = parse_feedforward_cdr(data)
-            else:
-                msg = parse_joint_state_cdr(data)
+            msg = _PARSERS[topic](data)
         except ValueError:
             self.undecodable += 1
             return None
@@ -340,8 +342,8 @@ class Recorder(Node):
                 break
         if ff is not None:
             theta_d = ff.theta_d
-        elif ref is not None and ref.position:
-            theta_d = ref.position[0]
+        elif ref is not None:
+            theta_d = ref.position
         else:
             theta_d = float('nan')
         clutches = tuple(int(c) if c in (0.0, 1.0) else -1
@@ -350,10 +352,9 @@ class Recorder(Node):
             return True
         rec = controller_state(
             now, key, theta_d_rad=theta_d, theta_rad=js.position[0],
-            theta_filtered_rad=fb.position[0] if fb is not None and fb.position
-            else float('nan'),
+            theta_filtered_rad=fb.theta_filtered if fb is not None else float('nan'),
             v_ff_v=ff.v_ff_v if ff is not None else 0.0,
-            v_fb_v=fb.effort[0] if fb is not None and fb.effort else 0.0,
+            v_fb_v=fb.v_fb_v if fb is not None else 0.0,
             v_right_v=muscles.V_right_V, v_left_v=muscles.V_left_V,
             clutch_right=clutches[0], clutch_left=clutches[1], mode=self.mode)
         self.bag.write(self._state_topic, now, rec)

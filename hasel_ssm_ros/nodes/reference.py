@@ -27,10 +27,11 @@ joint's families are signed around its rest), ``offset_m + `` the family of ampl
 its rest at 0 m: the defaults 2.5 mm +- 2 mm stay inside the stroke a model is calibrated on).
 A ``csv`` file is played as given, in the observable's unit, without the offset.
 
-Each sample carries the trajectory's rate in ``velocity`` (rad/s, or m/s for a stroke): the
-analytic derivative of the family
+Each sample is a ``hasel_ssm_interfaces/JointReference`` (``joint_name``, ``output_unit``,
+``position`` = ``theta_d``) and carries the trajectory's rate in ``velocity`` (rad/s, or m/s
+for a stroke): the analytic derivative of the family
 (:func:`~hasel_ssm_ros.control.references.reference_velocity`; 0 for steps and once the last
-value is held), which a rate-aware ``feedforward`` model uses.
+value is held: a set point), which a rate-aware ``feedforward`` model uses.
 
 A planner's ``trajectory`` (``trajectory_msgs/JointTrajectory``; the points of ``joint_name``,
 other joints ignored) takes over from the family (``kind: hold`` plays only the offset until
@@ -47,18 +48,18 @@ refused as a whole with a WARN naming the problem; the running motion continues.
 
 import math
 
+from hasel_ssm_interfaces.msg import JointReference
 from hasel_ssm_ros import interfaces as itf
 from hasel_ssm_ros import limits as lim
 from hasel_ssm_ros.control.references import KINDS, reference_signal, reference_velocity
 from hasel_ssm_ros.control.trajectory import TrajectoryError, TrajectoryFollower
 from hasel_ssm_ros.limits import RATE_HZ
 from hasel_ssm_ros.nodes.common import (CONTROL_PUBLISHER_QOS, CONTROL_QOS, declare,
-                                        joint_state, ParamGuard, run)
+                                        joint_reference, ParamGuard, run)
 # the supervisor's stroke bounds are the defaults of a trajectory's
 from hasel_ssm_ros.nodes.safety_supervisor import S_MAX_M, S_MIN_M
 from hasel_ssm_ros.nodes.shared_limits import declare_layout, declare_shared_limits
 from rclpy.node import Node
-from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory
 
 OFFSET_M = 0.0025
@@ -135,7 +136,8 @@ class Reference(Node):
             signal = signal + offset
         self.theta_d = signal.tolist()
         self.theta_d_dot = reference_velocity(*args).tolist()
-        self.pub = self.create_publisher(JointState, itf.TOPIC_REFERENCE, CONTROL_PUBLISHER_QOS)
+        self.pub = self.create_publisher(JointReference, itf.TOPIC_REFERENCE,
+                                         CONTROL_PUBLISHER_QOS)
         self._t0 = None
         self.finished = False
         self.create_subscription(JointTrajectory, itf.TOPIC_TRAJECTORY, self.on_trajectory,
@@ -189,8 +191,8 @@ class Reference(Node):
             self.last_refusal = self.follower.last_refusal
             self.get_logger().warning(f'trajectory refused {self.last_refusal}; the running '
                                       'motion continues')
-        fields = itf.encode_reference(theta_d, rate)
-        self.pub.publish(joint_state(now.to_msg(), [self.joint_name], **fields))
+        self.pub.publish(joint_reference(now.to_msg(), self.joint_name, self.output_unit,
+                                         theta_d, rate))
 
 
 def main(args=None):
