@@ -350,3 +350,23 @@ def test_old_bags_single_joint_layouts_read_as_the_typed_fields(topic, arrays, f
 def test_old_layout_messages_that_do_not_fit_are_refused(topic, arrays, why):
     with pytest.raises(itf.BadMessage, match=re.escape(why)):
         itf.legacy_fields(topic, *arrays)
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.sampled_from(itf.LEGACY_TOPICS + ('joint_states', 'muscle_command')), ARRAYS, ARRAYS,
+       ARRAYS)
+def test_any_old_layout_message_reads_as_its_typed_fields_or_is_refused(
+        topic, position, velocity, effort):
+    try:
+        got = itf.legacy_fields(topic, position, velocity, effort)
+    except itf.BadMessage as exc:
+        assert str(exc) and '\n' not in str(exc)
+        return
+    assert tuple(got) == itf.NUMERIC_FIELDS[topic]
+    need_one = {'reference': (position,), 'feedforward': (position, effort),
+                'feedback': (position, effort), 'excitation': (effort,)}[topic]
+    assert all(len(a) == 1 for a in need_one)
+    if topic == 'reference':                      # the rate: one value, or none (0)
+        assert len(velocity) <= 1
+        rate = velocity[0] if velocity else 0.0
+        assert got['velocity'] == rate or (math.isnan(rate) and math.isnan(got['velocity']))
