@@ -45,6 +45,12 @@ naming the problem, before anything starts; so is a composed graph whose nodes o
 disagree on a shared parameter (``voltage_max_v``, ``voltage_step_max_v``,
 ``sample_period_s``, ``joint_name``).
 
+The no-model interlock: each ``safety_supervisor`` gets the graph's controller mode as its
+``mode`` (:func:`with_graph_mode`: the ``mode`` of the ``pi_feedback`` / ``clutch_scheduler``
+of its namespace, as the launch file passes it), so that in ``ff`` / ``ff+fb`` it holds the
+safe state until ``feedforward`` names a model; a supervisor ``mode`` set in the file or a
+params file wins, and controllers of one namespace that disagree on the mode are refused.
+
 The managed nodes (:data:`MANAGED`: ``hardware_bridge``, ``safety_supervisor``) are brought
 up by their lifecycle: in the composed layout bringup starts them with ``autostart: false``
 and drives *configure* then *activate* itself, in the order of the file, once every node
@@ -68,6 +74,7 @@ import sys
 import time
 from typing import Dict, List, Optional
 
+from hasel_ssm_ros.control.supervisor import DEFAULT_CONTROLLER_MODE
 from hasel_ssm_ros.io.files import read_yaml
 import yaml
 
@@ -352,6 +359,132 @@ def for_joints(specs: List[NodeSpec], joints: List[str],
     return out
 
 
+MODE_SOURCES = ('pi_feedback', 'clutch_scheduler')
+"""The executables whose ``mode`` parameter is the graph's controller mode."""
+
+
+def _node_keys(data, prefix: str = '') -> List[tuple]:
+    """
+    Return ``[(node key, ros__parameters), ...]`` of a params-file mapping, in file order.
+
+    A key without a leading ``/`` is absolute (rcl prepends one); nested mappings without
+    ``ros__parameters`` are namespaces.
+    """
+    out = []
+    if not isinstance(data, dict):
+        return out
+    for key, value in data.items():
+        if not isinstance(value, dict):
+            continue
+        name = f'{prefix}/{str(key).strip("/")}'
+        if isinstance(value.get('ros__parameters'), dict):
+            out.append((name, value['ros__parameters']))
+        else:
+            out += _node_keys(value, name)
+    return out
+
+
+def _key_matches(key: str, fqn: str) -> bool:
+    """Tell whether a params-file node key (``/**``, ``/**/name``, ``/ns/*``) names ``fqn``."""
+    pattern = ''.join('(/[^/]+)*' if tok == '**' else '/[^/]+' if tok == '*'
+                      else '/' + re.escape(tok) for tok in key.strip('/').split('/') if tok)
+    return re.fullmatch(pattern or '/', fqn) is not None
+
+
+def _fqn(spec: NodeSpec) -> str:
+    """Return the fully qualified node name of ``spec`` (``/<namespace>/<name>``)."""
+    ns = (spec.namespace or '').strip('/')
+    return (f'/{ns}' if ns else '') + '/' + (spec.name or spec.executable)
+
+
+def parameter_value(spec: NodeSpec, name: str, default=None):
+    """
+    Return the value the node of ``spec`` will get for parameter ``name``, or ``default``.
+
+    As rcl resolves it: the params files (the graph's, the node's, the command line's) and
+    then ``parameters`` (``-p``, node key ``/**``) are collected into one table of node keys
+    in order of first appearance, and the value is that of the last key matching the node's
+    fully qualified name (so a node-name section that appears before any ``/**`` section or
+    ``-p`` beats them, and one after them is beaten).
+
+    Parameters
+    ----------
+    spec : NodeSpec
+        The node.
+    name : str
+        The parameter.
+    default : object, optional
+        Returned when nothing sets it (the node's declared default applies).
+
+    Raises
+    ------
+    GraphError
+        A params file that cannot be read.
+
+    """
+    table: Dict[str, dict] = {}
+    for path in (spec.graph_params_file, spec.params_file, *spec.extra_params_files):
+        if not path:
+            continue
+        try:
+            data = read_yaml(path, 'params file')
+        except ValueError as exc:
+            raise GraphError(str(exc)) from None
+        for key, params in _node_keys(data):
+            table.setdefault(key, {}).update(params)
+    if spec.parameters:
+        table.setdefault('/**', {}).update(spec.parameters)
+    value = default
+    fqn = _fqn(spec)
+    for key, params in table.items():
+        if name in params and _key_matches(key, fqn):
+            value = params[name]
+    return value
+
+
+def with_graph_mode(specs: List[NodeSpec]) -> List[NodeSpec]:
+    """
+    Return ``specs`` with the graph's controller mode given to each ``safety_supervisor``.
+
+    As the launch file does: the mode of a namespace is the ``mode`` of its ``pi_feedback``
+    and ``clutch_scheduler`` nodes (their declared default ``ff+fb`` when nothing sets it;
+    :func:`parameter_value`), and a ``safety_supervisor`` of that namespace gets it as its
+    ``mode`` (in ``ff`` / ``ff+fb`` its no-model interlock then holds the safe state until
+    ``feedforward`` names a model).  A supervisor whose ``mode`` is set (its ``parameters`` or
+    a params file) keeps it; a namespace without either controller leaves it ``''``.
+
+    Parameters
+    ----------
+    specs : list of NodeSpec
+        The graph's nodes (after :func:`for_joints`, when there are joints).
+
+    Raises
+    ------
+    GraphError
+        The controllers of one namespace disagree on the mode (naming each node's).
+
+    """
+    modes: Dict[str, Dict[str, object]] = {}
+    for spec in specs:
+        if spec.executable in MODE_SOURCES:
+            modes.setdefault((spec.namespace or '').strip('/'), {})[_fqn(spec)] = \
+                parameter_value(spec, 'mode', DEFAULT_CONTROLLER_MODE)
+    for ns, found in modes.items():
+        if len(set(map(str, found.values()))) > 1:
+            raise GraphError(f'the controllers of namespace /{ns} disagree on mode: '
+                             + ', '.join(f'{fqn} {mode!r}' for fqn, mode in found.items())
+                             + ' (the safety supervisor needs one graph mode)')
+    out = []
+    for spec in specs:
+        found = modes.get((spec.namespace or '').strip('/'))
+        if spec.executable == 'safety_supervisor' and found \
+                and parameter_value(spec, 'mode') is None:
+            spec = replace(spec, parameters={**spec.parameters,
+                                             'mode': next(iter(found.values()))})
+        out.append(spec)
+    return out
+
+
 class IsolatedGraph:
     """
     One OS process per node.
@@ -367,8 +500,8 @@ class IsolatedGraph:
     """
 
     def __init__(self, specs, env=None):
-        """Remember the nodes; nothing starts yet."""
-        self.specs = specs
+        """Remember the nodes (the supervisor told the graph's mode); nothing starts yet."""
+        self.specs = with_graph_mode(specs)
         self.env = dict(os.environ if env is None else env)
         self.procs: List[subprocess.Popen] = []
 
@@ -430,7 +563,7 @@ class ComposedGraph:
         # lazy: rclpy only where the composed layout needs it (the isolated one runs no ROS here)
         from hasel_ssm_ros.nodes.common import make_executor
         from hasel_ssm_ros.nodes.shared_limits import graph_disagreements
-        self.specs = specs
+        self.specs = specs = with_graph_mode(specs)
         self.context = context
         self.nodes = []
         self.managed = []          # the managed nodes bringup drives
@@ -565,6 +698,7 @@ def main(argv=None) -> int:
                              'graph without namespaces use --params-file)')
         if joints:
             specs = for_joints(specs, joints, joint_model_files(joints, args.model_params))
+        specs = with_graph_mode(specs)
     except GraphError as exc:
         print(f'bringup: {exc}', file=sys.stderr)
         return 2

@@ -490,6 +490,8 @@ FF_MODES = ('ff', 'ff+fb')
 """Controller modes whose command is built on the feedforward ``V_ff = g^-1(theta_d)``."""
 CONTROLLER_MODES = ('', 'fb', 'ff', 'ff+fb', 'open_loop')
 """Values of the supervisor's ``mode`` parameter (``''``: not told, no model interlock)."""
+DEFAULT_CONTROLLER_MODE = 'ff+fb'
+"""The declared default ``mode`` of ``pi_feedback`` and ``clutch_scheduler``."""
 
 
 class ModelInterlock:

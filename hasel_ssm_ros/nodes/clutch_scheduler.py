@@ -49,6 +49,7 @@ from hasel_ssm_ros import interfaces as itf
 from hasel_ssm_ros.control.safety import SideCommand
 from hasel_ssm_ros.control.scheduler import SchedulerParams
 from hasel_ssm_ros.control.stages import SideMapper
+from hasel_ssm_ros.control.supervisor import DEFAULT_CONTROLLER_MODE
 from hasel_ssm_ros.nodes.common import (CONTROL_PUBLISHER_QOS, declare, muscle_command,
                                         ParamGuard, RejectCounter, remember_by_stamp, run,
                                         subscribe, subscribe_feedforward, subscribe_muscles)
@@ -67,8 +68,8 @@ class ClutchSchedulerNode(Node):
         shared = declare_shared_limits(self, 'joint_name', 'sample_period_s')
         self.muscles, self.output_unit = declare_layout(self)
         self.joint_name = shared['joint_name']
-        self.mode = declare(self, 'mode', 'ff+fb', f'controller mode, one of {list(MODES)}',
-                            read_only=True)
+        self.mode = declare(self, 'mode', DEFAULT_CONTROLLER_MODE,
+                            f'controller mode, one of {list(MODES)}', read_only=True)
         if self.mode not in MODES:
             raise ValueError(f'parameter mode must be one of {MODES}, got {self.mode!r}')
         T_s = shared['sample_period_s']

@@ -38,6 +38,7 @@ range of its unit (:data:`GAIN_RANGES`).
 from hasel_ssm_interfaces.msg import ControllerState
 from hasel_ssm_ros import interfaces as itf
 from hasel_ssm_ros.control.stages import FeedbackStage
+from hasel_ssm_ros.control.supervisor import DEFAULT_CONTROLLER_MODE
 from hasel_ssm_ros.nodes.common import (CONTROL_PUBLISHER_QOS, declare, joint_state, ParamGuard,
                                         RejectCounter, run, subscribe, subscribe_feedforward,
                                         subscribe_muscles)
@@ -59,8 +60,9 @@ class PiFeedback(Node):
                                        'voltage_step_max_v')
         self.muscles, self.output_unit = declare_layout(self)
         self.joint_name = shared['joint_name']
-        self.mode = declare(self, 'mode', 'ff+fb', "'fb' (runs on joint_states) or 'ff+fb' "
-                            '(runs on feedforward)', read_only=True)
+        self.mode = declare(self, 'mode', DEFAULT_CONTROLLER_MODE,
+                            "'fb' (runs on joint_states) or 'ff+fb' (runs on feedforward)",
+                            read_only=True)
         if self.mode not in ('fb', 'ff+fb'):
             raise ValueError(f"parameter mode must be 'fb' or 'ff+fb', got {self.mode!r}")
         kp_max, ki_max = GAIN_RANGES[self.output_unit]
