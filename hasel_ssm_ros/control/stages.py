@@ -24,13 +24,16 @@ can be compared.  The fourth stage, the safety supervisor, is
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 import threading
 import time
+from typing import Callable
 
 from hasel_ssm_ros.control.ema import EmaFilter
 from hasel_ssm_ros.control.pi import PiController
 from hasel_ssm_ros.control.safety import SideCommand
 from hasel_ssm_ros.control.scheduler import ClutchScheduler, SchedulerOutput, SchedulerParams
+from hasel_ssm_ros.model.rate_aware import model_type_of
 
 
 def check_joint_model(model, output_unit: str = 'rad', V_range_V=None) -> None:
@@ -73,6 +76,55 @@ def check_joint_model(model, output_unit: str = 'rad', V_range_V=None) -> None:
                              f'the voltages the muscle takes [{lo:g}, {hi:g}] V')
 
 
+@dataclass(frozen=True)
+class ModelInForce:
+    """
+    One feedforward model as the stage uses it, swapped in as a whole (never mutated).
+
+    Attributes
+    ----------
+    model : SlowManifold or RateAwareModel
+        The model ``s = g(V)`` (its dense inverse table built).
+    inverse : callable
+        Its ``inverse``: ``g^-1(s_d)``, or ``g^-1(s_d + tau(s_d) * s_d_dot)`` when
+        ``rate_aware``.
+    rate_aware : bool
+        Whether ``inverse`` takes the reference's rate ``theta_d_dot``.
+    model_type : str
+        Its ``model_type`` (``slow_manifold`` or ``rate_aware_first_order_lag``).
+
+    """
+
+    model: object
+    inverse: Callable
+    rate_aware: bool
+    model_type: str
+
+
+@dataclass(frozen=True)
+class FeedforwardSample:
+    """
+    The feedforward of one sample, every field from the same model.
+
+    Attributes
+    ----------
+    V_ff_V : float
+        ``V_ff`` in V (0 without a model).
+    theta_d_dot : float
+        The rate the model used, in output_unit/s (0 for a static model or none).
+    model_type : str
+        ``model_type`` of the model that gave ``V_ff`` (``''``: none).
+    model : object
+        That model (None: none).
+
+    """
+
+    V_ff_V: float
+    theta_d_dot: float
+    model_type: str
+    model: object = None
+
+
 class FeedforwardStage:
     """
     Inverse slow-manifold feedforward ``V_ff = g^-1(theta_d)`` with range protection.
@@ -96,7 +148,7 @@ class FeedforwardStage:
 
     """
 
-    __slots__ = ('_model', '_inverse', '_V_max', '_V_lo', '_unit', '_range')
+    __slots__ = ('_in_force', '_V_max', '_V_lo', '_unit', '_range')
 
     def __init__(self, model, V_max_V: float, output_unit: str = 'rad',
                  V_lo_V: float = None):
@@ -104,15 +156,22 @@ class FeedforwardStage:
         self._V_lo = -self._V_max if V_lo_V is None else float(V_lo_V)
         self._unit = output_unit
         self._range = None if V_lo_V is None else (self._V_lo, self._V_max)
-        self._model = None
-        self._inverse = None
+        # the model in force (ModelInForce) or None: ONE reference, replaced in one
+        # assignment, read once per sample (so V_ff and model_type never mix two models)
+        self._in_force = None
         if model is not None:
             self.set_model(model)
 
     @property
     def model(self):
         """Return the model in force (None if none)."""
-        return self._model
+        entry = self._in_force
+        return None if entry is None else entry.model
+
+    @property
+    def in_force(self):
+        """Return the :class:`ModelInForce` (None without a model): read it once per use."""
+        return self._in_force
 
     def set_model(self, model):
         """
@@ -131,10 +190,11 @@ class FeedforwardStage:
         build = getattr(model, 'build_inverse', None)
         if build is not None:
             build()            # never leave the table to the first compute() (control path)
-        # compute() reads only this: one atomic swap of the inverse and whether it takes
-        # the reference's rate (a RateAwareModel) or not (the static SM)
-        self._inverse = (model.inverse, bool(getattr(model, 'rate_aware', False)))
-        self._model = model
+        # compute() and sample() read only this: one atomic swap of the model, its inverse,
+        # whether it takes the reference's rate (a RateAwareModel) or not, and its type
+        self._in_force = ModelInForce(model, model.inverse,
+                                      bool(getattr(model, 'rate_aware', False)),
+                                      model_type_of(model))
 
     def check(self, model) -> None:
         """
@@ -151,8 +211,7 @@ class FeedforwardStage:
 
     def clear_model(self):
         """Drop the model: ``V_ff = 0`` from now on."""
-        self._inverse = None
-        self._model = None
+        self._in_force = None
 
     def compute(self, theta_d_rad: float, theta_d_dot_rad_per_s: float = 0.0) -> float:
         """
@@ -171,14 +230,38 @@ class FeedforwardStage:
             Its time derivative in rad/s (m/s for a stroke); a non-finite one counts as 0.
 
         """
-        entry = self._inverse              # read once: another thread may swap it
+        return self._compute(self._in_force, theta_d_rad, theta_d_dot_rad_per_s)
+
+    def sample(self, theta_d_rad: float, theta_d_dot_rad_per_s: float = 0.0) -> \
+            FeedforwardSample:
+        """
+        Return ``V_ff``, the rate used and the ``model_type``, all from one model.
+
+        The model in force is read once (another thread may swap it meanwhile: this
+        sample is then wholly the old model's).
+
+        Parameters
+        ----------
+        theta_d_rad : float
+            Desired joint angle in rad (finite; the caller checks), or stroke in m.
+        theta_d_dot_rad_per_s : float, optional
+            Its time derivative in rad/s (m/s for a stroke); a non-finite one counts as 0.
+
+        """
+        entry = self._in_force             # read once: another thread may swap it
+        v = self._compute(entry, theta_d_rad, theta_d_dot_rad_per_s)
+        if entry is None:
+            return FeedforwardSample(v, 0.0, '')
+        return FeedforwardSample(v, float(theta_d_dot_rad_per_s) if entry.rate_aware else 0.0,
+                                 entry.model_type, entry.model)
+
+    def _compute(self, entry, theta_d_rad, theta_d_dot_rad_per_s) -> float:
         if entry is None:
             return 0.0
-        inverse, rate = entry
-        if rate:
-            v = inverse(float(theta_d_rad), float(theta_d_dot_rad_per_s))
+        if entry.rate_aware:
+            v = entry.inverse(float(theta_d_rad), float(theta_d_dot_rad_per_s))
         else:
-            v = inverse(float(theta_d_rad))
+            v = entry.inverse(float(theta_d_rad))
         vmax, vlo = self._V_max, self._V_lo
         return vmax if v > vmax else (vlo if v < vlo else v)
 

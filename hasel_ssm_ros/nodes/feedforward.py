@@ -41,7 +41,9 @@ first, in O(1) (an oversized value is refused in about 0.05 ms), then at most
 for the largest valid model; rclpy's log line of a refusal adds about 0.6 ms, at most once a
 second).  An accepted model's dense inverse table is built in a worker thread
 (:class:`~hasel_ssm_ros.control.stages.ModelLoader`) and swapped into the stage in one
-assignment; until then the old model answers.  The node logs and counts each model when it
+assignment (one immutable :class:`~hasel_ssm_ros.control.stages.ModelInForce`, read once per
+sample, so a ``FeedforwardState``'s ``model_type``, ``theta_d_dot`` and ``v_ff_v`` always come
+from the same model); until then the old model answers.  The node logs and counts each model when it
 comes in force (``n_model_updates``; a build that fails, which the checks exclude, would be
 logged and counted in ``n_model_failures`` with the old model kept).  What the node cannot
 bound is rclpy's own work on a request before any callback: taking and converting a 10 MB
@@ -205,13 +207,11 @@ class Feedforward(Node):
         if reference is None:
             return
         theta_d, theta_d_dot = reference
-        model = self.stage.model
-        v_ff = self.stage.compute(theta_d, theta_d_dot)
-        rate_aware = getattr(model, 'tau_coefficients', None) is not None
-        self.pub.publish(feedforward_state(
-            stamp, self.joint_name, self.output_unit, theta_d,
-            theta_d_dot if rate_aware else 0.0, v_ff,
-            '' if model is None else model_type_of(model)))
+        # one read of the model in force: V_ff, the rate and model_type from the same model
+        # even if the loader swaps it meanwhile
+        out = self.stage.sample(theta_d, theta_d_dot)
+        self.pub.publish(feedforward_state(stamp, self.joint_name, self.output_unit, theta_d,
+                                           out.theta_d_dot, out.V_ff_V, out.model_type))
 
 
 def _tau_text(model) -> str:
