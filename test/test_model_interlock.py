@@ -94,6 +94,15 @@ def _safe(m):
     return all(v == 0.0 for v in m.voltage_v) and not any(m.clutch_engaged)
 
 
+def _values(status):
+    return {kv.key: kv.value for kv in status.values}
+
+
+def _last_status(bench, name='/safety_supervisor: safety'):
+    found = [s for d in bench.diag for s in d.status if s.name == name]
+    return found[-1] if found else None
+
+
 def _stamp_ns(m):
     return itf.stamp_to_ns(m.header.stamp.sec, m.header.stamp.nanosec)
 
@@ -133,6 +142,10 @@ def test_ff_mode_without_a_model_never_leaves_the_safe_state_and_says_why(rig):
     status = [s for d in bench.diag for s in d.status if s.name == '/safety_supervisor: safety']
     assert status and status[-1].level == DiagnosticStatus.WARN
     assert 'has no model' in status[-1].message and 'mode ff+fb' in status[-1].message
+    # the state names the interlock, not the lifecycle's INACTIVE (issue 13: tell them apart)
+    assert _values(status[-1])['state'] == 'INTERLOCK'
+    assert status[-1].message.startswith('interlock: mode ff+fb')
+    assert 'has no model' in _values(status[-1])['interlock']
     ok, why = sup.reset()
     assert not ok and why.startswith('cannot reset: mode ff+fb: the feedforward node has no '
                                      'model')
@@ -147,6 +160,9 @@ def test_ff_mode_without_a_model_never_leaves_the_safe_state_and_says_why(rig):
     with_model = {s for s, t in bench.sent if t == 'slow_manifold'}
     assert all(_stamp_ns(m) in with_model for m in bench.cmds if not _safe(m))
     assert any('the no-model interlock lets go' in r.msg for r in bench.log)
+    last = _last_status(bench)        # the status of the release: no longer INTERLOCK
+    assert _values(last)['state'] in ('WAITING', 'RUNNING')
+    assert _values(last)['interlock'] == 'released'
     # the model is cleared again: back to the safe state within a few samples
     bench.model_type = ''
     _spin(ex, 3.0, bench.sample, until=lambda: sup.interlock.engaged)
@@ -177,6 +193,44 @@ def test_without_an_ff_mode_no_feedforward_is_needed(fresh_domain, mode):
         _spin(ex, 3.0, bench.sample, until=lambda: any(not _safe(m) for m in bench.cmds))
         assert sup.sup.state == 'RUNNING' and not sup.interlock.engaged
         assert bench.count_subscribers(itf.TOPIC_FEEDFORWARD) == 0       # not even asked
+    finally:
+        for n in (sup, bench):
+            ex.remove_node(n)
+            n.destroy_node()
+        rclpy.try_shutdown(context=context)
+
+
+def test_the_diagnostics_tell_the_lifecycle_hold_from_the_interlock(fresh_domain):
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=fresh_domain)
+    sup = SafetySupervisor(context=context, parameter_overrides=[
+        Parameter('mode', value='ff'), Parameter('limits_peer', value=''),
+        Parameter('autostart', value=False)])
+    bench = _Bench(context)
+    ex = make_executor(context)
+    ex.add_node(sup)
+    ex.add_node(bench)
+    try:
+        _spin(ex, 5.0, until=lambda: bench.count_subscribers('/diagnostics') >= 1
+              and bench.count_publishers('/diagnostics') >= 1)
+        # unconfigured AND no model: the lifecycle state leads, the interlock is named too
+        _spin(ex, 3.0, until=lambda: _last_status(bench) is not None)
+        first = _last_status(bench)
+        assert _values(first)['state'] == 'INACTIVE'
+        assert first.message.startswith('unconfigured (lifecycle)')
+        assert _values(first)['interlock'].startswith('mode ff: no feedforward with a model')
+        # active, the interlock alone holds: the state says INTERLOCK, the message why
+        assert sup.trigger_configure() is not None and sup.lifecycle_state == 'inactive'
+        assert sup.trigger_activate() is not None and sup.lifecycle_state == 'active'
+        _spin(ex, 3.0, until=lambda: _values(_last_status(bench))['state'] == 'INTERLOCK')
+        now = _last_status(bench)
+        assert _values(now)['state'] == 'INTERLOCK' and now.level == DiagnosticStatus.WARN
+        assert now.message == f'interlock: {sup.interlock.reason}'
+        assert sup.sup.state == 'INACTIVE'      # the core holds, as for the lifecycle
+        # deactivated again: the lifecycle leads again
+        sup.trigger_deactivate()
+        _spin(ex, 0.5)
+        assert _values(_last_status(bench))['state'] == 'INACTIVE'
     finally:
         for n in (sup, bench):
             ex.remove_node(n)

@@ -65,6 +65,9 @@ WAITING = 'WAITING'
 RUNNING = 'RUNNING'
 TRIPPED = 'TRIPPED'
 INACTIVE = 'INACTIVE'
+INTERLOCK = 'INTERLOCK'
+"""The safety supervisor's diagnostics ``state`` while only the no-model interlock holds
+(:class:`ModelInterlock`; the core's own state is then ``INACTIVE``, a hold)."""
 
 
 @dataclass(frozen=True)

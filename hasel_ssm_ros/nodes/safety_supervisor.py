@@ -52,12 +52,15 @@ the last command published:
   ``~/reset`` leaves it); with ``autostart`` (default true) it configures and activates
   itself at start;
 * the no-model interlock (:class:`~hasel_ssm_ros.control.supervisor.ModelInterlock`): with
-  ``mode`` ``ff`` or ``ff+fb`` (the graph's controller mode; the launch file sets it, the
-  default ``''`` means not told and no check) it subscribes ``feedforward``
+  ``mode`` ``ff`` or ``ff+fb`` (the graph's controller mode; bringup and the launch file
+  set it, the default ``''`` means not told and no check) it subscribes ``feedforward``
   (``FeedforwardState``) and holds the safe state until a message names a model
   (``model_type`` not empty), and again whenever one says there is none: the reason is
-  logged (WARN), is its ``/diagnostics`` message (WARN) and is the ``~/reset`` refusal; a
-  model arriving releases the hold, after which commands pass once fresh inputs came;
+  logged (WARN), is its ``/diagnostics`` message (WARN, ``interlock: <reason>``, state
+  ``INTERLOCK``, told apart from a lifecycle hold's ``INACTIVE``; the key ``interlock``
+  carries the reason, ``released`` or ``off`` in every status) and is the ``~/reset``
+  refusal; a model arriving releases the hold, after which commands pass once fresh inputs
+  came;
 * with ``muscles: single`` the one muscle's ``muscle_request`` / ``muscle_command`` are name
   ``[<j>]``, effort ``[V]`` (decoded as the right side with its clutch engaged): the voltage
   is saturated to ``[V_min, V_max]`` and slewed as an engaged side's, the safe state is
@@ -80,8 +83,8 @@ from hasel_ssm_ros import interfaces as itf
 from hasel_ssm_ros import limits as lim
 from hasel_ssm_ros.control.safety import SAFE_COMMAND, SafetyLimits, SideCommand
 from hasel_ssm_ros.control.supervisor import (CONTROLLER_MODES, FF_MODES, INACTIVE,
-                                              ModelInterlock, RUNNING, Supervisor, TRIPPED,
-                                              WatchdogLimits)
+                                              INTERLOCK, ModelInterlock, RUNNING, Supervisor,
+                                              TRIPPED, WatchdogLimits)
 from hasel_ssm_ros.nodes.common import (CONTROL_PUBLISHER_QOS, declare, Diagnostics, ERROR,
                                         muscle_command, OK, ParamGuard, publishers_of,
                                         RejectCounter, run, subscribe, subscribe_feedforward,
@@ -402,10 +405,16 @@ class SafetySupervisor(ManagedNode):
     def _publish_diagnostics(self):
         state = self.sup.state
         level = {RUNNING: OK, TRIPPED: ERROR}.get(state, WARN)
-        self.diag.publish(level, self.sup.trip_reason or (
+        message = self.sup.trip_reason or (
             'running' if state == RUNNING else self.sup.hold_reason if state == INACTIVE
-            else 'waiting for inputs (safe state)'),
-            (('state', state), *self.sup.ignored.items(), ('rejected', self.reject.total)))
+            else 'waiting for inputs (safe state)')
+        if state == INACTIVE and self._lifecycle_hold is None and self.interlock.engaged:
+            # held by the no-model interlock alone: say so, apart from a lifecycle INACTIVE
+            state, message = INTERLOCK, f'interlock: {self.interlock.reason}'
+        self.diag.publish(level, message, (
+            ('state', state), ('interlock', self.interlock.reason or (
+                'released' if self.interlock.mode in FF_MODES else 'off')),
+            *self.sup.ignored.items(), ('rejected', self.reject.total)))
 
     def _publish(self, stamp, cmd, gains):
         self.pub.publish(muscle_command(stamp, self._names, cmd, gains))
