@@ -192,9 +192,14 @@ def test_supervisor_transitions_and_the_plant_gets_the_safe_state_unless_active(
     t_d_ns = sup.get_clock().now().nanoseconds
     n_before = len(bench.cmds)
     last_stamp = _stamp_ns(bench.cmds[-1][1])
+    t_call = time.monotonic()
     assert sup.trigger_deactivate() == SUCCESS and sup.lifecycle_state == 'inactive'
     assert _spin_until(ex, lambda: len(bench.cmds) > n_before, 5.0)
     first = bench.cmds[n_before][1]
+    print(f'\ndeactivate -> safe state: first command received '
+          f'{1e3 * (bench.cmds[n_before][0] - t_call):.1f} ms after the call, stamped '
+          f'{1e-6 * (_stamp_ns(first) - t_d_ns):+.1f} ms from it (bound '
+          f'{1e3 * SAFE_BOUND_S:.0f} ms on stamps)')
     assert _is_safe(first), 'the first command after deactivate is not the safe state'
     assert last_stamp <= _stamp_ns(first) <= t_d_ns + int(SAFE_BOUND_S * 1e9)
     _spin(ex, 0.3, bench.sample)

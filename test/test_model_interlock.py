@@ -165,9 +165,12 @@ def test_ff_mode_without_a_model_never_leaves_the_safe_state_and_says_why(rig):
     assert _values(last)['interlock'] == 'released'
     # the model is cleared again: back to the safe state within a few samples
     bench.model_type = ''
+    t0 = time.monotonic()
     _spin(ex, 3.0, bench.sample, until=lambda: sup.interlock.engaged)
     assert sup.interlock.engaged
     t_clear = bench.sent[-1][0]
+    print(f'\nmodel cleared -> interlock engaged {1e3 * (time.monotonic() - t0):.1f} ms after '
+          'the first feedforward without a model was sent')
     _spin(ex, 0.3, bench.sample)
     _spin(ex, 0.1)
     after = [m for m in bench.cmds if _stamp_ns(m) > t_clear]
