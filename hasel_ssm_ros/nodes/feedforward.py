@@ -43,12 +43,12 @@ second).  An accepted model's dense inverse table is built in a worker thread
 (:class:`~hasel_ssm_ros.control.stages.ModelLoader`) and swapped into the stage in one
 assignment (one immutable :class:`~hasel_ssm_ros.control.stages.ModelInForce`, read once
 per sample, so a ``FeedforwardState``'s ``model_type``, ``theta_d_dot`` and ``v_ff_v`` always
-come from the same model); until then the old model answers.  The node logs and counts each model when it
-comes in force (``n_model_updates``; a build that fails, which the checks exclude, would be
-logged and counted in ``n_model_failures`` with the old model kept).  What the node cannot
-bound is rclpy's own work on a request before any callback: taking and converting a 10 MB
-``SetParameters`` request (rclpy deserialising it) costs the executor about 7 ms
-(``bench_model_update``).
+come from the same model); until then the old model answers.  The node logs and counts each
+model when it comes in force (``n_model_updates``; a build that fails, which the checks
+exclude, would be logged and counted in ``n_model_failures`` with the old model kept).  What
+the node cannot bound is rclpy's own work on a request before any callback: taking and
+converting a 10 MB ``SetParameters`` request (rclpy deserialising it) costs the executor
+about 7 ms (``bench_model_update``).
 
 On every ``joint_states`` sample of its joint (a sample with other names, other lengths or a
 non-finite angle is ignored and counted) it publishes ``feedforward``
