@@ -367,8 +367,8 @@ def _node_keys(data, prefix: str = '') -> List[tuple]:
     """
     Return ``[(node key, ros__parameters), ...]`` of a params-file mapping, in file order.
 
-    A key without a leading ``/`` is absolute (rcl prepends one); nested mappings without
-    ``ros__parameters`` are namespaces.
+    A key is kept as written (rcl keeps ``**`` and ``/**`` apart, though both match every
+    node); nested mappings without ``ros__parameters`` are namespaces.
     """
     out = []
     if not isinstance(data, dict):
@@ -376,7 +376,7 @@ def _node_keys(data, prefix: str = '') -> List[tuple]:
     for key, value in data.items():
         if not isinstance(value, dict):
             continue
-        name = f'{prefix}/{str(key).strip("/")}'
+        name = f'{prefix}/{str(key).strip("/")}' if prefix else str(key)
         if isinstance(value.get('ros__parameters'), dict):
             out.append((name, value['ros__parameters']))
         else:
