@@ -285,7 +285,10 @@ class _Commander(Node):
 def test_bridge_configure_fails_without_a_device_says_why_and_works_when_retried(ros_nodes):
     context, made = ros_nodes
     port = _free_udp_port()
-    bridge = _bridge(context, made, port)
+    # a loaded 2-core machine stalls this one process (bridge, fake device, probe) for a few
+    # 100 ms at times: the link and the device's watchdog get the slack (two busy loops failed
+    # it 4 times in 10 with the defaults' 0.1 s and 0.5 s); what is asserted is the messages
+    bridge = _bridge(context, made, port, hello_timeout_s=2.0, link_timeout_s=1.0)
     probe = _Commander(context)
     made.append(probe)
     ex = make_executor(context)
@@ -296,13 +299,13 @@ def test_bridge_configure_fails_without_a_device_says_why_and_works_when_retried
     assert f'no device at 127.0.0.1:{port}' in bridge.configure_error
     assert spin_until(ex, lambda: any(s.level == DiagnosticStatus.ERROR and 'no device'
                                       in s.message for s in probe.diag), 5.0)
-    with FakeDevice(bind_addr=('127.0.0.1', port), watchdog_s=0.5) as dev:
+    with FakeDevice(bind_addr=('127.0.0.1', port), watchdog_s=2.0) as dev:
         assert dev.address[1] == port
         assert bridge.trigger_configure() == SUCCESS          # retried: the device answers
         assert bridge.lifecycle_state == 'inactive' and bridge.configure_error is None
         # inactive: samples are published, commands are not forwarded
         n = len(probe.theta)
-        assert spin_until(ex, lambda: len(probe.theta) > n + 50, 10.0, probe.command)
+        assert spin_until(ex, lambda: len(probe.theta) > n + 50, 30.0, probe.command)
         assert bridge.n_dropped_inactive > 0 and dev.applied[0] == 0.0
         probe.diag.clear()
         assert spin_until(ex, lambda: any(s.level == DiagnosticStatus.WARN and 'inactive'
