@@ -64,7 +64,10 @@ trips on it (:func:`decode_plant_fault`).
 
 A planner's input, ``trajectory`` (``trajectory_msgs/JointTrajectory``, subscribed by the
 ``reference`` node), is read by :func:`decode_trajectory`: the column of the joint among
-``joint_names``, the other joints ignored.
+``joint_names``, the other joints ignored.  A stack's set point, ``joint_command``
+(``sensor_msgs/JointState``: the joint alone, one position, no velocity or one; what a
+JointState-topic ros2_control hardware interface sends), is read by
+:func:`decode_joint_command`.
 
 The ``reference`` stamp is the reference's own sample time (it is a set-point stream, not
 caused by a sensor sample); every other topic carries the joint-state stamp.
@@ -89,7 +92,7 @@ with the voltages in effort, clutch 0 / 1 in position and ramp gains in velocity
 from __future__ import annotations
 
 import math
-from typing import NamedTuple, Optional
+from typing import NamedTuple, Optional, Tuple
 
 JOINT_STATE_TYPE = 'sensor_msgs/msg/JointState'
 """ROS 2 type name of ``joint_states`` (rosbag2 / rosbags spelling), and of the other
@@ -109,6 +112,9 @@ TOPIC_PLANT_FAULT = 'plant_fault'
 """``PlantFault``: a fault the plant reports (hardware_bridge / joint_sim -> safety_supervisor)."""
 TOPIC_TRAJECTORY = 'trajectory'
 """``trajectory_msgs/JointTrajectory``: a planner's points for the ``reference`` node."""
+TOPIC_JOINT_COMMAND = 'joint_command'
+"""``sensor_msgs/JointState``: a stack's position set point for the ``reference`` node (what a
+JointState-topic ros2_control hardware interface such as topic_based_ros2_control sends)."""
 TRAJECTORY_TYPE = 'trajectory_msgs/msg/JointTrajectory'
 """ROS 2 type name of :data:`TOPIC_TRAJECTORY`."""
 
@@ -380,6 +386,33 @@ def decode_joint_state(msg, joint_name: str, allow_non_finite: bool = False) -> 
     """
     theta = _one_entry(msg, joint_name, 'position', 'theta in rad')
     return theta if allow_non_finite else _finite(theta, 'joint angle')
+
+
+def decode_joint_command(msg, joint_name: str) -> Tuple[float, float]:
+    """
+    Return ``(theta_d, theta_d_dot)`` of a ``joint_command`` set point for ``joint_name``.
+
+    Parameters
+    ----------
+    msg : sensor_msgs/JointState
+        The command: the joint alone, one position (rad, or m for a stroke) and no velocity
+        (a set point: rate 0) or one.
+    joint_name : str
+        The joint's name.
+
+    Raises
+    ------
+    BadMessage
+        Other names, not exactly one position, more than one velocity, or a non-finite value.
+
+    """
+    theta = _finite(_one_entry(msg, joint_name, 'position', 'the set point'),
+                    'commanded position')
+    velocity = msg.velocity
+    if len(velocity) > 1:
+        raise BadMessage(f'{len(velocity)} velocity values, need 0 or 1 (the set point rate)')
+    rate = _finite(velocity[0], 'commanded velocity') if len(velocity) else 0.0
+    return theta, rate
 
 
 class Reference(NamedTuple):

@@ -26,6 +26,7 @@ import pytest
 import rclpy
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 RATE_HZ = 200.0
@@ -155,5 +156,49 @@ def test_a_stamped_trajectory_waits_for_its_start_on_the_node_clock(ros):
         assert spin_until(ex, lambda: planner.refs[-1].position == pytest.approx(0.45))
         first = [m for m in planner.refs[:mark] if m.position != pytest.approx(0.1)]
         assert all(itf.stamp_of(m) >= start for m in first)     # nothing moved before it
+    finally:
+        _close(ex, ref, planner)
+
+
+def test_a_stacks_joint_command_set_point_is_held_refused_when_bad_and_yields_to_a_trajectory(
+        ros):
+    ref, planner, ex = _graph(ros)
+    commands = planner.create_publisher(JointState, itf.TOPIC_JOINT_COMMAND, CONTROL_QOS)
+
+    def command(names, position, velocity=()):
+        commands.publish(JointState(name=names, position=position, velocity=list(velocity)))
+
+    def newest(position, rate):
+        return lambda: (planner.refs[-1].position, planner.refs[-1].velocity) == (position,
+                                                                                  rate)
+    try:
+        assert spin_until(ex, lambda: ref.count_publishers(itf.TOPIC_JOINT_COMMAND) >= 1)
+        command(['elbow'], [0.25])                  # a set point: held, rate 0
+        assert spin_until(ex, newest(0.25, 0.0))
+        mark = len(planner.refs)
+        assert spin_until(ex, lambda: len(planner.refs) > mark + 20)
+        assert all(m.position == 0.25 for m in planner.refs[mark:])
+        command(['elbow'], [0.3], [0.5])            # with its velocity: the rate
+        assert spin_until(ex, newest(0.3, 0.5))
+        bad = [(['wrist'], [0.1], ()), (['elbow', 'wrist'], [0.1, 0.2], ()),
+               (['elbow'], [float('nan')], ()), (['elbow'], [0.1], [float('inf')]),
+               (['elbow'], [0.1], [1.0, 2.0]), (['elbow'], [], ()), (['elbow'], [9.0], ())]
+        for names, position, velocity in bad:
+            n = ref.n_refused_commands
+            command(names, position, velocity)
+            assert spin_until(ex, lambda: ref.n_refused_commands == n + 1), (names, position)
+        assert 'outside' in ref.last_refusal          # the last one: beyond the bounds
+        mark = len(planner.refs)
+        assert spin_until(ex, lambda: len(planner.refs) > mark + 20)
+        assert all((m.position, m.velocity) == (0.3, 0.5) for m in planner.refs[mark:])
+        # a trajectory takes over from the held set point, without a jump
+        planner.send(['elbow'], [(0.2, [0.4], [0.0])])
+        assert spin_until(ex, lambda: ref.n_trajectories == 1)
+        assert spin_until(ex, lambda: planner.refs[-1].position == pytest.approx(0.4))
+        steps = np.diff([m.position for m in planner.refs[mark:]])
+        assert np.max(np.abs(steps)) < 0.05
+        # and the next command takes over from the trajectory
+        command(['elbow'], [-0.2])
+        assert spin_until(ex, newest(-0.2, 0.0)) and ref.n_commands == 3
     finally:
         _close(ex, ref, planner)

@@ -44,6 +44,10 @@
           <topics publish="ALLOW">
             <topic>reference</topic>
           </topics>
+          <topics subscribe="ALLOW">
+            <topic>trajectory</topic>
+            <topic>joint_command</topic>
+          </topics>
         </profile>
       </profiles>
     </context>

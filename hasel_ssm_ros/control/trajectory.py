@@ -296,6 +296,11 @@ class TrajectoryFollower:
         self.n_refused = 0
         """Trajectories refused (by ``submit`` or at their start)."""
 
+    def cancel(self) -> None:
+        """Drop the running and the pending trajectory (a set point takes over)."""
+        self.path = None
+        self.pending = None
+
     def submit(self, now_s: float, start_s: Optional[float], times_s, theta, theta_dot,
                theta_0: float, theta_dot_0: float) -> None:
         """

@@ -44,6 +44,14 @@ reference is in.  A trajectory without the joint, with non-finite values, times 
 increasing, lengths that do not match, or points or a path beyond ``[theta_min_rad,
 theta_max_rad]`` (``[s_min_m, s_max_m]`` for a stroke; keep them equal to the supervisor's) is
 refused as a whole with a WARN naming the problem; the running motion continues.
+
+A stack's set point on ``joint_command`` (``sensor_msgs/JointState``: the joint alone, its
+position, optionally its velocity; what a JointState-topic ros2_control hardware interface
+such as topic_based_ros2_control sends) takes over too: the newest command is published at
+``rate_hz`` (held between commands, with its velocity as the rate, 0 without one) until a
+trajectory comes, and a trajectory runs until the next command.  A command for other joints,
+with a non-finite value or beyond the bounds is refused (WARN at most once a second, counted);
+the last good one stays in force.
 """
 
 import math
@@ -61,6 +69,7 @@ from hasel_ssm_ros.nodes.realtime import declare_realtime
 from hasel_ssm_ros.nodes.safety_supervisor import S_MAX_M, S_MIN_M
 from hasel_ssm_ros.nodes.shared_limits import declare_layout, declare_shared_limits
 from rclpy.node import Node
+from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory
 
 OFFSET_M = 0.0025
@@ -144,6 +153,13 @@ class Reference(Node):
         self.finished = False
         self.create_subscription(JointTrajectory, itf.TOPIC_TRAJECTORY, self.on_trajectory,
                                  CONTROL_QOS)
+        self._command = None
+        self.n_commands = 0
+        """Set points accepted on ``joint_command``."""
+        self.n_refused_commands = 0
+        """Set points refused."""
+        self.create_subscription(JointState, itf.TOPIC_JOINT_COMMAND, self.on_command,
+                                 CONTROL_QOS)
         self.timer = self.create_timer(1.0 / self.rate_hz, self.tick)
         ParamGuard(self, lambda values: None, self._apply)
 
@@ -168,6 +184,8 @@ class Reference(Node):
         """Take a planner's trajectory, or refuse it whole (WARN with the reason)."""
         now = self.get_clock().now()
         t, theta, rate = self._family(now)
+        if self._command is not None:         # held until the trajectory starts, from there
+            theta, rate = self._command
         try:
             points = itf.decode_trajectory(msg, self.joint_name)
             start = None if points.stamp_ns == 0 else \
@@ -182,10 +200,29 @@ class Reference(Node):
             return
         self.n_trajectories += 1
 
+    def on_command(self, msg):
+        """Take a stack's set point (held until the next one or a trajectory), or refuse it."""
+        lo, hi = self.follower.theta_min, self.follower.theta_max
+        try:
+            theta, rate = itf.decode_joint_command(msg, self.joint_name)
+            if not lo <= theta <= hi:
+                raise itf.BadMessage(f'position {theta!r} outside [{lo!r}, {hi!r}]')
+        except itf.BadMessage as exc:
+            self.n_refused_commands += 1
+            self.last_refusal = f'joint_command: {exc}'
+            self.get_logger().warning(f'joint_command refused: {exc}; the last set point '
+                                      'stays', throttle_duration_sec=1.0)
+            return
+        self.follower.cancel()
+        self._command = (theta, rate)
+        self.n_commands += 1
+
     def tick(self):
         """Publish the reference sample for the present time."""
         now = self.get_clock().now()
         t, theta_d, rate = self._family(now)
+        if self._command is not None:
+            theta_d, rate = self._command
         n_refused = self.follower.n_refused
         theta_d, rate = self.follower.sample(t, theta_d, rate)
         if self.follower.n_refused != n_refused:          # refused at its (later) start
