@@ -116,8 +116,11 @@ def _state(status):
 
 def _check_the_interlock_end_to_end(ex, probe, layout, alive=lambda: True):
     # 1. no model: the plant gets nothing but the safe state, and is told why
+    # and the probe has heard feedforward itself (its own discovery can lag the supervisor's
+    # in the isolated layout: a CI run saw 300 commands and INTERLOCK before the first one)
     assert _spin_until(ex, lambda: sum(1 for s, _ in probe.cmds if s > 0) >= 300
-                       and any(_state(s) == 'INTERLOCK' for s in probe.status), 120.0, alive)
+                       and any(_state(s) == 'INTERLOCK' for s in probe.status)
+                       and bool(probe.ff), 120.0, alive)
     reply = _call(ex, probe.reset, Trigger.Request(), alive)
     assert not reply.success and "the feedforward node has no model (model_type ''" in \
         reply.message, reply.message
