@@ -114,7 +114,11 @@ def _state(status):
     return {kv.key: kv.value for kv in status.values}.get('state')
 
 
-def _check_the_interlock_end_to_end(ex, probe, layout, alive=lambda: True):
+SAFE_STATE_BOUND_NS = 20_000_000
+"""The safety bound: the safe state within 20 ms of a fault (here: of the model's clearing)."""
+
+
+def _check_the_interlock_end_to_end(ex, probe, layout, alive=lambda: True, slack_ns=0):
     # 1. no model: the plant gets nothing but the safe state, and is told why
     # and the probe has heard feedforward itself (its own discovery can lag the supervisor's
     # in the isolated layout: a CI run saw 300 commands and INTERLOCK before the first one)
@@ -153,8 +157,10 @@ def _check_the_interlock_end_to_end(ex, probe, layout, alive=lambda: True):
     reply = _call(ex, probe.reset, Trigger.Request(), alive)
     assert reply.success and 'nothing to reset' in reply.message, reply.message
     # 3. the model cleared while the joint runs: from the first FeedforwardState without a
-    # model on, nothing but the safe state, although the controllers still ask for voltage
-    # (the PI through the scheduler's cooldown)
+    # model on (composed: that very sample; isolated: within the safety bound, since that
+    # state reaches the supervisor over its own topic and may come a sample after the muscle
+    # request of the same stamp), nothing but the safe state, although the controllers still
+    # ask for voltage (the PI through the scheduler's cooldown)
     request.parameters[0].value.string_value = ''
     assert _call(ex, probe.set_params, request, alive).results[0].successful
     assert _spin_until(ex, lambda: any(t == '' for s, t in probe.ff if s > first_unsafe),
@@ -162,11 +168,14 @@ def _check_the_interlock_end_to_end(ex, probe, layout, alive=lambda: True):
     t_clear = min(s for s, t in probe.ff if s > first_unsafe and t == '')
     n = len(probe.cmds)
     assert _spin_until(ex, lambda: len(probe.cmds) > n + 300, 60.0, alive)
-    after = [safe for s, safe in probe.cmds if s >= t_clear]
+    late = [s for s, safe in probe.cmds if s >= t_clear and not safe]
+    after = [safe for s, safe in probe.cmds if s >= t_clear + slack_ns]
     asked = [safe for s, safe in probe.requests if s >= t_clear]
-    assert after and all(after)
+    assert after and all(after), (layout, [(s - t_clear) * 1e-6 for s in late][:20])
     print(f'  model cleared: {len(after)} commands after, all safe; {asked.count(False)} of '
-          f'{len(asked)} requests after it were not the safe state')
+          f'{len(asked)} requests after it were not the safe state; '
+          f'{len(late)} commands off the safe state after it (the last '
+          f'{max([(s - t_clear) * 1e-6 for s in late], default=0.0):.1f} ms after)')
 
 
 def test_composed_ff_graph_holds_the_safe_state_without_a_model_until_one_is_pushed(
@@ -202,8 +211,8 @@ def test_isolated_ff_graph_holds_the_safe_state_without_a_model_until_one_is_pus
     ex.add_node(probe)
     graph.start()
     try:
-        _check_the_interlock_end_to_end(ex, probe, 'isolated',
-                                        alive=lambda: graph.poll() is None)
+        _check_the_interlock_end_to_end(ex, probe, 'isolated', alive=lambda: graph.poll() is None,
+                                        slack_ns=SAFE_STATE_BOUND_NS)
     finally:
         statuses = graph.stop()
         ex.remove_node(probe)

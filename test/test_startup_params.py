@@ -22,10 +22,14 @@ its range.
 
 import importlib
 import os
+import shutil
 import subprocess
 import sys
+import textwrap
+import warnings
 
 from hasel_ssm_ros.bringup import NODES
+from hasel_ssm_ros.nodes.common import TEARDOWN_TIMEOUT_S
 import pytest
 import rclpy
 from rclpy.parameter import Parameter
@@ -33,6 +37,7 @@ from rclpy.parameter import Parameter
 BIN = os.path.dirname(sys.executable)
 DOMAIN = 75
 HUGE = '9' * 400
+TEARDOWN_HUNG = 'the teardown after the refusal did not end in'
 
 CLI_CASES = [
     # (console script, --ros-args, words the one line must hold)
@@ -70,6 +75,18 @@ CLI_CASES = [
 ]
 
 
+def _stacks(proc):
+    """Return a hung child's native thread stacks (gdb, where there is one), then kill it."""
+    text = 'no gdb here to show its stacks'
+    if shutil.which('gdb'):
+        done = subprocess.run(['gdb', '-p', str(proc.pid), '-batch', '-ex', 'thread apply all bt'],
+                              capture_output=True, text=True, timeout=120)
+        text = done.stdout[-12000:]
+    proc.kill()
+    proc.communicate()
+    return text
+
+
 def test_console_scripts_refuse_bad_start_up_parameters_with_one_line_and_status_2():
     env = dict(os.environ, ROS_DOMAIN_ID=str(DOMAIN))
     procs = []
@@ -80,13 +97,44 @@ def test_console_scripts_refuse_bad_start_up_parameters_with_one_line_and_status
             [path, '--ros-args', *args], env=env, stdout=subprocess.PIPE,
             stderr=subprocess.PIPE, text=True)))
     for exe, args, words, proc in procs:
-        out, err = proc.communicate(timeout=120)
+        try:
+            out, err = proc.communicate(timeout=120)
+        except subprocess.TimeoutExpired as exc:
+            pytest.fail(f'{exe} {args} did not exit in 120 s; it had written {exc.stderr!r}; '
+                        f'its threads:\n{_stacks(proc)}')
         lines = [ln for ln in err.splitlines() if ln.strip()]
         assert proc.returncode == 2, (exe, args, proc.returncode, err)
+        # the one line; after it only run()'s teardown watchdog may speak (a middleware hang,
+        # reported as a warning: the refusal itself still held)
+        hung = [ln for ln in lines[1:] if TEARDOWN_HUNG in ln]
+        if hung:
+            warnings.warn(f'{exe}: {hung[0]}')
+        lines = [ln for ln in lines if ln not in hung]
         assert len(lines) == 1 and 'Traceback' not in err and not out.strip(), (exe, err)
         assert len(lines[0]) <= 320, lines[0]
         for w in words:
             assert w in lines[0], (exe, w, lines[0])
+
+
+def test_a_refused_start_whose_teardown_hangs_still_exits_with_status_2_and_says_where():
+    # the watchdog run() arms after a refusal, against a teardown that never ends
+    code = textwrap.dedent("""
+        import time
+        from hasel_ssm_ros.nodes.common import _exit_if_teardown_hangs
+        print('Prog: parameter x: refused', flush=True)
+        _exit_if_teardown_hangs('Prog', 2, 0.5)
+        def stuck_in_teardown():
+            time.sleep(600.0)
+        stuck_in_teardown()
+    """)
+    done = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
+                          timeout=120)                # long before the stuck teardown's 600 s
+    assert done.returncode == 2, done
+    assert done.stdout == 'Prog: parameter x: refused\n'
+    lines = done.stderr.splitlines()
+    assert len(lines) == 1 and lines[0].startswith(f'Prog: {TEARDOWN_HUNG} 0.5 s (at '), lines
+    assert 'stuck_in_teardown' in lines[0], lines[0]
+    assert 1.0 <= TEARDOWN_TIMEOUT_S <= 30.0
 
 
 def _bad_values(default, descriptor):

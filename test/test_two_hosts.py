@@ -174,6 +174,11 @@ def test_record_and_train_on_one_host_control_on_the_other_with_nothing_lost(hos
             {'executable': 'safety_supervisor', 'parameters': WATCHDOG}]),
             log=logs['loop2'])
         procs.append(loop2)
+        # the model-free feedforward has crossed the link and is being recorded before the
+        # trainer starts (it trains in seconds): the bag must show the loop without a model
+        assert _wait_for(tmp_path / 'rec2.log', 'recording /feedforward: first message', 120.0,
+                         [loop2, rec2]), (tmp_path / 'rec2.log').read_text()
+        time.sleep(2.0)
         trainer = _start(tools, 'hasel_ssm_ros.nodes.trainer', '--ros-args', '-p',
                          f'bag:={forced}', '-p', f'output_yaml:={params_yaml}', '-p',
                          'push_timeout_s:=60.0', log=logs['trainer'])

@@ -37,7 +37,9 @@ import os
 import signal
 import sys
 import tempfile
+import threading
 import time
+import traceback
 from typing import Callable, Dict, Optional
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -803,6 +805,36 @@ def init_or_explain(prog: str, args=None, **kwargs) -> bool:
     return False
 
 
+TEARDOWN_TIMEOUT_S = 10.0
+"""How long a refused start's teardown (the node, rclpy, the middleware) may take, in s."""
+
+
+def _exit_if_teardown_hangs(prog: str, status: int, timeout_s: float = TEARDOWN_TIMEOUT_S):
+    """
+    Exit with ``status`` if this process has not ended ``timeout_s`` s from now.
+
+    Armed once a start is refused: the refusal is already printed, and a teardown that hangs
+    in the middleware (seen once in a CI run: a refused ``feedforward`` still running 120 s
+    later) must not keep the process alive.  On expiry it prints a second line naming where
+    the main thread was, then ``os._exit(status)``.
+    """
+    main = threading.main_thread().ident
+
+    def expire():
+        frame = sys._current_frames().get(main)
+        where = ' < '.join(f'{os.path.basename(f.filename)}:{f.lineno} {f.name}' for f in
+                           reversed(traceback.extract_stack(frame)[-4:])) if frame else \
+            'after the interpreter'
+        print(_one_line(f'{prog}: the teardown after the refusal did not end in '
+                        f'{timeout_s:g} s (at {where}): exiting'), file=sys.stderr, flush=True)
+        os._exit(status)
+
+    timer = threading.Timer(timeout_s, expire)
+    timer.daemon = True
+    timer.start()
+    return timer
+
+
 def run(node_class, args=None) -> int:
     """
     Run one node as a program: ``main()`` of every console script.
@@ -811,7 +843,9 @@ def run(node_class, args=None) -> int:
     outside any callback (so no callback publishes on a dead context), exit status 0.  A
     node that refuses its start-up parameters (``ValueError``, including the
     :class:`ParameterError` of :func:`declare` for a wrong type or a value out of range) or a
-    malformed ``--ros-args`` line prints one line on stderr (no traceback), status 2.
+    malformed ``--ros-args`` line prints one line on stderr (no traceback), status 2; should
+    the teardown after a refusal hang, a second line says where and the process exits with
+    status 2 :data:`TEARDOWN_TIMEOUT_S` later.
 
     Parameters
     ----------
@@ -837,7 +871,8 @@ def run(node_class, args=None) -> int:
         node = node_class()
         spin_nodes([node], stop=lambda: bool(stop), timeout_s=0.05)
     except (ValueError, ParameterException) as exc:
-        print(_one_line(f'{prog}: {exc}'), file=sys.stderr)
+        print(_one_line(f'{prog}: {exc}'), file=sys.stderr, flush=True)
+        _exit_if_teardown_hangs(prog, 2)
         return 2
     finally:
         if node is not None:
@@ -850,4 +885,4 @@ __all__ = ['CONTROL_PUBLISHER_QOS', 'CONTROL_QOS', 'control_qos', 'declare', 'Di
            'ERROR', 'init_or_explain', 'OK', 'TOPIC_DIAGNOSTICS', 'WARN',
            'joint_state', 'make_executor', 'Parameter', 'ParameterError', 'ParamGuard',
            'publishers_of', 'RejectCounter', 'remember_by_stamp', 'run', 'spin_nodes',
-           'subscribe', 'USE_SIM_TIME']
+           'subscribe', 'TEARDOWN_TIMEOUT_S', 'USE_SIM_TIME']

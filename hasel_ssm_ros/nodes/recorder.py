@@ -272,6 +272,8 @@ class Recorder(Node):
         now = self._log_time(name, info, sim)
         self.bag.write_raw(name, now, data)
         self.received[name] += 1
+        if self.received[name] == 1:                   # as ros2 bag says it subscribed
+            self.get_logger().info(f'recording {name}: first message received')
         gap = self.loss[name].on_sample(info.get('publication_sequence_number'))
         if gap:
             self._warn_loss(name, gap, 'a sequence gap')
