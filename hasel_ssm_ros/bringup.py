@@ -102,6 +102,10 @@ MANAGED = frozenset({'hardware_bridge', 'safety_supervisor'})
 RETRY_S = 1.0
 """Composed layout: period in s of a new *configure* of a managed node that failed it."""
 
+CHECK_PERIOD_S = 0.01
+"""Composed layout: the spin loop checks shutdown, the stop condition and the retries this
+often, in s (not after every one of the ~14 executor events of a sample)."""
+
 
 class GraphError(ValueError):
     """A graph description that cannot be started (the message names the problem)."""
@@ -398,7 +402,7 @@ def _key_matches(key: str, fqn: str) -> bool:
     return re.fullmatch(pattern or '/', fqn) is not None
 
 
-def _fqn(spec: NodeSpec) -> str:
+def node_fqn(spec: NodeSpec) -> str:
     """Return the fully qualified node name of ``spec`` (``/<namespace>/<name>``)."""
     ns = (spec.namespace or '').strip('/')
     return (f'/{ns}' if ns else '') + '/' + (spec.name or spec.executable)
@@ -442,7 +446,7 @@ def parameter_value(spec: NodeSpec, name: str, default=None):
     if spec.parameters:
         table.setdefault('/**', {}).update(spec.parameters)
     value = default
-    fqn = _fqn(spec)
+    fqn = node_fqn(spec)
     for key, params in table.items():
         if name in params and _key_matches(key, fqn):
             value = params[name]
@@ -474,7 +478,7 @@ def with_graph_mode(specs: List[NodeSpec]) -> List[NodeSpec]:
     modes: Dict[str, Dict[str, object]] = {}
     for spec in specs:
         if spec.executable in MODE_SOURCES:
-            modes.setdefault((spec.namespace or '').strip('/'), {})[_fqn(spec)] = \
+            modes.setdefault((spec.namespace or '').strip('/'), {})[node_fqn(spec)] = \
                 parameter_value(spec, 'mode', DEFAULT_CONTROLLER_MODE)
     for ns, found in modes.items():
         if len(set(map(str, found.values()))) > 1:
@@ -639,20 +643,27 @@ class ComposedGraph:
         Parameters
         ----------
         until : callable, optional
-            Stop condition, checked after every ``spin_once``.
+            Stop condition, checked every :data:`CHECK_PERIOD_S` (after a ``spin_once``).
         duration_s : float, optional
             Wall-clock limit in s.
 
         """
         import rclpy  # lazy: as in __init__
         t_end = None if duration_s is None else time.monotonic() + duration_s
-        while rclpy.ok(context=self.context):
+        next_check = 0.0
+        while True:
             self.executor.spin_once(timeout_sec=0.05)
-            if time.monotonic() >= self._retry_at:
+            now = time.monotonic()
+            if now < next_check:        # a sample is ~14 events: check every 10 ms, not each
+                continue
+            next_check = now + CHECK_PERIOD_S
+            if not rclpy.ok(context=self.context):
+                break
+            if now >= self._retry_at:
                 self.bring_up()
             if until is not None and until():
                 break
-            if t_end is not None and time.monotonic() >= t_end:
+            if t_end is not None and now >= t_end:
                 break
 
     def stop(self):
@@ -734,6 +745,9 @@ def main(argv=None) -> int:
                         'realtime_priority; composed: the whole process); 0 = normal')
     parser.add_argument('--lock-memory', action='store_true',
                         help='lock the memory of every control-path node (lock_memory)')
+    parser.add_argument('--profile', default=None, metavar='FILE',
+                        help='composed: profile the spin loop (cProfile, in process CPU time) '
+                        'and write its statistics to FILE (pstats) when the graph stops')
     args = parser.parse_args(argv)
     try:
         layout, specs = load_graph(args.graph)
@@ -754,6 +768,10 @@ def main(argv=None) -> int:
         print(f'bringup: {exc}', file=sys.stderr)
         return 2
     layout = args.layout or layout
+    if args.profile and layout != 'composed':
+        print('bringup: --profile profiles the composed layout only (one process)',
+              file=sys.stderr)
+        return 2
     stop = []
     signal.signal(signal.SIGINT, lambda *a: stop.append(1))
     signal.signal(signal.SIGTERM, lambda *a: stop.append(1))
@@ -779,9 +797,17 @@ def main(argv=None) -> int:
         print(f'bringup: {exc}', file=sys.stderr)
         rclpy.try_shutdown()
         return 2
+    profiler = None
+    if args.profile:
+        import cProfile  # lazy: only when asked
+        profiler = cProfile.Profile(time.process_time)   # CPU, not waiting, is profiled
+        profiler.enable()
     try:
         graph.spin(until=lambda: bool(stop), duration_s=args.duration)
     finally:
+        if profiler is not None:
+            profiler.disable()
+            profiler.dump_stats(args.profile)
         graph.stop()
         rclpy.try_shutdown()
     return 0

@@ -51,6 +51,65 @@ def test_analysis_of_a_synthetic_log_counts_late_and_missing_cycles():
     assert stats['probe_missed_js'] == 0
 
 
+def test_each_joint_is_analysed_under_its_namespace_and_a_row_shows_the_worst_joint():
+    t0 = 1_000_000_000_000
+    stamps = [t0 + k * 1_000_000 for k in range(100)]
+    log = {}
+    for joint, e2e_us in (('joint1', 400), ('joint2', 1500)):      # joint2 late throughout
+        for topic in ros_graph.TOPICS:
+            log[f'/{joint}/{topic}'] = []
+        for s in stamps:
+            log[f'/{joint}/{itf.TOPIC_JOINT_STATES}'].append((s + 50_000, _cdr(s)))
+            for i, topic in enumerate(ros_graph.HOPS):
+                log[f'/{joint}/{topic}'].append((s + e2e_us * 1000 * (i + 1) // 4, _cdr(s)))
+    del log[f'/joint1/{itf.TOPIC_MUSCLE_COMMAND}'][5:15]                  # joint1 loses 10
+    one = {j: ros_graph.analyse(log, t0, t0 + 99_999_999, joint=j)[0]
+           for j in ('joint1', 'joint2')}
+    assert one['joint1']['n_missing'] == 10 and abs(one['joint1']['e2e_p50_ms'] - 0.4) < 1e-9
+    assert one['joint2']['n_missing'] == 0 and one['joint2']['late_fraction'] == 1.0
+    with pytest.raises(KeyError):
+        ros_graph.analyse(log, t0, t0 + 99_999_999)                     # no joint '' here
+    worst = ros_graph.worst_joint(one)
+    assert worst['n_missing'] == 10 and worst['n_cycles'] == 200
+    assert worst['late_fraction'] == 1.0 and abs(worst['e2e_p99_ms'] - 1.5) < 1e-9
+    assert worst['rate_hz'] == min(one['joint1']['rate_hz'], one['joint2']['rate_hz'])
+    assert ros_graph.worst_joint({'': one['joint1']}) == one['joint1']
+    assert ros_graph.joint_names(1) == [''] and ros_graph.joint_names(3) == [
+        'joint1', 'joint2', 'joint3']
+    with pytest.raises(ValueError, match='>= 1'):
+        ros_graph.joint_names(0)
+
+
+def test_two_joints_in_both_layouts_each_measured_with_cpu_per_joint(
+        tmp_path, capfd, living_children, fresh_domain):
+    out = tmp_path / 'out'
+    assert ros_graph.main(['--duration', '3', '--warmup', '0.5', '--joints', '2',
+                           '--domain-id', str(fresh_domain), '--out', str(out)]) == 0
+    printed = capfd.readouterr().out
+    rows = json.loads((out / 'ros_graph.json').read_text())
+    assert [(r['layout'], r['n_joints']) for r in rows] == [('composed', 2), ('isolated', 2)]
+    for r in rows:
+        assert set(r['joints']) == {'joint1', 'joint2'}
+        for joint, st in r['joints'].items():
+            assert st['n_cycles'] > 100 and st['e2e_p50_ms'] > 0.0, (joint, st)
+            assert f'  {joint}' in printed
+        assert r['rate_hz'] == min(st['rate_hz'] for st in r['joints'].values())
+        assert r['cpu_per_joint_percent'] > 0.0
+    assert len(rows[1]['cpu_percent']) == 13                # 2 x 6 node processes + the probe
+    assert {'joint1/feedforward', 'joint2/safety_supervisor'} <= set(rows[1]['cpu_percent'])
+    assert (out / 'ros_graph.png').stat().st_size > 10_000
+    assert not living_children()
+
+
+@pytest.mark.parametrize('joints', ['0', '2,x', '', '17'])
+def test_a_bad_joint_count_is_refused_naming_the_option(joints, capfd):
+    with pytest.raises(SystemExit) as exit_:
+        ros_graph.main(['--joints', joints])
+    assert exit_.value.code == 2
+    assert f'--joints must be numbers in 1..16 separated by commas, got {joints!r}' in \
+        capfd.readouterr().err
+
+
 def test_quick_run_of_both_layouts_writes_rows_and_figure(tmp_path, capfd, living_children):
     out = tmp_path / 'out'
     assert ros_graph.main(['--duration', '5', '--warmup', '1', '--domain-id', '97',
@@ -113,3 +172,33 @@ def _busy_loops():
         except OSError:
             pass
     return loops
+
+
+def test_profile_tells_where_the_composed_graphs_time_goes_per_sample(tmp_path, capfd,
+                                                                      fresh_domain):
+    out = tmp_path / 'out'
+    assert ros_graph.main(['--duration', '2', '--warmup', '0.5', '--layout', 'composed',
+                           '--profile', '--domain-id', str(fresh_domain), '--out',
+                           str(out)]) == 0
+    printed = capfd.readouterr().out
+    assert 'where the composed graph spends its CPU' in printed
+    row, = json.loads((out / 'ros_graph.json').read_text())
+    prof = row['profile']
+    assert prof['samples'] > 500                        # joint_sim ticks, startup included
+    assert abs(sum(prof['percent'].values()) - 100.0) < 1e-6
+    assert prof['us_per_sample']['the package (hasel_ssm_ros: nodes, core, decoders)'] > 0.0
+    # the graph's publishes per sample: joint_states, reference, feedforward, feedback,
+    # controller_state, muscle_request, muscle_command
+    assert 6.0 <= prof['calls_per_sample']['publish()'] <= 8.0, prof['calls_per_sample']
+    assert (out / 'ros_graph_profile_1joints.pstats').stat().st_size > 1000
+
+
+def test_bringup_profiles_the_composed_layout_only(tmp_path):
+    graph = tmp_path / 'g.yaml'
+    graph.write_text('layout: isolated\nnodes:\n  - executable: joint_sim\n')
+    proc = subprocess.run([sys.executable, '-m', 'hasel_ssm_ros.bringup', str(graph),
+                           '--profile', str(tmp_path / 'p.pstats')], capture_output=True,
+                          text=True, timeout=120)
+    assert proc.returncode == 2
+    assert 'bringup: --profile profiles the composed layout only' in proc.stderr
+    assert not (tmp_path / 'p.pstats').exists()

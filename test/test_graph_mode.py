@@ -27,7 +27,7 @@ CONFIG = Path(__file__).resolve().parents[1] / 'config'
 
 
 def _supervisor_modes(specs):
-    return {bringup._fqn(s): s.parameters.get('mode') for s in specs
+    return {bringup.node_fqn(s): s.parameters.get('mode') for s in specs
             if s.executable == 'safety_supervisor'}
 
 

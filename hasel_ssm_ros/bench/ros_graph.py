@@ -41,13 +41,22 @@ message.  From those, over the measurement window (after the graph is up and a w
 * CPU per process (``utime + stime`` from ``/proc/<pid>/stat``, children included) in % of
   one core over the window.
 
+Many joints (``--joints N`` or a list ``--joints 1,2,4``): the graph once per joint, under
+``/joint1 .. /jointN`` (:func:`~hasel_ssm_ros.bringup.for_joints`: each joint its own sim,
+reference, feedforward, PI, scheduler and supervisor), composed in ONE process or as ``6 N``
+processes; the probe listens to every joint's topics and each joint is analysed on its own.
+A row's rate, p99 and late fraction are then the WORST joint's (the targets hold for every
+joint), ``joints`` holds each joint's statistics and ``cpu_per_joint_percent`` is the graph's
+CPU (the probe left out) divided by N.  One joint (the default) runs without a namespace, as
+before.
+
 Caveats.  Every latency includes the probe's OWN receive latency (DDS delivery into a third
 process and the probe's executor wake-up), so the probe's numbers are an upper bound of what
 ``joint_sim`` sees; the probe is not free either: each publisher also delivers to it, and it
 competes for the machine's cores.  Nothing is tuned to meet the targets; they are printed next
 to the measured numbers with the gap.  Writes ``DIR/ros_graph.json`` (one row per layout) and
-``DIR/ros_graph.png`` (end-to-end latency CDFs).  Run: ``bench_ros_graph --out results/``
-(30 s per layout; ``--quick``: 10 s).
+``DIR/ros_graph.png`` (end-to-end latency CDFs; CPU per joint and the worst joint's p99
+against N).  Run: ``bench_ros_graph --out results/`` (30 s per layout; ``--quick``: 10 s).
 """
 
 from __future__ import annotations
@@ -60,6 +69,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from typing import Optional
 
 from hasel_ssm_ros import bringup
 from hasel_ssm_ros import interfaces as itf
@@ -150,7 +160,7 @@ def write_graph(folder: str, model: SlowManifold) -> str:
 
     """
     params = os.path.join(folder, 'feedforward.yaml')
-    write_params_yaml(params, 'feedforward', model)
+    write_params_yaml(params, '/**/feedforward', model)   # under any namespace
     path = os.path.join(folder, 'ros_graph.yaml')
     with open(path, 'w') as f:
         yaml.safe_dump(graph_description(params), f)
@@ -219,31 +229,46 @@ def _stamp_ns(data: bytes) -> int:
     return sec * 1_000_000_000 + nanosec
 
 
-def make_probe(context):
+def joint_names(n: int) -> list:
+    """Return the namespaces of ``n`` joints: ``['']`` for one, else ``joint1 .. joint<n>``."""
+    if n < 1:
+        raise ValueError(f'the number of joints must be >= 1, got {n}')
+    return [''] if n == 1 else [f'joint{k}' for k in range(1, n + 1)]
+
+
+def _topic(joint: str, topic: str) -> str:
+    return f'/{joint}/{topic}' if joint else topic
+
+
+def make_probe(context, joints=('',)):
     """
-    Create the probe node: raw subscriptions to every control-path topic.
+    Create the probe node: raw subscriptions to every control-path topic of every joint.
 
     Parameters
     ----------
     context : rclpy.Context
         Initialised context (on the graph's domain).
+    joints : sequence of str, optional
+        Joint namespaces (``''``: none).
 
     Returns
     -------
     node : rclpy.node.Node
         The probe.
     log : dict
-        Topic -> list of ``(arrival_ns, serialised message)``, appended as messages arrive.
+        Topic (under its joint's namespace) -> list of ``(arrival_ns, serialised message)``,
+        appended as messages arrive.
 
     """
     qos = control_qos(1000)
     node = Node('ros_graph_probe', context=context)
-    log = {t: [] for t in TOPICS}
+    log = {}
     clock = time.time_ns
-    for topic in TOPICS:
-        append = log[topic].append
-        node.create_subscription(message_class(topic), topic,
-                                 lambda data, a=append: a((clock(), data)), qos, raw=True)
+    for joint in joints:
+        for topic in TOPICS:
+            append = log.setdefault(_topic(joint, topic), []).append
+            node.create_subscription(message_class(topic), _topic(joint, topic),
+                                     lambda data, a=append: a((clock(), data)), qos, raw=True)
     return node, log
 
 
@@ -255,7 +280,7 @@ def _quantiles(x) -> dict:
     return {'p50': float(p50), 'p99': float(p99), 'max': float(np.max(x))}
 
 
-def analyse(log, t0_ns: int, t1_ns: int, period_s: float = PERIOD_S) -> tuple:
+def analyse(log, t0_ns: int, t1_ns: int, period_s: float = PERIOD_S, joint: str = '') -> tuple:
     """
     Compute the timing statistics of one measurement window.
 
@@ -267,6 +292,8 @@ def analyse(log, t0_ns: int, t1_ns: int, period_s: float = PERIOD_S) -> tuple:
         Window (wall clock, ns): the cycles are the ``joint_states`` stamps within it.
     period_s : float, optional
         Nominal period: the late threshold.
+    joint : str, optional
+        The joint's namespace (``''``: none): its topics are analysed.
 
     Returns
     -------
@@ -280,7 +307,7 @@ def analyse(log, t0_ns: int, t1_ns: int, period_s: float = PERIOD_S) -> tuple:
     """
     parsed = {}
     for topic in TOPICS:
-        rows = [(_stamp_ns(data), t) for t, data in log[topic]]
+        rows = [(_stamp_ns(data), t) for t, data in log[_topic(joint, topic)]]
         parsed[topic] = np.array(rows, dtype=np.int64).reshape(-1, 2)
     js = parsed[itf.TOPIC_JOINT_STATES]
     stamps = np.unique(js[(js[:, 0] >= t0_ns) & (js[:, 0] <= t1_ns), 0])
@@ -312,6 +339,37 @@ def analyse(log, t0_ns: int, t1_ns: int, period_s: float = PERIOD_S) -> tuple:
     return stats, e2e
 
 
+def worst_joint(stats: dict) -> dict:
+    """
+    Return the statistics of a run of many joints as its worst joint's.
+
+    The lowest ``rate_hz`` and the highest of every latency, period and ``late_fraction``;
+    ``n_cycles``, ``n_missing`` and ``probe_missed_js`` are summed.  One joint: its own.
+
+    Parameters
+    ----------
+    stats : dict
+        Joint -> :func:`analyse` statistics.
+
+    """
+    rows = list(stats.values())
+    if len(rows) == 1:
+        return dict(rows[0])
+    out = {}
+    for key in rows[0]:
+        values = [r[key] for r in rows]
+        if key in ('n_cycles', 'n_missing', 'probe_missed_js'):
+            out[key] = int(sum(values))
+        elif key == 'rate_hz':
+            out[key] = float(min(values))
+        elif key == 'window_s':
+            out[key] = values[0]
+        else:
+            known = [v for v in values if v is not None]
+            out[key] = max(known) if len(known) == len(values) else None
+    return out
+
+
 def _stop_process(proc: subprocess.Popen, grace_s: float = 5.0):
     """SIGINT a child, wait up to ``grace_s``, then SIGKILL it."""
     if proc.poll() is None:
@@ -325,7 +383,8 @@ def _stop_process(proc: subprocess.Popen, grace_s: float = 5.0):
 
 def measure_layout(layout: str, graph_file: str, duration_s: float, warmup_s: float = 2.0,
                    domain_id: int = 94, startup_timeout_s: float = 90.0,
-                   realtime_priority: int = 0) -> tuple:
+                   realtime_priority: int = 0, n_joints: int = 1,
+                   profile: Optional[str] = None) -> tuple:
     """
     Start the graph in one layout, probe it for a window, stop it; return the statistics.
 
@@ -346,12 +405,20 @@ def measure_layout(layout: str, graph_file: str, duration_s: float, warmup_s: fl
     realtime_priority : int, optional
         SCHED_FIFO priority of every graph node (``bringup --realtime-priority``); 0 = normal
         scheduling.  The bench process (the probe) is given it by :func:`run`.
+    n_joints : int, optional
+        Joints (:func:`joint_names`): the graph once per joint, each under its namespace.
+    profile : str, optional
+        Composed only: profile the graph process (``bringup --profile``) into this pstats
+        file; the row gets ``profile`` (:func:`profile_breakdown`).
 
     Returns
     -------
     row : dict
-        :func:`analyse` statistics plus ``layout``, ``cpu_percent`` (per process, % of one
-        core) and ``cpu_total_percent``.
+        :func:`analyse` statistics (of the worst joint: lowest rate, highest p99 and late
+        fraction, the missing cycles summed) plus ``layout``, ``n_joints``, ``joints`` (each
+        joint's statistics), ``cpu_percent`` (per process, % of one core),
+        ``cpu_total_percent`` and ``cpu_per_joint_percent`` (the graph's, without the probe,
+        over N).
     e2e_ms : ndarray
         End-to-end latencies (ms).
 
@@ -363,7 +430,13 @@ def measure_layout(layout: str, graph_file: str, duration_s: float, warmup_s: fl
     """
     if layout not in LAYOUTS:
         raise ValueError(f'layout must be one of {LAYOUTS}, got {layout!r}')
+    if profile and layout != 'composed':
+        raise ValueError('only the composed layout is profiled (one process)')
     _, specs = bringup.load_graph(graph_file)
+    joints = joint_names(n_joints)
+    if n_joints > 1:
+        specs = bringup.for_joints(specs, joints)
+    specs = bringup.with_graph_mode(specs)      # as bringup's command line does (composed)
     bringup.with_realtime(specs, realtime_priority)
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id))
     context = rclpy.Context()
@@ -371,13 +444,15 @@ def measure_layout(layout: str, graph_file: str, duration_s: float, warmup_s: fl
                signal_handler_options=SignalHandlerOptions.NO)
     probe, executor, graph, procs = None, None, None, {}
     try:
-        probe, log = make_probe(context)
+        probe, log = make_probe(context, joints)
         executor = make_executor(context)
         executor.add_node(probe)
         if layout == 'composed':
             proc = subprocess.Popen([sys.executable, '-m', 'hasel_ssm_ros.bringup', graph_file,
                                      '--layout', 'composed', '--realtime-priority',
-                                     str(realtime_priority)], env=env)
+                                     str(realtime_priority)]
+                                    + (['--joints', ','.join(joints)] if n_joints > 1 else [])
+                                    + (['--profile', profile] if profile else []), env=env)
             procs = {'graph': proc}
 
             def dead():
@@ -388,7 +463,7 @@ def measure_layout(layout: str, graph_file: str, duration_s: float, warmup_s: fl
             try:
                 graph.start()
             finally:
-                procs = {s.name or s.executable: p for s, p in zip(specs, graph.procs)}
+                procs = {bringup.node_fqn(s).lstrip('/'): p for s, p in zip(specs, graph.procs)}
             dead = graph.poll
 
         def spin_until(t_end_s, stop=None):
@@ -401,10 +476,10 @@ def measure_layout(layout: str, graph_file: str, duration_s: float, warmup_s: fl
                     raise RuntimeError(f'{layout}: {problem}')
             return False
 
-        requests = log[itf.TOPIC_MUSCLE_REQUEST]
+        requests = [log[_topic(j, itf.TOPIC_MUSCLE_REQUEST)] for j in joints]
+        commands = [log[_topic(j, itf.TOPIC_MUSCLE_COMMAND)] for j in joints]
         if not spin_until(time.monotonic() + startup_timeout_s,
-                          lambda: len(requests) >= 100
-                          and bool(log[itf.TOPIC_MUSCLE_COMMAND])):
+                          lambda: all(len(r) >= 100 for r in requests) and all(commands)):
             raise RuntimeError(f'{layout}: no muscle_command reached the probe within '
                                f'{startup_timeout_s:g} s')
         spin_until(time.monotonic() + warmup_s)
@@ -435,20 +510,87 @@ def measure_layout(layout: str, graph_file: str, duration_s: float, warmup_s: fl
         if probe is not None:
             probe.destroy_node()
         rclpy.try_shutdown(context=context)
-    stats, e2e = analyse(log, t0_ns, t1_ns)
+    per_joint = {j: analyse(log, t0_ns, t1_ns, joint=j) for j in joints}
+    stats = worst_joint({j: st for j, (st, _) in per_joint.items()})
+    e2e = np.concatenate([lat for _, lat in per_joint.values()])
     usage = {name: 100.0 * (cpu1[name] - cpu0[name]) / (m1 - m0) for name in cpu0}
-    row = {'layout': layout, **stats, 'cpu_percent': usage,
+    graph_cpu = float(sum(v for name, v in usage.items() if name != 'probe'))
+    row = {'layout': layout, **stats, 'n_joints': n_joints,
+           'joints': {j or '/': st for j, (st, _) in per_joint.items()}, 'cpu_percent': usage,
            'cpu_total_percent': float(sum(usage.values())),
+           'cpu_per_joint_percent': graph_cpu / n_joints,
            'realtime_priority': realtime_priority, 'loadavg_1min_end': loadavg_1min,
            'fifo_threads': scheduling,
            'probe': 'raw subscriptions in the bench process (its own EventsExecutor)'}
+    if profile:
+        row['profile'] = profile_breakdown(profile, n_joints)
     return row, e2e
 
 
-def run(duration_s: float = 30.0, warmup_s: float = 2.0, layouts=LAYOUTS,
-        domain_id: int = 94, load: int = 0, realtime_priority: int = 0) -> tuple:
+PROFILE_GROUPS = (
+    ('the package (hasel_ssm_ros: nodes, core, decoders)', ('hasel_ssm_ros/',)),
+    ('rclpy executor (spin_once: take, deserialise, dispatch)',
+     ('rclpy/executors.py', 'rclpy/task.py', '_rclpy_pybind11.spin_once', 'EventsExecutor')),
+    ('publish (serialise, DDS write)', ('rclpy/publisher.py', '_rclpy_pybind11.publish')),
+    ('message objects (constructors, field setters)', ('/msg/_',)),
+    ('rclpy other (clocks, time, node, parameters)', ('rclpy/', '_rclpy_pybind11')),
+    ('numpy', ('numpy/',)),
+)
+"""The profile's groups, in order: a function belongs to the first whose text it holds."""
+COUNTED = {'Header()': ('_header.py', '__init__'), 'Time()': ('_time.py', '__init__'),
+           'publish()': ('rclpy/publisher.py', 'publish')}
+"""Calls counted per joint sample: (file ending, function)."""
+
+
+def profile_breakdown(path: str, n_joints: int = 1) -> dict:
     """
-    Fit the model, then measure each layout in turn; return ``(rows, e2e per layout)``.
+    Return where the composed graph's time went, per joint sample, from a pstats file.
+
+    Self time (``tottime``, in the process's CPU time: ``bringup --profile`` times with
+    ``time.process_time``, so the waits cost nothing and the middleware threads' work counts
+    where the main thread was) of every function, grouped by :data:`PROFILE_GROUPS` (the
+    first group whose text is in the function's file or name; else ``other``), in us per
+    sample and in % of the profiled CPU time; the samples are ``joint_sim.tick`` calls (all
+    joints').  cProfile slows Python code more than C++ code, so the Python shares are upper
+    bounds.
+
+    Parameters
+    ----------
+    path : str
+        pstats file (``bringup --profile``).
+    n_joints : int, optional
+        Joints in the graph (to tell the samples per joint).
+
+    """
+    import pstats  # lazy: only with --profile
+    stats = pstats.Stats(path).stats
+    ticks = sum(st[1] for (file, _, name), st in stats.items()
+                if file.endswith('joint_sim.py') and name == 'tick')
+    total = sum(st[2] for st in stats.values())
+    groups = {name: 0.0 for name, _ in PROFILE_GROUPS}
+    groups['other (Python, stdlib)'] = 0.0
+    counts = dict.fromkeys(COUNTED, 0)
+    for (file, _, func), (_, ncalls, tottime, _, _) in stats.items():
+        text = f'{file}:{func}'
+        group = next((name for name, keys in PROFILE_GROUPS if any(k in text for k in keys)),
+                     'other (Python, stdlib)')
+        groups[group] += tottime
+        for name, (end, fn) in COUNTED.items():
+            if file.endswith(end) and func == fn:
+                counts[name] += ncalls
+    per = max(1, ticks)
+    return {'samples': ticks, 'samples_per_joint': ticks / max(1, n_joints),
+            'profiled_s': total,
+            'us_per_sample': {g: 1e6 * t / per for g, t in groups.items()},
+            'percent': {g: 100.0 * t / total if total else 0.0 for g, t in groups.items()},
+            'calls_per_sample': {n: c / per for n, c in counts.items()}}
+
+
+def run(duration_s: float = 30.0, warmup_s: float = 2.0, layouts=LAYOUTS,
+        domain_id: int = 94, load: int = 0, realtime_priority: int = 0,
+        joint_counts=(1,), profile_dir: Optional[str] = None) -> tuple:
+    """
+    Fit the model, then measure each layout and joint count; return ``(rows, e2e)``.
 
     Parameters
     ----------
@@ -466,6 +608,18 @@ def run(duration_s: float = 30.0, warmup_s: float = 2.0, layouts=LAYOUTS,
     realtime_priority : int, optional
         SCHED_FIFO priority of the graph's nodes and of this process (the probe), 0 = none;
         without the privilege the graph's nodes warn and this raises.
+    joint_counts : sequence of int, optional
+        Numbers of joints to measure (each layout with each, in order).
+    profile_dir : str, optional
+        Profile every composed run (:func:`profile_breakdown`), its pstats file
+        ``ros_graph_profile_<N>joints.pstats`` in this directory.
+
+    Returns
+    -------
+    rows : list of dict
+        One per layout and joint count (:func:`measure_layout`).
+    e2e : dict
+        ``(layout, n_joints)`` -> end-to-end latencies of every joint, in ms.
 
     Raises
     ------
@@ -482,9 +636,13 @@ def run(duration_s: float = 30.0, warmup_s: float = 2.0, layouts=LAYOUTS,
             if granted.problems:
                 raise RuntimeError(f'bench_ros_graph: {granted.problems[0]}')
         graph_file = write_graph(folder, model)
-        for layout in layouts:
+        for layout, n_joints in [(a, n) for a in layouts for n in joint_counts]:
+            profile = None
+            if profile_dir and layout == 'composed':
+                profile = os.path.join(profile_dir, f'ros_graph_profile_{n_joints}joints.pstats')
             row, lat = measure_layout(layout, graph_file, duration_s, warmup_s, domain_id,
-                                      realtime_priority=realtime_priority)
+                                      realtime_priority=realtime_priority, n_joints=n_joints,
+                                      profile=profile)
             row['load_busy_loops'] = load
             row['busy_loops_normal_scheduling'] = all(
                 os.sched_getscheduler(p.pid) == os.SCHED_OTHER for p in loops)
@@ -493,7 +651,7 @@ def run(duration_s: float = 30.0, warmup_s: float = 2.0, layouts=LAYOUTS,
             row['targets'] = TARGETS[layout]
             row['target_gaps'] = target_gaps(row)
             rows.append(row)
-            e2e[layout] = lat
+            e2e[(layout, n_joints)] = lat
     return rows, e2e
 
 
@@ -558,7 +716,9 @@ def print_table(rows):
           + '; load average (1 min) at the end of each window: '
           + ', '.join(f'{r["layout"]} {r.get("loadavg_1min_end", float("nan")):.2f}'
                       for r in rows))
-    print(f'{"layout":<10}{"rate Hz":>9}{"period p50/p99/max ms":>24}'
+    print('joints: the graph once per joint, each under its namespace; a row of N > 1 joints '
+          'shows its worst joint (lowest rate, highest latencies), missing cycles summed')
+    print(f'{"layout":<10}{"joints":>7}{"rate Hz":>9}{"period p50/p99/max ms":>24}'
           f'{"e2e p50/p99/max ms":>22}{"late %":>8}{"missing":>9}  target')
     for r in rows:
         t = TARGETS[r['layout']]
@@ -567,61 +727,111 @@ def print_table(rows):
             tgt += f', late <= {100 * t["late_fraction"]:g} %'
         period = '/'.join(_fmt(r[f'period_{k}_ms']) for k in ('p50', 'p99', 'max'))
         e2e = '/'.join(_fmt(r[f'e2e_{k}_ms']) for k in ('p50', 'p99', 'max'))
-        print(f'{r["layout"]:<10}{r["rate_hz"]:>9.1f}{period:>24}{e2e:>22}'
-              f'{100 * r["late_fraction"]:>8.2f}{r["n_missing"]:>9}  {tgt}: {_verdict(r)}')
+        print(f'{r["layout"]:<10}{r.get("n_joints", 1):>7}{r["rate_hz"]:>9.1f}{period:>24}'
+              f'{e2e:>22}{100 * r["late_fraction"]:>8.2f}{r["n_missing"]:>9}  {tgt}: '
+              f'{_verdict(r)}')
+        if r.get('n_joints', 1) > 1:
+            for joint, st in r['joints'].items():
+                print(f'  {joint:<15}rate {st["rate_hz"]:.1f} Hz, e2e p50/p99/max '
+                      + '/'.join(_fmt(st[f'e2e_{k}_ms']) for k in ('p50', 'p99', 'max'))
+                      + f' ms, late {100 * st["late_fraction"]:.2f} %, missing '
+                      f'{st["n_missing"]}')
     print('per-hop latency at the probe, arrival - joint_states stamp, p50/p99 ms:')
     for r in rows:
         hops = ', '.join(f'{topic} {_fmt(r[f"hop_{topic}_p50_ms"])}/'
                          f'{_fmt(r[f"hop_{topic}_p99_ms"])}' for topic in HOPS)
-        print(f'  {r["layout"]:<10}{hops}')
+        print(f'  {r["layout"]:<10}x{r.get("n_joints", 1):<3}{hops}')
     print('CPU, % of one core over the window (2 cores on this machine: 200 % is all):')
     for r in rows:
-        cpu = ', '.join(f'{name} {v:.0f}' for name, v in r['cpu_percent'].items())
-        print(f'  {r["layout"]:<10}{cpu}; total {r["cpu_total_percent"]:.0f}')
+        usage = r['cpu_percent']
+        cpu = ', '.join(f'{name} {v:.0f}' for name, v in usage.items()) if len(usage) <= 8 \
+            else f'{len(usage) - 1} graph processes, probe {usage.get("probe", 0.0):.0f}'
+        print(f'  {r["layout"]:<10}x{r.get("n_joints", 1):<3}{cpu}; total '
+              f'{r["cpu_total_percent"]:.0f}; per joint (graph over N) '
+              f'{r.get("cpu_per_joint_percent", float("nan")):.0f}')
+    for r in rows:
+        if 'profile' not in r:
+            continue
+        prof = r['profile']
+        print('where the composed graph spends its CPU (cProfile self time in process CPU '
+              f'time, {r["n_joints"]} joint(s), {prof["samples"]} samples; cProfile slows '
+              'Python more than C++):')
+        for group, us in sorted(prof['us_per_sample'].items(), key=lambda kv: -kv[1]):
+            print(f'  {group:<58}{us:>8.1f} us/sample {prof["percent"][group]:>6.1f} %')
+        print('  per sample: ' + ', '.join(f'{n} {c:.1f}' for n, c in
+                                           prof['calls_per_sample'].items()))
     for r in rows:
         if r['probe_missed_js']:
-            print(f'note: {r["layout"]}: {r["probe_missed_js"]} joint_states samples seen '
-                  f'downstream never reached the probe on joint_states')
+            print(f'note: {r["layout"]} x{r.get("n_joints", 1)}: {r["probe_missed_js"]} '
+                  f'joint_states samples seen downstream never reached the probe on '
+                  f'joint_states')
 
 
-def plot(e2e, path):
+def plot(e2e, path, rows=()):
     """
-    Write the end-to-end latency histograms and tail CDFs of every measured layout.
+    Write the end-to-end latency histograms and tail CDFs, and CPU and p99 against N.
 
     Parameters
     ----------
     e2e : dict
-        Layout -> end-to-end latencies in ms.
+        ``(layout, n_joints)`` -> end-to-end latencies in ms (every joint's).
     path : str
         PNG file to write.
+    rows : sequence of dict, optional
+        The rows of :func:`run`: panel (c), each layout's CPU per joint and worst joint's
+        e2e p99 against the number of joints.
 
     """
     plt = common.pyplot()
 
-    fig, ax = plt.subplots(1, 2, figsize=(12, 4.5))
+    fig, ax = plt.subplots(1, 3, figsize=(17, 4.5))
     colours = {'composed': 'tab:blue', 'isolated': 'tab:orange'}
+    styles = ['-', '--', ':', '-.']
+    counts = sorted({n for _, n in e2e})
     values = [v for v in e2e.values() if len(v)]
     lo = max(1e-3, min((float(np.min(v)) for v in values), default=0.1))
     hi = max([3.0] + [float(np.max(v)) for v in values])
     bins = np.geomspace(lo * 0.9, hi * 1.1, 80)
-    for layout, lat in e2e.items():
+    for (layout, n), lat in e2e.items():
         if len(lat) == 0:
             continue
-        label = f'{layout} (n={len(lat)})'
+        ls = styles[counts.index(n) % len(styles)]
+        label = f'{layout}, {n} joint{"s" if n > 1 else ""} (n={len(lat)})'
         ax[0].hist(lat, bins=bins, weights=np.full(len(lat), 1.0 / len(lat)),
-                   histtype='step', lw=1.4, color=colours.get(layout), label=label)
+                   histtype='step', lw=1.4, ls=ls, color=colours.get(layout), label=label)
         x = np.sort(lat)
         survival = (x.size - np.arange(x.size)) / x.size
-        ax[1].step(x, survival, where='post', color=colours.get(layout), label=label)
-    for a in ax:
+        ax[1].step(x, survival, where='post', ls=ls, color=colours.get(layout), label=label)
+    for a in ax[:2]:
         a.axvline(PERIOD_S * 1e3, color='k', ls='--', lw=0.8, label='1 period (1 ms)')
         a.set_xscale('log')
         a.set_xlabel('muscle_command arrival - joint_states stamp [ms]')
-        a.legend(fontsize=8)
+        a.legend(fontsize=7)
         a.grid(alpha=0.3, which='both')
     ax[0].set(ylabel='fraction of cycles per bin', title='(a) end-to-end latency at the probe')
     ax[1].set_yscale('log')
     ax[1].set(ylabel='P(latency >= x)', title='(b) tail (1 - CDF)')
+    right = ax[2].twinx()
+    for layout in LAYOUTS:
+        mine = sorted((r for r in rows if r['layout'] == layout),
+                      key=lambda r: r.get('n_joints', 1))
+        if not mine:
+            continue
+        n = [r.get('n_joints', 1) for r in mine]
+        ax[2].plot(n, [r.get('cpu_per_joint_percent', np.nan) for r in mine], 'o-',
+                   color=colours[layout], label=f'{layout}: CPU per joint')
+        right.plot(n, [np.nan if r['e2e_p99_ms'] is None else r['e2e_p99_ms'] for r in mine],
+                   's--', color=colours[layout], label=f'{layout}: worst joint e2e p99')
+    ax[2].axhline(15.0, color='tab:blue', lw=0.8, ls=':', label='target: 15 % per joint')
+    right.axhline(1.0, color='k', lw=0.8, ls=':', label='target: p99 1 ms (composed)')
+    ax[2].set(xlabel='joints', ylabel='graph CPU / joints [% of one core]',
+              title='(c) against the number of joints')
+    right.set_ylabel('e2e p99 [ms]')
+    right.set_yscale('log')
+    handles = ax[2].get_legend_handles_labels()
+    more = right.get_legend_handles_labels()
+    ax[2].legend(handles[0] + more[0], handles[1] + more[1], fontsize=7)
+    ax[2].grid(alpha=0.3)
     common.save_figure(fig, path, dpi=110)
 
 
@@ -642,7 +852,20 @@ def main(argv=None):
     parser.add_argument('--realtime-priority', type=int, default=0, metavar='P',
                         help='SCHED_FIFO priority 1..99 of the graph and the probe (default 0: '
                         'normal scheduling)')
+    parser.add_argument('--profile', action='store_true',
+                        help='profile the composed graph (cProfile in its process) and print '
+                        'where its time goes; the pstats files go to --out')
+    parser.add_argument('--joints', default='1', metavar='N[,N...]',
+                        help='number of namespaced joints, or a list of them to measure in '
+                        'turn (default %(default)s)')
     args = parser.parse_args(argv)
+    try:
+        counts = tuple(int(n) for n in args.joints.split(','))
+    except ValueError:
+        counts = ()
+    if not counts or min(counts) < 1 or max(counts) > 16:
+        parser.exit(2, f'bench_ros_graph: --joints must be numbers in 1..16 separated by '
+                    f'commas, got {args.joints!r}\n')
     if args.load < 0 or not 0 <= args.realtime_priority <= 99:
         parser.exit(2, 'bench_ros_graph: --load must be >= 0 and --realtime-priority in '
                     '0..99\n')
@@ -650,11 +873,20 @@ def main(argv=None):
     if duration <= 0 or args.warmup < 0:
         parser.exit(2, 'bench_ros_graph: --duration must be > 0 and --warmup >= 0\n')
     t0 = time.perf_counter()
-    rows, e2e = run(duration, args.warmup, tuple(args.layout or LAYOUTS), args.domain_id,
-                    args.load, args.realtime_priority)
+    layouts = tuple(args.layout or LAYOUTS)
+    if args.profile and 'composed' not in layouts:
+        parser.exit(2, 'bench_ros_graph: --profile profiles the composed layout; it is not '
+                    'measured\n')
+    with tempfile.TemporaryDirectory(prefix='bench_ros_graph_profile_') as scratch:
+        profile_dir = None
+        if args.profile:
+            profile_dir = os.path.abspath(args.out) if args.out else scratch
+            os.makedirs(profile_dir, exist_ok=True)
+        rows, e2e = run(duration, args.warmup, layouts, args.domain_id, args.load,
+                        args.realtime_priority, counts, profile_dir)
     print_table(rows)
     if args.out:
-        common.write_results(args.out, 'ros_graph', rows, lambda png: plot(e2e, png), t0)
+        common.write_results(args.out, 'ros_graph', rows, lambda png: plot(e2e, png, rows), t0)
     return 0
 
 
