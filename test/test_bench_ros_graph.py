@@ -74,6 +74,9 @@ def test_each_joint_is_analysed_under_its_namespace_and_a_row_shows_the_worst_jo
     assert worst['late_fraction'] == 1.0 and abs(worst['e2e_p99_ms'] - 1.5) < 1e-9
     assert worst['rate_hz'] == min(one['joint1']['rate_hz'], one['joint2']['rate_hz'])
     assert ros_graph.worst_joint({'': one['joint1']}) == one['joint1']
+    # a saturated graph: the same CPU at half the rate is twice the cost of a joint at 1 kHz
+    assert ros_graph.cpu_at_1khz(100.0, 2, [500.0, 500.0]) == 100.0
+    assert ros_graph.cpu_at_1khz(100.0, 1, []) is None
     assert ros_graph.joint_names(1) == [''] and ros_graph.joint_names(3) == [
         'joint1', 'joint2', 'joint3']
     with pytest.raises(ValueError, match='>= 1'):
@@ -95,6 +98,9 @@ def test_two_joints_in_both_layouts_each_measured_with_cpu_per_joint(
             assert f'  {joint}' in printed
         assert r['rate_hz'] == min(st['rate_hz'] for st in r['joints'].values())
         assert r['cpu_per_joint_percent'] > 0.0
+        mean_rate = sum(st['rate_hz'] for st in r['joints'].values()) / 2
+        assert abs(r['cpu_per_joint_at_1khz_percent']
+                   - r['cpu_per_joint_percent'] * 1000.0 / mean_rate) < 1e-6
     assert len(rows[1]['cpu_percent']) == 13                # 2 x 6 node processes + the probe
     assert {'joint1/feedforward', 'joint2/safety_supervisor'} <= set(rows[1]['cpu_percent'])
     assert (out / 'ros_graph.png').stat().st_size > 10_000

@@ -46,9 +46,10 @@ Many joints (``--joints N`` or a list ``--joints 1,2,4``): the graph once per jo
 reference, feedforward, PI, scheduler and supervisor), composed in ONE process or as ``6 N``
 processes; the probe listens to every joint's topics and each joint is analysed on its own.
 A row's rate, p99 and late fraction are then the WORST joint's (the targets hold for every
-joint), ``joints`` holds each joint's statistics and ``cpu_per_joint_percent`` is the graph's
-CPU (the probe left out) divided by N.  One joint (the default) runs without a namespace, as
-before.
+joint), ``joints`` holds each joint's statistics, ``cpu_per_joint_percent`` is the graph's
+CPU (the probe left out) divided by N and ``cpu_per_joint_at_1khz_percent`` that scaled to
+1 kHz per joint (:func:`cpu_at_1khz`: a saturated graph runs slower, not hotter).  One
+joint (the default) runs without a namespace, as before.
 
 Caveats.  Every latency includes the probe's OWN receive latency (DDS delivery into a third
 process and the probe's executor wake-up), so the probe's numbers are an upper bound of what
@@ -339,6 +340,28 @@ def analyse(log, t0_ns: int, t1_ns: int, period_s: float = PERIOD_S, joint: str 
     return stats, e2e
 
 
+def cpu_at_1khz(graph_cpu_percent: float, n_joints: int, rates_hz) -> Optional[float]:
+    """
+    Return the graph's CPU per joint scaled to 1 kHz per joint, in % of one core.
+
+    A saturated graph takes the same CPU whatever N and runs slower instead, so CPU / N
+    alone hides the cost: this is ``graph CPU / N * 1000 Hz / (mean joint rate)``, the CPU
+    one joint would need at 1 kHz (None if no joint ran).
+
+    Parameters
+    ----------
+    graph_cpu_percent : float
+        The graph's CPU (the probe left out), in % of one core.
+    n_joints : int
+        Joints.
+    rates_hz : sequence of float
+        Each joint's measured rate, in Hz.
+
+    """
+    mean = float(np.mean(rates_hz)) if len(rates_hz) else 0.0
+    return graph_cpu_percent / n_joints * (1.0 / PERIOD_S) / mean if mean > 0 else None
+
+
 def worst_joint(stats: dict) -> dict:
     """
     Return the statistics of a run of many joints as its worst joint's.
@@ -519,6 +542,8 @@ def measure_layout(layout: str, graph_file: str, duration_s: float, warmup_s: fl
            'joints': {j or '/': st for j, (st, _) in per_joint.items()}, 'cpu_percent': usage,
            'cpu_total_percent': float(sum(usage.values())),
            'cpu_per_joint_percent': graph_cpu / n_joints,
+           'cpu_per_joint_at_1khz_percent': cpu_at_1khz(graph_cpu, n_joints, [
+               st['rate_hz'] for st, _ in per_joint.values()]),
            'realtime_priority': realtime_priority, 'loadavg_1min_end': loadavg_1min,
            'fifo_threads': scheduling,
            'probe': 'raw subscriptions in the bench process (its own EventsExecutor)'}
@@ -748,7 +773,8 @@ def print_table(rows):
             else f'{len(usage) - 1} graph processes, probe {usage.get("probe", 0.0):.0f}'
         print(f'  {r["layout"]:<10}x{r.get("n_joints", 1):<3}{cpu}; total '
               f'{r["cpu_total_percent"]:.0f}; per joint (graph over N) '
-              f'{r.get("cpu_per_joint_percent", float("nan")):.0f}')
+              f'{r.get("cpu_per_joint_percent", float("nan")):.0f}, at 1 kHz '
+              f'{_fmt(r.get("cpu_per_joint_at_1khz_percent"), ".0f")}')
     for r in rows:
         if 'profile' not in r:
             continue
@@ -818,13 +844,14 @@ def plot(e2e, path, rows=()):
         if not mine:
             continue
         n = [r.get('n_joints', 1) for r in mine]
-        ax[2].plot(n, [r.get('cpu_per_joint_percent', np.nan) for r in mine], 'o-',
-                   color=colours[layout], label=f'{layout}: CPU per joint')
+        ax[2].plot(n, [np.nan if r.get('cpu_per_joint_at_1khz_percent') is None
+                       else r['cpu_per_joint_at_1khz_percent'] for r in mine], 'o-',
+                   color=colours[layout], label=f'{layout}: CPU per joint at 1 kHz')
         right.plot(n, [np.nan if r['e2e_p99_ms'] is None else r['e2e_p99_ms'] for r in mine],
                    's--', color=colours[layout], label=f'{layout}: worst joint e2e p99')
     ax[2].axhline(15.0, color='tab:blue', lw=0.8, ls=':', label='target: 15 % per joint')
     right.axhline(1.0, color='k', lw=0.8, ls=':', label='target: p99 1 ms (composed)')
-    ax[2].set(xlabel='joints', ylabel='graph CPU / joints [% of one core]',
+    ax[2].set(xlabel='joints', ylabel='graph CPU / joints, scaled to 1 kHz [% of one core]',
               title='(c) against the number of joints')
     right.set_ylabel('e2e p99 [ms]')
     right.set_yscale('log')
