@@ -23,8 +23,9 @@ Layers, lowest first; a module imports only from its own layer and the ones belo
                                the analytic plants (SDOF, HASEL, antagonistic joint)
     io, control, device        bags and files; controllers, scheduler, safety; the DAQ link
     training                   the trainer's core (bag -> fitted SM, held-out NMTE)
-    nodes                      the ROS 2 nodes (thin adapters around the core)
-    bringup, params_doc        the whole graph, composed or as processes; doc/parameters.md
+    nodes                      the ROS 2 nodes (thin adapters around the core), the NODES
+                               registry, params_doc (doc/parameters.md from the nodes)
+    bringup                    the whole graph, composed or as processes
     bench                      offline and graph benchmarks (console scripts)
 """
 

@@ -80,21 +80,9 @@ from typing import Dict, List, Optional
 
 from hasel_ssm_ros.control.supervisor import DEFAULT_CONTROLLER_MODE
 from hasel_ssm_ros.io.files import read_yaml
+from hasel_ssm_ros.nodes import NODES
 import yaml
 
-NODES: Dict[str, tuple] = {
-    'joint_sim': ('hasel_ssm_ros.nodes.joint_sim', 'JointSim'),
-    'reference': ('hasel_ssm_ros.nodes.reference', 'Reference'),
-    'excitation': ('hasel_ssm_ros.nodes.excitation', 'Excitation'),
-    'feedforward': ('hasel_ssm_ros.nodes.feedforward', 'Feedforward'),
-    'pi_feedback': ('hasel_ssm_ros.nodes.pi_feedback', 'PiFeedback'),
-    'clutch_scheduler': ('hasel_ssm_ros.nodes.clutch_scheduler', 'ClutchSchedulerNode'),
-    'safety_supervisor': ('hasel_ssm_ros.nodes.safety_supervisor', 'SafetySupervisor'),
-    'hardware_bridge': ('hasel_ssm_ros.nodes.hardware_bridge', 'HardwareBridge'),
-    'recorder': ('hasel_ssm_ros.nodes.recorder', 'Recorder'),
-    'trainer': ('hasel_ssm_ros.nodes.trainer', 'Trainer'),
-}
-"""Executables bringup can start: name -> (module, Node class)."""
 
 MANAGED = frozenset({'hardware_bridge', 'safety_supervisor'})
 """The executables that are lifecycle (managed) nodes."""

@@ -58,7 +58,7 @@ LAYERS = [
     {'io', 'control', 'device'},
     {'training'},
     {'nodes'},
-    {'bringup', 'params_doc'},
+    {'bringup'},
     {'bench'},
 ]
 

@@ -14,7 +14,7 @@
 
 """doc/parameters.md is generated from the nodes' declarations and must be up to date."""
 
-from hasel_ssm_ros import params_doc
+from hasel_ssm_ros.nodes import params_doc
 from hasel_ssm_ros.nodes.shared_limits import SHARED
 
 

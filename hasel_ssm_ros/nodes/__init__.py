@@ -19,3 +19,24 @@ Each module holds one node class and a ``main()`` (a console script, so ``ros2 r
 hasel_ssm_ros <name>`` works after ``colcon build``).  The wire conventions are in
 :mod:`hasel_ssm_ros.interfaces`.
 """
+
+from typing import Dict
+
+NODES: Dict[str, tuple] = {
+    'joint_sim': ('hasel_ssm_ros.nodes.joint_sim', 'JointSim'),
+    'reference': ('hasel_ssm_ros.nodes.reference', 'Reference'),
+    'excitation': ('hasel_ssm_ros.nodes.excitation', 'Excitation'),
+    'feedforward': ('hasel_ssm_ros.nodes.feedforward', 'Feedforward'),
+    'pi_feedback': ('hasel_ssm_ros.nodes.pi_feedback', 'PiFeedback'),
+    'clutch_scheduler': ('hasel_ssm_ros.nodes.clutch_scheduler', 'ClutchSchedulerNode'),
+    'safety_supervisor': ('hasel_ssm_ros.nodes.safety_supervisor', 'SafetySupervisor'),
+    'hardware_bridge': ('hasel_ssm_ros.nodes.hardware_bridge', 'HardwareBridge'),
+    'recorder': ('hasel_ssm_ros.nodes.recorder', 'Recorder'),
+    'trainer': ('hasel_ssm_ros.nodes.trainer', 'Trainer'),
+}
+"""
+The package's executables: name -> (module, Node class).
+
+:mod:`hasel_ssm_ros.bringup` starts them, :mod:`hasel_ssm_ros.nodes.params_doc` documents
+their parameters; a registry of module paths, so importing it imports no node (nor rclpy).
+"""

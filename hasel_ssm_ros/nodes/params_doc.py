@@ -15,13 +15,13 @@
 """
 Generate ``doc/parameters.md`` from the nodes' own declarations (descriptors).
 
-Every node of :data:`hasel_ssm_ros.bringup.NODES` is made in a private context, its declared
+Every node of :data:`hasel_ssm_ros.nodes.NODES` is made in a private context, its declared
 parameters are read back with their descriptors (description, range, read-only) and written
 as tables: the shared parameters of the ``/**:`` section first, then one table per node.
 ``test/test_params_doc.py`` fails when the file differs from what this produces.  Run::
 
-    .venv/bin/python -m hasel_ssm_ros.params_doc            # rewrite doc/parameters.md
-    .venv/bin/python -m hasel_ssm_ros.params_doc --check    # status 1 if out of date
+    .venv/bin/python -m hasel_ssm_ros.nodes.params_doc            # rewrite doc/parameters.md
+    .venv/bin/python -m hasel_ssm_ros.nodes.params_doc --check    # status 1 if out of date
 """
 
 from __future__ import annotations
@@ -33,17 +33,17 @@ import sys
 import tempfile
 from typing import Dict, List
 
-from hasel_ssm_ros.bringup import NODES
+from hasel_ssm_ros.nodes import NODES
 from hasel_ssm_ros.nodes.common import RENAMED_PARAMETERS
 from hasel_ssm_ros.nodes.shared_limits import SHARED
 import rclpy
 from rclpy.parameter import Parameter
 
-DOC_PATH = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), 'doc',
-                        'parameters.md')
+DOC_PATH = os.path.join(os.path.dirname(os.path.dirname(os.path.dirname(
+    os.path.abspath(__file__)))), 'doc', 'parameters.md')
 """``doc/parameters.md`` of the source tree."""
 
-COMMAND = '.venv/bin/python -m hasel_ssm_ros.params_doc'
+COMMAND = '.venv/bin/python -m hasel_ssm_ros.nodes.params_doc'
 """The command that regenerates the file."""
 
 DOMAIN_ID = 231
