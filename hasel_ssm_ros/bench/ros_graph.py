@@ -440,8 +440,8 @@ def measure_layout(layout: str, graph_file: str, duration_s: float, warmup_s: fl
         :func:`analyse` statistics (of the worst joint: lowest rate, highest p99 and late
         fraction, the missing cycles summed) plus ``layout``, ``n_joints``, ``joints`` (each
         joint's statistics), ``cpu_percent`` (per process, % of one core),
-        ``cpu_total_percent`` and ``cpu_per_joint_percent`` (the graph's, without the probe,
-        over N).
+        ``cpu_total_percent``, ``cpu_per_joint_percent`` (the graph's, without the probe,
+        over N) and ``cpu_per_joint_at_1khz_percent`` (:func:`cpu_at_1khz`).
     e2e_ms : ndarray
         End-to-end latencies (ms).
 
