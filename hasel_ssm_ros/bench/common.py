@@ -51,14 +51,23 @@ BUSY_LOOP_MARK = 'hasel_ssm_ros busy loop'
 """In the command line of every :func:`busy_loops` process (to find one left behind)."""
 
 
-@contextlib.contextmanager
-def busy_loops(n: int):
-    """
-    Run ``n`` busy loops (one process each, always normal scheduling) while the block runs.
+BUSY_LOOP_CODE = ('import os, sys\n'
+                  'parent = int(sys.argv[1])   # the starter (it may be gone already)\n'
+                  '# normal scheduling even when started by a SCHED_FIFO process (inherited)\n'
+                  'os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))\n'
+                  'while os.getppid() == parent:   # orphaned (the bench killed): end\n'
+                  f'    for _ in range(200000): pass  # {BUSY_LOOP_MARK}\n')
+"""One busy loop: a whole core at normal scheduling, until the bench that started it (its
+first argument) is not its parent any more: it checks every ~5 ms, so a SIGKILLed bench leaves
+no loop running, even one killed before the loop's interpreter had started."""
 
-    The load a musculoskeletal robot's other software puts on the control computer, as the
-    benches measure it (``--load N``): each loop wants a whole core.  They are killed when
-    the block ends, however it ends.
+
+def start_busy_loops(n: int) -> list:
+    """
+    Start ``n`` busy loops (:data:`BUSY_LOOP_CODE`, one process each); return their handles.
+
+    The caller kills them (:func:`busy_loops` does, however its block ends); should it die
+    first, each loop ends by itself within milliseconds.
 
     Parameters
     ----------
@@ -68,11 +77,26 @@ def busy_loops(n: int):
     """
     if n < 0:
         raise ValueError(f'--load {n}: expected a number of busy loops >= 0')
-    # normal scheduling even when started by a SCHED_FIFO process (which they would inherit)
-    code = ('import os; os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))\n'
-            f'while True: pass  # {BUSY_LOOP_MARK}')
-    procs = [subprocess.Popen([sys.executable, '-c', code],
-                              stdin=subprocess.DEVNULL) for _ in range(n)]
+    return [subprocess.Popen([sys.executable, '-c', BUSY_LOOP_CODE, str(os.getpid())],
+                             stdin=subprocess.DEVNULL) for _ in range(n)]
+
+
+@contextlib.contextmanager
+def busy_loops(n: int):
+    """
+    Run ``n`` busy loops (one process each, always normal scheduling) while the block runs.
+
+    The load a musculoskeletal robot's other software puts on the control computer, as the
+    benches measure it (``--load N``): each loop wants a whole core.  They are killed when
+    the block ends, however it ends, and end by themselves if this process dies.
+
+    Parameters
+    ----------
+    n : int
+        Number of loops (0: none).
+
+    """
+    procs = start_busy_loops(n)
     try:
         yield procs
     finally:

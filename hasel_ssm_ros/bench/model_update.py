@@ -48,7 +48,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import signal
 import subprocess
 import sys
 import tempfile
@@ -297,10 +296,7 @@ def graph_run(case_list, busy: int, repeats: int, settle_s: float = 0.5) -> list
 
     """
     env = dict(os.environ, ROS_DOMAIN_ID=str(DOMAIN_ID))
-    # each busy loop in its own process group (timeout and its shell), killed as a group
-    busy_loops = [subprocess.Popen(['timeout', '900', 'sh', '-c', 'while :; do :; done'],
-                                   stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-                                   start_new_session=True) for _ in range(busy)]
+    busy_loops = common.start_busy_loops(busy)      # they end by themselves if this dies
     procs = []
     tmp = tempfile.mkdtemp(prefix='bench_model_update_')
     context = rclpy.Context()
@@ -406,7 +402,7 @@ def graph_run(case_list, busy: int, repeats: int, settle_s: float = 0.5) -> list
         probe.destroy_node()
     finally:
         for p in busy_loops:
-            os.killpg(p.pid, signal.SIGKILL)
+            p.kill()
             p.wait()
         if len(procs) > 2 and procs[-1].stdin:
             procs[-1].stdin.close()                    # the setter ends with its input

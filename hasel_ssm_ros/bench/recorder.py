@@ -34,7 +34,8 @@ control-path publisher QoS (each message numbered: ``joint_states`` in ``velocit
 ``reference`` in ``velocity``, ``feedforward`` in ``theta_d_dot``, ``feedback`` in ``error``,
 ``excitation`` in ``u_v``, the muscle topics in ``ramp_gain``; all with one stamp, so the
 recorder joins them into ``controller_state`` records as in the real graph); ``--load N``
-starts N busy loops (``sh -c 'while :; do :; done'``) for the run and stops them after it;
+starts N busy loops (:func:`~hasel_ssm_ros.bench.common.start_busy_loops`) for the run and
+stops them after it;
 ``--flood`` adds a rogue publisher process on ``muscle_request`` (keep-last 10, like a
 careless user's node) that sends at 10x the joint rate
 (10 per ms, numbered negative) for ``--flood-s`` seconds every ``--flood-every`` seconds. Per
@@ -256,19 +257,6 @@ rclpy.shutdown()
 """The rogue ``muscle_request`` publisher of ``--flood`` (its messages numbered -1, -2, ...)."""
 
 
-def busy_loops(n: int) -> list:
-    """
-    Start ``n`` busy loops (``sh -c 'while :; do :; done'``); stop them with :func:`stop_all`.
-
-    Parameters
-    ----------
-    n : int
-        How many (each takes a whole core while it can).
-
-    """
-    return [subprocess.Popen(['sh', '-c', 'while :; do :; done']) for _ in range(n)]
-
-
 def stop_all(procs) -> None:
     """
     Kill the processes this bench started (by their handles) and reap them.
@@ -377,7 +365,7 @@ def run_loaded(out_dir: str, duration_s: float, load: int = 0, flood: bool = Fal
     bag = os.path.join(out_dir, f'bag_loaded_{storage}')
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id))
     started = []
-    loops = busy_loops(load)
+    loops = common.start_busy_loops(load)          # they end by themselves if this dies
     started += loops
     rec = subprocess.Popen([sys.executable, '-m', 'hasel_ssm_ros.nodes.recorder', '--ros-args',
                             '-p', f'bag:={bag}', '-p', f'storage:={storage}'], env=env)
