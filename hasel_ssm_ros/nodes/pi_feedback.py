@@ -141,7 +141,7 @@ class PiFeedback(Node):
         self.pub.publish(feedback_state(stamp, self.joint_name, self.output_unit, self._theta,
                                         theta_d - self._theta, v_fb))
         if not self.state_pub.get_subscription_count():
-            return                 # nobody listens: not built (a seventh of a sample's CPU)
+            return                 # nobody listens: not built (one of seven publishes a sample)
         fields = itf.encode_controller_state(
             itf.stamp_to_ns(stamp.sec, stamp.nanosec), theta_d, self._raw_theta, self._theta,
             v_ff, v_fb, self._applied, self.mode)
