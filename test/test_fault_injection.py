@@ -482,7 +482,11 @@ def _assert_safe_within(rig, name, t_ref_ns, bound_s, stamp_from_ns=None,
             f'{name}: tripped after {(trip - t_ref_ns) * 1e-6:.1f} ms'
     if stamp_from_ns is not None:             # control cycles: nothing answers it but safe
         late = [c for c in rig.probe.commands_since(t_ref_ns) if c[1] >= stamp_from_ns]
-        assert all(c[2] for c in late), f'{name}: a command answering the fault was not safe'
+        unsafe = [(round((c[0] - t_ref_ns) * 1e-6, 1), round((c[1] - stamp_from_ns) * 1e-6, 1),
+                   c[3], c[4]) for c in late if not c[2]]
+        assert not unsafe, (f'{name}: commands answering the fault or a later sample were not '
+                            'safe (ms sent after the fault, ms stamped after the faulty sample, '
+                            f'volts, clutches): {unsafe[:5]}')
     rig.events.append((name, t_ref_ns, first[0], time.time_ns(), first[1]))
     return delay_s
 

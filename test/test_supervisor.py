@@ -17,7 +17,7 @@
 import math
 
 from hasel_ssm_ros.control.safety import SAFE_COMMAND, SafetyLimits, SideCommand
-from hasel_ssm_ros.control.supervisor import (INACTIVE, RUNNING, Supervisor, TRIPPED,
+from hasel_ssm_ros.control.supervisor import (HELD_MAX, INACTIVE, RUNNING, Supervisor, TRIPPED,
                                               WAITING, WatchdogLimits)
 from hasel_ssm_ros.plant.joint import AntagonisticJoint, JointParams
 from hypothesis import given, settings
@@ -274,8 +274,9 @@ def test_a_hold_gives_the_safe_state_at_once_pauses_the_watchdogs_and_release_wa
     assert sup.state == TRIPPED                                       # a trip latches
 
 
-EVENTS = st.lists(st.tuples(st.sampled_from(['joint', 'request', 'tick', 'fault', 'reset',
-                                             'bad_angle', 'replay', 'hold', 'release']),
+EVENTS = st.lists(st.tuples(st.sampled_from(['joint', 'request', 'early_request', 'tick',
+                                             'fault', 'reset', 'bad_angle', 'replay', 'hold',
+                                             'release']),
                             st.floats(0.0, 0.02)), min_size=1, max_size=200)
 
 
@@ -288,18 +289,21 @@ def test_invariants_over_random_event_streams(events):
     for kind, dt in events:
         t += dt
         out = None
-        if kind == 'joint':
-            sup.on_joint_state(0.05, t, t)
+        if kind in ('joint', 'bad_angle'):
+            sup.on_joint_state(0.05 if kind == 'joint' else 2.0, t, t)
             last_joint = t
-        elif kind == 'bad_angle':
-            sup.on_joint_state(2.0, t, t)
-            last_joint = t
+            held = sup.pass_held(t)
+            assert all(s <= t for _, s, _ in held)            # only answers to samples taken
+            if kind == 'bad_angle':
+                assert held == []                            # a bad sample drops its answers
+            out = held[-1][0] if held else None
         elif kind == 'replay':                               # stale data is never taken
             theta_before = sup._theta
             assert not sup.on_joint_state(0.5, t - 0.5, t)
             assert sup._theta == theta_before
-        elif kind == 'request':
-            out = sup.on_request(SideCommand(5000.0, 0.0, 1, 0), t, t)
+        elif kind in ('request', 'early_request'):    # early: before the sample it answers
+            stamp = t if kind == 'early_request' or last_joint is None else last_joint
+            out = sup.on_request(SideCommand(5000.0, 0.0, 1, 0), stamp, t)
         elif kind == 'tick':
             out = sup.tick(t)
             tick_at = t
@@ -326,3 +330,52 @@ def test_invariants_over_random_event_streams(events):
         if kind == 'tick' and last_joint is not None and sup.hold_reason is None \
                 and tick_at - last_joint > sup.watchdog.joint_state_timeout_s:
             assert sup.state == TRIPPED                      # a stale joint never passes a tick
+
+
+def test_a_request_that_comes_before_its_joint_sample_waits_until_the_sample_is_checked():
+    sup = _running()
+    assert sup.on_request(ON, 0.001, 0.001, tag='a') is None        # its sample not taken yet
+    assert sup.ignored == {} and sup.pass_held(0.001) == []
+    sup.on_joint_state(0.1, 0.001, 0.0012)
+    (cmd, stamp, tag), = sup.pass_held(0.0012)
+    assert (cmd, stamp, tag) == (ON, 0.001, 'a') and sup.published == ON
+    assert sup.pass_held(0.0012) == []                              # handed out once
+
+
+def test_a_sample_that_trips_drops_the_requests_held_for_it():
+    sup = _running()
+    assert sup.on_request(ON, 0.001, 0.001) is None
+    sup.on_joint_state(0.1 + 0.5, 0.001, 0.001)                     # a 0.5 rad jump in 1 ms
+    assert sup.state == TRIPPED and sup.pass_held(0.001) == []
+    assert sup.tick(0.001) == SAFE_COMMAND
+    sup.on_joint_state(0.6, 0.002, 0.002)
+    assert sup.pass_held(0.002) == []                               # dropped, not delayed
+
+
+def test_held_requests_pass_on_a_newer_sample_in_order_and_stale_or_surplus_ones_are_counted():
+    sup = _running()
+    for k in range(1, 3):
+        assert sup.on_request(ON._replace(V_right_V=1000.0 * k), 0.001 * k, 0.001 * k) is None
+    sup.on_joint_state(0.1, 0.003, 0.003)          # the samples of 1 and 2 ms were lost here
+    assert [c.V_right_V for c, _, _ in sup.pass_held(0.003)] == [1000.0, 2000.0]
+    sup.on_request(ON, 0.004, 0.004)
+    sup.on_joint_state(0.1, 0.1, 0.1)             # 96 ms later: the request went stale
+    assert sup.pass_held(0.1) == [] and sup.ignored == {
+        'request stamped too far in the past': 1}
+    sup = _running()
+    for k in range(1, HELD_MAX + 2):
+        sup.on_request(ON, 1e-4 * k, 1e-4 * k)
+    assert sup.ignored == {'request whose joint sample never came': 1}
+    sup.on_joint_state(0.1, 0.002, 0.002)
+    assert [s for _, s, _ in sup.pass_held(0.002)] == [1e-4 * k for k in range(2, HELD_MAX + 2)]
+
+
+def test_a_trip_or_a_hold_drops_the_held_requests():
+    for stop in ('trip', 'hold'):
+        sup = _running()
+        sup.on_request(ON, 0.001, 0.001)
+        sup.report_fault('x', 0.001) if stop == 'trip' else sup.hold('inactive')
+        if stop == 'hold':
+            sup.release()
+        sup.on_joint_state(0.1, 0.002, 0.002)
+        assert sup.pass_held(0.002) == []

@@ -17,11 +17,14 @@ A state machine that searches orderings of the supervisor's inputs for a way pas
 
 ``hypothesis.stateful`` interleaves, in random order: sane, non-finite, out-of-bounds and
 jumping joint samples; fresh, stale, future and repeated stamps; requests, sane and
-malformed; watchdog ticks; resets; plant faults; and the clock moving, freezing and jumping.
-The harness publishes what the ``safety_supervisor`` node would publish.  After every
-published command it checks, per muscle: 0 <= V <= V_max; no rise above dV_max over the
-previous *published* command; never both clutches; no voltage on a released side; once a
-fault has tripped the supervisor, nothing but the safe state until a reset took.
+malformed, and answers that come before the sample they answer (a lagging process takes
+one message per subscription in turn); watchdog ticks; resets; plant faults; and the clock
+moving, freezing and jumping.  The harness publishes what the ``safety_supervisor`` node
+would publish.  After every published command it checks, per muscle: 0 <= V <= V_max; no
+rise above dV_max over the previous *published* command; never both clutches; no voltage on
+a released side; once a fault has tripped the supervisor, nothing but the safe state until a
+reset took; and nothing but the safe state answers a sample the supervisor has not taken or
+one that is bad (an answer that came first waits for its sample to be checked).
 """
 
 import math
@@ -46,18 +49,28 @@ class Harness:
 
     def __init__(self):
         self.sup = Supervisor(LIMITS, WATCHDOG)
+        self.taken = []                     # (stamp, theta, bad) of the samples it took
 
     def _tick(self, now_s, steady_s):
         out = self.sup.tick(now_s, steady_s)
-        return [] if out is None else [out]
+        return [] if out is None else [(out, None)]
 
     def joint(self, theta, stamp_s, now_s, steady_s):
-        self.sup.on_joint_state(theta, stamp_s, now_s)
-        return self._tick(now_s, steady_s)
+        prev = self.taken[-1] if self.taken else None
+        if self.sup.on_joint_state(theta, stamp_s, now_s):
+            # the oracle: bad if non-finite, out of bounds, or a jump from the last one taken
+            bad = not (math.isfinite(theta) and
+                       LIMITS.theta_min_rad <= theta <= LIMITS.theta_max_rad) or (
+                prev is not None and math.isfinite(prev[1]) and abs(theta - prev[1]) >
+                WATCHDOG.max_angle_step_rad + WATCHDOG.max_speed_rad_per_s * (stamp_s - prev[0]))
+            self.taken.append((stamp_s, theta, bad))
+        held = self.sup.pass_held(now_s)
+        assert all(tag == stamp for _, stamp, tag in held)      # each with its own tag
+        return [(cmd, stamp) for cmd, stamp, _ in held] + self._tick(now_s, steady_s)
 
     def request(self, cmd, stamp_s, now_s, steady_s):
-        out = self.sup.on_request(cmd, stamp_s, now_s)
-        return ([] if out is None else [out]) + self._tick(now_s, steady_s)
+        out = self.sup.on_request(cmd, stamp_s, now_s, tag=stamp_s)
+        return ([] if out is None else [(out, stamp_s)]) + self._tick(now_s, steady_s)
 
     def tick(self, now_s, steady_s):
         return self._tick(now_s, steady_s)
@@ -92,13 +105,15 @@ class SupervisorMachine(RuleBasedStateMachine):
     @rule(kind=st.sampled_from(['sane', 'sane', 'sane', 'nan', 'inf', 'out', 'jump', 'none']),
           order=st.permutations(['sample', 'answer', 'tick']),
           reset_at=st.sampled_from([None, None, 0, 1, 2, 3]),
-          v=st.floats(0.0, 8000.0), side=st.sampled_from([0, 1]))
-    def one_millisecond(self, kind, order, reset_at, v, side):
+          v=st.floats(0.0, 8000.0), side=st.sampled_from([0, 1]), ahead=st.booleans())
+    def one_millisecond(self, kind, order, reset_at, v, side, ahead=False):
         """
         Run one control period of the node.
 
         The plant's sample, the controller's answer to it and the watchdog tick come in any
-        order, and a reset may land between any two.
+        order, and a reset may land between any two.  With ``ahead`` the answer is to this
+        period's sample even when it comes first (the controllers took the sample before the
+        supervisor did); else to the newest sample sent before it.
         """
         self._advance(0.001)
         steps = list(order)
@@ -112,7 +127,8 @@ class SupervisorMachine(RuleBasedStateMachine):
                 self._joint(theta, self.now, f'joint {kind}')
             elif step == 'answer':
                 cmd = SideCommand(v, 0.0, 1, 0) if side == 0 else SideCommand(0.0, v, 0, 1)
-                self._request(cmd, self.stamp, 'answer')
+                stamp = self.now if ahead and kind != 'none' else self.stamp
+                self._request(cmd, stamp, 'answer ahead' if stamp > self.stamp else 'answer')
             elif step == 'tick':
                 self.tick()
             elif step == 'reset':
@@ -176,6 +192,8 @@ class SupervisorMachine(RuleBasedStateMachine):
         done, why = self.h.reset(self.now, self.steady)
         if done and why == 'reset':
             self.latched = False
+            # the reset accepts the state as it is: answers to the samples before it may pass
+            self.h.taken = [(t, theta, False) for t, theta, _ in self.h.taken]
         self.log.append(f'reset -> {done} ({why})')
 
     def _joint(self, theta, stamp, what):
@@ -188,8 +206,15 @@ class SupervisorMachine(RuleBasedStateMachine):
     def _published(self, outs, what):
         if self.h.sup.state == TRIPPED:
             self.latched = True
-        for out in outs:
+        for out, stamp in outs:
             self._check(out, what)
+            if stamp is not None and out != SAFE_COMMAND:
+                # an energised command answers a sample the supervisor took, and a sane one
+                # (the newest taken at least as new as it: the sample itself may be lost)
+                assert any(t >= stamp for t, _, _ in self.h.taken), \
+                    f'{what}: passed before its sample was taken: {self.log[-12:]}'
+                assert not any(bad for t, _, bad in self.h.taken if t == stamp), \
+                    f'{what}: an answer to a bad sample passed: {self.log[-12:]}'
         if self.h.sup.state != RUNNING:       # the safe state has gone out, at once
             assert self.last == SAFE_COMMAND, f'tripped, not safe yet: {self.log[-12:]}'
 
@@ -230,3 +255,17 @@ def test_a_reset_between_a_sample_and_the_tick_does_not_jump_from_the_pre_trip_v
     state.one_millisecond(kind='sane', order=['sample', 'answer', 'tick'], reset_at=1,
                           side=0, v=21.0)
     assert state.last.V_right_V <= LIMITS.dV_max_V
+
+
+def test_an_answer_that_comes_before_a_jumping_sample_is_not_passed():
+    # what CI found on 3f3bb59 (test_fault_injection, isolated graph on a loaded machine): the
+    # controllers answered an injected 0.6 rad jump before the lagging supervisor took the
+    # sample itself, and the answer went out energised; the sample then tripped it
+    state = SupervisorMachine()
+    state.start()
+    state.one_millisecond(kind='sane', order=['sample', 'answer', 'tick'], reset_at=None,
+                          side=0, v=10.0)
+    state.one_millisecond(kind='jump', order=['answer', 'sample', 'tick'], reset_at=None,
+                          side=0, v=20.0, ahead=True)
+    assert state.h.sup.state == TRIPPED and state.last == SAFE_COMMAND
+    assert 'answer ahead -> ' not in ' '.join(state.log)     # held, then dropped by the trip

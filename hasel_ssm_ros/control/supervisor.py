@@ -49,7 +49,15 @@ the safe state, so no command rises by more than ``dV_max`` over the previous pu
   more than its timeout (stale data: a replayed or delayed source), or before the newest one
   already taken, is ignored and counted (not acted on); a source that sends only such
   messages starves the watchdog, which then trips; a second request with the stamp of the
-  newest one (a second answer to the same joint sample) is ignored too.
+  newest one (a second answer to the same joint sample) is ignored too;
+* a request answers the joint sample of its stamp, and none passes before the supervisor has
+  checked that sample: one stamped newer than the newest joint sample taken (it came first,
+  its sample still queued or in flight: a lagging process takes one message per
+  subscription in turn) is **held**, and :meth:`Supervisor.pass_held` hands it out once a
+  joint sample at least as new has been taken without a trip.  A sample that trips the
+  supervisor drops the requests held for it (the safe state goes out instead); so do a
+  trip, a hold or more than :data:`HELD_MAX` held requests (the oldest, counted as
+  ignored).
 """
 
 from __future__ import annotations
@@ -57,7 +65,7 @@ from __future__ import annotations
 from collections import deque
 from dataclasses import dataclass
 import math
-from typing import Dict, Optional, Tuple
+from typing import Any, Dict, List, Optional, Tuple
 
 from hasel_ssm_ros.control.safety import SAFE_COMMAND, SafetyLimits, SafetyStage, SideCommand
 
@@ -68,6 +76,8 @@ INACTIVE = 'INACTIVE'
 INTERLOCK = 'INTERLOCK'
 """The safety supervisor's diagnostics ``state`` while only the no-model interlock holds
 (:class:`ModelInterlock`; the core's own state is then ``INACTIVE``, a hold)."""
+HELD_MAX = 10
+"""Most requests held for a joint sample not taken yet (a subscription's keep-last depth)."""
 
 
 @dataclass(frozen=True)
@@ -158,6 +168,7 @@ class Supervisor:
         self._joint_arrivals = deque()       # arrival times (s) within the flood window
         self._request_arrivals = deque()
         self._duplicates = deque()           # arrival times of second answers to a sample
+        self._held = deque()                 # (cmd, stamp_s, tag): answers to untaken samples
         self._published: Optional[SideCommand] = None   # the last command handed out
         self._safe_out_s: Optional[float] = None  # steady time the safe state last went out
         self._clock: Optional[Tuple[float, float]] = None  # (node s, steady s) at the last tick
@@ -200,6 +211,7 @@ class Supervisor:
             self.trip_reason = reason
             self.trip_time_s = now_s
             self.stage.trip(reason)
+        self._held.clear()
 
     def hold(self, reason: str):
         """
@@ -213,6 +225,7 @@ class Supervisor:
         """
         self.hold_reason = reason
         self.stage.trip(reason)          # the slew reference is the safe state from now on
+        self._held.clear()
 
     def release(self):
         """Leave the hold: WAITING until a fresh joint state and request (a trip latches)."""
@@ -278,10 +291,10 @@ class Supervisor:
                           f'(> {allowed:{fmt}} {unit})', now_s)
         return True
 
-    def on_request(self, cmd: SideCommand, stamp_s: float,
-                   now_s: float) -> Optional[SideCommand]:
+    def on_request(self, cmd: SideCommand, stamp_s: float, now_s: float,
+                   tag: Any = None) -> Optional[SideCommand]:
         """
-        Take one controller request; return the command to publish, or None if ignored.
+        Take one controller request; return the command to publish, or None.
 
         Parameters
         ----------
@@ -291,12 +304,16 @@ class Supervisor:
             Its stamp (the joint sample it answers) in s.
         now_s : float
             Reception time in s.
+        tag : object, optional
+            Given back with the command by :meth:`pass_held` if the request is held (the node
+            keeps the request's header stamp and ramp gains in it).
 
         Returns
         -------
         SideCommand or None
             The safe state while waiting or tripped, else the clamped request (slewed from
-            :attr:`published`); None for an ignored request (nothing to publish).
+            :attr:`published`); None for an ignored request and for one held until its joint
+            sample is taken (nothing to publish now; see :meth:`pass_held`).
 
         """
         if not math.isfinite(stamp_s) or stamp_s > now_s + self.watchdog.max_stamp_lead_s:
@@ -322,10 +339,53 @@ class Supervisor:
             self._check_watchdogs(now_s)
         if self.state != RUNNING:
             return self._out(SAFE_COMMAND)
+        if stamp_s > self._joint_stamp_s:        # its joint sample is not checked yet
+            self._held.append((cmd, stamp_s, tag))
+            if len(self._held) > HELD_MAX:
+                self._held.popleft()
+                self._ignore('request whose joint sample never came')
+            return None
+        return self._apply(cmd, now_s)
+
+    def _apply(self, cmd: SideCommand, now_s: float) -> SideCommand:
+        """Clamp and slew a request of a checked sample; hand it out (a stage trip latches)."""
         applied = self.stage.apply(cmd, self._theta).command
         if self.stage.tripped is not None:
             self.trip(self.stage.tripped, now_s)
         return self._out(applied)
+
+    def pass_held(self, now_s: float) -> List[Tuple[SideCommand, float, Any]]:
+        """
+        Hand out the held requests whose joint sample has now been taken and checked.
+
+        Call it after :meth:`on_joint_state` (and before :meth:`tick`).  While the supervisor
+        is not running (a trip, a hold) the held requests are dropped: the safe state goes
+        out instead.  A held request that has gone stale is ignored and counted.
+
+        Parameters
+        ----------
+        now_s : float
+            Node-clock time in s.
+
+        Returns
+        -------
+        list of (SideCommand, float, object)
+            In stamp order: the command to publish (clamped and slewed as by
+            :meth:`on_request`), the request's stamp in s and its ``tag``.
+
+        """
+        out = []
+        while self._held and self._held[0][1] <= self._joint_stamp_s:
+            cmd, stamp_s, tag = self._held.popleft()
+            if self.state != RUNNING:
+                break
+            if stamp_s < now_s - self.watchdog.command_timeout_s:
+                self._ignore('request stamped too far in the past')
+                continue
+            out.append((self._apply(cmd, now_s), stamp_s, tag))
+        if self.state != RUNNING:
+            self._held.clear()
+        return out
 
     def _check_flood(self, now_s: float):
         """Count a request's arrival; trip if requests outnumber joint samples by far."""
@@ -430,6 +490,7 @@ class Supervisor:
         if self.state == RUNNING:
             self._safe_out_s = None
             return None
+        self._held.clear()
         t_s = steady_s if steady_s is not None else now_s
         if self._published != SAFE_COMMAND:
             self._safe_out_s = t_s

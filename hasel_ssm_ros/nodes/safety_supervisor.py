@@ -360,24 +360,41 @@ class SafetySupervisor(ManagedNode):
                 self.get_logger().error(mismatch)
 
     def _on_joint(self, theta, stamp):
-        self.sup.on_joint_state(theta, itf.stamp_to_ns(stamp.sec, stamp.nanosec) * 1e-9,
-                                self._now())
+        now_s = self._now()
+        ignored = dict(self.sup.ignored)
+        self.sup.on_joint_state(theta, itf.stamp_to_ns(stamp.sec, stamp.nanosec) * 1e-9, now_s)
+        # the requests that came before this sample (held until it was checked) go out now
+        for applied, _, (req_stamp, gains) in self.sup.pass_held(now_s):
+            self._send(req_stamp, applied, gains)
+        self._reject_ignored(ignored, itf.TOPIC_MUSCLE_REQUEST,
+                             ('request stamped too far in the past',))
         self._on_tick()
 
     def _on_request(self, req, stamp):
         stamp_s = itf.stamp_to_ns(stamp.sec, stamp.nanosec) * 1e-9
-        n_ignored = sum(self.sup.ignored.values())
+        ignored = dict(self.sup.ignored)
         cmd = SideCommand(req.V_right_V, req.V_left_V, _digital(req.clutch_right),
                           _digital(req.clutch_left))
-        applied = self.sup.on_request(cmd, stamp_s, self._now())
-        if sum(self.sup.ignored.values()) != n_ignored:
-            self.reject(itf.TOPIC_MUSCLE_REQUEST, 'stale or future stamp, or a second answer')
+        gains = None if req.gain_right is None else (req.gain_right, req.gain_left)
+        applied = self.sup.on_request(cmd, stamp_s, self._now(), tag=(stamp, gains))
+        self._reject_ignored(ignored, itf.TOPIC_MUSCLE_REQUEST)
         if applied is not None:
-            gains = (0.0, 0.0) if applied == SAFE_COMMAND or req.gain_right is None \
-                else (req.gain_right, req.gain_left)
-            self._stamp = stamp
-            self._publish(stamp, applied, gains)
+            self._send(stamp, applied, gains)
         self._on_tick()
+
+    def _reject_ignored(self, before, topic, reasons=None):
+        """Count a message the core ignored since ``before`` as rejected, naming why."""
+        grown = [why for why, n in self.sup.ignored.items() if n > before.get(why, 0)
+                 and (reasons is None or why in reasons)]
+        if grown:
+            self.reject(topic, ', '.join(grown))
+
+    def _send(self, stamp, applied, gains):
+        """Publish a command the core handed out for a request (no ramp gain when safe)."""
+        if applied == SAFE_COMMAND or gains is None:
+            gains = (0.0, 0.0)
+        self._stamp = stamp
+        self._publish(stamp, applied, gains)
 
     def _on_plant_fault(self, faults, stamp):
         if faults:
