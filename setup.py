@@ -36,6 +36,7 @@ CONSOLE_SCRIPTS = [
     'bench_ros_graph = hasel_ssm_ros.bench.ros_graph:main',
     'bench_recorder = hasel_ssm_ros.bench.recorder:main',
     'bench_model_update = hasel_ssm_ros.bench.model_update:main',
+    'bench_rclpy_floor = hasel_ssm_ros.bench.rclpy_floor:main',
     'joint_sim = hasel_ssm_ros.nodes.joint_sim:main',
     'reference = hasel_ssm_ros.nodes.reference:main',
     'excitation = hasel_ssm_ros.nodes.excitation:main',
