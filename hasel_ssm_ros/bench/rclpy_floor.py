@@ -33,7 +33,9 @@ to ``bench_ros_graph``'s figure is the package's own code.  Shapes (:data:`SHAPE
   "about 10 %" was measured on);
 * ``fused``: what one callback per joint sample would leave: the simulator and one
   controller node (with the supervisor's tick timer), ``joint_states`` and
-  ``muscle_command`` only.
+  ``muscle_command`` only;
+* ``timer``: one node with an empty 1 kHz timer, nothing published: what one executor event
+  costs before any message moves.
 
 Every shape runs ``--joints N`` times side by side (``/joint1 ..``) in a child process of its
 own; its CPU is that process's (all threads).  The table gives per shape the publishes,
@@ -81,6 +83,9 @@ SHAPES = {
     'fused': {
         'joint_sim': ('timer', ('muscle_command',), None, ('joint_states',)),
         'controller': ('tick', ('joint_states',), 'joint_states', ('muscle_command',)),
+    },
+    'timer': {
+        'joint_sim': ('timer', (), None, ()),
     },
 }
 """The shapes measured: per node, its timer (``'timer'`` publishes, ``'tick'`` does not),
