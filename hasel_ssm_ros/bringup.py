@@ -92,7 +92,7 @@ RETRY_S = 1.0
 
 CHECK_PERIOD_S = 0.01
 """Composed layout: the spin loop checks shutdown, the stop condition and the retries this
-often, in s (not after every one of the ~14 executor events of a sample)."""
+often, in s (not after every one of the ~15 executor events of a sample)."""
 
 
 class GraphError(ValueError):
@@ -642,7 +642,7 @@ class ComposedGraph:
         while True:
             self.executor.spin_once(timeout_sec=0.05)
             now = time.monotonic()
-            if now < next_check:        # a sample is ~14 events: check every 10 ms, not each
+            if now < next_check:        # a sample is ~15 events: check every 10 ms, not each
                 continue
             next_check = now + CHECK_PERIOD_S
             if not rclpy.ok(context=self.context):
