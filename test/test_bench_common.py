@@ -20,7 +20,7 @@ import subprocess
 import sys
 import time
 
-from hasel_ssm_ros.bench import common
+from hasel_ssm_ros.bench import common, rclpy_floor, ros_graph
 import pytest
 
 
@@ -71,3 +71,13 @@ def test_busy_loops_run_at_normal_scheduling_and_are_killed_with_the_block():
         assert os.sched_getscheduler(loop.pid) == os.SCHED_OTHER
     assert loop.returncode is not None
     assert common.start_busy_loops(0) == []
+
+
+@pytest.mark.parametrize('bench', [ros_graph, rclpy_floor], ids=['ros_graph', 'rclpy_floor'])
+@pytest.mark.parametrize('joints', ['0', '2,x', '', '17'])
+def test_a_bad_joint_count_is_refused_naming_the_bench_and_the_option(bench, joints, capfd):
+    with pytest.raises(SystemExit) as exit_:
+        bench.main(['--joints', joints])
+    assert exit_.value.code == 2
+    assert f'bench_{bench.__name__.rsplit(".", 1)[1]}: --joints must be numbers in 1..16 ' \
+        f'separated by commas, got {joints!r}' in capfd.readouterr().err

@@ -19,7 +19,6 @@ import json
 from hasel_ssm_ros import interfaces as itf
 from hasel_ssm_ros.bench import rclpy_floor, ros_graph
 from hasel_ssm_ros.bringup import ComposedGraph, load_graph
-import pytest
 import rclpy
 
 CONTROL = {itf.TOPIC_JOINT_STATES, itf.TOPIC_REFERENCE, itf.TOPIC_FEEDFORWARD,
@@ -75,12 +74,3 @@ def test_a_short_run_of_two_shapes_measures_each_joint_and_writes_its_files(
         assert f'{r["shape"]:8s} {r["joints"]:6d}' in printed
     assert (out / 'rclpy_floor.png').stat().st_size > 10_000
     assert not living_children()
-
-
-@pytest.mark.parametrize('joints', ['0', 'x', '17'])
-def test_a_bad_joint_count_is_refused_naming_the_option(joints, capfd):
-    with pytest.raises(SystemExit) as exit_:
-        rclpy_floor.main(['--joints', joints])
-    assert exit_.value.code == 2
-    assert f'--joints must be numbers in 1..16 separated by commas, got {joints!r}' in \
-        capfd.readouterr().err

@@ -107,15 +107,6 @@ def test_two_joints_in_both_layouts_each_measured_with_cpu_per_joint(
     assert not living_children()
 
 
-@pytest.mark.parametrize('joints', ['0', '2,x', '', '17'])
-def test_a_bad_joint_count_is_refused_naming_the_option(joints, capfd):
-    with pytest.raises(SystemExit) as exit_:
-        ros_graph.main(['--joints', joints])
-    assert exit_.value.code == 2
-    assert f'--joints must be numbers in 1..16 separated by commas, got {joints!r}' in \
-        capfd.readouterr().err
-
-
 def test_quick_run_of_both_layouts_writes_rows_and_figure(tmp_path, capfd, living_children):
     out = tmp_path / 'out'
     assert ros_graph.main(['--duration', '5', '--warmup', '1', '--domain-id', '97',

@@ -242,18 +242,24 @@ SupervisorMachine.TestCase.settings = settings(max_examples=600, stateful_step_c
 TestSupervisorMachine = SupervisorMachine.TestCase
 
 
+SANE_FIRST = ['sample', 'answer', 'tick']
+
+
+def _replay(*periods):
+    """Run a shrunk case: one ``one_millisecond`` per ``(kind, v, options)``; return it."""
+    state = SupervisorMachine()
+    state.start()
+    for kind, v, options in periods:
+        state.one_millisecond(**{'kind': kind, 'order': SANE_FIRST, 'reset_at': None,
+                                 'side': 0, 'v': v, **options})
+    return state
+
+
 def test_a_reset_between_a_sample_and_the_tick_does_not_jump_from_the_pre_trip_voltage():
     # what the machine found (issue 9, finding 1): running at 1 V, a NaN angle trips, the
     # safe state goes out; a sane sample comes and the reset lands before the next tick:
     # the next answer was slewed from the pre-trip 1 V instead of the published 0 V
-    state = SupervisorMachine()
-    state.start()
-    state.one_millisecond(kind='sane', order=['sample', 'answer', 'tick'], reset_at=None,
-                          side=0, v=1.0)
-    state.one_millisecond(kind='nan', order=['sample', 'answer', 'tick'], reset_at=None,
-                          side=0, v=0.0)
-    state.one_millisecond(kind='sane', order=['sample', 'answer', 'tick'], reset_at=1,
-                          side=0, v=21.0)
+    state = _replay(('sane', 1.0, {}), ('nan', 0.0, {}), ('sane', 21.0, {'reset_at': 1}))
     assert state.last.V_right_V <= LIMITS.dV_max_V
 
 
@@ -261,11 +267,7 @@ def test_an_answer_that_comes_before_a_jumping_sample_is_not_passed():
     # what CI found on 3f3bb59 (test_fault_injection, isolated graph on a loaded machine): the
     # controllers answered an injected 0.6 rad jump before the lagging supervisor took the
     # sample itself, and the answer went out energised; the sample then tripped it
-    state = SupervisorMachine()
-    state.start()
-    state.one_millisecond(kind='sane', order=['sample', 'answer', 'tick'], reset_at=None,
-                          side=0, v=10.0)
-    state.one_millisecond(kind='jump', order=['answer', 'sample', 'tick'], reset_at=None,
-                          side=0, v=20.0, ahead=True)
+    state = _replay(('sane', 10.0, {}),
+                    ('jump', 20.0, {'order': ['answer', 'sample', 'tick'], 'ahead': True}))
     assert state.h.sup.state == TRIPPED and state.last == SAFE_COMMAND
     assert 'answer ahead -> ' not in ' '.join(state.log)     # held, then dropped by the trip

@@ -47,6 +47,40 @@ def parser(doc: str, out_default, out_help: str, quick_help: str) -> argparse.Ar
     return parser
 
 
+MAX_JOINTS = 16
+"""Most joints a bench's ``--joints`` takes."""
+
+
+def add_joints_option(parser: argparse.ArgumentParser, help_text: str) -> None:
+    """Add ``--joints N[,N...]`` (default 1) to a bench's parser; see :func:`joint_counts`."""
+    parser.add_argument('--joints', default='1', metavar='N[,N...]',
+                        help=f'{help_text} (default %(default)s)')
+
+
+def joint_counts(parser: argparse.ArgumentParser, prog: str, value: str) -> tuple:
+    """
+    Return the joint counts of a ``--joints`` value; exit with status 2 naming it if bad.
+
+    Parameters
+    ----------
+    parser : argparse.ArgumentParser
+        The bench's parser (its ``exit`` is called on a bad value).
+    prog : str
+        The bench's name, first in the message.
+    value : str
+        What was given: numbers in 1..:data:`MAX_JOINTS` separated by commas.
+
+    """
+    try:
+        counts = tuple(int(n) for n in value.split(','))
+    except ValueError:
+        counts = ()
+    if not counts or min(counts) < 1 or max(counts) > MAX_JOINTS:
+        parser.exit(2, f'{prog}: --joints must be numbers in 1..{MAX_JOINTS} separated by '
+                    f'commas, got {value!r}\n')
+    return counts
+
+
 BUSY_LOOP_MARK = 'hasel_ssm_ros busy loop'
 """In the command line of every :func:`busy_loops` process (to find one left behind)."""
 

@@ -287,8 +287,8 @@ def main(argv=None):
                            'this directory', '5 s per shape instead of 15 s')
     parser.add_argument('--shape', choices=tuple(SHAPES), action='append', default=None,
                         help='measure only this shape (repeatable; default all)')
-    parser.add_argument('--joints', default='1', metavar='N[,N...]',
-                        help='joints side by side, or a list of counts (default %(default)s)')
+    common.add_joints_option(parser, 'joints side by side, or a list of counts to measure in '
+                             'turn')
     parser.add_argument('--duration', type=float, default=None,
                         help='measurement window per run in s (overrides --quick)')
     parser.add_argument('--warmup', type=float, default=1.0,
@@ -299,13 +299,7 @@ def main(argv=None):
                         help='ROS_DOMAIN_ID of the graphs (default %(default)s)')
     parser.add_argument('--child', choices=tuple(SHAPES), help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
-    try:
-        joint_counts = tuple(int(n) for n in args.joints.split(','))
-    except ValueError:
-        joint_counts = ()
-    if not joint_counts or min(joint_counts) < 1 or max(joint_counts) > 16:
-        parser.exit(2, f'bench_rclpy_floor: --joints must be numbers in 1..16 separated by '
-                    f'commas, got {args.joints!r}\n')
+    joint_counts = common.joint_counts(parser, 'bench_rclpy_floor', args.joints)
     duration = args.duration if args.duration is not None else (5.0 if args.quick else 15.0)
     if duration <= 0 or args.warmup < 0 or args.load < 0:
         parser.exit(2, 'bench_rclpy_floor: --duration must be > 0, --warmup and --load '

@@ -882,17 +882,10 @@ def main(argv=None):
     parser.add_argument('--profile', action='store_true',
                         help='profile the composed graph (cProfile in its process) and print '
                         'where its time goes; the pstats files go to --out')
-    parser.add_argument('--joints', default='1', metavar='N[,N...]',
-                        help='number of namespaced joints, or a list of them to measure in '
-                        'turn (default %(default)s)')
+    common.add_joints_option(parser, 'number of namespaced joints, or a list of them to '
+                             'measure in turn')
     args = parser.parse_args(argv)
-    try:
-        counts = tuple(int(n) for n in args.joints.split(','))
-    except ValueError:
-        counts = ()
-    if not counts or min(counts) < 1 or max(counts) > 16:
-        parser.exit(2, f'bench_ros_graph: --joints must be numbers in 1..16 separated by '
-                    f'commas, got {args.joints!r}\n')
+    counts = common.joint_counts(parser, 'bench_ros_graph', args.joints)
     if args.load < 0 or not 0 <= args.realtime_priority <= 99:
         parser.exit(2, 'bench_ros_graph: --load must be >= 0 and --realtime-priority in '
                     '0..99\n')
