@@ -631,7 +631,8 @@ class ComposedGraph:
         Parameters
         ----------
         until : callable, optional
-            Stop condition, checked every :data:`CHECK_PERIOD_S` (after a ``spin_once``).
+            Stop condition, checked every :data:`CHECK_PERIOD_S` (first before any
+            ``spin_once``, as is the shutdown).
         duration_s : float, optional
             Wall-clock limit in s.
 
@@ -640,24 +641,32 @@ class ComposedGraph:
         t_end = None if duration_s is None else time.monotonic() + duration_s
         next_check = 0.0
         while True:
-            self.executor.spin_once(timeout_sec=0.05)
             now = time.monotonic()
-            if now < next_check:        # a sample is ~15 events: check every 10 ms, not each
-                continue
-            next_check = now + CHECK_PERIOD_S
-            if not rclpy.ok(context=self.context):
-                break
-            if now >= self._retry_at:
-                self.bring_up()
-            if until is not None and until():
-                break
-            if t_end is not None and now >= t_end:
-                break
+            if now >= next_check:       # a sample is ~15 events: check every 10 ms, not each
+                next_check = now + CHECK_PERIOD_S
+                if not rclpy.ok(context=self.context):      # before the first spin too
+                    break
+                if now >= self._retry_at:
+                    self.bring_up()
+                if until is not None and until():
+                    break
+                if t_end is not None and now >= t_end:
+                    break
+            self.executor.spin_once(timeout_sec=0.05)
 
     def stop(self):
-        """Shut the managed nodes down (the supervisor's safe state), destroy every node."""
+        """
+        Shut the managed nodes down (the supervisor's safe state), destroy every node.
+
+        With the context already shut down (rclpy's own SIGINT handler) nothing can be
+        published any more: the transitions are skipped, and the plant's own command
+        watchdog (the device's, ``joint_sim``'s ``command_timeout_samples``) releases the
+        muscles.
+        """
+        import rclpy  # lazy: as in __init__
+        alive = rclpy.ok(context=self.context)
         for n in self.managed:
-            if n.lifecycle_state in ('unconfigured', 'inactive', 'active'):
+            if alive and n.lifecycle_state in ('unconfigured', 'inactive', 'active'):
                 n.trigger_shutdown()
         for n in self.nodes:
             self.executor.remove_node(n)

@@ -63,6 +63,23 @@ def test_ros_args_of_a_node_spec():
     assert "kind:='sine'" in args and 'amplitude_rad:=0.2' in args and 'loop:=true' in args
 
 
+def test_a_composed_graph_whose_context_was_shut_down_neither_spins_nor_fails_to_stop(
+        fresh_domain):
+    # a SIGINT before the spin (rclpy's handler shuts the context down) must end it cleanly:
+    # the shutdown is checked before the first spin_once, which no executor promises to take,
+    # and stop() no longer tries lifecycle transitions it cannot publish (it raised RCLError)
+    layout, specs = bringup.load_graph(str(GRAPH))
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=fresh_domain)
+    graph = bringup.ComposedGraph(specs, context=context)
+    sim = graph.node('joint_sim')
+    steps = sim.plant.state.time_s
+    rclpy.try_shutdown(context=context)
+    graph.spin(duration_s=30.0)
+    assert sim.plant.state.time_s == steps         # not one timer event ran
+    graph.stop()
+
+
 def test_composed_layout_runs_the_shipped_graph(tmp_path):
     layout, specs = bringup.load_graph(str(GRAPH))
     context = rclpy.Context()

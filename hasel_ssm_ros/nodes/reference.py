@@ -180,12 +180,22 @@ class Reference(Node):
             k = k % n
         return t, self.theta_d[k], self.theta_d_dot[k]
 
+    def _underlying(self, now):
+        """
+        Return ``(t, theta_d, theta_d_dot)`` of what plays under a trajectory at ``now``.
+
+        The family, or the stack's last set point while one holds (until the next one or a
+        trajectory takes over: a trajectory starts from it).
+        """
+        t, theta_d, rate = self._family(now)
+        if self._command is not None:
+            theta_d, rate = self._command
+        return t, theta_d, rate
+
     def on_trajectory(self, msg):
         """Take a planner's trajectory, or refuse it whole (WARN with the reason)."""
         now = self.get_clock().now()
-        t, theta, rate = self._family(now)
-        if self._command is not None:         # held until the trajectory starts, from there
-            theta, rate = self._command
+        t, theta, rate = self._underlying(now)
         try:
             points = itf.decode_trajectory(msg, self.joint_name)
             start = None if points.stamp_ns == 0 else \
@@ -220,9 +230,7 @@ class Reference(Node):
     def tick(self):
         """Publish the reference sample for the present time."""
         now = self.get_clock().now()
-        t, theta_d, rate = self._family(now)
-        if self._command is not None:
-            theta_d, rate = self._command
+        t, theta_d, rate = self._underlying(now)
         n_refused = self.follower.n_refused
         theta_d, rate = self.follower.sample(t, theta_d, rate)
         if self.follower.n_refused != n_refused:          # refused at its (later) start
