@@ -18,10 +18,13 @@ The ``safety_supervisor`` node under random interleavings, over the real rclpy.
 ``test_supervisor_races.py`` searches the core; this machine searches the node around it,
 where the parameter service (a reset, a clock switch) runs between the executor's other
 callbacks: samples (sane, non-finite, out of bounds, of another joint, of another length),
-requests (sane, non-finite, both clutches, malformed), resets and waits.  After every step,
-over every ``muscle_command`` received so far: 0 <= V <= V_max; no rise above dV_max over the
-previous command of that muscle; never both clutches; no voltage on a released side; while
-it is tripped, the last command out is the safe state; no callback raised.
+requests (sane, non-finite, both clutches, malformed), answers that come before the sample
+they answer (a lagging supervisor), resets and waits.  After every step, over every
+``muscle_command`` received so far: 0 <= V <= V_max; no rise above dV_max over the previous
+command of that muscle; never both clutches; no voltage on a released side; while it is
+tripped, the last command out is the safe state; nothing but the safe state stamped with a
+bad sample's stamp; an energised command carries its request's ramp gains; no callback
+raised.
 """
 
 import math
@@ -79,6 +82,7 @@ class SupervisorNodeMachine(RuleBasedStateMachine):
 
         self.sup.pub.publish = counted
         self.stamp = None
+        self.bad = set()                # stamps (ns) of the non-finite and out-of-bounds samples
         self.checked = 0
         self.last = (0.0, 0.0, 0.0, 0.0)
         self.log = []
@@ -110,12 +114,16 @@ class SupervisorNodeMachine(RuleBasedStateMachine):
         self._check()
 
     def _sample(self, kind):
-        stamp = self.sup.get_clock().now().to_msg()
+        self._sample_at(self.sup.get_clock().now().to_msg(), kind)
+
+    def _sample_at(self, stamp, kind):
         names, pos = {'sane': (['elbow'], [0.1]), 'nan': (['elbow'], [math.nan]),
                       'out': (['elbow'], [1.5]), 'other': (['knee'], [0.1]),
                       'short': (['elbow'], [])}[kind]
         if kind in ('sane', 'nan', 'out'):
             self.stamp = stamp
+        if kind in ('nan', 'out'):
+            self.bad.add(itf.stamp_to_ns(stamp.sec, stamp.nanosec))
         self.log.append(f'sample {kind}')
         self._deliver(lambda: self.bench.js.publish(joint_state(stamp, names, pos)))
 
@@ -152,6 +160,17 @@ class SupervisorNodeMachine(RuleBasedStateMachine):
     def sample(self, kind):
         self._sample(kind)
 
+    @rule(kind=st.sampled_from(['sane', 'sane', 'nan', 'out']), v=st.floats(0.0, V_MAX_V),
+          side=st.sampled_from([0, 1]))
+    def answer_first(self, kind, v, side):
+        """Deliver the controller's answer to a sample before the sample itself."""
+        self.stamp = self.sup.get_clock().now().to_msg()
+        if kind in ('nan', 'out'):                    # judged from the answer on
+            self.bad.add(itf.stamp_to_ns(self.stamp.sec, self.stamp.nanosec))
+        self.log.append('answer first:')
+        self._request(v, side, 'sane')
+        self._sample_at(self.stamp, kind)
+
     @rule(v=st.floats(0.0, V_MAX_V), side=st.sampled_from([0, 1]),
           kind=st.sampled_from(['sane', 'nan', 'both', 'short', 'names']))
     def request(self, v, side, kind):
@@ -187,6 +206,10 @@ class SupervisorNodeMachine(RuleBasedStateMachine):
             v_r, v_l = m.voltage_v
             c_r, c_l = (float(c) for c in m.clutch_engaged)
             out = (v_r, v_l, c_r, c_l)
+            if out != (0.0, 0.0, 0.0, 0.0):
+                assert itf.stamp_of(m) not in self.bad, \
+                    f'{out} answered a bad sample: {self.log[-10:]}'
+                assert list(m.ramp_gain) == [1.0, 0.0], (list(m.ramp_gain), self.log[-10:])
             for v, prev in ((v_r, self.last[0]), (v_l, self.last[1])):
                 assert 0.0 <= v <= V_MAX_V, (out, self.log[-10:])
                 assert v - prev <= DV_MAX_V + 1e-9, f'{prev} V -> {v} V: {self.log[-10:]}'
