@@ -185,8 +185,10 @@ def test_profile_tells_where_the_composed_graphs_time_goes_per_sample(tmp_path, 
     assert abs(sum(prof['percent'].values()) - 100.0) < 1e-6
     assert prof['us_per_sample']['the package (hasel_ssm_ros: nodes, core, decoders)'] > 0.0
     # the graph's publishes per sample: joint_states, reference, feedforward, feedback,
-    # controller_state, muscle_request, muscle_command
-    assert 6.0 <= prof['calls_per_sample']['publish()'] <= 8.0, prof['calls_per_sample']
+    # muscle_request, muscle_command (~/controller_state only while something subscribes
+    # it); rounded, because the samples cut at the window's edges have only part of their
+    # chain in it (a fresh-clone run on 4133c8c counted 5.9988)
+    assert round(prof['calls_per_sample']['publish()']) == 6, prof['calls_per_sample']
     assert (out / 'ros_graph_profile_1joints.pstats').stat().st_size > 1000
 
 
