@@ -106,25 +106,29 @@ def _messages():
     from hasel_ssm_interfaces.msg import (FeedbackState, FeedforwardState, JointReference,
                                           MuscleCommand)
     from sensor_msgs.msg import JointState
+    from std_msgs.msg import Header
+
+    def header(stamp):
+        return Header(stamp=stamp, frame_id='')
 
     def joint_state(stamp):
-        return JointState(header=_header(stamp), name=['joint'], position=[0.1])
+        return JointState(header=header(stamp), name=['joint'], position=[0.1])
 
     def reference(stamp):
-        return JointReference(header=_header(stamp), joint_name='joint', output_unit='rad',
+        return JointReference(header=header(stamp), joint_name='joint', output_unit='rad',
                               position=0.1, velocity=0.0)
 
     def feedforward(stamp):
-        return FeedforwardState(header=_header(stamp), joint_name='joint', output_unit='rad',
+        return FeedforwardState(header=header(stamp), joint_name='joint', output_unit='rad',
                                 theta_d=0.1, theta_d_dot=0.0, v_ff_v=3000.0,
                                 model_type='slow_manifold')
 
     def feedback(stamp):
-        return FeedbackState(header=_header(stamp), joint_name='joint', output_unit='rad',
+        return FeedbackState(header=header(stamp), joint_name='joint', output_unit='rad',
                              theta_filtered=0.1, error=0.0, v_fb_v=10.0)
 
     def muscles(stamp):
-        return MuscleCommand(header=_header(stamp), name=['joint_right', 'joint_left'],
+        return MuscleCommand(header=header(stamp), name=['joint_right', 'joint_left'],
                              voltage_v=[3000.0, 0.0], clutch_engaged=[True, False],
                              ramp_gain=[0.0, 0.0])
 
@@ -133,11 +137,6 @@ def _messages():
             'feedback': (FeedbackState, feedback),
             'muscle_request': (MuscleCommand, muscles),
             'muscle_command': (MuscleCommand, muscles)}
-
-
-def _header(stamp):
-    from std_msgs.msg import Header
-    return Header(stamp=stamp, frame_id='')
 
 
 def run_child(shape: str, n_joints: int, duration_s: float, warmup_s: float,
