@@ -15,11 +15,14 @@
 """
 ``bringup``: start a graph described in a YAML file (``launch`` is not available everywhere).
 
-Two layouts: ``isolated`` (one OS process per node, each ``python -m
-hasel_ssm_ros.nodes.<executable> --ros-args ...`` with the whole environment passed on) or
-``composed`` (all nodes in this process, one EventsExecutor).  The file::
+Three layouts: ``isolated`` (one OS process per node, each ``python -m
+hasel_ssm_ros.nodes.<executable> --ros-args ...`` with the whole environment passed on),
+``composed`` (all nodes in this process, one EventsExecutor, DDS between them) or ``fused``
+(composed, and every control-path topic published in this process delivered to its
+subscriptions here by a direct call, on DDS only while another process listens; publishers in
+other processes on those topics are not heard: :mod:`hasel_ssm_ros.nodes.fused`).  The file::
 
-    layout: composed            # or isolated (the command line's --layout wins)
+    layout: composed            # or isolated, fused (the command line's --layout wins)
     params_file: limits.yaml    # optional: a --params-file every node gets first, e.g. a
                                 # /**: section with the shared limits (a node-name section
                                 # there would beat the nodes' `parameters`: rcl precedence)
@@ -31,7 +34,7 @@ hasel_ssm_ros.nodes.<executable> --ros-args ...`` with the whole environment pas
         params_file: sim.yaml   # optional: a --params-file (relative to the graph file)
         remappings: {joint_states: /elbow/encoder}   # optional: from -> to
 
-Run ``bringup graph.yaml [--layout composed|isolated] [--duration S] [--params-file F]...
+Run ``bringup graph.yaml [--layout composed|isolated|fused] [--duration S] [--params-file F]...
 [--joints elbow,wrist [--model-params DIR | --model-params F1 --model-params F2 ...]]
 [--realtime-priority P] [--lock-memory]``
 (each ``--params-file`` goes to every node, after the graph's and the node's own, e.g. the
@@ -83,6 +86,10 @@ from hasel_ssm_ros.io.files import read_yaml
 from hasel_ssm_ros.nodes import NODES
 import yaml
 
+
+LAYOUTS = ('isolated', 'composed', 'fused')
+"""The layouts: one process per node; all nodes in one process (DDS between them); the same
+with in-process delivery of the control path (:mod:`hasel_ssm_ros.nodes.fused`)."""
 
 MANAGED = frozenset({'hardware_bridge', 'safety_supervisor'})
 """The executables that are lifecycle (managed) nodes."""
@@ -201,8 +208,8 @@ def parse_graph(data, base_dir: str = '.', where: str = 'graph') -> tuple:
     if unknown:
         raise GraphError(f'{where}: unknown keys {sorted(unknown)}')
     layout = data.get('layout', 'isolated')
-    if layout not in ('isolated', 'composed'):
-        raise GraphError(f'{where}: layout must be isolated or composed, got {layout!r}')
+    if layout not in LAYOUTS:
+        raise GraphError(f'{where}: layout must be one of {", ".join(LAYOUTS)}, got {layout!r}')
     graph_pfile = data.get('params_file')
     if graph_pfile is not None:
         if not isinstance(graph_pfile, str):
@@ -554,18 +561,30 @@ class ComposedGraph:
         The nodes.
     context : rclpy.Context, optional
         Context to create the nodes in (default: the global one, initialised by the caller).
+    fused : bool, optional
+        The ``fused`` layout: every control-path topic published in the process is delivered
+        to the process's subscriptions by a direct call, breadth-first, and on DDS only while
+        another process listens (:mod:`hasel_ssm_ros.nodes.fused`; outside publishers on those
+        topics are then not heard).  Default False: everything through DDS (``composed``).
 
     """
 
-    def __init__(self, specs, context=None):
+    def __init__(self, specs, context=None, fused: bool = False):
         """Create the nodes (rclpy must be initialised); GraphError if limits disagree."""
         # lazy: rclpy only where the composed layout needs it (the isolated one runs no ROS here)
+        from hasel_ssm_ros.nodes import fused as fused_bus
         from hasel_ssm_ros.nodes.common import make_executor
         from hasel_ssm_ros.nodes.shared_limits import graph_disagreements
+        import rclpy.utilities
         self.specs = specs = with_graph_mode(specs)
         self.context = context
         self.nodes = []
         self.managed = []          # the managed nodes bringup drives
+        self.bus = None            # fused: the LocalBus
+        if fused:
+            self.bus = fused_bus.LocalBus()
+            fused_bus.attach(self.bus, context if context is not None
+                             else rclpy.utilities.get_default_context())
         try:
             for spec in specs:
                 module, cls_name = NODES[spec.executable]
@@ -581,7 +600,10 @@ class ComposedGraph:
             if bad:
                 raise GraphError('shared limits disagree: ' + '; '.join(bad)
                                  + ' (set them once, in the /**: section of the params file)')
+            if self.bus is not None:
+                self.bus.seal()
         except BaseException:
+            self._detach()
             for n in self.nodes:
                 n.destroy_node()
             self.nodes = []
@@ -591,6 +613,15 @@ class ComposedGraph:
             self.executor.add_node(n)
         self._retry_at = time.monotonic()
         self.bring_up()
+
+    def routes(self) -> Optional[Dict[str, List[str]]]:
+        """
+        Fused: return ``{'local': [...], 'dds': [...]}``, else None.
+
+        The subscribed control-path topics (resolved names) delivered in process, and those
+        left to DDS because no node of the process publishes them.
+        """
+        return None if self.bus is None else self.bus.routes()
 
     def bring_up(self) -> List[str]:
         """
@@ -668,10 +699,17 @@ class ComposedGraph:
         for n in self.managed:
             if alive and n.lifecycle_state in ('unconfigured', 'inactive', 'active'):
                 n.trigger_shutdown()
+        self._detach()
         for n in self.nodes:
             self.executor.remove_node(n)
             n.destroy_node()
         self.nodes = []
+
+    def _detach(self):
+        """Fused: forget the bus (nothing more is delivered in process)."""
+        if self.bus is not None:
+            from hasel_ssm_ros.nodes import fused as fused_bus   # lazy: as in __init__
+            fused_bus.detach(self.bus)
 
 
 #: The executables that declare ``realtime_priority`` and ``lock_memory`` (the control path;
@@ -724,7 +762,7 @@ def main(argv=None) -> int:
     """
     parser = argparse.ArgumentParser(description='Start a hasel_ssm_ros graph from YAML.')
     parser.add_argument('graph', help='graph YAML file')
-    parser.add_argument('--layout', choices=('isolated', 'composed'),
+    parser.add_argument('--layout', choices=LAYOUTS,
                         help="override the file's layout")
     parser.add_argument('--duration', type=float, default=None,
                         help='stop after this many seconds (default: until SIGINT)')
@@ -765,8 +803,8 @@ def main(argv=None) -> int:
         print(f'bringup: {exc}', file=sys.stderr)
         return 2
     layout = args.layout or layout
-    if args.profile and layout != 'composed':
-        print('bringup: --profile profiles the composed layout only (one process)',
+    if args.profile and layout == 'isolated':
+        print('bringup: --profile profiles the composed or fused layout only (one process)',
               file=sys.stderr)
         return 2
     stop = []
@@ -789,7 +827,7 @@ def main(argv=None) -> int:
     import rclpy  # lazy: only the composed layout runs ROS in this process
     rclpy.init(signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
     try:
-        graph = ComposedGraph(specs)
+        graph = ComposedGraph(specs, fused=layout == 'fused')
     except ValueError as exc:
         print(f'bringup: {exc}', file=sys.stderr)
         rclpy.try_shutdown()

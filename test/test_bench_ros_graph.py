@@ -87,6 +87,7 @@ def test_two_joints_in_both_layouts_each_measured_with_cpu_per_joint(
         tmp_path, capfd, living_children, fresh_domain):
     out = tmp_path / 'out'
     assert ros_graph.main(['--duration', '3', '--warmup', '0.5', '--joints', '2',
+                           '--layout', 'composed', '--layout', 'isolated',
                            '--domain-id', str(fresh_domain), '--out', str(out)]) == 0
     printed = capfd.readouterr().out
     rows = json.loads((out / 'ros_graph.json').read_text())
@@ -107,22 +108,25 @@ def test_two_joints_in_both_layouts_each_measured_with_cpu_per_joint(
     assert not living_children()
 
 
-def test_quick_run_of_both_layouts_writes_rows_and_figure(tmp_path, capfd, living_children):
+def test_quick_run_of_every_layout_writes_rows_and_figure(tmp_path, capfd, living_children):
     out = tmp_path / 'out'
     assert ros_graph.main(['--duration', '5', '--warmup', '1', '--domain-id', '97',
                            '--out', str(out)]) == 0
     printed = capfd.readouterr().out
     assert 'e2e p50/p99/max ms' in printed and 'target' in printed
     rows = json.loads((out / 'ros_graph.json').read_text())
-    assert [r['layout'] for r in rows] == ['composed', 'isolated']
+    assert [r['layout'] for r in rows] == ['composed', 'isolated', 'fused']
     for r in rows:
         assert {'rate_hz', 'e2e_p50_ms', 'e2e_p99_ms', 'e2e_max_ms', 'late_fraction'} <= set(r)
         assert r['rate_hz'] > 100.0
         assert 0.0 <= r['late_fraction'] <= 1.0
         assert 0.0 < r['e2e_p50_ms'] <= r['e2e_p99_ms'] <= r['e2e_max_ms']
         assert r['period_p50_ms'] <= r['period_p99_ms'] <= r['period_max_ms']
-        for topic in ros_graph.HOPS:
-            assert 0.0 < r[f'hop_{topic}_p50_ms'] <= r[f'hop_{topic}_p99_ms']
+        for topic in ros_graph.HOPS:      # the fused probe hears the ends alone
+            if r['layout'] == 'fused' and topic != itf.TOPIC_MUSCLE_COMMAND:
+                assert r[f'hop_{topic}_p50_ms'] is None
+            else:
+                assert 0.0 < r[f'hop_{topic}_p50_ms'] <= r[f'hop_{topic}_p99_ms']
         assert r['cpu_percent']['probe'] >= 0.0 and len(r['cpu_percent']) >= 2
     assert len(rows[1]['cpu_percent']) == 7                  # six node processes + the probe
     assert (out / 'ros_graph.png').stat().st_size > 10_000
@@ -192,12 +196,12 @@ def test_profile_tells_where_the_composed_graphs_time_goes_per_sample(tmp_path, 
     assert (out / 'ros_graph_profile_1joints.pstats').stat().st_size > 1000
 
 
-def test_bringup_profiles_the_composed_layout_only(tmp_path):
+def test_bringup_profiles_the_composed_and_fused_layouts_only(tmp_path):
     graph = tmp_path / 'g.yaml'
     graph.write_text('layout: isolated\nnodes:\n  - executable: joint_sim\n')
     proc = subprocess.run([sys.executable, '-m', 'hasel_ssm_ros.bringup', str(graph),
                            '--profile', str(tmp_path / 'p.pstats')], capture_output=True,
                           text=True, timeout=120)
     assert proc.returncode == 2
-    assert 'bringup: --profile profiles the composed layout only' in proc.stderr
+    assert 'bringup: --profile profiles the composed or fused layout only' in proc.stderr
     assert not (tmp_path / 'p.pstats').exists()

@@ -13,7 +13,7 @@
 # limitations under the License.
 
 """
-The no-model interlock end to end: a real ff+fb graph started by bringup, both layouts.
+The no-model interlock end to end: a real ff+fb graph started by bringup, in every layout.
 
 Nothing tells the safety supervisor the mode but bringup (from the controllers' ``mode``).
 While ``feedforward`` has no model every ``muscle_command`` is the safe state (0 V, clutches
@@ -35,6 +35,7 @@ from hasel_ssm_ros import bringup
 from hasel_ssm_ros import interfaces as itf
 from hasel_ssm_ros.model.slow_manifold import MODEL_TYPE
 from hasel_ssm_ros.nodes.common import CONTROL_QOS, control_qos, make_executor
+import pytest
 from rcl_interfaces.msg import Parameter as ParameterMsg, ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
 import rclpy
@@ -178,18 +179,19 @@ def _check_the_interlock_end_to_end(ex, probe, layout, alive=lambda: True, slack
           f'{max([(s - t_clear) * 1e-6 for s in late], default=0.0):.1f} ms after)')
 
 
+@pytest.mark.parametrize('layout', ['composed', 'fused'])
 def test_composed_ff_graph_holds_the_safe_state_without_a_model_until_one_is_pushed(
-        fresh_domain):
-    _, specs = bringup.parse_graph(dict(GRAPH, layout='composed'))
+        fresh_domain, layout):
+    _, specs = bringup.parse_graph(dict(GRAPH, layout=layout))
     context = rclpy.Context()
     rclpy.init(context=context, domain_id=fresh_domain)
     try:
-        graph = bringup.ComposedGraph(specs, context=context)
+        graph = bringup.ComposedGraph(specs, context=context, fused=layout == 'fused')
         assert graph.node('safety_supervisor').interlock.mode == 'ff+fb'   # bringup told it
         probe = _Probe(context)
         graph.executor.add_node(probe)
         try:
-            _check_the_interlock_end_to_end(graph.executor, probe, 'composed')
+            _check_the_interlock_end_to_end(graph.executor, probe, layout)
         finally:
             graph.executor.remove_node(probe)
             probe.destroy_node()

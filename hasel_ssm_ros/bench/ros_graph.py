@@ -13,21 +13,24 @@
 # limitations under the License.
 
 """
-Timing benchmark of the 1 kHz ff+fb control graph over ROS 2, composed and isolated.
+Timing benchmark of the 1 kHz ff+fb control graph over ROS 2: composed, isolated and fused.
 
 The graph: ``joint_sim`` (1 kHz wall timer), ``reference`` (a looped 20 deg, 0.25 Hz sine),
 ``feedforward`` (a slow-manifold model fitted offline on two forced recordings, handed over
 as a ``--params-file``), ``pi_feedback`` (ff+fb, k_p 1.5e4 V/rad, k_i 3e4 V/(rad s)),
 ``clutch_scheduler`` (ff+fb) and ``safety_supervisor``, so the chain per sample is
 ``joint_states -> feedforward -> feedback -> muscle_request -> muscle_command -> joint_sim``.
-Two layouts, one after the other, from the same graph file:
+Three layouts, one after the other, from the same graph file:
 
 * ``composed``: all six nodes in ONE child process, ``python -m hasel_ssm_ros.bringup FILE
   --layout composed`` (:class:`~hasel_ssm_ros.bringup.ComposedGraph`, one EventsExecutor);
-* ``isolated``: one child process per node (:class:`~hasel_ssm_ros.bringup.IsolatedGraph`).
+* ``isolated``: one child process per node (:class:`~hasel_ssm_ros.bringup.IsolatedGraph`);
+* ``fused``: composed, with the control path delivered in process
+  (:mod:`hasel_ssm_ros.nodes.fused`, ``bringup --layout fused``).
 
-In both layouts the probe is a node in THIS (the bench) process, on its own EventsExecutor,
-with raw (undeserialised) subscriptions to every control-path topic: it notes the wall-clock
+In every layout the probe is a node in THIS (the bench) process, on its own EventsExecutor,
+with raw (undeserialised) subscriptions to every control-path topic (fused: ``joint_states``
+and ``muscle_command`` only, :data:`ENDS`, so the hops are not measured): it notes the wall-clock
 arrival time (``time.time_ns()``, the clock the nodes stamp with) and the header stamp of every
 message.  From those, over the measurement window (after the graph is up and a warm-up):
 
@@ -90,18 +93,23 @@ import yaml
 
 PERIOD_S = 1e-3
 """Control period in s (``joint_sim`` at 1 kHz); the late threshold."""
-LAYOUTS = ('composed', 'isolated')
+LAYOUTS = ('composed', 'isolated', 'fused')
 HOPS = (itf.TOPIC_FEEDFORWARD, itf.TOPIC_FEEDBACK, itf.TOPIC_MUSCLE_REQUEST,
         itf.TOPIC_MUSCLE_COMMAND)
 """Control-path topics after ``joint_states``, in chain order."""
 TOPICS = (itf.TOPIC_JOINT_STATES,) + HOPS
+ENDS = (itf.TOPIC_JOINT_STATES, itf.TOPIC_MUSCLE_COMMAND)
+"""What the probe listens to in the fused layout: its inner topics go on DDS only while
+somebody listens (:mod:`hasel_ssm_ros.nodes.fused`), so a probe of the hops would cost the
+graph what fusing saves."""
 TARGETS = {
     'composed': {'rate_hz': 999.0, 'e2e_p99_ms': 1.0, 'late_fraction': 0.005},
     'isolated': {'rate_hz': 990.0, 'e2e_p99_ms': 3.0},
+    'fused': {'rate_hz': 999.0, 'e2e_p99_ms': 1.0, 'late_fraction': 0.005},
 }
 """
-Targets per layout: composed 1 kHz (read as >= 999 Hz, i.e. < 0.1 % of the ticks missing),
-e2e p99 <= 1 ms, <= 0.5 % late; isolated >= 990 Hz, e2e p99 <= 3 ms (no late target).
+Targets per layout: composed (and fused) 1 kHz (read as >= 999 Hz, i.e. < 0.1 % of the ticks
+missing), e2e p99 <= 1 ms, <= 0.5 % late; isolated >= 990 Hz, e2e p99 <= 3 ms (no late target).
 """
 GAINS = {'kp': 1.5e4, 'ki': 3e4}
 """PI gains of the benchmarked graph (pi_feedback's kp in V/rad, ki in V/(rad s))."""
@@ -241,9 +249,14 @@ def _topic(joint: str, topic: str) -> str:
     return f'/{joint}/{topic}' if joint else topic
 
 
-def make_probe(context, joints=('',)):
+def probe_topics(layout: str) -> tuple:
+    """Return the topics the probe listens to in ``layout``: all, or the fused one's ends."""
+    return ENDS if layout == 'fused' else TOPICS
+
+
+def make_probe(context, joints=('',), topics=TOPICS):
     """
-    Create the probe node: raw subscriptions to every control-path topic of every joint.
+    Create the probe node: raw subscriptions to the control-path topics of every joint.
 
     Parameters
     ----------
@@ -251,6 +264,8 @@ def make_probe(context, joints=('',)):
         Initialised context (on the graph's domain).
     joints : sequence of str, optional
         Joint namespaces (``''``: none).
+    topics : sequence of str, optional
+        The topics (default: all of :data:`TOPICS`; see :func:`probe_topics`).
 
     Returns
     -------
@@ -266,7 +281,7 @@ def make_probe(context, joints=('',)):
     log = {}
     clock = time.time_ns
     for joint in joints:
-        for topic in TOPICS:
+        for topic in topics:
             append = log.setdefault(_topic(joint, topic), []).append
             node.create_subscription(message_class(topic), _topic(joint, topic),
                                      lambda data, a=append: a((clock(), data)), qos, raw=True)
@@ -307,8 +322,10 @@ def analyse(log, t0_ns: int, t1_ns: int, period_s: float = PERIOD_S, joint: str 
 
     """
     parsed = {}
-    for topic in TOPICS:
-        rows = [(_stamp_ns(data), t) for t, data in log[_topic(joint, topic)]]
+    for topic in TOPICS:        # a hop the (fused) probe did not listen to: no rows
+        entries = log[_topic(joint, topic)] if topic in ENDS else \
+            log.get(_topic(joint, topic), ())
+        rows = [(_stamp_ns(data), t) for t, data in entries]
         parsed[topic] = np.array(rows, dtype=np.int64).reshape(-1, 2)
     js = parsed[itf.TOPIC_JOINT_STATES]
     stamps = np.unique(js[(js[:, 0] >= t0_ns) & (js[:, 0] <= t1_ns), 0])
@@ -335,6 +352,8 @@ def analyse(log, t0_ns: int, t1_ns: int, period_s: float = PERIOD_S, joint: str 
         stats[f'hop_{topic}_p50_ms'] = q['p50']
         stats[f'hop_{topic}_p99_ms'] = q['p99']
     downstream = parsed[itf.TOPIC_MUSCLE_REQUEST][:, 0]
+    if not downstream.size:             # the fused probe: the commands' stamps instead
+        downstream = parsed[itf.TOPIC_MUSCLE_COMMAND][:, 0]
     downstream = set(downstream[(downstream >= t0_ns) & (downstream <= t1_ns)].tolist())
     stats['probe_missed_js'] = len(downstream - in_window)
     return stats, e2e
@@ -414,7 +433,7 @@ def measure_layout(layout: str, graph_file: str, duration_s: float, warmup_s: fl
     Parameters
     ----------
     layout : str
-        'composed' or 'isolated'.
+        'composed', 'isolated' or 'fused'.
     graph_file : str
         Bringup graph YAML (see :func:`write_graph`).
     duration_s : float
@@ -431,7 +450,7 @@ def measure_layout(layout: str, graph_file: str, duration_s: float, warmup_s: fl
     n_joints : int, optional
         Joints (:func:`joint_names`): the graph once per joint, each under its namespace.
     profile : str, optional
-        Composed only: profile the graph process (``bringup --profile``) into this pstats
+        Composed or fused only: profile the graph process (``bringup --profile``) into this pstats
         file; the row gets ``profile`` (:func:`profile_breakdown`).
 
     Returns
@@ -453,8 +472,8 @@ def measure_layout(layout: str, graph_file: str, duration_s: float, warmup_s: fl
     """
     if layout not in LAYOUTS:
         raise ValueError(f'layout must be one of {LAYOUTS}, got {layout!r}')
-    if profile and layout != 'composed':
-        raise ValueError('only the composed layout is profiled (one process)')
+    if profile and layout == 'isolated':
+        raise ValueError('only the composed and fused layouts are profiled (one process)')
     _, specs = bringup.load_graph(graph_file)
     joints = joint_names(n_joints)
     if n_joints > 1:
@@ -467,12 +486,12 @@ def measure_layout(layout: str, graph_file: str, duration_s: float, warmup_s: fl
                signal_handler_options=SignalHandlerOptions.NO)
     probe, executor, graph, procs = None, None, None, {}
     try:
-        probe, log = make_probe(context, joints)
+        probe, log = make_probe(context, joints, probe_topics(layout))
         executor = make_executor(context)
         executor.add_node(probe)
-        if layout == 'composed':
+        if layout != 'isolated':
             proc = subprocess.Popen([sys.executable, '-m', 'hasel_ssm_ros.bringup', graph_file,
-                                     '--layout', 'composed', '--realtime-priority',
+                                     '--layout', layout, '--realtime-priority',
                                      str(realtime_priority)]
                                     + (['--joints', ','.join(joints)] if n_joints > 1 else [])
                                     + (['--profile', profile] if profile else []), env=env)
@@ -480,7 +499,7 @@ def measure_layout(layout: str, graph_file: str, duration_s: float, warmup_s: fl
 
             def dead():
                 return None if proc.poll() is None else \
-                    f'the composed graph exited with status {proc.returncode}'
+                    f'the {layout} graph exited with status {proc.returncode}'
         else:
             graph = bringup.IsolatedGraph(specs, env=env)
             try:
@@ -499,10 +518,17 @@ def measure_layout(layout: str, graph_file: str, duration_s: float, warmup_s: fl
                     raise RuntimeError(f'{layout}: {problem}')
             return False
 
-        requests = [log[_topic(j, itf.TOPIC_MUSCLE_REQUEST)] for j in joints]
+        # up: 100 requests passed (the fused probe: 100 command stamps; a held safe state
+        # repeats the last request's stamp)
+        requests = [log.get(_topic(j, itf.TOPIC_MUSCLE_REQUEST)) for j in joints]
         commands = [log[_topic(j, itf.TOPIC_MUSCLE_COMMAND)] for j in joints]
-        if not spin_until(time.monotonic() + startup_timeout_s,
-                          lambda: all(len(r) >= 100 for r in requests) and all(commands)):
+
+        def up():
+            if layout != 'fused':
+                return all(len(r) >= 100 for r in requests) and all(commands)
+            return all(len({_stamp_ns(data) for _, data in c}) >= 100 for c in commands)
+
+        if not spin_until(time.monotonic() + startup_timeout_s, up):
             raise RuntimeError(f'{layout}: no muscle_command reached the probe within '
                                f'{startup_timeout_s:g} s')
         spin_until(time.monotonic() + warmup_s)
@@ -636,8 +662,8 @@ def run(duration_s: float = 30.0, warmup_s: float = 2.0, layouts=LAYOUTS,
     joint_counts : sequence of int, optional
         Numbers of joints to measure (each layout with each, in order).
     profile_dir : str, optional
-        Profile every composed run (:func:`profile_breakdown`), its pstats file
-        ``ros_graph_profile_<N>joints.pstats`` in this directory.
+        Profile every composed and fused run (:func:`profile_breakdown`), its pstats file
+        ``ros_graph_profile_<N>joints[_fused].pstats`` in this directory.
 
     Returns
     -------
@@ -663,8 +689,10 @@ def run(duration_s: float = 30.0, warmup_s: float = 2.0, layouts=LAYOUTS,
         graph_file = write_graph(folder, model)
         for layout, n_joints in [(a, n) for a in layouts for n in joint_counts]:
             profile = None
-            if profile_dir and layout == 'composed':
-                profile = os.path.join(profile_dir, f'ros_graph_profile_{n_joints}joints.pstats')
+            if profile_dir and layout != 'isolated':
+                profile = os.path.join(profile_dir, f'ros_graph_profile_{n_joints}joints'
+                                       + ('' if layout == 'composed' else f'_{layout}')
+                                       + '.pstats')
             row, lat = measure_layout(layout, graph_file, duration_s, warmup_s, domain_id,
                                       realtime_priority=realtime_priority, n_joints=n_joints,
                                       profile=profile)
@@ -779,7 +807,7 @@ def print_table(rows):
         if 'profile' not in r:
             continue
         prof = r['profile']
-        print('where the composed graph spends its CPU (cProfile self time in process CPU '
+        print(f'where the {r["layout"]} graph spends its CPU (cProfile self time in process CPU '
               f'time, {r["n_joints"]} joint(s), {prof["samples"]} samples; cProfile slows '
               'Python more than C++):')
         for group, us in sorted(prof['us_per_sample'].items(), key=lambda kv: -kv[1]):
@@ -811,7 +839,7 @@ def plot(e2e, path, rows=()):
     plt = common.pyplot()
 
     fig, ax = plt.subplots(1, 3, figsize=(17, 4.5))
-    colours = {'composed': 'tab:blue', 'isolated': 'tab:orange'}
+    colours = {'composed': 'tab:blue', 'isolated': 'tab:orange', 'fused': 'tab:green'}
     styles = ['-', '--', ':', '-.']
     counts = sorted({n for _, n in e2e})
     values = [v for v in e2e.values() if len(v)]
@@ -871,7 +899,7 @@ def main(argv=None):
     parser.add_argument('--warmup', type=float, default=2.0,
                         help='warm-up per layout in s (default %(default)s)')
     parser.add_argument('--layout', choices=LAYOUTS, action='append', default=None,
-                        help='measure only this layout (repeatable; default both)')
+                        help='measure only this layout (repeatable; default all three)')
     parser.add_argument('--domain-id', type=int, default=94,
                         help='ROS_DOMAIN_ID of the graph and the probe (default %(default)s)')
     parser.add_argument('--load', type=int, default=0, metavar='N',
@@ -894,9 +922,9 @@ def main(argv=None):
         parser.exit(2, 'bench_ros_graph: --duration must be > 0 and --warmup >= 0\n')
     t0 = time.perf_counter()
     layouts = tuple(args.layout or LAYOUTS)
-    if args.profile and 'composed' not in layouts:
-        parser.exit(2, 'bench_ros_graph: --profile profiles the composed layout; it is not '
-                    'measured\n')
+    if args.profile and layouts == ('isolated',):
+        parser.exit(2, 'bench_ros_graph: --profile profiles the composed and fused layouts; '
+                    'neither is measured\n')
     with tempfile.TemporaryDirectory(prefix='bench_ros_graph_profile_') as scratch:
         profile_dir = None
         if args.profile:

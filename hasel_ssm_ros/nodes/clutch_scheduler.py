@@ -51,9 +51,9 @@ from hasel_ssm_ros.control.safety import SideCommand
 from hasel_ssm_ros.control.scheduler import SchedulerParams
 from hasel_ssm_ros.control.stages import SideMapper
 from hasel_ssm_ros.control.supervisor import DEFAULT_CONTROLLER_MODE
-from hasel_ssm_ros.nodes.common import (CONTROL_PUBLISHER_QOS, declare, muscle_command,
-                                        ParamGuard, RejectCounter, remember_by_stamp, run,
-                                        subscribe, subscribe_feedforward, subscribe_muscles)
+from hasel_ssm_ros.nodes.common import (control_publisher, declare, muscle_command, ParamGuard,
+                                        RejectCounter, remember_by_stamp, run, subscribe,
+                                        subscribe_feedforward, subscribe_muscles)
 from hasel_ssm_ros.nodes.realtime import declare_realtime
 from hasel_ssm_ros.nodes.shared_limits import declare_layout, declare_shared_limits
 from rclpy.node import Node
@@ -98,8 +98,7 @@ class ClutchSchedulerNode(Node):
         self._theta_d = 0.0
         self.overrides = 0
         self.reject = RejectCounter(self)
-        self.pub = self.create_publisher(MuscleCommand, itf.TOPIC_MUSCLE_REQUEST,
-                                         CONTROL_PUBLISHER_QOS)
+        self.pub = control_publisher(self, MuscleCommand, itf.TOPIC_MUSCLE_REQUEST)
         name = self.joint_name
 
         def sub(topic, decode, callback):

@@ -52,6 +52,7 @@ from hasel_ssm_ros.interfaces import (BadMessage, decode_feedforward, decode_mus
                                       JOINT_REFERENCE_TYPE, joint_state_fields,
                                       MUSCLE_COMMAND_TYPE, stamp_to_ns, TOPIC_FEEDFORWARD,
                                       topic_type)
+from hasel_ssm_ros.nodes import fused
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 SetParametersResult)
 import rclpy
@@ -435,7 +436,44 @@ def subscribe(node: Node, topic: str, decode: Callable, callback: Callable,
             return
         callback(values, msg.header.stamp)
 
+    bus = fused.bus_of(node)
+    if bus is not None:                 # the fused layout: in process if published here
+        return bus.subscribe(node, topic, msg_type or message_class(topic), on_message, qos)
     return node.create_subscription(msg_type or message_class(topic), topic, on_message, qos)
+
+
+def unsubscribe(node: Node, subscription) -> None:
+    """Destroy a subscription made by :func:`subscribe` (DDS or fused)."""
+    if isinstance(subscription, fused.LocalSubscription):
+        subscription.destroy()
+    else:
+        node.destroy_subscription(subscription)
+
+
+def control_publisher(node: Node, msg_type: type, topic: str,
+                      qos: QoSProfile = CONTROL_PUBLISHER_QOS):
+    """
+    Create the publisher of a control-path topic.
+
+    In the ``fused`` layout (:mod:`hasel_ssm_ros.nodes.fused`) it also delivers to the
+    process's own subscriptions of the topic by a direct call, and to DDS only while somebody
+    else listens; otherwise it is the node's plain rclpy publisher.
+
+    Parameters
+    ----------
+    node : Node
+        The publishing node.
+    msg_type : type
+        The topic's message class.
+    topic : str
+        Topic name (relative names resolve in the node's namespace).
+    qos : QoSProfile, optional
+        Default: the control-path publisher QoS.
+
+    """
+    pub = node.create_publisher(msg_type, topic, qos)
+    bus = fused.bus_of(node)
+    return pub if bus is None else bus.publisher(node, pub)
 
 
 TOPIC_DIAGNOSTICS = '/diagnostics'

@@ -32,7 +32,7 @@ from hasel_ssm_interfaces.msg import Excitation as ExcitationMsg
 from hasel_ssm_ros import interfaces as itf
 from hasel_ssm_ros.limits import RATE_HZ, V_MAX_V
 from hasel_ssm_ros.model.excitation import excitation_for_rate, random_excitation
-from hasel_ssm_ros.nodes.common import (CONTROL_PUBLISHER_QOS, declare, excitation, ParamGuard,
+from hasel_ssm_ros.nodes.common import (control_publisher, declare, excitation, ParamGuard,
                                         RejectCounter, run, subscribe)
 from hasel_ssm_ros.nodes.realtime import declare_realtime
 from hasel_ssm_ros.nodes.shared_limits import declare_layout, declare_shared_limits
@@ -80,8 +80,7 @@ class Excitation(Node):
         self.u = u
         self.k = 0
         self.finished = False
-        self.pub = self.create_publisher(ExcitationMsg, itf.TOPIC_EXCITATION,
-                                         CONTROL_PUBLISHER_QOS)
+        self.pub = control_publisher(self, ExcitationMsg, itf.TOPIC_EXCITATION)
         self.reject = RejectCounter(self)
         subscribe(self, itf.TOPIC_JOINT_STATES,
                   lambda m: itf.decode_joint_state(m, self.joint_name), self._on_joint,

@@ -72,9 +72,8 @@ from hasel_ssm_interfaces.msg import FeedforwardState
 from hasel_ssm_ros import interfaces as itf
 from hasel_ssm_ros.control.stages import FeedforwardStage, ModelLoader
 from hasel_ssm_ros.model.rate_aware import model_from_parameter, model_type_of
-from hasel_ssm_ros.nodes.common import (CONTROL_PUBLISHER_QOS, declare, Diagnostics,
-                                        feedforward_state, OK, ParamGuard, RejectCounter, run,
-                                        subscribe, WARN)
+from hasel_ssm_ros.nodes.common import (control_publisher, declare, Diagnostics, feedforward_state,
+                                        OK, ParamGuard, RejectCounter, run, subscribe, WARN)
 from hasel_ssm_ros.nodes.realtime import declare_realtime
 from hasel_ssm_ros.nodes.shared_limits import declare_layout, declare_shared_limits
 from rclpy.node import Node
@@ -121,8 +120,7 @@ class Feedforward(Node):
         self.n_model_failures = 0
         self.reject = RejectCounter(self)
         self._reference = None             # (theta_d, theta_d_dot): one atomic swap
-        self.pub = self.create_publisher(FeedforwardState, itf.TOPIC_FEEDFORWARD,
-                                         CONTROL_PUBLISHER_QOS)
+        self.pub = control_publisher(self, FeedforwardState, itf.TOPIC_FEEDFORWARD)
         subscribe(self, itf.TOPIC_REFERENCE,
                   lambda m: itf.decode_reference(m, self.joint_name, self.output_unit),
                   self._on_reference,

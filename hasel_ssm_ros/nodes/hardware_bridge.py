@@ -62,7 +62,7 @@ from hasel_ssm_ros.device.client import BridgeClient
 from hasel_ssm_ros.device.protocol import (DEFAULT_COUNTS_PER_REV, ProtocolError,
                                            STATUS_ENCODER_FAULT, STATUS_ESTOP, status_names,
                                            STATUS_OVER_VOLTAGE, STATUS_WATCHDOG)
-from hasel_ssm_ros.nodes.common import (CONTROL_PUBLISHER_QOS, declare, Diagnostics, ERROR,
+from hasel_ssm_ros.nodes.common import (control_publisher, declare, Diagnostics, ERROR,
                                         joint_state, OK, ParamGuard, RejectCounter, run,
                                         subscribe_muscles, WARN)
 from hasel_ssm_ros.nodes.lifecycle import ManagedNode
@@ -126,9 +126,8 @@ class HardwareBridge(ManagedNode):
         self._loss0 = (0, 0)            # (received, lost) at the last status
         self.configure_error = None
         self.timer = None
-        self.pub = self.create_publisher(JointState, itf.TOPIC_JOINT_STATES, CONTROL_PUBLISHER_QOS)
-        self.fault_pub = self.create_publisher(PlantFault, itf.TOPIC_PLANT_FAULT,
-                                               CONTROL_PUBLISHER_QOS)
+        self.pub = control_publisher(self, JointState, itf.TOPIC_JOINT_STATES)
+        self.fault_pub = control_publisher(self, PlantFault, itf.TOPIC_PLANT_FAULT)
         self.diag = Diagnostics(self, 'device', self.joint_name)
         subscribe_muscles(self, itf.TOPIC_MUSCLE_COMMAND, self._names, self._on_command,
                           self.reject)

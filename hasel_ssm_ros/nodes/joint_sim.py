@@ -47,7 +47,7 @@ from hasel_ssm_ros import interfaces as itf
 from hasel_ssm_ros.control.safety import SAFE_COMMAND
 from hasel_ssm_ros.io.files import read_yaml
 from hasel_ssm_ros.limits import RATE_HZ
-from hasel_ssm_ros.nodes.common import (CONTROL_PUBLISHER_QOS, declare, joint_state, ParamGuard,
+from hasel_ssm_ros.nodes.common import (control_publisher, declare, joint_state, ParamGuard,
                                         publishers_of, RejectCounter, run, subscribe_muscles)
 from hasel_ssm_ros.nodes.realtime import declare_realtime
 from hasel_ssm_ros.nodes.shared_limits import declare_layout, declare_shared_limits
@@ -184,9 +184,8 @@ class JointSim(Node):
         self.n_interlock = 0           # commands refused by the plant's interlocks
         self._fault_sent_ns = None
         self._theta = self.plant.measure()
-        self.pub = self.create_publisher(JointState, itf.TOPIC_JOINT_STATES, CONTROL_PUBLISHER_QOS)
-        self.fault_pub = self.create_publisher(PlantFault, itf.TOPIC_PLANT_FAULT,
-                                               CONTROL_PUBLISHER_QOS)
+        self.pub = control_publisher(self, JointState, itf.TOPIC_JOINT_STATES)
+        self.fault_pub = control_publisher(self, PlantFault, itf.TOPIC_PLANT_FAULT)
         self.cmd_sub = subscribe_muscles(self, itf.TOPIC_MUSCLE_COMMAND, self._names,
                                          self._on_command, self.reject)
         self._ticks = 0

@@ -42,8 +42,8 @@ from hasel_ssm_interfaces.msg import ControllerState, FeedbackState
 from hasel_ssm_ros import interfaces as itf
 from hasel_ssm_ros.control.stages import FeedbackStage
 from hasel_ssm_ros.control.supervisor import DEFAULT_CONTROLLER_MODE
-from hasel_ssm_ros.nodes.common import (CONTROL_PUBLISHER_QOS, declare, feedback_state,
-                                        ParamGuard, RejectCounter, run, subscribe,
+from hasel_ssm_ros.nodes.common import (control_publisher, CONTROL_PUBLISHER_QOS, declare,
+                                        feedback_state, ParamGuard, RejectCounter, run, subscribe,
                                         subscribe_feedforward, subscribe_muscles)
 from hasel_ssm_ros.nodes.realtime import declare_realtime
 from hasel_ssm_ros.nodes.shared_limits import declare_layout, declare_shared_limits
@@ -90,8 +90,7 @@ class PiFeedback(Node):
         self._sigma, self._hold, self._v_prev = ((1, False, 0.0) if self.muscles == itf.SINGLE
                                                  else (0, True, 0.0))
         self.reject = RejectCounter(self)
-        self.pub = self.create_publisher(FeedbackState, itf.TOPIC_FEEDBACK,
-                                         CONTROL_PUBLISHER_QOS)
+        self.pub = control_publisher(self, FeedbackState, itf.TOPIC_FEEDBACK)
         self.state_pub = self.create_publisher(ControllerState, '~/' + itf.TOPIC_CONTROLLER_STATE,
                                                CONTROL_PUBLISHER_QOS)
         self._raw_theta = float('nan')

@@ -62,8 +62,8 @@ from hasel_ssm_ros import limits as lim
 from hasel_ssm_ros.control.references import KINDS, reference_signal, reference_velocity
 from hasel_ssm_ros.control.trajectory import TrajectoryError, TrajectoryFollower
 from hasel_ssm_ros.limits import RATE_HZ
-from hasel_ssm_ros.nodes.common import (CONTROL_PUBLISHER_QOS, CONTROL_QOS, declare,
-                                        joint_reference, ParamGuard, run)
+from hasel_ssm_ros.nodes.common import (control_publisher, CONTROL_QOS, declare, joint_reference,
+                                        ParamGuard, run)
 from hasel_ssm_ros.nodes.realtime import declare_realtime
 # the supervisor's stroke bounds are the defaults of a trajectory's
 from hasel_ssm_ros.nodes.safety_supervisor import S_MAX_M, S_MIN_M
@@ -147,8 +147,7 @@ class Reference(Node):
             signal = signal + offset
         self.theta_d = signal.tolist()
         self.theta_d_dot = reference_velocity(*args).tolist()
-        self.pub = self.create_publisher(JointReference, itf.TOPIC_REFERENCE,
-                                         CONTROL_PUBLISHER_QOS)
+        self.pub = control_publisher(self, JointReference, itf.TOPIC_REFERENCE)
         self._t0 = None
         self.finished = False
         self.create_subscription(JointTrajectory, itf.TOPIC_TRAJECTORY, self.on_trajectory,

@@ -85,10 +85,10 @@ from hasel_ssm_ros.control.safety import SAFE_COMMAND, SafetyLimits, SideCommand
 from hasel_ssm_ros.control.supervisor import (CONTROLLER_MODES, FF_MODES, INACTIVE,
                                               INTERLOCK, ModelInterlock, RUNNING, Supervisor,
                                               TRIPPED, WatchdogLimits)
-from hasel_ssm_ros.nodes.common import (CONTROL_PUBLISHER_QOS, declare, Diagnostics, ERROR,
+from hasel_ssm_ros.nodes.common import (control_publisher, declare, Diagnostics, ERROR,
                                         muscle_command, OK, ParamGuard, publishers_of,
                                         RejectCounter, run, subscribe, subscribe_feedforward,
-                                        subscribe_muscles, WARN)
+                                        subscribe_muscles, unsubscribe, WARN)
 from hasel_ssm_ros.nodes.lifecycle import ManagedNode
 from hasel_ssm_ros.nodes.realtime import declare_realtime
 from hasel_ssm_ros.nodes.shared_limits import (declare_layout, declare_shared_limits,
@@ -210,8 +210,7 @@ class SafetySupervisor(ManagedNode):
         self._reported = None
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.reject = RejectCounter(self)
-        self.pub = self.create_publisher(MuscleCommand, itf.TOPIC_MUSCLE_COMMAND,
-                                         CONTROL_PUBLISHER_QOS)
+        self.pub = control_publisher(self, MuscleCommand, itf.TOPIC_MUSCLE_COMMAND)
         self.diag = Diagnostics(self, 'safety', self.joint_name)
         self._subscriptions_made = []
         self.create_service(Trigger, '~/reset', self._on_reset_service)
@@ -310,7 +309,7 @@ class SafetySupervisor(ManagedNode):
 
     def _unsubscribe(self):
         for sub in self._subscriptions_made:
-            self.destroy_subscription(sub)
+            unsubscribe(self, sub)
         self._subscriptions_made = []
 
     # ------------------------------------------------------------------ reset
