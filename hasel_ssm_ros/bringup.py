@@ -602,6 +602,12 @@ class ComposedGraph:
                                  + ' (set them once, in the /**: section of the params file)')
             if self.bus is not None:
                 self.bus.seal()
+                logger = self.nodes[0].get_logger()
+                self.bus.on_cut = lambda topics, n: logger.error(
+                    f'fused layout: one delivery chain carried {n} messages and was cut '
+                    f'(its last topics: {", ".join(topics)}): a loop in the graph, say a '
+                    'remapping that feeds a topic back into its own chain',
+                    throttle_duration_sec=1.0)
         except BaseException:
             self._detach()
             for n in self.nodes:

@@ -24,13 +24,17 @@ process is, and a second ``muscle_command`` publisher still trips the supervisor
 """
 
 import math
+import socket
 
 from conftest import spin_for, spin_until
 from hasel_ssm_interfaces.msg import MuscleCommand
 from hasel_ssm_ros import bringup
 from hasel_ssm_ros import interfaces as itf
+from hasel_ssm_ros.control.safety import SAFE_COMMAND
+from hasel_ssm_ros.device.fake_device import FakeDevice
 from hasel_ssm_ros.nodes import fused
 from hasel_ssm_ros.nodes.common import CONTROL_QOS, joint_state, muscle_command
+from hasel_ssm_ros.nodes.lifecycle import SUCCESS
 from hypothesis import given, settings, strategies as st
 import pytest
 from rclpy.node import Node
@@ -40,8 +44,9 @@ from sensor_msgs.msg import JointState
 class _Pub:
     """Stand-in rclpy publisher: counts DDS writes; ``listeners`` outside the bus."""
 
-    def __init__(self, topic, listeners=0):
+    def __init__(self, topic, listeners=0, msg_type=None):
         self.topic_name, self.listeners, self.written = topic, listeners, []
+        self.msg_type = msg_type
 
     def get_subscription_count(self):
         return self.listeners
@@ -196,6 +201,38 @@ def test_a_failing_callback_propagates_and_leaves_nothing_queued_for_the_next_pu
     assert got == [('from', 'good')]
 
 
+def test_a_remapping_that_closes_a_loop_is_cut_named_and_the_next_sample_goes_through():
+    # say muscle_command remapped onto muscle_request: every answer asks again, forever
+    bus, node = fused.LocalBus(), _Node()
+    a, b = bus.publisher(node, _Pub('/ns/a')), bus.publisher(node, _Pub('/ns/b'))
+    cut = []
+    bus.on_cut = lambda topics, n: cut.append((topics, n))
+    n_a = []
+    bus.subscribe(node, 'a', None, lambda m: (n_a.append(m), b.publish(m)), None)
+    bus.subscribe(node, 'b', None, a.publish, None)
+    bus.seal()
+    a.publish(1)                                 # returns: the loop is cut
+    assert len(n_a) <= fused.MAX_CHAIN and bus.n_cut == 1
+    assert cut and set(cut[0][0]) == {'/ns/a', '/ns/b'} and cut[0][1] == fused.MAX_CHAIN
+    n_a.clear()
+    a.publish(2)                                 # the bus still works (and cuts again)
+    assert n_a and bus.n_cut == 2
+
+
+def test_a_subscription_hears_only_publishers_of_its_own_type_as_over_dds():
+    # (one Fast DDS participant refuses two types on one topic; the bus keeps to DDS's rule
+    # so that a wrong message never reaches a decoder)
+    bus, node = fused.LocalBus(), _Node()
+    pub = bus.publisher(node, _Pub('/ns/t', msg_type=int))
+    ints, strs = [], []
+    bus.subscribe(node, 't', int, ints.append, None)
+    other = bus.subscribe(node, 't', str, strs.append, None)
+    bus.seal()
+    pub.publish(7)
+    assert ints == [7] and strs == [] and other.dds is not None   # left to DDS
+    assert bus.routes() == {'local': ['/ns/t'], 'dds': ['/ns/t']}
+
+
 def test_buses_are_per_context_and_gone_once_detached():
     node = _Node()
     bus = fused.LocalBus()
@@ -320,3 +357,54 @@ def test_a_second_muscle_command_publisher_still_trips_the_fused_supervisor(ros)
         graph.executor.remove_node(rogue)
         rogue.destroy_node()
         graph.stop()
+
+
+SAFE = tuple(SAFE_COMMAND)
+
+
+def _is_safe(msg):
+    return max(msg.voltage_v) == 0.0 and not any(msg.clutch_engaged)
+
+
+def test_a_deactivated_fused_supervisor_has_the_plant_safe_before_the_transition_returns(ros):
+    graph = _graph(ros)
+    listener = _Listener(ros)
+    graph.executor.add_node(listener)
+    try:
+        sim, sup = graph.node('joint_sim'), graph.node('safety_supervisor')
+        assert spin_until(graph.executor, lambda: any(
+            not _is_safe(m) for m in listener.cmds[-20:]) and sim._command != SAFE, 10.0)
+        t_d_ns = sup.get_clock().now().nanoseconds
+        n_before = len(listener.cmds)
+        assert sup.trigger_deactivate() == SUCCESS and sup.lifecycle_state == 'inactive'
+        # the safe state reached the plant by a direct call, inside the transition
+        assert sim._command == SAFE
+        assert spin_until(graph.executor, lambda: len(listener.cmds) > n_before + 30, 5.0)
+        later = [m for m in listener.cmds[n_before:] if itf.stamp_of(m) * 1e9 > t_d_ns + 2e7]
+        assert later and all(_is_safe(m) for m in later)      # and it holds (bound 20 ms)
+        assert _is_safe(listener.cmds[n_before])               # the first one already
+        assert sim._command == SAFE
+    finally:
+        graph.executor.remove_node(listener)
+        listener.destroy_node()
+        graph.stop()
+
+
+def test_a_fused_hardware_bridge_is_commanded_by_a_direct_call_and_reads_its_device(ros):
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(('127.0.0.1', 0))
+        port = s.getsockname()[1]
+    nodes = [{'executable': 'hardware_bridge', 'parameters': {'device_port': port}}] \
+        + GRAPH['nodes'][1:]
+    with FakeDevice(bind_addr=('127.0.0.1', port), watchdog_s=0.5) as device:
+        graph = _graph(ros, nodes)
+        try:
+            assert '/joint_states' in graph.routes()['local']
+            assert '/muscle_command' in graph.routes()['local']
+            bridge, sup = graph.node('hardware_bridge'), graph.node('safety_supervisor')
+            graph.spin(until=lambda: device.applied != SAFE and sup.sup.state == 'RUNNING',
+                       duration_s=10.0)
+            assert bridge.lifecycle_state == 'active' and sup.sup.trip_reason is None
+            assert device.applied != SAFE            # a command of the fused chain drove it
+        finally:
+            graph.stop()

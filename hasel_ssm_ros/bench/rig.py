@@ -287,7 +287,7 @@ def run(out: str, quick: bool = False, domain_id: int = 44, layout: str = 'compo
     domain_id : int, optional
         ROS domain of the trainer and the graphs.
     layout : str, optional
-        'composed' or 'isolated' (bringup).
+        'composed', 'fused' or 'isolated' (bringup).
     graph : bool, optional
         Also run the three controllers through the ROS graph (else offline only).
 
@@ -430,7 +430,8 @@ def main(argv=None) -> int:
     parser = common.parser(__doc__, 'results/rig', 'output folder',
                            'a 120 s recording and 12 s runs')
     parser.add_argument('--domain-id', type=int, default=44, help='ROS_DOMAIN_ID to use')
-    parser.add_argument('--layout', choices=('composed', 'isolated'), default='composed')
+    parser.add_argument('--layout', choices=('composed', 'isolated', 'fused'),
+                        default='composed')
     parser.add_argument('--offline-only', action='store_true',
                         help='skip the runs through the ROS graph')
     parser.add_argument('--record-only', action='store_true',

@@ -39,8 +39,9 @@ model (``model_type:=rate_aware``, same bag, ``OUT/feedforward_rate_aware.yaml``
 ``velocity`` feeds its rate); the table adds the RMS reductions against the static SM.
 
 ``--layout composed`` (default) runs every graph in this process with one executor (DDS all
-the same); ``--layout isolated`` runs one process per node.  ``--quick``: 20 s of recording
-and 12 s runs.
+the same); ``--layout fused`` the same with the control path delivered in process
+(:mod:`hasel_ssm_ros.nodes.fused`); ``--layout isolated`` runs one process per node.
+``--quick``: 20 s of recording and 12 s runs.
 """
 
 from __future__ import annotations
@@ -101,7 +102,7 @@ def run_graph(nodes, layout: str, sim_time_s: float, domain_id: int) -> float:
     context = rclpy.Context()
     rclpy.init(context=context, domain_id=domain_id)
     try:
-        graph = bringup.ComposedGraph(specs, context=context)
+        graph = bringup.ComposedGraph(specs, context=context, fused=layout == 'fused')
         sim = graph.node('joint_sim')
         graph.spin(until=lambda: sim.sim_time_s >= sim_time_s,
                    duration_s=10.0 * sim_time_s + 30.0)
@@ -174,7 +175,7 @@ def run(out: str, quick: bool = False, layout: str = 'composed', domain_id: int 
     quick : bool, optional
         Short recording and runs.
     layout : str, optional
-        'composed' or 'isolated'.
+        'composed', 'fused' or 'isolated'.
     domain_id : int, optional
         ROS domain of the graphs.
     record_s, run_s : float, optional
@@ -371,7 +372,8 @@ def main(argv=None) -> int:
     """Run the workflow from the command line (``argv``: default ``sys.argv[1:]``)."""
     parser = common.parser(__doc__, 'results/workflow', 'output folder',
                            'short recording and runs')
-    parser.add_argument('--layout', choices=('composed', 'isolated'), default='composed')
+    parser.add_argument('--layout', choices=('composed', 'isolated', 'fused'),
+                        default='composed')
     parser.add_argument('--domain-id', type=int, default=42, help='ROS_DOMAIN_ID to use')
     parser.add_argument('--rate-aware', action='store_true',
                         help='also train the rate-aware model and run ff and ff+fb with it')

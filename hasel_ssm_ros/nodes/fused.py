@@ -24,7 +24,8 @@ delivered by a direct call instead:
 
 * a control-path publisher (:func:`~hasel_ssm_ros.nodes.common.control_publisher`) hands each
   message to the bus, which calls every in-process subscription of the topic (the same decoder
-  and callback as a DDS delivery: bad messages are refused and counted the same way);
+  and callback as a DDS delivery: bad messages are refused and counted the same way; as over
+  DDS, a subscription hears only publishers of its own message type);
 * the message goes out on DDS as well, but only while somebody outside the bus listens
   (``get_subscription_count() > 0``: a recorder, a probe, a bridge in another process): the
   graph stays observable and a plant in another process is still commanded;
@@ -45,13 +46,22 @@ publishers on the control path must be heard.
 
 The decision is made once the graph's nodes exist (:meth:`LocalBus.seal`): subscriptions made
 before it wait in the bus; afterwards (a managed node subscribing on *configure*) it is made
-at once.  Nothing here imports rclpy: the bus only calls the node's own methods.
+at once.  A chain of more than :data:`MAX_CHAIN` messages (a loop in the graph) is cut and
+reported.  Nothing here imports rclpy: the bus only calls the node's own methods.
 """
 
 from __future__ import annotations
 
 from collections import deque
 from typing import Callable, Dict, List, Optional
+
+MAX_CHAIN = 1000
+"""Most messages one delivery chain (one outermost publish, say a joint sample) may carry.
+
+A sample of a joint's graph is about ten; more means a loop (a remapping that feeds
+``muscle_command`` back into ``muscle_request``, say) that would otherwise hold the executor,
+the supervisor's watchdog included, for ever: the rest of the chain is dropped and reported
+(:attr:`LocalBus.on_cut`)."""
 
 _BUSES: Dict[int, 'LocalBus'] = {}
 
@@ -93,6 +103,7 @@ class LocalSubscription:
 
     def __init__(self, bus, node, topic, name, msg_type, callback, qos):
         self.bus, self.node, self.topic = bus, node, topic
+        self.key = (topic, msg_type)
         self._args = (msg_type, name, callback, qos)
         self.callback = callback
         self.dds = None
@@ -114,7 +125,7 @@ class LocalSubscription:
         """Return how many publishers reach this subscription (in process, or DDS-matched)."""
         if self.dds is not None:
             return self.dds.get_publisher_count()
-        return self.bus.publisher_count(self.topic)
+        return self.bus.publisher_count(self.topic, self._args[0])
 
     def destroy(self):
         """Unsubscribe: from the bus and from DDS."""
@@ -132,12 +143,13 @@ class FusedPublisher:
 
     def __init__(self, bus: 'LocalBus', publisher, topic: str):
         self._bus, self._pub, self.topic = bus, publisher, topic
+        self._key = (topic, publisher.msg_type)
 
     def publish(self, msg):
         """Publish ``msg``: on DDS first (if matched), then to the in-process subscriptions."""
         if self._pub.get_subscription_count():
             self._pub.publish(msg)
-        self._bus.deliver(self.topic, msg)
+        self._bus.deliver(self._key, msg)
 
     def __getattr__(self, name):
         return getattr(self._pub, name)
@@ -153,14 +165,23 @@ class LocalBus:
         The context whose nodes use the bus (:func:`attach`).
     delivered : int
         Messages delivered by a direct call so far (one per subscription reached).
+    n_cut : int
+        Delivery chains cut at :data:`MAX_CHAIN` messages (a loop in the graph).
+    on_cut : callable or None
+        ``on_cut(topics, n)`` after a chain was cut: the topics of its last message and of
+        those still queued, and how many it carried (the composed graph logs it as an error).
 
     """
 
     def __init__(self):
         self.context = None
         self.delivered = 0
-        self._subs: Dict[str, List[LocalSubscription]] = {}
-        self._published: Dict[str, int] = {}       # topic -> publishers in the process
+        self.n_cut = 0
+        self.on_cut = None
+        # keyed by (resolved topic, message type): as in DDS, a subscription hears only the
+        # publishers of its own type on the topic
+        self._subs: Dict[tuple, List[LocalSubscription]] = {}
+        self._published: Dict[tuple, int] = {}     # key -> publishers in the process
         self._sealed = False
         self._queue = deque()
         self._draining = False
@@ -169,9 +190,10 @@ class LocalBus:
     def publisher(self, node, publisher) -> FusedPublisher:
         """Wrap ``publisher`` of ``node``: its topic is from now on delivered in process."""
         topic = publisher.topic_name
-        self._published[topic] = self._published.get(topic, 0) + 1
+        key = (topic, publisher.msg_type)
+        self._published[key] = self._published.get(key, 0) + 1
         if self._sealed:
-            for sub in self._subs.get(topic, ()):
+            for sub in self._subs.get(key, ()):
                 sub.from_dds()
         return FusedPublisher(self, publisher, topic)
 
@@ -184,16 +206,16 @@ class LocalBus:
         """
         topic = node.resolve_topic_name(name)
         sub = LocalSubscription(self, node, topic, name, msg_type, callback, qos)
-        self._subs.setdefault(topic, []).append(sub)
-        if self._sealed and topic not in self._published:
+        self._subs.setdefault(sub.key, []).append(sub)
+        if self._sealed and sub.key not in self._published:
             sub.to_dds()
         return sub
 
     def seal(self):
         """Decide every subscription made so far: in process, or DDS (no publisher here)."""
         self._sealed = True
-        for topic, subs in self._subs.items():
-            if topic not in self._published:
+        for key, subs in self._subs.items():
+            if key not in self._published:
                 for sub in subs:
                     sub.to_dds()
 
@@ -204,18 +226,18 @@ class LocalBus:
         Resolved names: those delivered in process, and those left to DDS (no publisher in
         the process).
         """
-        subscribed = [t for t, subs in self._subs.items() if subs]
-        return {'local': sorted(t for t in subscribed if t in self._published),
-                'dds': sorted(t for t in subscribed if t not in self._published)}
+        subscribed = [k for k, subs in self._subs.items() if subs]
+        return {'local': sorted({k[0] for k in subscribed if k in self._published}),
+                'dds': sorted({k[0] for k in subscribed if k not in self._published})}
 
-    def publisher_count(self, topic: str) -> int:
-        """Return how many publishers of the process publish ``topic`` (a resolved name)."""
-        return self._published.get(topic, 0)
+    def publisher_count(self, topic: str, msg_type=None) -> int:
+        """Return how many publishers here publish ``topic`` (a resolved name) as ``msg_type``."""
+        return self._published.get((topic, msg_type), 0)
 
     def remove(self, sub: LocalSubscription):
         """Forget ``sub`` (nothing more is delivered to it)."""
         sub.removed = True
-        subs = self._subs.get(sub.topic, [])
+        subs = self._subs.get(sub.key, [])
         if sub in subs:
             subs.remove(sub)
 
@@ -225,24 +247,29 @@ class LocalBus:
         self._queue.clear()
 
     # ------------------------------------------------------------------ delivery
-    def deliver(self, topic: str, msg):
+    def deliver(self, key: tuple, msg):
         """
-        Call every in-process subscription of ``topic`` with ``msg``, breadth-first.
+        Call every in-process subscription of ``key`` (topic, type) with ``msg``, breadth-first.
 
         Called from a callback (a publish while delivering), the message is queued behind
         the ones being delivered and this returns at once; the outermost call delivers them
-        all.  An exception from a callback propagates (as from an executor's callback) and the
-        queue is dropped.
+        all, at most :data:`MAX_CHAIN` of them.  An exception from a callback propagates (as
+        from an executor's callback) and the queue is dropped.
         """
-        self._queue.append((topic, msg))
+        self._queue.append((key, msg))
         if self._draining:
             return
         self._draining = True
+        carried = 0
         try:
             queue = self._queue
             while queue:
-                topic, msg = queue.popleft()
-                subs = self._subs.get(topic)
+                if carried == MAX_CHAIN:
+                    self._cut(carried, key)
+                    break
+                carried += 1
+                key, msg = queue.popleft()
+                subs = self._subs.get(key)
                 if not subs:
                     continue
                 for sub in tuple(subs):
@@ -254,3 +281,10 @@ class LocalBus:
             raise
         finally:
             self._draining = False
+
+    def _cut(self, carried: int, last: tuple):
+        topics = sorted({last[0]} | {k[0] for k, _ in self._queue})
+        self._queue.clear()
+        self.n_cut += 1
+        if self.on_cut is not None:
+            self.on_cut(topics, carried)
