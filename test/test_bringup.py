@@ -80,12 +80,13 @@ def test_a_composed_graph_whose_context_was_shut_down_neither_spins_nor_fails_to
     graph.stop()
 
 
-def test_composed_layout_runs_the_shipped_graph(tmp_path):
+@pytest.mark.parametrize('fused', [False, True], ids=['composed', 'fused'])
+def test_composed_layout_runs_the_shipped_graph(tmp_path, fresh_domain, fused):
     layout, specs = bringup.load_graph(str(GRAPH))
     context = rclpy.Context()
-    rclpy.init(context=context, domain_id=79)
+    rclpy.init(context=context, domain_id=fresh_domain)
     try:
-        graph = bringup.ComposedGraph(specs, context=context)
+        graph = bringup.ComposedGraph(specs, context=context, fused=fused)
         sim = graph.node('joint_sim')
         peak = [0.0]
 

@@ -24,7 +24,10 @@ process is, and a second ``muscle_command`` publisher still trips the supervisor
 """
 
 import math
+import os
 import socket
+import subprocess
+import sys
 
 from conftest import spin_for, spin_until
 from hasel_ssm_interfaces.msg import MuscleCommand
@@ -233,16 +236,32 @@ def test_a_subscription_hears_only_publishers_of_its_own_type_as_over_dds():
     assert bus.routes() == {'local': ['/ns/t'], 'dds': ['/ns/t']}
 
 
-def test_buses_are_per_context_and_gone_once_detached():
+def test_buses_are_per_context_one_each_and_gone_once_detached():
     node = _Node()
     bus = fused.LocalBus()
     fused.attach(bus, node.context)
     try:
         assert fused.bus_of(node) is bus
         assert fused.bus_of(_Node()) is None             # another context
+        with pytest.raises(RuntimeError, match='one per context'):
+            fused.attach(fused.LocalBus(), node.context)
+        assert fused.bus_of(node) is bus                 # the refusal changed nothing
     finally:
         fused.detach(bus)
     assert fused.bus_of(node) is None
+    fused.attach(bus, node.context)                      # free again
+    fused.detach(bus)
+
+
+def test_bringup_runs_the_shipped_graph_fused_from_the_command_line_and_stops_cleanly(
+        fresh_domain):
+    graph = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))),
+                         'config', 'sim_graph.yaml')
+    proc = subprocess.run([sys.executable, '-m', 'hasel_ssm_ros.bringup', graph, '--layout',
+                           'fused', '--duration', '3'], capture_output=True, text=True,
+                          timeout=120, env=dict(os.environ, ROS_DOMAIN_ID=str(fresh_domain)))
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert 'Traceback' not in proc.stderr and 'shutdown: done' in proc.stderr
 
 
 # ---------------------------------------------------------------------- over rclpy

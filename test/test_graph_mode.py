@@ -79,7 +79,7 @@ def test_conflicting_modes_are_refused_naming_the_nodes(tmp_path, capsys):
     assert 'disagree on mode' in msg
     path = tmp_path / 'g.yaml'
     path.write_text(yaml.safe_dump(graph))
-    for layout in ('isolated', 'composed'):          # refused before anything starts
+    for layout in bringup.LAYOUTS:                    # refused before anything starts
         assert bringup.main([str(path), '--layout', layout]) == 2
         err = capsys.readouterr().err.strip()
         assert len(err.splitlines()) == 1 and 'disagree on mode' in err

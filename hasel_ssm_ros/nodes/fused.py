@@ -67,7 +67,20 @@ _BUSES: Dict[int, 'LocalBus'] = {}
 
 
 def attach(bus: 'LocalBus', context) -> None:
-    """Make ``bus`` the local bus of every node created in ``context`` from now on."""
+    """
+    Make ``bus`` the local bus of every node created in ``context`` from now on.
+
+    Raises
+    ------
+    RuntimeError
+        ``context`` has a bus already (one fused graph per context: its nodes would
+        otherwise make their later subscriptions on the other graph's bus).
+
+    """
+    other = _BUSES.get(id(context))
+    if other is not None and other.context is context:
+        raise RuntimeError('a fused graph runs in this context already: one per context '
+                           '(stop it first, or give the new graph a context of its own)')
     bus.context = context
     _BUSES[id(context)] = bus
 
