@@ -96,7 +96,7 @@ def _graphs(draw):
 def test_deliveries_are_breadth_first_so_a_message_reaches_every_subscriber_before_its_offspring(
         graph, roots):
     bus, node = fused.LocalBus(), _Node()
-    pubs = {t: bus.publisher(node, _Pub(f'/ns/{t}')) for t in TOPICS}
+    pubs = {t: bus.publisher(_Pub(f'/ns/{t}')) for t in TOPICS}
     log = []            # (subscriber index, message id) in call order
     parent = {}         # message id -> the id of the message whose callback published it
     ids = iter(range(10 ** 6))
@@ -132,7 +132,7 @@ def test_a_topic_without_a_publisher_in_the_process_goes_to_dds_and_one_with_doe
     bus, node = fused.LocalBus(), _Node()
     got = []
     early = bus.subscribe(node, 'joint_states', None, got.append, None)   # before the seal
-    pub = bus.publisher(node, _Pub('/ns/muscle_command'))
+    pub = bus.publisher(_Pub('/ns/muscle_command'))
     cmd = bus.subscribe(node, 'muscle_command', None, got.append, None)
     bus.seal()
     assert early.dds is not None and cmd.dds is None
@@ -144,7 +144,7 @@ def test_a_topic_without_a_publisher_in_the_process_goes_to_dds_and_one_with_doe
     pub.publish('c1')
     assert got == ['c1']
     # a publisher of joint_states in the process after all: its subscriptions come home
-    js = bus.publisher(node, _Pub('/ns/joint_states'))
+    js = bus.publisher(_Pub('/ns/joint_states'))
     assert early.dds is None and late.dds is None and not node.dds
     js.publish('s1')
     assert got == ['c1', 's1', 's1']
@@ -155,9 +155,9 @@ def test_a_topic_without_a_publisher_in_the_process_goes_to_dds_and_one_with_doe
 
 
 def test_the_fused_publisher_writes_to_dds_only_while_somebody_listens():
-    bus, node = fused.LocalBus(), _Node()
+    bus = fused.LocalBus()
     raw = _Pub('/ns/feedback')
-    pub = bus.publisher(node, raw)
+    pub = bus.publisher(raw)
     bus.seal()
     pub.publish(1)
     raw.listeners = 1                    # a recorder or a probe in another process
@@ -168,7 +168,7 @@ def test_the_fused_publisher_writes_to_dds_only_while_somebody_listens():
 
 def test_a_subscription_dropped_during_a_delivery_gets_nothing_more():
     bus, node = fused.LocalBus(), _Node()
-    pub = bus.publisher(node, _Pub('/ns/a'))
+    pub = bus.publisher(_Pub('/ns/a'))
     got = []
     second = []
 
@@ -186,7 +186,7 @@ def test_a_subscription_dropped_during_a_delivery_gets_nothing_more():
 
 def test_a_failing_callback_propagates_and_leaves_nothing_queued_for_the_next_publish():
     bus, node = fused.LocalBus(), _Node()
-    a, b = bus.publisher(node, _Pub('/ns/a')), bus.publisher(node, _Pub('/ns/b'))
+    a, b = bus.publisher(_Pub('/ns/a')), bus.publisher(_Pub('/ns/b'))
     got = []
 
     def boom(msg):
@@ -207,7 +207,7 @@ def test_a_failing_callback_propagates_and_leaves_nothing_queued_for_the_next_pu
 def test_a_remapping_that_closes_a_loop_is_cut_named_and_the_next_sample_goes_through():
     # say muscle_command remapped onto muscle_request: every answer asks again, forever
     bus, node = fused.LocalBus(), _Node()
-    a, b = bus.publisher(node, _Pub('/ns/a')), bus.publisher(node, _Pub('/ns/b'))
+    a, b = bus.publisher(_Pub('/ns/a')), bus.publisher(_Pub('/ns/b'))
     cut = []
     bus.on_cut = lambda topics, n: cut.append((topics, n))
     n_a = []
@@ -226,7 +226,7 @@ def test_a_subscription_hears_only_publishers_of_its_own_type_as_over_dds():
     # (one Fast DDS participant refuses two types on one topic; the bus keeps to DDS's rule
     # so that a wrong message never reaches a decoder)
     bus, node = fused.LocalBus(), _Node()
-    pub = bus.publisher(node, _Pub('/ns/t', msg_type=int))
+    pub = bus.publisher(_Pub('/ns/t', msg_type=int))
     ints, strs = [], []
     bus.subscribe(node, 't', int, ints.append, None)
     other = bus.subscribe(node, 't', str, strs.append, None)

@@ -473,7 +473,7 @@ def control_publisher(node: Node, msg_type: type, topic: str,
     """
     pub = node.create_publisher(msg_type, topic, qos)
     bus = fused.bus_of(node)
-    return pub if bus is None else bus.publisher(node, pub)
+    return pub if bus is None else bus.publisher(pub)
 
 
 TOPIC_DIAGNOSTICS = '/diagnostics'

@@ -200,8 +200,8 @@ class LocalBus:
         self._draining = False
 
     # ------------------------------------------------------------------ graph
-    def publisher(self, node, publisher) -> FusedPublisher:
-        """Wrap ``publisher`` of ``node``: its topic is from now on delivered in process."""
+    def publisher(self, publisher) -> FusedPublisher:
+        """Wrap the rclpy ``publisher``: its topic is from now on delivered in process."""
         topic = publisher.topic_name
         key = (topic, publisher.msg_type)
         self._published[key] = self._published.get(key, 0) + 1
@@ -219,7 +219,8 @@ class LocalBus:
         """
         topic = node.resolve_topic_name(name)
         sub = LocalSubscription(self, node, topic, name, msg_type, callback, qos)
-        self._subs.setdefault(sub.key, []).append(sub)
+        # copy on write: a delivery iterates the list it found, untouched by (un)subscribing
+        self._subs[sub.key] = self._subs.get(sub.key, []) + [sub]
         if self._sealed and sub.key not in self._published:
             sub.to_dds()
         return sub
@@ -252,7 +253,7 @@ class LocalBus:
         sub.removed = True
         subs = self._subs.get(sub.key, [])
         if sub in subs:
-            subs.remove(sub)
+            self._subs[sub.key] = [s for s in subs if s is not sub]
 
     def clear(self):
         """Forget every subscription and queued message."""
@@ -285,7 +286,7 @@ class LocalBus:
                 subs = self._subs.get(key)
                 if not subs:
                     continue
-                for sub in tuple(subs):
+                for sub in subs:
                     if sub.dds is None and not sub.removed:
                         self.delivered += 1
                         sub.callback(msg)
