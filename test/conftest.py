@@ -95,6 +95,11 @@ def living_children():
     return lambda: [p for p in os.listdir('/proc') if p.isdigit() and _is_our_child(int(p))]
 
 
+def is_safe_command(msg):
+    """Return True if a ``MuscleCommand`` is the safe state: 0 V on every muscle, no clutch."""
+    return all(v == 0.0 for v in msg.voltage_v) and not any(msg.clutch_engaged)
+
+
 def tracking_errors(reference_msgs, joint_msgs):
     """
     Return ``(s_d - s, s)`` of received joint states against the latest reference before each.

@@ -29,7 +29,7 @@ import socket
 import subprocess
 import sys
 
-from conftest import spin_for, spin_until
+from conftest import is_safe_command, spin_for, spin_until
 from hasel_ssm_interfaces.msg import MuscleCommand
 from hasel_ssm_ros import bringup
 from hasel_ssm_ros import interfaces as itf
@@ -381,10 +381,6 @@ def test_a_second_muscle_command_publisher_still_trips_the_fused_supervisor(ros)
 SAFE = tuple(SAFE_COMMAND)
 
 
-def _is_safe(msg):
-    return max(msg.voltage_v) == 0.0 and not any(msg.clutch_engaged)
-
-
 def test_a_deactivated_fused_supervisor_has_the_plant_safe_before_the_transition_returns(ros):
     graph = _graph(ros)
     listener = _Listener(ros)
@@ -392,7 +388,7 @@ def test_a_deactivated_fused_supervisor_has_the_plant_safe_before_the_transition
     try:
         sim, sup = graph.node('joint_sim'), graph.node('safety_supervisor')
         assert spin_until(graph.executor, lambda: any(
-            not _is_safe(m) for m in listener.cmds[-20:]) and sim._command != SAFE, 10.0)
+            not is_safe_command(m) for m in listener.cmds[-20:]) and sim._command != SAFE, 10.0)
         t_d_ns = sup.get_clock().now().nanoseconds
         n_before = len(listener.cmds)
         assert sup.trigger_deactivate() == SUCCESS and sup.lifecycle_state == 'inactive'
@@ -400,8 +396,8 @@ def test_a_deactivated_fused_supervisor_has_the_plant_safe_before_the_transition
         assert sim._command == SAFE
         assert spin_until(graph.executor, lambda: len(listener.cmds) > n_before + 30, 5.0)
         later = [m for m in listener.cmds[n_before:] if itf.stamp_of(m) * 1e9 > t_d_ns + 2e7]
-        assert later and all(_is_safe(m) for m in later)      # and it holds (bound 20 ms)
-        assert _is_safe(listener.cmds[n_before])               # the first one already
+        assert later and all(is_safe_command(m) for m in later)      # and it holds (bound 20 ms)
+        assert is_safe_command(listener.cmds[n_before])               # the first one already
         assert sim._command == SAFE
     finally:
         graph.executor.remove_node(listener)

@@ -58,10 +58,6 @@ GRAPH = {'layout': 'fused', 'nodes': [
 _DOMAINS = itertools.count(180)
 
 
-def _is_safe(msg):
-    return max(msg.voltage_v) == 0.0 and not any(msg.clutch_engaged)
-
-
 class FusedGraphMachine(RuleBasedStateMachine):
     """Random transitions, model pushes and resets on a running fused graph."""
 
@@ -75,11 +71,11 @@ class FusedGraphMachine(RuleBasedStateMachine):
         self.ff = self.graph.node('feedforward')
         self.sup = self.graph.node('safety_supervisor')
         self.listener = Node('listener', context=self.context)
-        self.cmds = []
+        self.cmds = []        # muscle_command stamps (ns) as the listener got them
         self.listener.create_subscription(
             MuscleCommand, itf.TOPIC_MUSCLE_COMMAND,
-            lambda m: self.cmds.append((itf.stamp_to_ns(m.header.stamp.sec,
-                                                        m.header.stamp.nanosec), _is_safe(m))),
+            lambda m: self.cmds.append(itf.stamp_to_ns(m.header.stamp.sec,
+                                                       m.header.stamp.nanosec)),
             control_qos(100000))
         self.graph.executor.add_node(self.listener)
 
@@ -122,8 +118,7 @@ class FusedGraphMachine(RuleBasedStateMachine):
 
     @invariant()
     def commands_on_dds_never_go_back(self):
-        stamps = [s for s, _ in self.cmds]
-        assert stamps == sorted(stamps), 'muscle_command stamps went back'
+        assert self.cmds == sorted(self.cmds), 'muscle_command stamps went back'
 
     def teardown(self):
         self.graph.executor.remove_node(self.listener)

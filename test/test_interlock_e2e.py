@@ -29,6 +29,7 @@ import math
 import os
 import time
 
+from conftest import is_safe_command
 from diagnostic_msgs.msg import DiagnosticArray
 from hasel_ssm_interfaces.msg import FeedforwardState, MuscleCommand
 from hasel_ssm_ros import bringup
@@ -65,21 +66,18 @@ def _stamp_ns(m):
     return itf.stamp_to_ns(m.header.stamp.sec, m.header.stamp.nanosec)
 
 
-def _safe(m):
-    return all(v == 0.0 for v in m.voltage_v) and not any(m.clutch_engaged)
-
-
 class _Probe(Node):
     """Watch muscle_command, feedforward, joint_states, /diagnostics; call the services."""
 
     def __init__(self, context):
         super().__init__('interlock_probe', context=context)
         self.cmds, self.ff, self.theta, self.status, self.requests = [], [], [], [], []
-        self.create_subscription(MuscleCommand, itf.TOPIC_MUSCLE_REQUEST,
-                                 lambda m: self.requests.append((_stamp_ns(m), _safe(m))),
-                                 control_qos(100000))
+        self.create_subscription(
+            MuscleCommand, itf.TOPIC_MUSCLE_REQUEST,
+            lambda m: self.requests.append((_stamp_ns(m), is_safe_command(m))),
+            control_qos(100000))
         self.create_subscription(MuscleCommand, itf.TOPIC_MUSCLE_COMMAND,
-                                 lambda m: self.cmds.append((_stamp_ns(m), _safe(m))),
+                                 lambda m: self.cmds.append((_stamp_ns(m), is_safe_command(m))),
                                  control_qos(100000))
         self.create_subscription(FeedforwardState, itf.TOPIC_FEEDFORWARD,
                                  lambda m: self.ff.append((_stamp_ns(m), m.model_type)),

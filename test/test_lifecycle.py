@@ -27,7 +27,7 @@ import gc
 import socket
 import time
 
-from conftest import spin_for, spin_until
+from conftest import is_safe_command, spin_for, spin_until
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from hasel_ssm_interfaces.msg import MuscleCommand
 from hasel_ssm_ros import bringup
@@ -71,10 +71,6 @@ class _Bench(Node):
         stamp = self.last_stamp = self.get_clock().now().to_msg()
         self.js.publish(joint_state(stamp, ['elbow'], [theta]))
         self.req.publish(muscle_command(stamp, self.names, (volts, 0.0, 1, 0), (1.0, 0.0)))
-
-
-def _is_safe(msg):
-    return all(v == 0.0 for v in msg.voltage_v) and not any(msg.clutch_engaged)
 
 
 def _stamp_ns(msg):
@@ -138,7 +134,7 @@ def test_supervisor_transitions_and_the_plant_gets_the_safe_state_unless_active(
     t0 = time.monotonic()
     spin_for(ex, 0.3, bench.sample)
     unconfigured = _since(bench, t0)
-    assert len(unconfigured) >= 5 and all(_is_safe(m) for m in unconfigured)
+    assert len(unconfigured) >= 5 and all(is_safe_command(m) for m in unconfigured)
     assert sup.sup._joint_rx_s is None                     # not subscribed yet
     assert spin_until(ex, lambda: any(s.name.endswith(': safety') for s in bench.diag), 5.0)
     warn = [s for s in bench.diag if s.name.endswith(': safety')]
@@ -149,7 +145,7 @@ def test_supervisor_transitions_and_the_plant_gets_the_safe_state_unless_active(
     n1 = _mark(ex, bench)
     spin_for(ex, 0.3, bench.sample)
     inactive = _after(bench, n1)
-    assert len(inactive) >= 20 and all(_is_safe(m) for m in inactive)
+    assert len(inactive) >= 20 and all(is_safe_command(m) for m in inactive)
     # activate: commands pass
     assert sup.trigger_activate() == SUCCESS and sup.lifecycle_state == 'active'
     assert spin_until(ex, lambda: any(m.voltage_v[0] == 3000.0 for m in _since(bench, t1)),
@@ -171,12 +167,12 @@ def test_supervisor_transitions_and_the_plant_gets_the_safe_state_unless_active(
           f'{1e3 * (bench.cmds[n_before][0] - t_call):.1f} ms after the call, stamped '
           f'{1e-6 * (_stamp_ns(first) - t_d_ns):+.1f} ms from it (bound '
           f'{1e3 * SAFE_BOUND_S:.0f} ms on stamps)')
-    assert _is_safe(first), 'the first command after deactivate is not the safe state'
+    assert is_safe_command(first), 'the first command after deactivate is not the safe state'
     assert last_stamp <= _stamp_ns(first) <= t_d_ns + int(SAFE_BOUND_S * 1e9)
     spin_for(ex, 0.3, bench.sample)
     after = [m for _, m in bench.cmds[n_before:]]
     late = [m for m in after if _stamp_ns(m) > t_d_ns + int(SAFE_BOUND_S * 1e9)]
-    assert len(late) >= 20 and all(_is_safe(m) for m in late)
+    assert len(late) >= 20 and all(is_safe_command(m) for m in late)
     stamps = [_stamp_ns(m) for _, m in bench.cmds]
     assert stamps == sorted(stamps), 'muscle_command stamps went back'
     assert sup.sup.trip_reason is None                     # a deactivate is no fault
@@ -190,7 +186,7 @@ def test_supervisor_transitions_and_the_plant_gets_the_safe_state_unless_active(
     assert sup.lifecycle_state == 'unconfigured'
     n3 = _mark(ex, bench)
     spin_for(ex, 0.2, bench.sample)
-    assert _after(bench, n3) and all(_is_safe(m) for m in _after(bench, n3))
+    assert _after(bench, n3) and all(is_safe_command(m) for m in _after(bench, n3))
     assert sup.trigger_configure() == SUCCESS and sup.trigger_activate() == SUCCESS
     t4 = time.monotonic()
     assert spin_until(ex, lambda: any(m.voltage_v[0] == 3000.0 for m in _since(bench, t4)),
@@ -200,7 +196,7 @@ def test_supervisor_transitions_and_the_plant_gets_the_safe_state_unless_active(
     n_before = _mark(ex, bench)
     assert sup.trigger_shutdown() == SUCCESS and sup.lifecycle_state == 'finalized'
     spin_for(ex, 0.2, bench.sample)
-    assert bench.cmds[n_before:] and all(_is_safe(m) for _, m in bench.cmds[n_before:])
+    assert bench.cmds[n_before:] and all(is_safe_command(m) for _, m in bench.cmds[n_before:])
 
 
 def test_a_trip_latches_through_deactivate_and_activate_and_the_reset_service_leaves_it(ros_nodes):
@@ -219,7 +215,7 @@ def test_a_trip_latches_through_deactivate_and_activate_and_the_reset_service_le
     assert sup.sup.state == 'TRIPPED'                      # a transition does not clear it
     n0 = _mark(ex, bench)
     spin_for(ex, 0.2, bench.sample)
-    assert _after(bench, n0) and all(_is_safe(m) for m in _after(bench, n0))
+    assert _after(bench, n0) and all(is_safe_command(m) for m in _after(bench, n0))
     for _ in range(20):                                    # fresh inputs: the reset works
         spin_for(ex, 0.05, bench.sample)
         res = _call(ex, reset, Trigger.Request())

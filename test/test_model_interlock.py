@@ -16,6 +16,7 @@
 
 import time
 
+from conftest import is_safe_command
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from hasel_ssm_interfaces.msg import FeedforwardState, MuscleCommand
 from hasel_ssm_ros import interfaces as itf
@@ -90,10 +91,6 @@ def _spin(ex, seconds, each=None, until=None):
         ex.spin_once(timeout_sec=0.001)
 
 
-def _safe(m):
-    return all(v == 0.0 for v in m.voltage_v) and not any(m.clutch_engaged)
-
-
 def _values(status):
     return {kv.key: kv.value for kv in status.values}
 
@@ -136,7 +133,7 @@ def test_ff_mode_without_a_model_never_leaves_the_safe_state_and_says_why(rig):
     _spin(ex, 0.2)
     assert sup.sup.state == 'INACTIVE' and sup.interlock.engaged
     answers = [m for m in bench.cmds if _stamp_ns(m) > 0]
-    assert len(answers) > 20 and all(_safe(m) for m in bench.cmds)  # nothing but safe
+    assert len(answers) > 20 and all(is_safe_command(m) for m in bench.cmds)  # nothing but safe
     # it says why: the log line, its /diagnostics status and the ~/reset refusal
     assert any("the feedforward node has no model (model_type ''" in r.msg for r in bench.log)
     status = [s for d in bench.diag for s in d.status if s.name == '/safety_supervisor: safety']
@@ -153,12 +150,12 @@ def test_ff_mode_without_a_model_never_leaves_the_safe_state_and_says_why(rig):
     bench.model_type = 'slow_manifold'
     n_before = len(bench.cmds)
     _spin(ex, 3.0, bench.sample, until=lambda: any(
-        not _safe(m) for m in bench.cmds[n_before:]))
+        not is_safe_command(m) for m in bench.cmds[n_before:]))
     assert sup.sup.state == 'RUNNING' and not sup.interlock.engaged
-    running = [m for m in bench.cmds[n_before:] if not _safe(m)]
+    running = [m for m in bench.cmds[n_before:] if not is_safe_command(m)]
     assert running and running[0].voltage_v[0] > 0.0
     with_model = {s for s, t in bench.sent if t == 'slow_manifold'}
-    assert all(_stamp_ns(m) in with_model for m in bench.cmds if not _safe(m))
+    assert all(_stamp_ns(m) in with_model for m in bench.cmds if not is_safe_command(m))
     assert any('the no-model interlock lets go' in r.msg for r in bench.log)
     last = _last_status(bench)        # the status of the release: no longer INTERLOCK
     assert _values(last)['state'] in ('WAITING', 'RUNNING')
@@ -174,7 +171,7 @@ def test_ff_mode_without_a_model_never_leaves_the_safe_state_and_says_why(rig):
     _spin(ex, 0.3, bench.sample)
     _spin(ex, 0.1)
     after = [m for m in bench.cmds if _stamp_ns(m) > t_clear]
-    assert after and all(_safe(m) for m in after)
+    assert after and all(is_safe_command(m) for m in after)
     assert sup.sup.state == 'INACTIVE'
 
 
@@ -193,7 +190,7 @@ def test_without_an_ff_mode_no_feedforward_is_needed(fresh_domain, mode):
     try:
         _spin(ex, 5.0, until=lambda: bench.count_publishers(itf.TOPIC_MUSCLE_COMMAND) >= 1
               and bench.count_subscribers(itf.TOPIC_MUSCLE_REQUEST) >= 1)
-        _spin(ex, 3.0, bench.sample, until=lambda: any(not _safe(m) for m in bench.cmds))
+        _spin(ex, 3.0, bench.sample, until=lambda: any(not is_safe_command(m) for m in bench.cmds))
         assert sup.sup.state == 'RUNNING' and not sup.interlock.engaged
         assert bench.count_subscribers(itf.TOPIC_FEEDFORWARD) == 0       # not even asked
     finally:
