@@ -15,6 +15,8 @@
     muscles: antagonistic
     output_unit: rad
     sample_period_s: 0.001
+    tau_cool_s: 0.1
+    tau_eng_s: 0.03
     voltage_max_v: 8000.0
     voltage_step_max_v: 20.0
 
@@ -86,8 +88,6 @@ clutch_scheduler:
     lock_memory: false
     mode: ff+fb
     realtime_priority: 0
-    tau_cool_s: 0.1
-    tau_eng_s: 0.03
     tau_ramp_s: 0.05
 
 safety_supervisor:

@@ -52,6 +52,19 @@ T_S_S = 1e-3
 RATE_HZ = 1.0 / T_S_S
 """``1 / T_s`` in Hz: the default ``rate_hz`` of joint_sim, reference and excitation."""
 
+TAU_ENG_S = 0.03
+"""
+Clutch engagement time ``tau_eng`` in s: the clutch scheduler waits it with both voltages at
+zero after engaging a clutch, and the safety supervisor gives no voltage to a side whose clutch
+(as it commands it) has been engaged for less.
+"""
+
+TAU_COOL_S = 0.1
+"""
+Cooldown ``tau_cool`` in s after a side switch's ramp, before the next switch; the supervisor
+refuses an engagement sooner than ``tau_eng + tau_cool`` after the other side's.
+"""
+
 THETA_MIN_RAD = -1.2
 """Lowest admissible joint angle ``theta_min`` in rad (about -69 deg); below it trips."""
 

@@ -150,10 +150,12 @@ def test_ff_mode_without_a_model_never_leaves_the_safe_state_and_says_why(rig):
     bench.model_type = 'slow_manifold'
     n_before = len(bench.cmds)
     _spin(ex, 3.0, bench.sample, until=lambda: any(
-        not is_safe_command(m) for m in bench.cmds[n_before:]))
+        m.voltage_v[0] > 0.0 for m in bench.cmds[n_before:]))
     assert sup.sup.state == 'RUNNING' and not sup.interlock.engaged
     running = [m for m in bench.cmds[n_before:] if not is_safe_command(m)]
-    assert running and running[0].voltage_v[0] > 0.0
+    # the clutch engages first and gets no voltage for tau_eng (issue 24 finding 5), then it does
+    assert running and running[0].voltage_v[0] == 0.0 and running[0].clutch_engaged[0]
+    assert any(m.voltage_v[0] > 0.0 for m in running)
     with_model = {s for s, t in bench.sent if t == 'slow_manifold'}
     assert all(_stamp_ns(m) in with_model for m in bench.cmds if not is_safe_command(m))
     assert any('the no-model interlock lets go' in r.msg for r in bench.log)

@@ -144,11 +144,19 @@ def test_reset_is_refused_without_fresh_inputs_and_works_with_them(rig):
     assert sup.sup.state == 'TRIPPED'
     ok, why = sup.reset()
     assert not ok and 'no fresh joint state' in why
-    # with fresh inputs it works: each try right after the bench's samples reached the node
-    # (one fresh-clone run: a stall of the process between the last sample and the call made
-    # that sample older than the 0.1 s timeout, and the reset was rightly refused)
+    # fresh inputs whose request still asks for voltage (made before the controller saw the
+    # safe state, issue 24 finding 5): refused, naming it
     for _ in range(20):
         _spin(ex, 0.05, bench.sample)
+        ok, why = sup.reset()
+        if 'no fresh' not in why:
+            break
+    assert not ok and 'still ask for voltage' in why, why
+    # with fresh inputs asking 0 V it works: each try right after the bench's samples reached
+    # the node (one fresh-clone run: a stall of the process between the last sample and the
+    # call made that sample older than the 0.1 s timeout, and the reset was rightly refused)
+    for _ in range(20):
+        _spin(ex, 0.05, lambda: bench.sample(volts=0.0))
         ok, why = sup.reset()
         if ok:
             break
@@ -211,8 +219,9 @@ def test_a_reset_right_after_the_first_sane_sample_does_not_jump(ros):
     while bench.cmds[-1][1].voltage_v[0] != 0.0 and time.monotonic() < t_end:
         ex.spin_once(timeout_sec=0.001)                             # the safe state goes out
     assert bench.cmds[-1][1].voltage_v[0] == 0.0
-    bench.js.publish(joint_state(bench.get_clock().now().to_msg(), ['elbow'], [0.1]))
-    while not (sup.sup._theta == 0.1) and time.monotonic() < t_end:  # that sample, no more
+    bench.sample(volts=0.0)             # the controller has seen the safe state: it asks 0 V
+    while not (sup.sup._theta == 0.1 and sup.sup._request_cmd.V_right_V == 0.0) \
+            and time.monotonic() < t_end:                           # that sample, no more
         ex.spin_once(timeout_sec=0.001)
     assert sup.reset()[0]
     n = len(bench.cmds)

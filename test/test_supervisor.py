@@ -26,6 +26,7 @@ import numpy as np
 import pytest
 
 ON = SideCommand(3000.0, 0.0, 1, 0)
+IDLE = SideCommand(0.0, 0.0, 0, 0)       # what the controllers ask once they see the safe state
 
 
 def _running(t=0.0):
@@ -80,7 +81,11 @@ def test_plant_fault_latches_and_reset_needs_fresh_sane_inputs():
     sup.on_joint_state(0.1, 0.5, 0.5)
     assert sup.reset(0.5) == (False, 'no fresh controller request')
     assert sup.on_request(ON, 0.5, 0.5) == SAFE_COMMAND      # still latched
-    assert sup.reset(0.5) == (True, 'reset') and sup.state == RUNNING
+    done, why = sup.reset(0.5)          # the request was made before the controllers saw it
+    assert not done and 'still ask for voltage' in why
+    sup.on_joint_state(0.1, 0.5005, 0.5005)
+    assert sup.on_request(IDLE, 0.5005, 0.5005) == SAFE_COMMAND
+    assert sup.reset(0.5005) == (True, 'reset') and sup.state == RUNNING
     sup.on_joint_state(0.1, 0.501, 0.501)
     out = sup.on_request(ON, 0.501, 0.501)
     assert 0.0 < out.V_right_V <= 1e4 and out.clutch_right == 1
@@ -185,8 +190,10 @@ def test_every_trip_and_reset_make_the_safe_state_the_slew_reference():
     assert sup.tick(t + 0.001) == SAFE_COMMAND and sup.published == SAFE_COMMAND
     assert sup.stage.previous == SAFE_COMMAND
     sup.on_joint_state(0.1, t + 0.002, t + 0.002)
-    assert sup.reset(t + 0.002) == (True, 'reset')           # before any tick or request
-    out = sup.on_request(ON, t + 0.002, t + 0.002)
+    sup.on_request(IDLE, t + 0.002, t + 0.002)               # the controllers saw the trip
+    sup.on_joint_state(0.1, t + 0.003, t + 0.003)
+    assert sup.reset(t + 0.003) == (True, 'reset')           # before any tick or request
+    out = sup.on_request(ON, t + 0.003, t + 0.003)
     assert out == SideCommand(20.0, 0.0, 1, 0)               # from 0 V, not from 100 V
 
 
@@ -240,7 +247,7 @@ def test_a_reset_is_refused_while_the_node_clock_stands_still():
     assert sup.state == TRIPPED and 'node clock stopped' in sup.trip_reason
     assert sup.reset(0.0, 10.061) == (False, 'the node clock is not advancing')
     sup.on_joint_state(0.1, 0.001, 0.001)
-    sup.on_request(ON, 0.001, 0.001)
+    sup.on_request(IDLE, 0.001, 0.001)
     assert sup.reset(0.001, 10.062) == (True, 'reset')       # it moves again
 
 

@@ -23,8 +23,11 @@ moving, freezing and jumping.  The harness publishes what the ``safety_superviso
 would publish.  After every published command it checks, per muscle: 0 <= V <= V_max; no
 rise above dV_max over the previous *published* command; never both clutches; no voltage on
 a released side; once a fault has tripped the supervisor, nothing but the safe state until a
-reset took; and nothing but the safe state answers a sample the supervisor has not taken or
-one that is bad (an answer that came first waits for its sample to be checked).
+reset took; nothing but the safe state answers a sample the supervisor has not taken or
+one that is bad (an answer that came first waits for its sample to be checked); no voltage
+on a clutch engaged (in the published commands) for less than ``tau_eng``, and no engagement
+of a side sooner than ``tau_eng + tau_cool`` after the other side's, whatever the requests
+ask (they switch sides at random, as a second controller would).
 """
 
 import math
@@ -34,7 +37,9 @@ from hasel_ssm_ros.control.supervisor import RUNNING, Supervisor, TRIPPED, Watch
 from hypothesis import settings, strategies as st
 from hypothesis.stateful import initialize, rule, RuleBasedStateMachine
 
-LIMITS = SafetyLimits(V_max_V=8000.0, dV_max_V=20.0)
+LIMITS = SafetyLimits(V_max_V=8000.0, dV_max_V=20.0, tau_eng_s=0.003, tau_cool_s=0.005)
+# (clutch timing of a few ms, so that 60 steps of 1 ms see engagements, waits and switches)
+TOL_S = 1e-6
 WATCHDOG = WatchdogLimits(joint_state_timeout_s=0.05, command_timeout_s=0.05,
                           max_stamp_lead_s=0.05)
 SAFE_REPEAT_S = 0.01            # the node repeats the safe state every 10 ms while it holds
@@ -82,6 +87,13 @@ class Harness:
         self.sup.report_fault(reason, now_s)
         return self._tick(now_s, steady_s)
 
+    def clear(self):
+        self.sup.clear_fault()
+
+    def link_restart(self, now_s, steady_s):
+        self.sup.on_link_restart('LINK_RESTARTED', now_s)
+        return self._tick(now_s, steady_s)
+
 
 class SupervisorMachine(RuleBasedStateMachine):
     """Random interleavings of everything the supervisor receives."""
@@ -95,6 +107,7 @@ class SupervisorMachine(RuleBasedStateMachine):
         self.theta = 0.1
         self.last = SAFE_COMMAND    # the last command published
         self.latched = False        # a trip happened and no reset took since
+        self.engaged_s = [-math.inf, -math.inf]   # stamp of each clutch's last engagement
         self.log = []
 
     def _advance(self, dt):
@@ -188,6 +201,17 @@ class SupervisorMachine(RuleBasedStateMachine):
         self._published(self.h.fault('OVER_VOLTAGE', self.now, self.steady), 'plant fault')
 
     @rule()
+    def plant_clears_its_fault(self):
+        self.h.clear()
+
+    @rule()
+    def link_restarts(self):
+        energised = self.last != SAFE_COMMAND
+        self._published(self.h.link_restart(self.now, self.steady), 'link restart')
+        if energised:
+            assert self.h.sup.state == TRIPPED, 'a link restart under voltage did not trip'
+
+    @rule()
     def reset(self):
         done, why = self.h.reset(self.now, self.steady)
         if done and why == 'reset':
@@ -207,6 +231,7 @@ class SupervisorMachine(RuleBasedStateMachine):
         if self.h.sup.state == TRIPPED:
             self.latched = True
         for out, stamp in outs:
+            self._check_sequence(out, stamp, what)
             self._check(out, what)
             if stamp is not None and out != SAFE_COMMAND:
                 # an energised command answers a sample the supervisor took, and a sane one
@@ -217,6 +242,22 @@ class SupervisorMachine(RuleBasedStateMachine):
                     f'{what}: an answer to a bad sample passed: {self.log[-12:]}'
         if self.h.sup.state != RUNNING:       # the safe state has gone out, at once
             assert self.last == SAFE_COMMAND, f'tripped, not safe yet: {self.log[-12:]}'
+
+    def _check_sequence(self, out, stamp, what):
+        """Rule (g) on the published stream: tau_eng before voltage, tau_cool before a switch."""
+        prev = (self.last.clutch_right, self.last.clutch_left)
+        for i, (on, v) in enumerate(((out[2], out[0]), (out[3], out[1]))):
+            if on and not prev[i]:
+                assert stamp is not None, f'{what}: an engagement with no stamp'
+                wait = LIMITS.tau_eng_s + LIMITS.tau_cool_s
+                assert stamp - self.engaged_s[1 - i] >= wait - TOL_S, \
+                    f'{what}: switched {stamp - self.engaged_s[1 - i]} s after the other side: ' \
+                    f'{self.log[-12:]}'
+                self.engaged_s[i] = stamp
+            if on and v > 0.0:
+                assert stamp - self.engaged_s[i] >= LIMITS.tau_eng_s - TOL_S, \
+                    f'{what}: {v} V on a clutch engaged {stamp - self.engaged_s[i]} s ago: ' \
+                    f'{self.log[-12:]}'
 
     def _check(self, out, what):
         self.log.append(f'{what} -> {tuple(out)}')

@@ -26,7 +26,14 @@ All checks run on the final command delivered to the hardware, in this order:
     not latched);
 (d) a side whose resulting clutch output is 0 gets no voltage;
 (e) the voltage of an engaged side is saturated to ``[V_min, V_max]``;
-(f) each side's voltage moves by at most ``dV_max`` per sample, rising and falling.
+(f) each side's voltage moves by at most ``dV_max`` per sample, rising and falling;
+(g) the clutch sequence, when the limits give ``tau_eng_s`` / ``tau_cool_s`` and the call a time
+    ``t_s`` (the stamp of the joint sample the command answers): a side whose clutch output
+    went from released to engaged less than ``tau_eng`` ago gets no voltage (as (d):
+    immediate), and engaging a side less than ``tau_eng + tau_cool`` after the other side was
+    last engaged releases both clutches for that command (reported, not latched).  A clutch
+    released by anything (a trip included) starts its ``tau_eng`` again when it re-engages,
+    so the muscle never pulls on a clutch that has not closed, whatever the scheduler asks.
 
 De-energising is always allowed: a drop to exactly 0 V forced by (a), (c) or (d) is immediate
 and bypasses the slew limit. A voltage of 0 V *requested* on an engaged side is slew-limited
@@ -69,6 +76,12 @@ class SafetyLimits:
     observable_unit : str
         Unit of the observable and of its two bounds: 'rad' (the joint angle, default) or
         'm' (a single muscle's stroke ``s``); names it in the trip reasons.
+    tau_eng_s : float
+        Clutch engagement time ``tau_eng`` in s, >= 0: no voltage on a side engaged for less
+        (rule (g); 0, the default, turns the check off).
+    tau_cool_s : float
+        Cooldown ``tau_cool`` in s, >= 0: a side may be engaged only ``tau_eng + tau_cool``
+        after the other side's last engagement (rule (g); with ``tau_eng_s`` 0 as well, off).
 
     Raises
     ------
@@ -83,10 +96,13 @@ class SafetyLimits:
     theta_min_rad: float = lim.THETA_MIN_RAD
     theta_max_rad: float = lim.THETA_MAX_RAD
     observable_unit: str = 'rad'
+    tau_eng_s: float = 0.0
+    tau_cool_s: float = 0.0
 
     def __post_init__(self):
         """Validate the fields."""
-        for name in ('V_min_V', 'V_max_V', 'dV_max_V', 'theta_min_rad', 'theta_max_rad'):
+        for name in ('V_min_V', 'V_max_V', 'dV_max_V', 'theta_min_rad', 'theta_max_rad',
+                     'tau_eng_s', 'tau_cool_s'):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, numbers.Real):
                 raise ValueError(f'{name} must be a number, got {value!r}')
@@ -99,12 +115,20 @@ class SafetyLimits:
             raise ValueError(f'V_max_V ({self.V_max_V!r}) must be > V_min_V ({self.V_min_V!r})')
         if not self.dV_max_V > 0:
             raise ValueError(f'dV_max_V must be > 0, got {self.dV_max_V!r}')
+        for name in ('tau_eng_s', 'tau_cool_s'):
+            if getattr(self, name) < 0:
+                raise ValueError(f'{name} must be >= 0, got {getattr(self, name)!r}')
         if self.observable_unit not in OUTPUT_UNITS:
             raise ValueError(f'observable_unit must be one of {list(OUTPUT_UNITS)}, got '
                              f'{self.observable_unit!r}')
         if not self.theta_max_rad > self.theta_min_rad:
             raise ValueError(f'theta_max_rad ({self.theta_max_rad!r}) must be > theta_min_rad '
                              f'({self.theta_min_rad!r})')
+
+    @property
+    def timed(self) -> bool:
+        """Tell whether rule (g), the clutch sequence, is on (``tau_eng`` or ``tau_cool`` > 0)."""
+        return self.tau_eng_s > 0 or self.tau_cool_s > 0
 
     @property
     def observable(self) -> str:
@@ -137,6 +161,9 @@ class SideCommand(NamedTuple):
 
 #: Both sides de-energised, both clutches released.
 SAFE_COMMAND = SideCommand(0.0, 0.0, 0, 0)
+
+TIME_TOLERANCE_S = 1e-6
+"""Rule (g) compares stamps to the microsecond (stamps taken in s as floats from ns)."""
 
 
 class SafetyResult(NamedTuple):
@@ -237,7 +264,7 @@ class SafetyStage:
     """
 
     __slots__ = ('_limits', '_v_lo', '_v_hi', '_dv', '_th_lo', '_th_hi', '_previous',
-                 '_tripped')
+                 '_tripped', '_engaged_s')
 
     def __init__(self, limits: SafetyLimits = None):
         if limits is None:
@@ -252,6 +279,7 @@ class SafetyStage:
         self._th_hi = limits.theta_max_rad
         self._previous = SAFE_COMMAND
         self._tripped: Optional[str] = None
+        self._engaged_s = [-math.inf, -math.inf]    # when each clutch last engaged (rule (g))
 
     @property
     def limits(self) -> SafetyLimits:
@@ -303,7 +331,8 @@ class SafetyStage:
         self._previous = SAFE_COMMAND
         return SafetyResult(SAFE_COMMAND, False, False, self._tripped)
 
-    def apply(self, cmd: SideCommand, theta_rad: float) -> SafetyResult:
+    def apply(self, cmd: SideCommand, theta_rad: float,
+              t_s: Optional[float] = None) -> SafetyResult:
         """
         Turn a requested command into the command applied to the hardware.
 
@@ -313,6 +342,10 @@ class SafetyStage:
             Requested voltages (V) and clutch outputs.
         theta_rad : float
             Measured joint angle in rad (the observable in ``limits.observable_unit``).
+        t_s : float, optional
+            Time of the command in s (the stamp of the joint sample it answers), never going
+            back between calls: turns on rule (g) when the limits have ``tau_eng_s`` or
+            ``tau_cool_s``.  None: no clutch timing.
 
         Returns
         -------
@@ -354,12 +387,45 @@ class SafetyStage:
             cr = cl = 0
             msg = 'both clutches requested, both released'
             fault = msg if fault is None else f'{fault}; {msg}'
-        # (d) no voltage on a released side (immediate); (f) slew, then (e) saturation
         prev = self._previous
+        hot_r, hot_l = cr, cl           # sides that may carry voltage
+        if t_s is not None and (cr or cl) and self._limits.timed:
+            cr, cl, hot_r, hot_l, msg = self._sequence(cr, cl, vr, vl, prev, t_s)
+            if msg is not None:
+                fault = msg if fault is None else f'{fault}; {msg}'
+        # (d) no voltage on a released side (immediate); (f) slew, then (e) saturation
         lo, hi, dv = self._v_lo, self._v_hi, self._dv
-        vr, sat_r, slew_r = _clamp_side(vr, prev[0], lo, hi, dv) if cr else (0.0, False, False)
-        vl, sat_l, slew_l = _clamp_side(vl, prev[1], lo, hi, dv) if cl else (0.0, False, False)
+        vr, sat_r, slew_r = (_clamp_side(vr, prev[0], lo, hi, dv) if hot_r
+                             else (0.0, False, False))
+        vl, sat_l, slew_l = (_clamp_side(vl, prev[1], lo, hi, dv) if hot_l
+                             else (0.0, False, False))
         saturated, slew_limited = sat_r or sat_l, slew_r or slew_l
         out = SideCommand(vr, vl, cr, cl)
         self._previous = out
         return SafetyResult(out, saturated, slew_limited, fault)
+
+    def _sequence(self, cr: int, cl: int, vr: float, vl: float, prev: SideCommand, t_s: float):
+        """
+        Rule (g): return ``(cr, cl, hot_r, hot_l, fault)`` for the clutch outputs ``cr, cl``.
+
+        ``hot_*`` tells whether a side may carry voltage (engaged for ``tau_eng`` at least);
+        the fault names a refused switch, or a voltage asked on a side engaged too recently.
+        """
+        limits, engaged = self._limits, self._engaged_s
+        fault = None
+        for i, (on, was) in enumerate(((cr, prev.clutch_right), (cl, prev.clutch_left))):
+            if on and not was:               # an engagement
+                since_other_s = t_s - engaged[1 - i]
+                wait_s = limits.tau_eng_s + limits.tau_cool_s
+                if since_other_s < wait_s - TIME_TOLERANCE_S:
+                    side = ('right', 'left')[i]
+                    return 0, 0, 0, 0, (
+                        f'{side} clutch engaged {1e3 * since_other_s:.1f} ms after the other '
+                        f'side (< tau_eng + tau_cool = {1e3 * wait_s:.1f} ms): both released')
+                engaged[i] = t_s
+        young = [on and t_s - engaged[i] < limits.tau_eng_s - TIME_TOLERANCE_S
+                 for i, on in enumerate((cr, cl))]
+        if (young[0] and vr != 0.0) or (young[1] and vl != 0.0):
+            fault = (f'voltage asked on a clutch engaged for less than tau_eng = '
+                     f'{1e3 * limits.tau_eng_s:.1f} ms: 0 V')
+        return cr, cl, cr and not young[0], cl and not young[1], fault

@@ -44,7 +44,7 @@ import math
 import numbers
 from typing import NamedTuple
 
-from hasel_ssm_ros.limits import T_S_S
+from hasel_ssm_ros.limits import T_S_S, TAU_COOL_S, TAU_ENG_S
 
 
 class Phase(str, enum.Enum):
@@ -93,9 +93,9 @@ class SchedulerParams:
 
     """
 
-    tau_eng_s: float = 0.03
+    tau_eng_s: float = TAU_ENG_S
     tau_ramp_s: float = 0.05
-    tau_cool_s: float = 0.1
+    tau_cool_s: float = TAU_COOL_S
     T_s_s: float = T_S_S
 
     def __post_init__(self):

@@ -39,7 +39,20 @@ the safe state, so no command rises by more than ``dV_max`` over the previous pu
 * while it holds the safe state, :meth:`tick` hands it out again every ``safe_repeat_s``
   (steady time);
 * leaving the trip needs :meth:`Supervisor.reset` with fresh, sane inputs, a running node
-  clock, and the safe state handed out since the trip;
+  clock, the safe state handed out since the trip, no plant fault reported within the last
+  ``fault_hold_s`` that was not cleared since (:meth:`Supervisor.clear_fault`: the plant said
+  all its faults are gone), and a request that asks no voltage (the controllers have seen the
+  safe state: a request made before the trip never passes after the reset);
+* with clutch timing in its :class:`~hasel_ssm_ros.control.safety.SafetyLimits`
+  (``tau_eng_s``, ``tau_cool_s``), each request is clamped by rule (g) of the safety stage on
+  its stamp: no voltage on a clutch engaged for less than ``tau_eng`` (after a trip, a hold or
+  a reset the clutches are released, so the joint waits the whole ``tau_eng`` again), and no
+  engagement of a side sooner than ``tau_eng + tau_cool`` after the other side's (both
+  released instead); each such clamp is counted in :attr:`Supervisor.enforced`;
+* :meth:`Supervisor.on_link_restart`: the plant's link restarted (the hardware bridge was
+  activated again, the device restarted) and the plant drives the safe state whatever was
+  published last: it trips unless the last command handed out is the safe state already, so
+  the slew restarts from 0 V behind a reset;
 * :meth:`Supervisor.hold` (the node's lifecycle: unconfigured or inactive) makes it output
   the safe state as a trip does, with the watchdogs paused (the inputs may stop while it is
   inactive), until :meth:`Supervisor.release`, after which it waits (safe state) for a fresh
@@ -112,6 +125,10 @@ class WatchdogLimits:
         frozen or dead ``/clock`` under ``use_sim_time``).
     safe_repeat_s : float
         Steady time in s between two repeats of the safe state while it holds.
+    fault_hold_s : float
+        A reported plant fault counts as still there for this long in s (node clock) unless
+        the plant clears it; a reset is refused meanwhile.  The plants repeat a lasting fault
+        every 100 ms, so it must exceed that.
 
     """
 
@@ -124,12 +141,13 @@ class WatchdogLimits:
     flood_margin: int = 15
     clock_timeout_s: float = 0.05
     safe_repeat_s: float = 0.01
+    fault_hold_s: float = 0.25
 
     def __post_init__(self):
         """Refuse non-positive or non-finite limits, naming the field."""
         for name in ('joint_state_timeout_s', 'command_timeout_s', 'max_stamp_lead_s',
                      'max_angle_step_rad', 'max_speed_rad_per_s', 'flood_window_s',
-                     'clock_timeout_s', 'safe_repeat_s'):
+                     'clock_timeout_s', 'safe_repeat_s', 'fault_hold_s'):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
                 raise ValueError(f'{name} must be a finite number > 0, got {value!r}')
@@ -158,6 +176,7 @@ class Supervisor:
         self.watchdog = watchdog
         self.stage = SafetyStage(limits)
         self.ignored: Dict[str, int] = {}
+        self.enforced: Dict[str, int] = {}   # requests clamped by the clutch sequence
         self.trip_reason: Optional[str] = None
         self.trip_time_s: Optional[float] = None
         self._theta: Optional[float] = None
@@ -165,6 +184,8 @@ class Supervisor:
         self._joint_stamp_s = -math.inf
         self._request_rx_s: Optional[float] = None
         self._request_stamp_s = -math.inf
+        self._request_cmd: Optional[SideCommand] = None   # the newest request taken
+        self._fault: Optional[Tuple[str, float]] = None   # (plant fault, node s last reported)
         self._joint_arrivals = deque()       # arrival times (s) within the flood window
         self._request_arrivals = deque()
         self._duplicates = deque()           # arrival times of second answers to a sample
@@ -335,6 +356,7 @@ class Supervisor:
             return None
         self._request_stamp_s = stamp_s
         self._request_rx_s = now_s
+        self._request_cmd = cmd
         if self.hold_reason is None:
             self._check_watchdogs(now_s)
         if self.state != RUNNING:
@@ -345,14 +367,18 @@ class Supervisor:
                 self._held.popleft()
                 self._ignore('request whose joint sample never came')
             return None
-        return self._apply(cmd, now_s)
+        return self._apply(cmd, stamp_s, now_s)
 
-    def _apply(self, cmd: SideCommand, now_s: float) -> SideCommand:
+    def _apply(self, cmd: SideCommand, stamp_s: float, now_s: float) -> SideCommand:
         """Clamp and slew a request of a checked sample; hand it out (a stage trip latches)."""
-        applied = self.stage.apply(cmd, self._theta).command
+        result = self.stage.apply(cmd, self._theta, stamp_s)
         if self.stage.tripped is not None:
             self.trip(self.stage.tripped, now_s)
-        return self._out(applied)
+        elif result.fault is not None and 'tau_' in result.fault:
+            key = ('switch before tau_eng + tau_cool' if 'released' in result.fault
+                   else 'voltage before tau_eng')
+            self.enforced[key] = self.enforced.get(key, 0) + 1
+        return self._out(result.command)
 
     def pass_held(self, now_s: float) -> List[Tuple[SideCommand, float, Any]]:
         """
@@ -382,7 +408,7 @@ class Supervisor:
             if stamp_s < now_s - self.watchdog.command_timeout_s:
                 self._ignore('request stamped too far in the past')
                 continue
-            out.append((self._apply(cmd, now_s), stamp_s, tag))
+            out.append((self._apply(cmd, stamp_s, now_s), stamp_s, tag))
         if self.state != RUNNING:
             self._held.clear()
         return out
@@ -410,7 +436,34 @@ class Supervisor:
             Time in s.
 
         """
+        self._fault = (reason, now_s)
         self.trip(f'plant fault: {reason}', now_s)
+
+    def clear_fault(self):
+        """Take the plant's all clear: a reset need not wait ``fault_hold_s`` any more."""
+        self._fault = None
+
+    def on_link_restart(self, reason: str, now_s: float) -> bool:
+        """
+        Take a restart of the plant's link (the plant is at the safe state); True if it trips.
+
+        It trips (call :meth:`tick` next) unless the last command handed out is the safe state:
+        the plant no longer drives what was published, so the slew must restart from 0 V, and
+        only a reset (with the request at 0 V) lets commands pass again.
+
+        Parameters
+        ----------
+        reason : str
+            What the plant said.
+        now_s : float
+            Time in s.
+
+        """
+        if self._published is None or self._published == SAFE_COMMAND:
+            return False
+        self.trip(f'plant fault: {reason} (the plant is at the safe state, not at the last '
+                  'command)', now_s)
+        return True
 
     def _check_watchdogs(self, now_s: float):
         w = self.watchdog
@@ -535,6 +588,14 @@ class Supervisor:
                 self.limits.theta_min_rad <= theta <= self.limits.theta_max_rad):
             return False, (f'{self.limits.observable} {theta!r} '
                            f'{self.limits.observable_unit} is not sane')
+        if self._fault is not None and 0.0 <= now_s - self._fault[1] < w.fault_hold_s:
+            return False, (f'the plant fault {self._fault[0]!r} is still reported (last '
+                           f'{1e3 * (now_s - self._fault[1]):.0f} ms ago)')
+        req = self._request_cmd
+        if req is not None and not (req.V_right_V == 0.0 and req.V_left_V == 0.0):
+            return False, (f'the controllers still ask for voltage ({req.V_right_V!r} V right, '
+                           f'{req.V_left_V!r} V left): reset once their request is 0 V (they '
+                           'have seen the safe state)')
         self.trip_reason = None
         self.trip_time_s = None
         self.stage.reset()

@@ -68,7 +68,8 @@ class ClutchSchedulerNode(Node):
         """Declare the parameters and subscribe for the mode."""
         super().__init__('clutch_scheduler', **kwargs)
         declare_realtime(self)   # realtime_priority, lock_memory
-        shared = declare_shared_limits(self, 'joint_name', 'sample_period_s')
+        shared = declare_shared_limits(self, 'joint_name', 'sample_period_s', 'tau_eng_s',
+                                       'tau_cool_s')
         self.muscles, self.output_unit = declare_layout(self)
         self.joint_name = shared['joint_name']
         self.mode = declare(self, 'mode', DEFAULT_CONTROLLER_MODE,
@@ -77,12 +78,10 @@ class ClutchSchedulerNode(Node):
             raise ValueError(f'parameter mode must be one of {MODES}, got {self.mode!r}')
         T_s = shared['sample_period_s']
         params = SchedulerParams(
-            tau_eng_s=declare(self, 'tau_eng_s', 0.03, 'engagement wait tau_eng in s', 0.0,
-                              10.0, read_only=True),
+            tau_eng_s=shared['tau_eng_s'],
             tau_ramp_s=declare(self, 'tau_ramp_s', 0.05, 'voltage ramp tau_ramp in s', 0.0,
                                10.0, read_only=True),
-            tau_cool_s=declare(self, 'tau_cool_s', 0.1, 'cooldown tau_cool in s', 0.0, 100.0,
-                               read_only=True),
+            tau_cool_s=shared['tau_cool_s'],
             T_s_s=T_s)
         eps_V = declare(self, 'dead_zone_v', 300.0, 'dead zone eps in V on |V_ff| (or |u| in '
                         'open_loop): below it no side is requested', 0.0, 1e5,

@@ -213,7 +213,9 @@ class JointSim(Node):
             self._report(fault)
             return
         self._since_command = 0
-        self._fault_sent_ns = None
+        if self._fault_sent_ns is not None:      # all clear: the supervisor's reset need not wait
+            self._fault_sent_ns = None
+            self._publish_fault(())
         self._command = (cmd.V_right_V, cmd.V_left_V, cmd.clutch_right, cmd.clutch_left)
         self.n_commands += 1
 
@@ -222,11 +224,15 @@ class JointSim(Node):
         if self._fault_sent_ns is not None and 0 <= now_ns - self._fault_sent_ns < 100_000_000:
             return
         self._fault_sent_ns = now_ns
-        msg = PlantFault(**itf.encode_plant_fault([fault]))
-        msg.header.stamp = self.get_clock().now().to_msg()
-        self.fault_pub.publish(msg)
+        self._publish_fault([fault])
         self.get_logger().error(f'command refused, safe state: {fault}',
                                 throttle_duration_sec=2.0)
+
+    def _publish_fault(self, faults):
+        """Publish ``plant_fault`` with ``faults`` (empty: the faults reported are gone)."""
+        msg = PlantFault(**itf.encode_plant_fault(faults))
+        msg.header.stamp = self.get_clock().now().to_msg()
+        self.fault_pub.publish(msg)
 
     @property
     def sim_time_s(self) -> float:

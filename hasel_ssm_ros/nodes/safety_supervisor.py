@@ -32,17 +32,30 @@ the last command published:
   that stands still for ``clock_timeout_s`` of steady time or goes back (a frozen or dead
   ``/clock``), a non-finite value, an angle outside the bounds, an angle jump no joint makes
   (``max_angle_step_rad``, ``max_speed_rad_per_s``), a request flood (``flood_window_s``,
-  ``flood_margin``), a second publisher on ``muscle_command`` (the graph is checked every
-  ``graph_check_period_s``) or a non-empty ``plant_fault`` (``PlantFault`` from the
-  ``hardware_bridge`` or ``joint_sim``) **trips** it: the safe state goes out at once (in the
-  callback that saw the fault, or on the next tick for a timeout) and is repeated every
+  ``flood_margin``), a second publisher on ``muscle_command`` or on ``muscle_request`` (the
+  graph is checked every ``graph_check_period_s``: one controller answers each sample) or a
+  non-empty ``plant_fault`` (``PlantFault`` from the ``hardware_bridge`` or ``joint_sim``;
+  ``LINK_RESTARTED`` or ``BRIDGE_INACTIVE`` alone, the device at the safe state whatever
+  was published, trips only if the last command was not the safe state) **trips** it: the
+  safe state goes out at once (in the callback that saw the fault, or on the next tick for
+  a timeout) and is repeated every
   10 ms, the cause is logged and reported on ``/diagnostics``
   (``diagnostic_msgs/DiagnosticArray``, level ERROR, message = the cause), and it latches;
 * the watchdog tick (every ``tick_period_s``) runs on the steady clock, so it goes on when
   ``/clock`` stops; ``use_sim_time`` is fixed at start-up;
+* the clutch sequence, whatever the scheduler asks (rule (g) of the safety stage, on the
+  requests' stamps, with the shared ``tau_eng_s`` and ``tau_cool_s``; antagonistic joint
+  only): no voltage on a clutch engaged for less than ``tau_eng`` (after a trip, a hold or
+  a reset the clutches were released, so the joint waits the whole ``tau_eng`` again), and
+  an engagement sooner than ``tau_eng + tau_cool`` after the other side's releases both;
+  the clamps are counted on ``/diagnostics``;
 * the ``~/reset`` service (``std_srvs/Trigger``) leaves the trip if the inputs are fresh and
-  sane, the node clock runs and the safe state went out (``success`` true, ``message`` what
-  was done); otherwise ``success`` is false and ``message`` the reason;
+  sane, the node clock runs, the safe state went out, no second publisher is on
+  ``muscle_command`` or ``muscle_request``, no ``plant_fault`` came within ``fault_hold_s``
+  unless an empty ``plant_fault`` (the plant's all clear) followed it, and the controllers'
+  request asks no voltage (they have seen the safe state) (``success`` true, ``message``
+  what was done); otherwise ``success`` is false and ``message`` the reason, naming the
+  condition that persists;
 * it is a managed node (:class:`~hasel_ssm_ros.nodes.lifecycle.ManagedNode`): *configure*
   subscribes its inputs, *activate* lets commands pass (after a fresh joint state and request,
   as at start), *deactivate* sends the safe state at once (in the transition) and holds it,
@@ -96,6 +109,11 @@ from hasel_ssm_ros.nodes.shared_limits import (declare_layout, declare_shared_li
 from rclpy.clock import Clock, ClockType
 from std_srvs.srv import Trigger
 
+SAFE_STATE_FAULTS = ('LINK_RESTARTED', 'BRIDGE_INACTIVE')
+"""``plant_fault`` names, each alone, of a plant that drives the safe state whatever was
+published (the hardware bridge inactive, or energised commands before a safe one since it
+went safe): a trip only if the supervisor's last command was not the safe state."""
+
 S_MIN_M = -0.002
 """
 Default lowest stroke ``s_min`` in m (``output_unit: m``): 2 mm below the unpowered rest
@@ -130,7 +148,7 @@ class SafetySupervisor(ManagedNode):
         super().__init__('safety_supervisor', **kwargs)
         declare_realtime(self)   # realtime_priority, lock_memory
         shared = declare_shared_limits(self, 'joint_name', 'voltage_max_v',
-                                       'voltage_step_max_v')
+                                       'voltage_step_max_v', 'tau_eng_s', 'tau_cool_s')
         self.muscles, self.output_unit = declare_layout(self)
         self.joint_name = shared['joint_name']
         v_min = declare(self, 'voltage_min_v', lim.V_MIN_V, 'lowest muscle voltage V_min in V',
@@ -158,9 +176,14 @@ class SafetySupervisor(ManagedNode):
             declare(self, 'max_speed_m_per_s', MAX_SPEED_M_PER_S, 'fastest stroke motion in m/s '
                     "(the jump check; output_unit 'm' only)", 1e-4, 100.0, read_only=True))
         s_min, s_max, max_step, max_speed = bounds_m if self.output_unit == 'm' else bounds
+        # the clutch sequence (rule (g) of the safety stage) on the antagonistic joint only: a
+        # single muscle has no clutch
+        timed = self.muscles == itf.ANTAGONISTIC
         limits = SafetyLimits(V_min_V=v_min, V_max_V=shared['voltage_max_v'],
                               dV_max_V=shared['voltage_step_max_v'], theta_min_rad=s_min,
-                              theta_max_rad=s_max, observable_unit=self.output_unit)
+                              theta_max_rad=s_max, observable_unit=self.output_unit,
+                              tau_eng_s=shared['tau_eng_s'] if timed else 0.0,
+                              tau_cool_s=shared['tau_cool_s'] if timed else 0.0)
         watchdog = WatchdogLimits(
             joint_state_timeout_s=declare(
                 self, 'joint_state_timeout_s', 0.05, 'trip when no joint state came for this '
@@ -181,12 +204,17 @@ class SafetySupervisor(ManagedNode):
             clock_timeout_s=declare(
                 self, 'clock_timeout_s', 0.05, 'trip when the node clock stands still for '
                 'this long in s of steady time (a frozen or dead /clock)', 1e-3, 10.0,
+                read_only=True),
+            fault_hold_s=declare(
+                self, 'fault_hold_s', 0.25, 'a plant_fault counts as lasting for this long in '
+                's (node clock) unless an empty plant_fault clears it: ~/reset is refused '
+                'meanwhile (the plants repeat a lasting fault every 100 ms)', 0.11, 10.0,
                 read_only=True))
         tick = declare(self, 'tick_period_s', 0.001, 'watchdog period in s (steady clock)',
                        1e-4, 1.0, read_only=True)
         graph = declare(self, 'graph_check_period_s', 0.01, 'period in s of the check for a '
-                        'second publisher on muscle_command (steady clock)', 1e-3, 10.0,
-                        read_only=True)
+                        'second publisher on muscle_command or muscle_request (steady clock)',
+                        1e-3, 10.0, read_only=True)
         peer = declare(self, 'limits_peer', 'pi_feedback', 'node (name in this namespace, or '
                        '/ns/name) whose shared limits voltage_max_v, voltage_step_max_v, '
                        'joint_name must equal these (its anti-windup assumes them): a '
@@ -215,6 +243,7 @@ class SafetySupervisor(ManagedNode):
         self._subscriptions_made = []
         self.create_service(Trigger, '~/reset', self._on_reset_service)
         self._command_topic = self.resolve_topic_name(itf.TOPIC_MUSCLE_COMMAND)
+        self._request_topic = self.resolve_topic_name(itf.TOPIC_MUSCLE_REQUEST)
         self.watchdog = self.create_timer(tick, self._on_tick, clock=self._steady)
         self.create_timer(graph, self._check_graph, clock=self._steady)
         self.create_timer(1.0, self._publish_diagnostics, clock=self._steady)
@@ -332,6 +361,12 @@ class SafetySupervisor(ManagedNode):
             return False, f'cannot reset: {self.interlock.reason}'
         if self.sup.trip_reason is None:
             return True, f'not tripped: nothing to reset (state {self.sup.state})'
+        second = self._second_publisher()
+        if second is not None:
+            self.get_logger().warning(f'reset refused: {second}', throttle_duration_sec=1.0)
+            return False, f'cannot reset: {second}'
+        if self.sup.trip_reason is None:
+            return True, f'not tripped: nothing to reset (state {self.sup.state})'
         done, why = self.sup.reset(self._now(), self._steady_s())
         if not done:
             self.get_logger().warning(f'reset refused: {why}', throttle_duration_sec=1.0)
@@ -396,15 +431,33 @@ class SafetySupervisor(ManagedNode):
         self._publish(stamp, applied, gains)
 
     def _on_plant_fault(self, faults, stamp):
-        if faults:
+        if not faults:                       # the plant says all its faults are gone
+            self.sup.clear_fault()
+        elif faults in SAFE_STATE_FAULTS:    # the plant is at the safe state, not at ours
+            if not self.sup.on_link_restart(faults, self._now()):
+                self.get_logger().info('plant link restarted while the safe state was out: '
+                                       'the slew starts from 0 V anyway')
+            self._on_tick()
+        else:
             self.sup.report_fault(faults, self._now())
             self._on_tick()
 
+    def _second_publisher(self):
+        """Return the trip reason for a second publisher on muscle_command or muscle_request."""
+        for topic, name, rule in (
+                (self._command_topic, 'muscle_command', 'only the safety supervisor may '
+                 'command the plant'),
+                (self._request_topic, 'muscle_request', 'one controller (the clutch scheduler) '
+                 'answers each joint sample')):
+            if self.count_publishers(topic) > 1:
+                return (f'second publisher on {name} ({", ".join(publishers_of(self, topic))}): '
+                        f'{rule}')
+        return None
+
     def _check_graph(self):
-        if self.count_publishers(self._command_topic) > 1:
-            others = publishers_of(self, self._command_topic)
-            self.sup.trip(f'second publisher on muscle_command ({", ".join(others)}): only the '
-                          'safety supervisor may command the plant', self._now())
+        reason = self._second_publisher()
+        if reason is not None:
+            self.sup.trip(reason, self._now())
             self._on_tick()
 
     def _on_tick(self):
@@ -432,7 +485,8 @@ class SafetySupervisor(ManagedNode):
         self.diag.publish(level, message, (
             ('state', state), ('interlock', self.interlock.reason or (
                 'released' if self.interlock.mode in FF_MODES else 'off')),
-            *self.sup.ignored.items(), ('rejected', self.reject.total)))
+            *self.sup.ignored.items(), *self.sup.enforced.items(),
+            ('rejected', self.reject.total)))
 
     def _publish(self, stamp, cmd, gains):
         self.pub.publish(muscle_command(stamp, self._names, cmd, gains))

@@ -16,8 +16,8 @@
 The parameters every node of one joint's graph shares, declared once, and their agreement.
 
 :data:`SHARED` is the one description of each shared parameter (``joint_name``,
-``voltage_max_v``, ``voltage_step_max_v``, ``sample_period_s``, the layout ``muscles`` and
-``output_unit``; defaults from
+``voltage_max_v``, ``voltage_step_max_v``, ``sample_period_s``, the clutch timing
+``tau_eng_s`` and ``tau_cool_s``, the layout ``muscles`` and ``output_unit``; defaults from
 :mod:`hasel_ssm_ros.limits` and :mod:`hasel_ssm_ros.interfaces`): every node that uses one
 declares it with :func:`declare_shared_limits`, read-only, and ``config/nodes.yaml`` sets them
 in its ``/**:`` section, which every node under any namespace reads.
@@ -42,7 +42,7 @@ from hasel_ssm_ros import interfaces as itf
 from hasel_ssm_ros import limits as lim
 from hasel_ssm_ros.nodes.common import declare
 from rcl_interfaces.msg import ParameterType
-from rcl_interfaces.srv import GetParameters
+from rcl_interfaces.srv import GetParameters, ListParameters
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.parameter import parameter_value_to_python
@@ -62,6 +62,13 @@ SHARED: Dict[str, tuple] = {
     'muscles': (itf.ANTAGONISTIC, "layout: 'antagonistic' (two muscles and clutches on a "
                 "joint) or 'single' (one muscle on a load, no clutch; interfaces.MUSCLES)",
                 None, None),
+    'tau_eng_s': (lim.TAU_ENG_S, 'clutch engagement wait tau_eng in s: the clutch scheduler '
+                  'waits it with both voltages zero after engaging a clutch, the safety '
+                  'supervisor gives no voltage to a clutch engaged for less', 0.0, 10.0),
+    'tau_cool_s': (lim.TAU_COOL_S, 'cooldown tau_cool in s after a side switch: the clutch '
+                   'scheduler starts no switch sooner, the safety supervisor refuses an '
+                   "engagement sooner than tau_eng + tau_cool after the other side's", 0.0,
+                   100.0),
     'output_unit': ('rad', "unit of the observable s: 'rad' (a joint angle) or 'm' (a "
                     "muscle's stroke; muscles: single only); the model must carry the same",
                     None, None),
@@ -164,11 +171,13 @@ class PeerLimitsCheck:
     Compare this node's shared parameters with a peer node's (GetParameters, asynchronous).
 
     Every ``period_s`` (steady clock) it looks whether the peer's ``get_parameters`` service
-    is there; each time it appears it asks for the shared parameters this node declares and
-    compares the answer (parameters the peer does not declare are skipped).  ``on_result``
-    gets ``None`` when they agree and one line naming both values of each difference when
-    they do not.  A peer absent ``wait_s`` after start is reported once at WARN; a peer that
-    comes later is still checked.
+    is there; each time it appears it asks which of the shared parameters this node declares
+    the peer declares too (``list_parameters``: rclpy answers a ``get_parameters`` that names
+    one undeclared parameter with no values at all, which would pass for agreement), then
+    for their values, and compares them (parameters the peer does not declare are skipped).
+    ``on_result`` gets ``None`` when they agree and one line naming both values of each
+    difference when they do not.  A peer absent ``wait_s`` after start is reported once at
+    WARN; a peer that comes later is still checked.
 
     Parameters
     ----------
@@ -194,6 +203,8 @@ class PeerLimitsCheck:
         self._mine = shared_of(node)
         self._on_result = on_result
         self._client = node.create_client(GetParameters, f'{self.peer}/get_parameters')
+        self._lister = node.create_client(ListParameters, f'{self.peer}/list_parameters')
+        self._asked = []
         self._future = None
         self._was_ready = False
         self._warned = False
@@ -208,9 +219,8 @@ class PeerLimitsCheck:
     def _poll(self):
         ready = self._client.service_is_ready()
         if ready and not self._was_ready and self._future is None:
-            self._future = self._client.call_async(
-                GetParameters.Request(names=list(self._mine)))
-            self._future.add_done_callback(self._on_answer)
+            self._future = self._lister.call_async(ListParameters.Request())
+            self._future.add_done_callback(self._on_list)
         elif not ready and not self._warned and self.answers == 0 \
                 and time.monotonic() >= self._t_end:
             self._warned = True
@@ -219,16 +229,36 @@ class PeerLimitsCheck:
                 f'{", ".join(self._mine)} with it is not checked; going on')
         self._was_ready = ready
 
-    def _on_answer(self, future):
-        self._future = None
+    def _result(self, future):
+        """Return the service answer, or None after a WARN (asked again on the next poll)."""
         try:
-            values = future.result().values
+            return future.result()
         except Exception as exc:   # noqa: B902 - a failed call must not kill the node
             self._node.get_logger().warning(f'asking {self.peer} for its limits failed: '
                                             f'{type(exc).__name__}: {exc}')
-            self._was_ready = False            # ask again on the next poll
+            self._future = None
+            self._was_ready = False
+            return None
+
+    def _on_list(self, future):
+        answer = self._result(future)
+        if answer is None:
             return
-        theirs = {name: parameter_value_to_python(v) for name, v in zip(self._mine, values)
+        declared = set(answer.result.names)
+        self._asked = [name for name in self._mine if name in declared]
+        self._future = self._client.call_async(GetParameters.Request(names=self._asked))
+        self._future.add_done_callback(self._on_answer)
+
+    def _on_answer(self, future):
+        answer = self._result(future)
+        if answer is None:
+            return
+        self._future = None
+        values = answer.values
+        if len(values) != len(self._asked):      # undeclared since the list: ask again
+            self._was_ready = False
+            return
+        theirs = {name: parameter_value_to_python(v) for name, v in zip(self._asked, values)
                   if v.type != ParameterType.PARAMETER_NOT_SET}
         name = self._node.get_fully_qualified_name()
         diffs = lim.disagreements(self._mine, theirs, name, self.peer)
