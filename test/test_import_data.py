@@ -14,13 +14,18 @@
 
 """Issue 11, finding 1: a lab's text / CSV measurements imported as a bag the trainer reads."""
 
+import contextlib
+import io
 import json
 import math
 import os
 from pathlib import Path
+import re
 import subprocess
 import sys
 import tempfile
+import threading
+import tracemalloc
 
 from hasel_ssm_ros import training
 from hasel_ssm_ros.interfaces import JOINT_STATE_TYPE, MUSCLE_COMMAND_TYPE
@@ -519,3 +524,386 @@ def test_an_imported_single_muscle_bag_gives_back_the_files_voltage_and_stroke(t
     np.testing.assert_array_equal(s_m, table.y)
     np.testing.assert_array_equal(s_m, np.array(ROUND_TRIP_STROKE_MM) * 1e-3)
     np.testing.assert_allclose(t_s, np.arange(len(ROUND_TRIP_VOLTS)) * 0.01, rtol=0, atol=1e-12)
+
+
+# ---------------------------------------------------------------------------- issue 24, 11
+# import_data streams (its memory does not grow with the file), every failure is one line
+# with status 2, and a data row is never taken for a header (a decimal-comma file).
+def _numeric_csv(path, n, seed=1):
+    """Write ``n`` rows of ``time,voltage,stroke`` (a header, then 1 kHz samples)."""
+    rng = np.random.default_rng(seed)
+    with open(path, 'w') as f:
+        f.write('time,voltage,stroke\n')
+        for k, (u, s) in enumerate(zip(rng.uniform(-8000, 8000, n), rng.uniform(0, 3, n))):
+            f.write(f'{k * 0.001!r},{float(u)!r},{float(s)!r}\n')
+    return path
+
+
+def _run(argv):
+    """Run import_data in process; return ``(status, stdout, stderr)`` (SystemExit caught)."""
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        try:
+            status = main(argv)
+        except SystemExit as exc:
+            status = exc.code
+    return status, out.getvalue(), err.getvalue()
+
+
+def _refused_in_one_line(status, out, err, *words):
+    assert status == 2, (status, out, err)
+    assert out == '' and len(err.splitlines()) == 1 and err.endswith('\n'), err
+    assert err.startswith('import_data: ') and 'Traceback' not in err, err
+    for word in words:
+        assert word in err, (word, err)
+
+
+NAMED = ['--time-column', 'time', '--input-column', 'voltage', '--output-column', 'stroke']
+
+MEMORY_ROWS = 3000
+"""The small file's rows (the big one has 4x): both beyond one mcap chunk (1 MiB) of bag."""
+MEMORY_GROWTH_BYTES = 512 * 1024
+"""Allowed peak growth from N to 4N rows (f1df29d: +4.7 MiB; streaming: +0.04 MiB)."""
+MEMORY_PEAK_BYTES = 4 * 1024 * 1024
+"""Generous bound of the traced peak at 4N rows (f1df29d: 6.6 MiB; streaming: 0.9 MiB)."""
+
+
+@pytest.mark.parametrize('storage', ['mcap', 'sqlite3'])
+def test_import_data_memory_does_not_grow_with_the_file(tmp_path, storage):
+    # Python's traced peak (numpy's buffers included) while importing N and 4N rows: the
+    # text, the cells and the samples are never held whole, so the peak is the writer's
+    # buffers and one row, whatever the file's length (no timing involved)
+    small = _numeric_csv(tmp_path / 'small.csv', MEMORY_ROWS)
+    big = _numeric_csv(tmp_path / 'big.csv', 4 * MEMORY_ROWS, seed=2)
+    warm = _numeric_csv(tmp_path / 'warm.csv', 50)
+    assert _run([str(warm), *NAMED, '--storage', storage,
+                 '--out', str(tmp_path / 'warm_bag')])[0] == 0   # imports, type caches
+    peaks = {}
+    for name, path in (('small', small), ('big', big)):
+        tracemalloc.start()
+        try:
+            status, out, err = _run([str(path), *NAMED, '--storage', storage,
+                                     '--out', str(tmp_path / f'{name}_bag')])
+            peaks[name] = tracemalloc.get_traced_memory()[1]
+        finally:
+            tracemalloc.stop()
+        assert status == 0, err
+    growth = peaks['big'] - peaks['small']
+    assert growth < MEMORY_GROWTH_BYTES and peaks['big'] < MEMORY_PEAK_BYTES, \
+        f'peak {peaks["small"] / 2**20:.2f} MiB at {MEMORY_ROWS} rows, ' \
+        f'{peaks["big"] / 2**20:.2f} MiB at {4 * MEMORY_ROWS} rows ({storage})'
+    js = bags.read_joint_states(tmp_path / 'big_bag', 'joint_states')
+    assert js.stamp_ns.size == 4 * MEMORY_ROWS         # and it wrote the whole file
+    np.testing.assert_array_equal(
+        js.position[:, 0], read_table(big, 'voltage', 'stroke', time_column='time').y)
+
+
+@pytest.mark.parametrize('phase', ['reading', 'writing'])
+def test_out_of_memory_is_one_line_with_status_2_and_leaves_no_bag(tmp_path, monkeypatch,
+                                                                   phase):
+    path = _numeric_csv(tmp_path / 'run.csv', 200)
+    calls = []
+    target = {'reading': '_split', 'writing': 'joint_state'}[phase]
+    real = getattr(text, target)
+
+    def failing(*args, **kwargs):
+        calls.append(1)
+        if len(calls) == 120:
+            raise MemoryError()
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(text, target, failing)
+    status, out, err = _run([str(path), *NAMED, '--out', str(tmp_path / 'bag')])
+    _refused_in_one_line(status, out, err, 'run.csv', 'out of memory', 'no bag written')
+    assert len(calls) == 120 and not (tmp_path / 'bag').exists()
+
+
+def test_an_unexpected_error_or_an_interrupt_is_one_line_and_leaves_no_bag(tmp_path,
+                                                                           monkeypatch):
+    path = _numeric_csv(tmp_path / 'run.csv', 50)
+    for exc, status_expected, word in ((RuntimeError('boom'), 2, 'unexpected RuntimeError'),
+                                       (OSError(5, 'Input/output error'), 2,
+                                        'Input/output error'),
+                                       (KeyboardInterrupt(), 130, 'interrupted')):
+        calls = []
+
+        def failing(*args, exc=exc, **kwargs):
+            calls.append(1)
+            if len(calls) == 20:
+                raise exc
+            return bags.muscle_command(*args, **kwargs)
+
+        monkeypatch.setattr(text, 'muscle_command', failing)
+        status, out, err = _run([str(path), *NAMED, '--out', str(tmp_path / 'bag')])
+        assert status == status_expected, (exc, err)
+        assert out == '' and len(err.splitlines()) == 1 and word in err, err
+        assert not (tmp_path / 'bag').exists()
+
+
+def test_files_that_are_not_tables_are_refused_in_one_line(tmp_path):
+    (tmp_path / 'plain').write_text('1 2\n3 4\n')
+    png = b'\x89PNG\r\n\x1a\n\x00\x00\x00\rIHDR' + bytes(range(256))
+    cases = {
+        'a directory': (tmp_path, ['Is a directory']),
+        'a path through a file': (tmp_path / 'plain' / 'x.csv', ['cannot read',
+                                                                 'Not a directory']),
+        'a missing file': (tmp_path / 'missing.csv', ['No such file']),
+        'a binary file': (_write(tmp_path, 'img.png', png, mode='wb'),
+                          ['img.png, line 1: not UTF-8 text (byte 0x89)']),
+        'a NUL after text': (_write(tmp_path, 'nul.txt', b'1 2\r3 4\r5\x00 6\r', mode='wb'),
+                             ['nul.txt, line 3: a NUL byte']),
+        'Latin-1 on a CR-only line 3': (_write(tmp_path, 'l1.txt', b'1 2\r3 4\r5 \xb5\r',
+                                               mode='wb'), ['l1.txt, line 3: not UTF-8']),
+        'a decimal-comma CSV': (_write(tmp_path, 'eu.csv', '0,001;1200,5\n0,002;1300,5\n'),
+                                ['eu.csv, line 1, column 0', 'decimal comma']),
+        'a missing column': (_write(tmp_path, 'h.csv', 't,u\n0,1\n1,2\n'),
+                             ["no output column 'stroke'"]),
+    }
+    for what, (path, words) in cases.items():
+        argv = [str(path), '--rate-hz', '100', '--out', str(tmp_path / 'bag')]
+        if what == 'a missing column':
+            argv += ['--input-column', 'u', '--output-column', 'stroke']
+        status, out, err = _run(argv)
+        _refused_in_one_line(status, out, err, *words)
+        assert not (tmp_path / 'bag').exists(), what
+
+
+def test_an_endless_device_is_refused_in_one_line_within_a_memory_limit(tmp_path):
+    # /dev/zero never ends: f1df29d read it whole and died of a MemoryError (a traceback,
+    # status 1); read a line at a time, its first line is refused at once (1 GiB of address
+    # space is the child's limit, ~6x what the imports take)
+    proc = subprocess.run(['sh', '-c', 'ulimit -v 1048576 && exec "$0" "$@"', sys.executable,
+                           '-m', 'hasel_ssm_ros.io.import_data', '/dev/zero', '--rate-hz',
+                           '100', '--out', str(tmp_path / 'bag')],
+                          capture_output=True, text=True, timeout=300)
+    _refused_in_one_line(proc.returncode, proc.stdout, proc.stderr,
+                         '/dev/zero, line 1: a NUL byte')
+    assert not (tmp_path / 'bag').exists()
+
+
+def test_an_overlong_line_is_refused_naming_it(tmp_path, monkeypatch):
+    monkeypatch.setattr(text, 'MAX_LINE_CHARS', 64)
+    path = _write(tmp_path, 'long.txt', '1 2\n3 4\n' + '5 ' + '6' * 80 + '\n7 8\n')
+    with pytest.raises(TableError, match=r'long\.txt, line 3: longer than 64 characters'):
+        read_table(path, rate_hz=10)
+    _write(tmp_path, 'ok.txt', '1 2\r\n' + '3 ' + '4' * 62 + '\r\n5 6\r\n')
+    assert len(read_table(tmp_path / 'ok.txt', rate_hz=10)) == 3     # 64 + CR LF fits
+
+
+def test_a_file_that_changes_between_the_scan_and_the_write_leaves_no_bag(tmp_path):
+    path = _numeric_csv(tmp_path / 'run.csv', 100)
+    scan = text.scan_table(path, 'voltage', 'stroke', time_column='time')
+    assert len(scan) == 100 and scan.header == ('time', 'voltage', 'stroke')
+    data = path.read_bytes()
+    path.write_bytes(data.replace(b'0.001,', b'0.001,1', 1))      # same layout, new value
+    with pytest.raises(TableError, match=r'run\.csv: the file changed while it was imported'):
+        write_bag(scan, tmp_path / 'bag')
+    assert not (tmp_path / 'bag').exists()
+    path.write_bytes(data)
+    write_bag(scan, tmp_path / 'bag')                           # as scanned: written
+    assert bags.read_joint_states(tmp_path / 'bag', 'joint_states').stamp_ns.size == 100
+
+
+def test_a_pipe_is_read_once_and_imported(tmp_path):
+    fifo = tmp_path / 'pipe'
+    os.mkfifo(fifo)
+    content = ''.join(f'{k * 100.0!r} {k * 0.01!r}\n' for k in range(30))
+    writer = threading.Thread(target=fifo.write_text, args=(content,), daemon=True)
+    writer.start()
+    status, out, err = _run([str(fifo), '--rate-hz', '100', '--out', str(tmp_path / 'bag')])
+    writer.join(60)
+    assert status == 0 and '30 samples' in out, err
+    cmd = bags.read_muscle_commands(tmp_path / 'bag', 'muscle_command')
+    np.testing.assert_array_equal(cmd.effort[:, 0], np.arange(30) * 100.0)
+
+
+def test_the_streamed_import_writes_what_the_in_memory_table_holds(tmp_path):
+    # the CLI's scan-then-write and read_table + write_bag: the same bag, byte for byte
+    path = _write(tmp_path, 'j.csv', '\ufeff# run\r\ntime;u_kV;theta\r\n' + ''.join(
+        f'{0.5 + k * 0.0015 + (k % 3) * 1e-4!r};{math.sin(k) * 7.9!r};"{k * 0.1 - 9!r}"\r\n'
+        for k in range(400)))
+    opts = {'time_column': 'time', 'input_unit': 'kV', 'output_unit': 'deg'}
+    summaries = []
+    for source, folder in ((read_table(path, 'u_kV', 'theta', **opts), 'a'),
+                           (text.scan_table(path, 'u_kV', 'theta', **opts), 'b')):
+        (tmp_path / folder).mkdir()
+        summaries.append(write_bag(source, tmp_path / folder / 'bag', muscles='antagonistic',
+                                   start_time_s=3.0))
+    assert summaries[0].samples == 400
+    assert summaries[0].one_line().replace('/a/', '/b/') == summaries[1].one_line()
+    files = sorted(p.name for p in (tmp_path / 'a' / 'bag').iterdir())
+    assert files == sorted(p.name for p in (tmp_path / 'b' / 'bag').iterdir())
+    for name in files:
+        assert (tmp_path / 'a' / 'bag' / name).read_bytes() == \
+            (tmp_path / 'b' / 'bag' / name).read_bytes(), name
+
+
+# a data row is never a header: decimal commas and thousands separators
+def test_a_decimal_comma_row_is_never_taken_for_a_header(tmp_path):
+    rate = {'rate_hz': 100.0}
+    cases = [
+        # (content, read_table keywords, what the one-line refusal must name)
+        ('0,001;1200,5\n0,002;1300,5\n0,003;1400,5\n', rate,
+         r"line 1, column 0: '0,001' is not a number: a decimal comma\?"),
+        ('0,5;1,5\n0.6;1.6\n0.7;1.7\n', rate,          # f1df29d: 2 samples, line 1 swallowed
+         r"line 1, column 0: '0,5' is not a number: a decimal comma\?"),
+        ("1'200.5;3\n1300.5;4\n1400.5;5\n", rate,
+         r"line 1, column 0: \"1'200.5\" is not a number \(a decimal point, no thousands"),
+        ('0,001 1200,5\n0,002 1300,5\n', rate,
+         r'line 1: .* reads as whitespace-separated numbers with decimal commas'),
+        ('# bench\nt;u;y\n0,001;1200,5;0,1\n0,002;1300,5;0,2\n',
+         {'time_column': 't', 'input_column': 'u', 'output_column': 'y'},
+         r"line 3, column 1 'u': '1200,5' is not a number: a decimal comma\?"),
+    ]
+    for k, (content, kwargs, pattern) in enumerate(cases):
+        path = _write(tmp_path, f'eu{k}.csv', content)
+        with pytest.raises(TableError, match=pattern) as exc:
+            read_table(path, **kwargs)
+        _one_line(exc.value)
+
+
+def test_a_decimal_comma_file_is_read_when_asked_and_recorded(tmp_path):
+    path = _write(tmp_path, 'eu.csv', 'Zeit;Spannung;Weg\n0,000;1200,5;0,25\n'
+                  '0,001;-1300,25;1,5e-1\n0,002;+1400;,75\n')
+    table = read_table(path, 'Spannung', 'Weg', time_column='Zeit', output_unit='mm',
+                       decimal='comma')
+    assert table.delimiter == 'semicolon' and table.decimal == 'comma'
+    np.testing.assert_array_equal(table.u_V, [1200.5, -1300.25, 1400.0])
+    np.testing.assert_array_equal(table.y, np.array([0.25, 0.15, 0.75]) * 1e-3)
+    np.testing.assert_array_equal(table.t_s, [0.0, 0.001, 0.002])
+    status, out, err = _run([str(path), '--decimal', 'comma', '--time-column', 'Zeit',
+                             '--input-column', 'Spannung', '--output-column', 'Weg',
+                             '--output-unit', 'mm', '--out', str(tmp_path / 'bag')])
+    assert status == 0 and '3 samples' in out, err
+    record = json.loads(bags.read_custom_data(tmp_path / 'bag')[text.CUSTOM_DATA_KEY])
+    assert record['decimal'] == 'comma'
+    cmd = bags.read_muscle_commands(tmp_path / 'bag', 'muscle_command')
+    np.testing.assert_array_equal(cmd.effort[:, 0], table.u_V)
+    # a point under a decimal comma, and a comma that would separate both, are refused
+    _write(tmp_path, 'pt.csv', '1.5;2\n2.5;3\n')
+    with pytest.raises(TableError, match=r"line 1, column 0: '1.5' is not a number with a "
+                                         r'decimal comma'):
+        read_table(tmp_path / 'pt.csv', rate_hz=10, decimal='comma')
+    with pytest.raises(TableError, match='a comma cannot be both the delimiter and the '
+                                         'decimal separator'):
+        read_table(path, rate_hz=10, delimiter='comma', decimal='comma')
+    # whitespace-separated decimal commas: auto never picks the comma then
+    _write(tmp_path, 'ws.txt', '0,5 1,5\n0,75 -2,5\n')
+    np.testing.assert_array_equal(read_table(tmp_path / 'ws.txt', rate_hz=10,
+                                             decimal='comma').y, [1.5, -2.5])
+
+
+_FOREIGN = {
+    'decimal comma': lambda v: repr(v).replace('.', ','),
+    'thousands comma': lambda v: f'{v:,.3f}',
+    'thousands apostrophe': lambda v: f'{v:,.3f}'.replace(',', "'"),
+    'thousands space, decimal comma': lambda v: f'{v:,.2f}'.replace(',', ' ').replace('.', ','),
+}
+
+
+@settings(max_examples=150, deadline=None)
+@given(st.lists(st.floats(min_value=-1e7, max_value=1e7, allow_nan=False), min_size=4,
+                max_size=4 * 6).map(lambda v: [v[i:i + 2] for i in range(0, len(v) - 1, 2)]),
+       st.lists(st.sampled_from(sorted(_FOREIGN) + ['plain']), min_size=2, max_size=2),
+       st.sampled_from(['semicolon', 'tab']), st.booleans())
+def test_a_first_row_in_a_foreign_number_format_is_data_or_refused_never_a_header(
+        rows, formats, delimiter, comment):
+    sep = text.DELIMITERS[delimiter]
+    first = sep.join(_FOREIGN[f](v) if f != 'plain' else repr(v)
+                     for f, v in zip(formats, rows[0]))
+    lines = (['# bench'] if comment else []) + [first] + [sep.join(map(repr, r))
+                                                          for r in rows[1:]]
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / 't.txt'
+        path.write_text('\n'.join(lines) + '\n')
+        try:
+            table = read_table(path, rate_hz=100.0)
+        except TableError as err:
+            # refused: on the first row (the others are plain), naming it, in one line
+            assert f'line {1 + comment}' in _one_line(err), err
+            return
+    assert table.header is None and len(table) == len(rows)       # no row lost
+    np.testing.assert_array_equal(table.u_V[1:], [r[0] for r in rows[1:]])
+
+
+# every input: exit 0 with what the file holds, or one line with status 2
+def _cell(cell):
+    cell = cell.strip()
+    if len(cell) >= 2 and cell[0] == cell[-1] and cell[0] in '"\'':
+        cell = cell[1:-1].strip()
+    return cell
+
+
+def _check_bag_against_the_text(data, bag, opts):
+    """Check that the bag's samples are the text's data rows, in order, with their values."""
+    record = json.loads(bags.read_custom_data(bag)[text.CUSTOM_DATA_KEY])
+    lines = data.decode('utf-8-sig').splitlines()
+    rows = [(n, line) for n, line in enumerate(lines, start=1)
+            if line.strip() and not line.lstrip().startswith('#')]
+    sep = text.DELIMITERS[record['delimiter']]
+
+    def split(line):
+        return [_cell(c) for c in (line.split() if sep is None else line.split(sep))]
+
+    if record['header'] is not None:
+        assert split(rows[0][1]) == record['header']
+        assert not any(re.search(r'\d', c) and re.fullmatch(r"[0-9.,'eE +-]*", c)
+                       for c in record['header'])          # no number passes for a name
+        rows = rows[1:]
+    assert len(rows) == record['samples'] and record['lines'] == [rows[0][0], rows[-1][0]]
+    js = bags.read_joint_states(bag, 'joint_states')
+    cmd = bags.read_muscle_commands(bag, 'muscle_command')
+    assert js.stamp_ns.size == cmd.stamp_ns.size == len(rows)
+    cols = {r: c['index'] for r, c in record['columns'].items() if c}
+    number = re.compile(r'[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?', re.ASCII)
+    times = []
+    for k, (_, line) in enumerate(rows):
+        cells = split(line)
+        for role in cols:
+            assert number.fullmatch(cells[cols[role]]), (line, role)
+        assert float(cells[cols['input']]) == cmd.effort[k, 0]
+        assert float(cells[cols['output']]) == js.position[k, 0]
+        times.append(float(cells[cols['time']]) if 'time' in cols else k / opts['rate'])
+    span = np.array([round((t - times[0]) * 1e9) for t in times], dtype=np.int64)
+    np.testing.assert_array_equal(js.stamp_ns - js.stamp_ns[0], span)
+
+
+@st.composite
+def _mutated_csv(draw):
+    n = draw(st.integers(min_value=2, max_value=6))
+    sep = draw(st.sampled_from([',', ';', '\t', '  ']))
+    body = ''.join(f'{k * 0.01!r}{sep}{draw(_FINITE)!r}{sep}{draw(_FINITE)!r}\n'
+                   for k in range(n))
+    data = bytearray((f'time{sep}u{sep}y\n' if draw(st.booleans()) else '') + body, 'utf-8')
+    interesting = st.sampled_from(list(b'0123456789.,;\t \n\r#"\'eE-+x') +
+                                  [0x00, 0xff, 0xc3, 0x85, 0xe2])
+    for _ in range(draw(st.integers(min_value=0, max_value=4))):
+        at = draw(st.integers(min_value=0, max_value=len(data)))
+        op = draw(st.sampled_from(['insert', 'delete', 'replace']))
+        byte = draw(st.one_of(interesting, st.integers(min_value=0, max_value=255)))
+        if op == 'insert':
+            data[at:at] = bytes([byte])
+        elif at < len(data):
+            data[at:at + 1] = b'' if op == 'delete' else bytes([byte])
+    return bytes(data)
+
+
+@settings(max_examples=250, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.one_of(st.binary(max_size=200), _mutated_csv()),
+       st.sampled_from([{'args': ['--time-column', '0', '--input-column', '1',
+                                  '--output-column', '2']},
+                        {'args': ['--time-column', 'time', '--input-column', 'u',
+                                  '--output-column', 'y']},
+                        {'args': ['--rate-hz', '250', '--input-column', '1',
+                                  '--output-column', '2'], 'rate': 250.0}]))
+def test_any_bytes_give_a_correct_bag_or_one_line_with_status_2(data, opts):
+    with tempfile.TemporaryDirectory() as tmp:
+        path, bag = Path(tmp) / 'in.csv', Path(tmp) / 'bag'
+        path.write_bytes(data)
+        status, out, err = _run([str(path), *opts['args'], '--out', str(bag)])
+        if status == 0:
+            assert err == '' and len(out.splitlines()) == 1
+            _check_bag_against_the_text(data, bag, opts)
+        else:
+            _refused_in_one_line(status, out, err)
+            assert not bag.exists()

@@ -19,8 +19,11 @@
 two-column file (column 0 the voltage in V, column 1 the stroke in mm, 100 Hz) and writes the
 bag folder ``bag`` with ``/joint_states`` and ``/muscle_command`` of the single-muscle layout
 (:mod:`hasel_ssm_ros.io.text`, doc/import_data.md).  It prints one summary line and exits 0;
-a bad file, bad options or an existing ``--out`` give one line on stderr and exit status 2,
-and no bag is left behind.  No rclpy here.
+every failure (a bad file or option, an existing ``--out``, a file it cannot read or that
+changes while it is read, a bag it cannot write, running out of memory, an unexpected error)
+is one line on stderr and exit status 2, an interrupt (Ctrl-C) one line and status 130, and no
+bag is left behind.  A regular file is read twice, one line at a time (checked in full, then
+written), so the memory does not grow with the file.  No rclpy here.
 """
 
 from __future__ import annotations
@@ -31,12 +34,14 @@ from typing import Optional, Sequence
 
 from hasel_ssm_ros.interfaces import ANTAGONISTIC, MUSCLES, SINGLE
 from hasel_ssm_ros.io.bags import BagError, STORAGES
-from hasel_ssm_ros.io.text import (DEFAULT_JOINT_NAME, DEFAULT_START_TIME_S, DELIMITERS,
-                                   INPUT_UNITS, OUTPUT_UNITS, read_table, TableError,
-                                   TIME_UNITS, write_bag)
+from hasel_ssm_ros.io.text import (DECIMALS, DEFAULT_JOINT_NAME, DEFAULT_START_TIME_S,
+                                   DELIMITERS, INPUT_UNITS, open_table, OUTPUT_UNITS,
+                                   TableError, TIME_UNITS, write_bag)
 
 EXIT_BAD_INPUT = 2
-"""Exit status on a refused file or option (argparse's own status for a bad command line)."""
+"""Exit status on any failure (argparse's own status for a bad command line)."""
+EXIT_INTERRUPTED = 130
+"""Exit status after an interrupt (SIGINT, Ctrl-C): 128 + 2, as a shell reports it."""
 
 
 class _Parser(argparse.ArgumentParser):
@@ -72,6 +77,9 @@ def build_parser() -> argparse.ArgumentParser:
                         'default m')
     p.add_argument('--delimiter', choices=['auto', *DELIMITERS], default='auto',
                    help='cell delimiter (default auto: tab, semicolon, comma or whitespace)')
+    p.add_argument('--decimal', choices=list(DECIMALS), default='point',
+                   help='decimal separator of the numbers (default point; comma: 1,5 with a '
+                        'semicolon, tab or whitespace delimiter)')
     p.add_argument('--joint-name', default=DEFAULT_JOINT_NAME,
                    help=f'joint name in the bag (default {DEFAULT_JOINT_NAME}; give the '
                         'trainer the same joint_name)')
@@ -97,17 +105,39 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     """
     args = build_parser().parse_args(argv)
     try:
-        table = read_table(args.file, args.input_column, args.output_column,
+        table = open_table(args.file, args.input_column, args.output_column,
                            time_column=args.time_column, rate_hz=args.rate_hz,
                            input_unit=args.input_unit, output_unit=args.output_unit,
-                           time_unit=args.time_unit, delimiter=args.delimiter)
+                           time_unit=args.time_unit, delimiter=args.delimiter,
+                           decimal=args.decimal)
         summary = write_bag(table, args.out, muscles=args.muscles, joint_name=args.joint_name,
                             start_time_s=args.start_time_s, storage=args.storage)
     except (TableError, BagError) as err:
-        print(f'import_data: {" ".join(str(err).split())}', file=sys.stderr)
-        return EXIT_BAD_INPUT
-    print(summary.one_line())
+        return _fail(str(err))
+    except MemoryError:
+        return _fail(f'{args.file}: out of memory while importing (no bag written)')
+    except KeyboardInterrupt:
+        return _fail('interrupted (no bag written)', EXIT_INTERRUPTED)
+    except OSError as err:
+        return _fail(f'{err.filename or args.file}: {err.strerror or err} (no bag written)')
+    except Exception as err:  # noqa: B902  (one line, never a traceback)
+        return _fail(f'{args.file}: unexpected {type(err).__name__}: {err} (no bag written; '
+                     'please report it)')
+    _write_line(sys.stdout, summary.one_line())
     return 0
+
+
+def _write_line(stream, text: str) -> None:
+    """Write one line, escaping what the stream's encoding cannot hold (never raising)."""
+    encoding = getattr(stream, 'encoding', None) or 'utf-8'
+    stream.write(text.encode(encoding, 'backslashreplace').decode(encoding) + '\n')
+    stream.flush()
+
+
+def _fail(message: str, status: int = EXIT_BAD_INPUT) -> int:
+    """Print ``import_data: <message>`` as one line on stderr; return ``status``."""
+    _write_line(sys.stderr, f'import_data: {" ".join(str(message).split())}')
+    return status
 
 
 if __name__ == '__main__':
