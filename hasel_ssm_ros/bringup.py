@@ -46,11 +46,15 @@ joint in the order of ``--joints`` (the trainer writes ``/**/feedforward:``, whi
 under any namespace; see :func:`joint_model_files`).  ``--realtime-priority P`` and
 ``--lock-memory`` set ``realtime_priority`` / ``lock_memory`` on every control-path node
 (:func:`with_realtime`; :mod:`hasel_ssm_ros.nodes.realtime`): each process of the isolated
-layout, and the one process of the composed layout, then runs SCHED_FIFO.  SIGINT stops it (the
-children get SIGINT, then SIGKILL after a grace period).  A bad file is refused with one line
-naming the problem, before anything starts; so is a composed graph whose nodes of one namespace
-disagree on a shared parameter (``voltage_max_v``, ``voltage_step_max_v``,
-``sample_period_s``, ``joint_name``).
+layout, and the one process of the composed layout, then runs SCHED_FIFO.  SIGINT or
+SIGTERM stops it (a second one changes nothing): composed and fused, every managed node goes
+through its *shutdown* transition first (the supervisor publishes the safe state, the bridge
+commands the device safe and closes the link; :meth:`ComposedGraph.stop`); isolated, the
+children get SIGINT, each takes its managed node through the same transition
+(:func:`~hasel_ssm_ros.nodes.common.run`), and a child still running after a grace period
+gets SIGKILL.  A bad file is refused with one line naming the problem, before anything
+starts; so is a composed graph whose nodes of one namespace disagree on a shared parameter
+(``voltage_max_v``, ``voltage_step_max_v``, ``sample_period_s``, ``joint_name``).
 
 The no-model interlock: each ``safety_supervisor`` gets the graph's controller mode as its
 ``mode`` (:func:`with_graph_mode`: the ``mode`` of the ``pi_feedback`` / ``clutch_scheduler``
@@ -665,6 +669,10 @@ class ComposedGraph:
         """
         Spin until ``until()`` is true, ``duration_s`` has passed, or shutdown.
 
+        An exception a callback lets through the executor is caught, counted in its node's
+        exception barrier and logged once a second (:func:`~hasel_ssm_ros.nodes.common.survive`):
+        no input ends the graph.
+
         Parameters
         ----------
         until : callable, optional
@@ -674,7 +682,9 @@ class ComposedGraph:
             Wall-clock limit in s.
 
         """
+        from hasel_ssm_ros.nodes.common import survive  # lazy: as in __init__
         import rclpy  # lazy: as in __init__
+        from rclpy.executors import ExternalShutdownException
         t_end = None if duration_s is None else time.monotonic() + duration_s
         next_check = 0.0
         while True:
@@ -689,22 +699,32 @@ class ComposedGraph:
                     break
                 if t_end is not None and now >= t_end:
                     break
-            self.executor.spin_once(timeout_sec=0.05)
+            try:
+                self.executor.spin_once(timeout_sec=0.05)
+            except (KeyboardInterrupt, ExternalShutdownException):
+                raise
+            except Exception as exc:   # noqa: B902 - the barrier: no callback ends the graph
+                survive(self.nodes, exc)
 
     def stop(self):
         """
         Shut the managed nodes down (the supervisor's safe state), destroy every node.
 
+        Every managed node (driven by bringup or by its own ``autostart``) goes through its
+        *shutdown* transition in the order of the file (the supervisor publishes the safe
+        state, the bridge commands the device safe and closes the link), then each waits up
+        to ``SHUTDOWN_FLUSH_S`` for its subscribers in other processes to acknowledge it.
         With the context already shut down (rclpy's own SIGINT handler) nothing can be
         published any more: the transitions are skipped, and the plant's own command
         watchdog (the device's, ``joint_sim``'s ``command_timeout_samples``) releases the
         muscles.
         """
-        import rclpy  # lazy: as in __init__
-        alive = rclpy.ok(context=self.context)
-        for n in self.managed:
-            if alive and n.lifecycle_state in ('unconfigured', 'inactive', 'active'):
-                n.trigger_shutdown()
+        from hasel_ssm_ros.nodes.common import flush_publishers  # lazy: as in __init__
+        managed = [n for n in self.nodes if hasattr(n, 'shut_down')]
+        for n in managed:
+            n.shut_down()
+        for n in managed:
+            flush_publishers(n)
         self._detach()
         for n in self.nodes:
             self.executor.remove_node(n)

@@ -76,7 +76,10 @@ Each topic has one decoder here (``decode_<topic>``), used by every node that su
 it: it checks the names (and, for the muscle topics, the array lengths) of the layout above,
 the ``output_unit`` where the receiver has one, and (where the receiver needs it) that the
 values are finite, and returns the values, or raises :class:`BadMessage` naming the field
-that is wrong; the node ignores and counts such a message.  Each typed topic has one encoder
+that is wrong; the node ignores and counts such a message.  A ``header.stamp`` that is not a
+ROS time (``sec`` negative, ``nanosec`` of a second or more) is refused the same way
+(:func:`decode_stamp`, which every subscription of the package applies before the decoder;
+the trajectory and set-point decoders apply it themselves).  Each typed topic has one encoder
 (``encode_<topic>``; :func:`encode_muscles` for both muscle topics) returning the message's
 fields.  The decoders read the fields by name, so any object with the fields of the topic's
 message will do (no ROS import here).
@@ -318,6 +321,38 @@ class BadMessage(ValueError):
     """A control-path message that does not fit its topic's layout; the text says why."""
 
 
+NS_PER_S = 1_000_000_000
+"""Nanoseconds per second: ``nanosec`` of a ``builtin_interfaces/Time`` is below it."""
+
+
+def decode_stamp(stamp) -> int:
+    """
+    Return a message's ``header.stamp`` in ns, or refuse one that is not a ROS time.
+
+    ``builtin_interfaces/Time`` holds ``sec`` as an int32 and ``nanosec`` as a uint32, so a
+    publisher can send ``sec = -1`` or ``nanosec = 4e9``: no clock gives them (ROS time starts
+    at 0, ``nanosec`` counts the fraction of a second), and a stamp carried forward hop by hop
+    must stay encodable (:func:`ns_to_stamp` refuses a negative one).
+
+    Parameters
+    ----------
+    stamp : builtin_interfaces/Time
+        Or any object with ``sec`` and ``nanosec``.
+
+    Raises
+    ------
+    BadMessage
+        ``sec`` negative or ``nanosec`` not below :data:`NS_PER_S` (one line naming it).
+
+    """
+    sec, nanosec = stamp.sec, stamp.nanosec
+    if sec < 0:
+        raise BadMessage(f'header.stamp.sec {sec} is negative (a ROS time is >= 0)')
+    if not 0 <= nanosec < NS_PER_S:
+        raise BadMessage(f'header.stamp.nanosec {nanosec} is not in [0, {NS_PER_S})')
+    return stamp_to_ns(sec, nanosec)
+
+
 class Muscles(NamedTuple):
     """
     The fields of a ``muscle_request`` or ``muscle_command`` message.
@@ -403,9 +438,11 @@ def decode_joint_command(msg, joint_name: str) -> Tuple[float, float]:
     Raises
     ------
     BadMessage
-        Other names, not exactly one position, more than one velocity, or a non-finite value.
+        A stamp that is not a ROS time (:func:`decode_stamp`), other names, not exactly one
+        position, more than one velocity, or a non-finite value.
 
     """
+    decode_stamp(msg.header.stamp)
     theta = _finite(_one_entry(msg, joint_name, 'position', 'the set point'),
                     'commanded position')
     velocity = msg.velocity

@@ -46,8 +46,9 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from hasel_ssm_interfaces.msg import (Excitation, FeedbackState, FeedforwardState,
                                       JointReference, MuscleCommand)
 from hasel_ssm_ros.interfaces import (BadMessage, decode_feedforward, decode_muscles,
-                                      encode_excitation, encode_feedback, encode_feedforward,
-                                      encode_muscles, encode_reference, EXCITATION_TYPE,
+                                      decode_stamp, encode_excitation, encode_feedback,
+                                      encode_feedforward, encode_muscles, encode_reference,
+                                      EXCITATION_TYPE,
                                       FEEDBACK_STATE_TYPE, FEEDFORWARD_STATE_TYPE,
                                       JOINT_REFERENCE_TYPE, joint_state_fields,
                                       MUSCLE_COMMAND_TYPE, stamp_to_ns, TOPIC_FEEDFORWARD,
@@ -401,10 +402,151 @@ def remember_by_stamp(store, stamp, value, limit: int):
         store.popitem(last=False)
 
 
+CALLBACK_ERROR_LOG_PERIOD_S = 1.0
+"""The exception barrier logs at most one line per callback per this period, in s (steady)."""
+
+
+class CallbackBarrier:
+    """
+    A node's exception barrier: what one of its callbacks raises is caught, and the node lives.
+
+    Each exception is counted under the callback's name (``on joint_states``, ``timer
+    tick``: names from the code, never from a message, so the table stays small), logged
+    (ERROR, one line naming the callback and the exception) at most once per
+    :data:`CALLBACK_ERROR_LOG_PERIOD_S` per callback, and shown on the node's ``/diagnostics``
+    (:class:`Diagnostics` adds ``callback_errors`` and ``last_callback_error``).  The package's
+    subscriptions (:func:`subscribe`) and guarded timers (:func:`guarded_timer`) run behind it;
+    the spin loops (:func:`spin_nodes`, the composed layout's) catch what leaves any other
+    callback through the executor and count it here too.  One per node (:func:`barrier_of`).
+
+    Parameters
+    ----------
+    node : Node
+        For the logger.
+
+    """
+
+    def __init__(self, node: Node):
+        """Start with nothing caught."""
+        self._node = node
+        self._logged: Dict[str, float] = {}
+        self.counts: Dict[str, int] = {}
+        """Exceptions caught per callback."""
+        self.last = ''
+        """``'<callback>: <exception>'`` of the last one ('' while none was)."""
+
+    def caught(self, what: str, exc: BaseException) -> None:
+        """
+        Record one exception ``exc`` that callback ``what`` raised (count, throttled log).
+
+        Parameters
+        ----------
+        what : str
+            The callback, as the log line names it.
+        exc : BaseException
+            What it raised.
+
+        """
+        n = self.counts.get(what, 0) + 1
+        self.counts[what] = n
+        text = _one_line(f'{type(exc).__name__}: {exc}', 200)
+        self.last = _one_line(f'{what}: {text}')
+        now = time.monotonic()
+        last = self._logged.get(what)
+        if last is None or now - last >= CALLBACK_ERROR_LOG_PERIOD_S:
+            self._logged[what] = now
+            try:
+                self._node.get_logger().error(_one_line(
+                    f'callback {what} raised {text}; caught, the node goes on ({n} so far)'))
+            except Exception:   # noqa: B902 - a logger on a dead context: counted anyway
+                pass
+
+    def guard(self, what: str, fn: Callable) -> Callable:
+        """
+        Return ``fn`` behind the barrier: it returns None where ``fn`` raised.
+
+        Parameters
+        ----------
+        what : str
+            The callback's name for the count and the log line.
+        fn : callable
+            The callback.
+
+        """
+        def call(*args, **kwargs):
+            try:
+                return fn(*args, **kwargs)
+            except Exception as exc:   # noqa: B902 - the barrier: no callback kills the node
+                self.caught(what, exc)
+                return None
+        return call
+
+    @property
+    def total(self) -> int:
+        """Return the number of exceptions caught."""
+        return sum(self.counts.values())
+
+
+def barrier_of(node: Node) -> CallbackBarrier:
+    """Return the :class:`CallbackBarrier` of ``node`` (made on the first call)."""
+    barrier = getattr(node, '_hasel_barrier', None)
+    if barrier is None:
+        barrier = node._hasel_barrier = CallbackBarrier(node)
+    return barrier
+
+
+def guarded_timer(node: Node, period_s: float, callback: Callable, what: str = '',
+                  clock=None):
+    """
+    Create a timer of ``node`` whose ``callback`` runs behind the node's exception barrier.
+
+    Parameters
+    ----------
+    node : Node
+        The node.
+    period_s : float
+        Period in s.
+    callback : callable
+        ``callback()``.
+    what : str, optional
+        Its name for the count and the log line (default ``timer <callback name>``).
+    clock : rclpy.clock.Clock, optional
+        The timer's clock (default the node's).
+
+    """
+    what = what or f'timer {getattr(callback, "__name__", "callback")}'
+    return node.create_timer(period_s, barrier_of(node).guard(what, callback), clock=clock)
+
+
+def survive(nodes, exc: BaseException) -> None:
+    """
+    Count and log an exception that left a callback of one of ``nodes`` through the executor.
+
+    The spin loops' barrier, for callbacks the package does not wrap: the node whose method
+    raised (found in the traceback, else the first of ``nodes``) counts it under the method's
+    name in its :class:`CallbackBarrier`.
+    """
+    nodes = list(nodes)
+    owner, what = (nodes[0] if nodes else None), 'a callback'
+    tb = exc.__traceback__
+    while tb is not None:
+        this = tb.tb_frame.f_locals.get('self')
+        if any(this is n for n in nodes):
+            owner, what = this, tb.tb_frame.f_code.co_name
+        tb = tb.tb_next
+    if owner is not None:
+        barrier_of(owner).caught(what, exc)
+
+
 def subscribe(node: Node, topic: str, decode: Callable, callback: Callable,
               reject: 'RejectCounter', qos: QoSProfile = CONTROL_QOS, msg_type=None):
     """
     Subscribe a control-path topic through its decoder; bad messages are ignored and counted.
+
+    A message whose ``header.stamp`` is not a ROS time (:func:`decode_stamp`: ``sec < 0``,
+    ``nanosec >= 1e9``) is refused like one its decoder refuses.  ``callback`` runs behind the
+    node's exception barrier (:class:`CallbackBarrier`): what it raises is counted, logged at
+    most once a second and the node goes on.
 
     Parameters
     ----------
@@ -428,13 +570,19 @@ def subscribe(node: Node, topic: str, decode: Callable, callback: Callable,
         ``hasel_ssm_interfaces`` message).
 
     """
+    guarded = barrier_of(node).guard(f'on {topic}', callback)
+
     def on_message(msg):
         try:
+            decode_stamp(msg.header.stamp)      # a negative or absurd stamp is bad input
             values = decode(msg)
         except BadMessage as exc:
             reject(topic, str(exc))
             return
-        callback(values, msg.header.stamp)
+        except Exception as exc:   # noqa: B902 - a decoder's slip must not kill the node
+            barrier_of(node).caught(f'decoding {topic}', exc)
+            return
+        guarded(values, msg.header.stamp)
 
     bus = fused.bus_of(node)
     if bus is not None:                 # the fused layout: in process if published here
@@ -520,9 +668,16 @@ class Diagnostics:
         message : str
             What holds (one line).
         values : iterable of (str, object), optional
-            Key/value pairs (values are sent as ``str``).
+            Key/value pairs (values are sent as ``str``); ``callback_errors`` (the count of
+            the node's :class:`CallbackBarrier`) and, once one was caught,
+            ``last_callback_error`` follow them.
 
         """
+        values = list(values)
+        barrier = barrier_of(self._node)
+        values.append(('callback_errors', barrier.total))
+        if barrier.last:
+            values.append(('last_callback_error', barrier.last))
         status = DiagnosticStatus(level=level, name=self.name, hardware_id=self.hardware_id,
                                   message=message,
                                   values=[KeyValue(key=str(k), value=str(v)) for k, v in values])
@@ -751,7 +906,9 @@ def spin_nodes(nodes, executor=None, stop: Optional[Callable[[], bool]] = None,
     Spin nodes until shutdown (SIGINT / SIGTERM) or until ``stop()`` returns True.
 
     ``spin_once`` is looped instead of ``spin()``: the EventsExecutor of these rclpy wheels
-    can hang in ``spin()``.
+    can hang in ``spin()``.  An exception a callback lets through the executor is caught
+    (:func:`survive`: counted in the node's :class:`CallbackBarrier`, logged once a second)
+    and the spin goes on.
 
     Parameters
     ----------
@@ -771,8 +928,13 @@ def spin_nodes(nodes, executor=None, stop: Optional[Callable[[], bool]] = None,
     for n in nodes:
         executor.add_node(n)
     try:
-        while rclpy.ok() and not (stop is not None and stop()):
-            executor.spin_once(timeout_sec=timeout_s)
+        while executor.context.ok() and not (stop is not None and stop()):
+            try:
+                executor.spin_once(timeout_sec=timeout_s)
+            except (KeyboardInterrupt, ExternalShutdownException):
+                raise
+            except Exception as exc:   # noqa: B902 - the barrier: no callback ends the spin
+                survive(nodes, exc)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
@@ -847,14 +1009,17 @@ TEARDOWN_TIMEOUT_S = 10.0
 """How long a refused start's teardown (the node, rclpy, the middleware) may take, in s."""
 
 
-def _exit_if_teardown_hangs(prog: str, status: int, timeout_s: float = TEARDOWN_TIMEOUT_S):
+def _exit_if_teardown_hangs(prog: str, status: int, timeout_s: float = TEARDOWN_TIMEOUT_S,
+                            after: str = 'the refusal'):
     """
     Exit with ``status`` if this process has not ended ``timeout_s`` s from now.
 
-    Armed once a start is refused: the refusal is already printed, and a teardown that hangs
-    in the middleware (seen once in a CI run: a refused ``feedforward`` still running 120 s
-    later) must not keep the process alive.  On expiry it prints a second line naming where
-    the main thread was, then ``os._exit(status)``.
+    Armed once a start is refused (``after`` 'the refusal': it is already printed) or a stop
+    signal came (``after`` 'the stop signal': the safe state is on its way, and a second
+    signal does not interrupt the teardown): a teardown that hangs in the middleware (seen
+    once in a CI run: a refused ``feedforward`` still running 120 s later) must not keep the
+    process alive.  On expiry it prints a line naming where the main thread was, then
+    ``os._exit(status)``.
     """
     main = threading.main_thread().ident
 
@@ -863,7 +1028,7 @@ def _exit_if_teardown_hangs(prog: str, status: int, timeout_s: float = TEARDOWN_
         where = ' < '.join(f'{os.path.basename(f.filename)}:{f.lineno} {f.name}' for f in
                            reversed(traceback.extract_stack(frame)[-4:])) if frame else \
             'after the interpreter'
-        print(_one_line(f'{prog}: the teardown after the refusal did not end in '
+        print(_one_line(f'{prog}: the teardown after {after} did not end in '
                         f'{timeout_s:g} s (at {where}): exiting'), file=sys.stderr, flush=True)
         os._exit(status)
 
@@ -873,17 +1038,84 @@ def _exit_if_teardown_hangs(prog: str, status: int, timeout_s: float = TEARDOWN_
     return timer
 
 
+SHUTDOWN_FLUSH_S = 1.0
+"""
+How long in s a stopping node waits, at most, for the subscribers of its publishers to
+acknowledge what it published last (the safe state of its shutdown transition), before its
+participant goes away.
+"""
+
+
+def flush_publishers(node: Node, timeout_s: float = SHUTDOWN_FLUSH_S) -> bool:
+    """
+    Wait until every reliable subscriber acknowledged what ``node`` published, or ``timeout_s``.
+
+    Returns True if all did.  Best effort: a subscriber that has gone costs the wait.
+
+    Parameters
+    ----------
+    node : Node
+        The node about to be destroyed.
+    timeout_s : float, optional
+        The whole wait in s, over all its publishers.
+
+    """
+    from rclpy.duration import Duration   # lazy: only a stopping node needs it
+    deadline = time.monotonic() + timeout_s
+    done = True
+    for pub in list(node.publishers):
+        left = deadline - time.monotonic()
+        if left <= 0.0:
+            return False
+        try:
+            done = pub.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9))) and done
+        except Exception:   # noqa: B902 - a publisher already gone: nothing to wait for
+            pass
+    return done
+
+
+def stop_node(node: Node, flush_s: float = SHUTDOWN_FLUSH_S) -> None:
+    """
+    Stop ``node`` cleanly: its lifecycle shutdown, the acknowledgements, then destroy it.
+
+    A managed node (:class:`~hasel_ssm_ros.nodes.lifecycle.ManagedNode`) first runs its
+    *shutdown* transition (:meth:`~hasel_ssm_ros.nodes.lifecycle.ManagedNode.shut_down`:
+    the supervisor publishes the safe state, the bridge commands the device safe and closes
+    the link), then :func:`flush_publishers` waits up to ``flush_s`` for the subscribers.
+
+    Parameters
+    ----------
+    node : Node
+        The node (its context still alive for the transition to publish).
+    flush_s : float, optional
+        Longest wait in s for the acknowledgements.
+
+    """
+    shut_down = getattr(node, 'shut_down', None)
+    if shut_down is not None:
+        shut_down()
+        flush_publishers(node, flush_s)
+    node.destroy_node()
+
+
 def run(node_class, args=None) -> int:
     """
     Run one node as a program: ``main()`` of every console script.
 
-    SIGINT and SIGTERM stop the spin loop; the node is then destroyed and rclpy shut down
-    outside any callback (so no callback publishes on a dead context), exit status 0.  A
-    node that refuses its start-up parameters (``ValueError``, including the
-    :class:`ParameterError` of :func:`declare` for a wrong type or a value out of range) or a
-    malformed ``--ros-args`` line prints one line on stderr (no traceback), status 2; should
-    the teardown after a refusal hang, a second line says where and the process exits with
-    status 2 :data:`TEARDOWN_TIMEOUT_S` later.
+    SIGINT and SIGTERM stop the spin loop; a managed node then goes through its *shutdown*
+    transition while the context lives (the safety supervisor publishes the safe state, the
+    hardware bridge commands the device safe and closes the link) and waits up to
+    :data:`SHUTDOWN_FLUSH_S` for its subscribers to acknowledge it (:func:`stop_node`); the
+    node is then destroyed and rclpy shut down outside any callback (so no callback publishes
+    on a dead context), exit status 0.  The handlers are installed before rclpy starts, so a
+    signal at any moment ends the same way (before the node exists: it is not made); a second
+    signal during the teardown changes nothing, and a teardown that hangs ends the process
+    with status 1 :data:`TEARDOWN_TIMEOUT_S` after the signal.  A callback's exception is
+    caught (:class:`CallbackBarrier`), so the node lives.  A node that refuses its start-up
+    parameters (``ValueError``, including the :class:`ParameterError` of :func:`declare` for a
+    wrong type or a value out of range) or a malformed ``--ros-args`` line prints one line on
+    stderr (no traceback), status 2; should the teardown after a refusal hang, a second line
+    says where and the process exits with status 2 :data:`TEARDOWN_TIMEOUT_S` later.
 
     Parameters
     ----------
@@ -894,27 +1126,31 @@ def run(node_class, args=None) -> int:
 
     """
     prog = node_class.__name__
-    if not init_or_explain(prog, args,
-                           signal_handler_options=rclpy.signals.SignalHandlerOptions.NO):
-        return 2
     stop = []
 
     def _stop(signum, frame):
         stop.append(signum)
 
-    signal.signal(signal.SIGINT, _stop)
-    signal.signal(signal.SIGTERM, _stop)
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGINT, _stop)
+        signal.signal(signal.SIGTERM, _stop)
+    if not init_or_explain(prog, args,
+                           signal_handler_options=rclpy.signals.SignalHandlerOptions.NO):
+        return 2
     node = None
     try:
-        node = node_class()
-        spin_nodes([node], stop=lambda: bool(stop), timeout_s=0.05)
+        if not stop:
+            node = node_class()
+            spin_nodes([node], stop=lambda: bool(stop), timeout_s=0.05)
     except (ValueError, ParameterException) as exc:
         print(_one_line(f'{prog}: {exc}'), file=sys.stderr, flush=True)
         _exit_if_teardown_hangs(prog, 2)
         return 2
     finally:
+        if stop:
+            _exit_if_teardown_hangs(prog, 1, after='the stop signal')
         if node is not None:
-            node.destroy_node()
+            stop_node(node)
         rclpy.try_shutdown()
     return 0
 
@@ -923,4 +1159,5 @@ __all__ = ['CONTROL_PUBLISHER_QOS', 'CONTROL_QOS', 'control_qos', 'declare', 'Di
            'ERROR', 'init_or_explain', 'OK', 'TOPIC_DIAGNOSTICS', 'WARN',
            'joint_state', 'make_executor', 'Parameter', 'ParameterError', 'ParamGuard',
            'publishers_of', 'RejectCounter', 'remember_by_stamp', 'run', 'spin_nodes',
-           'subscribe', 'TEARDOWN_TIMEOUT_S', 'USE_SIM_TIME']
+           'subscribe', 'TEARDOWN_TIMEOUT_S', 'USE_SIM_TIME', 'CallbackBarrier', 'barrier_of',
+           'guarded_timer', 'survive', 'flush_publishers', 'stop_node', 'SHUTDOWN_FLUSH_S']

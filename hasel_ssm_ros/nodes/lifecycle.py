@@ -25,6 +25,11 @@ naming the transition and the cause, and neither kills the node.
 itself at the end of its constructor, as a node started alone (``ros2 run``, ``bringup``'s
 isolated layout) needs; ``bringup``'s composed layout and the launch file set it false and
 drive the transitions themselves.
+
+On SIGINT / SIGTERM (:func:`~hasel_ssm_ros.nodes.common.run`) and when the composed layout
+stops, the node goes through its *shutdown* transition (:meth:`ManagedNode.shut_down`) before
+its context ends: the safety supervisor publishes the safe state and the hardware bridge
+commands the device safe and closes the link.
 """
 
 from typing import Callable, Optional
@@ -35,6 +40,9 @@ from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
 SUCCESS = TransitionCallbackReturn.SUCCESS
 FAILURE = TransitionCallbackReturn.FAILURE
 ERROR = TransitionCallbackReturn.ERROR
+
+SHUTDOWN_FROM = ('unconfigured', 'inactive', 'active')
+"""The primary states with a *shutdown* transition (to ``finalized``)."""
 
 
 class ManagedNode(LifecycleNode):
@@ -95,6 +103,26 @@ class ManagedNode(LifecycleNode):
                 f'{str(exc).split(", at ")[0]}')
             response.success = False
             return response
+
+    def shut_down(self) -> bool:
+        """
+        Run the *shutdown* transition now, if the state has one; return True if it succeeded.
+
+        From ``unconfigured``, ``inactive`` or ``active``, while the node's context lives (its
+        ``on_shutdown`` publishes: the supervisor's safe state, the bridge's safe COMMAND).
+        Never raises: a failure is logged in one line (the transition's own failures are
+        logged by :meth:`transition`, and rclpy then runs ``on_error``, which sends the safe
+        state too).  :func:`~hasel_ssm_ros.nodes.common.stop_node` calls it on SIGINT /
+        SIGTERM, and the composed layout's ``stop()``.
+        """
+        try:
+            if self.lifecycle_state not in SHUTDOWN_FROM or not self.context.ok():
+                return False
+            return self.trigger_shutdown() == SUCCESS
+        except Exception as exc:   # noqa: B902 - a stopping node must still be destroyed
+            self.get_logger().error(f'shutdown failed: {type(exc).__name__}: '
+                                    f'{str(exc).split(", at ")[0]}')
+            return False
 
     def start_up(self) -> bool:
         """Configure and activate now if ``autostart``; return True if the node is active."""
