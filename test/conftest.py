@@ -176,3 +176,16 @@ def launch_module(monkeypatch):
         spec.loader.exec_module(module)
         return module
     return load
+
+
+@pytest.fixture()
+def device_key(tmp_path):
+    """
+    Return ``(path, key)``: a fresh device link key in a key file of mode 0600 in ``tmp_path``.
+
+    ``path`` (str) is what ``hardware_bridge``'s ``device_key_file`` takes, ``key`` (bytes)
+    what ``FakeDevice(key=...)`` and ``BridgeClient(key=...)`` take.
+    """
+    from hasel_ssm_ros.device.keys import write_key_file
+    path = tmp_path / 'device.key'
+    return str(path), write_key_file(path)

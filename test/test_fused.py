@@ -405,13 +405,16 @@ def test_a_deactivated_fused_supervisor_has_the_plant_safe_before_the_transition
         graph.stop()
 
 
-def test_a_fused_hardware_bridge_is_commanded_by_a_direct_call_and_reads_its_device(ros):
+def test_a_fused_hardware_bridge_is_commanded_by_a_direct_call_and_reads_its_device(
+        ros, device_key):
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
         s.bind(('127.0.0.1', 0))
         port = s.getsockname()[1]
-    nodes = [{'executable': 'hardware_bridge', 'parameters': {'device_port': port}}] \
+    key_file, key = device_key
+    nodes = [{'executable': 'hardware_bridge', 'parameters': {'device_port': port,
+                                                              'device_key_file': key_file}}] \
         + GRAPH['nodes'][1:]
-    with FakeDevice(bind_addr=('127.0.0.1', port), watchdog_s=0.5) as device:
+    with FakeDevice(bind_addr=('127.0.0.1', port), watchdog_s=0.5, key=key) as device:
         graph = _graph(ros, nodes)
         try:
             assert '/joint_states' in graph.routes()['local']

@@ -278,13 +278,19 @@ class _Commander(Node):
                                         (volts, 0.0, int(clutch), 0), (0.0, 0.0)))
 
 
-def test_bridge_configure_fails_without_a_device_says_why_and_works_when_retried(ros_nodes):
+def test_bridge_configure_fails_without_a_device_says_why_and_works_when_retried(
+        ros_nodes, device_key):
     context, made = ros_nodes
     port = _free_udp_port()
+    key_file, key = device_key
+    # the device without its own sequencing checks (the probe steps to 2000 V with the clutch):
+    # this test checks the transitions, test_device_guard the device's limits
+    relaxed = {'key': key, 'tau_eng_s': 0.0, 'dV_trip_V': 8000.0}
     # a loaded 2-core machine stalls this one process (bridge, fake device, probe) for a few
     # 100 ms at times: the link and the device's watchdog get the slack (two busy loops failed
     # it 4 times in 10 with the defaults' 0.1 s and 0.5 s); what is asserted is the messages
-    bridge = _bridge(context, made, port, hello_timeout_s=2.0, link_timeout_s=1.0)
+    bridge = _bridge(context, made, port, hello_timeout_s=2.0, link_timeout_s=1.0,
+                     device_key_file=key_file)
     probe = _Commander(context)
     made.append(probe)
     ex = make_executor(context)
@@ -295,7 +301,7 @@ def test_bridge_configure_fails_without_a_device_says_why_and_works_when_retried
     assert f'no device at 127.0.0.1:{port}' in bridge.configure_error
     assert spin_until(ex, lambda: any(s.level == DiagnosticStatus.ERROR and 'no device'
                                       in s.message for s in probe.diag), 5.0)
-    with FakeDevice(bind_addr=('127.0.0.1', port), watchdog_s=2.0) as dev:
+    with FakeDevice(bind_addr=('127.0.0.1', port), watchdog_s=2.0, **relaxed) as dev:
         assert dev.address[1] == port
         assert bridge.trigger_configure() == SUCCESS          # retried: the device answers
         assert bridge.lifecycle_state == 'inactive' and bridge.configure_error is None
@@ -326,7 +332,7 @@ def test_bridge_configure_fails_without_a_device_says_why_and_works_when_retried
         assert dev.applied[0] == 0.0
         assert bridge.trigger_cleanup() == SUCCESS and bridge.client is None
     # a link that goes down while configured is an ERROR on /diagnostics
-    with FakeDevice(bind_addr=('127.0.0.1', port), watchdog_s=0.5) as dev:
+    with FakeDevice(bind_addr=('127.0.0.1', port), watchdog_s=0.5, **relaxed) as dev:
         assert bridge.trigger_configure() == SUCCESS
     probe.diag.clear()
     assert spin_until(ex, lambda: any(s.level == DiagnosticStatus.ERROR and 'link down'
@@ -335,12 +341,15 @@ def test_bridge_configure_fails_without_a_device_says_why_and_works_when_retried
         ex.remove_node(n)
 
 
-def test_composed_bringup_drives_the_transitions_and_retries_a_failed_configure(ros_nodes):
+def test_composed_bringup_drives_the_transitions_and_retries_a_failed_configure(
+        ros_nodes, device_key):
     context, made = ros_nodes
     port = _free_udp_port()
+    key_file, key = device_key
     specs = bringup.parse_graph({'nodes': [
         {'executable': 'hardware_bridge', 'parameters': {'device_port': port,
-                                                         'hello_timeout_s': 0.2}},
+                                                         'hello_timeout_s': 0.2,
+                                                         'device_key_file': key_file}},
         {'executable': 'safety_supervisor', 'parameters': {'limits_peer': ''}},
         {'executable': 'safety_supervisor', 'name': 'manual',
          'parameters': {'limits_peer': '', 'autostart': False}}]})[1]
@@ -351,7 +360,7 @@ def test_composed_bringup_drives_the_transitions_and_retries_a_failed_configure(
         assert graph.nodes[2].lifecycle_state == 'unconfigured'   # its own autostart: false
         assert bridge.lifecycle_state == 'unconfigured'           # no device: reported
         assert 'no device' in bridge.configure_error
-        with FakeDevice(bind_addr=('127.0.0.1', port), watchdog_s=0.5):
+        with FakeDevice(bind_addr=('127.0.0.1', port), watchdog_s=0.5, key=key):
             graph.spin(until=lambda: bridge.lifecycle_state == 'active', duration_s=10.0)
             assert bridge.lifecycle_state == 'active'          # bringup asked again
     finally:

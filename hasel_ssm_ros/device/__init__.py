@@ -15,7 +15,10 @@
 """
 The link to the joint's DAQ (plain Python, no ROS).
 
-``protocol``     the UDP datagrams (encode / decode, checks; spec in ``doc/protocol.md``)
+``protocol``     the UDP datagrams (encode / decode, checks, MACs; spec in ``doc/protocol.md``)
+``session``      the sessions and replay windows of both ends (no sockets)
+``guard``        the device's own limits on what it drives
+``keys``         the link key in a file (``hardware_bridge``'s ``device_key_file``)
 ``client``       the host end: :class:`~hasel_ssm_ros.device.client.BridgeClient`
 ``fake_device``  a simulated DAQ running the joint plant, for tests and the bench
 """

@@ -20,13 +20,15 @@ microcontroller that reads the encoder and drives the HV amplifiers and clutches
 ``muscle_command`` becomes a COMMAND datagram (voltages in V, clutch bits, the stamp of the
 joint sample it answers); every SAMPLE the device sends becomes a ``joint_states`` message
 (angle in rad from the encoder counts and the device's ``counts_per_rev``), stamped with the
-node clock when it was received.  Malformed or out-of-order datagrams are counted and dropped
-by the client; a malformed ``muscle_command`` is ignored and counted.  A sample whose status
-says the device's outputs are off (watchdog, e-stop, over-voltage) is logged; the device
-itself de-energises on a command timeout.
+node clock when it was received.  Every datagram is authenticated (HMAC-SHA256 under the key
+of ``device_key_file``, bound to a session; ``doc/protocol.md``): forged, replayed, malformed
+or out-of-order datagrams are counted and dropped by the client; a malformed
+``muscle_command`` is ignored and counted.  A sample whose status says the device's outputs
+are off (watchdog, e-stop, over-voltage, its own limits) is logged; the device itself
+de-energises on a command timeout and refuses commands that break its own limits (LIMIT).
 
-A fault the device reports (ESTOP, OVER_VOLTAGE, ENCODER_FAULT, and WATCHDOG once the device
-had been commanded) goes out on ``plant_fault`` (``hasel_ssm_interfaces/PlantFault``: the
+A fault the device reports (ESTOP, OVER_VOLTAGE, ENCODER_FAULT, LIMIT, and WATCHDOG once the
+device had been commanded) goes out on ``plant_fault`` (``hasel_ssm_interfaces/PlantFault``: the
 status names and the raw status bits) on the first faulty sample and every 100 ms while it
 lasts; the safety supervisor trips on it.
 
@@ -36,11 +38,17 @@ encoder angle in rad): with ``muscles: single`` the node refuses to start (one l
 clutch and publish an encoder angle where the graph expects a stroke in m; a single-muscle
 rig needs its own protocol fields (a displacement sensor, one channel).
 
-It is a managed node (:class:`~hasel_ssm_ros.nodes.lifecycle.ManagedNode`): *configure* opens
-the socket, sends HELLO and waits up to ``hello_timeout_s`` for the device's INFO (no answer,
-or a socket that cannot be opened, is a FAILURE naming the address: the node stays
-unconfigured and *configure* can be asked again); once configured its SAMPLEs are read and
-published; *activate* forwards ``muscle_command`` to the device; *deactivate* sends one safe
+It is a managed node (:class:`~hasel_ssm_ros.nodes.lifecycle.ManagedNode`): *configure* reads
+the key from ``device_key_file`` (refused, naming the file and its mode, if others may read or
+write it, if it is short or missing; no key file: refused unless
+``allow_unauthenticated_link``), opens the socket and sets up a session: HELLO, the device's
+INFO within ``hello_timeout_s``, then a safe COMMAND with CLEAR_FAULTS (the device clears its
+latched faults at 0 V) that the device acknowledges; it refuses a device whose own limits
+(INFO) are looser than ``voltage_max_v`` / ``voltage_step_max_v``.  Any of these failing is a
+FAILURE naming the address and the cause: the node stays unconfigured and *configure* can be
+asked again.  Once configured its SAMPLEs are read and published (after
+``hello_timeout_s`` of silence the client offers the device a new session: a device restart
+recovers); *activate* forwards ``muscle_command`` to the device; *deactivate* sends one safe
 COMMAND (0 V, clutches released) at once and forwards nothing more (dropped commands are
 counted); *cleanup* and *shutdown* send the safe COMMAND (when active) and close the socket.
 With ``autostart`` (default true) it configures and activates itself at start.
@@ -51,17 +59,21 @@ SAMPLE that echoes its sequence: the last and the largest since the previous sta
 loss (sequence numbers skipped over those expected), the device status bits and the lifecycle
 state; OK when active with the link up and no status bit, WARN while unconfigured or inactive
 (or with WATCHDOG, OVERRUN, RX_ERROR), ERROR for a link down once configured, a failed
-configure (its cause), or a fault bit.
+configure (its cause), or a fault bit.  With ``allow_unauthenticated_link`` (no key file) the
+status is never better than WARN and a WARN goes to the log every 10 s: anyone who can send to
+the device can command it then.
 """
 
 import time
 
 from hasel_ssm_interfaces.msg import PlantFault
 from hasel_ssm_ros import interfaces as itf
-from hasel_ssm_ros.device.client import BridgeClient
-from hasel_ssm_ros.device.protocol import (DEFAULT_COUNTS_PER_REV, ProtocolError,
-                                           STATUS_ENCODER_FAULT, STATUS_ESTOP, status_names,
-                                           STATUS_OVER_VOLTAGE, STATUS_WATCHDOG)
+from hasel_ssm_ros.device.client import BridgeClient, LinkError
+from hasel_ssm_ros.device.keys import KeyFileError, load_key
+from hasel_ssm_ros.device.protocol import (DEFAULT_COUNTS_PER_REV, float32, ProtocolError,
+                                           STATUS_ENCODER_FAULT, STATUS_ESTOP, STATUS_LATCHED,
+                                           STATUS_LIMIT, status_names, STATUS_OVER_VOLTAGE,
+                                           STATUS_WATCHDOG)
 from hasel_ssm_ros.nodes.common import (control_publisher, declare, Diagnostics, ERROR,
                                         joint_state, OK, ParamGuard, RejectCounter, run,
                                         subscribe_muscles, WARN)
@@ -72,7 +84,10 @@ from rclpy.clock import Clock, ClockType
 from sensor_msgs.msg import JointState
 
 #: Status bits reported on ``plant_fault`` (WATCHDOG only after a sample without it).
-FAULT_BITS = STATUS_ESTOP | STATUS_OVER_VOLTAGE | STATUS_ENCODER_FAULT
+FAULT_BITS = STATUS_ESTOP | STATUS_OVER_VOLTAGE | STATUS_ENCODER_FAULT | STATUS_LIMIT
+
+#: Period in s of the WARN (log and /diagnostics) while the device link is unauthenticated.
+UNAUTHENTICATED_WARNING_PERIOD_S = 10.0
 
 #: Sent COMMAND sequences remembered for the round-trip latency.
 MAX_PENDING_COMMANDS = 1000
@@ -85,7 +100,10 @@ class HardwareBridge(ManagedNode):
         """Declare the parameters; autostart (configure: open the socket, greet the device)."""
         super().__init__('hardware_bridge', **kwargs)
         declare_realtime(self)   # realtime_priority, lock_memory
-        self.joint_name = declare_shared_limits(self, 'joint_name')['joint_name']
+        shared = declare_shared_limits(self, 'joint_name', 'voltage_max_v', 'voltage_step_max_v')
+        self.joint_name = shared['joint_name']
+        self.V_max_V = shared['voltage_max_v']
+        self.dV_max_V = shared['voltage_step_max_v']
         self.muscles, self.output_unit = declare_layout(self)
         if self.muscles != itf.ANTAGONISTIC:
             raise ValueError(f'parameter muscles is {self.muscles!r}, but the device protocol '
@@ -108,6 +126,15 @@ class HardwareBridge(ManagedNode):
             'without a SAMPLE', 1e-3, 60.0, read_only=True)
         diag_s = declare(self, 'diagnostics_period_s', 1.0, 'period in s of the device status '
                          'on /diagnostics', 0.05, 60.0, read_only=True)
+        self.key_file = declare(
+            self, 'device_key_file', '', 'file holding the device link key K (hex text, >= 32 '
+            'bytes, readable by its owner only; doc/protocol.md#keys), read at every configure; '
+            "'' = none: configure refuses unless allow_unauthenticated_link", read_only=True)
+        self.allow_unauthenticated = declare(
+            self, 'allow_unauthenticated_link', False, 'without a device_key_file, talk to the '
+            'device with the well-known all-zero key (anyone on the link can command it: a bench '
+            'on a private cable only); WARN every 10 s on the log and /diagnostics',
+            read_only=True)
         self.declare_autostart()
         ParamGuard(self)                  # every parameter is read-only; use_sim_time too
         self.counts_per_rev = DEFAULT_COUNTS_PER_REV
@@ -133,7 +160,25 @@ class HardwareBridge(ManagedNode):
                           self.reject)
         self.create_timer(diag_s, self.publish_diagnostics,
                           clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self.n_unauthenticated_warnings = 0
+        if self.unauthenticated:
+            self.create_timer(UNAUTHENTICATED_WARNING_PERIOD_S, self._warn_unauthenticated,
+                              clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.start_up()
+
+    @property
+    def unauthenticated(self) -> bool:
+        """Return whether the device link is unauthenticated: no key file, and allowed."""
+        return not self.key_file and self.allow_unauthenticated
+
+    def _warn_unauthenticated(self):
+        """WARN on the log and /diagnostics that anyone on the link can command the device."""
+        self.n_unauthenticated_warnings += 1
+        self.get_logger().warning(
+            f'UNAUTHENTICATED device link to {self.host}:{self.port} '
+            '(allow_unauthenticated_link: true, no device_key_file): anyone who can send to it '
+            'can command the muscles; for a bench on a private cable only')
+        self.publish_diagnostics()
 
     # ------------------------------------------------------------------ lifecycle
     def on_configure(self, state):
@@ -146,26 +191,74 @@ class HardwareBridge(ManagedNode):
         self._close()
         where = f'{self.host}:{self.port}'
         try:
-            client = BridgeClient((self.host, self.port), ('0.0.0.0', self.bind_port))
+            key = self._link_key()
+        except KeyFileError as exc:
+            self.configure_error = str(exc)
+            return self.configure_error
+        try:
+            client = BridgeClient((self.host, self.port), ('0.0.0.0', self.bind_port), key=key,
+                                  rehello_s=self.hello_timeout_s)
         except (OSError, ValueError) as exc:
             self.configure_error = f'cannot open the UDP socket for the device at {where}: {exc}'
             return self.configure_error
-        client.send_hello()
-        t_end = time.monotonic() + self.hello_timeout_s
-        while client.device_info is None and time.monotonic() < t_end:
-            client.poll(timeout_s=min(0.01, max(t_end - time.monotonic(), 0.0)))
-        if client.device_info is None:
+        del key
+        try:
+            # HELLO, the device's INFO, a safe COMMAND with CLEAR_FAULTS that it acknowledges
+            info = client.open_session(self.hello_timeout_s, clear_faults=True)
+        except LinkError as exc:
             client.close()
-            self.configure_error = (f'no device at {where}: no INFO answered HELLO within '
-                                    f'{self.hello_timeout_s} s (is it powered and connected?)')
+            self.configure_error = (f'{"no device" if exc.kind == "silent" else "device"} at '
+                                    f'{where}: {exc}')
             return self.configure_error
+        mismatch = self._limits_mismatch(info)
+        if mismatch is not None:
+            client.close()
+            self.configure_error = f'device at {where}: {mismatch}'
+            return self.configure_error
+        if info.status & STATUS_LATCHED:
+            self.get_logger().warning(
+                f'configure cleared the latched device faults '
+                f'{",".join(status_names(info.status & STATUS_LATCHED))} (CLEAR_FAULTS at 0 V)')
+        if self.unauthenticated:
+            self._warn_unauthenticated()
         self.client = client
-        self.counts_per_rev = client.device_info.counts_per_rev
+        self.counts_per_rev = info.counts_per_rev
         self.configure_error = None
         self._commanded = False
         self._last_rx = None
         self._loss0 = (0, 0)
         self.timer = self.create_timer(self.poll_s, self._poll)
+        return None
+
+    def _link_key(self):
+        """Return the link key from ``device_key_file`` (None: unauthenticated, if allowed)."""
+        if self.key_file:
+            return load_key(self.key_file)
+        if self.allow_unauthenticated:
+            return None
+        raise KeyFileError('no device key: set device_key_file to the key file shared with the '
+                           'device (doc/protocol.md#keys), or allow_unauthenticated_link: true '
+                           'for a bench on a private cable')
+
+    def _limits_mismatch(self, info):
+        """
+        Return why the device's own limits (its INFO) are looser than this graph's, or None.
+
+        ``V_max_V`` must not be above ``voltage_max_v``, ``dV_max_V`` (per period) not above
+        ``voltage_step_max_v`` (per sample, one SAMPLE a period).  Tighter limits are logged
+        (WARN): the device latches LIMIT when a command goes beyond them.
+        """
+        for name, device, mine, param in (
+                ('V_max_V', info.V_max_V, self.V_max_V, 'voltage_max_v'),
+                ('dV_max_V', info.dV_max_V, self.dV_max_V, 'voltage_step_max_v')):
+            if device > float32(mine):
+                return (f"the device's {name} {device:g} V is above this bridge's {param} "
+                        f"{mine:g} V: the device's own limits must not be looser than the "
+                        f"graph's (set {param} to {device:g} or configure the device)")
+            if device < float32(mine):
+                self.get_logger().warning(
+                    f"the device's {name} {device:g} V is below {param} {mine:g} V: a command "
+                    f"beyond it latches the device's LIMIT fault")
         return None
 
     def on_activate(self, state):
@@ -303,6 +396,8 @@ class HardwareBridge(ManagedNode):
                    ('round_trip_latency_max_s', '' if largest is None else f'{largest:.6f}'),
                    ('loss', f'{loss:.6f}'), ('samples', received), ('lost', lost),
                    ('malformed', client.n_malformed), ('out_of_order', client.n_out_of_order),
+                   ('auth_failed', client.n_auth_failed), ('stale', client.n_stale),
+                   ('sessions', client.n_sessions),
                    ('status', ','.join(names)), ('status_bits', status),
                    ('commands_dropped_inactive', self.n_dropped_inactive)]
         if not up:
@@ -317,8 +412,14 @@ class HardwareBridge(ManagedNode):
         return OK, 'link up, commanding', values
 
     def publish_diagnostics(self):
-        """Publish :meth:`device_status` on ``/diagnostics``."""
-        self.diag.publish(*self.device_status())
+        """Publish :meth:`device_status` on ``/diagnostics`` (at least WARN if unauthenticated)."""
+        level, message, values = self.device_status()
+        values.append(('authenticated', 'no' if self.unauthenticated else 'yes'))
+        if self.unauthenticated:
+            if level == OK:
+                level = WARN
+            message = f'{message}; UNAUTHENTICATED device link (allow_unauthenticated_link)'
+        self.diag.publish(level, message, values)
 
     def destroy_node(self):
         """Close the socket, then destroy the node."""
