@@ -136,6 +136,8 @@ def test_the_supervisor_sends_the_safe_state_before_it_exits_on_a_signal(
     try:
         cmds = _signal_when_energised(ros, proc, [signum])
     finally:
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGINT)
         status, out = _finish(proc)
     last_energised, first_safe, n = _assert_safe_last(cmds, out)
     print(f'{signal.Signals(signum).name}: exit {status}; {n} commands, the last energised '
@@ -151,6 +153,8 @@ def test_a_second_signal_during_the_teardown_does_not_skip_the_safe_state(ros, f
         cmds = _signal_when_energised(ros, proc, [signal.SIGINT, signal.SIGTERM,
                                                   signal.SIGINT], gap_s=0.0)
     finally:
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGINT)
         status, out = _finish(proc)
     _assert_safe_last(cmds, out)
     assert status == 0 and 'Traceback' not in out, out
@@ -176,20 +180,31 @@ def test_a_signal_before_the_node_exists_exits_cleanly_with_nothing_energised(
 
 
 class _Bridged(Node):
-    """Send muscle_command to a bridge (as the supervisor would); count its joint states."""
+    """
+    Command a bridge as the supervisor would: safe, engage, wait, ramp by 20 V a sample.
+
+    (The bridge forwards an energised command only after a safe one; the device refuses a
+    rise of more than its dV_max per period and voltage on a clutch engaged for less than its
+    tau_eng.)
+    """
 
     def __init__(self, context):
         super().__init__('shutdown_commander', context=context)
         self.pub = self.create_publisher(MuscleCommand, itf.TOPIC_MUSCLE_COMMAND,
                                          control_qos(10))
         self.n_samples = 0
+        self.volts = 0.0
         self.create_subscription(JointState, itf.TOPIC_JOINT_STATES, self._on_joint,
                                  control_qos(10))
         self.names = list(itf.side_names('elbow'))
 
     def _on_joint(self, msg):
         self.n_samples += 1
-        self.pub.publish(muscle_command(msg.header.stamp, self.names, (VOLTS_V, 0.0, 1, 0)))
+        clutch = int(self.n_samples > 20)        # 0.1 s safe, then 0.2 s engaged at 0 V
+        if self.n_samples > 60:
+            self.volts = min(VOLTS_V, self.volts + 20.0)
+        self.pub.publish(muscle_command(msg.header.stamp, self.names,
+                                        (self.volts, 0.0, clutch, 0)))
 
 
 #: The fake device's command watchdog in these tests, in s: far longer than a bridge takes
@@ -200,11 +215,15 @@ DEVICE_WATCHDOG_S = 30.0
 
 @pytest.mark.parametrize('signum', [signal.SIGINT, signal.SIGTERM], ids=['SIGINT', 'SIGTERM'])
 def test_the_bridge_commands_the_device_safe_and_closes_the_link_on_a_signal(
-        ros, fresh_domain, signum):
+        ros, fresh_domain, signum, tmp_path):
+    from hasel_ssm_ros.device.keys import write_key_file
+    key_file = tmp_path / 'device.key'
+    key = write_key_file(key_file)
     with FakeDevice(bind_addr=('127.0.0.1', 0), watchdog_s=DEVICE_WATCHDOG_S,
-                    period_s=0.005) as dev:
+                    period_s=0.005, key=key) as dev:
         args = ['-p', 'device_host:=127.0.0.1', '-p', f'device_port:={dev.address[1]}',
-                '-p', 'hello_timeout_s:=10.0', '-p', 'link_timeout_s:=5.0']
+                '-p', f'device_key_file:={key_file}', '-p', 'hello_timeout_s:=10.0',
+                '-p', 'link_timeout_s:=5.0']
         proc = _start('hardware_bridge', args, fresh_domain)
         bench = _Bridged(ros)
         ex = make_executor(ros)
@@ -217,6 +236,8 @@ def test_the_bridge_commands_the_device_safe_and_closes_the_link_on_a_signal(
             spin_until(ex, lambda: proc.poll() is not None, 30.0, None, 0.005)
             applied, t_exit = dev.applied, dev.tick
         finally:
+            if proc.poll() is None:
+                proc.send_signal(signal.SIGINT)
             status, out = _finish(proc)
             ex.remove_node(bench)
             bench.destroy_node()
@@ -227,4 +248,5 @@ def test_the_bridge_commands_the_device_safe_and_closes_the_link_on_a_signal(
         assert t_exit - t_signal < dev.watchdog_ticks, 'the device watchdog could have fired'
         assert applied[0] == 0.0 and applied[1] == 0.0 and not any(applied[2:]), (
             f'the device still drives {applied} after the bridge exited\n{out}')
+        assert dev.n_limit_violations == 0, dev.last_violation
         assert status == 0 and 'Traceback' not in out, out
