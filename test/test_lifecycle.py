@@ -216,8 +216,14 @@ def test_a_trip_latches_through_deactivate_and_activate_and_the_reset_service_le
     n0 = _mark(ex, bench)
     spin_for(ex, 0.2, bench.sample)
     assert _after(bench, n0) and all(is_safe_command(m) for m in _after(bench, n0))
-    for _ in range(20):                                    # fresh inputs: the reset works
+    for _ in range(20):                  # fresh inputs, still asking 3000 V: refused, saying so
         spin_for(ex, 0.05, bench.sample)
+        res = _call(ex, reset, Trigger.Request())
+        if 'no fresh' not in res.message:
+            break
+    assert not res.success and 'still ask for voltage' in res.message, res.message
+    for _ in range(20):            # fresh inputs asking 0 V (the controller saw it): it works
+        spin_for(ex, 0.05, lambda: bench.sample(volts=0.0))
         res = _call(ex, reset, Trigger.Request())
         if res.success:
             break
@@ -289,8 +295,9 @@ def test_bridge_configure_fails_without_a_device_says_why_and_works_when_retried
     # a loaded 2-core machine stalls this one process (bridge, fake device, probe) for a few
     # 100 ms at times: the link and the device's watchdog get the slack (two busy loops failed
     # it 4 times in 10 with the defaults' 0.1 s and 0.5 s); what is asserted is the messages
+    # (and the bridge's own slew check off: it checks what the commander sends, below)
     bridge = _bridge(context, made, port, hello_timeout_s=2.0, link_timeout_s=1.0,
-                     device_key_file=key_file)
+                     device_key_file=key_file, voltage_step_max_v=8000.0)
     probe = _Commander(context)
     made.append(probe)
     ex = make_executor(context)
@@ -312,8 +319,10 @@ def test_bridge_configure_fails_without_a_device_says_why_and_works_when_retried
         probe.diag.clear()
         assert spin_until(ex, lambda: any(s.level == DiagnosticStatus.WARN and 'inactive'
                                           in s.message for s in probe.diag), 5.0)
-        # active: forwarded (the device applies the voltage), diagnostics OK with the latency
+        # active: forwarded once a safe command came (the device applies the voltage),
+        # diagnostics OK with the latency
         assert bridge.trigger_activate() == SUCCESS
+        probe.command(volts=0.0, clutch=0.0)
         assert spin_until(ex, lambda: dev.applied[0] == 2000.0, 10.0, probe.command), \
             f'the device did not apply the command: {dev.applied}'
         probe.diag.clear()

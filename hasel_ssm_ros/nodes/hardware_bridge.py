@@ -59,9 +59,32 @@ SAMPLE that echoes its sequence: the last and the largest since the previous sta
 loss (sequence numbers skipped over those expected), the device status bits and the lifecycle
 state; OK when active with the link up and no status bit, WARN while unconfigured or inactive
 (or with WATCHDOG, OVERRUN, RX_ERROR), ERROR for a link down once configured, a failed
-configure (its cause), or a fault bit.  With ``allow_unauthenticated_link`` (no key file) the
-status is never better than WARN and a WARN goes to the log every 10 s: anyone who can send to
-the device can command it then.
+configure (its cause), or a fault bit (and never better than WARN on an unauthenticated link,
+below).
+
+Its own interlocks (defence in depth: it does not trust the graph, nor the supervisor alone),
+checked on every ``muscle_command`` while active; a command refused is replaced by the safe
+COMMAND (the device de-energises at once):
+
+* one commander: while ``muscle_command`` has more than one publisher in the graph, every
+  command is refused, and ``plant_fault`` says ``SECOND_PUBLISHER`` while it lasts;
+* the plant's command interlock (``plant.joint.command_interlock``, as ``joint_sim``'s): both
+  clutches, a voltage outside ``[0, voltage_max_v]``, voltage on a released side;
+* its own slew memory, what it *sent*: a rise of more than ``voltage_step_max_v`` over the
+  last COMMAND sent is refused (``SLEW: ...`` on ``plant_fault``, once);
+* armed only by a safe command: after *activate*, a new session (a device restart), a refusal
+  or outputs the device switched off after it was armed, nothing energised is forwarded until
+  the commander sends the safe state (0 V, clutches released); energised commands before
+  that are replaced and ``plant_fault`` says ``LINK_RESTARTED`` while they last (the device is
+  at the safe state, not at those commands: the supervisor trips, sends the safe state, and
+  ramps from 0 V after a reset).
+
+*deactivate* (and cleanup, shutdown, error) says ``BRIDGE_INACTIVE`` on ``plant_fault``: the
+commands are no longer forwarded.  When the lasting faults are gone an empty ``plant_fault``
+says so, so that the supervisor's reset need not wait for them to age.
+
+With ``allow_unauthenticated_link`` (no key file) the status is never better than WARN and a
+WARN goes to the log every 10 s: anyone who can send to the device can command it then.
 """
 
 import time
@@ -71,15 +94,17 @@ from hasel_ssm_ros import interfaces as itf
 from hasel_ssm_ros.device.client import BridgeClient, LinkError
 from hasel_ssm_ros.device.keys import KeyFileError, load_key
 from hasel_ssm_ros.device.protocol import (DEFAULT_COUNTS_PER_REV, float32, ProtocolError,
+                                           sequence_delta,
                                            STATUS_ENCODER_FAULT, STATUS_ESTOP, STATUS_LATCHED,
                                            STATUS_LIMIT, status_names, STATUS_OVER_VOLTAGE,
                                            STATUS_WATCHDOG)
 from hasel_ssm_ros.nodes.common import (control_publisher, declare, Diagnostics, ERROR,
-                                        joint_state, OK, ParamGuard, RejectCounter, run,
-                                        subscribe_muscles, WARN)
+                                        joint_state, OK, ParamGuard, publishers_of,
+                                        RejectCounter, run, subscribe_muscles, WARN)
 from hasel_ssm_ros.nodes.lifecycle import ManagedNode
 from hasel_ssm_ros.nodes.realtime import declare_realtime
 from hasel_ssm_ros.nodes.shared_limits import declare_layout, declare_shared_limits
+from hasel_ssm_ros.plant.joint import command_interlock
 from rclpy.clock import Clock, ClockType
 from sensor_msgs.msg import JointState
 
@@ -91,6 +116,18 @@ UNAUTHENTICATED_WARNING_PERIOD_S = 10.0
 
 #: Sent COMMAND sequences remembered for the round-trip latency.
 MAX_PENDING_COMMANDS = 1000
+
+#: The device's safe command: 0 V on both muscles, both clutches released.
+SAFE = (0.0, 0.0, 0, 0)
+
+#: plant_fault names of the bridge's own (the others are the device's status names).
+LINK_RESTARTED = 'LINK_RESTARTED'    # the device is at the safe state, not at the commands
+BRIDGE_INACTIVE = 'BRIDGE_INACTIVE'  # deactivated (or closed): commands are not forwarded
+SECOND_PUBLISHER = 'SECOND_PUBLISHER'
+NOT_ARMED = 'NOT_ARMED'              # energised before a safe command (replaced, not reported)
+
+#: Float32 rounding of the voltages on the wire, in V, allowed in the slew check.
+SLEW_TOLERANCE_V = 1e-3
 
 
 class HardwareBridge(ManagedNode):
@@ -144,8 +181,18 @@ class HardwareBridge(ManagedNode):
         self.n_outputs_off = 0
         self.n_dropped_inactive = 0
         self._active = False
-        self._commanded = False        # a sample without WATCHDOG was seen
+        self._armed = False            # a safe command came since the device went safe
+        self._armed_seq = None         # the sequence of the COMMAND sent when it armed
+        self._unarmed = False          # energised commands came while not armed
+        self._sessions = 0             # the client's sessions when last looked at
+        self._sent_cmd = SAFE          # the last command sent to the device (slew memory)
+        self._refusal = None           # the bridge's own refusal to report (one-shot)
+        self._faults = ()              # the lasting faults last reported
+        self._commanded = False        # a sample without WATCHDOG was seen while active
+        self.n_refused = 0             # commands the bridge's own interlocks replaced
         self._fault_sent_ns = None
+        self._device_bits = 0
+        self._device_status = 0
         self._last_stamp_ns = 0
         self._sent = {}                 # COMMAND sequence -> monotonic send time
         self._latency = (None, None)    # (last, largest since the last status) in s
@@ -156,8 +203,9 @@ class HardwareBridge(ManagedNode):
         self.pub = control_publisher(self, JointState, itf.TOPIC_JOINT_STATES)
         self.fault_pub = control_publisher(self, PlantFault, itf.TOPIC_PLANT_FAULT)
         self.diag = Diagnostics(self, 'device', self.joint_name)
-        subscribe_muscles(self, itf.TOPIC_MUSCLE_COMMAND, self._names, self._on_command,
-                          self.reject)
+        self._command_topic = self.resolve_topic_name(itf.TOPIC_MUSCLE_COMMAND)
+        self._command_sub = subscribe_muscles(self, itf.TOPIC_MUSCLE_COMMAND, self._names,
+                                              self._on_command, self.reject)
         self.create_timer(diag_s, self.publish_diagnostics,
                           clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.n_unauthenticated_warnings = 0
@@ -222,6 +270,7 @@ class HardwareBridge(ManagedNode):
         if self.unauthenticated:
             self._warn_unauthenticated()
         self.client = client
+        self._sessions = client.n_sessions
         self.counts_per_rev = info.counts_per_rev
         self.configure_error = None
         self._commanded = False
@@ -262,9 +311,10 @@ class HardwareBridge(ManagedNode):
         return None
 
     def on_activate(self, state):
-        """Forward muscle_command to the device from now on."""
+        """Forward muscle_command to the device from now on, once a safe command has come."""
         def step():
             self._active = True
+            self._disarm()
         ret = self.transition('activate', step)
         self.publish_diagnostics()
         return ret
@@ -291,11 +341,21 @@ class HardwareBridge(ManagedNode):
 
     def _stop_commanding(self):
         """Send one safe COMMAND (0 V, clutches released) if active; stop forwarding."""
+        was_active = self._active
         if self._active and self.client is not None:
             self._active = False
-            self._send(0.0, 0.0, 0, 0, self._last_stamp_ns)
+            self._send(*SAFE, self._last_stamp_ns)
         self._active = False
+        self._disarm()
         self._commanded = False     # the device's watchdog is expected now, not a fault
+        if was_active:              # the plant no longer follows muscle_command
+            self._publish_fault((BRIDGE_INACTIVE,), 0)
+
+    def _disarm(self):
+        """Forget the slew memory (the device is safe): nothing energised before a safe command."""
+        self._armed = False
+        self._armed_seq = None
+        self._sent_cmd = SAFE
 
     def _close(self):
         self._stop_commanding()
@@ -310,27 +370,82 @@ class HardwareBridge(ManagedNode):
     def _send(self, V_right_V, V_left_V, clutch_right, clutch_left, stamp_ns):
         seq = self.client.send_command(V_right_V, V_left_V, clutch_right, clutch_left,
                                        stamp_ns=stamp_ns)
+        self._sent_cmd = (V_right_V, V_left_V, clutch_right, clutch_left)
         self._sent[seq] = time.monotonic()
         while len(self._sent) > MAX_PENDING_COMMANDS:
             del self._sent[next(iter(self._sent))]
+
+    def _command_publishers(self) -> int:
+        """Return the number of publishers on muscle_command in the graph (DDS, any QoS)."""
+        return self.count_publishers(self._command_topic)
 
     def _on_command(self, cmd, stamp):
         if not self._active or self.client is None:
             self.n_dropped_inactive += 1
             return
         stamp_ns = itf.stamp_to_ns(stamp.sec, stamp.nanosec)
+        wanted = (cmd.V_right_V, cmd.V_left_V, cmd.clutch_right, cmd.clutch_left)
+        refusal = self._interlock(wanted)
+        if refusal is None:
+            if wanted == SAFE and not self._armed:     # the commander knows the device is safe
+                self._armed = True
+                self._unarmed = False
+        else:
+            self.n_refused += 1
+            self._disarm()
+            if refusal == NOT_ARMED:       # reported as LINK_RESTARTED while it lasts
+                self._unarmed = True
+            else:
+                if not refusal.startswith(SECOND_PUBLISHER):   # that one is a lasting fault
+                    self._refusal = refusal
+                self.get_logger().error(f'command refused, device safe state: {refusal}',
+                                        throttle_duration_sec=2.0)
+            wanted = SAFE
         try:
-            self._send(cmd.V_right_V, cmd.V_left_V, cmd.clutch_right, cmd.clutch_left,
-                       stamp_ns)
+            self._send(*wanted, stamp_ns)
         except ProtocolError as exc:
             self.reject(itf.TOPIC_MUSCLE_COMMAND, str(exc))
             return
+        if self._armed and self._armed_seq is None:
+            self._armed_seq = self.client.sequence
         self._last_stamp_ns = max(self._last_stamp_ns, stamp_ns)
+        self._update_faults()
+
+    def _interlock(self, cmd):
+        """
+        Return why the bridge does not forward ``cmd`` (it sends the safe state), or None.
+
+        Its own limits, whoever sent the command: one publisher on muscle_command, the
+        plant's command interlock (``plant.joint.command_interlock``: both clutches, a voltage
+        outside [0, V_max], voltage on a released side), no energised command before a safe
+        one since the device went safe (``NOT_ARMED``: after activate, a device fault or a
+        refusal), and no rise of more than ``voltage_step_max_v`` over the last command sent.
+        """
+        n_pub = self._command_publishers()
+        if n_pub > 1:
+            return (f'{SECOND_PUBLISHER}: {n_pub} publishers on muscle_command '
+                    f'({", ".join(publishers_of(self, self._command_topic))})')
+        if cmd == SAFE:
+            return None
+        fault = command_interlock(*cmd, self.V_max_V)
+        if fault is not None:
+            return fault
+        if not self._armed:
+            return NOT_ARMED
+        for side, v, v_sent in (('right', cmd[0], self._sent_cmd[0]),
+                                ('left', cmd[1], self._sent_cmd[1])):
+            if v - v_sent > self.dV_max_V + SLEW_TOLERANCE_V:
+                return (f'SLEW: {side} muscle {v_sent:.1f} V -> {v:.1f} V in one command '
+                        f'(> voltage_step_max_v {self.dV_max_V:g} V)')
+        return None
 
     def _poll(self):
         if self.client is None:
             return
         samples = self.client.poll()
+        if self.client.n_sessions != self._sessions:     # a new session: the device restarted
+            self._sessions = self.client.n_sessions      # (or was silent), it is at 0 V
+            self._disarm()
         info = self.client.device_info
         if info is not None:
             self.counts_per_rev = info.counts_per_rev
@@ -343,6 +458,8 @@ class HardwareBridge(ManagedNode):
                 self._latency = (last, last if largest is None else max(largest, last))
             if s.outputs_off:
                 self.n_outputs_off += 1
+                if self._armed and sequence_delta(s.command_sequence, self._armed_seq) >= 0:
+                    self._disarm()      # it went safe after it was armed: ramp from 0 V again
                 self.get_logger().warning(f'device outputs off: {", ".join(s.status_names)}',
                                           throttle_duration_sec=2.0)
             self._report_fault(s.status)
@@ -353,19 +470,51 @@ class HardwareBridge(ManagedNode):
     def _report_fault(self, status: int):
         bits = status & FAULT_BITS
         if status & STATUS_WATCHDOG:
-            if self._commanded:
+            if self._commanded and self._active:
                 bits |= STATUS_WATCHDOG
-        else:
+        elif self._active:
             self._commanded = True
-        if not bits:
-            self._fault_sent_ns = None
-            return
+        self._device_bits = bits
+        self._device_status = status
+        self._update_faults()
+
+    def _update_faults(self):
+        """
+        Publish the lasting faults: at once when they change, every 100 ms while they last.
+
+        Lasting: the device's fault bits (and WATCHDOG once commanded while active), a
+        second publisher on muscle_command, and ``LINK_RESTARTED`` while energised commands
+        come before a safe one since the device went safe (after activate, a device fault,
+        a refusal); the bridge's other refusals are reported once each.
+        When the last fault is gone an empty ``plant_fault`` says so (the supervisor's reset
+        need not wait).
+        """
+        faults = list(status_names(self._device_bits))
+        if self._active and self._command_publishers() > 1:
+            faults.append(SECOND_PUBLISHER)
+        if self._active and self._unarmed:
+            faults.append(LINK_RESTARTED)
+        refusal, self._refusal = self._refusal, None
+        faults = tuple(faults)
         now_ns = self.get_clock().now().nanoseconds
-        if self._fault_sent_ns is None or now_ns - self._fault_sent_ns >= 100_000_000:
-            self._fault_sent_ns = now_ns
-            msg = PlantFault(**itf.encode_plant_fault(status_names(bits), status))
-            msg.header.stamp = self.get_clock().now().to_msg()
-            self.fault_pub.publish(msg)
+        if faults:
+            due = (faults != self._faults or self._fault_sent_ns is None
+                   or not 0 <= now_ns - self._fault_sent_ns < 100_000_000)
+            if due or refusal is not None:
+                self._fault_sent_ns = now_ns
+                self._publish_fault(faults + ((refusal,) if refusal else ()),
+                                    self._device_status)
+        elif refusal is not None:
+            self._publish_fault((refusal,), self._device_status)
+        elif self._faults:                    # all clear
+            self._fault_sent_ns = None
+            self._publish_fault((), self._device_status)
+        self._faults = faults
+
+    def _publish_fault(self, faults, status: int):
+        msg = PlantFault(**itf.encode_plant_fault(faults, status))
+        msg.header.stamp = self.get_clock().now().to_msg()
+        self.fault_pub.publish(msg)
 
     def device_status(self):
         """
