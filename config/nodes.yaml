@@ -117,9 +117,11 @@ safety_supervisor:
 
 hardware_bridge:
   ros__parameters:
+    allow_unauthenticated_link: false
     autostart: true
     bind_port: 0
     device_host: 127.0.0.1
+    device_key_file: ''
     device_port: 47800
     diagnostics_period_s: 1.0
     hello_timeout_s: 1.0

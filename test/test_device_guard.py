@@ -34,7 +34,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 import pytest
 
-LIMITS = DeviceLimits(V_max_V=8000.0, dV_max_V=20.0, tau_eng_periods=20)
+LIMITS = DeviceLimits(V_max_V=8000.0, dV_max_V=20.0, dV_trip_V=200.0, tau_eng_periods=20)
 GUARD_S = 60.0
 
 
@@ -47,8 +47,9 @@ def _engaged(guard, side=0, periods=20):
     return guard
 
 
-def test_the_limits_validate_and_default_dv_trip_to_ten_dv_max():
-    assert LIMITS.dV_trip_V == 200.0
+def test_the_limits_validate_and_default_dv_trip_to_fifty_dv_max():
+    assert DeviceLimits(dV_max_V=20.0).dV_trip_V == 1000.0
+    assert DeviceLimits(dV_max_V=400.0).dV_trip_V == 8000.0          # at most the range
     for kwargs, problem in (({'V_max_V': 9000.0}, 'above the protocol range'),
                             ({'dV_max_V': 0.0}, 'dV_max_V must be'),
                             ({'dV_trip_V': 10.0}, 'dV_trip_V must be in'),

@@ -406,7 +406,7 @@ def test_no_samples_before_a_session_then_info_and_samples():
         info = _open(client)
         assert (info.counts_per_rev, info.period_us, info.watchdog_us, info.V_max_V,
                 info.dV_max_V, info.dV_trip_V, info.tau_eng_us) == (
-                    4096, 1000, 20000, 8000.0, 20.0, 200.0, 20000)
+                    4096, 1000, 20000, 8000.0, 20.0, 1000.0, 20000)
         assert not info.energised and client.n_sessions == 1 == dev.n_sessions
         samples = _collect(client, lambda s: len(s) >= 20)
         assert dev.host[1] == client.address[1]
@@ -655,3 +655,48 @@ def test_frozen_device_sends_nothing_then_resumes_with_a_gap():
         after = _collect(client, lambda s: len(s) >= 10)
         assert after[0].sequence > before[-1].sequence + 1
         assert client.n_lost >= after[0].sequence - before[-1].sequence - 1
+
+
+def test_a_device_restart_recovers_through_a_new_session_and_a_host_restart_too():
+    dev = FakeDevice(key=KEY).start()
+    port = dev.address[1]
+    try:
+        with BridgeClient(('127.0.0.1', port), key=KEY, rehello_s=0.1) as client:
+            _open(client)
+            _collect(client, lambda s: len(s) >= 20)
+            dev.stop()                                    # the device reboots ...
+            dev = FakeDevice(bind_addr=('127.0.0.1', port), key=KEY).start()
+            # ... its old session is gone: the client's COMMANDs fail there, no SAMPLE comes,
+            # and after rehello_s of silence the client offers a new session by itself
+            samples = _collect(client, lambda s: len(s) >= 20,
+                               lambda: client.send_command(0.0, 0.0, 0, 0))
+            assert client.n_sessions == 2 and dev.n_sessions == 1
+            assert dev.host[1] == client.address[1] and _increasing(samples)
+            assert samples[0].sequence < 1000          # the new device's period counter
+        # the host restarts (a new socket, a new session): once the old host's watchdog has
+        # made the outputs safe the device takes it
+        with BridgeClient(('127.0.0.1', port), key=KEY) as client2:
+            _open(client2)
+            assert dev.host[1] == client2.address[1] and dev.n_sessions == 2
+            assert len(_collect(client2, lambda s: len(s) >= 5)) >= 5
+    finally:
+        dev.stop()
+
+
+def test_a_second_host_with_the_key_cannot_take_over_an_energised_device():
+    with FakeDevice(key=KEY, watchdog_s=0.5, tau_eng_s=0.0) as dev, \
+            BridgeClient(dev.address, key=KEY) as first, \
+            BridgeClient(dev.address, key=KEY) as second:
+        _open(first)
+        _collect(first, lambda s: any(x.V_right_V == 20.0 for x in s),
+                 lambda: first.send_command(20.0, 0.0, 1, 0))
+        with pytest.raises(LinkError, match='energised, pinned to another host') as info:
+            second.open_session(0.5)
+        assert info.value.kind == 'pinned'
+        assert dev.n_refused_energised >= 1 and dev.host[1] == first.address[1]
+        assert dev.applied == (20.0, 0.0, 1, 0)
+        # the first host goes safe: now the second one may take the device
+        first.send_command(0.0, 0.0, 0, 0)
+        _collect(first, lambda s: any(x.outputs == (0.0, 0.0, 0, 0) for x in s))
+        _open(second)
+        assert dev.host[1] == second.address[1]

@@ -166,7 +166,7 @@ def test_a_fault_the_device_reports_trips_the_supervisor(ros, device_key, fault,
                 ex.spin_once(timeout_sec=0.01)
 
         spin(1.5)
-        assert sup.sup.state == 'RUNNING', sup.sup.trip_reason
+        assert sup.sup.state == 'RUNNING', (sup.sup.trip_reason, dev.last_violation)
         assert any(m.voltage_v[0] > 0.0 for _, m in ctl.cmds[-20:])     # energised
         assert dev.n_limit_violations == 0, dev.last_violation
         t_fault = time.monotonic()

@@ -140,7 +140,7 @@ class FakeDevice:
         ``voltage_step_max_v``).
     dV_trip_V : float, optional
         A command more than this above the driven voltage latches LIMIT, in V (default
-        ``10 dV_max_V``; :mod:`~hasel_ssm_ros.device.guard` says why).
+        ``50 dV_max_V``; :mod:`~hasel_ssm_ros.device.guard` says why).
     tau_eng_s : float, optional
         A clutch must have been driven engaged this long (rounded to whole periods) before its
         muscle may get a voltage, in s (default 20 ms; 0: no wait).

@@ -39,12 +39,18 @@ the commands it *sends* (``|u_k - u_{k-1}| <= dV_max`` per sample), not between 
 the next period, of which only the last counts), makes the command in force jump by ``2
 dV_max``; n missing periods in a row, ``(n + 1) dV_max``.  The slew limiter keeps the driven
 voltage within ``dV_max`` of a legitimate command stream whatever the pattern of single losses
-(``u - V <= 2 dV_max`` after any isolated loss), so ``dV_trip = 10 dV_max`` (the default)
-never trips on a legitimate stream with isolated losses and tolerates 9 consecutive missing
-periods in a full-slew ramp, while a command far from what is driven (a host that lost track
-of the device: 0 -> 3000 V) trips at once.  ``tau_eng`` of the device is shorter than the
-host's (default 20 ms against the scheduler's 30 ms) by a margin for the arrival jitter and
-losses of the engaging and the energising commands.
+(``u - V <= 2 dV_max`` after any isolated loss).  A host that stalls and then sends what it
+owed in a burst (n commands in one period) makes it ``(n + 1) dV_max``: a 10 ms stall of a
+loaded Linux host at 1 kHz is 11 ``dV_max``, and tripping on it would latch the rig for
+nothing, since the slew limiter bounds what is driven anyway.  So ``dV_trip = 50 dV_max``
+(1000 V at the defaults): it never trips on a legitimate stream with isolated losses,
+tolerates 49 consecutive missing periods in a full-slew ramp, and still trips at once on a
+command far from what is driven (a host that lost track of the device: 0 -> 3000 V).  A host
+that resumes after the outputs went off (watchdog, a deactivate, a restart) trips on the
+clutch rule anyway: the clutch it commands was released, so it is younger than ``tau_eng``.
+``tau_eng`` of the device is shorter than the host's (default 20 ms against the scheduler's
+30 ms) by a margin for the arrival jitter and losses of the engaging and the energising
+commands.
 """
 
 from __future__ import annotations
@@ -58,7 +64,7 @@ from hasel_ssm_ros import limits as lim
 SAFE_OUTPUTS = (0.0, 0.0, 0, 0)
 """0 V on both muscles, both clutches released."""
 
-DV_TRIP_FACTOR = 10.0
+DV_TRIP_FACTOR = 50.0
 """Default ``dV_trip`` in units of ``dV_max``."""
 
 
@@ -75,7 +81,7 @@ class DeviceLimits:
         Largest rise of a driven voltage per device period ``dV_max`` in V, > 0.
     dV_trip_V : float, optional
         A command more than this above the driven voltage is a violation, in V, >= dV_max
-        (default ``10 dV_max``).
+        (default ``50 dV_max``, at most 8000 V).
     tau_eng_periods : int
         Periods a clutch must have been driven engaged before its muscle gets a voltage
         (``n_eng``, the device's ``tau_eng`` over its period), >= 0.

@@ -35,6 +35,7 @@ keyed), the MAC (constant time), then the fields.  A MAC that does not verify ra
 from __future__ import annotations
 
 from dataclasses import dataclass
+import hashlib
 import hmac
 import math
 import numbers
@@ -435,6 +436,11 @@ def check_key(key, what: str = 'key') -> bytes:
     return key
 
 
+_MAC_STATES: dict = {}
+"""Key -> HMAC-SHA256 object keyed with it (copied per MAC: the key's pads are hashed once)."""
+_MAC_STATES_MAX = 16
+
+
 def mac(key: bytes, body: bytes) -> bytes:
     """
     Return the MAC of ``body``: HMAC-SHA256 under ``key``, its first :data:`MAC_BYTES` bytes.
@@ -447,7 +453,14 @@ def mac(key: bytes, body: bytes) -> bytes:
         All bytes of the datagram before the MAC.
 
     """
-    return hmac.digest(key, body, 'sha256')[:MAC_BYTES]
+    state = _MAC_STATES.get(key)
+    if state is None:
+        if len(_MAC_STATES) >= _MAC_STATES_MAX:
+            _MAC_STATES.clear()
+        state = _MAC_STATES[key] = hmac.new(key, digestmod=hashlib.sha256)
+    h = state.copy()
+    h.update(body)
+    return h.digest()[:MAC_BYTES]
 
 
 def session_key(key: bytes, host_nonce: bytes, device_nonce: bytes) -> bytes:
@@ -469,6 +482,8 @@ def session_key(key: bytes, host_nonce: bytes, device_nonce: bytes) -> bytes:
 
 def _uint(name: str, value, bits: int) -> int:
     """Return ``value`` as an int in ``[0, 2**bits)``; raise ProtocolError naming it."""
+    if type(value) is int and 0 <= value < (1 << bits):      # the common case, quickly
+        return value
     if isinstance(value, bool) or not isinstance(value, numbers.Integral):
         raise ProtocolError(f'{name} must be an integer, got {value!r}')
     value = int(value)
@@ -511,8 +526,17 @@ def _check_clutch_bits(bits: int) -> None:
                             'commanded or driven')
 
 
+_CLUTCH_BITS = {(0, 0): 0, (1, 0): CLUTCH_RIGHT, (0, 1): CLUTCH_LEFT}
+
+
 def _clutch_bits(clutch_right, clutch_left) -> int:
     """Return the clutch byte of two 0/1 outputs; raise ProtocolError otherwise."""
+    try:
+        bits = _CLUTCH_BITS.get((clutch_right, clutch_left))
+    except TypeError:                 # unhashable: the checks below name it
+        bits = None
+    if bits is not None and not isinstance(clutch_right, (str, bytes)):
+        return bits
     bits = 0
     for name, value, bit in (('clutch_right', clutch_right, CLUTCH_RIGHT),
                              ('clutch_left', clutch_left, CLUTCH_LEFT)):
@@ -879,9 +903,10 @@ def decode(data, key: bytes, types: Optional[Iterable[int]] = None) -> Message:
         If the datagram is malformed or of a refused type (the message says why).
 
     """
-    if types is not None:
+    if types is not None and type(types) is not tuple:
         types = tuple(types)
     msg_type = frame_type(data, types)
-    data = bytes(data)
+    if type(data) is not bytes:
+        data = bytes(data)
     _verify(data, key, msg_type)
     return _DECODERS[msg_type](data)
