@@ -410,8 +410,10 @@ def test_a_composed_single_muscle_graph_closes_the_loop_and_tracks(ros_nodes, mo
              SafetySupervisor(context=context, parameter_overrides=_layout(
                  joint_state_timeout_s=0.5, command_timeout_s=0.5, clock_timeout_s=1.0)
                  + sim_time)]
+    # (the bench listens to muscle_request too: a publisher there beside the clutch_scheduler
+    # would be a second controller, which trips the supervisor)
     bench = Bench(context, listen=(itf.TOPIC_JOINT_STATES, itf.TOPIC_REFERENCE,
-                                   itf.TOPIC_MUSCLE_COMMAND))
+                                   itf.TOPIC_MUSCLE_COMMAND, itf.TOPIC_MUSCLE_REQUEST))
     nodes += graph + [bench]
     plant = plants[0]
     assert _spin_until(context, nodes, lambda: plant.n_steps >= 4000, timeout_s=240.0)
