@@ -95,6 +95,8 @@ with the voltages in effort, clutch 0 / 1 in position and ramp gains in velocity
 from __future__ import annotations
 
 import math
+import struct
+from types import SimpleNamespace
 from typing import NamedTuple, Optional, Tuple
 
 JOINT_STATE_TYPE = 'sensor_msgs/msg/JointState'
@@ -533,6 +535,20 @@ def decode_reference(msg, joint_name: str, output_unit: Optional[str] = None) ->
 MAX_TRAJECTORY_POINTS = 10_000
 """Most points a ``trajectory`` message may have (10 s at 1 kHz); more are refused unread."""
 
+MAX_TRAJECTORY_BYTES = 4 * 1024 * 1024
+"""
+Largest serialised ``trajectory`` message in bytes (4 MiB) :func:`decode_trajectory_cdr` reads:
+:data:`MAX_TRAJECTORY_POINTS` points of a 12-joint arm with positions and velocities take
+about 2.2 MB.  A larger one is refused by its length alone, before anything of it is read
+(rclpy deserialising 100 000 points into Python objects took 1.3 s of the executor here).
+"""
+
+MAX_JOINT_COMMAND_BYTES = 64 * 1024
+"""
+Largest serialised ``joint_command`` message in bytes (64 KiB; a set point of one joint takes
+under 100): a larger one is refused by its length before it is deserialised.
+"""
+
 
 class TrajectoryPoints(NamedTuple):
     """
@@ -607,9 +623,249 @@ def decode_trajectory(msg, joint_name: str) -> TrajectoryPoints:
     if theta_dot and len(theta_dot) != len(theta):
         raise BadMessage(f'{len(theta_dot)} of {len(theta)} points give velocities (need '
                          'all or none)')
-    stamp = msg.header.stamp
-    return TrajectoryPoints(stamp_to_ns(stamp.sec, stamp.nanosec), tuple(times), tuple(theta),
+    return TrajectoryPoints(decode_stamp(msg.header.stamp), tuple(times), tuple(theta),
                             tuple(theta_dot) if theta_dot else None)
+
+
+class _Cdr:
+    """Read an XCDR1 stream (``CDR_LE`` / ``CDR_BE``, as rmw sends it) without rclpy."""
+
+    def __init__(self, data, what: str):
+        self.data = memoryview(data).cast('B')
+        if len(self.data) < 8 or self.data[0] != 0 or self.data[1] > 1:
+            raise BadMessage(f'not a serialised {what} (no XCDR1 encapsulation header)')
+        self.end = '<' if self.data[1] else '>'
+        self.size = len(self.data) - 4         # offsets count from after the header
+        self.what = what
+        self._u32 = struct.Struct(self.end + 'I')
+        self._i32 = struct.Struct(self.end + 'i')
+
+    def need(self, off: int, n: int) -> None:
+        if off + n > self.size:
+            raise BadMessage(f'the serialised {self.what} ends inside a field (truncated at '
+                             f'byte {off + 4} of {self.size + 4})')
+
+    def u32(self, off: int) -> int:
+        self.need(off, 4)
+        return self._u32.unpack_from(self.data, 4 + off)[0]
+
+    def i32(self, off: int) -> int:
+        self.need(off, 4)
+        return self._i32.unpack_from(self.data, 4 + off)[0]
+
+    def f64(self, off: int) -> float:
+        self.need(off, 8)
+        return struct.unpack_from(self.end + 'd', self.data, 4 + off)[0]
+
+    def string(self, off: int) -> Tuple[str, int]:
+        """Return the string at ``off`` (4-aligned) and the offset after it."""
+        n = self.u32(off)
+        self.need(off + 4, n)
+        raw = bytes(self.data[4 + off + 4:4 + off + 4 + max(n - 1, 0)])     # no NUL
+        return raw.decode('utf-8', 'replace'), off + 4 + n
+
+    def strided(self, dtype: str, off: int, stride: int, count: int):
+        """Return ``count`` values of ``dtype`` at ``off``, ``off + stride``, ... (numpy)."""
+        import numpy as np        # lazy: only the trajectory decoder needs it
+        dt = np.dtype(dtype).newbyteorder(self.end)
+        if count:
+            self.need(off + (count - 1) * stride, dt.itemsize)
+        return np.ndarray((count,), dtype=dt, buffer=self.data, offset=4 + off,
+                          strides=(stride,))
+
+
+def _align(off: int, n: int) -> int:
+    return (off + n - 1) & ~(n - 1)
+
+
+def _point_layout(cdr: _Cdr, start: int, counts: Optional[tuple] = None):
+    """
+    Return ``(counts, count_offsets, data_offsets, time_offset, end)`` of a trajectory point.
+
+    A ``JointTrajectoryPoint`` is four float64 sequences (positions, velocities,
+    accelerations, effort) and a ``time_from_start`` (int32 sec, uint32 nanosec).  With
+    ``counts`` given the layout is computed for them, nothing is read.
+    """
+    off = start
+    read, count_offs, data_offs = [], [], []
+    for k in range(4):
+        off = _align(off, 4)
+        count_offs.append(off)
+        n = cdr.u32(off) if counts is None else counts[k]
+        read.append(n)
+        off += 4
+        if n:
+            off = _align(off, 8)
+        data_offs.append(off)
+        off += 8 * n
+        if counts is None:
+            cdr.need(off, 0)
+    off = _align(off, 4)
+    return tuple(read), count_offs, data_offs, off, off + 8
+
+
+def _trajectory_columns_strided(cdr: _Cdr, start: int, n_points: int, n_names: int, col: int):
+    """
+    Return ``(times, theta, theta_dot or None)`` when every point has one layout, else None.
+
+    The common case (a planner gives every point the same arrays): a point's size depends on
+    its start modulo 8 only (the 8-byte alignment of its doubles; starts are 4-aligned), so
+    after at most one point of another phase the points repeat with one stride, or with two
+    alternating phases; each column is read as a strided numpy view per phase, without a
+    Python loop over the points.  Every point's four lengths are checked the same way.
+    """
+    import numpy as np        # lazy: only this decoder needs it
+    counts = _point_layout(cdr, start)[0]
+    if counts[0] != n_names or counts[1] not in (0, n_names):
+        return None
+
+    def size(at):
+        return _point_layout(cdr, at, counts)[4] - at
+
+    s0 = size(start)
+    if s0 % 8 == 0:                                  # every point in the first one's phase
+        first, groups = 0, [(start, s0)]
+    elif size(start + s0) % 8 == 0:                 # after the first, all in the other phase
+        first, groups = 1, [(start + s0, size(start + s0))]
+    else:                                            # the two phases alternate
+        first, groups = 0, [(start, s0 + size(start + s0)),
+                            (start + s0, s0 + size(start + s0))]
+    times = np.empty(n_points)
+    theta = np.empty(n_points)
+    rates = np.empty(n_points) if counts[1] else None
+    parts = [(slice(0, 1), start, 0)] if first else []
+    parts += [(slice(first + j, n_points, len(groups)), at, stride)
+              for j, (at, stride) in enumerate(groups)]
+    for where, at, stride in parts:
+        k = len(range(n_points)[where])
+        if not k:
+            continue
+        _, count_offs, data_offs, time_off, end = _point_layout(cdr, at, counts)
+        if at + (k - 1) * stride + (end - at) > cdr.size:
+            return None                       # not all the points have this layout
+        for field, want in zip(count_offs, counts):
+            if not (cdr.strided('u4', field, stride, k) == want).all():
+                return None                   # the points differ: read them one by one
+        times[where] = (cdr.strided('i4', time_off, stride, k).astype(float)
+                        + 1e-9 * cdr.strided('u4', time_off + 4, stride, k).astype(float))
+        theta[where] = cdr.strided('f8', data_offs[0] + 8 * col, stride, k)
+        if rates is not None:
+            rates[where] = cdr.strided('f8', data_offs[1] + 8 * col, stride, k)
+    return times.tolist(), theta.tolist(), None if rates is None else rates.tolist()
+
+
+def _trajectory_columns_loop(cdr: _Cdr, start: int, n_points: int, n_names: int, col: int):
+    """Return ``(times, theta, theta_dot or None)`` read point by point (any layouts)."""
+    u32 = cdr._u32.unpack_from
+    f64 = struct.Struct(cdr.end + 'd').unpack_from
+    time_struct = struct.Struct(cdr.end + 'iI').unpack_from
+    data, size = cdr.data, cdr.size
+    times, theta, theta_dot = [], [], []
+    off = start
+    try:
+        for k in range(n_points):
+            lengths = []
+            for field in range(4):
+                off = (off + 3) & ~3
+                n = u32(data, 4 + off)[0]
+                off += 4
+                if n:
+                    off = (off + 7) & ~7
+                    if field == 0:
+                        value_at = off
+                    elif field == 1:
+                        rate_at = off
+                    off += 8 * n
+                    if off > size:
+                        raise struct.error('past the end')
+                lengths.append(n)
+            if lengths[0] != n_names:
+                raise BadMessage(f'point {k} has {lengths[0]} positions for {n_names} '
+                                 'joint_names')
+            if lengths[1] not in (0, n_names):
+                raise BadMessage(f'point {k} has {lengths[1]} velocities for {n_names} '
+                                 'joint_names (need none or one per joint)')
+            off = (off + 3) & ~3
+            sec, nanosec = time_struct(data, 4 + off)
+            off += 8
+            times.append(float(sec) + 1e-9 * float(nanosec))
+            theta.append(f64(data, 4 + value_at + 8 * col)[0])
+            if lengths[1]:
+                theta_dot.append(f64(data, 4 + rate_at + 8 * col)[0])
+    except struct.error:
+        raise BadMessage(f'the serialised {cdr.what} ends inside point {k} (truncated at '
+                         f'{size + 4} bytes)') from None
+    if off > size:
+        raise BadMessage(f'the serialised {cdr.what} ends inside point {n_points - 1}')
+    if theta_dot and len(theta_dot) != len(theta):
+        raise BadMessage(f'{len(theta_dot)} of {len(theta)} points give velocities (need '
+                         'all or none)')
+    return times, theta, theta_dot or None
+
+
+def decode_trajectory_cdr(data, joint_name: str) -> TrajectoryPoints:
+    """
+    Return the points of ``joint_name`` in a serialised ``trajectory_msgs/JointTrajectory``.
+
+    What :func:`decode_trajectory` returns for the message, read from its CDR bytes (what a
+    raw subscription takes) without deserialising it: the length is checked first
+    (:data:`MAX_TRAJECTORY_BYTES`), then the number of points
+    (:data:`MAX_TRAJECTORY_POINTS`) before any point is read, and only the joint's column is
+    read; when every point has the same arrays (the common case) the columns are read as
+    strided views, without a Python loop over the points.  The same refusals as
+    :func:`decode_trajectory`, with the same reasons, plus a truncated or oversized message.
+
+    Parameters
+    ----------
+    data : bytes-like
+        The serialised message, encapsulation header included (XCDR1, little or big endian).
+    joint_name : str
+        The joint of this graph.
+
+    Raises
+    ------
+    BadMessage
+        Too long, truncated, not XCDR1, a stamp that is no ROS time, or what
+        :func:`decode_trajectory` refuses (one line).
+
+    """
+    if len(data) > MAX_TRAJECTORY_BYTES:
+        raise BadMessage(f'the trajectory is {len(data)} bytes serialised, at most '
+                         f'{MAX_TRAJECTORY_BYTES} (refused unread)')
+    cdr = _Cdr(data, 'JointTrajectory')
+    stamp = SimpleNamespace(sec=cdr.i32(0), nanosec=cdr.u32(4))
+    _, off = cdr.string(8)                                  # header.frame_id
+    off = _align(off, 4)
+    n_names = cdr.u32(off)
+    off += 4
+    if n_names * 4 > cdr.size - off:
+        raise BadMessage(f'the serialised JointTrajectory says {n_names} joint_names but has '
+                         f'{cdr.size - off} bytes left')
+    names = []
+    for _ in range(n_names):
+        name, off = cdr.string(_align(off, 4))
+        names.append(name)
+    if names.count(joint_name) != 1:
+        what = 'do not include' if joint_name not in names else 'name twice'
+        raise BadMessage(f'joint_names {_names(names)} {what} {joint_name!r}')
+    off = _align(off, 4)
+    n_points = cdr.u32(off)
+    off += 4
+    if n_points == 0:
+        raise BadMessage('the trajectory has no points')
+    if n_points > MAX_TRAJECTORY_POINTS:
+        raise BadMessage(f'the trajectory has {n_points} points, at most '
+                         f'{MAX_TRAJECTORY_POINTS}')
+    if n_points * 24 > cdr.size - off:                  # 4 lengths and a time: 24 bytes each
+        raise BadMessage(f'the serialised JointTrajectory says {n_points} points but has '
+                         f'{cdr.size - off} bytes left')
+    col = names.index(joint_name)
+    columns = _trajectory_columns_strided(cdr, off, n_points, n_names, col)
+    if columns is None:
+        columns = _trajectory_columns_loop(cdr, off, n_points, n_names, col)
+    times, theta, theta_dot = columns
+    return TrajectoryPoints(decode_stamp(stamp), tuple(times), tuple(theta),
+                            tuple(theta_dot) if theta_dot is not None else None)
 
 
 def encode_excitation(joint_name: str, u_V: float) -> dict:

@@ -43,7 +43,15 @@ trajectory received while another is waiting to start replaces the waiting one.
 Refusal.  A trajectory with non-finite values, times not strictly increasing (or negative),
 velocities not one per point, or a point or an interpolated path beyond the joint bounds
 ``[theta_min, theta_max]`` is refused as a whole (:class:`TrajectoryError` names the problem);
-the running motion continues unchanged.
+the running motion continues unchanged.  So is one the joint cannot follow: with a speed
+limit ``theta_dot_max`` (the ``reference`` node's ``max_speed_rad_per_s`` /
+``max_speed_m_per_s``, the supervisor's), a point's velocity beyond it, two points closer in
+time than the joint can move between them (``|theta_k - theta_k-1| / (t_k - t_k-1)`` beyond
+it: say a step to ``theta_max`` in 1 ns), or an interpolated path whose rate (the
+``theta_d_dot`` the reference publishes, which a rate-aware feedforward turns into volts)
+exceeds it anywhere, from the reference's state at the start on.  A point at
+``time_from_start`` 0 is the start itself (the reference jumps to it as to a set point; its
+rate is bounded like a set point's).
 """
 
 from __future__ import annotations
@@ -147,6 +155,23 @@ class HermitePath:
                   + (-6 * s2 + 6 * s) * q1 + (3 * s2 - 2 * s) * m1) / h
         return theta, dtheta
 
+    def segment_speed(self, k: int) -> float:
+        """
+        Return the largest ``|d theta / dt|`` on segment ``k`` (knot ``k`` to ``k + 1``).
+
+        Exact: the derivative is a quadratic in the segment's parameter, so its largest
+        magnitude is at an end or at its vertex.
+        """
+        h = float(self.t_s[k + 1] - self.t_s[k])
+        q0, q1 = float(self.theta[k]), float(self.theta[k + 1])
+        m0, m1 = float(self.theta_dot[k]) * h, float(self.theta_dot[k + 1]) * h
+        a = 2 * q0 + m0 - 2 * q1 + m1
+        b = -3 * q0 - 2 * m0 + 3 * q1 - m1
+        speeds = [abs(m0), abs(m1)]                # theta'(s) = 3 a s^2 + 2 b s + m0
+        if a != 0.0 and 0.0 < -b / (3.0 * a) < 1.0:
+            speeds.append(abs(m0 - b * b / (3.0 * a)))
+        return max(speeds) / h
+
     def segment_range(self, k: int) -> Tuple[float, float]:
         """
         Return the lowest and highest angle of segment ``k`` (knot ``k`` to ``k + 1``).
@@ -173,9 +198,18 @@ class HermitePath:
         return min(values), max(values)
 
 
+SPEED_TOLERANCE = 1e-9
+"""Relative slack of the speed checks (a path at exactly the limit is not refused by rounding)."""
+
+
+def _too_fast(speed: float, theta_dot_max: float) -> bool:
+    return speed > theta_dot_max * (1.0 + SPEED_TOLERANCE)
+
+
 def check_points(times_s: Sequence[float], theta: Sequence[float],
                  theta_dot: Optional[Sequence[float]], theta_min: float,
-                 theta_max: float) -> None:
+                 theta_max: float, theta_dot_max: float = math.inf,
+                 unit: str = 'rad') -> None:
     """
     Refuse a trajectory's points that cannot be followed (raise :class:`TrajectoryError`).
 
@@ -186,9 +220,15 @@ def check_points(times_s: Sequence[float], theta: Sequence[float],
     theta : sequence of float
         Angle of each point in rad (or m): finite, in ``[theta_min, theta_max]``.
     theta_dot : sequence of float or None
-        Rate of each point in rad/s, one per point (finite), or None (none given).
+        Rate of each point in rad/s, one per point (finite, at most ``theta_dot_max`` in
+        magnitude), or None (none given).
     theta_min, theta_max : float
         The joint bounds in rad (or m).
+    theta_dot_max : float, optional
+        The joint's speed limit in rad/s (or m/s): no point's velocity beyond it, and no two
+        consecutive points further apart than it covers in their time apart (default: none).
+    unit : str, optional
+        ``'rad'`` or ``'m'``, for the messages.
 
     """
     n = len(times_s)
@@ -215,11 +255,23 @@ def check_points(times_s: Sequence[float], theta: Sequence[float],
         if not theta_min <= value <= theta_max:
             raise TrajectoryError(f'point {k} position {value!r} is beyond the joint bounds '
                                   f'[{theta_min!r}, {theta_max!r}]')
+    if theta_dot is not None:
+        for k, value in enumerate(theta_dot):
+            if _too_fast(abs(value), theta_dot_max):
+                raise TrajectoryError(f'point {k} velocity {value!r} {unit}/s is beyond the '
+                                      f'speed limit {theta_dot_max!r} {unit}/s')
+    for k in range(1, n):
+        dt, step = times_s[k] - times_s[k - 1], abs(theta[k] - theta[k - 1])
+        if _too_fast(step / dt, theta_dot_max):
+            raise TrajectoryError(
+                f'point {k} is {dt:.3g} s after point {k - 1} and {step:.3g} {unit} away: '
+                f'{step / dt:.3g} {unit}/s, faster than the speed limit {theta_dot_max!r} '
+                f'{unit}/s')
 
 
 def plan(start_s: float, theta_0: float, theta_dot_0: float, times_s: Sequence[float],
          theta: Sequence[float], theta_dot: Optional[Sequence[float]], theta_min: float,
-         theta_max: float) -> HermitePath:
+         theta_max: float, theta_dot_max: float = math.inf, unit: str = 'rad') -> HermitePath:
     """
     Return the path from the state at ``start_s`` through the points (checked).
 
@@ -229,17 +281,19 @@ def plan(start_s: float, theta_0: float, theta_dot_0: float, times_s: Sequence[f
         Start time in s (the points are at ``start_s + times_s``).
     theta_0, theta_dot_0 : float
         The reference's angle (rad) and rate (rad/s) at ``start_s``: the first knot.
-    times_s, theta, theta_dot, theta_min, theta_max
+    times_s, theta, theta_dot, theta_min, theta_max, theta_dot_max, unit
         As :func:`check_points`.  A point at ``time_from_start`` 0 replaces the first knot
         (the reference jumps to it, as a ``joint_trajectory_controller`` does).
 
     Raises
     ------
     TrajectoryError
-        What :func:`check_points` refuses, or an interpolated path beyond the bounds.
+        What :func:`check_points` refuses, an interpolated path beyond the bounds, or one
+        whose rate exceeds ``theta_dot_max`` anywhere (the segment from the start state to
+        the first point included).
 
     """
-    check_points(times_s, theta, theta_dot, theta_min, theta_max)
+    check_points(times_s, theta, theta_dot, theta_min, theta_max, theta_dot_max, unit)
     t = [start_s] + [start_s + float(x) for x in times_s]
     q = [float(theta_0)] + [float(x) for x in theta]
     if theta_dot is not None:
@@ -261,6 +315,11 @@ def plan(start_s: float, theta_0: float, theta_dot_0: float, times_s: Sequence[f
             raise TrajectoryError(f'the interpolated path between knots {k} and {k + 1} '
                                   f'reaches {worst!r}, beyond the joint bounds '
                                   f'[{theta_min!r}, {theta_max!r}]')
+        speed = path.segment_speed(k)
+        if _too_fast(speed, theta_dot_max):
+            raise TrajectoryError(f'the interpolated path between knots {k} and {k + 1} '
+                                  f'moves at {speed:.3g} {unit}/s, faster than the speed '
+                                  f'limit {theta_dot_max!r} {unit}/s')
     return path
 
 
@@ -280,15 +339,25 @@ class TrajectoryFollower:
     ----------
     theta_min, theta_max : float
         The joint bounds in rad (or m).
+    theta_dot_max : float, optional
+        The joint's speed limit in rad/s (or m/s) a trajectory must respect
+        (:func:`check_points`, :func:`plan`); default none.
+    unit : str, optional
+        ``'rad'`` or ``'m'``, for the messages.
 
     """
 
-    def __init__(self, theta_min: float, theta_max: float):
+    def __init__(self, theta_min: float, theta_max: float, theta_dot_max: float = math.inf,
+                 unit: str = 'rad'):
         """Start with no trajectory (``sample`` returns what it is given)."""
         if not theta_min < theta_max:
             raise ValueError(f'joint bounds [{theta_min!r}, {theta_max!r}] are empty')
+        if not theta_dot_max > 0.0:
+            raise ValueError(f'speed limit {theta_dot_max!r} must be > 0')
         self.theta_min = float(theta_min)
         self.theta_max = float(theta_max)
+        self.theta_dot_max = float(theta_dot_max)
+        self.unit = unit
         self.path: Optional[HermitePath] = None
         self.pending: Optional[_Pending] = None
         self.last_refusal = ''
@@ -320,7 +389,8 @@ class TrajectoryFollower:
 
         """
         try:
-            check_points(times_s, theta, theta_dot, self.theta_min, self.theta_max)
+            check_points(times_s, theta, theta_dot, self.theta_min, self.theta_max,
+                         self.theta_dot_max, self.unit)
             start = now_s if start_s is None else float(start_s)
             if start + float(times_s[-1]) < now_s:
                 raise TrajectoryError(f'its last point is {now_s - start - times_s[-1]:.3f} s '
@@ -350,7 +420,7 @@ class TrajectoryFollower:
         times = [max(0.0, p.start_s + p.times_s[k] - now_s) for k in keep]
         return plan(now_s, theta_0, theta_dot_0, times, [p.theta[k] for k in keep],
                     None if p.theta_dot is None else [p.theta_dot[k] for k in keep],
-                    self.theta_min, self.theta_max)
+                    self.theta_min, self.theta_max, self.theta_dot_max, self.unit)
 
     def sample(self, now_s: float, theta_0: float, theta_dot_0: float) -> Tuple[float, float]:
         """

@@ -43,15 +43,28 @@ then (node clock); a new trajectory replaces the running one at its start, from 
 reference is in.  A trajectory without the joint, with non-finite values, times not strictly
 increasing, lengths that do not match, or points or a path beyond ``[theta_min_rad,
 theta_max_rad]`` (``[s_min_m, s_max_m]`` for a stroke; keep them equal to the supervisor's) is
-refused as a whole with a WARN naming the problem; the running motion continues.
+refused as a whole with a WARN naming the problem; the running motion continues.  So is one
+the joint cannot follow (:mod:`~hasel_ssm_ros.control.trajectory`): a point's velocity, two
+points' spacing (a step to ``theta_max`` in 1 ns) or the interpolated path's rate beyond
+``max_speed_rad_per_s`` (``max_speed_m_per_s`` for a stroke; keep it equal to the
+supervisor's, whose angle-jump check uses the same name).
 
 A stack's set point on ``joint_command`` (``sensor_msgs/JointState``: the joint alone, its
 position, optionally its velocity; what a JointState-topic ros2_control hardware interface
 such as topic_based_ros2_control sends) takes over too: the newest command is published at
 ``rate_hz`` (held between commands, with its velocity as the rate, 0 without one) until a
 trajectory comes, and a trajectory runs until the next command.  A command for other joints,
-with a non-finite value or beyond the bounds is refused (WARN at most once a second, counted);
-the last good one stays in force.
+with a non-finite value, beyond the bounds or with a velocity beyond the speed limit is
+refused (WARN at most once a second, counted); the last good one stays in force.
+
+Both inputs are taken serialised (raw subscriptions) and bounded before anything of them is
+read: a ``trajectory`` of more than :data:`~hasel_ssm_ros.interfaces.MAX_TRAJECTORY_BYTES`
+or :data:`~hasel_ssm_ros.interfaces.MAX_TRAJECTORY_POINTS` points, a ``joint_command`` of
+more than :data:`~hasel_ssm_ros.interfaces.MAX_JOINT_COMMAND_BYTES`, is refused unread; a
+trajectory is read from its bytes (:func:`~hasel_ssm_ros.interfaces.decode_trajectory_cdr`,
+only the joint's column, without Python objects per point), never deserialised whole, so that
+no trajectory holds the executor the control path shares in the composed and fused layouts
+(rclpy deserialising 100 000 points held it 1.3 to 2.8 s, 1 000 000 points 27.7 s).
 """
 
 import math
@@ -62,13 +75,14 @@ from hasel_ssm_ros import limits as lim
 from hasel_ssm_ros.control.references import KINDS, reference_signal, reference_velocity
 from hasel_ssm_ros.control.trajectory import TrajectoryError, TrajectoryFollower
 from hasel_ssm_ros.limits import RATE_HZ
-from hasel_ssm_ros.nodes.common import (control_publisher, CONTROL_QOS, declare, joint_reference,
-                                        ParamGuard, run)
+from hasel_ssm_ros.nodes.common import (barrier_of, control_publisher, CONTROL_QOS, declare,
+                                        guarded_timer, joint_reference, ParamGuard, run)
 from hasel_ssm_ros.nodes.realtime import declare_realtime
-# the supervisor's stroke bounds are the defaults of a trajectory's
-from hasel_ssm_ros.nodes.safety_supervisor import S_MAX_M, S_MIN_M
+# the supervisor's stroke bounds and speed limit are the defaults of a trajectory's
+from hasel_ssm_ros.nodes.safety_supervisor import MAX_SPEED_M_PER_S, S_MAX_M, S_MIN_M
 from hasel_ssm_ros.nodes.shared_limits import declare_layout, declare_shared_limits
 from rclpy.node import Node
+from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory
 
@@ -80,6 +94,13 @@ Default ``offset_m`` in m: the middle of a single muscle's useful stroke (the pa
 """
 AMPLITUDE_M = 0.002
 """Default ``amplitude_m`` in m: 2 mm, so ``offset_m +- amplitude_m`` = 0.5 to 4.5 mm."""
+
+MAX_SPEED_RAD_PER_S = 10.0
+"""
+Default ``max_speed_rad_per_s`` in rad/s: the safety supervisor's default of the same
+parameter (the fastest joint motion its angle-jump check allows); a trajectory or set point
+asking for more is refused (with a rate-aware model, a hold asked at 1e300 rad/s was +-8 kV).
+"""
 
 
 class Reference(Node):
@@ -134,7 +155,18 @@ class Reference(Node):
             declare(self, 's_max_m', S_MAX_M, 'upper stroke bound s_max in m a trajectory must '
                     "respect (output_unit 'm' only; the supervisor's)", -0.1, 0.5,
                     read_only=True))
-        self.follower = TrajectoryFollower(*(bounds_m if self.output_unit == 'm' else bounds))
+        speed = declare(self, 'max_speed_rad_per_s', MAX_SPEED_RAD_PER_S, 'fastest joint '
+                        'motion in rad/s a trajectory or set point may ask for (its velocities, '
+                        "the rate between its points; the supervisor's max_speed_rad_per_s)",
+                        1e-3, 1e4, read_only=True)
+        speed_m = declare(self, 'max_speed_m_per_s', MAX_SPEED_M_PER_S, 'fastest stroke '
+                          "motion in m/s a trajectory or set point may ask for (output_unit 'm' "
+                          "only; the supervisor's max_speed_m_per_s)", 1e-4, 100.0,
+                          read_only=True)
+        lo, hi = bounds_m if self.output_unit == 'm' else bounds
+        self.max_speed = speed_m if self.output_unit == 'm' else speed
+        """The speed limit in force, in rad/s (m/s for a stroke)."""
+        self.follower = TrajectoryFollower(lo, hi, self.max_speed, self.output_unit)
         self.n_trajectories = 0
         """Trajectories accepted on arrival."""
         self.n_refused = 0
@@ -150,16 +182,20 @@ class Reference(Node):
         self.pub = control_publisher(self, JointReference, itf.TOPIC_REFERENCE)
         self._t0 = None
         self.finished = False
-        self.create_subscription(JointTrajectory, itf.TOPIC_TRAJECTORY, self.on_trajectory,
-                                 CONTROL_QOS)
+        barrier = barrier_of(self)
+        # raw: a message's length is checked before anything of it is read
+        self.create_subscription(JointTrajectory, itf.TOPIC_TRAJECTORY,
+                                 barrier.guard(f'on {itf.TOPIC_TRAJECTORY}', self.on_trajectory),
+                                 CONTROL_QOS, raw=True)
         self._command = None
         self.n_commands = 0
         """Set points accepted on ``joint_command``."""
         self.n_refused_commands = 0
         """Set points refused."""
-        self.create_subscription(JointState, itf.TOPIC_JOINT_COMMAND, self.on_command,
-                                 CONTROL_QOS)
-        self.timer = self.create_timer(1.0 / self.rate_hz, self.tick)
+        self.create_subscription(JointState, itf.TOPIC_JOINT_COMMAND,
+                                 barrier.guard(f'on {itf.TOPIC_JOINT_COMMAND}', self.on_command),
+                                 CONTROL_QOS, raw=True)
+        self.timer = guarded_timer(self, 1.0 / self.rate_hz, self.tick)
         ParamGuard(self, lambda values: None, self._apply)
 
     def _apply(self, values, changed):
@@ -192,11 +228,17 @@ class Reference(Node):
         return t, theta_d, rate
 
     def on_trajectory(self, msg):
-        """Take a planner's trajectory, or refuse it whole (WARN with the reason)."""
+        """
+        Take a planner's trajectory, or refuse it whole (WARN with the reason, once a second).
+
+        ``msg`` is the serialised message (the subscription's), or a ``JointTrajectory``.
+        """
         now = self.get_clock().now()
         t, theta, rate = self._underlying(now)
         try:
-            points = itf.decode_trajectory(msg, self.joint_name)
+            points = (itf.decode_trajectory_cdr(msg, self.joint_name)
+                      if isinstance(msg, (bytes, bytearray, memoryview))
+                      else itf.decode_trajectory(msg, self.joint_name))
             start = None if points.stamp_ns == 0 else \
                 t + (points.stamp_ns - now.nanoseconds) * 1e-9
             self.follower.submit(t, start, points.times_s, points.theta, points.theta_dot,
@@ -205,17 +247,25 @@ class Reference(Node):
             self.n_refused += 1
             self.last_refusal = str(exc)
             self.get_logger().warning(f'trajectory refused: {exc}; the running motion '
-                                      'continues')
+                                      'continues', throttle_duration_sec=1.0)
             return
         self.n_trajectories += 1
 
     def on_command(self, msg):
-        """Take a stack's set point (held until the next one or a trajectory), or refuse it."""
+        """
+        Take a stack's set point (held until the next one or a trajectory), or refuse it.
+
+        ``msg`` is the serialised message (the subscription's), or a ``JointState``.
+        """
         lo, hi = self.follower.theta_min, self.follower.theta_max
         try:
-            theta, rate = itf.decode_joint_command(msg, self.joint_name)
+            theta, rate = itf.decode_joint_command(_joint_state(msg), self.joint_name)
             if not lo <= theta <= hi:
                 raise itf.BadMessage(f'position {theta!r} outside [{lo!r}, {hi!r}]')
+            if abs(rate) > self.max_speed:
+                unit = self.output_unit
+                raise itf.BadMessage(f'velocity {rate!r} {unit}/s is beyond the speed limit '
+                                     f'{self.max_speed!r} {unit}/s')
         except itf.BadMessage as exc:
             self.n_refused_commands += 1
             self.last_refusal = f'joint_command: {exc}'
@@ -239,6 +289,19 @@ class Reference(Node):
                                       'motion continues')
         self.pub.publish(joint_reference(now.to_msg(), self.joint_name, self.output_unit,
                                          theta_d, rate))
+
+
+def _joint_state(msg):
+    """Return a ``joint_command`` message: deserialised if bounded, or as it came."""
+    if not isinstance(msg, (bytes, bytearray, memoryview)):
+        return msg
+    if len(msg) > itf.MAX_JOINT_COMMAND_BYTES:
+        raise itf.BadMessage(f'the message is {len(msg)} bytes serialised, at most '
+                             f'{itf.MAX_JOINT_COMMAND_BYTES} (refused unread)')
+    try:
+        return deserialize_message(bytes(msg), JointState)
+    except Exception as exc:   # noqa: B902 - rclpy's error for bytes that are no JointState
+        raise itf.BadMessage(f'not a serialised JointState ({type(exc).__name__})') from None
 
 
 def main(args=None):
