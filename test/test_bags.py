@@ -362,7 +362,8 @@ def test_typestore_has_the_package_record_type():
 # ---------------------------------------------------------------------------- loss records
 def _loss(received=10, lost=0, exact=True):
     return {'received': received, 'lost': lost, 'message_lost': lost, 'sequence_gaps': lost,
-            'publishers_max': 1, 'publication_runs': 1, 'unnumbered': 0, 'exact': exact}
+            'publishers_max': 1, 'publication_runs': 1, 'unnumbered': 0, 'exact': exact,
+            'not_written': 0, 'first_not_written_ns': None}
 
 
 def _bag_with_record(path, record, storage='mcap', custom=None):

@@ -18,7 +18,7 @@ import json
 import random
 
 from hasel_ssm_ros.io.loss import (check_loss_record, decode_loss_record, encode_loss_record,
-                                   RECORD_FIELDS, TopicLoss)
+                                   RECORD_FIELDS, TopicLoss, WRITE_FIELDS)
 from hypothesis import given, settings, strategies as st
 import pytest
 
@@ -121,6 +121,11 @@ def test_the_record_round_trips_through_json_and_bad_records_are_refused():
     text = encode_loss_record(records)
     assert decode_loss_record(text) == records
     assert decode_loss_record(text)['/joint_states']['lost'] == 2
+    # a record of an older recorder (no write fields) reads as nothing unwritten
+    old = {t: {k: v for k, v in r.items() if k not in WRITE_FIELDS} for t, r in records.items()}
+    assert decode_loss_record(json.dumps(old)) == records
+    written = dict(records['/joint_states'], not_written=7, first_not_written_ns=12)
+    assert decode_loss_record(encode_loss_record({'/j': written}))['/j'] == written
     good = records['/joint_states']
     bad = [
         ('[]', 'not a mapping'),
@@ -130,6 +135,10 @@ def test_the_record_round_trips_through_json_and_bad_records_are_refused():
         (json.dumps({'/x': dict(good, lost=True)}), 'lost = True'),
         (json.dumps({'/x': dict(good, lost=1.5)}), 'lost = 1.5'),
         (json.dumps({'/x': dict(good, exact='yes')}), 'exact'),
+        (json.dumps({'/x': dict(good, not_written=-2)}), 'not_written = -2'),
+        (json.dumps({'/x': dict(good, not_written=True)}), 'not_written = True'),
+        (json.dumps({'/x': dict(good, first_not_written_ns=-1)}), 'first_not_written_ns'),
+        (json.dumps({'/x': dict(good, first_not_written_ns=0.5)}), 'first_not_written_ns'),
         ('{"/x": ', 'not JSON'),
         ('[' * 100000 + ']' * 100000, 'not JSON'),
     ]
@@ -138,4 +147,5 @@ def test_the_record_round_trips_through_json_and_bad_records_are_refused():
             decode_loss_record(text)
     with pytest.raises(ValueError, match='1 MB'):
         decode_loss_record(' ' * 2_000_000)
-    assert set(check_loss_record(records)['/joint_states']) == set(RECORD_FIELDS) | {'exact'}
+    assert set(check_loss_record(records)['/joint_states']) == \
+        set(RECORD_FIELDS) | {'exact'} | set(WRITE_FIELDS)

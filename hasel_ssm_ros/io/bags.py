@@ -62,8 +62,9 @@ from hasel_ssm_ros.interfaces import (BadMessage, CONTROLLER_STATE_TYPE, encode_
                                       LEGACY_CONTROLLER_STATE_TYPE, legacy_fields,
                                       legacy_muscle_arrays, MESSAGE_NAMES, MUSCLE_COMMAND_TYPE,
                                       ns_to_stamp, NUMERIC_FIELDS, topic_type)
+from hasel_ssm_ros.io import bag_storage
 from hasel_ssm_ros.io.files import package_file, PathLike
-from hasel_ssm_ros.io.loss import decode_loss_record, LOSS_RECORD_KEY
+from hasel_ssm_ros.io.loss import decode_loss_record, LOSS_RECORD_KEY, WRITE_FAILURE_KEY
 import numpy as np
 from rosbags.interfaces import (Qos, QosDurability, QosHistory, QosLiveliness,
                                 QosReliability, QosTime)
@@ -91,6 +92,13 @@ DEFAULT_QOS = Qos(history=QosHistory.KEEP_LAST, depth=10, reliability=QosReliabi
 
 class BagError(ValueError):
     """A bag could not be read or written; the message is one line naming problem and path."""
+
+
+def seconds_text(ns: int) -> str:
+    """Return a time in ns as exact decimal seconds (``1798163377.756976537``)."""
+    ns = int(ns)
+    sign = '-' if ns < 0 else ''
+    return f'{sign}{abs(ns) // 1_000_000_000}.{abs(ns) % 1_000_000_000:09d}'
 
 
 def _one_line(err: BaseException) -> str:
@@ -422,6 +430,30 @@ def read_messages(path: PathLike, topic: str,
     return _decode(bag, _read_topic(bag, topic, msgtype))
 
 
+def bag_duration_s(path: PathLike) -> float:
+    """
+    Return a bag's duration in s: its last log time minus its first, as the bag records it.
+
+    Parameters
+    ----------
+    path : str or pathlib.Path
+        Bag folder, its ``metadata.yaml`` or a storage file.
+
+    Raises
+    ------
+    BagError
+        If the bag cannot be read.
+
+    """
+    bag = _bag_path(path)
+    try:
+        with Reader(bag) as reader:
+            return reader.duration * 1e-9 if reader.message_count else 0.0
+    except Exception as err:  # noqa: B902  (rosbags, apsw, OS errors on bad files)
+        raise BagError(f'bag {bag}: cannot read (truncated or corrupt?): '
+                       f'{_one_line(err)}') from None
+
+
 def read_custom_data(path: PathLike) -> dict:
     """
     Return the ``custom_data`` of a bag folder's ``metadata.yaml`` (metadata version >= 6).
@@ -467,9 +499,10 @@ def read_loss_record(path: PathLike) -> Optional[dict]:
     -------
     dict or None
         Topic name -> ``{'received', 'lost', 'message_lost', 'sequence_gaps',
-        'publishers_max', 'publication_runs', 'unnumbered', 'exact'}`` (see
-        :mod:`hasel_ssm_ros.io.loss`); None for a bag written by something else (``ros2 bag
-        record``, an older recorder) or a bare storage file.
+        'publishers_max', 'publication_runs', 'unnumbered', 'exact', 'not_written',
+        'first_not_written_ns'}`` (see :mod:`hasel_ssm_ros.io.loss`; the last two 0 and
+        None in the bags of older recorders); None for a bag written by something else
+        (``ros2 bag record``, an older recorder) or a bare storage file.
 
     Raises
     ------
@@ -485,6 +518,23 @@ def read_loss_record(path: PathLike) -> Optional[dict]:
         return decode_loss_record(text)
     except ValueError as err:
         raise BagError(f'bag {bag}: {err}') from None
+
+
+def read_write_failure(path: PathLike) -> Optional[str]:
+    """
+    Return the write error that stopped the recorder of a bag (one line), or None.
+
+    A bag the ``recorder`` finished after a write error (a full disk) holds every sample
+    received up to the error; its loss record says, per topic, how many were not written
+    and from when (``not_written``, ``first_not_written_ns``: :func:`read_loss_record`).
+
+    Raises
+    ------
+    BagError
+        If the bag cannot be read.
+
+    """
+    return read_custom_data(path).get(WRITE_FAILURE_KEY)
 
 
 def require_no_loss(path: PathLike, topics: Sequence[str]) -> dict:
@@ -1165,12 +1215,34 @@ def _as_rosbag2_writes_mcap(storage: McapWriter) -> None:
     storage.close = close_with_distro
 
 
+class BagWriteError(BagError):
+    """
+    The storage could not take a write (a full disk, an I/O error); writing has stopped.
+
+    The bag keeps every commit before the failure and can still be finished
+    (:meth:`BagWriter.close`): :attr:`BagWriter.failure` names the cause and
+    :attr:`BagWriter.unwritten` what was not written, per topic.
+    """
+
+
 class BagWriter:
     """
     Write a new rosbag2 bag (metadata version 9, as Jazzy's ``ros2 bag record``).
 
     Use as a context manager; ``metadata.yaml`` is written on a clean exit, and the bag is
-    aborted (left without metadata) if the block raises.
+    aborted (left without metadata) if the block raises anything but a
+    :class:`BagWriteError`, which finishes the bag before it propagates.
+
+    Messages go to the storage file a commit at a time
+    (:data:`~hasel_ssm_ros.io.bag_storage.COMMIT_BYTES` of messages: an mcap chunk, an
+    sqlite3 transaction; :meth:`flush` commits earlier), and the room the bag's end needs
+    (the mcap summary and footer, sqlite3's metadata row, ``metadata.yaml``) is held from
+    the start (:mod:`hasel_ssm_ros.io.bag_storage`).  When a commit fails (ENOSPC or any
+    write error) the write or flush that made it raises :class:`BagWriteError`, naming the
+    error and what was lost; the messages since the last commit, and every one written
+    after it, are not in the bag and are counted in :attr:`unwritten`; :meth:`close` then
+    finishes the bag with what it holds: a storage file readers accept and a
+    ``metadata.yaml`` whose counts are the file's.
 
     Parameters
     ----------
@@ -1201,17 +1273,73 @@ class BagWriter:
             raise BagError(f'bag {self.path}: unknown storage {storage!r} (use one of '
                            f'{", ".join(STORAGES)})')
         self.storage = storage
+        self.failure: Optional[str] = None
+        """None, or the write error (one line) that stopped writing."""
+        self.finish_note: Optional[str] = None
+        """None, or what :meth:`close` had to do differently (a summary not written)."""
         self._writer: Optional[Writer] = None
+        self._commits = None
         self._connections: dict = {}
-        self._counts: dict = {}
+        self._committed: dict = {}
+        self._pending: dict = {}
+        self._pending_bytes = 0
+        self._unwritten: dict = {}
+        self._span = [None, None]            # log times of the committed messages
+        self._pending_span = [None, None]
+        self._custom: dict = {}
+        self._meta_room = 0
 
     @property
     def counts(self) -> dict:
-        """Return the number of messages written per topic (a copy)."""
-        return dict(self._counts)
+        """Return the messages per topic in the bag: committed, or waiting for the next commit."""
+        return {t: self._committed[t] + self._pending.get(t, (0, None))[0]
+                for t in self._connections}
+
+    @property
+    def unwritten(self) -> dict:
+        """
+        Return the messages per topic that are not in the bag after a failure.
+
+        Topic -> ``(count, first log time in ns)``: those of the commit that failed and every
+        one written after it (empty while writing works).
+        """
+        return {t: (n, first) for t, (n, first) in self._unwritten.items()}
+
+    def _file_name(self) -> str:
+        return f'{self.path.name}.{"mcap" if self.storage == "mcap" else "db3"}'
+
+    def _info(self, counts: dict, start_ns: int, end_ns: int) -> dict:
+        return bag_storage.metadata_info(
+            BAG_VERSION, self.storage, self._file_name(), self._writer.connections, counts,
+            start_ns, end_ns, self._custom, ROS_DISTRO)
+
+    def _hold_room(self) -> None:
+        """
+        (Re)write the placeholder metadata, padded to the final one's bound; hold the room.
+
+        Called at open and per topic added (while the disk has room): ``metadata.yaml``
+        and, in sqlite3, the ``metadata`` row; in mcap the summary's room is allocated.
+        """
+        writer = self._writer
+        bound = bag_storage.metadata_bound(BAG_VERSION, self.storage, self._file_name(),
+                                           writer.connections, self._custom, ROS_DISTRO)
+        text, serialized = bag_storage.metadata_texts(self._info({}, 0, 0))
+        data = bag_storage.padded(text, bound)
+        bag_storage.hold_metadata_yaml(self.path, data)
+        self._meta_room = len(data)
+        if isinstance(self._commits, bag_storage.SqliteCommits):
+            self._commits.hold_metadata(BAG_VERSION,
+                                        bag_storage.padded(serialized, bound).decode('utf-8'))
+        self._commits.reserve(self._room())
+
+    def _room(self) -> int:
+        """Return the bytes the end needs beyond the data (the mcap summary's bound)."""
+        if isinstance(self._commits, bag_storage.McapCommits):
+            return self._commits.summary_bound(self._meta_room)
+        return 0
 
     def _open(self) -> 'BagWriter':
-        """Create the bag folder and its storage file; return ``self``."""
+        """Create the bag folder, its storage file and its placeholder metadata; return self."""
         if self._writer is not None:
             raise BagError(f'bag {self.path}: already open')
         writer = Writer(self.path, version=BAG_VERSION, storage_plugin=STORAGES[self.storage])
@@ -1219,36 +1347,128 @@ class BagWriter:
             writer.open()
         except Exception as err:  # noqa: B902  (WriterError, OSError)
             raise BagError(f'bag {self.path}: cannot create: {_one_line(err)}') from None
-        if isinstance(writer.storage, McapWriter):
-            _as_rosbag2_writes_mcap(writer.storage)
-        self._writer = writer
+        try:
+            if isinstance(writer.storage, McapWriter):
+                _as_rosbag2_writes_mcap(writer.storage)
+            self._commits = bag_storage.commits_for(writer.storage, ROS_DISTRO)
+            self._writer = writer
+            self._hold_room()
+        except Exception as err:  # noqa: B902  (OSError, sqlite3.Error: no room at the start)
+            self._writer = None
+            try:
+                if self._commits is not None:
+                    self._commits.abort()
+                else:
+                    writer.abort()
+            except Exception:  # noqa: B902  (nothing to save: the bag never started)
+                pass
+            bag_storage.drop_metadata_yaml(self.path)
+            raise BagError(f'bag {self.path}: cannot create: {_one_line(err)}') from None
         return self
 
-    def close(self) -> None:
+    def _fail(self, err: BaseException, topic: Optional[str] = None,
+              timestamp_ns: Optional[int] = None) -> None:
+        """Stop writing after a storage error: count what is lost, raise BagWriteError."""
+        self._commits.rollback()
+        for name, (n, first) in self._pending.items():
+            self._lose(name, n, first)
+        if topic is not None:
+            self._lose(topic, 1, timestamp_ns)
+        self._pending = {}
+        self._pending_bytes = 0
+        self._pending_span = [None, None]
+        self.failure = _one_line(err)
+        lost = sum(n for n, _ in self._unwritten.values())
+        first = min((f for _, f in self._unwritten.values() if f is not None), default=None)
+        since = '' if first is None else f' from log time {seconds_text(first)} s'
+        raise BagWriteError(f'bag {self.path}: cannot write ({self.failure}): writing '
+                            f'stopped; {lost} messages not written{since}, the bag holds '
+                            f'{sum(self._committed.values())}')
+
+    def _lose(self, topic: str, n: int, first_ns) -> None:
+        count, first = self._unwritten.get(topic, (0, None))
+        if first is None or (first_ns is not None and first_ns < first):
+            first = first_ns
+        self._unwritten[topic] = (count + n, first)
+
+    def _commit(self) -> None:
+        """Commit what is pending (BagWriteError if the storage cannot take it)."""
+        if not self._commits.pending():
+            return
+        try:
+            self._commits.commit(self._room())
+        except Exception as err:  # noqa: B902  (OSError, sqlite3.Error, rosbags errors)
+            self._fail(err)
+        for topic, (n, _) in self._pending.items():
+            self._committed[topic] += n
+        lo, hi = self._pending_span
+        if lo is not None:
+            self._span = [lo if self._span[0] is None else min(lo, self._span[0]),
+                          hi if self._span[1] is None else max(hi, self._span[1])]
+        self._pending = {}
+        self._pending_bytes = 0
+        self._pending_span = [None, None]
+
+    def flush(self) -> None:
         """
-        Close the storage and write ``metadata.yaml``.
+        Commit the messages written so far (they are in the file when this returns).
 
         Raises
         ------
+        BagWriteError
+            If the storage cannot take them (see the class docstring).
+        BagError
+            If the bag is not open.
+
+        """
+        self._require_open()
+        if self.failure is None:
+            self._commit()
+
+    def close(self) -> None:
+        """
+        Commit what is pending, write the storage's end and ``metadata.yaml``.
+
+        After a failure (:class:`BagWriteError`) this finishes the bag with the commits
+        before it.
+
+        Raises
+        ------
+        BagWriteError
+            If the last commit failed (the bag is finished without it).
         BagError
             If the bag is not open or cannot be finished.
 
         """
-        writer = self._require_open()
+        self._require_open()
+        lost = None
+        if self.failure is None:
+            try:
+                self._commit()
+            except BagWriteError as exc:
+                lost = exc
+        start, end = self._span
+        info = self._info(dict(self._committed), start or 0, end or 0)
         self._writer = None
+        text, serialized = bag_storage.metadata_texts(info)
         try:
-            writer.close()
-            meta = self.path / 'metadata.yaml'
-            meta.write_text(_with_ros_distro(meta.read_text(encoding='utf-8')),
-                            encoding='utf-8')
-        except Exception as err:  # noqa: B902  (WriterError, OSError)
+            self.finish_note = self._commits.finish(BAG_VERSION, serialized)
+            bag_storage.finish_metadata_yaml(self.path, text)
+        except Exception as err:  # noqa: B902  (OSError, sqlite3.Error)
             raise BagError(f'bag {self.path}: cannot finish: {_one_line(err)}') from None
+        if lost is not None:
+            raise lost
 
     def abort(self) -> None:
-        """Close the storage without writing ``metadata.yaml`` (after an error)."""
+        """Close the storage without writing its end or ``metadata.yaml`` (after an error)."""
         writer, self._writer = self._writer, None
         if writer is not None:
-            writer.abort()
+            writer.storage = None
+            try:
+                self._commits.abort()
+            except Exception:  # noqa: B902  (already broken: nothing more to save)
+                pass
+            bag_storage.drop_metadata_yaml(self.path)
 
     def __enter__(self) -> 'BagWriter':
         """Create the bag folder and its storage file."""
@@ -1256,9 +1476,14 @@ class BagWriter:
 
     def __exit__(self, exc_type: Optional[type], exc: Optional[BaseException],
                  tb: Optional[TracebackType]) -> bool:
-        """Close the bag, or abort it if the block raised."""
+        """Close the bag; finish it after a BagWriteError; abort it if the block raised."""
         if exc_type is None:
             self.close()
+        elif issubclass(exc_type, BagWriteError) and self._writer is not None:
+            try:
+                self.close()
+            except BagError:
+                pass                        # the BagWriteError propagates: it says more
         else:
             self.abort()
         return False
@@ -1266,6 +1491,10 @@ class BagWriter:
     def set_custom_data(self, key: str, value: str) -> None:
         """
         Set one ``custom_data`` entry of ``metadata.yaml`` (written when the bag closes).
+
+        Writes nothing now: the room held for ``metadata.yaml`` counts on
+        :data:`~hasel_ssm_ros.io.bag_storage.CUSTOM_DATA_ROOM_BYTES` for entries set after
+        the last topic was added.
 
         Parameters
         ----------
@@ -1283,6 +1512,7 @@ class BagWriter:
             raise BagError(f'bag {self.path}: custom_data needs a non-empty str key and a str '
                            f'value, got {type(key).__name__} -> {type(value).__name__}')
         writer.set_custom_data(key, value)
+        self._custom[key] = value
 
     def _require_open(self) -> Writer:
         if self._writer is None:
@@ -1304,7 +1534,8 @@ class BagWriter:
         Raises
         ------
         BagError
-            If the topic exists already, the type is unknown or the bag is not open.
+            If the topic exists already, the type is unknown, the bag is not open, or the
+            room for the larger metadata cannot be held.
 
         """
         writer = self._require_open()
@@ -1319,7 +1550,45 @@ class BagWriter:
         except Exception as err:  # noqa: B902  (WriterError)
             raise BagError(f'bag {self.path}: cannot add {name}: {_one_line(err)}') from None
         self._connections[name] = conn
-        self._counts[name] = 0
+        self._committed[name] = 0
+        if self.failure is None:
+            try:
+                self._hold_room()
+            except Exception as err:  # noqa: B902  (OSError, sqlite3.Error)
+                raise BagError(f'bag {self.path}: cannot hold the room for the metadata '
+                               f'with {name}: {_one_line(err)}') from None
+
+    def _connection(self, topic: str):
+        conn = self._connections.get(topic)
+        if conn is None:
+            raise BagError(f'bag {self.path}: topic {topic} was not added (added: '
+                           f'{", ".join(self._connections) or "none"})')
+        return conn
+
+    def _check_time(self, timestamp_ns) -> None:
+        if isinstance(timestamp_ns, bool) or not isinstance(timestamp_ns, (int, np.integer)) \
+                or timestamp_ns < 0:
+            raise BagError(f'bag {self.path}: timestamp_ns must be an integer >= 0, got '
+                           f'{timestamp_ns!r}')
+
+    def _append(self, conn, topic: str, timestamp_ns: int, data: bytes) -> None:
+        """Hand one serialised message to the storage; commit when a commit is full."""
+        if self.failure is not None:
+            self._lose(topic, 1, timestamp_ns)
+            raise BagWriteError(f'bag {self.path}: not written: writing stopped after '
+                                f'{self.failure}')
+        try:
+            self._writer.write(conn, timestamp_ns, data)
+        except Exception as err:  # noqa: B902  (sqlite3.Error on a spill, rosbags errors)
+            self._fail(err, topic, timestamp_ns)
+        n, first = self._pending.get(topic, (0, None))
+        self._pending[topic] = (n + 1, timestamp_ns if first is None else first)
+        lo, hi = self._pending_span
+        self._pending_span = [timestamp_ns if lo is None else min(lo, timestamp_ns),
+                              timestamp_ns if hi is None else max(hi, timestamp_ns)]
+        self._pending_bytes += len(data)
+        if self._pending_bytes >= bag_storage.COMMIT_BYTES:
+            self._commit()
 
     def write_raw(self, topic: str, timestamp_ns: int, data: bytes) -> None:
         """
@@ -1338,21 +1607,17 @@ class BagWriter:
         ------
         BagError
             Unknown topic, a bad timestamp, or data that is not bytes.
+        BagWriteError
+            The storage cannot take it, or writing stopped after an earlier failure (see
+            the class docstring).
 
         """
-        writer = self._require_open()
-        conn = self._connections.get(topic)
-        if conn is None:
-            raise BagError(f'bag {self.path}: topic {topic} was not added (added: '
-                           f'{", ".join(self._connections) or "none"})')
+        self._require_open()
+        conn = self._connection(topic)
         if not isinstance(data, (bytes, bytearray, memoryview)) or len(data) < 4:
             raise BagError(f'bag {self.path}: raw data for {topic} must be CDR bytes')
-        if isinstance(timestamp_ns, bool) or not isinstance(timestamp_ns, (int, np.integer)) \
-                or timestamp_ns < 0:
-            raise BagError(f'bag {self.path}: timestamp_ns must be an integer >= 0, got '
-                           f'{timestamp_ns!r}')
-        writer.write(conn, int(timestamp_ns), bytes(data))
-        self._counts[topic] += 1
+        self._check_time(timestamp_ns)
+        self._append(conn, topic, int(timestamp_ns), bytes(data))
 
     def write(self, topic: str, timestamp_ns: int, message: Any) -> None:
         """
@@ -1373,24 +1638,19 @@ class BagWriter:
         BagError
             Unknown topic, wrong message type, bad timestamp, or a message that cannot be
             serialised.
+        BagWriteError
+            As :meth:`write_raw`.
 
         """
-        writer = self._require_open()
-        conn = self._connections.get(topic)
-        if conn is None:
-            raise BagError(f'bag {self.path}: topic {topic} was not added (added: '
-                           f'{", ".join(self._connections) or "none"})')
+        self._require_open()
+        conn = self._connection(topic)
         got = getattr(message, '__msgtype__', type(message).__name__)
         if got != conn.msgtype:
             raise BagError(f'bag {self.path}: topic {topic} is {conn.msgtype}, got a {got}')
-        if isinstance(timestamp_ns, bool) or not isinstance(timestamp_ns, (int, np.integer)) \
-                or timestamp_ns < 0:
-            raise BagError(f'bag {self.path}: timestamp_ns must be an integer >= 0, got '
-                           f'{timestamp_ns!r}')
+        self._check_time(timestamp_ns)
         try:
             data = typestore().serialize_cdr(message, conn.msgtype)
         except Exception as err:  # noqa: B902  (field type errors from the serializer)
             raise BagError(f'bag {self.path}: cannot serialise a {conn.msgtype} for {topic}: '
                            f'{_one_line(err)}') from None
-        writer.write(conn, int(timestamp_ns), data)
-        self._counts[topic] += 1
+        self._append(conn, topic, int(timestamp_ns), data)

@@ -42,6 +42,15 @@ Samples without a sequence number (an rmw that does not report it) are counted a
 
 The record (:meth:`TopicLoss.record`) is what the ``recorder`` writes into the bag; ``lost``
 is the larger of the two counts (one lost sample usually shows in both).
+
+**Not written** is a third account, of the bag rather than the subscription: samples the
+recorder received but could not write after a write error stopped it (a full disk), per
+topic ``not_written`` and ``first_not_written_ns`` (the log time, on the bag's clock, of the
+first of them; None when none).  They are the end of the recording, not gaps in it: what
+the bag holds of a topic is every sample received up to the first one not written.  Both
+fields are optional in a record (:data:`WRITE_FIELDS`; 0 and None when absent, as in the
+bags of older recorders), and the failure itself is one line under
+:data:`WRITE_FAILURE_KEY`.
 """
 
 from __future__ import annotations
@@ -54,6 +63,11 @@ LOSS_RECORD_KEY = 'hasel_ssm_ros.loss_record'
 RECORD_FIELDS = ('received', 'lost', 'message_lost', 'sequence_gaps', 'publishers_max',
                  'publication_runs', 'unnumbered')
 """Integer fields of one topic's loss record (all >= 0), beside the bool ``exact``."""
+WRITE_FIELDS = ('not_written', 'first_not_written_ns')
+"""Optional fields of a loss record: samples received but not written after a write error
+(a count >= 0, default 0) and the log time in ns of the first of them (>= 0, or None)."""
+WRITE_FAILURE_KEY = 'hasel_ssm_ros.write_failure'
+"""Key in ``custom_data`` of the write error that stopped a recording (one line), if any."""
 _MAX_SEQ = 2 ** 63
 _UNKNOWN_CAP = 8
 
@@ -200,9 +214,15 @@ class TopicLoss:
         return self.publishers_max == 1 or self.publication_runs <= 1
 
     def record(self) -> dict:
-        """Return the loss record: :data:`RECORD_FIELDS` and ``exact``."""
+        """
+        Return the loss record: :data:`RECORD_FIELDS`, ``exact`` and :data:`WRITE_FIELDS`.
+
+        The write fields are the recorder's to fill (0 and None here).
+        """
         out = {key: int(getattr(self, key)) for key in RECORD_FIELDS}
         out['exact'] = self.exact
+        out['not_written'] = 0
+        out['first_not_written_ns'] = None
         return out
 
 
@@ -246,6 +266,18 @@ def check_loss_record(records) -> dict:
         if not isinstance(rec['exact'], bool):
             raise ValueError(f'loss record of {topic}: exact = {rec["exact"]!r} is not a bool')
         out[topic] = {key: rec[key] for key in RECORD_FIELDS + ('exact',)}
+        not_written = rec.get('not_written', 0)
+        first = rec.get('first_not_written_ns')
+        if isinstance(not_written, bool) or not isinstance(not_written, int) \
+                or not_written < 0:
+            raise ValueError(f'loss record of {topic}: not_written = {not_written!r} is not a '
+                             'count >= 0')
+        if first is not None and (isinstance(first, bool) or not isinstance(first, int)
+                                  or first < 0):
+            raise ValueError(f'loss record of {topic}: first_not_written_ns = {first!r} is '
+                             'not a time >= 0 in ns or null')
+        out[topic]['not_written'] = not_written
+        out[topic]['first_not_written_ns'] = first
     return out
 
 
