@@ -42,6 +42,12 @@ def test_workflow_runs_end_to_end_and_agrees_with_the_offline_pipeline(tmp_path,
             assert abs(g['rms_deg'] - o['rms_deg']) < 0.1 * o['rms_deg'] + 0.1
         assert abs(g['effort_mean'] - o['effort_mean']) < 0.2 * o['effort_mean']
     assert 0.0 < summary['nmte_holdout'] < 0.3
+    # every bag on the sim clock: it lasts the simulated time it recorded (issue 24, finding
+    # 10: on f1df29d the forced bag's messages before the first /clock had wall-clock times)
+    durations = summary['bag_duration_s']
+    assert abs(durations['forced'] - 16.0) < 0.1, durations
+    for r in rows:
+        assert abs(durations[f'run_{r["controller"]}'] - 8.0) < 0.1, durations
     workflow.print_table(rows, summary)
     assert 'graph RMS deg' in capsys.readouterr().out
     json.dumps(summary)                                  # plain types only

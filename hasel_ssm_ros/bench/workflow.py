@@ -58,7 +58,7 @@ import time
 from hasel_ssm_ros import bringup
 from hasel_ssm_ros.bench import common, control as offline
 from hasel_ssm_ros.control.references import reference_signal
-from hasel_ssm_ros.io.bags import read_messages
+from hasel_ssm_ros.io.bags import bag_duration_s, read_messages
 from hasel_ssm_ros.io.params import read_params_yaml
 from hasel_ssm_ros.plant.joint import JointParams
 import numpy as np
@@ -272,9 +272,15 @@ def run(out: str, quick: bool = False, layout: str = 'composed', domain_id: int 
         rows.append(row)
         traces[name] = graph_run
     gain_table = {m: {'kp_V_per_rad': g[0], 'ki_V_per_rad_s': g[1]} for m, g in gains.items()}
+    # each bag's duration on its clock (the sim clock: the recorder runs on use_sim_time),
+    # to be read beside the simulated time it recorded
+    bags_s = {'forced': bag_duration_s(forced)}
+    for name, *_ in runs:
+        key = f'run_{name.replace(RATE_AWARE, "_rate_aware")}'
+        bags_s[key] = bag_duration_s(os.path.join(out, key))
     summary = {'nmte_holdout': nmte, 'gains': gain_table,
                'layout': layout, 'record_s': record_s, 'run_s': run_s,
-               'wall_time_s': timing, 'model': model.to_dict()}
+               'wall_time_s': timing, 'model': model.to_dict(), 'bag_duration_s': bags_s}
     if rate_aware:
         summary['nmte_holdout_rate_aware'] = nmte_ra
         summary['model_rate_aware'] = model_ra.to_dict()
@@ -334,6 +340,9 @@ def print_table(rows, summary):
               f'the graph, {100 * red["offline"]:.1f} % offline')
     t = summary['wall_time_s']
     print('wall time: ' + ', '.join(f'{k} {v:.0f} s' for k, v in t.items()))
+    if 'bag_duration_s' in summary:
+        print('bag durations (log time, sim clock): ' + ', '.join(
+            f'{k} {v:.3f} s' for k, v in summary['bag_duration_s'].items()))
 
 
 def plot(traces, path):
