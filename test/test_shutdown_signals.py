@@ -229,8 +229,13 @@ def test_the_bridge_commands_the_device_safe_and_closes_the_link_on_a_signal(
         ex = make_executor(ros)
         ex.add_node(bench)
         try:
-            assert spin_until(ex, lambda: dev.applied[0] == VOLTS_V, 60.0, None, 0.005), \
-                f'the device was never energised: {dev.applied}'
+            if not spin_until(ex, lambda: dev.applied[0] == VOLTS_V, 60.0, None, 0.005):
+                proc.send_signal(signal.SIGINT)
+                status, out = _finish(proc)
+                pytest.fail(f'the device was never energised: {dev.applied} after '
+                            f'{bench.n_samples} samples, {bench.volts} V asked, device '
+                            f'violation {dev.last_violation!r}; the bridge (exit {status}):\n'
+                            + '\n'.join(x for x in out.splitlines() if 'WATCHDOG' not in x))
             t_signal = dev.tick
             proc.send_signal(signum)
             spin_until(ex, lambda: proc.poll() is not None, 30.0, None, 0.005)

@@ -359,9 +359,13 @@ def test_the_speed_limit_is_one_parameter_with_the_supervisors_name_and_default(
 
 # --------------------------------------------------------------------------- the whole graph
 N_POINTS = 1_000_000
-STALL_BOUND_SAMPLES = 500
-"""Longest gap allowed in the muscle_command stamps around the trajectory, in joint samples
-(1 ms each): generous for a loaded 2-core machine, far below the 27.7 s of f1df29d."""
+STALL_BOUND_SAMPLES = 1000
+"""
+Longest gap allowed in the muscle_command stamps around the trajectory, in joint samples (1 ms
+each).  Generous for a loaded 2-core machine: what is left is the middleware's copy of the 48 MB
+before the length check (the GIL held), 138-215 samples at load 14-32 and 253-379 under two
+busy loops at load 26; f1df29d left 28 000-35 000.
+"""
 
 
 class _Probe(Node):
