@@ -318,6 +318,10 @@ def test_the_reference_refuses_a_set_point_faster_than_the_joint(ros):
         print(f'joint_command at 1e300 rad/s: refused {refused} ({ref.last_refusal}); the '
               f'fastest reference published {_fastest(planner.refs):.3g} rad/s')
         assert refused and 'speed limit 10.0 rad/s' in ref.last_refusal
+        # a set point of 200 KB: refused by its length, unread
+        planner.cmd.publish(JointState(name=['elbow'] * 20000, position=[0.1] * 20000))
+        assert spin_until(ex, lambda: ref.n_refused_commands == 2, 5.0)
+        assert 'at most 65536 (refused unread)' in ref.last_refusal
         planner.cmd.publish(JointState(name=['elbow'], position=[0.1], velocity=[2.0]))
         assert spin_until(ex, lambda: ref.n_commands == 1)           # within it: taken
         assert spin_until(ex, lambda: planner.refs[-1].velocity == 2.0)
