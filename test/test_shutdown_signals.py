@@ -26,6 +26,7 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 
 from conftest import is_safe_command, spin_for, spin_until
 from hasel_ssm_interfaces.msg import MuscleCommand
@@ -255,3 +256,58 @@ def test_the_bridge_commands_the_device_safe_and_closes_the_link_on_a_signal(
             f'the device still drives {applied} after the bridge exited\n{out}')
         assert dev.n_limit_violations == 0, dev.last_violation
         assert status == 0 and 'Traceback' not in out, out
+
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+class _Listener(Node):
+    def __init__(self, context):
+        super().__init__('shutdown_listener', context=context)
+        self.cmds = []
+        self.create_subscription(MuscleCommand, itf.TOPIC_MUSCLE_COMMAND, self.cmds.append,
+                                 control_qos(100000))
+
+
+@pytest.mark.parametrize('layout, signum', [('isolated', signal.SIGINT),
+                                            ('isolated', signal.SIGTERM),
+                                            ('composed', signal.SIGTERM),
+                                            ('fused', signal.SIGINT)],
+                         ids=['isolated-SIGINT', 'isolated-SIGTERM', 'composed-SIGTERM',
+                              'fused-SIGINT'])
+def test_a_signal_to_bringup_leaves_the_safe_state_last_in_every_layout(ros, fresh_domain,
+                                                                        layout, signum):
+    proc = subprocess.Popen([sys.executable, '-m', 'hasel_ssm_ros.bringup',
+                             os.path.join(ROOT, 'config', 'sim_graph.yaml'), '--layout', layout],
+                            env=_env(fresh_domain), stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True)
+    lines = []
+    threading.Thread(target=lambda: lines.extend(iter(proc.stdout.readline, '')),
+                     daemon=True).start()
+    listener = _Listener(ros)
+    ex = make_executor(ros)
+    ex.add_node(listener)
+    try:
+        energised = spin_until(ex, lambda: sum(max(m.voltage_v) >= 500.0
+                                               for m in listener.cmds) >= 20, 120.0)
+        proc.send_signal(signum if energised else signal.SIGINT)
+        spin_until(ex, lambda: proc.poll() is not None, 60.0)
+        spin_for(ex, 0.5)
+    finally:
+        ex.remove_node(listener)
+        listener.destroy_node()
+        if proc.poll() is None:
+            proc.kill()
+        proc.wait()
+    out = ''.join(lines)
+    assert energised, f'the graph never energised a muscle:\n{out[-3000:]}'
+    cmds = listener.cmds
+    last_energised = max(k for k, m in enumerate(cmds) if max(m.voltage_v) >= 500.0)
+    print(f'{layout} {signal.Signals(signum).name}: exit {proc.returncode}; {len(cmds)} '
+          f'commands, the last energised #{last_energised} '
+          f'({max(cmds[last_energised].voltage_v):.0f} V), the last '
+          f'{list(cmds[-1].voltage_v)} V, clutches {list(cmds[-1].clutch_engaged)}')
+    assert is_safe_command(cmds[-1]), (
+        f'the last muscle_command is {list(cmds[-1].voltage_v)} V, clutches '
+        f'{list(cmds[-1].clutch_engaged)}, not the safe state\n{out[-3000:]}')
+    assert proc.returncode == 0 and 'Traceback' not in out, out[-3000:]
