@@ -35,7 +35,7 @@ import time
 from hasel_ssm_interfaces.msg import MuscleCommand, PlantFault
 from hasel_ssm_ros import interfaces as itf
 from hasel_ssm_ros.device.fake_device import FakeDevice
-from hasel_ssm_ros.nodes.common import CONTROL_QOS, make_executor, muscle_command
+from hasel_ssm_ros.nodes.common import barrier_of, CONTROL_QOS, make_executor, muscle_command
 from hasel_ssm_ros.nodes.hardware_bridge import HardwareBridge
 from hasel_ssm_ros.nodes.safety_supervisor import SafetySupervisor
 from hasel_ssm_ros.plant.joint import JointParams
@@ -254,3 +254,38 @@ def test_a_bridge_deactivated_and_activated_again_makes_the_supervisor_start_fro
     rises = [b.V_right_V - a.V_right_V for a, b in zip(periods, periods[1:])]
     assert max(rises, default=0.0) <= DV_MAX_V + 1e-3
     assert all(p.V_right_V == 0.0 or p.engaged_periods[0] >= 1 for p in periods)
+
+
+def test_a_bridge_callback_that_fails_half_way_commands_the_device_safe(ros, device_key):
+    key_file, key = device_key
+    periods, sent = [], []
+    with _device(key, periods) as dev:
+        bridge = _bridge(ros, dev, key_file)
+        cmd = _Commander(ros)
+        ex = make_executor(ros)
+        nodes = [bridge, cmd]
+        for n in nodes:
+            ex.add_node(n)
+        try:
+            bridge.trigger_configure()
+            _record_sent(bridge, sent)
+            bridge.trigger_activate()
+            t_end = time.monotonic() + 60.0
+            while dev.applied[0] < cmd.target and time.monotonic() < t_end:
+                _spin(ex)
+            assert dev.applied[0] == cmd.target, (dev.applied, dev.status)
+
+            def broken(*args, **kwargs):
+                raise RuntimeError('injected')
+
+            bridge._interlock = broken
+            t_end = time.monotonic() + 10.0
+            while dev.applied[0] > 0.0 and time.monotonic() < t_end:
+                _spin(ex)
+            assert dev.applied == (0.0, 0.0, 0, 0)
+            assert sent[-1] == (0.0, 0.0, 0, 0)
+            assert barrier_of(bridge).counts          # caught and counted, the node lives
+        finally:
+            for n in nodes:
+                ex.remove_node(n)
+                n.destroy_node()

@@ -37,7 +37,6 @@ from hasel_ssm_ros.nodes.common import (CONTROL_QOS, control_qos, joint_state, m
                                         muscle_command)
 from hasel_ssm_ros.nodes.safety_supervisor import SafetySupervisor
 import pytest
-import rclpy
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
@@ -233,11 +232,13 @@ def test_a_reset_is_refused_while_a_second_muscle_command_publisher_is_there(rig
                   each=lambda: bench.sample(volts=0.0))
     ok, why = sup.reset()
     assert not ok and 'second publisher on muscle_command' in why and 'rogue' in why
-    n = len(bench.cmds)
+    t_ns = bench.stamp_ns               # the answers to the samples after the refusal: safe
     for _ in range(50):
         bench.sample(volts=0.0)
         _spin(ex)
-    assert all(not any(m.clutch_engaged) and not any(m.voltage_v) for m in bench.cmds[n:])
+    bad = [(m.voltage_v, m.clutch_engaged) for m in bench.cmds if _ns(m.header.stamp) > t_ns
+           and (any(m.clutch_engaged) or any(m.voltage_v))]
+    assert not bad, (bad[:5], sup.sup.state, sup.sup.trip_reason)
 
 
 def test_a_reset_waits_until_the_plant_says_its_fault_is_gone(rig):
@@ -304,3 +305,23 @@ def test_the_reset_gap_is_closed(rig):
     assert energised, 'the joint never ran again after the reset'
     waited_s = (_ns(energised[0].header.stamp) - _ns(engaged.header.stamp)) * 1e-9
     assert waited_s >= TAU_ENG_S - TOL_S and energised[0].voltage_v[0] <= 20.0
+
+
+def test_a_callback_that_fails_half_way_trips_it_to_the_safe_state(rig):
+    # the exception barrier keeps the node alive; for the supervisor that is not enough: a
+    # callback that failed half-way may have left its state inconsistent, so it trips
+    ex, sup, bench = rig()
+    assert _until(ex, lambda: bench.count_subscribers(itf.TOPIC_MUSCLE_COMMAND) >= 1)
+    for _ in range(100):
+        bench.sample()
+        _spin(ex)
+    assert sup.sup.state == 'RUNNING'
+
+    def broken(*args, **kwargs):
+        raise RuntimeError('injected')
+
+    sup.sup.on_request = broken
+    assert _until(ex, lambda: sup.sup.state == 'TRIPPED', each=bench.sample)
+    assert 'internal error in' in sup.sup.trip_reason and 'injected' in sup.sup.trip_reason
+    assert _until(ex, lambda: not any(bench.cmds[-1].clutch_engaged)
+                  and not any(bench.cmds[-1].voltage_v))

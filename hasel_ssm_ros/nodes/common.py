@@ -434,6 +434,13 @@ class CallbackBarrier:
         """Exceptions caught per callback."""
         self.last = ''
         """``'<callback>: <exception>'`` of the last one ('' while none was)."""
+        self.on_error: Optional[Callable[[str, BaseException], None]] = None
+        """
+        Called with ``(what, exc)`` after each exception caught (its own exceptions are
+        dropped): a safety node goes to its safe state there (the supervisor trips, the
+        hardware bridge commands the device safe), since a callback that failed half-way may
+        have left its state inconsistent.
+        """
 
     def caught(self, what: str, exc: BaseException) -> None:
         """
@@ -459,6 +466,11 @@ class CallbackBarrier:
                 self._node.get_logger().error(_one_line(
                     f'callback {what} raised {text}; caught, the node goes on ({n} so far)'))
             except Exception:   # noqa: B902 - a logger on a dead context: counted anyway
+                pass
+        if self.on_error is not None:
+            try:
+                self.on_error(what, exc)
+            except Exception:   # noqa: B902 - the hook must not take the barrier down
                 pass
 
     def guard(self, what: str, fn: Callable) -> Callable:

@@ -73,7 +73,8 @@ from hasel_ssm_ros import interfaces as itf
 from hasel_ssm_ros.control.stages import FeedforwardStage, ModelLoader
 from hasel_ssm_ros.model.rate_aware import model_from_parameter, model_type_of
 from hasel_ssm_ros.nodes.common import (control_publisher, declare, Diagnostics, feedforward_state,
-                                        OK, ParamGuard, RejectCounter, run, subscribe, WARN)
+                                        guarded_timer, OK, ParamGuard, RejectCounter, run,
+                                        subscribe, WARN)
 from hasel_ssm_ros.nodes.realtime import declare_realtime
 from hasel_ssm_ros.nodes.shared_limits import declare_layout, declare_shared_limits
 from rclpy.node import Node
@@ -132,7 +133,7 @@ class Feedforward(Node):
         self._count_lock = threading.Lock()
         self._loader = ModelLoader(self.stage, self._on_model_swapped)
         self.diag = Diagnostics(self, 'model', self.joint_name)
-        self.create_timer(1.0, self.publish_diagnostics)
+        guarded_timer(self, 1.0, self.publish_diagnostics)
         ParamGuard(self, self._check, self._apply)
         self.publish_diagnostics()
 

@@ -98,9 +98,10 @@ from hasel_ssm_ros.device.protocol import (DEFAULT_COUNTS_PER_REV, float32, Prot
                                            STATUS_ENCODER_FAULT, STATUS_ESTOP, STATUS_LATCHED,
                                            STATUS_LIMIT, status_names, STATUS_OVER_VOLTAGE,
                                            STATUS_WATCHDOG)
-from hasel_ssm_ros.nodes.common import (control_publisher, declare, Diagnostics, ERROR,
-                                        joint_state, OK, ParamGuard, publishers_of,
-                                        RejectCounter, run, subscribe_muscles, WARN)
+from hasel_ssm_ros.nodes.common import (barrier_of, control_publisher, declare, Diagnostics,
+                                        ERROR, guarded_timer, joint_state, OK, ParamGuard,
+                                        publishers_of, RejectCounter, run, subscribe_muscles,
+                                        WARN)
 from hasel_ssm_ros.nodes.lifecycle import ManagedNode
 from hasel_ssm_ros.nodes.realtime import declare_realtime
 from hasel_ssm_ros.nodes.shared_limits import declare_layout, declare_shared_limits
@@ -206,12 +207,13 @@ class HardwareBridge(ManagedNode):
         self._command_topic = self.resolve_topic_name(itf.TOPIC_MUSCLE_COMMAND)
         self._command_sub = subscribe_muscles(self, itf.TOPIC_MUSCLE_COMMAND, self._names,
                                               self._on_command, self.reject)
-        self.create_timer(diag_s, self.publish_diagnostics,
-                          clock=Clock(clock_type=ClockType.STEADY_TIME))
+        guarded_timer(self, diag_s, self.publish_diagnostics,
+                      clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.n_unauthenticated_warnings = 0
         if self.unauthenticated:
-            self.create_timer(UNAUTHENTICATED_WARNING_PERIOD_S, self._warn_unauthenticated,
-                              clock=Clock(clock_type=ClockType.STEADY_TIME))
+            guarded_timer(self, UNAUTHENTICATED_WARNING_PERIOD_S, self._warn_unauthenticated,
+                          clock=Clock(clock_type=ClockType.STEADY_TIME))
+        barrier_of(self).on_error = self._on_callback_error
         self.start_up()
 
     @property
@@ -276,7 +278,7 @@ class HardwareBridge(ManagedNode):
         self._commanded = False
         self._last_rx = None
         self._loss0 = (0, 0)
-        self.timer = self.create_timer(self.poll_s, self._poll)
+        self.timer = guarded_timer(self, self.poll_s, self._poll)
         return None
 
     def _link_key(self):
@@ -350,6 +352,12 @@ class HardwareBridge(ManagedNode):
         self._commanded = False     # the device's watchdog is expected now, not a fault
         if was_active:              # the plant no longer follows muscle_command
             self._publish_fault((BRIDGE_INACTIVE,), 0)
+
+    def _on_callback_error(self, what, exc):
+        """Command the device safe and disarm: a callback failed half-way (the barrier saw it)."""
+        self._disarm()
+        if self._active and self.client is not None:
+            self._send(*SAFE, self._last_stamp_ns)
 
     def _disarm(self):
         """Forget the slew memory (the device is safe): nothing energised before a safe command."""

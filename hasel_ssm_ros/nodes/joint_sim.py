@@ -47,8 +47,9 @@ from hasel_ssm_ros import interfaces as itf
 from hasel_ssm_ros.control.safety import SAFE_COMMAND
 from hasel_ssm_ros.io.files import read_yaml
 from hasel_ssm_ros.limits import RATE_HZ
-from hasel_ssm_ros.nodes.common import (control_publisher, declare, joint_state, ParamGuard,
-                                        publishers_of, RejectCounter, run, subscribe_muscles)
+from hasel_ssm_ros.nodes.common import (control_publisher, declare, guarded_timer,
+                                        joint_state, ParamGuard, publishers_of, RejectCounter,
+                                        run, subscribe_muscles)
 from hasel_ssm_ros.nodes.realtime import declare_realtime
 from hasel_ssm_ros.nodes.shared_limits import declare_layout, declare_shared_limits
 from hasel_ssm_ros.plant.hasel import HaselParams
@@ -192,10 +193,10 @@ class JointSim(Node):
         self._T_s_ns = int(round(1e9 / rate))
         if self.publish_clock:
             self.clock_pub = self.create_publisher(Clock, '/clock', 10)
-            self.timer = self.create_timer(1.0 / rate, self.tick,
-                                           clock=RosClock(clock_type=ClockType.STEADY_TIME))
+            self.timer = guarded_timer(self, 1.0 / rate, self.tick,
+                                       clock=RosClock(clock_type=ClockType.STEADY_TIME))
         else:
-            self.timer = self.create_timer(1.0 / rate, self.tick)
+            self.timer = guarded_timer(self, 1.0 / rate, self.tick)
         ParamGuard(self, lambda values: None, lambda values, changed: None)
 
     def _on_command(self, cmd, stamp):

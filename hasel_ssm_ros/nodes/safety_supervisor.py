@@ -98,8 +98,9 @@ from hasel_ssm_ros.control.safety import SAFE_COMMAND, SafetyLimits, SideCommand
 from hasel_ssm_ros.control.supervisor import (CONTROLLER_MODES, FF_MODES, INACTIVE,
                                               INTERLOCK, ModelInterlock, RUNNING, Supervisor,
                                               TRIPPED, WatchdogLimits)
-from hasel_ssm_ros.nodes.common import (control_publisher, declare, Diagnostics, ERROR,
-                                        muscle_command, OK, ParamGuard, publishers_of,
+from hasel_ssm_ros.nodes.common import (barrier_of, control_publisher, declare, Diagnostics,
+                                        ERROR, guarded_timer, muscle_command, OK, ParamGuard,
+                                        publishers_of,
                                         RejectCounter, run, subscribe, subscribe_feedforward,
                                         subscribe_muscles, unsubscribe, WARN)
 from hasel_ssm_ros.nodes.lifecycle import ManagedNode
@@ -244,9 +245,10 @@ class SafetySupervisor(ManagedNode):
         self.create_service(Trigger, '~/reset', self._on_reset_service)
         self._command_topic = self.resolve_topic_name(itf.TOPIC_MUSCLE_COMMAND)
         self._request_topic = self.resolve_topic_name(itf.TOPIC_MUSCLE_REQUEST)
-        self.watchdog = self.create_timer(tick, self._on_tick, clock=self._steady)
-        self.create_timer(graph, self._check_graph, clock=self._steady)
-        self.create_timer(1.0, self._publish_diagnostics, clock=self._steady)
+        self.watchdog = guarded_timer(self, tick, self._on_tick, clock=self._steady)
+        guarded_timer(self, graph, self._check_graph, clock=self._steady)
+        guarded_timer(self, 1.0, self._publish_diagnostics, clock=self._steady)
+        barrier_of(self).on_error = self._on_callback_error
         ParamGuard(self)                  # every parameter is read-only; use_sim_time too
         self._limits_mismatch = None
         self.peer_check = PeerLimitsCheck(self, peer, self._on_peer_limits) if peer else None
@@ -441,6 +443,11 @@ class SafetySupervisor(ManagedNode):
         else:
             self.sup.report_fault(faults, self._now())
             self._on_tick()
+
+    def _on_callback_error(self, what, exc):
+        """Trip (the safe state goes out): a callback failed half-way (the barrier caught it)."""
+        self.sup.trip(f'internal error in {what}: {type(exc).__name__}: {exc}', self._now())
+        self._on_tick()
 
     def _second_publisher(self):
         """Return the trip reason for a second publisher on muscle_command or muscle_request."""

@@ -51,7 +51,7 @@ from hasel_ssm_ros.io.bags import BagError
 from hasel_ssm_ros.io.params import write_params_yaml
 from hasel_ssm_ros.limits import V_MIN_V
 from hasel_ssm_ros.model.slow_manifold import DEFAULT_MAX_ORDER, ModelError
-from hasel_ssm_ros.nodes.common import declare, init_or_explain, ParamGuard, run
+from hasel_ssm_ros.nodes.common import declare, guarded_timer, init_or_explain, ParamGuard, run
 from hasel_ssm_ros.nodes.shared_limits import declare_layout, declare_shared_limits
 from hasel_ssm_ros.training import MAX_ORDER, MODEL_TYPES, parse_model_type, parse_order, train
 from rcl_interfaces.msg import Parameter as ParameterMsg
@@ -116,7 +116,7 @@ class Trainer(Node):
         ParamGuard(self, self._check, self._apply)
         if not self.one_shot and self.bag:
             self._pending = True
-        self.create_timer(0.1, self._work)
+        guarded_timer(self, 0.1, self._work)
         self.create_service(Trigger, '~/retrain', self._on_retrain)
 
     def _on_retrain(self, request, response):
