@@ -514,6 +514,7 @@ class IsolatedGraph:
         self.specs = with_graph_mode(specs)
         self.env = dict(os.environ if env is None else env)
         self.procs: List[subprocess.Popen] = []
+        self._said = set()
 
     def start(self):
         """Start every node's process."""
@@ -523,10 +524,23 @@ class IsolatedGraph:
                 [sys.executable, '-m', module] + spec.ros_args(), env=self.env))
 
     def poll(self) -> Optional[str]:
-        """Return a line naming a node process that has exited, or None."""
+        """
+        Return a line naming a node process that has exited, or None.
+
+        A child that exited with its :data:`NONFATAL_EXITS` status (a recorder whose disk
+        filled: its bag is finished) is said once on stderr and does not stop the graph.
+        """
         for spec, proc in zip(self.specs, self.procs):
-            if proc.poll() is not None:
-                return f'{spec.executable} exited with status {proc.returncode}'
+            if proc.poll() is None:
+                continue
+            if NONFATAL_EXITS.get(spec.executable) == proc.returncode:
+                if id(proc) not in self._said:
+                    self._said.add(id(proc))
+                    print(f'bringup: {spec.executable} exited with status {proc.returncode} '
+                          '(its bag is finished, see its last line); the graph goes on',
+                          file=sys.stderr)
+                continue
+            return f'{spec.executable} exited with status {proc.returncode}'
         return None
 
     def stop(self, grace_s: float = 5.0) -> List[int]:
@@ -550,6 +564,13 @@ class IsolatedGraph:
                 proc.kill()
                 proc.wait()
         return [p.returncode for p in self.procs]
+
+
+NONFATAL_EXITS = {'recorder': 3}
+"""
+Exit status of a child, by executable, that does not stop the isolated layout: the recorder's
+after a write error (a full disk) finished its bag (``nodes.recorder.WRITE_ERROR_STATUS``).
+"""
 
 
 class ComposedGraph:

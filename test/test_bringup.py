@@ -195,3 +195,31 @@ def test_read_yaml_names_the_file_in_one_line(tmp_path):
     assert '\n' not in str(info.value)
     with pytest.raises(bringup.GraphError, match='cannot read'):
         bringup.load_graph(str(tmp_path / 'missing.yaml'))
+
+
+class _Exited:
+    """A child process stand-in: ``poll()`` gives its exit status (None while it runs)."""
+
+    def __init__(self, returncode):
+        self.returncode = returncode
+
+    def poll(self):
+        return self.returncode
+
+
+def test_an_isolated_graph_goes_on_when_its_recorder_finished_its_bag_on_a_full_disk(capsys):
+    from types import SimpleNamespace
+
+    from hasel_ssm_ros.nodes.recorder import WRITE_ERROR_STATUS
+    assert bringup.NONFATAL_EXITS['recorder'] == WRITE_ERROR_STATUS
+    graph = bringup.IsolatedGraph.__new__(bringup.IsolatedGraph)      # no processes started
+    graph.specs = [SimpleNamespace(executable='recorder'),
+                   SimpleNamespace(executable='joint_sim')]
+    graph.procs = [_Exited(WRITE_ERROR_STATUS), _Exited(None)]
+    graph._said = set()
+    assert graph.poll() is None and graph.poll() is None
+    assert capsys.readouterr().err.count('recorder exited with status 3') == 1   # said once
+    graph.procs[1].returncode = 1
+    assert graph.poll() == 'joint_sim exited with status 1'
+    graph.procs[0].returncode = 2                      # any other exit of a recorder stops it
+    assert graph.poll() == 'recorder exited with status 2'
