@@ -65,6 +65,13 @@ Cooldown ``tau_cool`` in s after a side switch's ramp, before the next switch; t
 refuses an engagement sooner than ``tau_eng + tau_cool`` after the other side's.
 """
 
+MAX_SPEED_RAD_PER_S = 10.0
+"""
+Fastest the joint moves in rad/s: the safety supervisor's angle-jump check (two samples ``dt``
+apart may differ by ``max_angle_step_rad + max_speed_rad_per_s dt``) and the fastest set point
+or trajectory ``reference`` takes.
+"""
+
 THETA_MIN_RAD = -1.2
 """Lowest admissible joint angle ``theta_min`` in rad (about -69 deg); below it trips."""
 

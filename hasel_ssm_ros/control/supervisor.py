@@ -80,6 +80,7 @@ from dataclasses import dataclass
 import math
 from typing import Any, Dict, List, Optional, Tuple
 
+from hasel_ssm_ros import limits as lim
 from hasel_ssm_ros.control.safety import SAFE_COMMAND, SafetyLimits, SafetyStage, SideCommand
 
 WAITING = 'WAITING'
@@ -136,7 +137,7 @@ class WatchdogLimits:
     command_timeout_s: float = 0.01
     max_stamp_lead_s: float = 0.01
     max_angle_step_rad: float = 0.02
-    max_speed_rad_per_s: float = 10.0
+    max_speed_rad_per_s: float = lim.MAX_SPEED_RAD_PER_S
     flood_window_s: float = 0.02
     flood_margin: int = 15
     clock_timeout_s: float = 0.05

@@ -95,11 +95,12 @@ Default ``offset_m`` in m: the middle of a single muscle's useful stroke (the pa
 AMPLITUDE_M = 0.002
 """Default ``amplitude_m`` in m: 2 mm, so ``offset_m +- amplitude_m`` = 0.5 to 4.5 mm."""
 
-MAX_SPEED_RAD_PER_S = 10.0
+MAX_SPEED_RAD_PER_S = lim.MAX_SPEED_RAD_PER_S
 """
-Default ``max_speed_rad_per_s`` in rad/s: the safety supervisor's default of the same
-parameter (the fastest joint motion its angle-jump check allows); a trajectory or set point
-asking for more is refused (with a rate-aware model, a hold asked at 1e300 rad/s was +-8 kV).
+Default ``max_speed_rad_per_s`` in rad/s (:data:`hasel_ssm_ros.limits.MAX_SPEED_RAD_PER_S`,
+the safety supervisor's default of the same parameter: the fastest joint motion its angle-jump
+check allows); a trajectory or set point asking for more is refused (with a rate-aware model,
+a hold asked at 1e300 rad/s was +-8 kV).
 """
 
 

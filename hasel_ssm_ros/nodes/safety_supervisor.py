@@ -162,8 +162,8 @@ class SafetySupervisor(ManagedNode):
             declare(self, 'max_angle_step_rad', 0.02, 'angle jump in rad between two joint '
                     'samples (plus max_speed_rad_per_s times their spacing) that trips', 1e-4,
                     10.0, read_only=True),
-            declare(self, 'max_speed_rad_per_s', 10.0, 'fastest joint motion in rad/s (the '
-                    'angle-jump check)', 1e-3, 1e4, read_only=True))
+            declare(self, 'max_speed_rad_per_s', lim.MAX_SPEED_RAD_PER_S, 'fastest joint '
+                    'motion in rad/s (the angle-jump check)', 1e-3, 1e4, read_only=True))
         bounds_m = (
             declare(self, 's_min_m', S_MIN_M, "lower stroke bound s_min in m (output_unit 'm' "
                     'only; a little below 0 for the load sagging and encoder noise)', -0.1, 0.1,
