@@ -75,8 +75,9 @@ from hasel_ssm_ros import limits as lim
 from hasel_ssm_ros.control.references import KINDS, reference_signal, reference_velocity
 from hasel_ssm_ros.control.trajectory import TrajectoryError, TrajectoryFollower
 from hasel_ssm_ros.limits import RATE_HZ
-from hasel_ssm_ros.nodes.common import (barrier_of, control_publisher, CONTROL_QOS, declare,
-                                        guarded_timer, joint_reference, ParamGuard, run)
+from hasel_ssm_ros.nodes.common import (barrier_of, control_publisher, CONTROL_QOS, control_qos,
+                                        declare, guarded_timer, joint_reference, ParamGuard,
+                                        run)
 from hasel_ssm_ros.nodes.realtime import declare_realtime
 # the supervisor's stroke bounds and speed limit are the defaults of a trajectory's
 from hasel_ssm_ros.nodes.safety_supervisor import MAX_SPEED_M_PER_S, S_MAX_M, S_MIN_M
@@ -184,10 +185,12 @@ class Reference(Node):
         self._t0 = None
         self.finished = False
         barrier = barrier_of(self)
-        # raw: a message's length is checked before anything of it is read
+        # raw: a message's length is checked before anything of it is read; keep-last 1: the
+        # newest trajectory replaces any other, so a flood of big ones holds one in the queue
+        # (keep-last 10 of 48 MB messages was about 480 MB)
         self.create_subscription(JointTrajectory, itf.TOPIC_TRAJECTORY,
                                  barrier.guard(f'on {itf.TOPIC_TRAJECTORY}', self.on_trajectory),
-                                 CONTROL_QOS, raw=True)
+                                 control_qos(1), raw=True)
         self._command = None
         self.n_commands = 0
         """Set points accepted on ``joint_command``."""
