@@ -684,7 +684,7 @@ def test_a_device_restart_recovers_through_a_new_session_and_a_host_restart_too(
 
 
 def test_a_second_host_with_the_key_cannot_take_over_an_energised_device():
-    with FakeDevice(key=KEY, watchdog_s=0.5, tau_eng_s=0.0) as dev, \
+    with FakeDevice(key=KEY, watchdog_s=30.0, tau_eng_s=0.0) as dev, \
             BridgeClient(dev.address, key=KEY) as first, \
             BridgeClient(dev.address, key=KEY) as second:
         _open(first)

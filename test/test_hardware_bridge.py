@@ -146,14 +146,20 @@ class _Controller(Node):
 def test_a_fault_the_device_reports_trips_the_supervisor(ros, device_key, fault, name):
     from hasel_ssm_ros.nodes.safety_supervisor import SafetySupervisor
     key_file, key = device_key
-    # the device's own command watchdog at 0.5 s like the supervisor's timeouts here: at its
+    periods = []
+    # the device's own command watchdog at 2 s like the supervisor's timeouts here: at its
     # 20 ms default a scheduling gap of this one-process test on a loaded machine trips the
-    # device (WATCHDOG, a plant fault too) before the fault under test is injected
-    with _device(watchdog_s=0.5, key=key) as dev:
+    # device (WATCHDOG, a plant fault too) before the fault under test is injected (and at
+    # 0.5 s the supervisor's joint-state watchdog once, a 634 ms stall at load 20).  Its
+    # tau_eng at 0 for the same reason: a stall of this process right after the supervisor
+    # engaged the clutch bunches the engaging and the first energising commands into one
+    # device period, and the device rightly latches LIMIT (seen 3 times in 11 runs under two
+    # busy loops, the clutch engaged 1-3 periods); the rule is test_device_guard's
+    with _device(watchdog_s=2.0, tau_eng_s=0.0, key=key, on_period=periods.append) as dev:
         nodes = [_bridge(ros, dev, key_file),
                  SafetySupervisor(context=ros, parameter_overrides=[
-                     Parameter('joint_state_timeout_s', value=0.5),
-                     Parameter('command_timeout_s', value=0.5)]),
+                     Parameter('joint_state_timeout_s', value=2.0),
+                     Parameter('command_timeout_s', value=2.0)]),
                  _Controller(ros)]
         bridge, sup, ctl = nodes
         ex = make_executor(ros)
@@ -166,23 +172,31 @@ def test_a_fault_the_device_reports_trips_the_supervisor(ros, device_key, fault,
                 ex.spin_once(timeout_sec=0.01)
 
         spin(1.5)
-        assert sup.sup.state == 'RUNNING', (sup.sup.trip_reason, dev.last_violation)
+        first = next((i for i, p in enumerate(periods) if p.status & 0x40), len(periods))
+        assert sup.sup.state == 'RUNNING', (sup.sup.trip_reason, dev.last_violation,
+                                            bridge.n_refused, [
+                                                (p.tick, p.V_right_V, p.clutch_right,
+                                                 p.engaged_periods[0], p.command_sequence,
+                                                 p.status) for p in periods[first - 30:first + 1]])
         assert any(m.voltage_v[0] > 0.0 for _, m in ctl.cmds[-20:])     # energised
         assert dev.n_limit_violations == 0, dev.last_violation
         t_fault = time.monotonic()
         dev.inject(**fault)
         spin(0.5)
         assert sup.sup.state == 'TRIPPED' and name in sup.sup.trip_reason
-        assert any(name in m.faults for m in ctl.faults)                  # on plant_fault
+        reports = [m for m in ctl.faults if name in m.faults]             # on plant_fault
+        assert reports
         safe = [t for t, m in ctl.cmds if t > t_fault and m.voltage_v[0] == 0.0
                 and not m.clutch_engaged[0]]
         assert safe, 'no safe command after the device fault'
-        print(f'{name}: safe {1e3 * (safe[0] - t_fault):.1f} ms after the injection')
-        # one device period for the device to report it, then the 20 ms target and the 30 ms
-        # margin for a loaded 2-core machine that test_fault_injection asserts too: on wall
-        # time here, the device being a thread that catches up its periods (measured 3-22 ms
-        # with two extra busy loops, 3-11 ms quiet)
-        assert safe[0] - t_fault < PERIOD_S + 0.02 + 0.03
+        print(f'{name}: safe {1e3 * (safe[0] - t_fault):.1f} ms after the injection (wall)')
+        # bound on stamps, not on wall time: the sample the device reported the fault in is
+        # the last one that may still be answered energised (its answer can be taken before
+        # the plant_fault); no command answering a later sample is energised
+        t_report = itf.stamp_of(reports[0])
+        energised = {itf.stamp_of(m) for _, m in ctl.cmds if itf.stamp_of(m) > t_report
+                     and (m.voltage_v[0] > 0.0 or m.clutch_engaged[0])}
+        assert len(energised) <= 1, f'{len(energised)} samples after the fault answered energised'
         late = [m for t, m in ctl.cmds if t > safe[0]]
         assert late and all(m.voltage_v[0] == 0.0 and not m.clutch_engaged[0] for m in late)
         for n in nodes:
