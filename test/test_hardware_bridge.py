@@ -81,7 +81,7 @@ def _bridge(context, dev_or_port, key_file, **params):
         Parameter(k, value=v) for k, v in overrides.items()])
 
 
-def test_bridge_closes_the_loop_with_the_fake_device(ros, device_key):
+def test_bridge_closes_the_loop_with_the_fake_device(ros, device_key, capfd):
     key_file, key = device_key
     # the device's command watchdog at 0.5 s: this test checks the loop, not the watchdog
     with _device(watchdog_s=0.5, key=key) as dev:
@@ -115,6 +115,8 @@ def test_bridge_closes_the_loop_with_the_fake_device(ros, device_key):
         for n in (bridge, rig):
             ex.remove_node(n)
             n.destroy_node()
+    logged = capfd.readouterr()
+    assert key.hex() not in logged.out + logged.err          # the key is never logged
 
 
 class _Controller(Node):
@@ -210,7 +212,8 @@ def _unconfigured(context, dev_or_port, key_file, **params):
                    **params)
 
 
-def test_configure_refuses_a_key_file_others_may_read_missing_or_short(ros_nodes, tmp_path):
+def test_configure_refuses_a_key_file_others_may_read_missing_or_short(
+        ros_nodes, tmp_path, capfd):
     context, made = ros_nodes
     key = os.urandom(32)
     readable = tmp_path / 'readable.key'
@@ -245,6 +248,10 @@ def test_configure_refuses_a_key_file_others_may_read_missing_or_short(ros_nodes
         made.append(bridge)
         assert bridge.trigger_configure() == SUCCESS, bridge.configure_error
         assert bridge.client.authenticated and dev.host is not None
+        level, message, values = bridge.device_status()
+        assert all(key.hex() not in str(v) for _, v in values)
+    logged = capfd.readouterr()
+    assert key.hex() not in logged.out + logged.err and 'mode 0644' in logged.err
 
 
 def test_configure_with_another_key_than_the_device_fails_naming_the_address(ros_nodes,
