@@ -104,12 +104,15 @@ class _Commander(Node):
         self.pub = self.create_publisher(MuscleCommand, itf.TOPIC_MUSCLE_COMMAND, CONTROL_QOS)
         self.volts, self.target, self.rogue = 0.0, volts, rogue
         self.samples = 0
+        self.answering = True
         self.faults = []
         self.create_subscription(PlantFault, itf.TOPIC_PLANT_FAULT,
                                  lambda m: self.faults.append(list(m.faults)), CONTROL_QOS)
         self.create_subscription(JointState, itf.TOPIC_JOINT_STATES, self._answer, CONTROL_QOS)
 
     def _answer(self, msg):
+        if not self.answering:
+            return
         self.samples += 1
         if self.rogue:
             cmd = (self.target, 0.0, 1, 0)
@@ -289,3 +292,44 @@ def test_a_bridge_callback_that_fails_half_way_commands_the_device_safe(ros, dev
             for n in nodes:
                 ex.remove_node(n)
                 n.destroy_node()
+
+
+def test_a_burst_that_engages_and_energises_at_once_is_held_not_latched(ros, device_key):
+    # a host that stalls after the supervisor engaged the clutch sends the engaging and the
+    # first energised commands together: the device refuses voltage on a clutch it has driven
+    # engaged for less than its tau_eng and latches LIMIT (seen 3 times in 11 loaded runs of
+    # test_hardware_bridge); the bridge holds that voltage instead, on its own clock
+    key_file, key = device_key
+    periods, sent = [], []
+    with _device(key, periods) as dev:
+        bridge = _bridge(ros, dev, key_file)
+        cmd = _Commander(ros)
+        ex = make_executor(ros)
+        nodes = [bridge, cmd]
+        for n in nodes:
+            ex.add_node(n)
+        try:
+            bridge.trigger_configure()
+            _record_sent(bridge, sent)
+            bridge.trigger_activate()
+            cmd.answering = False                # the test sends the commands itself
+            names = NAMES
+            stamp = cmd.get_clock().now().to_msg()
+            burst = [(0.0, 0.0, 0, 0), (0.0, 0.0, 1, 0)] + [
+                (20.0 * k, 0.0, 1, 0) for k in range(1, 6)]
+            for c in burst:                      # one burst, no wait: a stalled host's backlog
+                cmd.pub.publish(muscle_command(stamp, names, c))
+            t_end = time.monotonic() + 30.0
+            while time.monotonic() < t_end and not (dev.applied[0] >= 100.0):
+                cmd.pub.publish(muscle_command(cmd.get_clock().now().to_msg(), names,
+                                               (100.0, 0.0, 1, 0)))
+                _spin(ex)
+            assert dev.status & 0x40 == 0 and dev.n_limit_violations == 0, dev.last_violation
+            assert dev.applied[0] >= 100.0, (dev.applied, dev.status)
+            assert bridge.n_held > 0
+        finally:
+            for n in nodes:
+                ex.remove_node(n)
+                n.destroy_node()
+    assert all(p.V_right_V == 0.0 or p.engaged_periods[0] >= dev.limits.tau_eng_periods
+               for p in periods)

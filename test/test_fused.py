@@ -414,10 +414,10 @@ def test_a_fused_hardware_bridge_is_commanded_by_a_direct_call_and_reads_its_dev
     nodes = [{'executable': 'hardware_bridge', 'parameters': {'device_port': port,
                                                               'device_key_file': key_file}}] \
         + GRAPH['nodes'][1:]
-    # tau_eng_s 0: a stall of this process at the engagement bunches the engaging and the
-    # energising commands into one device period, which the device's own limits refuse
-    with FakeDevice(bind_addr=('127.0.0.1', port), watchdog_s=0.5, tau_eng_s=0.0,
-                    key=key) as device:
+    # the device's tau_eng the default: the bridge holds the voltage of a clutch it sent
+    # engaged too recently, so a stall of this process at the engagement does not bunch the
+    # engaging and the energising commands into one device period (LIMIT)
+    with FakeDevice(bind_addr=('127.0.0.1', port), watchdog_s=0.5, key=key) as device:
         graph = _graph(ros, nodes)
         try:
             assert '/joint_states' in graph.routes()['local']

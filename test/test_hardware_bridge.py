@@ -153,11 +153,11 @@ def test_a_fault_the_device_reports_trips_the_supervisor(ros, device_key, fault,
     # 20 ms default a scheduling gap of this one-process test on a loaded machine trips the
     # device (WATCHDOG, a plant fault too) before the fault under test is injected (and at
     # 0.5 s the supervisor's joint-state watchdog once, a 634 ms stall at load 20).  Its
-    # tau_eng at 0 for the same reason: a stall of this process right after the supervisor
-    # engaged the clutch bunches the engaging and the first energising commands into one
-    # device period, and the device rightly latches LIMIT (seen 3 times in 11 runs under two
-    # busy loops, the clutch engaged 1-3 periods); the rule is test_device_guard's
-    with _device(watchdog_s=2.0, tau_eng_s=0.0, key=key, on_period=periods.append) as dev:
+    # tau_eng is the default: a stall of this process right after the supervisor engaged the
+    # clutch bunched the engaging and the first energising commands into one device period,
+    # and the device latched LIMIT (3 times in 11 runs under two busy loops) until the bridge
+    # held the voltage of a clutch it sent engaged less than the device's tau_eng ago
+    with _device(watchdog_s=2.0, key=key, on_period=periods.append) as dev:
         nodes = [_bridge(ros, dev, key_file),
                  SafetySupervisor(context=ros, parameter_overrides=[
                      Parameter('joint_state_timeout_s', value=2.0),

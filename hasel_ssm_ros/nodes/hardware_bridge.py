@@ -70,8 +70,12 @@ COMMAND (the device de-energises at once):
   command is refused, and ``plant_fault`` says ``SECOND_PUBLISHER`` while it lasts;
 * the plant's command interlock (``plant.joint.command_interlock``, as ``joint_sim``'s): both
   clutches, a voltage outside ``[0, voltage_max_v]``, voltage on a released side;
-* its own slew memory, what it *sent*: a rise of more than ``voltage_step_max_v`` over the
-  last COMMAND sent is refused (``SLEW: ...`` on ``plant_fault``, once);
+* its own slew memory: a rise of more than ``voltage_step_max_v`` over the last command it
+  took is refused (``SLEW: ...`` on ``plant_fault``, once);
+* no voltage on a clutch it sent engaged less than the device's ``tau_eng`` and two device
+  periods ago (bridge clock; a host stall would deliver the engaging and the first energised
+  command together, which the device refuses and latches as LIMIT); the voltage follows once
+  that time has passed, slewed up from 0 V by the device;
 * armed only by a safe command: after *activate*, a new session (a device restart), a refusal
   or outputs the device switched off after it was armed, nothing energised is forwarded until
   the commander sends the safe state (0 V, clutches released); energised commands before
@@ -87,6 +91,7 @@ With ``allow_unauthenticated_link`` (no key file) the status is never better tha
 WARN goes to the log every 10 s: anyone who can send to the device can command it then.
 """
 
+import math
 import time
 
 from hasel_ssm_interfaces.msg import PlantFault
@@ -186,7 +191,10 @@ class HardwareBridge(ManagedNode):
         self._armed_seq = None         # the sequence of the COMMAND sent when it armed
         self._unarmed = False          # energised commands came while not armed
         self._sessions = 0             # the client's sessions when last looked at
-        self._sent_cmd = SAFE          # the last command sent to the device (slew memory)
+        self._sent_cmd = SAFE          # the last command sent to the device
+        self._slew_ref = SAFE          # the last command taken from the commander (slew memory)
+        self._engaged_s = [-math.inf, -math.inf]   # monotonic s each clutch was sent engaged
+        self.n_held = 0                # commands whose voltage waited for a young clutch
         self._refusal = None           # the bridge's own refusal to report (one-shot)
         self._faults = ()              # the lasting faults last reported
         self._commanded = False        # a sample without WATCHDOG was seen while active
@@ -363,7 +371,7 @@ class HardwareBridge(ManagedNode):
         """Forget the slew memory (the device is safe): nothing energised before a safe command."""
         self._armed = False
         self._armed_seq = None
-        self._sent_cmd = SAFE
+        self._slew_ref = SAFE
 
     def _close(self):
         self._stop_commanding()
@@ -398,6 +406,8 @@ class HardwareBridge(ManagedNode):
             if wanted == SAFE and not self._armed:     # the commander knows the device is safe
                 self._armed = True
                 self._unarmed = False
+            self._slew_ref = wanted
+            wanted = self._hold_young_clutches(wanted)
         else:
             self.n_refused += 1
             self._disarm()
@@ -427,7 +437,8 @@ class HardwareBridge(ManagedNode):
         plant's command interlock (``plant.joint.command_interlock``: both clutches, a voltage
         outside [0, V_max], voltage on a released side), no energised command before a safe
         one since the device went safe (``NOT_ARMED``: after activate, a device fault or a
-        refusal), and no rise of more than ``voltage_step_max_v`` over the last command sent.
+        refusal), and no rise of more than ``voltage_step_max_v`` over the commander's last
+        command taken (what the device gets is at most that: :meth:`_hold_young_clutches`).
         """
         n_pub = self._command_publishers()
         if n_pub > 1:
@@ -440,12 +451,37 @@ class HardwareBridge(ManagedNode):
             return fault
         if not self._armed:
             return NOT_ARMED
-        for side, v, v_sent in (('right', cmd[0], self._sent_cmd[0]),
-                                ('left', cmd[1], self._sent_cmd[1])):
-            if v - v_sent > self.dV_max_V + SLEW_TOLERANCE_V:
-                return (f'SLEW: {side} muscle {v_sent:.1f} V -> {v:.1f} V in one command '
+        for side, v, v_ref in (('right', cmd[0], self._slew_ref[0]),
+                               ('left', cmd[1], self._slew_ref[1])):
+            if v - v_ref > self.dV_max_V + SLEW_TOLERANCE_V:
+                return (f'SLEW: {side} muscle {v_ref:.1f} V -> {v:.1f} V in one command '
                         f'(> voltage_step_max_v {self.dV_max_V:g} V)')
         return None
+
+    def _hold_young_clutches(self, cmd):
+        """
+        Return ``cmd`` with no voltage on a clutch the bridge sent engaged too recently.
+
+        The device gives no voltage to a clutch it has driven engaged for less than its
+        ``tau_eng`` and latches LIMIT if asked to.  The supervisor waits ``tau_eng`` on the
+        joint samples' stamps, but a host that stalls after a sample and before its engaging
+        command delivers that command and the first energised one together.  So the bridge
+        holds the voltage of a side (0 V, the safe direction) until the device's ``tau_eng``
+        and two of its periods have passed on the bridge's clock since it sent the engaging
+        command; the device's slew limit then brings the voltage up from 0 V.
+        """
+        now_s = time.monotonic()
+        volts = [cmd[0], cmd[1]]
+        info = self.client.device_info
+        hold_s = (info.tau_eng_us + 2 * info.period_us) * 1e-6 if info is not None else 0.0
+        for i in (0, 1):
+            if cmd[2 + i] and not self._sent_cmd[2 + i]:
+                self._engaged_s[i] = now_s
+            if cmd[2 + i] and volts[i] > 0.0 and now_s - self._engaged_s[i] < hold_s:
+                volts[i] = 0.0
+        if volts[0] != cmd[0] or volts[1] != cmd[1]:
+            self.n_held += 1
+        return (volts[0], volts[1], cmd[2], cmd[3])
 
     def _poll(self):
         if self.client is None:
