@@ -37,6 +37,7 @@ CONSOLE_SCRIPTS = [
     'bench_recorder = hasel_ssm_ros.bench.recorder:main',
     'bench_model_update = hasel_ssm_ros.bench.model_update:main',
     'bench_rclpy_floor = hasel_ssm_ros.bench.rclpy_floor:main',
+    'bench_device_mac = hasel_ssm_ros.bench.device_mac:main',
     'joint_sim = hasel_ssm_ros.nodes.joint_sim:main',
     'reference = hasel_ssm_ros.nodes.reference:main',
     'excitation = hasel_ssm_ros.nodes.excitation:main',
