@@ -40,6 +40,9 @@
   <!-- rosbags (pure-Python rosbag2 reader/writer, pinned in requirements.txt): its rosdep
        key installs it with pip -->
   <exec_depend>python3-rosbags-pip</exec_depend>
+  <!-- ruamel.yaml (rosbags' own YAML library): io.bag_storage writes metadata.yaml as rosbags
+       does -->
+  <exec_depend>python3-ruamel.yaml</exec_depend>
 
   <test_depend>ament_copyright</test_depend>
   <test_depend>ament_flake8</test_depend>

@@ -45,6 +45,7 @@ ROSDEP_KEYS = {
     # Python distributions: the keys of rosdistro's rosdep/python.yaml
     'numpy': 'python3-numpy', 'scipy': 'python3-scipy', 'yaml': 'python3-yaml',
     'matplotlib': 'python3-matplotlib', 'rosbags': 'python3-rosbags-pip',
+    'ruamel': 'python3-ruamel.yaml',
     'pytest': 'python3-pytest', 'hypothesis': 'python3-hypothesis',
     # ROS packages: the key is the package name
     'rclpy': 'rclpy', 'std_msgs': 'std_msgs', 'sensor_msgs': 'sensor_msgs',
