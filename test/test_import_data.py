@@ -659,6 +659,9 @@ def test_files_that_are_not_tables_are_refused_in_one_line(tmp_path):
         'a missing column': (_write(tmp_path, 'h.csv', 't,u\n0,1\n1,2\n'),
                              ["no output column 'stroke'"]),
     }
+    for path in (str(tmp_path / 'a\0b.csv'), tmp_path / 'a\0b.csv'):     # the API only
+        with pytest.raises(TableError, match=r'cannot read \(embedded null'):
+            text.open_table(path, rate_hz=100)
     for what, (path, words) in cases.items():
         argv = [str(path), '--rate-hz', '100', '--out', str(tmp_path / 'bag')]
         if what == 'a missing column':

@@ -451,8 +451,8 @@ def _lines(path: Path, where: str, digest=None) -> Iterator[tuple]:
     """
     try:
         raw = open(path, 'rb', buffering=0)
-    except OSError as err:
-        raise TableError(f'{where}: cannot read ({err.strerror or type(err).__name__})') \
+    except (OSError, ValueError) as err:        # ValueError: a NUL in the path
+        raise TableError(f'{where}: cannot read ({getattr(err, "strerror", None) or err})') \
             from None
     # latin-1 maps each byte to one character: the wrapper splits at b'\n', b'\r\n' and
     # b'\r' (never inside a UTF-8 character) and its readline is bounded in bytes
@@ -733,8 +733,8 @@ def scan_table(path: PathLike, input_column: Column = 0, output_column: Column =
                                  input_unit, output_unit, time_unit, delimiter, decimal)
     try:
         mode = os.stat(path).st_mode
-    except OSError as err:
-        raise TableError(f'{where}: cannot read ({err.strerror or type(err).__name__})') \
+    except (OSError, ValueError) as err:        # ValueError: a NUL in the path
+        raise TableError(f'{where}: cannot read ({getattr(err, "strerror", None) or err})') \
             from None
     if not stat.S_ISREG(mode) and not stat.S_ISDIR(mode):
         raise TableError(f'{where}: not a regular file (a scan reads the file twice)')
