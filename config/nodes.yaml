@@ -43,6 +43,8 @@ reference:
     knot_spacing_s: 2.5
     lock_memory: false
     loop: false
+    max_speed_m_per_s: 0.5
+    max_speed_rad_per_s: 10.0
     offset_m: 0.0025
     offset_rad: 0.0
     rate_hz: 1000.0
@@ -95,6 +97,7 @@ safety_supervisor:
     autostart: true
     clock_timeout_s: 0.05
     command_timeout_s: 0.05
+    fault_hold_s: 0.25
     flood_margin: 15
     flood_window_s: 0.02
     graph_check_period_s: 0.01
@@ -134,6 +137,7 @@ recorder:
   ros__parameters:
     bag: ''
     controller_state: true
+    exit_on_write_error: true
     mode: ''
     queue_depth: 10000
     storage: mcap
