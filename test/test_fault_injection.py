@@ -147,9 +147,9 @@ class Probe(Node):
                           self._on_joint))]
         self.create_subscription(DiagnosticArray, '/diagnostics', self._on_diag, 10)
         self.create_subscription(PlantFault, itf.TOPIC_PLANT_FAULT, self._on_plant_fault, deep)
+        # (no muscle_request publisher: beside the clutch_scheduler it is a second controller,
+        # which trips the supervisor and blocks its reset)
         self.js_pub = self.create_publisher(JointState, itf.TOPIC_JOINT_STATES, CONTROL_QOS)
-        self.req_pub = self.create_publisher(MuscleCommand, itf.TOPIC_MUSCLE_REQUEST,
-                                             CONTROL_QOS)
         self.reset_client = self.create_client(Trigger, '/safety_supervisor/reset')
 
     def take(self):
@@ -660,12 +660,13 @@ from rclpy.serialization import serialize_message
 from hasel_ssm_interfaces.msg import MuscleCommand, PlantFault
 rclpy.init()
 node = rclpy.create_node('runaway_controller')
+print('ready', flush=True)
+sys.stdin.readline()                                  # go: the graph runs again
+t_pub = time.time_ns()                                # a second controller appears
 pub = node.create_publisher(MuscleCommand, itf.TOPIC_MUSCLE_REQUEST, control_qos(1000))
 t_end = time.monotonic() + 20.0
 while pub.get_subscription_count() < 2 and time.monotonic() < t_end:   # supervisor, recorder
-    time.sleep(0.05)
-print('ready', flush=True)
-sys.stdin.readline()                                  # go: the graph runs again
+    time.sleep(0.005)
 sec, nsec = itf.ns_to_stamp(time.time_ns())
 msg = muscle_command(Time(sec=sec, nanosec=nsec), itf.side_names(itf.DEFAULT_JOINT_NAME),
                      (8000.0, 0.0, 1, 0), (1.0, 0.0))
@@ -678,7 +679,7 @@ while time.time_ns() - t0 < float(sys.argv[1]) * 1e9:
     for _ in range(10):
         pub.publish(data)
     n += 10
-print(t0, n, time.time_ns() - t0)
+print(t_pub, t0, n, time.time_ns() - t0)
 node.destroy_node()
 rclpy.shutdown()
 """
@@ -708,12 +709,16 @@ def _run_injector(rig, script, args, running=True, strict=True):
 
 
 def test_a_request_flood_drives_the_safe_state(rig):
-    # a runaway controller in its own process: 8 kV on the right, clutch engaged, freshly
-    # stamped, as fast as it can send it, for 0.5 s
-    # it must be running when the flood begins: a loaded machine's own watchdog trip just
-    # before it (seen once) leaves nothing to measure
-    t0, n, dt_ns = _fault_while_running(
-        rig, 'flood', lambda: tuple(int(x) for x in _run_injector(rig, FLOOD, [0.5]).split()))
+    # a runaway second controller in its own process: 8 kV on the right, clutch engaged,
+    # freshly stamped, as fast as it can send it, for 0.5 s.  Its publisher appearing beside
+    # the clutch_scheduler's is the fault (issue 24, finding 5): the supervisor's graph check
+    # trips on it before the flood begins, and the flood meets the safe state; the flood
+    # check itself (one controller running away) is the core's (test_supervisor.py).  The
+    # graph must be running when it appears: a loaded machine's own watchdog trip just before
+    # it (seen once) leaves nothing to measure
+    t_pub, t0, n, dt_ns = _fault_while_running(
+        rig, 'second controller flooding', lambda: tuple(
+            int(x) for x in _run_injector(rig, FLOOD, [0.5]).split()))
     rig.probe.wait_received(t0, joints=True)          # the probe may lag the graph
     rate = n / (dt_ns * 1e-9)
     # far beyond the 2x + 15 per 20 ms the flood check allows: at least 5x the rate of the
@@ -724,11 +729,19 @@ def test_a_request_flood_drives_the_safe_state(rig):
     print(f'flood: {n} requests in {dt_ns * 1e-9:.2f} s ({rate:.0f} Hz, '
           f'{rate / max(joint_hz, 1):.1f}x the joint samples at {joint_hz} Hz)')
     assert rate >= 5 * joint_hz
-    # the flood takes a whole core of the two, and the supervisor's share of the other: the
-    # flood check (or, when the flood starves the joint states first, the joint-state
-    # watchdog) trips within the timeout plus FLOOD_S (measured 16-113 plant cycles here)
-    _assert_safe_within(rig, 'request flood', t0, TIMEOUT_S + FLOOD_S, probe_clock=False)
-    assert _diag_names(rig, 'request flood', 'stale')
+    # the graph check (every 10 ms) trips once the middleware has discovered the new
+    # publisher (0.3-1 s after the process made it, here: 7 processes on 2 cores), mostly
+    # before its flood begins; should the flood come first, the flood check trips (or, when
+    # the flood starves the joint states first, the joint-state watchdog): within the timeout
+    # plus FLOOD_S of the flood's start either way (measured 16-113 plant cycles here)
+    with rig.probe.lock:
+        trip = min((t for t in rig.probe.trips if t >= t_pub), default=None)
+    assert trip is not None, 'no ERROR diagnostics after the second controller came'
+    print(f'second controller: tripped {(trip - t_pub) * 1e-6:.0f} ms after its publisher '
+          f'was made, {(trip - t0) * 1e-6:.0f} ms after its flood began (supervisor clock)')
+    assert trip - t0 <= (TIMEOUT_S + FLOOD_S + WALL_MARGIN_S) * 1e9
+    _assert_safe_within(rig, 'second controller flooding', t0, TIMEOUT_S + FLOOD_S)
+    assert _diag_names(rig, 'second publisher on muscle_request', 'request flood', 'stale')
 
 
 def test_the_bag_of_the_run_shows_every_safe_state(rig):
