@@ -23,21 +23,29 @@ import types
 
 import pytest
 
-_DOMAINS = itertools.count(100)
+_DOMAINS = itertools.count()
+FRESH_DOMAIN_FIRST = 100
+"""Ids 100 and up are used by no fixed-id test or bench."""
+FRESH_DOMAIN_LAST = 232
+"""The highest id Fast DDS takes (its ports overflow above it)."""
 
 
 @pytest.fixture()
 def fresh_domain():
     """
-    Return a ROS domain id that no earlier test of the session took (100, 101, ...).
+    Return a ROS domain id that no recent test of the session took (100, 101, ... 232, 100).
 
     For tests that start nodes which look at the graph (the supervisor's and the plant's
     second-publisher checks): on the domain of the test before, that test's publisher can
     still be in the graph (a participant shut down before the new one discovered it stays
     until its lease ends, about 20 s), and the check rightly trips (seen in a full-suite run).
-    Ids 100 and up are used by no fixed-id test or bench.
+    After 133 tests the ids come round again, far more than a lease later (the suite had
+    118 such tests when this wrapped; 233 would have made Fast DDS refuse the domain).
+    Two test sessions at once on one host share the domains through Fast DDS's shared-memory
+    transport even in separate network namespaces: run one at a time.
     """
-    return next(_DOMAINS)
+    span = FRESH_DOMAIN_LAST - FRESH_DOMAIN_FIRST + 1
+    return FRESH_DOMAIN_FIRST + next(_DOMAINS) % span
 
 
 @pytest.fixture()
