@@ -41,8 +41,6 @@ def fresh_domain():
     until its lease ends, about 20 s), and the check rightly trips (seen in a full-suite run).
     After 133 tests the ids come round again, far more than a lease later (the suite had
     118 such tests when this wrapped; 233 would have made Fast DDS refuse the domain).
-    Two test sessions at once on one host share the domains through Fast DDS's shared-memory
-    transport even in separate network namespaces: run one at a time.
     """
     span = FRESH_DOMAIN_LAST - FRESH_DOMAIN_FIRST + 1
     return FRESH_DOMAIN_FIRST + next(_DOMAINS) % span
