@@ -28,6 +28,7 @@ What the bridge *sends* is recorded at its client (each COMMAND), what the devic
 the device (each period); both are checked command by command and period by period.
 """
 
+from contextlib import contextmanager
 from dataclasses import replace
 import inspect
 import time
@@ -131,7 +132,13 @@ def _spin(ex, n=3):
         ex.spin_once(timeout_sec=0.001)
 
 
-def test_a_second_muscle_command_publisher_never_reaches_the_device(ros, device_key):
+@contextmanager
+def _commanded_bridge(ros, device_key, ramp=True):
+    """
+    Yield ``(dev, bridge, cmd, ex, periods, sent)``: an active bridge, one commander.
+
+    With ``ramp`` the commander has brought the device to its target voltage first.
+    """
     key_file, key = device_key
     periods, sent = [], []
     with _device(key, periods) as dev:
@@ -146,22 +153,31 @@ def test_a_second_muscle_command_publisher_never_reaches_the_device(ros, device_
             assert bridge.lifecycle_state == 'inactive', bridge.configure_error
             _record_sent(bridge, sent)
             bridge.trigger_activate()
-            t_end = time.monotonic() + 60.0       # until the device drives the ramp's top
-            while dev.applied[0] < cmd.target and time.monotonic() < t_end:
-                _spin(ex)
-            assert dev.applied[0] == cmd.target, (dev.applied, dev.status)
-            rogue = _Commander(ros, 'rogue_commander', volts=6000.0, rogue=True)
-            nodes.append(rogue)
-            ex.add_node(rogue)
+            if ramp:
+                t_end = time.monotonic() + 60.0    # until the device drives the ramp's top
+                while dev.applied[0] < cmd.target and time.monotonic() < t_end:
+                    _spin(ex)
+                assert dev.applied[0] == cmd.target, (dev.applied, dev.status)
+            yield dev, bridge, cmd, ex, periods, sent
+        finally:
+            for n in nodes:
+                ex.remove_node(n)
+                n.destroy_node()
+
+
+def test_a_second_muscle_command_publisher_never_reaches_the_device(ros, device_key):
+    with _commanded_bridge(ros, device_key) as (dev, bridge, cmd, ex, periods, sent):
+        rogue = _Commander(ros, 'rogue_commander', volts=6000.0, rogue=True)
+        ex.add_node(rogue)
+        try:
             n_sent = len(sent)
             t_end = time.monotonic() + 60.0       # 400 samples answered by both
             while rogue.samples < 400 and time.monotonic() < t_end:
                 _spin(ex)
             assert rogue.samples >= 400
         finally:
-            for n in nodes:
-                ex.remove_node(n)
-                n.destroy_node()
+            ex.remove_node(rogue)
+            rogue.destroy_node()
     rogue_sent = [c for c in sent[n_sent:] if c[0] > cmd.target + DV_MAX_V]
     rogue_driven = [p for p in periods if p.V_right_V > cmd.target + DV_MAX_V]
     print(f'{len(sent) - n_sent} commands sent after the rogue came, {len(rogue_sent)} of them '
@@ -260,38 +276,18 @@ def test_a_bridge_deactivated_and_activated_again_makes_the_supervisor_start_fro
 
 
 def test_a_bridge_callback_that_fails_half_way_commands_the_device_safe(ros, device_key):
-    key_file, key = device_key
-    periods, sent = [], []
-    with _device(key, periods) as dev:
-        bridge = _bridge(ros, dev, key_file)
-        cmd = _Commander(ros)
-        ex = make_executor(ros)
-        nodes = [bridge, cmd]
-        for n in nodes:
-            ex.add_node(n)
-        try:
-            bridge.trigger_configure()
-            _record_sent(bridge, sent)
-            bridge.trigger_activate()
-            t_end = time.monotonic() + 60.0
-            while dev.applied[0] < cmd.target and time.monotonic() < t_end:
-                _spin(ex)
-            assert dev.applied[0] == cmd.target, (dev.applied, dev.status)
+    with _commanded_bridge(ros, device_key) as (dev, bridge, cmd, ex, periods, sent):
 
-            def broken(*args, **kwargs):
-                raise RuntimeError('injected')
+        def broken(*args, **kwargs):
+            raise RuntimeError('injected')
 
-            bridge._interlock = broken
-            t_end = time.monotonic() + 10.0
-            while dev.applied[0] > 0.0 and time.monotonic() < t_end:
-                _spin(ex)
-            assert dev.applied == (0.0, 0.0, 0, 0)
-            assert sent[-1] == (0.0, 0.0, 0, 0)
-            assert barrier_of(bridge).counts          # caught and counted, the node lives
-        finally:
-            for n in nodes:
-                ex.remove_node(n)
-                n.destroy_node()
+        bridge._interlock = broken
+        t_end = time.monotonic() + 10.0
+        while dev.applied[0] > 0.0 and time.monotonic() < t_end:
+            _spin(ex)
+        assert dev.applied == (0.0, 0.0, 0, 0)
+        assert sent[-1] == (0.0, 0.0, 0, 0)
+        assert barrier_of(bridge).counts          # caught and counted, the node lives
 
 
 def test_a_burst_that_engages_and_energises_at_once_is_held_not_latched(ros, device_key):
@@ -299,37 +295,21 @@ def test_a_burst_that_engages_and_energises_at_once_is_held_not_latched(ros, dev
     # first energised commands together: the device refuses voltage on a clutch it has driven
     # engaged for less than its tau_eng and latches LIMIT (seen 3 times in 11 loaded runs of
     # test_hardware_bridge); the bridge holds that voltage instead, on its own clock
-    key_file, key = device_key
-    periods, sent = [], []
-    with _device(key, periods) as dev:
-        bridge = _bridge(ros, dev, key_file)
-        cmd = _Commander(ros)
-        ex = make_executor(ros)
-        nodes = [bridge, cmd]
-        for n in nodes:
-            ex.add_node(n)
-        try:
-            bridge.trigger_configure()
-            _record_sent(bridge, sent)
-            bridge.trigger_activate()
-            cmd.answering = False                # the test sends the commands itself
-            names = NAMES
-            stamp = cmd.get_clock().now().to_msg()
-            burst = [(0.0, 0.0, 0, 0), (0.0, 0.0, 1, 0)] + [
-                (20.0 * k, 0.0, 1, 0) for k in range(1, 6)]
-            for c in burst:                      # one burst, no wait: a stalled host's backlog
-                cmd.pub.publish(muscle_command(stamp, names, c))
-            t_end = time.monotonic() + 30.0
-            while time.monotonic() < t_end and not (dev.applied[0] >= 100.0):
-                cmd.pub.publish(muscle_command(cmd.get_clock().now().to_msg(), names,
-                                               (100.0, 0.0, 1, 0)))
-                _spin(ex)
-            assert dev.status & 0x40 == 0 and dev.n_limit_violations == 0, dev.last_violation
-            assert dev.applied[0] >= 100.0, (dev.applied, dev.status)
-            assert bridge.n_held > 0
-        finally:
-            for n in nodes:
-                ex.remove_node(n)
-                n.destroy_node()
+    rig = _commanded_bridge(ros, device_key, ramp=False)
+    with rig as (dev, bridge, cmd, ex, periods, sent):
+        cmd.answering = False                    # the test sends the commands itself
+        stamp = cmd.get_clock().now().to_msg()
+        burst = [(0.0, 0.0, 0, 0), (0.0, 0.0, 1, 0)] + [
+            (20.0 * k, 0.0, 1, 0) for k in range(1, 6)]
+        for c in burst:                          # one burst, no wait: a stalled host's backlog
+            cmd.pub.publish(muscle_command(stamp, NAMES, c))
+        t_end = time.monotonic() + 30.0
+        while time.monotonic() < t_end and not (dev.applied[0] >= 100.0):
+            cmd.pub.publish(muscle_command(cmd.get_clock().now().to_msg(), NAMES,
+                                           (100.0, 0.0, 1, 0)))
+            _spin(ex)
+        assert dev.status & 0x40 == 0 and dev.n_limit_violations == 0, dev.last_violation
+        assert dev.applied[0] >= 100.0, (dev.applied, dev.status)
+        assert bridge.n_held > 0
     assert all(p.V_right_V == 0.0 or p.engaged_periods[0] >= dev.limits.tau_eng_periods
                for p in periods)

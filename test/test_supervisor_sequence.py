@@ -124,6 +124,14 @@ def _spin(ex, n=5):
         ex.spin_once(timeout_sec=0.001)
 
 
+def _run(ex, bench, samples=100):
+    """Wait until the bench hears the supervisor, then feed it ``samples`` samples."""
+    assert _until(ex, lambda: bench.count_subscribers(itf.TOPIC_MUSCLE_COMMAND) >= 1)
+    for _ in range(samples):
+        bench.sample()
+        _spin(ex)
+
+
 def _until(ex, cond, timeout_s=10.0, each=None):
     t_end = time.monotonic() + timeout_s
     while not cond() and time.monotonic() < t_end:
@@ -195,10 +203,7 @@ def test_a_second_controller_cannot_make_the_clutches_chatter(rig, ros):
 
 def test_a_second_publisher_on_muscle_request_trips_it_and_blocks_the_reset(rig, ros):
     ex, sup, bench = rig()
-    assert _until(ex, lambda: bench.count_subscribers(itf.TOPIC_MUSCLE_COMMAND) >= 1)
-    for _ in range(100):
-        bench.sample()
-        _spin(ex)
+    _run(ex, bench)
     assert sup.sup.state == 'RUNNING'
     rogue = _Rogue(ros)
     rig.made.append((ex, rogue))
@@ -275,10 +280,7 @@ def test_the_reset_gap_is_closed(rig):
     # finding 5: a reset as soon as the trip is seen passed the request made before the trip,
     # slewed from 0 V (20 V) on a clutch engaged 0 ms before (tau_eng 30 ms required)
     ex, sup, bench = rig()
-    assert _until(ex, lambda: bench.count_subscribers(itf.TOPIC_MUSCLE_COMMAND) >= 1)
-    for _ in range(100):
-        bench.sample()
-        _spin(ex)
+    _run(ex, bench)
     assert max(m.voltage_v[0] for m in bench.cmds) > 0.0
     bench.js.publish(joint_state(_time(bench.get_clock().now().nanoseconds), ['elbow'],
                                  [math.nan]))
@@ -311,10 +313,7 @@ def test_a_callback_that_fails_half_way_trips_it_to_the_safe_state(rig):
     # the exception barrier keeps the node alive; for the supervisor that is not enough: a
     # callback that failed half-way may have left its state inconsistent, so it trips
     ex, sup, bench = rig()
-    assert _until(ex, lambda: bench.count_subscribers(itf.TOPIC_MUSCLE_COMMAND) >= 1)
-    for _ in range(100):
-        bench.sample()
-        _spin(ex)
+    _run(ex, bench)
     assert sup.sup.state == 'RUNNING'
 
     def broken(*args, **kwargs):
