@@ -32,6 +32,7 @@ from contextlib import contextmanager
 from dataclasses import replace
 import inspect
 import time
+from types import SimpleNamespace
 
 from hasel_ssm_interfaces.msg import MuscleCommand, PlantFault
 from hasel_ssm_ros import interfaces as itf
@@ -313,3 +314,32 @@ def test_a_burst_that_engages_and_energises_at_once_is_held_not_latched(ros, dev
         assert bridge.n_held > 0
     assert all(p.V_right_V == 0.0 or p.engaged_periods[0] >= dev.limits.tau_eng_periods
                for p in periods)
+
+
+def test_commands_queued_over_a_host_stall_longer_than_the_watchdog_do_not_latch_limit(
+        ros, device_key):
+    # the machine's finding (test_device_link_machine, an outside pass): after a host stall
+    # longer than the device's watchdog the device is safe, but the commands queued during
+    # the stall can reach the bridge before the samples that say so; forwarded, the first
+    # energised one is a voltage on a released clutch, and the device latched LIMIT (which
+    # needs a configure to clear); now the bridge disarms and says LINK_RESTARTED
+    with _commanded_bridge(ros, device_key) as (dev, bridge, cmd, ex, periods, sent):
+        cmd.answering = False
+        watchdog_s = dev.watchdog_ticks * PERIOD_S
+        t_stall = time.monotonic() + 2.0 * watchdog_s      # the host stalls: no spinning
+        while time.monotonic() < t_stall:
+            time.sleep(0.01)
+        assert dev.status & 0x01                              # the device's watchdog: safe
+        n_faults = len(cmd.faults)
+        # the queue of the stall reaches the bridge before the samples do: its callback is
+        # called here directly, before the executor runs the bridge's poll again
+        queued = SimpleNamespace(V_right_V=cmd.target, V_left_V=0.0, clutch_right=1,
+                                 clutch_left=0)
+        for _ in range(5):
+            bridge._on_command(queued, cmd.get_clock().now().to_msg())
+        t_end = time.monotonic() + 1.0
+        while time.monotonic() < t_end:
+            _spin(ex)
+        assert dev.n_limit_violations == 0 and not dev.status & 0x40, dev.last_violation
+        assert dev.applied == (0.0, 0.0, 0, 0)
+        assert any('LINK_RESTARTED' in f for f in cmd.faults[n_faults:]), cmd.faults[n_faults:]

@@ -76,8 +76,9 @@ COMMAND (the device de-energises at once):
   periods ago (bridge clock; a host stall would deliver the engaging and the first energised
   command together, which the device refuses and latches as LIMIT); the voltage follows once
   that time has passed, slewed up from 0 V by the device;
-* armed only by a safe command: after *activate*, a new session (a device restart), a refusal
-  or outputs the device switched off after it was armed, nothing energised is forwarded until
+* armed only by a safe command: after *activate*, a new session (a device restart), a refusal,
+  outputs the device switched off after it was armed, or a gap between two commands longer
+  than the device's command watchdog (a host stall), nothing energised is forwarded until
   the commander sends the safe state (0 V, clutches released); energised commands before
   that are replaced and ``plant_fault`` says ``LINK_RESTARTED`` while they last (the device is
   at the safe state, not at those commands: the supervisor trips, sends the safe state, and
@@ -192,6 +193,7 @@ class HardwareBridge(ManagedNode):
         self._unarmed = False          # energised commands came while not armed
         self._sessions = 0             # the client's sessions when last looked at
         self._sent_cmd = SAFE          # the last command sent to the device
+        self._sent_s = None            # monotonic s it was sent
         self._slew_ref = SAFE          # the last command taken from the commander (slew memory)
         self._engaged_s = [-math.inf, -math.inf]   # monotonic s each clutch was sent engaged
         self.n_held = 0                # commands whose voltage waited for a young clutch
@@ -387,6 +389,7 @@ class HardwareBridge(ManagedNode):
         seq = self.client.send_command(V_right_V, V_left_V, clutch_right, clutch_left,
                                        stamp_ns=stamp_ns)
         self._sent_cmd = (V_right_V, V_left_V, clutch_right, clutch_left)
+        self._sent_s = time.monotonic()
         self._sent[seq] = time.monotonic()
         while len(self._sent) > MAX_PENDING_COMMANDS:
             del self._sent[next(iter(self._sent))]
@@ -401,6 +404,8 @@ class HardwareBridge(ManagedNode):
             return
         stamp_ns = itf.stamp_to_ns(stamp.sec, stamp.nanosec)
         wanted = (cmd.V_right_V, cmd.V_left_V, cmd.clutch_right, cmd.clutch_left)
+        if self._armed and self._watchdog_may_have_expired():
+            self._disarm()             # the device is safe by now: ramp from 0 V again
         refusal = self._interlock(wanted)
         if refusal is None:
             if wanted == SAFE and not self._armed:     # the commander knows the device is safe
@@ -457,6 +462,21 @@ class HardwareBridge(ManagedNode):
                 return (f'SLEW: {side} muscle {v_ref:.1f} V -> {v:.1f} V in one command '
                         f'(> voltage_step_max_v {self.dV_max_V:g} V)')
         return None
+
+    def _watchdog_may_have_expired(self) -> bool:
+        """
+        Tell whether the device's command watchdog may have expired since the last COMMAND.
+
+        After a host stall longer than the watchdog the device drives the safe state, yet the
+        commands queued during the stall may reach the bridge before the samples that say
+        so: forwarded, the first energised one would be a voltage on a released clutch, which
+        the device refuses and latches (LIMIT).  So a gap since the last COMMAND of more than
+        the device's watchdog less one of its periods disarms the bridge first.
+        """
+        info = self.client.device_info
+        if info is None or self._sent_s is None:
+            return False
+        return time.monotonic() - self._sent_s > (info.watchdog_us - info.period_us) * 1e-6
 
     def _hold_young_clutches(self, cmd):
         """
