@@ -15,6 +15,7 @@
 """Tests of the ROS 2 graph timing benchmark: a short run of both layouts, and its analysis."""
 
 import json
+import marshal
 import os
 import struct
 import subprocess
@@ -83,19 +84,65 @@ def test_each_joint_is_analysed_under_its_namespace_and_a_row_shows_the_worst_jo
         ros_graph.joint_names(0)
 
 
+def test_the_cycle_counter_counts_each_joints_cycles_and_answers_since_t0():
+    t0 = 1_000_000_000_000
+    log = {f'/{j}/{topic}': [] for j in ('joint1', 'joint2') for topic in ros_graph.TOPICS}
+    js1, cmd1, js2, cmd2 = (log[f'/{j}/{topic}'] for j in ('joint1', 'joint2')
+                            for topic in (itf.TOPIC_JOINT_STATES, itf.TOPIC_MUSCLE_COMMAND))
+    js1.append((t0, _cdr(t0 - 1_000_000)))                # before the window: not a cycle
+    cmd1.append((t0, _cdr(t0 - 1_000_000)))
+    counter = ros_graph.CycleCounter(log, ['joint1', 'joint2'], t0)
+    assert counter.counts() == [(0, 0), (0, 0)] and not counter.reached(0)
+    for k in range(5):
+        js1.append((t0 + k, _cdr(t0 + k * 1_000_000)))
+        js2.append((t0 + k, _cdr(t0 + k * 1_000_000)))
+    js2.append((t0 + 5, _cdr(t0 + 4 * 1_000_000)))        # a repeated sample: one cycle
+    cmd1.extend((t0 + 9, _cdr(t0 + k * 1_000_000)) for k in (0, 1, 1, 2))   # a repeat
+    assert counter.counts() == [(5, 3), (5, 0)]            # joint2: no command yet
+    assert not counter.reached(5)
+    cmd2.extend((t0 + 9, _cdr(t0 + k * 1_000_000)) for k in (4, 3, 7))      # 7: no cycle yet
+    assert counter.counts() == [(5, 3), (5, 2)] and counter.reached(5)
+    assert not counter.reached(6)
+    js2.append((t0 + 9, _cdr(t0 + 7_000_000)))            # the cycle after its answer
+    cmd1.append((t0 + 9, _cdr(t0 + 4_000_000)))
+    assert counter.counts() == [(5, 4), (6, 3)]
+    assert ros_graph.CycleCounter(log, ['joint1', 'joint2'], t0).counts() == \
+        [(5, 4), (6, 3)]                                   # incremental = from scratch
+
+
+PROFILE_CYCLES = 600
+"""Cycles the profiled window holds (f1df29d asserted > 500 ticks of a 2 s window: 184 once,
+under load 23)."""
+MIN_CYCLES = 100
+"""Cycles (one answered at least) each joint's window is kept open for: a loaded machine ran
+the isolated 2-joint graph at 11-17 Hz, 34-52 cycles in the 3 s window that f1df29d asserted
+> 100 of, and at load 37 answered 27-48 of 13000 cycles in 300 s."""
+
+
 def test_two_joints_in_both_layouts_each_measured_with_cpu_per_joint(
         tmp_path, capfd, living_children, fresh_domain):
+    # the window is kept open until each joint has MIN_CYCLES cycles, one answered at least
+    # (at most ros_graph.MIN_CYCLES_TIMEOUT_S more), so the assertions are on what was
+    # measured, not on how fast the machine ran the graph
     out = tmp_path / 'out'
     assert ros_graph.main(['--duration', '3', '--warmup', '0.5', '--joints', '2',
                            '--layout', 'composed', '--layout', 'isolated',
+                           '--min-cycles', str(MIN_CYCLES), '--startup-timeout', '300',
                            '--domain-id', str(fresh_domain), '--out', str(out)]) == 0
     printed = capfd.readouterr().out
     rows = json.loads((out / 'ros_graph.json').read_text())
     assert [(r['layout'], r['n_joints']) for r in rows] == [('composed', 2), ('isolated', 2)]
     for r in rows:
+        assert r['min_cycles'] == MIN_CYCLES and r['min_cycles_reached'], (
+            r['layout'], r['window_s'], r['loadavg_1min_end'],
+            {j: (st['n_cycles'], st['n_missing']) for j, st in r['joints'].items()})
+        assert r['window_s'] >= 3.0
+        assert f'{r["layout"]} x2: window {r["window_s"]:.2f} s, kept open' in printed
         assert set(r['joints']) == {'joint1', 'joint2'}
         for joint, st in r['joints'].items():
-            assert st['n_cycles'] > 100 and st['e2e_p50_ms'] > 0.0, (joint, st)
+            assert st['n_cycles'] >= MIN_CYCLES and st['n_missing'] < st['n_cycles'], st
+            assert st['e2e_p50_ms'] > 0.0, (joint, st)
+            assert st['rate_hz'] == st['n_cycles'] / st['window_s']
             assert f'  {joint}' in printed
         assert r['rate_hz'] == min(st['rate_hz'] for st in r['joints'].values())
         assert r['cpu_per_joint_percent'] > 0.0
@@ -111,6 +158,7 @@ def test_two_joints_in_both_layouts_each_measured_with_cpu_per_joint(
 def test_quick_run_of_every_layout_writes_rows_and_figure(tmp_path, capfd, living_children):
     out = tmp_path / 'out'
     assert ros_graph.main(['--duration', '5', '--warmup', '1', '--domain-id', '97',
+                           '--min-cycles', str(MIN_CYCLES), '--startup-timeout', '300',
                            '--out', str(out)]) == 0
     printed = capfd.readouterr().out
     assert 'e2e p50/p99/max ms' in printed and 'target' in printed
@@ -118,7 +166,8 @@ def test_quick_run_of_every_layout_writes_rows_and_figure(tmp_path, capfd, livin
     assert [r['layout'] for r in rows] == ['composed', 'isolated', 'fused']
     for r in rows:
         assert {'rate_hz', 'e2e_p50_ms', 'e2e_p99_ms', 'e2e_max_ms', 'late_fraction'} <= set(r)
-        assert r['rate_hz'] > 100.0
+        assert r['min_cycles_reached'] and r['n_cycles'] >= MIN_CYCLES, r    # measured
+        assert r['rate_hz'] == r['n_cycles'] / r['window_s']
         assert 0.0 <= r['late_fraction'] <= 1.0
         assert 0.0 < r['e2e_p50_ms'] <= r['e2e_p99_ms'] <= r['e2e_max_ms']
         assert r['period_p50_ms'] <= r['period_p99_ms'] <= r['period_max_ms']
@@ -151,7 +200,8 @@ def test_load_and_realtime_options_start_the_loops_and_put_every_graph_thread_at
     proc = subprocess.run([sys.executable, '-m', 'hasel_ssm_ros.bench.ros_graph', '--duration',
                            '2', '--warmup', '0.5', '--layout', 'composed', '--load', '1',
                            '--realtime-priority', '20', '--domain-id', str(fresh_domain),
-                           '--out', str(out)], capture_output=True, text=True, timeout=600)
+                           '--min-cycles', str(MIN_CYCLES), '--startup-timeout', '300',
+                           '--out', str(out)], capture_output=True, text=True, timeout=900)
     assert proc.returncode == 0, proc.stderr
     assert '1 extra busy loops; graph and probe SCHED_FIFO priority 20' in proc.stdout
     row, = json.loads((out / 'ros_graph.json').read_text())
@@ -159,7 +209,7 @@ def test_load_and_realtime_options_start_the_loops_and_put_every_graph_thread_at
     assert row['busy_loops_normal_scheduling']     # the load itself is not made real-time
     n_rt, n_all = row['fifo_threads']['graph']
     assert n_all >= 3 and n_rt == n_all, row['fifo_threads']
-    assert row['rate_hz'] > 100.0
+    assert row['min_cycles_reached'] and row['n_cycles'] >= MIN_CYCLES, row     # measured
     assert not _busy_loops()                       # the busy loop is gone with the bench
 
 
@@ -179,21 +229,55 @@ def test_profile_tells_where_the_composed_graphs_time_goes_per_sample(tmp_path, 
                                                                       fresh_domain):
     out = tmp_path / 'out'
     assert ros_graph.main(['--duration', '2', '--warmup', '0.5', '--layout', 'composed',
+                           '--min-cycles', str(PROFILE_CYCLES), '--startup-timeout', '300',
                            '--profile', '--domain-id', str(fresh_domain), '--out',
                            str(out)]) == 0
     printed = capfd.readouterr().out
     assert 'where the composed graph spends its CPU' in printed
     row, = json.loads((out / 'ros_graph.json').read_text())
     prof = row['profile']
-    assert prof['samples'] > 500                        # joint_sim ticks, startup included
+    assert row['min_cycles_reached'], row['window_s']
+    # joint_sim ticks, startup included: at least the window's cycles (each tick is one
+    # joint_states sample the probe saw), however fast a loaded machine ran them
+    assert prof['samples'] >= row['n_cycles'] >= PROFILE_CYCLES
     assert abs(sum(prof['percent'].values()) - 100.0) < 1e-6
     assert prof['us_per_sample']['the package (hasel_ssm_ros: nodes, core, decoders)'] > 0.0
-    # the graph's publishes per sample: joint_states, reference, feedforward, feedback,
-    # muscle_request, muscle_command (~/controller_state only while something subscribes
-    # it); rounded, because the samples cut at the window's edges have only part of their
-    # chain in it (a fresh-clone run on 4133c8c counted 5.9988)
-    assert round(prof['calls_per_sample']['publish()']) == 6, prof['calls_per_sample']
+    # each sample publishes its joint_states at least; how many more publishes a sample
+    # costs depends on the machine (a healthy graph: 6, the chain below; a loaded one adds
+    # the supervisor's timed safe-state repeats: 6.7 and 8.0 under three busy loops), so
+    # the exact count is checked on a synthetic profile below
+    assert prof['calls_per_sample']['publish()'] >= 1.0, prof['calls_per_sample']
     assert (out / 'ros_graph_profile_1joints.pstats').stat().st_size > 1000
+
+
+def test_the_profile_breakdown_counts_calls_per_joint_sample(tmp_path):
+    # a pstats file as cProfile writes it (marshal of {(file, line, function): (primitive
+    # calls, calls, self time, cumulative time, callers)}): 400 ticks of each of 2 joints,
+    # each sample with the chain's six publishes (joint_states, reference, feedforward,
+    # feedback, muscle_request, muscle_command), a Header and two Times
+    ticks = 800
+    stats = {
+        ('/pkg/hasel_ssm_ros/nodes/joint_sim.py', 10, 'tick'): (ticks, ticks, 0.2, 1.0, {}),
+        ('/venv/rclpy/publisher.py', 60, 'publish'): (6 * ticks, 6 * ticks, 0.3, 0.5, {}),
+        ('/venv/std_msgs/msg/_header.py', 5, '__init__'): (ticks, ticks, 0.1, 0.1, {}),
+        ('/venv/builtin_interfaces/msg/_time.py', 5, '__init__'): (2 * ticks, 2 * ticks,
+                                                                   0.1, 0.1, {}),
+        ('/venv/numpy/core/fromnumeric.py', 3, 'clip'): (10, 10, 0.1, 0.1, {}),
+        ('~', 0, '<built-in method time.sleep>'): (5, 5, 0.2, 0.2, {}),
+    }
+    path = tmp_path / 'p.pstats'
+    path.write_bytes(marshal.dumps(stats))
+    prof = ros_graph.profile_breakdown(str(path), n_joints=2)
+    assert prof['samples'] == ticks and prof['samples_per_joint'] == ticks / 2
+    assert prof['calls_per_sample'] == {'Header()': 1.0, 'Time()': 2.0, 'publish()': 6.0}
+    assert abs(prof['profiled_s'] - 1.0) < 1e-12
+    us = prof['us_per_sample']
+    assert abs(us['the package (hasel_ssm_ros: nodes, core, decoders)'] - 0.2e6 / ticks) < 1e-9
+    assert abs(us['publish (serialise, DDS write)'] - 0.3e6 / ticks) < 1e-9
+    assert abs(us['message objects (constructors, field setters)'] - 0.2e6 / ticks) < 1e-9
+    assert abs(us['numpy'] - 0.1e6 / ticks) < 1e-9
+    assert abs(us['other (Python, stdlib)'] - 0.2e6 / ticks) < 1e-9
+    assert abs(sum(prof['percent'].values()) - 100.0) < 1e-9
 
 
 def test_bringup_profiles_the_composed_and_fused_layouts_only(tmp_path):

@@ -115,6 +115,10 @@ GAINS = {'kp': 1.5e4, 'ki': 3e4}
 """PI gains of the benchmarked graph (pi_feedback's kp in V/rad, ki in V/(rad s))."""
 GRACE_S = 0.25
 """After the window, the probe keeps listening this long for the window's last commands."""
+MIN_CYCLES_TIMEOUT_S = 300.0
+"""With ``min_cycles``, the window is kept open past its duration at most this long (s)."""
+STARTUP_TIMEOUT_S = 90.0
+"""Default wait for the graph to come up (every probed topic of every joint heard), in s."""
 
 
 def fit_model(duration_s: float = 30.0, seeds=(1, 2)) -> SlowManifold:
@@ -412,6 +416,52 @@ def worst_joint(stats: dict) -> dict:
     return out
 
 
+class CycleCounter:
+    """
+    Count, per joint, the cycles from ``t0_ns`` on, and those a ``muscle_command`` answered.
+
+    A cycle is a ``joint_states`` stamp at or after ``t0_ns``; it is answered once a
+    ``muscle_command`` with the same stamp reached the probe (what :func:`analyse` measures
+    the end-to-end latency of).  Only the log entries new since the last call are read.
+
+    Parameters
+    ----------
+    log : dict
+        Probe log (:func:`make_probe`).
+    joints : sequence of str
+        Joint namespaces.
+    t0_ns : int
+        Start of the window (wall clock, ns).
+
+    """
+
+    def __init__(self, log, joints, t0_ns: int):
+        self._t0 = t0_ns
+        self._joints = [(log[_topic(j, itf.TOPIC_JOINT_STATES)],
+                         log[_topic(j, itf.TOPIC_MUSCLE_COMMAND)], [0, 0], set(), set(), [0])
+                        for j in joints]
+
+    def counts(self) -> list:
+        """Return ``(cycles, answered cycles)`` of every joint so far, in the joints' order."""
+        out = []
+        for js, cmd, read, cycles, answers, answered in self._joints:
+            for k, (entries, mine, other) in enumerate(((js, cycles, answers),
+                                                        (cmd, answers, cycles))):
+                end = len(entries)
+                for _, data in entries[read[k]:end]:
+                    stamp = _stamp_ns(data)
+                    if stamp >= self._t0 and stamp not in mine:
+                        mine.add(stamp)
+                        answered[0] += stamp in other
+                read[k] = end
+            out.append((len(cycles), answered[0]))
+        return out
+
+    def reached(self, min_cycles: int) -> bool:
+        """Return whether every joint has ``min_cycles`` cycles, at least one answered."""
+        return all(n >= min_cycles and a >= 1 for n, a in self.counts())
+
+
 def _stop_process(proc: subprocess.Popen, grace_s: float = 5.0):
     """SIGINT a child, wait up to ``grace_s``, then SIGKILL it."""
     if proc.poll() is None:
@@ -424,9 +474,10 @@ def _stop_process(proc: subprocess.Popen, grace_s: float = 5.0):
 
 
 def measure_layout(layout: str, graph_file: str, duration_s: float, warmup_s: float = 2.0,
-                   domain_id: int = 94, startup_timeout_s: float = 90.0,
+                   domain_id: int = 94, startup_timeout_s: float = STARTUP_TIMEOUT_S,
                    realtime_priority: int = 0, n_joints: int = 1,
-                   profile: Optional[str] = None) -> tuple:
+                   profile: Optional[str] = None, min_cycles: int = 0,
+                   min_cycles_timeout_s: float = MIN_CYCLES_TIMEOUT_S) -> tuple:
     """
     Start the graph in one layout, probe it for a window, stop it; return the statistics.
 
@@ -437,13 +488,14 @@ def measure_layout(layout: str, graph_file: str, duration_s: float, warmup_s: fl
     graph_file : str
         Bringup graph YAML (see :func:`write_graph`).
     duration_s : float
-        Measurement window in s.
+        Measurement window in s (the least, with ``min_cycles``).
     warmup_s : float, optional
-        Time between the first complete cycle seen and the window's start, in s.
+        Time between the graph being up and the window's start, in s.
     domain_id : int, optional
         ``ROS_DOMAIN_ID`` of the graph and the probe.
     startup_timeout_s : float, optional
-        Give up if no ``muscle_command`` reaches the probe within this long.
+        Give up unless the graph is up within this long: 100 requests of every joint (the
+        fused probe: 100 command stamps) and a message on every probed topic of every joint.
     realtime_priority : int, optional
         SCHED_FIFO priority of every graph node (``bringup --realtime-priority``); 0 = normal
         scheduling.  The bench process (the probe) is given it by :func:`run`.
@@ -452,6 +504,15 @@ def measure_layout(layout: str, graph_file: str, duration_s: float, warmup_s: fl
     profile : str, optional
         Composed or fused only: profile the graph process (``bringup --profile``) into this pstats
         file; the row gets ``profile`` (:func:`profile_breakdown`).
+    min_cycles : int, optional
+        Keep the window open past ``duration_s`` until every joint has this many cycles and a
+        ``muscle_command`` answered at least one of them (:class:`CycleCounter`), at most
+        ``min_cycles_timeout_s`` longer: a loaded machine runs the graph slower, and the
+        window then holds as many cycles as asked rather than as many as fit (0: the window
+        is ``duration_s``).  The row's ``window_s`` is the window's length,
+        ``min_cycles_reached`` whether every joint got them.
+    min_cycles_timeout_s : float, optional
+        See ``min_cycles``.
 
     Returns
     -------
@@ -460,7 +521,8 @@ def measure_layout(layout: str, graph_file: str, duration_s: float, warmup_s: fl
         fraction, the missing cycles summed) plus ``layout``, ``n_joints``, ``joints`` (each
         joint's statistics), ``cpu_percent`` (per process, % of one core),
         ``cpu_total_percent``, ``cpu_per_joint_percent`` (the graph's, without the probe,
-        over N) and ``cpu_per_joint_at_1khz_percent`` (:func:`cpu_at_1khz`).
+        over N), ``cpu_per_joint_at_1khz_percent`` (:func:`cpu_at_1khz`), ``min_cycles``
+        and ``min_cycles_reached``.
     e2e_ms : ndarray
         End-to-end latencies (ms).
 
@@ -474,6 +536,8 @@ def measure_layout(layout: str, graph_file: str, duration_s: float, warmup_s: fl
         raise ValueError(f'layout must be one of {LAYOUTS}, got {layout!r}')
     if profile and layout == 'isolated':
         raise ValueError('only the composed and fused layouts are profiled (one process)')
+    if min_cycles < 0:
+        raise ValueError(f'min_cycles must be >= 0, got {min_cycles}')
     _, specs = bringup.load_graph(graph_file)
     joints = joint_names(n_joints)
     if n_joints > 1:
@@ -519,13 +583,17 @@ def measure_layout(layout: str, graph_file: str, duration_s: float, warmup_s: fl
             return False
 
         # up: 100 requests passed (the fused probe: 100 command stamps; a held safe state
-        # repeats the last request's stamp)
+        # repeats the last request's stamp), and every probed topic of every joint heard (the
+        # probe discovers each publisher on its own, late ones on a loaded machine)
         requests = [log.get(_topic(j, itf.TOPIC_MUSCLE_REQUEST)) for j in joints]
         commands = [log[_topic(j, itf.TOPIC_MUSCLE_COMMAND)] for j in joints]
+        probed = [log[_topic(j, topic)] for j in joints for topic in probe_topics(layout)]
 
         def up():
+            if not all(probed):
+                return False
             if layout != 'fused':
-                return all(len(r) >= 100 for r in requests) and all(commands)
+                return all(len(r) >= 100 for r in requests)
             return all(len({_stamp_ns(data) for _, data in c}) >= 100 for c in commands)
 
         if not spin_until(time.monotonic() + startup_timeout_s, up):
@@ -544,6 +612,11 @@ def measure_layout(layout: str, graph_file: str, duration_s: float, warmup_s: fl
         cpu0 = cpu()
         t0_ns, m0 = time.time_ns(), time.monotonic()
         spin_until(m0 + duration_s)
+        reached = True
+        if min_cycles:
+            counter = CycleCounter(log, joints, t0_ns)
+            reached = counter.reached(min_cycles) or spin_until(
+                time.monotonic() + min_cycles_timeout_s, lambda: counter.reached(min_cycles))
         t1_ns, m1 = time.time_ns(), time.monotonic()
         cpu1 = cpu()
         loadavg_1min = os.getloadavg()[0]
@@ -570,6 +643,7 @@ def measure_layout(layout: str, graph_file: str, duration_s: float, warmup_s: fl
            'cpu_per_joint_percent': graph_cpu / n_joints,
            'cpu_per_joint_at_1khz_percent': cpu_at_1khz(graph_cpu, n_joints, [
                st['rate_hz'] for st, _ in per_joint.values()]),
+           'min_cycles': min_cycles, 'min_cycles_reached': bool(reached),
            'realtime_priority': realtime_priority, 'loadavg_1min_end': loadavg_1min,
            'fifo_threads': scheduling,
            'probe': 'raw subscriptions in the bench process (its own EventsExecutor)'}
@@ -639,7 +713,8 @@ def profile_breakdown(path: str, n_joints: int = 1) -> dict:
 
 def run(duration_s: float = 30.0, warmup_s: float = 2.0, layouts=LAYOUTS,
         domain_id: int = 94, load: int = 0, realtime_priority: int = 0,
-        joint_counts=(1,), profile_dir: Optional[str] = None) -> tuple:
+        joint_counts=(1,), profile_dir: Optional[str] = None, min_cycles: int = 0,
+        startup_timeout_s: float = STARTUP_TIMEOUT_S) -> tuple:
     """
     Fit the model, then measure each layout and joint count; return ``(rows, e2e)``.
 
@@ -664,6 +739,11 @@ def run(duration_s: float = 30.0, warmup_s: float = 2.0, layouts=LAYOUTS,
     profile_dir : str, optional
         Profile every composed and fused run (:func:`profile_breakdown`), its pstats file
         ``ros_graph_profile_<N>joints[_fused].pstats`` in this directory.
+    min_cycles : int, optional
+        Keep each window open until every joint has this many cycles, one answered at least
+        (:func:`measure_layout`; 0: each window is ``duration_s``).
+    startup_timeout_s : float, optional
+        How long each layout may take to come up, in s.
 
     Returns
     -------
@@ -694,8 +774,9 @@ def run(duration_s: float = 30.0, warmup_s: float = 2.0, layouts=LAYOUTS,
                                        + ('' if layout == 'composed' else f'_{layout}')
                                        + '.pstats')
             row, lat = measure_layout(layout, graph_file, duration_s, warmup_s, domain_id,
+                                      startup_timeout_s=startup_timeout_s,
                                       realtime_priority=realtime_priority, n_joints=n_joints,
-                                      profile=profile)
+                                      profile=profile, min_cycles=min_cycles)
             row['load_busy_loops'] = load
             row['busy_loops_normal_scheduling'] = all(
                 os.sched_getscheduler(p.pid) == os.SCHED_OTHER for p in loops)
@@ -815,6 +896,12 @@ def print_table(rows):
         print('  per sample: ' + ', '.join(f'{n} {c:.1f}' for n, c in
                                            prof['calls_per_sample'].items()))
     for r in rows:
+        if r.get('min_cycles'):
+            print(f'note: {r["layout"]} x{r.get("n_joints", 1)}: window {r["window_s"]:.2f} s, '
+                  f'kept open until every joint had {r["min_cycles"]} cycles, one answered'
+                  + ('' if r['min_cycles_reached'] else
+                     f' (NOT reached within {MIN_CYCLES_TIMEOUT_S:g} s more)'))
+    for r in rows:
         if r['probe_missed_js']:
             print(f'note: {r["layout"]} x{r.get("n_joints", 1)}: {r["probe_missed_js"]} '
                   f'joint_states samples seen downstream never reached the probe on '
@@ -910,6 +997,14 @@ def main(argv=None):
     parser.add_argument('--profile', action='store_true',
                         help='profile the composed graph (cProfile in its process) and print '
                         'where its time goes; the pstats files go to --out')
+    parser.add_argument('--min-cycles', type=int, default=0, metavar='N',
+                        help='keep each window open past --duration until every joint has N '
+                        'cycles, one at least answered by a muscle_command (at most '
+                        f'{MIN_CYCLES_TIMEOUT_S:g} s more; default 0: the window is '
+                        '--duration)')
+    parser.add_argument('--startup-timeout', type=float, default=STARTUP_TIMEOUT_S,
+                        metavar='S', help='how long each layout may take to come up, in s '
+                        '(default %(default)s)')
     common.add_joints_option(parser, 'number of namespaced joints, or a list of them to '
                              'measure in turn')
     args = parser.parse_args(argv)
@@ -920,6 +1015,8 @@ def main(argv=None):
     duration = args.duration if args.duration is not None else (10.0 if args.quick else 30.0)
     if duration <= 0 or args.warmup < 0:
         parser.exit(2, 'bench_ros_graph: --duration must be > 0 and --warmup >= 0\n')
+    if args.min_cycles < 0 or not args.startup_timeout > 0:
+        parser.exit(2, 'bench_ros_graph: --min-cycles must be >= 0 and --startup-timeout > 0\n')
     t0 = time.perf_counter()
     layouts = tuple(args.layout or LAYOUTS)
     if args.profile and layouts == ('isolated',):
@@ -931,7 +1028,8 @@ def main(argv=None):
             profile_dir = os.path.abspath(args.out) if args.out else scratch
             os.makedirs(profile_dir, exist_ok=True)
         rows, e2e = run(duration, args.warmup, layouts, args.domain_id, args.load,
-                        args.realtime_priority, counts, profile_dir)
+                        args.realtime_priority, counts, profile_dir, args.min_cycles,
+                        args.startup_timeout)
     print_table(rows)
     if args.out:
         common.write_results(args.out, 'ros_graph', rows, lambda png: plot(e2e, png, rows), t0)
