@@ -673,12 +673,13 @@ def test_files_that_are_not_tables_are_refused_in_one_line(tmp_path):
 
 def test_an_endless_device_is_refused_in_one_line_within_a_memory_limit(tmp_path):
     # /dev/zero never ends: f1df29d read it whole and died of a MemoryError (a traceback,
-    # status 1); read a line at a time, its first line is refused at once (1 GiB of address
-    # space is the child's limit, ~6x what the imports take)
-    proc = subprocess.run(['sh', '-c', 'ulimit -v 1048576 && exec "$0" "$@"', sys.executable,
+    # status 1); read a line at a time, its first line is refused at once (2 GiB of address
+    # space is the child's limit, ~12x what the imports take with one BLAS thread)
+    env = dict(os.environ, OPENBLAS_NUM_THREADS='1', OMP_NUM_THREADS='1', MKL_NUM_THREADS='1')
+    proc = subprocess.run(['sh', '-c', 'ulimit -v 2097152 && exec "$0" "$@"', sys.executable,
                            '-m', 'hasel_ssm_ros.io.import_data', '/dev/zero', '--rate-hz',
                            '100', '--out', str(tmp_path / 'bag')],
-                          capture_output=True, text=True, timeout=300)
+                          capture_output=True, text=True, timeout=300, env=env)
     _refused_in_one_line(proc.returncode, proc.stdout, proc.stderr,
                          '/dev/zero, line 1: a NUL byte')
     assert not (tmp_path / 'bag').exists()
