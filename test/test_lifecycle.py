@@ -322,9 +322,15 @@ def test_bridge_configure_fails_without_a_device_says_why_and_works_when_retried
         # active: forwarded once a safe command came (the device applies the voltage),
         # diagnostics OK with the latency
         assert bridge.trigger_activate() == SUCCESS
-        probe.command(volts=0.0, clutch=0.0)
+        # safe commands until the bridge is armed, as a supervisor does once it is told
+        # LINK_RESTARTED (one safe command among a stream of energised ones can be pushed
+        # out of the bridge's keep-last-10 queue before it is taken)
+        assert spin_until(ex, lambda: bridge._armed, 10.0,
+                          lambda: probe.command(volts=0.0, clutch=0.0))
         assert spin_until(ex, lambda: dev.applied[0] == 2000.0, 10.0, probe.command), \
-            f'the device did not apply the command: {dev.applied}'
+            (f'the device did not apply the command: {dev.applied}, status {dev.status}; the '
+             f'bridge armed {bridge._armed}, refused {bridge.n_refused}, held {bridge.n_held}, '
+             f'faults {bridge._faults}')
         probe.diag.clear()
         assert spin_until(ex, lambda: any(s.level == DiagnosticStatus.OK
                                           for s in probe.diag), 5.0, probe.command)
