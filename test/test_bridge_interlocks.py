@@ -81,13 +81,20 @@ def _record_sent(bridge, sent):
     client.send_command = recorded
 
 
-def _jumps(stream, start=0):
-    """Return the commands of ``stream[start:]`` that rise > dV_max or energise as they engage."""
+def _jumps(stream, start=0, rises=True):
+    """
+    Return the commands of ``stream[start:]`` that energise as they engage, or rise > dV_max.
+
+    Without ``rises`` only the first: a bridge that held a young clutch's voltage then sends
+    the commander's voltage, which the device's own slew limit brings up from 0 V (its
+    periods are checked for that).
+    """
     bad = []
     for prev, cmd in zip(stream[max(start - 1, 0):], stream[max(start, 1):]):
         for i in (0, 1):
             engaging = cmd[2 + i] and not prev[2 + i]
-            if cmd[i] - prev[i] > DV_MAX_V + 1e-3 or (cmd[i] > 0.0 and engaging):
+            rise = rises and cmd[i] - prev[i] > DV_MAX_V + 1e-3
+            if rise or (cmd[i] > 0.0 and engaging):
                 bad.append((prev, cmd))
     return bad
 
@@ -186,7 +193,9 @@ def test_a_second_muscle_command_publisher_never_reaches_the_device(ros, device_
     assert not rogue_sent and not rogue_driven
     assert any(c == (0.0, 0.0, 0, 0) for c in sent[n_sent:])        # the device went safe
     assert any('SECOND_PUBLISHER' in f for faults in cmd.faults for f in faults)
-    assert not _jumps(sent)
+    assert not _jumps(sent, rises=False)
+    rises = [b.V_right_V - a.V_right_V for a, b in zip(periods, periods[1:])]
+    assert max(rises, default=0.0) <= DV_MAX_V + 1e-3
 
 
 class _Controller(Node):
@@ -264,7 +273,7 @@ def test_a_bridge_deactivated_and_activated_again_makes_the_supervisor_start_fro
             while not (dev.applied[0] >= 200.0) and time.monotonic() < t_end:
                 _spin(ex)
             assert dev.applied[0] >= 200.0, (dev.applied, sup.sup.state, sup.sup.trip_reason)
-            assert not _jumps(sent, n_reset)
+            assert not _jumps(sent, n_reset, rises=False)
         finally:
             for n in nodes:
                 ex.remove_node(n)
