@@ -192,6 +192,7 @@ class HardwareBridge(ManagedNode):
         self._armed_seq = None         # the sequence of the COMMAND sent when it armed
         self._unarmed = False          # energised commands came while not armed
         self._sessions = 0             # the client's sessions when last looked at
+        self._n_publishers = 0         # publishers on muscle_command at the last command
         self._sent_cmd = SAFE          # the last command sent to the device
         self._sent_s = None            # monotonic s it was sent
         self._slew_ref = SAFE          # the last command taken from the commander (slew memory)
@@ -354,6 +355,7 @@ class HardwareBridge(ManagedNode):
     def _stop_commanding(self):
         """Send one safe COMMAND (0 V, clutches released) if active; stop forwarding."""
         was_active = self._active
+        self._n_publishers = 0
         if self._active and self.client is not None:
             self._active = False
             self._send(*SAFE, self._last_stamp_ns)
@@ -445,7 +447,7 @@ class HardwareBridge(ManagedNode):
         refusal), and no rise of more than ``voltage_step_max_v`` over the commander's last
         command taken (what the device gets is at most that: :meth:`_hold_young_clutches`).
         """
-        n_pub = self._command_publishers()
+        n_pub = self._n_publishers = self._command_publishers()
         if n_pub > 1:
             return (f'{SECOND_PUBLISHER}: {n_pub} publishers on muscle_command '
                     f'({", ".join(publishers_of(self, self._command_topic))})')
@@ -554,7 +556,7 @@ class HardwareBridge(ManagedNode):
         need not wait).
         """
         faults = list(status_names(self._device_bits))
-        if self._active and self._command_publishers() > 1:
+        if self._active and self._n_publishers > 1:    # as the last command found it
             faults.append(SECOND_PUBLISHER)
         if self._active and self._unarmed:
             faults.append(LINK_RESTARTED)
