@@ -88,6 +88,7 @@ from typing import Dict, List, Optional
 from hasel_ssm_ros.control.supervisor import DEFAULT_CONTROLLER_MODE
 from hasel_ssm_ros.io.files import read_yaml
 from hasel_ssm_ros.nodes import NODES
+from hasel_ssm_ros.nodes.programs import PROGRAMS
 import yaml
 
 
@@ -519,9 +520,12 @@ class IsolatedGraph:
     def start(self):
         """Start every node's process."""
         for spec in self.specs:
-            module = NODES[spec.executable][0]
+            if spec.executable in PROGRAMS:    # catching a stop signal from its first line
+                cmd = ['-m', 'hasel_ssm_ros.nodes.programs', spec.executable]
+            else:
+                cmd = ['-m', NODES[spec.executable][0]]
             self.procs.append(subprocess.Popen(
-                [sys.executable, '-m', module] + spec.ros_args(), env=self.env))
+                [sys.executable] + cmd + spec.ros_args(), env=self.env))
 
     def poll(self) -> Optional[str]:
         """
@@ -729,7 +733,7 @@ class ComposedGraph:
 
     def stop(self):
         """
-        Shut the managed nodes down (the supervisor's safe state), destroy every node.
+        Shut the managed nodes down (the supervisor's safe state), destroy them all.
 
         Every managed node (driven by bringup or by its own ``autostart``) goes through its
         *shutdown* transition in the order of the file (the supervisor publishes the safe
@@ -738,7 +742,7 @@ class ComposedGraph:
         With the context already shut down (rclpy's own SIGINT handler) nothing can be
         published any more: the transitions are skipped, and the plant's own command
         watchdog (the device's, ``joint_sim``'s ``command_timeout_samples``) releases the
-        muscles.
+        muscles.  The executor is shut down last.
         """
         from hasel_ssm_ros.nodes.common import flush_publishers  # lazy: as in __init__
         managed = [n for n in self.nodes if hasattr(n, 'shut_down')]
@@ -751,6 +755,12 @@ class ComposedGraph:
             self.executor.remove_node(n)
             n.destroy_node()
         self.nodes = []
+        # the executor's wait generator holds the handles of what it last waited on, and
+        # rclpy destroys a node only once none is in use: without this a stopped graph stays
+        # in the DDS graph for as long as the process lives (seen: every graph of an
+        # in-process test still discoverable, its supervisor tripping later tests'
+        # second-publisher checks on the same domain)
+        self.executor.shutdown(timeout_sec=1.0)
 
     def _detach(self):
         """Fused: forget the bus (nothing more is delivered in process)."""

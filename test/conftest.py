@@ -14,6 +14,7 @@
 
 """Fixtures shared by the test files."""
 
+import gc
 import importlib.util
 import itertools
 import os
@@ -30,8 +31,7 @@ FRESH_DOMAIN_LAST = 232
 """The highest id Fast DDS takes (its ports overflow above it)."""
 
 
-@pytest.fixture()
-def fresh_domain():
+def next_fresh_domain():
     """
     Return a ROS domain id that no recent test of the session took (100, 101, ... 232, 100).
 
@@ -47,6 +47,12 @@ def fresh_domain():
 
 
 @pytest.fixture()
+def fresh_domain():
+    """Return :func:`next_fresh_domain` (a domain of the test's own)."""
+    return next_fresh_domain()
+
+
+@pytest.fixture()
 def ros(fresh_domain):
     """Yield an rclpy context initialised on a domain of its own; shut it down after the test."""
     import rclpy
@@ -54,6 +60,11 @@ def ros(fresh_domain):
     rclpy.init(context=context, domain_id=fresh_domain)
     yield context
     rclpy.try_shutdown(context=context)
+    # an executor's wait generator keeps the handles of its nodes in use, and rclpy destroys a
+    # destroyed node only once none is: collected now, the test's nodes leave the DDS graph
+    # now, not when the collector next runs (a later test on a domain of the same id could
+    # see their publishers)
+    gc.collect()
 
 
 @pytest.fixture()

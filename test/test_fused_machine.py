@@ -24,9 +24,9 @@ by the no-model interlock, tripped), the plant's command IS the safe state, not 
 And on DDS, where another node listens, ``muscle_command`` stamps never go back.
 """
 
-import itertools
 import json
 
+from conftest import next_fresh_domain
 from hasel_ssm_interfaces.msg import MuscleCommand
 from hasel_ssm_ros import bringup
 from hasel_ssm_ros import interfaces as itf
@@ -55,7 +55,6 @@ GRAPH = {'layout': 'fused', 'nodes': [
     {'executable': 'safety_supervisor', 'parameters': {'joint_state_timeout_s': 0.5,
                                                        'command_timeout_s': 0.5}},
 ]}
-_DOMAINS = itertools.count(180)
 
 
 class FusedGraphMachine(RuleBasedStateMachine):
@@ -64,7 +63,7 @@ class FusedGraphMachine(RuleBasedStateMachine):
     def __init__(self):
         super().__init__()
         self.context = rclpy.Context()
-        rclpy.init(context=self.context, domain_id=next(_DOMAINS))
+        rclpy.init(context=self.context, domain_id=next_fresh_domain())
         _, specs = bringup.parse_graph(GRAPH)
         self.graph = bringup.ComposedGraph(specs, context=self.context, fused=True)
         self.sim = self.graph.node('joint_sim')

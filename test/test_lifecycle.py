@@ -383,6 +383,42 @@ def test_composed_bringup_drives_the_transitions_and_retries_a_failed_configure(
     assert sup.lifecycle_state == 'finalized'
 
 
+def test_a_stopped_graph_leaves_the_dds_graph_while_its_process_lives(fresh_domain):
+    # a composed graph that was spun, stopped and its context shut down must leave the DDS
+    # graph at once: the executor's wait generator and rclpy's lifecycle state machine kept
+    # its nodes' handles, and a whole fused graph (its supervisor a muscle_command publisher)
+    # stayed discoverable for the rest of a test process; later tests on a domain of the
+    # same id tripped their second-publisher checks on it (a full-suite run, 7 tests)
+    import rclpy
+    from rclpy.context import Context
+    graph_ctx = Context()
+    rclpy.init(context=graph_ctx, domain_id=fresh_domain)
+    specs = bringup.parse_graph({'nodes': [
+        {'executable': 'joint_sim'},
+        {'executable': 'safety_supervisor', 'parameters': {'limits_peer': ''}}]})[1]
+    graph = bringup.ComposedGraph(specs, context=graph_ctx, fused=True)
+    sup = graph.node('safety_supervisor')
+    graph.spin(duration_s=0.5)
+    graph.stop()
+    rclpy.try_shutdown(context=graph_ctx)
+    assert sup.lifecycle_state == 'finalized'        # still readable after destroy
+    probe_ctx = Context()
+    rclpy.init(context=probe_ctx, domain_id=fresh_domain)
+    probe = Node('leftover_probe', context=probe_ctx)
+    try:
+        # what discovery finds in 3 s (a leftover is found in well under 1 s here; a slower
+        # discovery on a loaded machine can only hide one, never invent one)
+        t_end = time.monotonic() + 3.0
+        found = []
+        while time.monotonic() < t_end and not found:
+            found = [n for n in probe.get_node_names() if n != 'leftover_probe']
+            time.sleep(0.1)
+        assert not found, f'nodes of the stopped graph are still in the DDS graph: {found}'
+    finally:
+        probe.destroy_node()
+        rclpy.try_shutdown(context=probe_ctx)
+
+
 def test_trainer_retrain_service_answers_the_refusal_reason(ros_nodes):
     context, made = ros_nodes
     trainer = Trainer(context=context, parameter_overrides=[

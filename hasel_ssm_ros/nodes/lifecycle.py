@@ -59,6 +59,9 @@ class ManagedNode(LifecycleNode):
     @property
     def lifecycle_state(self) -> str:
         """Return the label of the current lifecycle state (``unconfigured``, ``active``...)."""
+        final = getattr(self, '_final_state', None)
+        if final is not None:        # destroyed: rcl's state machine is gone (reading it crashes)
+            return final
         return self._state_machine.current_state[1]
 
     def transition(self, name: str, step: Callable[[], Optional[str]]):
@@ -123,6 +126,22 @@ class ManagedNode(LifecycleNode):
             self.get_logger().error(f'shutdown failed: {type(exc).__name__}: '
                                     f'{str(exc).split(", at ")[0]}')
             return False
+
+    def destroy_node(self):
+        """
+        Destroy the node and its lifecycle state machine.
+
+        rclpy's lifecycle node leaves its state machine (which holds the node's handle) to the
+        garbage collector: until then the node, with its ``~/transition_event`` publisher,
+        stays in the DDS graph after ``destroy_node`` (seen in a test process, minutes later).
+        The last state stays readable as :attr:`lifecycle_state`.
+        """
+        if getattr(self, '_final_state', None) is not None:
+            return
+        state = self.lifecycle_state
+        super().destroy_node()
+        self._final_state = state
+        self._state_machine.destroy_when_not_in_use()
 
     def start_up(self) -> bool:
         """Configure and activate now if ``autostart``; return True if the node is active."""
