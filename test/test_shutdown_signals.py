@@ -57,7 +57,7 @@ def _env(domain):
 
 
 def _start(module, args, domain):
-    return subprocess.Popen([sys.executable, '-m', f'hasel_ssm_ros.nodes.{module}',
+    return subprocess.Popen([sys.executable, '-m', 'hasel_ssm_ros.nodes.programs', module,
                              '--ros-args', *args], env=_env(domain),
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
 
@@ -178,6 +178,31 @@ def test_a_signal_before_the_node_exists_exits_cleanly_with_nothing_energised(
         bench.destroy_node()
     assert all(is_safe_command(m) for m in bench.cmds), out
     assert status in (0, -signal.SIGINT, 128 + signal.SIGINT, 1), out
+
+
+SIGNAL_IN_THE_IMPORTS = """
+import os, signal, sys
+from hasel_ssm_ros.nodes import programs     # what a console script enters first
+programs.catch()
+os.kill(os.getpid(), signal.SIGINT)          # the signal comes while the node's imports run
+try:                                          # a library's optional C extension: a
+    import hasel_ssm_ros_no_such_module       # KeyboardInterrupt turned ImportError here
+except ImportError:                           # was lost (seen once in a full-suite run)
+    pass
+sys.argv = ['safety_supervisor'] + sys.argv[1:]
+from hasel_ssm_ros.nodes.safety_supervisor import main
+raise SystemExit(main())
+"""
+
+
+def test_a_signal_during_the_imports_is_not_lost(fresh_domain):
+    # the console scripts and the isolated layout catch SIGINT / SIGTERM from their first line
+    # (hasel_ssm_ros.nodes.programs); run() then makes no node and exits 0
+    proc = subprocess.Popen([sys.executable, '-c', SIGNAL_IN_THE_IMPORTS, '--ros-args',
+                             *SUPERVISOR_ARGS], env=_env(fresh_domain),
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    status, out = _finish(proc)
+    assert status == 0 and 'configure' not in out and 'Traceback' not in out, out
 
 
 class _Bridged(Node):

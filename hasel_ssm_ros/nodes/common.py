@@ -34,7 +34,6 @@ from __future__ import annotations
 import inspect
 import math
 import os
-import signal
 import sys
 import tempfile
 import threading
@@ -53,7 +52,7 @@ from hasel_ssm_ros.interfaces import (BadMessage, decode_feedforward, decode_mus
                                       JOINT_REFERENCE_TYPE, joint_state_fields,
                                       MUSCLE_COMMAND_TYPE, stamp_to_ns, TOPIC_FEEDFORWARD,
                                       topic_type)
-from hasel_ssm_ros.nodes import fused
+from hasel_ssm_ros.nodes import fused, programs
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 SetParametersResult)
 import rclpy
@@ -1138,14 +1137,7 @@ def run(node_class, args=None) -> int:
 
     """
     prog = node_class.__name__
-    stop = []
-
-    def _stop(signum, frame):
-        stop.append(signum)
-
-    if threading.current_thread() is threading.main_thread():
-        signal.signal(signal.SIGINT, _stop)
-        signal.signal(signal.SIGTERM, _stop)
+    stop = programs.catch()       # already catching when run as a program (before the imports)
     if not init_or_explain(prog, args,
                            signal_handler_options=rclpy.signals.SignalHandlerOptions.NO):
         return 2
