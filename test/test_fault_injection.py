@@ -322,21 +322,20 @@ class Rig:
         """Return True if every node process has been up for ``s`` (imports are done)."""
         return time.monotonic() - max(self.started.values()) > s
 
-    def running(self, within_s=0.3, strict=True):
+    def running(self, within_s=0.3):
         """
         Return True if the supervisor passed a non-safe command lately and is RUNNING.
 
         Lately: within the last ``within_s`` (a running joint may idle: 0 V, clutches
-        released).  RUNNING (with ``strict``): its newest diagnostics is OK (it sends them at
-        every trip and reset); a non-safe command alone was taken for a running graph before,
-        and right after a trip the next fault went into a graph already in its safe state.
-        Not strict: while a rogue publisher is in the graph, which trips it again at once.
+        released).  RUNNING: its newest diagnostics is OK (it sends them at every trip and
+        reset); a non-safe command alone was taken for a running graph before, and right after
+        a trip the next fault went into a graph already in its safe state.
         """
         recent = self.probe.commands_since(time.time_ns() - int(within_s * 1e9))
         return any(not c[2] for c in recent) and \
-            (not strict or self.probe.supervisor_level() == DiagnosticStatus.OK)
+            self.probe.supervisor_level() == DiagnosticStatus.OK
 
-    def ensure_running(self, timeout_s=60.0, strict=True):
+    def ensure_running(self, timeout_s=60.0):
         """Restart what is dead, resume what is stopped, reset the supervisor; wait."""
         self.signal('joint_sim', signal.SIGCONT)
         last_reason = None
@@ -345,7 +344,7 @@ class Rig:
             nonlocal last_reason
             # on a loaded machine a SIGKILLed process may not be reaped yet at the first look
             self.restart_dead()
-            if self.running(strict=strict) and self.settled():
+            if self.running() and self.settled():
                 return time.time_ns()
             ok, last_reason = self.probe.reset_supervisor()
             return None
@@ -685,13 +684,13 @@ rclpy.shutdown()
 """
 
 
-def _run_injector(rig, script, args, running=True, strict=True):
+def _run_injector(rig, script, args, running=True):
     """
     Run an injecting process; return its stdout after ``ready``.
 
     It starts, matches the graph and prints ``ready``; a process starting on a busy 2-core
     machine stalls the graph for tens of ms, so the graph is brought back to running (with
-    ``running``; ``strict`` as in :meth:`Rig.running`) before the process is told to go.
+    ``running``) before the process is told to go.
     """
     proc = subprocess.Popen([sys.executable, '-c', script] + [str(a) for a in args],
                             env=rig.env, stdin=subprocess.PIPE, stdout=subprocess.PIPE,
@@ -699,7 +698,7 @@ def _run_injector(rig, script, args, running=True, strict=True):
     try:
         assert proc.stdout.readline().strip() == 'ready', proc.stderr.read()
         if running:
-            rig.ensure_running(strict=strict)
+            rig.ensure_running()
         out, err = proc.communicate('go\n', timeout=60.0)
     finally:
         if proc.poll() is None:
@@ -809,9 +808,11 @@ rclpy.shutdown()
 """
 
 
-def _rogue(rig, v_r, v_l, c_r, c_l, seconds=0.5, running=True):
-    out = _run_injector(rig, ROGUE, [v_r, v_l, c_r, c_l, seconds, ROGUE_GAIN], running,
-                        strict=False)      # its publisher in the graph trips it again at once
+def _rogue(rig, v_r, v_l, c_r, c_l, seconds=0.5):
+    # not brought back to running once the rogue is in the graph: its publisher trips the
+    # supervisor, which refuses every reset while it is there (issue 24, finding 4); the
+    # caller has the graph running before the rogue starts
+    out = _run_injector(rig, ROGUE, [v_r, v_l, c_r, c_l, seconds, ROGUE_GAIN], running=False)
     t0, n = (int(x) for x in out.split())
     return t0, n
 
@@ -863,7 +864,7 @@ def test_a_command_no_supervisor_sends_is_refused_by_the_plant(rig):
     while rig.probe.count_publishers('/' + itf.TOPIC_MUSCLE_COMMAND) and \
             time.monotonic() < t_end:
         time.sleep(0.05)
-    t0, n = _rogue(rig, 8000.0, 8000.0, 1.0, 1.0, seconds=0.3, running=False)
+    t0, n = _rogue(rig, 8000.0, 8000.0, 1.0, 1.0, seconds=0.3)
     time.sleep(0.3)
     fault = _first_plant_fault(rig, t0, 'BOTH_CLUTCHES')
     assert fault is not None, 'the plant did not refuse both clutches'
