@@ -18,11 +18,21 @@ import gc
 import importlib.util
 import itertools
 import os
+import signal
 import sys
 import time
 import types
 
 import pytest
+
+# A shell that starts a job in the background without job control (a CI runner, `make test &`)
+# starts it with SIGINT ignored, and every process a test starts inherits that: the SIGINT a
+# test sends a node program was discarded until the program installed its own handler
+# (test_a_signal_before_the_node_exists_exits_cleanly_with_nothing_energised hung so, 1 run in 3
+# of the suite: the child still ignored SIGINT when it came).  The tests play a user at a
+# terminal or a launch system, whose children take SIGINT as it is by default.
+if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+    signal.signal(signal.SIGINT, signal.default_int_handler)
 
 _DOMAINS = itertools.count()
 FRESH_DOMAIN_FIRST = 100

@@ -186,8 +186,8 @@ from hasel_ssm_ros.nodes import programs     # what a console script enters firs
 programs.catch()
 os.kill(os.getpid(), signal.SIGINT)          # the signal comes while the node's imports run
 try:                                          # a library's optional C extension: a
-    import hasel_ssm_ros_no_such_module       # KeyboardInterrupt turned ImportError here
-except ImportError:                           # was lost (seen once in a full-suite run)
+    import hasel_ssm_ros_no_such_module       # KeyboardInterrupt that a C import turns
+except ImportError:                           # into an ImportError would be lost here
     pass
 sys.argv = ['safety_supervisor'] + sys.argv[1:]
 from hasel_ssm_ros.nodes.safety_supervisor import main
@@ -197,7 +197,8 @@ raise SystemExit(main())
 
 def test_a_signal_during_the_imports_is_not_lost(fresh_domain):
     # the console scripts and the isolated layout catch SIGINT / SIGTERM from their first line
-    # (hasel_ssm_ros.nodes.programs); run() then makes no node and exits 0
+    # (hasel_ssm_ros.nodes.programs); run() then makes no node and exits 0 (before: a
+    # KeyboardInterrupt traceback from inside the imports, status -2 or 1)
     proc = subprocess.Popen([sys.executable, '-c', SIGNAL_IN_THE_IMPORTS, '--ros-args',
                              *SUPERVISOR_ARGS], env=_env(fresh_domain),
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)

@@ -16,10 +16,11 @@
 The nodes as programs: a stop signal is caught from the first line, before any import.
 
 A node's imports (numpy, scipy, rclpy: about a second) run before its ``main()``; a SIGINT in
-them raises ``KeyboardInterrupt`` inside whatever is being imported, and a C extension that
-turns it into an ``ImportError`` under a library's ``try: import … except ImportError`` loses
-it: the node then came up and ran as if no signal had been sent (seen once in a full-suite
-run).  So each node's console script enters here (:func:`catch` first, then the node's module;
+them raised ``KeyboardInterrupt`` inside whatever was being imported: a traceback and exit
+status -2, or, inside numpy's C import, an ``ImportError`` naming ``datetime`` and status 1 (a
+library that imports an optional C extension under ``try: … except ImportError`` would even
+lose it).  Caught from here, the program exits 0 without making the node.
+So each node's console script enters here (:func:`catch` first, then the node's module;
 not the trainer's, whose one-shot run a SIGINT interrupts as any program), and so does the
 isolated layout (``python -m hasel_ssm_ros.nodes.programs NAME [--ros-args …]``);
 :func:`~hasel_ssm_ros.nodes.common.run` reads the signals caught.  ``python -m
