@@ -165,6 +165,11 @@ def _make(exe, context, tmp_path, overrides):
 def test_every_start_up_parameter_of_every_node_is_refused_in_one_line(exe, tmp_path):
     context = rclpy.Context()
     rclpy.init(context=context, domain_id=DOMAIN)
+    # one node lives through the test, so that the context's DDS participant does too: each
+    # refused node is the context's only one otherwise, and hundreds of participants made and
+    # destroyed in a row once hung in Fast DDS's participant teardown (its listener still in
+    # use, a full-suite run; the participant of a real node lives as long as its process)
+    keeper = rclpy.create_node('startup_params_keeper', context=context)
     try:
         node = _make(exe, context, tmp_path, [])
         params = {n: (node.get_parameter(n).value, node.describe_parameter(n))
@@ -182,4 +187,5 @@ def test_every_start_up_parameter_of_every_node_is_refused_in_one_line(exe, tmp_
                 tried += 1
         assert tried >= len(params)
     finally:
+        keeper.destroy_node()
         rclpy.try_shutdown(context=context)
