@@ -1156,6 +1156,7 @@ def run(node_class, args=None) -> int:
         if node is not None:
             stop_node(node)
         rclpy.try_shutdown()
+        stop.clear()              # this run took them: a later run() in the process starts anew
     return 0
 
 
