@@ -40,7 +40,6 @@ PROGRAMS = tuple(name for name in NODES if name != 'trainer')
 """The nodes that run here (the trainer's one-shot run is interrupted by SIGINT as usual)."""
 
 _CAUGHT: List[int] = []
-_INSTALLED = []
 
 
 def _record(signum, frame):
@@ -55,10 +54,10 @@ def catch() -> List[int]:
     :func:`~hasel_ssm_ros.nodes.common.run`.  Off the main thread nothing is installed
     (Python allows signal handlers there only).
     """
-    if not _INSTALLED and threading.current_thread() is threading.main_thread():
+    if signal.getsignal(signal.SIGINT) is not _record and \
+            threading.current_thread() is threading.main_thread():
         signal.signal(signal.SIGINT, _record)
         signal.signal(signal.SIGTERM, _record)
-        _INSTALLED.append(True)
     return _CAUGHT
 
 
@@ -90,7 +89,7 @@ def main(argv=None) -> int:
         print(f'programs: give a node name first, one of {", ".join(PROGRAMS)}', file=sys.stderr)
         return 2
     sys.argv = [argv[0]] + argv[1:]           # what the node's own main() parses
-    return importlib.import_module(NODES[argv[0]][0]).main()
+    return _program(argv[0])()
 
 
 if __name__ == '__main__':
