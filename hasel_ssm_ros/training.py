@@ -30,7 +30,8 @@ With ``model_type='rate_aware'`` (our extension, not the paper's) the same sampl
 the first-order lag ``s + tau(s) ds/dt = g(u)``
 (:class:`~hasel_ssm_ros.model.rate_aware.RateAwareModel`, whose feedforward is
 ``V_ff = g^{-1}(s_d + tau(s_d) ds_d/dt)``); its held-out NMTE is that of its simulated
-trajectory (from the last training sample), printed beside the static SM's.  The default,
+trajectory (from the last training sample), printed beside the static SM's; when it does not
+beat the static SM there, the static SM is kept and the result says so.  The default,
 ``'slow_manifold'``, is the paper's static SM.
 
 The model's calibrated range ``[u_min, u_max]`` is the span of the training input (the
@@ -67,6 +68,9 @@ CV_FOLDS = 5
 MAX_ORDER = 15
 """Highest fixed order the trainer accepts."""
 MODEL_TYPES = ('slow_manifold', 'rate_aware')
+MIN_DYNAMIC_GAIN = 0.02
+"""Least relative drop of the held-out NMTE for which a dynamic model is kept over the static
+SM (2 %: a smaller gain is the smoothing of its fit, not its dynamics)."""
 """What :func:`train` fits: the paper's static SM, or the rate-aware first-order lag model."""
 MAX_GAP_FACTOR = 3.0
 """A rate-aware fit refuses a recording with a sample gap over this many median periods."""
@@ -238,6 +242,11 @@ class TrainResult:
     nmte_by_model : dict
         Held-out NMTE (fraction) per model type fitted: the static SM's always, the
         rate-aware model's with ``model_type='rate_aware'``.
+    requested_model_type : str
+        The ``model_type`` asked for; differs from :attr:`model_type` when a dynamic model
+        did not beat the static SM on the held-out part and the static SM was kept.
+    note : str
+        Why the static SM was kept (one line), else empty.
 
     """
 
@@ -251,6 +260,8 @@ class TrainResult:
     cv_nmte_by_order: dict = field(default_factory=dict)
     model_type: str = 'slow_manifold'
     nmte_by_model: dict = field(default_factory=dict)
+    requested_model_type: str = ''
+    note: str = ''
 
 
 def train(path: PathLike, input_topic: str = TOPIC_MUSCLE_COMMAND,
@@ -297,7 +308,10 @@ def train(path: PathLike, input_topic: str = TOPIC_MUSCLE_COMMAND,
         Highest order the cross-validation tries.
     model_type : str
         ``'slow_manifold'`` (the paper's static SM, the default) or ``'rate_aware'`` (the
-        first-order lag model around it; needs uniformly sampled joint states).
+        first-order lag model around it; needs uniformly sampled joint states).  A
+        rate-aware model whose held-out NMTE does not beat the static SM's by
+        :data:`MIN_DYNAMIC_GAIN` of it is not kept: the result then carries the static SM,
+        ``model_type`` ``'slow_manifold'`` and a :attr:`TrainResult.note` saying why.
     tau_order : int
         Polynomial order of ``tau(s)`` for ``'rate_aware'`` (0: a constant).
 
@@ -373,14 +387,24 @@ def train(path: PathLike, input_topic: str = TOPIC_MUSCLE_COMMAND,
     except ValueError as err:
         raise ModelError(f'bag {path}: the held-out NMTE is undefined: {err}') from None
     cv = dict(model.fit_info.get('cv_nmte_by_order', {}))
+    kept, note = model_type, ''
     if model_type == 'rate_aware':
         T_s_s = _sample_period(t_s, path)
+        static = model
         model = RateAwareModel.fit([(u_fit, s_fit)], T_s_s, tau_order=tau_order,
                                    **{**sm_args, 'order': model.order})
         sim = model.simulate(u[n_train:], T_s_s, s0=float(s[n_train - 1]))
         scores['rate_aware'] = nmte(s[n_train:], sim)
-    return TrainResult(model, scores[model_type], n_train, n_hold, (u_lo, u_hi), str(path),
-                       (lo, hi), cv, model_type, scores)
+        if not scores['rate_aware'] < (1.0 - MIN_DYNAMIC_GAIN) * scores['slow_manifold']:
+            # a dynamic model that does not beat the static SM where neither was fitted is
+            # not worth its lag: keep the SM (and say so)
+            kept, model = 'slow_manifold', static
+            note = (f'model_type rate_aware: held-out NMTE '
+                    f'{100.0 * scores["rate_aware"]:.3g} % does not beat the static SM\'s '
+                    f'{100.0 * scores["slow_manifold"]:.3g} % by {100 * MIN_DYNAMIC_GAIN:g} % '
+                    f'of it; kept the static SM')
+    return TrainResult(model, scores[kept], n_train, n_hold, (u_lo, u_hi), str(path),
+                       (lo, hi), cv, kept, scores, model_type, note)
 
 
 def _sample_period(t_s: np.ndarray, path: PathLike) -> float:

@@ -574,7 +574,7 @@ def test_rate_aware_training_reports_both_nmtes_and_round_trips_its_params_file(
         forced, tmp_path):
     path, _, _ = forced
     res = training.train(path, model_type='rate_aware')
-    assert res.model_type == 'rate_aware'
+    assert res.model_type == res.requested_model_type == 'rate_aware' and res.note == ''
     assert res.model.to_dict()['model_type'] == 'rate_aware_first_order_lag'
     assert set(res.nmte_by_model) == {'slow_manifold', 'rate_aware'}
     assert res.nmte_holdout == res.nmte_by_model['rate_aware']
@@ -585,6 +585,25 @@ def test_rate_aware_training_reports_both_nmtes_and_round_trips_its_params_file(
     out = tmp_path / 'ff.yaml'
     params.write_params_yaml(out, 'feedforward', res.model)
     assert params.read_params_yaml(out, 'feedforward').to_dict() == res.model.to_dict()
+
+
+def test_rate_aware_training_keeps_the_static_sm_when_the_lag_does_not_beat_it(tmp_path):
+    """A joint without a lag: the rate-aware fit cannot beat the SM held out, so the SM stays."""
+    _, commands = _simulate(DURATION_S, SEED)
+    rng = np.random.default_rng(SEED)
+    u = np.array([0.0] + [c[1] - c[2] for c in commands])
+    theta = 0.5 * np.tanh(u / 4000.0) + 1e-3 * rng.standard_normal(u.size)   # static: no lag
+    samples = [(T0_NS + k * PERIOD_NS, float(th)) for k, th in enumerate(theta)]
+    bag = _write(tmp_path / 'static', samples, commands)
+    res = training.train(bag, model_type='rate_aware')
+    assert res.requested_model_type == 'rate_aware'
+    assert res.model_type == 'slow_manifold'
+    assert isinstance(res.model, SlowManifold)
+    assert res.nmte_by_model['rate_aware'] >= (
+        1.0 - training.MIN_DYNAMIC_GAIN) * res.nmte_by_model['slow_manifold']
+    assert res.nmte_holdout == res.nmte_by_model['slow_manifold']
+    assert '\n' not in res.note and 'kept the static SM' in res.note, res.note
+    assert training.train(bag).note == ''   # nothing to say when the SM was asked for
 
 
 def test_rate_aware_training_refuses_a_bad_model_type_and_a_gap_in_the_samples(tmp_path):

@@ -226,6 +226,8 @@ class Trainer(Node):
         finally:
             self._allow_model = False
         self.result = res
+        if res.note:
+            self.get_logger().warning(res.note)
         self.get_logger().info(
             f'trained {describe_model(res)} ({describe_order(res)}) on {res.n_train} '
             f'samples of {self.bag} over [{res.u_range[0]:.6g}, {res.u_range[1]:.6g}] V; '
@@ -337,6 +339,8 @@ def main(args=None):
               f'output_unit={res.model.output_unit} output_yaml={node.output_yaml or "-"}')
         if res.cv_nmte_by_order:
             print(f'order: {describe_order(res)}')
+        if res.note:
+            print(f'note: {res.note}')
         status = 0
     except (BagError, ModelError, OSError) as exc:
         print(f'trainer: {_one_line(exc)}', file=sys.stderr)
