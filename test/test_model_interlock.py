@@ -131,6 +131,9 @@ def test_ff_mode_without_a_model_never_leaves_the_safe_state_and_says_why(rig):
     bench.model_type = ''
     _spin(ex, 0.7, bench.sample)                      # a feedforward node without a model
     _spin(ex, 0.2)
+    # the reason travels on /rosout: wait for it (a busy host delays it), sending nothing
+    _spin(ex, 5.0, until=lambda: any(
+        "the feedforward node has no model (model_type ''" in r.msg for r in bench.log))
     assert sup.sup.state == 'INACTIVE' and sup.interlock.engaged
     answers = [m for m in bench.cmds if _stamp_ns(m) > 0]
     assert len(answers) > 20 and all(is_safe_command(m) for m in bench.cmds)  # nothing but safe
