@@ -272,9 +272,10 @@ GRAPH = {'layout': 'fused', 'nodes': [
     {'executable': 'pi_feedback', 'parameters': {'mode': 'fb', 'kp': 25000.0,
                                                  'ki': 150000.0}},
     {'executable': 'clutch_scheduler', 'parameters': {'mode': 'fb'}},
-    # watchdogs loose for a busy machine
-    {'executable': 'safety_supervisor', 'parameters': {'joint_state_timeout_s': 0.5,
-                                                       'command_timeout_s': 0.5}},
+    # watchdogs loose for a busy machine: these tests are about the fused routes, the
+    # watchdogs have their own (a 523 ms host stall tripped 0.5 s under two busy loops)
+    {'executable': 'safety_supervisor', 'parameters': {'joint_state_timeout_s': 5.0,
+                                                       'command_timeout_s': 5.0}},
 ]}
 
 
@@ -308,7 +309,9 @@ def test_a_fused_graph_controls_the_joint_each_command_answering_the_newest_samp
         assert {'/joint_states', '/feedback', '/muscle_request', '/muscle_command',
                 '/reference'} <= set(routes['local'])
         sim, sup = graph.node('joint_sim'), graph.node('safety_supervisor')
-        graph.spin(duration_s=3.0)
+        # as many samples as it takes, not as many as 3 s give on a busy machine
+        graph.spin(until=lambda: graph.bus.delivered > 1000 and min(
+            len(listener.js), len(listener.fb), len(listener.cmds)) > 500, duration_s=120.0)
         assert sup.sup.trip_reason is None
         assert graph.bus.delivered > 1000
         # the graph stays observable: another node hears its inner topics on DDS
