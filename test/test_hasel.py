@@ -218,7 +218,7 @@ def test_nonuniform_time_grid(act):
 
 def test_identical_pouches_general_path(act):
     """Perturbing one pouch's initial state leaves the other (identical) pouches unchanged."""
-    t = np.arange(201) * 1e-3
+    t = np.arange(1001) * 1e-3   # the 8.7 Hz mode (inertia N m) decays in ~0.3 s
     u = np.full(t.size, 7000.0)
     z0 = act.equilibrium_state(5000.0)
     ref = act.simulate(t, u, x0=z0)

@@ -17,13 +17,20 @@ Analytic N-pouch Peano-HASEL actuator (paper section ``model_literature``).
 
 Per pouch ``i`` (``x`` contraction in m, ``v`` in m/s, charge ``Q`` in C, voltage ``u`` in V)::
 
-    m x_i'' + c x_i' + k x_i = -m g + 1/2 Q_i^2 C_x(x_i) / C(x_i)^2
+    N m x_i'' + c x_i' + k x_i = -m g + 1/2 Q_i^2 C_x(x_i) / C(x_i)^2
     Q_i' = -Q_i / (R C(x_i)) + u / R
     C(x) = C_par + eps_r eps_0 w l_e(alpha(x)) / (2 t)          (F)
 
 with the Kellaris (2019) zipping geometry ``l_e(alpha)``, ``x(alpha)`` (:class:`PouchGeometry`)
-and inelastic stops at ``x = 0`` and ``x = x_max``.  The state is stored block-wise,
-``[x_1 .. x_N, v_1 .. v_N, Q_1 .. Q_N]`` (m, m/s, C); the output is the total stroke in m.
+and inelastic stops at ``x = 0`` and ``x = x_max``.  The pouches are massless springs in series
+carrying the payload ``m`` at the end of the chain: the tension is the same in every pouch and
+the payload moves by the total stroke, so each pouch's equation sees the inertia ``N m``
+(identical pouches: ``m X'' = T - m g`` with ``X = N x_i``).  The undamped mechanical frequency
+is then ``sqrt(k / (N m)) / 2 pi`` = ``sqrt(k_whole / m) / 2 pi``, 8.7 Hz for the calibrated
+actuator, near the resonance the real muscle shows (before the electrostatic stiffness); with
+unequal pouches (``pouch_spread > 0``) ``N m`` per pouch is the identical-pouch approximation
+of that chain.  The state is stored block-wise, ``[x_1 .. x_N, v_1 .. v_N, Q_1 .. Q_N]``
+(m, m/s, C); the output is the total stroke in m.
 The derivation, the sign convention, the deviations from the paper and the reasoning behind
 each constant are in ``doc/hasel_model.md``.
 """
@@ -31,6 +38,7 @@ each constant are in ``doc/hasel_model.md``.
 from __future__ import annotations
 
 from dataclasses import dataclass, fields, replace
+import math
 from typing import Tuple
 
 from hasel_ssm_ros.limits import V_MAX_V
@@ -187,7 +195,8 @@ class HaselParams:
         design fill, ``alpha0_from_fill(L_p, L_e, 1.0)`` = 0.2405 rad; :meth:`from_dict`
         takes a ``fill_ratio`` instead.
     load_kg : float
-        Payload mass ``m`` in kg, carried by every pouch and the moving mass of each.
+        Payload mass ``m`` in kg, carried by every pouch; each pouch's equation sees the
+        inertia ``N m`` (the module docstring).
     k_N_per_m : float
         Linear stiffness ``k`` per pouch in N/m (``N`` times the stiffness of the whole
         actuator: the pouches are springs in series).
@@ -480,6 +489,11 @@ class HaselActuator:
 
     # ------------------------------------------------------------------ geometry helpers
     @property
+    def inertia_kg(self) -> float:
+        """Return the inertia ``N m`` in kg that each pouch's equation sees (module docstring)."""
+        return float(self.params.n_pouches * self.params.load_kg)
+
+    @property
     def state_size(self) -> int:
         """Dimension ``3 N`` of the state ``[x_1..x_N, v_1..v_N, Q_1..Q_N]``."""
         return 3 * self.n_pouches
@@ -742,7 +756,7 @@ class HaselActuator:
         k = self.pouch_k_N_per_m
         force = 0.5 * Q * Q * Cx / (C * C) - k * x - p.c_N_s_per_m * v \
             - p.load_kg * p.g_m_per_s2
-        return np.concatenate([v, force / p.load_kg, (u - Q / C) / p.R_ohm])
+        return np.concatenate([v, force / self.inertia_kg, (u - Q / C) / p.R_ohm])
 
     def linearised_eigenvalues(self, u_V: float) -> np.ndarray:
         """
@@ -790,10 +804,11 @@ class HaselActuator:
             table = np.concatenate([vals, slopes], axis=1).tolist()
             self._tables.append(((M - 1) / self._x_max_b[b], table))
         p = self.params
+        m = self.inertia_kg
         self._consts = [
-            (p.load_kg, p.c_N_s_per_m, p.R_ohm, p.load_kg * p.g_m_per_s2, float(self._k_b[b]),
+            (m, p.c_N_s_per_m, p.R_ohm, p.load_kg * p.g_m_per_s2, float(self._k_b[b]),
              float(self._x_max_b[b]), self._tables[b][0], self._tables[b][1],
-             float(M - 1) - 1e-9, -p.c_N_s_per_m / p.load_kg)
+             float(M - 1) - 1e-9, -p.c_N_s_per_m / m)
             for b in range(len(self._geo))]
 
     def pouch_table(self, pouch: int = 0):
@@ -917,7 +932,8 @@ class HaselActuator:
         return max(1, int(np.ceil(float(T_s_s) / h_max - 1e-9)))
 
     def advance_pouch(self, x_m: float, v_m_per_s: float, Q_C: float, u_V: float, h_s: float,
-                      n_sub: int, pouch: int = 0):
+                      n_sub: int, pouch: int = 0, force_N: float = 0.0,
+                      dQ_max_C: float = math.inf, R_bleed_pouch_ohm: float = 0.0):
         """
         Advance one pouch ``n_sub`` substeps of ``h_s`` s with the voltage held.
 
@@ -937,6 +953,15 @@ class HaselActuator:
             Number of substeps.
         pouch : int, optional
             Pouch index (only matters with ``pouch_spread > 0``).
+        force_N : float, optional
+            An extra force on the pouch in N, held over the substeps (positive contracts):
+            the rig's friction and creep (:class:`hasel_ssm_ros.plant.muscle.MuscleRig`).
+        dQ_max_C : float, optional
+            Largest charge increase per substep in C, the amplifier's current limit
+            (:func:`hasel_ssm_ros.plant.amplifier.charge_limit_C`; default none).
+        R_bleed_pouch_ohm : float, optional
+            ``N R_bleed`` in ohm of a source-only amplifier: the charge falls no faster than
+            through ``R + N R_bleed`` (default 0: the amplifier sinks current).
 
         Returns
         -------
@@ -944,11 +969,14 @@ class HaselActuator:
             ``(x_m, v_m_per_s, Q_C)`` after the substeps.
 
         """
-        return self._advance(self._pouch_b(pouch), x_m, v_m_per_s, Q_C, u_V, h_s, n_sub)
+        return self._advance(self._pouch_b(pouch), x_m, v_m_per_s, Q_C, u_V, h_s, n_sub,
+                             force_N, dQ_max_C, R_bleed_pouch_ohm)
 
-    def _advance(self, b, x, v, Q, uj, h, ns):
+    def _advance(self, b, x, v, Q, uj, h, ns, force=0.0, dq_max=math.inf, r_bleed=0.0):
         """Take ``ns`` substeps of ``h`` of pouch ``b`` (scalar hot path of the integrator)."""
         m, c, R, mg, k, x_max, inv_dx, table, top, av = self._consts[b]
+        mg -= force
+        h_bleed = h / (R + r_bleed) if r_bleed > 0.0 else 0.0
         g = 0.5 * h
         for _ in range(ns):
             s = x * inv_dx
@@ -984,6 +1012,13 @@ class HaselActuator:
                 v = 0.0
             else:
                 v += dv
-            Q += (hf3 + g * qx * (xn - x)) / dq
+            dQ = (hf3 + g * qx * (xn - x)) / dq
+            if dQ > dq_max:   # the amplifier's current limit
+                dQ = dq_max
+            elif h_bleed > 0.0 and dQ < 0.0:   # source-only: down through the bleed at most
+                floor = Q * (math.exp(-h_bleed * iC) - 1.0)
+                if dQ < floor:
+                    dQ = floor
+            Q += dQ
             x = xn
         return x, v, Q
