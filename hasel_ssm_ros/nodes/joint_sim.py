@@ -32,7 +32,8 @@ not leave the muscles energised.
 
 With ``muscles: single`` the plant is one Peano-HASEL muscle on a hanging load,
 ``hasel_ssm_ros.plant.muscle.SingleMuscle`` (its :class:`~hasel_ssm_ros.plant.hasel.HaselParams`
-from ``hasel_params_file``, '' = the package defaults), built by :func:`_make_plant`: the
+and rig from ``hasel_params_file``, '' = the package defaults; the real muscle's forced
+condition is ``config/peano_hasel_14_forced.yaml``), built by :func:`_make_plant`: the
 node obeys ``muscle_command`` name ``[<j>]``, effort ``[V]`` (its interlock: ``V`` within
 ``[0, V_max]``), steps the muscle with ``V`` and publishes the measured stroke on
 ``joint_states`` (name ``[<j>]``, position ``[s m]``); ``output_unit`` must be ``m``.
@@ -40,6 +41,7 @@ node obeys ``muscle_command`` name ``[<j>]``, effort ``[V]`` (its interlock: ``V
 """
 
 from dataclasses import replace
+from typing import Tuple
 
 from builtin_interfaces.msg import Time as TimeMsg
 from hasel_ssm_interfaces.msg import PlantFault
@@ -54,7 +56,7 @@ from hasel_ssm_ros.nodes.realtime import declare_realtime
 from hasel_ssm_ros.nodes.shared_limits import declare_layout, declare_shared_limits
 from hasel_ssm_ros.plant.hasel import HaselParams
 from hasel_ssm_ros.plant.joint import AntagonisticJoint, command_interlock, JointParams
-from hasel_ssm_ros.plant.muscle import SingleMuscle
+from hasel_ssm_ros.plant.muscle import muscle_condition_from_dict, MuscleRig, SingleMuscle
 from rclpy.clock import Clock as RosClock
 from rclpy.clock import ClockType
 from rclpy.node import Node
@@ -80,15 +82,17 @@ def load_joint_params(path: str, variant: int) -> JointParams:
     return params.variant(int(variant))
 
 
-def load_hasel_params(path: str) -> HaselParams:
+def load_muscle_condition(path: str) -> Tuple[HaselParams, MuscleRig]:
     """
-    Return a single muscle's parameters: the package defaults, or a YAML file of them.
+    Return a single muscle's actuator and rig: the package defaults, or a YAML file of them.
 
     Parameters
     ----------
     path : str
         YAML mapping of :class:`HaselParams` fields (SI units in every key, see
-        ``config/hasel_actuator.yaml``); '' for the defaults.
+        ``config/hasel_actuator.yaml``) and, optionally, a ``rig:`` mapping of
+        :class:`~hasel_ssm_ros.plant.muscle.MuscleRig` fields (the forced condition,
+        ``config/peano_hasel_14_forced.yaml``); '' for the defaults.
 
     Raises
     ------
@@ -97,13 +101,13 @@ def load_hasel_params(path: str) -> HaselParams:
 
     """
     if not path:
-        return HaselParams()
+        return HaselParams(), MuscleRig()
     data = read_yaml(path, 'hasel_params_file') or {}
     if not isinstance(data, dict):
         raise ValueError(f'parameter hasel_params_file: {path} is not a mapping of HaselParams '
                          'fields')
     try:
-        return HaselParams.from_dict(data)
+        return muscle_condition_from_dict(data)
     except (TypeError, ValueError) as exc:
         raise ValueError(f'parameter hasel_params_file: {path}: {exc}') from None
 
@@ -138,8 +142,8 @@ def _make_plant(muscles: str, T_s_s: float, seed: int, variant: int = 0,
     if muscles != itf.SINGLE:
         params = replace(load_joint_params(joint_params_file, variant), T_s_s=T_s_s)
         return AntagonisticJoint(params, seed=seed), params.V_max_V
-    hasel = load_hasel_params(hasel_params_file)
-    return SingleMuscle(hasel, T_s_s=T_s_s, seed=seed), hasel.V_max_V
+    hasel, rig = load_muscle_condition(hasel_params_file)
+    return SingleMuscle(hasel, T_s_s=T_s_s, seed=seed, rig=rig), hasel.V_max_V
 
 
 class JointSim(Node):
@@ -161,8 +165,10 @@ class JointSim(Node):
                        'config/antagonistic_joint.yaml); empty = package defaults',
                        read_only=True)
         hasel_path = declare(self, 'hasel_params_file', '', 'YAML of HaselParams fields of the '
-                             'single muscle (muscles: single; e.g. config/hasel_actuator.yaml); '
-                             'empty = package defaults', read_only=True)
+                             'single muscle (muscles: single; e.g. config/hasel_actuator.yaml) '
+                             'and, optionally, a rig: mapping of MuscleRig fields (e.g. '
+                             "config/peano_hasel_14_forced.yaml, the real muscle's forced "
+                             'condition); empty = package defaults', read_only=True)
         self.publish_clock = declare(self, 'publish_clock', False, 'publish /clock with the '
                                      'simulated time and stamp joint_states with it',
                                      read_only=True)
