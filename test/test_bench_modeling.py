@@ -74,6 +74,14 @@ def test_quick_run_writes_the_table_json_and_png_with_the_paper_pattern(tmp_path
     n_ok = sum(c['passed'] for c in data['criteria'])
     assert f"issue 12 A: {n_ok} of {len(data['criteria'])} criteria pass" in out
     assert (tmp_path / 'modeling.png').stat().st_size > 10_000
+    # then the real muscle's figures beside its forced condition's, as in the JSON
+    assert 'the real muscle beside its forced condition' in out
+    real = data['real_muscle']
+    assert real['params_file'].endswith('peano_hasel_14_forced.yaml')
+    assert {r['figure'].split(' [')[0] for r in real['rows']} >= {
+        'hold curve 0.5-8 kV', 'chirp resonance', 'hysteresis 1-7 kV at 0 Hz'}
+    for r in real['rows']:
+        assert r['figure'] in out and isinstance(r['ok'], bool)
 
 
 def test_hasel_decays_last_long_enough_to_reach_their_fixed_points():

@@ -50,7 +50,9 @@ its lower end (:func:`excitation_for_rate`).
 The SDOF range is ``u in [0.2, 0.35]`` (see :func:`sdof_setup`), where a linear SM suffices as
 the paper says; the benchmark prints the static error of the best linear fit there.
 
-After the table one PASS/FAIL line per criterion of issue 12, part A, computed from the rows.
+After the table one PASS/FAIL line per criterion of issue 12, part A, computed from the rows,
+then the real muscle's figures beside those of its forced condition
+(``config/peano_hasel_14_forced.yaml``, :mod:`hasel_ssm_ros.bench.real_muscle`).
 
 Usage: ``python -m hasel_ssm_ros.bench.modeling --out results [--quick] [--seed N]
 [--heldout K]``.
@@ -64,14 +66,15 @@ import os
 import sys
 import time
 
-from hasel_ssm_ros.bench import common
-from hasel_ssm_ros.io.files import read_yaml
+from hasel_ssm_ros.bench import common, real_muscle
+from hasel_ssm_ros.io.files import package_file, read_yaml
 from hasel_ssm_ros.model.assm import AdiabaticSSM, DecayTrajectory
 from hasel_ssm_ros.model.excitation import excitation_for_rate
 from hasel_ssm_ros.model.metrics import (nmte, rate_ratio, slow_decay_rate_per_s,
                                          slowness_rho_linear)
 from hasel_ssm_ros.model.slow_manifold import SlowManifold
 from hasel_ssm_ros.plant.hasel import HaselActuator, HaselParams
+from hasel_ssm_ros.plant.muscle import muscle_condition_from_dict
 from hasel_ssm_ros.plant.sdof import SdofOscillator
 import numpy as np
 
@@ -92,6 +95,9 @@ SDOF_SM_SLOW_MAX = 0.05
 
 #: Signal family of every forcing (see :func:`excitation_for_rate`).
 SIGNAL_FAMILY = 'PCHIP'
+
+#: The real muscle's forced condition, whose figures the benchmark sets beside the measured.
+FORCED_PARAMS_FILE = str(package_file('config/peano_hasel_14_forced.yaml'))
 
 
 @dataclass(frozen=True)
@@ -291,6 +297,20 @@ def load_hasel_params(path: str) -> HaselParams:
         raise ValueError(f'{path}: {exc}') from None
 
 
+def load_muscle_condition(path: str):
+    """
+    Read a single muscle's condition (``HaselParams`` fields and a ``rig:`` mapping) from YAML.
+
+    Returns ``(HaselParams, MuscleRig)``; raises ``ValueError`` naming the file and the bad key
+    or value (:func:`~hasel_ssm_ros.plant.muscle.muscle_condition_from_dict`).
+    """
+    data = read_yaml(path, 'muscle condition file')
+    try:
+        return muscle_condition_from_dict(data)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f'{path}: {exc}') from None
+
+
 def run(quick: bool = False, seed: int = 0, hasel_params: HaselParams = HaselParams(),
         n_heldout: int = 3):
     """Run every case; return (rows, traces): one row per case and rho, see :func:`run_case`."""
@@ -446,6 +466,9 @@ def main(argv=None) -> int:
                         help='number of held-out trajectories (seeds), at least 2')
     parser.add_argument('--hasel-params', metavar='YAML',
                         help='HaselParams overrides (see config/hasel_actuator.yaml)')
+    parser.add_argument('--forced-params', metavar='YAML', default=FORCED_PARAMS_FILE,
+                        help="the real muscle's forced condition whose figures are set beside "
+                             'the measured ones (default config/peano_hasel_14_forced.yaml)')
     args = parser.parse_args(argv)
     t0 = time.perf_counter()
     if args.heldout < 2:
@@ -457,16 +480,28 @@ def main(argv=None) -> int:
     except (OSError, ValueError) as exc:
         print(f'bench_modeling: {exc}', file=sys.stderr)
         return 2
+    try:
+        forced = load_muscle_condition(args.forced_params)
+    except (OSError, ValueError) as exc:
+        print(f'bench_modeling: {exc}', file=sys.stderr)
+        return 2
     rows, traces = run(quick=args.quick, seed=args.seed, hasel_params=params,
                        n_heldout=args.heldout)
     checks = criteria(rows)
     print(format_table(rows))
     print()
     print(format_criteria(checks))
+    figures = real_muscle.figures(*forced)
+    real = real_muscle.compare(figures)
+    print()
+    print(f'the real muscle beside its forced condition ({args.forced_params}):')
+    print(real_muscle.format_table(real))
     os.makedirs(args.out, exist_ok=True)
     common.write_json(os.path.join(args.out, 'modeling.json'),
                       {'rows': rows, 'criteria': [{'name': n, 'passed': ok, 'detail': d}
-                                                  for n, ok, d in checks]}, indent=2)
+                                                  for n, ok, d in checks],
+                       'real_muscle': {'params_file': args.forced_params, 'rows': real,
+                                       'figures': figures}}, indent=2)
     plot(rows, traces, os.path.join(args.out, 'modeling.png'))
     print(f'wrote {args.out}/modeling.json and {args.out}/modeling.png '
           f'in {time.perf_counter() - t0:.1f} s')
