@@ -30,9 +30,9 @@ The path a lab takes with one Peano-HASEL (``config/peano_hasel_14.yaml``, simul
 4. **Gains**: the PI gains of ``fb`` and ``ff+fb`` are tuned on the simulated plant (not on
    the model; the model is in the ``ff+fb`` feedforward path) with a separate calibration
    reference, by the same core stages the nodes run.
-5. **Gain sweep** (offline): ``fb`` and ``ff+fb`` with their tuned gains scaled by
-   :data:`GAIN_SCALES`, on the same reference: where each controller stands at gains a rig
-   would run.
+5. **Gain sweep** (offline): ``fb`` and ``ff+fb`` with the same PI, ``fb``'s tuned gains
+   scaled by :data:`GAIN_SCALES`, on the same reference: what the feedforward adds at the
+   gains a rig would run.
 6. **Control** through the graph (``joint_sim`` with the single muscle, ``reference``,
    ``feedforward`` with the trained params file, ``pi_feedback``, ``clutch_scheduler`` as the
    summing junction, ``safety_supervisor``, ``recorder``) on an unseen random stroke
@@ -87,8 +87,8 @@ PUBLISHED_STEP = {'V': 5500.0, 'stroke_mm': 5.33, 'rise_s': 0.47}
 RECORD_SEED, REFERENCE_SEED, SIM_SEED, CAL_SEED = 21, 4, 600, 9100
 MODES = ('ff', 'fb', 'ff+fb')
 GAIN_SCALES = (0.01, 0.03, 0.1, 0.3, 1.0)
-"""Fractions of the tuned (minimal-RMS) PI gains of the offline sweep: a rig engineer runs
-gains below the optimum of a simulated plant."""
+"""Fractions of ``fb``'s tuned (minimal-RMS) PI gains of the offline sweep, the same PI for
+``fb`` and ``ff+fb``: a rig engineer runs gains below the optimum of a simulated plant."""
 
 
 def load_params(path: str = PARAMS_FILE) -> HaselParams:
@@ -346,8 +346,8 @@ def run(out: str, quick: bool = False, domain_id: int = 44, layout: str = 'compo
     sweep = []
     for scale in GAIN_SCALES:
         entry = {'scale': scale}
+        kp, ki = gains['fb']   # the same PI in both: what the feedforward adds at equal gains
         for mode in ('fb', 'ff+fb'):
-            kp, ki = gains[mode]
             entry[mode] = score(closed_loop(params, mode, model, (scale * kp, scale * ki), s_ref,
                                             SIM_SEED))['rms_mm']
         sweep.append(entry)
@@ -391,7 +391,8 @@ def print_table(summary, rows) -> None:
     order = [r['controller'] for r in sorted(rows, key=lambda r: r[key]['rms_mm'])]
     print(f'ranking by RMS ({key}): {" < ".join(order)}')
     ff = next(r['offline']['rms_mm'] for r in rows if r['controller'] == 'ff')
-    print(f'offline RMS mm with the tuned gains scaled (ff alone: {ff:.4f}):')
+    print("offline RMS mm with fb's tuned PI gains scaled, the same PI in both "
+          f'(ff alone: {ff:.4f}):')
     print('gain scale  ' + ''.join(f'{e["scale"]:>9g}' for e in summary['gain_sweep']))
     for mode in ('fb', 'ff+fb'):
         print(f'{mode:<12}' + ''.join(f'{e[mode]:>9.4f}' for e in summary['gain_sweep']))
