@@ -161,6 +161,10 @@ def test_the_payload_inertia_is_reflected_to_every_pouch():
     ({'amplifier_slew_V_per_s': -1.0}, 'amplifier_slew_V_per_s'),
     ({'amplifier_current_limit_A': float('nan')}, 'amplifier_current_limit_A'),
     ({'command_delay_samples': 1.5}, 'command_delay_samples'),
+    ({'command_delay_samples': 10 ** 12}, 'command_delay_samples'),
+    ({'drift_offset_m': 10 ** 400}, 'drift_offset_m'),
+    ({'creep_fractions': [10 ** 400], 'creep_time_constants_s': [1.0]}, 'creep_fractions'),
+    ({'retention_weights': 'a', 'retention_half_widths_V': 'b'}, 'retention'),
     ({'drift_offset_m': 'up'}, 'drift_offset_m'),
     ({'stiction': 1.0}, 'stiction'),
 ])
@@ -180,6 +184,23 @@ def test_the_bench_refuses_a_bad_condition_file_naming_it(tmp_path, capsys):
     err = capsys.readouterr().err
     assert 'forced.yaml' in err and 'creep' in err
     assert not (tmp_path / 'modeling.json').exists()
+
+
+def test_a_rig_is_plain_data_and_a_bare_rig_key_is_the_ideal_rig():
+    rig = MuscleRig(command_delay_samples=np.int64(2), drift_gain=np.float32(1.5),
+                    creep_fractions=[np.float64(0.1)], creep_time_constants_s=(2,))
+    text = yaml.safe_dump(rig.to_dict())
+    assert MuscleRig.from_dict(yaml.safe_load(text)) == rig
+    assert muscle_condition_from_dict(yaml.safe_load('k_N_per_m: 5000.0\nrig:\n'))[1] \
+        == MuscleRig()
+
+
+def test_a_gain_that_drifts_down_stops_at_zero(forced):
+    params, rig = forced
+    m = SingleMuscle(params, rig=replace(rig, drift_gain=1.0, drift_gain_per_s=-1.0,
+                                         sensor_noise_m=0.0))
+    y = [m.step(5000.0) for _ in range(3000)]
+    assert min(y) >= 0.0 and y[-1] == 0.0
 
 
 def test_the_rig_keywords_and_the_rig_do_not_mix():

@@ -213,7 +213,7 @@ def compare(sim: dict) -> List[dict]:
     lo, hi = m['creep_mm_per_5s']
     c_lo, c_hi = sim['creep_mm_per_5s']
     row('creep within a hold [mm/5 s]', f'{lo:.2f}-{hi:.2f}', f'{c_lo:.3f}-{c_hi:.3f}',
-        '15 %', c_lo >= 0.85 * lo and c_hi <= 1.15 * hi)
+        'inside, 15 % wider', c_lo >= 0.85 * lo and c_hi <= 1.15 * hi)
     for key, name, unit in (('step_final_mm', '5.5 kV step: final', 'mm'),
                             ('step_rise_s', '5.5 kV step: 10-90 % rise', 's'),
                             ('sine_7hz_pp_mm', '1-7.2 kV sine at 7 Hz: peak-to-peak', 'mm'),

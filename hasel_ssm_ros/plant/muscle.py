@@ -110,7 +110,8 @@ class MuscleRig:
         ``gain(t) N x + offset(t)`` (a change of the film and of the muscle's rest length
         between recordings; 1 and 0 for none).
     drift_gain_per_s, drift_offset_m_per_s : float
-        Their rates of change within a run, in 1/s and m/s (from the last reset).
+        Their rates of change within a run, in 1/s and m/s (from the last reset); a gain that
+        drifts down stops at 0.
 
     """
 
@@ -137,21 +138,25 @@ class MuscleRig:
             value = getattr(self, f.name)
             if f.name == 'command_delay_samples':
                 if isinstance(value, bool) or not isinstance(value, (int, np.integer)) \
-                        or value < 0:
-                    raise ValueError(f'command_delay_samples must be an integer >= 0, got '
-                                     f'{value!r}')
+                        or not 0 <= value <= MAX_COMMAND_DELAY_SAMPLES:
+                    raise ValueError(f'command_delay_samples must be an integer in [0, '
+                                     f'{MAX_COMMAND_DELAY_SAMPLES}], got {value!r}')
+                object.__setattr__(self, f.name, int(value))
                 continue
             if f.name in _LISTS:
-                if not isinstance(value, (tuple, list)) or not all(
-                        _is_number(v) and math.isfinite(v) and v > 0.0 for v in value):
+                items = [_finite_float(v) for v in value] \
+                    if isinstance(value, (tuple, list)) else [None]
+                if not all(v is not None and v > 0.0 for v in items):
                     raise ValueError(f'{f.name} must be a list of finite numbers > 0, '
                                      f'got {value!r}')
-                object.__setattr__(self, f.name, tuple(float(v) for v in value))
+                object.__setattr__(self, f.name, tuple(items))
                 continue
-            if not _is_number(value) or not math.isfinite(value):
+            number = _finite_float(value)
+            if number is None:
                 raise ValueError(f'{f.name} must be a finite number, got {value!r}')
-            if f.name in _NON_NEGATIVE and value < 0.0:
+            if f.name in _NON_NEGATIVE and number < 0.0:
                 raise ValueError(f'{f.name} must be >= 0, got {value!r}')
+            object.__setattr__(self, f.name, number)
         if len(self.friction_forces_N) != len(self.friction_stiffnesses_N_per_m):
             raise ValueError(f'friction_forces_N and friction_stiffnesses_N_per_m must have '
                              f'the same length, got {len(self.friction_forces_N)} and '
@@ -204,9 +209,19 @@ _NON_NEGATIVE = ('amplifier_time_constant_s', 'sensor_noise_m', 'amplifier_slew_
                  'amplifier_current_limit_A', 'amplifier_bleed_resistance_ohm')
 
 
-def _is_number(value) -> bool:
-    """Return whether ``value`` is a real number (not a bool)."""
-    return not isinstance(value, bool) and isinstance(value, (int, float, np.number))
+MAX_COMMAND_DELAY_SAMPLES = 1000
+"""Longest transport delay a rig may have, in samples (1 s at 1 kHz)."""
+
+
+def _finite_float(value) -> Optional[float]:
+    """Return ``value`` as a finite float, or None for a non-number, a bool or a non-finite."""
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.number)):
+        return None
+    try:
+        number = float(value)
+    except (OverflowError, ValueError):
+        return None
+    return number if math.isfinite(number) else None
 
 
 def muscle_condition_from_dict(data) -> Tuple[HaselParams, MuscleRig]:
@@ -226,7 +241,7 @@ def muscle_condition_from_dict(data) -> Tuple[HaselParams, MuscleRig]:
     if not isinstance(data, dict):
         raise ValueError(f'expected a mapping of HaselParams fields, got {type(data).__name__}')
     rest = {k: v for k, v in data.items() if k != 'rig'}
-    rig = MuscleRig.from_dict(data['rig']) if 'rig' in data else MuscleRig()
+    rig = MuscleRig.from_dict(data.get('rig') or {})   # a bare 'rig:' is the ideal rig
     return HaselParams.from_dict(rest), rig
 
 
@@ -348,7 +363,8 @@ class SingleMuscle:
         stroke = self._n * self._x
         if self._creep:
             stroke += sum(self._z_creep)
-        return (rig.drift_gain + rig.drift_gain_per_s * self._time) * stroke \
+        gain = rig.drift_gain + rig.drift_gain_per_s * self._time
+        return (gain if gain > 0.0 else 0.0) * stroke \
             + rig.drift_offset_m + rig.drift_offset_m_per_s * self._time
 
     @property
