@@ -52,6 +52,7 @@ from hasel_ssm_ros.interfaces import (ANTAGONISTIC, check_layout, DEFAULT_JOINT_
 from hasel_ssm_ros.io.bags import BagError, read_joint_states, read_muscle_commands
 from hasel_ssm_ros.io.files import PathLike
 from hasel_ssm_ros.limits import V_MAX_V, V_MIN_V
+from hasel_ssm_ros.model.hysteresis import HysteresisModel
 from hasel_ssm_ros.model.metrics import nmte
 from hasel_ssm_ros.model.rate_aware import RateAwareModel
 from hasel_ssm_ros.model.slow_manifold import DEFAULT_MAX_ORDER, ModelError, SlowManifold
@@ -67,11 +68,18 @@ CV_FOLDS = 5
 """Contiguous blocks of the training part used by the cross-validated order choice."""
 MAX_ORDER = 15
 """Highest fixed order the trainer accepts."""
-MODEL_TYPES = ('slow_manifold', 'rate_aware')
+MODEL_TYPES = ('slow_manifold', 'rate_aware', 'hysteresis', 'hysteresis_dynamic', 'auto')
+"""What :func:`train` fits: the paper's static SM, the rate-aware first-order lag model, the SM
+behind a Prandtl-Ishlinskii operator (without or with second-order load dynamics), or
+``'auto'``: every one of them, keeping the best on the held-out part."""
+FITTED_TYPES = MODEL_TYPES[:-1]
+"""The model types ``'auto'`` fits and compares."""
 MIN_DYNAMIC_GAIN = 0.02
-"""Least relative drop of the held-out NMTE for which a dynamic model is kept over the static
-SM (2 %: a smaller gain is the smoothing of its fit, not its dynamics)."""
-"""What :func:`train` fits: the paper's static SM, or the rate-aware first-order lag model."""
+"""Least relative drop of the held-out NMTE for which a model richer than the static SM is
+kept over it (2 %: a smaller gain is the smoothing of its fit, not its dynamics)."""
+MIN_HYSTERESIS_ORDER = 3
+"""Least polynomial order of ``g`` behind the hysteresis operator (the operator bends the
+input, so the SM's cross-validated order on the raw input is only a floor)."""
 MAX_GAP_FACTOR = 3.0
 """A rate-aware fit refuses a recording with a sample gap over this many median periods."""
 
@@ -238,15 +246,16 @@ class TrainResult:
     cv_nmte_by_order : dict
         Order -> cross-validated NMTE (fraction) when the order was chosen ('auto'), else {}.
     model_type : str
-        One of :data:`MODEL_TYPES`.
+        The type kept, one of :data:`FITTED_TYPES`.
     nmte_by_model : dict
-        Held-out NMTE (fraction) per model type fitted: the static SM's always, the
-        rate-aware model's with ``model_type='rate_aware'``.
+        Held-out NMTE (fraction) per model type fitted: the static SM's always, and the
+        requested type's (every type's with ``'auto'``).
     requested_model_type : str
         The ``model_type`` asked for; differs from :attr:`model_type` when a dynamic model
         did not beat the static SM on the held-out part and the static SM was kept.
     note : str
-        Why the static SM was kept (one line), else empty.
+        Why the static SM was kept, or (``'auto'``) which type won and every score; one
+        line, else empty.
 
     """
 
@@ -307,11 +316,15 @@ def train(path: PathLike, input_topic: str = TOPIC_MUSCLE_COMMAND,
     max_order : int
         Highest order the cross-validation tries.
     model_type : str
-        ``'slow_manifold'`` (the paper's static SM, the default) or ``'rate_aware'`` (the
-        first-order lag model around it; needs uniformly sampled joint states).  A
-        rate-aware model whose held-out NMTE does not beat the static SM's by
-        :data:`MIN_DYNAMIC_GAIN` of it is not kept: the result then carries the static SM,
-        ``model_type`` ``'slow_manifold'`` and a :attr:`TrainResult.note` saying why.
+        ``'slow_manifold'`` (the paper's static SM, the default), ``'rate_aware'`` (the
+        first-order lag model around it), ``'hysteresis'`` (the SM behind a
+        Prandtl-Ishlinskii operator, :class:`~hasel_ssm_ros.model.hysteresis.HysteresisModel`),
+        ``'hysteresis_dynamic'`` (that with second-order load dynamics) or ``'auto'`` (all of
+        them, the best held-out kept); every type but the SM needs uniformly sampled joint
+        states, and the hysteresis types assume the recording starts at rest at 0 V.  A
+        model whose held-out NMTE does not beat the static SM's by :data:`MIN_DYNAMIC_GAIN`
+        of it is not kept: the result then carries the static SM, ``model_type``
+        ``'slow_manifold'`` and a :attr:`TrainResult.note` saying why.
     tau_order : int
         Polynomial order of ``tau(s)`` for ``'rate_aware'`` (0: a constant).
 
@@ -382,29 +395,58 @@ def train(path: PathLike, input_topic: str = TOPIC_MUSCLE_COMMAND,
     sm_args = {'order': fixed, 'max_order': max_order, 'monotone': monotone, 'input_unit': 'V',
                'output_unit': output_unit, 'u_range': (u_lo, u_hi), 'n_folds_single': CV_FOLDS}
     model = SlowManifold.fit([(u_fit, s_fit)], **sm_args)
+    sm_args['tau_order'] = tau_order
     try:
         scores = {'slow_manifold': nmte(s[n_train:], model.predict(u[n_train:]))}
     except ValueError as err:
         raise ModelError(f'bag {path}: the held-out NMTE is undefined: {err}') from None
     cv = dict(model.fit_info.get('cv_nmte_by_order', {}))
-    kept, note = model_type, ''
-    if model_type == 'rate_aware':
-        T_s_s = _sample_period(t_s, path)
-        static = model
-        model = RateAwareModel.fit([(u_fit, s_fit)], T_s_s, tau_order=tau_order,
-                                   **{**sm_args, 'order': model.order})
-        sim = model.simulate(u[n_train:], T_s_s, s0=float(s[n_train - 1]))
-        scores['rate_aware'] = nmte(s[n_train:], sim)
-        if not scores['rate_aware'] < (1.0 - MIN_DYNAMIC_GAIN) * scores['slow_manifold']:
-            # a dynamic model that does not beat the static SM where neither was fitted is
-            # not worth its lag: keep the SM (and say so)
-            kept, model = 'slow_manifold', static
-            note = (f'model_type rate_aware: held-out NMTE '
-                    f'{100.0 * scores["rate_aware"]:.3g} % does not beat the static SM\'s '
-                    f'{100.0 * scores["slow_manifold"]:.3g} % by {100 * MIN_DYNAMIC_GAIN:g} % '
-                    f'of it; kept the static SM')
-    return TrainResult(model, scores[kept], n_train, n_hold, (u_lo, u_hi), str(path),
+    static = model
+    wanted = FITTED_TYPES[1:] if model_type == 'auto' else \
+        ((model_type,) if model_type != 'slow_manifold' else ())
+    models = {'slow_manifold': static}
+    T_s_s = _sample_period(t_s, path) if wanted else None
+    for kind in wanted:
+        models[kind], scores[kind] = _fit_type(kind, u, s, n_train, T_s_s, sm_args, static)
+    kept = min(scores, key=scores.get)
+    note = ''
+    if kept != 'slow_manifold' and \
+            not scores[kept] < (1.0 - MIN_DYNAMIC_GAIN) * scores['slow_manifold']:
+        # a richer model that does not beat the static SM where neither was fitted is not
+        # worth its state: keep the SM (and say so)
+        note = (f'model_type {kept}: held-out NMTE {100.0 * scores[kept]:.3g} % does not '
+                f'beat the static SM\'s {100.0 * scores["slow_manifold"]:.3g} % by '
+                f'{100 * MIN_DYNAMIC_GAIN:g} % of it; kept the static SM')
+        kept = 'slow_manifold'
+    elif model_type not in ('auto', kept):
+        note = (f'model_type {model_type}: held-out NMTE {100.0 * scores[model_type]:.3g} % '
+                f'does not beat the static SM\'s {100.0 * scores["slow_manifold"]:.3g} %; kept '
+                'the static SM')
+    elif model_type == 'auto':
+        note = (f'model_type auto: {kept} has the lowest held-out NMTE (' +
+                ', '.join(f'{k} {100.0 * v:.3g} %' for k, v in scores.items()) + ')')
+    return TrainResult(models[kept], scores[kept], n_train, n_hold, (u_lo, u_hi), str(path),
                        (lo, hi), cv, kept, scores, model_type, note)
+
+
+def _fit_type(kind: str, u, s, n_train: int, T_s_s: float, sm_args: dict, static):
+    """Fit one model type on the training part; return it and its held-out NMTE."""
+    u_fit, s_fit = u[:n_train], s[:n_train]
+    if kind == 'rate_aware':
+        args = {k: v for k, v in sm_args.items() if k != 'tau_order'}
+        model = RateAwareModel.fit([(u_fit, s_fit)], T_s_s, tau_order=sm_args['tau_order'],
+                                   **{**args, 'order': static.order})
+        sim = model.simulate(u[n_train:], T_s_s, s0=float(s[n_train - 1]))
+        return model, nmte(s[n_train:], sim)
+    order = min(max(static.order, MIN_HYSTERESIS_ORDER),
+                max(sm_args['max_order'], static.order))
+    model = HysteresisModel.fit([(u_fit, s_fit)], T_s_s, dynamic=kind == 'hysteresis_dynamic',
+                                order=order, output_unit=sm_args['output_unit'],
+                                u_range=sm_args['u_range'])
+    # the operator's state at the held-out part comes from the (known) training input: the
+    # whole recording is simulated from rest and scored on its held-out end
+    sim = model.simulate(u, T_s_s)
+    return model, nmte(s[n_train:], sim[n_train:])
 
 
 def _sample_period(t_s: np.ndarray, path: PathLike) -> float:

@@ -21,9 +21,9 @@ from hasel_ssm_ros.bench import feedforward as bff
 from hasel_ssm_ros.control.references import reference_signal, reference_velocity
 from hasel_ssm_ros.control.stages import FeedforwardStage
 from hasel_ssm_ros.io import params
+from hasel_ssm_ros.model.codec import model_from_dict, model_from_json, model_from_parameter
 from hasel_ssm_ros.model.excitation import random_excitation
-from hasel_ssm_ros.model.rate_aware import (model_from_dict, model_from_json,
-                                            model_from_parameter, MODEL_TYPE, RateAwareModel)
+from hasel_ssm_ros.model.rate_aware import MODEL_TYPE, RateAwareModel
 from hasel_ssm_ros.model.slow_manifold import ModelError, SlowManifold
 from hypothesis import given, settings, strategies as st
 import numpy as np

@@ -22,7 +22,7 @@ from hasel_ssm_ros import interfaces as itf
 from hasel_ssm_ros.model.rate_aware import RateAwareModel
 from hasel_ssm_ros.model.slow_manifold import SlowManifold
 from hasel_ssm_ros.nodes.common import (CONTROL_QOS, joint_reference, joint_state, make_executor,
-                                        message_class)
+                                        message_class, muscle_command)
 from hasel_ssm_ros.nodes.feedforward import Feedforward
 from hasel_ssm_ros.nodes.reference import Reference
 from hasel_ssm_ros.nodes.trainer import Trainer
@@ -140,3 +140,46 @@ def test_trainer_model_type_is_checked_at_start_up_and_when_set(ros):
     assert not result.successful and 'model_type' in result.reason
     assert node.get_parameter('model_type').value == 'rate_aware'
     node.destroy_node()
+
+
+def test_feedforward_with_a_hysteresis_model_inverts_from_the_applied_commands(ros):
+    """The operator follows muscle_command (the applied voltages), not the node's own V_ff."""
+    from hasel_ssm_ros.model.hysteresis import HysteresisModel
+    sm = SlowManifold(np.array([0.0, 1e-4]), -8000.0, 8000.0, 'V', 'rad')
+    model = HysteresisModel(sm, [500.0], [0.5], -8000.0, 8000.0)
+    ff = Feedforward(context=ros, parameter_overrides=[
+        Parameter('model', value=model.to_json())])
+    player = Player(ros)
+    cmd_pub = player.create_publisher(message_class(itf.TOPIC_MUSCLE_COMMAND),
+                                      itf.TOPIC_MUSCLE_COMMAND, CONTROL_QOS)
+    ex = make_executor(ros)
+    ex.add_node(ff)
+    ex.add_node(player)
+    out = player.out[itf.TOPIC_FEEDFORWARD]
+    assert spin_until(ex, lambda: cmd_pub.get_subscription_count() >= 1
+                      and player.js.get_subscription_count() >= 1
+                      and player.ref.get_subscription_count() >= 1, 5.0)
+    names = itf.muscle_names('elbow', itf.ANTAGONISTIC)
+    seen = []
+    for v in (4000.0, 6000.0, 3000.0):       # right side up to 6 kV, then back to 3 kV
+        n = len(ff.stage._memory.points)
+        cmd_pub.publish(muscle_command(player.stamp(), names, (v, 0.0, 1, 0)))
+        assert spin_until(ex, lambda: ff.stage._memory.points[-1] == v or
+                          len(ff.stage._memory.points) != n)
+        seen.append(v)
+    state = model.initial_state()
+    for v in seen:
+        state = model.advance(state, v)
+    assert ff.stage.operator_state() == pytest.approx(state)       # (3500,): the falling band
+    player.ref.publish(joint_reference(player.stamp(), 'elbow', 'rad', 0.4, 0.0))
+    assert spin_until(ex, lambda: ff._reference == (0.4, 0.0))
+    player.js.publish(joint_state(player.stamp(), ['elbow'], [0.0]))
+    assert spin_until(ex, lambda: len(out) > 0)
+    assert out[-1].model_type == 'hysteresis_prandtl_ishlinskii'
+    # Gamma_d = 4000 V from p = 3500 V: the play must be pushed up, u - 250 V = 4000 V, so
+    # u = 4250 V, where the static inverse of the centre line would say 4000 V
+    assert out[-1].v_ff_v == pytest.approx(4250.0)
+    assert out[-1].v_ff_v == pytest.approx(model.inverse(0.4, 0.0, state))
+    for n in (ff, player):
+        ex.remove_node(n)
+        n.destroy_node()

@@ -201,7 +201,7 @@ def test_to_json_round_trip_is_exact_and_small():
     (_json(output_unit=None), 'output_unit'),
     (' ' * (sm_mod.MAX_JSON_CHARS + 1), 'characters long'),
     (_json() + ' ' * 10_000_000, 'characters long'),
-    ('{' + ', '.join(f'"k{i}": 1' for i in range(60)) + '}', "','"),
+    ('{' + ', '.join(f'"k{i}": 1' for i in range(100)) + '}', "','"),
     ('[]', 'must be a dict'),
     ('"model"', 'must be a dict'),
     ('{"coefficients": [0, 1], "u_min": 0, "u_max": 1', 'not valid JSON'),

@@ -316,6 +316,8 @@ class ControlPipeline:
             self._ema.update(theta_meas_rad)
         res = safety.apply(_SAFE_REQUEST, theta_meas_rad)
         cmd = res.command
+        if self._ff:
+            self._feedforward.observe_applied(cmd.V_right_V - cmd.V_left_V)
         theta_f = self._ema.value
         return StepResult(theta_d_rad, math.nan if theta_f is None else theta_f, 0.0, 0.0, 0.0,
                           cmd.V_right_V, cmd.V_left_V, cmd.clutch_right, cmd.clutch_left,
@@ -399,6 +401,9 @@ class ControlPipeline:
         # (6) safety on the raw measurement
         res = safety.apply(cmd, theta_meas_rad)
         applied = res.command
+        if self._ff:
+            # a hysteresis model's operator follows what the muscles were driven with
+            self._feedforward.observe_applied(applied[0] - applied[1])
         if lagged is not None:
             lagged.append((sigma, sched.hold, applied[0] if sigma > 0 else applied[1]))
         if safety._tripped is not None:

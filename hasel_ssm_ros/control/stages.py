@@ -33,7 +33,8 @@ from hasel_ssm_ros.control.ema import EmaFilter
 from hasel_ssm_ros.control.pi import PiController
 from hasel_ssm_ros.control.safety import SideCommand
 from hasel_ssm_ros.control.scheduler import ClutchScheduler, SchedulerOutput, SchedulerParams
-from hasel_ssm_ros.model.rate_aware import model_type_of
+from hasel_ssm_ros.model.codec import model_type_of
+from hasel_ssm_ros.model.hysteresis import TurningPoints
 
 
 def check_joint_model(model, output_unit: str = 'rad', V_range_V=None) -> None:
@@ -91,7 +92,10 @@ class ModelInForce:
     rate_aware : bool
         Whether ``inverse`` takes the reference's rate ``theta_d_dot``.
     model_type : str
-        Its ``model_type`` (``slow_manifold`` or ``rate_aware_first_order_lag``).
+        Its ``model_type`` (:data:`~hasel_ssm_ros.model.codec.MODEL_TYPES`).
+    hysteretic : bool
+        Whether ``inverse`` takes the operator's state (a
+        :class:`~hasel_ssm_ros.model.hysteresis.HysteresisModel`).
 
     """
 
@@ -99,6 +103,7 @@ class ModelInForce:
     inverse: Callable
     rate_aware: bool
     model_type: str
+    hysteretic: bool = False
 
 
 @dataclass(frozen=True)
@@ -133,6 +138,12 @@ class FeedforwardStage:
     ``V_ff`` to ``[V_lo, V_max]`` (``V_lo = -V_max`` by default: the signed antagonistic
     joint).  Without a model ``V_ff = 0``.
 
+    A hysteresis model inverts from its operator's state, which the stage rebuilds from the
+    *applied* input (:meth:`observe_applied`: ``muscle_command``, ``V_right - V_left`` on the
+    joint), never from its own ``V_ff``; the applied history's turning points
+    (:class:`~hasel_ssm_ros.model.hysteresis.TurningPoints`) give a model put in force later
+    its exact state.
+
     Parameters
     ----------
     model : SlowManifold or None
@@ -148,7 +159,7 @@ class FeedforwardStage:
 
     """
 
-    __slots__ = ('_in_force', '_V_max', '_V_lo', '_unit', '_range')
+    __slots__ = ('_in_force', '_V_max', '_V_lo', '_unit', '_range', '_memory', '_op')
 
     def __init__(self, model, V_max_V: float, output_unit: str = 'rad',
                  V_lo_V: float = None):
@@ -159,6 +170,10 @@ class FeedforwardStage:
         # the model in force (ModelInForce) or None: ONE reference, replaced in one
         # assignment, read once per sample (so V_ff and model_type never mix two models)
         self._in_force = None
+        # the applied input's memory, and (entry, operator state) for a hysteresis model:
+        # one tuple, replaced in one assignment
+        self._memory = TurningPoints()
+        self._op = (None, ())
         if model is not None:
             self.set_model(model)
 
@@ -194,7 +209,8 @@ class FeedforwardStage:
         # whether it takes the reference's rate (a RateAwareModel) or not, and its type
         self._in_force = ModelInForce(model, model.inverse,
                                       bool(getattr(model, 'rate_aware', False)),
-                                      model_type_of(model))
+                                      model_type_of(model),
+                                      bool(getattr(model, 'hysteretic', False)))
 
     def check(self, model) -> None:
         """
@@ -212,6 +228,46 @@ class FeedforwardStage:
     def clear_model(self):
         """Drop the model: ``V_ff = 0`` from now on."""
         self._in_force = None
+
+    def observe_applied(self, u_V: float) -> None:
+        """
+        Record the input the muscle was driven with (after the PI and the safety stage).
+
+        Parameters
+        ----------
+        u_V : float
+            The applied input in V (``V_right - V_left`` on the joint); a non-finite one is
+            ignored.
+
+        """
+        u = float(u_V)
+        if u != u or u in (float('inf'), float('-inf')):
+            return
+        self._memory.add(u)
+        entry, state = self._op
+        current = self._in_force
+        if current is not None and current.hysteretic:
+            if entry is current:
+                self._op = (entry, current.model.advance(state, u))
+            else:
+                self._op = (current, self._memory.play_state(current.model.play_half_widths))
+
+    def reset_memory(self) -> None:
+        """Forget the applied history: the muscle has rested at 0 V (a restart)."""
+        self._memory.reset()
+        self._op = (None, ())
+
+    def operator_state(self, entry=None) -> tuple:
+        """Return the hysteresis operator's state for ``entry`` (default the model in force)."""
+        entry = self._in_force if entry is None else entry
+        if entry is None or not entry.hysteretic:
+            return ()
+        held, state = self._op
+        if held is entry:
+            return state
+        state = self._memory.play_state(entry.model.play_half_widths)
+        self._op = (entry, state)
+        return state
 
     def compute(self, theta_d_rad: float, theta_d_dot_rad_per_s: float = 0.0) -> float:
         """
@@ -258,7 +314,10 @@ class FeedforwardStage:
     def _compute(self, entry, theta_d_rad, theta_d_dot_rad_per_s) -> float:
         if entry is None:
             return 0.0
-        if entry.rate_aware:
+        if entry.hysteretic:
+            v = entry.inverse(float(theta_d_rad), float(theta_d_dot_rad_per_s),
+                              self.operator_state(entry))
+        elif entry.rate_aware:
             v = entry.inverse(float(theta_d_rad), float(theta_d_dot_rad_per_s))
         else:
             v = entry.inverse(float(theta_d_rad))

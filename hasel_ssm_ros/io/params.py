@@ -32,7 +32,7 @@ import tempfile
 from typing import Optional
 
 from hasel_ssm_ros.io.files import PathLike
-from hasel_ssm_ros.model.rate_aware import model_from_json
+from hasel_ssm_ros.model.codec import model_from_json
 from hasel_ssm_ros.model.slow_manifold import ModelError, SlowManifold
 import numpy as np
 import yaml

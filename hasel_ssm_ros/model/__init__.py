@@ -20,4 +20,8 @@ Data-driven models (plain Python, no ROS).
 ``metrics``        NMTE, the slowness measure rho, RMS and maximum error
 ``excitation``     random, slowly varying, bounded input signals
 ``alternatives``   RBF, tanh MLP and RBF-network regressors compared with the polynomial SM
+``rate_aware``     the SM with a first-order lag ``s + tau(s) ds/dt = g(u)`` (our extension)
+``hysteresis``     the SM behind a Prandtl-Ishlinskii operator, optionally with second-order
+                   load dynamics (our extension)
+``codec``          every model type from its dict, JSON or ``model`` ROS parameter
 """

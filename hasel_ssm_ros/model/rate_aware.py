@@ -50,8 +50,8 @@ import math
 from typing import Optional, Sequence
 
 from hasel_ssm_ros.model.slow_manifold import (_describe, _finite_number, _stack,
-                                               MAX_JSON_CHARS, MODEL_TYPE as SM_MODEL_TYPE,
-                                               ModelError, parse_model_json, SlowManifold)
+                                               MODEL_TYPE as SM_MODEL_TYPE, ModelError,
+                                               SlowManifold)
 import numpy as np
 from scipy.optimize import lsq_linear
 from scipy.signal import savgol_filter
@@ -395,94 +395,3 @@ class RateAwareModel:
         if build:
             model.build_inverse()
         return model
-
-
-def model_from_dict(d, build: bool = True):
-    """
-    Build a :class:`SlowManifold` or a :class:`RateAwareModel` from its dict, by ``model_type``.
-
-    No ``model_type`` or ``'slow_manifold_polynomial'`` gives the SM (whose dicts, written
-    before this model existed, still decode); ``'rate_aware_first_order_lag'`` the rate-aware
-    model.  Anything else, or a dict mixing the two (``tau_coefficients`` in an SM), is
-    refused as a whole.
-
-    Parameters
-    ----------
-    d : dict
-        The model's dict.
-    build : bool, optional
-        Build the dense inverse table now.
-
-    Raises
-    ------
-    ModelError
-        One line naming the field.
-
-    """
-    if not isinstance(d, dict):
-        raise ModelError(f'a model must be a dict, got {type(d).__name__}')
-    kind = d.get('model_type', SM_MODEL_TYPE)
-    if kind == MODEL_TYPE:
-        return RateAwareModel.from_dict(d, build=build)
-    if kind == SM_MODEL_TYPE:
-        mixed = [k for k in _TAU_KEYS if k in d]
-        if mixed:
-            raise ModelError(f"model has {mixed} but model_type is '{SM_MODEL_TYPE}' (a static "
-                             f"map); set model_type '{MODEL_TYPE}' for a rate-aware model")
-        return SlowManifold.from_dict(d, build=build)
-    raise ModelError(f"model_type must be '{SM_MODEL_TYPE}' or '{MODEL_TYPE}', got "
-                     f'{_describe(kind)}')
-
-
-def model_from_json(text: str, build: bool = True):
-    """
-    Build either model from its JSON (bounded as :meth:`SlowManifold.from_json`).
-
-    Parameters
-    ----------
-    text : str
-        One JSON object (see :func:`model_from_dict`).
-    build : bool, optional
-        Build the dense inverse table now.
-
-    Raises
-    ------
-    ModelError
-        One line naming what is wrong (for any string).
-
-    """
-    return model_from_dict(parse_model_json(text), build=build)
-
-
-def model_from_parameter(text: str, build: bool = True):
-    """
-    Build either model from the ``model`` ROS parameter: its JSON, or '' for no model.
-
-    Parameters
-    ----------
-    text : str
-        The JSON, or an empty / blank string.
-    build : bool, optional
-        Build the dense inverse table now (False: leave it to a worker).
-
-    Returns
-    -------
-    SlowManifold, RateAwareModel or None
-        The model, or None for an empty parameter.
-
-    Raises
-    ------
-    ModelError
-        What :func:`model_from_json` refuses.
-
-    """
-    if isinstance(text, str) and len(text) <= MAX_JSON_CHARS and not text.strip():
-        return None
-    return model_from_json(text, build=build)
-
-
-def model_type_of(model) -> str:
-    """Return the ``model_type`` string of a model (``'none'`` for None)."""
-    if model is None:
-        return 'none'
-    return MODEL_TYPE if getattr(model, 'rate_aware', False) else SM_MODEL_TYPE

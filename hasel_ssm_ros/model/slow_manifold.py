@@ -63,10 +63,10 @@ without overflow; ``u_scale = max(|u_min|, |u_max|)``)."""
 MAX_JSON_CHARS = 16384
 """Longest model JSON accepted (about 12 times the largest the schema allows)."""
 MAX_JSON_CONTAINERS = 4
-"""Most ``[`` and ``{`` characters in a model JSON (it holds one object and one list): this
-bounds the nesting depth before the text is parsed."""
-MAX_JSON_COMMAS = MAX_COEFFICIENTS + 16
-"""Most ``,`` characters in a model JSON (32 coefficients and 7 keys need 38)."""
+"""Most ``[`` and ``{`` characters in a model JSON (one flat object and its lists: the
+hysteresis model has three): this bounds the nesting depth before the text is parsed."""
+MAX_JSON_COMMAS = MAX_COEFFICIENTS + 48
+"""Most ``,`` characters in a model JSON (32 coefficients, 2 x 8 plays and 13 keys need 60)."""
 _MAX_INT_DIGITS = 30
 _KEYS_REQUIRED = ('coefficients', 'u_min', 'u_max')
 _KEYS = _KEYS_REQUIRED + ('model_type', 'input_unit', 'output_unit', 'n_grid')
@@ -213,18 +213,23 @@ def _bernstein_to_power(b: np.ndarray, z0: float, z1: float) -> np.ndarray:
     return np.pad(out, (0, n + 1 - out.size))
 
 
-def _monotone_fit(z, s, order, z0, z1, direction):
+def _monotone_fit(z, s, order, z0, z1, direction, transform=None):
     """
     Least squares with a monotone Bernstein parametrisation on ``[z0, z1]``.
 
     ``b_j = c + direction * sum_{i<=j} d_i`` with ``d_i >= 0``: non-decreasing (or
     non-increasing) Bernstein coefficients are sufficient for a monotone polynomial.
+    ``transform``, if given, is a linear map applied to the design's columns (an
+    ``(n, k)`` array to an ``(n, k)`` array, such as a unit-DC-gain output filter ``H``):
+    the fit is then of ``H[g(z)]`` to ``s``, which is still linear in the coefficients.
     """
     w = (z - z0) / (z1 - z0)
     n = order
     basis = np.stack([comb(n, j) * w ** j * (1 - w) ** (n - j) for j in range(n + 1)], axis=1)
     cum = np.tril(np.ones((n + 1, n)), -1)  # b = c*1 + direction * cum @ d
     design = np.hstack([basis.sum(axis=1, keepdims=True), direction * basis @ cum])
+    if transform is not None:
+        design = transform(design)
     lower = np.r_[-np.inf, np.zeros(n)]
     upper = np.full(n + 1, np.inf)
     res = lsq_linear(design, s, bounds=(lower, upper), lsmr_tol='auto', max_iter=2000)
@@ -692,12 +697,12 @@ def parse_model_json(text: str):
     containers = text.count('[') + text.count('{')
     if containers > MAX_JSON_CONTAINERS:
         raise ModelError(f"model JSON has {containers} '[' or '{{' (at most "
-                         f'{MAX_JSON_CONTAINERS}): a model is one flat object with one '
-                         'list of numbers')
+                         f'{MAX_JSON_CONTAINERS}): a model is one flat object with flat '
+                         'lists of numbers')
     commas = text.count(',')
     if commas > MAX_JSON_COMMAS:
         raise ModelError(f"model JSON has {commas} ',' (at most {MAX_JSON_COMMAS}): a model "
-                         f'has at most {MAX_COEFFICIENTS} coefficients and 7 keys')
+                         f'has at most {MAX_COEFFICIENTS} coefficients, 8 plays and 13 keys')
     try:
         data = json.loads(text, parse_int=_parse_int)
     except json.JSONDecodeError as exc:

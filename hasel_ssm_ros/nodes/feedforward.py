@@ -21,8 +21,13 @@ its params YAML and pushes with SetParameters), or of a rate-aware model
 (:class:`~hasel_ssm_ros.model.rate_aware.RateAwareModel`, ``model_type:
 rate_aware_first_order_lag``; our extension), which gives ``V_ff = g^-1(theta_d +
 tau(theta_d) * theta_d_dot)`` with the rate ``theta_d_dot`` read from the reference's
-``velocity`` (a ``JointReference``; 0 for a set point).  The node logs which
-``model_type`` is in force.  One parameter, so a new model is taken or refused as a whole: a
+``velocity`` (a ``JointReference``; 0 for a set point), or of a hysteresis model
+(:class:`~hasel_ssm_ros.model.hysteresis.HysteresisModel`, ``model_type:
+hysteresis_prandtl_ishlinskii`` or ``hysteresis_dynamic_second_order``), inverted from its
+Prandtl-Ishlinskii operator's state, which the node rebuilds from the *applied* commands it
+reads on ``muscle_command`` (``V_right - V_left`` on the joint; the supervisor's safe 0 V
+included), never from its own output.  The node logs which ``model_type`` is in force.
+One parameter, so a new model is taken or refused as a whole: a
 malformed one (longer than ``MAX_JSON_CHARS``, nested, bad JSON, wrong keys, lengths or
 types, a ``tau`` negative or above 60 s on the image of ``g``, a dict mixing the two model
 types, more than ``MAX_COEFFICIENTS`` coefficients, non-finite or huge numbers, ``n_grid`` outside
@@ -71,10 +76,10 @@ import threading
 from hasel_ssm_interfaces.msg import FeedforwardState
 from hasel_ssm_ros import interfaces as itf
 from hasel_ssm_ros.control.stages import FeedforwardStage, ModelLoader
-from hasel_ssm_ros.model.rate_aware import model_from_parameter, model_type_of
+from hasel_ssm_ros.model.codec import model_from_parameter, model_type_of
 from hasel_ssm_ros.nodes.common import (control_publisher, declare, Diagnostics, feedforward_state,
                                         guarded_timer, OK, ParamGuard, RejectCounter, run,
-                                        subscribe, WARN)
+                                        subscribe, subscribe_muscles, WARN)
 from hasel_ssm_ros.nodes.realtime import declare_realtime
 from hasel_ssm_ros.nodes.shared_limits import declare_layout, declare_shared_limits
 from rclpy.node import Node
@@ -129,6 +134,10 @@ class Feedforward(Node):
         subscribe(self, itf.TOPIC_JOINT_STATES,
                   lambda m: itf.decode_joint_state(m, self.joint_name), self._on_joint,
                   self.reject)
+        # what the muscles were driven with: a hysteresis model's operator follows it
+        subscribe_muscles(self, itf.TOPIC_MUSCLE_COMMAND,
+                          itf.muscle_names(self.joint_name, self.muscles), self._on_applied,
+                          self.reject)
         self._candidate = _UNCHANGED
         self._count_lock = threading.Lock()
         self._loader = ModelLoader(self.stage, self._on_model_swapped)
@@ -205,6 +214,9 @@ class Feedforward(Node):
     def _on_reference(self, sample, stamp):
         self._reference = sample
 
+    def _on_applied(self, cmd, stamp):
+        self.stage.observe_applied(cmd.V_right_V - cmd.V_left_V)
+
     def _on_joint(self, theta, stamp):
         reference = self._reference
         if reference is None:
@@ -218,7 +230,15 @@ class Feedforward(Node):
 
 
 def _tau_text(model) -> str:
-    """Return ``', tau [...] s'`` for a rate-aware model, else ''."""
+    """Return what a rate-aware or hysteresis model adds to ``g`` (else '')."""
+    radii = getattr(model, 'play_half_widths', None)
+    if radii is not None:
+        text = (" (V_ff from the Prandtl-Ishlinskii operator's state, plays " +
+                ', '.join(f'{r:.4g} V x {w:.3g}' for r, w in zip(radii, model.play_weights)))
+        if model.dynamic:
+            text += (f'; load dynamics {model.natural_frequency_hz:.4g} Hz, zeta '
+                     f'{model.damping_ratio:.3g}, delay {1e3 * model.delay_s:.3g} ms')
+        return text + ')'
     coef = getattr(model, 'tau_coefficients', None)
     if coef is None:
         return ''

@@ -27,10 +27,14 @@ the model as its own ``model`` parameter (JSON, read-only from outside), writes 
 that ``--params-file`` accepts (atomically: never a partial file) and pushes the model to the
 running ``feedforward`` node through its standard SetParameters service.
 
-``model_type`` chooses the model: ``slow_manifold`` (the default, the paper's static SM) or
+``model_type`` chooses the model: ``slow_manifold`` (the default, the paper's static SM),
 ``rate_aware`` (our extension: the first-order lag ``s + tau(s) ds/dt = g(u)`` fitted from the
-same recording, whose feedforward uses the reference's rate; both held-out NMTEs are logged).
-Either goes into the same ``model`` parameter, its ``model_type`` in the JSON telling which.
+same recording, whose feedforward uses the reference's rate), ``hysteresis`` (the SM behind a
+Prandtl-Ishlinskii operator, whose feedforward inverts from the operator's state),
+``hysteresis_dynamic`` (that with second-order load dynamics) or ``auto`` (every type, the
+best on the held-out part kept); the held-out NMTEs of each type fitted are logged, and a
+model that does not beat the static SM there is not kept (a WARN line says so).  Every type
+goes into the same ``model`` parameter, its ``model_type`` in the JSON telling which.
 
 One-shot::
 
@@ -82,9 +86,12 @@ class Trainer(Node):
         self.joint_name = shared['joint_name']
         self.order = self._declare_order()
         self.model_type = declare(self, 'model_type', 'slow_manifold', 'model to fit: '
-                                  'slow_manifold (the static SM, V_ff = g^-1(s_d)) or '
+                                  'slow_manifold (the static SM, V_ff = g^-1(s_d)), '
                                   'rate_aware (s + tau(s) ds/dt = g(u), V_ff = g^-1(s_d + '
-                                  'tau(s_d) ds_d/dt))')
+                                  'tau(s_d) ds_d/dt)), hysteresis (s = g(Gamma[u]), a '
+                                  'Prandtl-Ishlinskii operator Gamma), hysteresis_dynamic '
+                                  '(s = H[g(Gamma[u])], second-order load dynamics H) or '
+                                  'auto (each, the best held-out kept)')
         try:
             parse_model_type(self.model_type)
         except ModelError:
@@ -226,8 +233,10 @@ class Trainer(Node):
         finally:
             self._allow_model = False
         self.result = res
-        if res.note:
+        if res.note and res.requested_model_type != 'auto':
             self.get_logger().warning(res.note)
+        elif res.note:
+            self.get_logger().info(res.note)
         self.get_logger().info(
             f'trained {describe_model(res)} ({describe_order(res)}) on {res.n_train} '
             f'samples of {self.bag} over [{res.u_range[0]:.6g}, {res.u_range[1]:.6g}] V; '
@@ -288,7 +297,16 @@ class Trainer(Node):
 
 
 def describe_model(res) -> str:
-    """Return the model trained: 'order-n SM' or 'rate-aware model (order-n SM, tau ...)'."""
+    """Return the model trained: 'order-n SM', 'rate-aware model (...)' or 'hysteresis ...'."""
+    model = res.model
+    if res.model_type in ('hysteresis', 'hysteresis_dynamic'):
+        plays = ', '.join(f'{r:.4g} V x {w:.3g}'
+                          for r, w in zip(model.play_half_widths, model.play_weights))
+        text = f'hysteresis model (order-{model.order} SM behind plays [{plays}]'
+        if model.dynamic:
+            text += (f', load dynamics {model.natural_frequency_hz:.4g} Hz, zeta '
+                     f'{model.damping_ratio:.3g}, delay {1e3 * model.delay_s:.3g} ms')
+        return text + ')'
     if res.model_type != 'rate_aware':
         return f'order-{res.model.order} SM'
     tau = ', '.join(f'{c:.4g}' for c in res.model.tau_coefficients)

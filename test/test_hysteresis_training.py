@@ -1,0 +1,130 @@
+# Copyright 2026 hasel_ssm_ros contributors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""The trainer's hysteresis model types on the real muscle's forced condition (issue 25)."""
+
+import os
+
+from hasel_ssm_ros import interfaces as itf
+from hasel_ssm_ros import training
+from hasel_ssm_ros.bench.modeling import load_muscle_condition
+from hasel_ssm_ros.interfaces import JOINT_STATE_TYPE, MUSCLE_COMMAND_TYPE
+from hasel_ssm_ros.io import params
+from hasel_ssm_ros.io.bags import BagWriter, joint_state, muscle_command
+from hasel_ssm_ros.model.excitation import random_excitation
+from hasel_ssm_ros.model.hysteresis import HysteresisModel
+from hasel_ssm_ros.model.metrics import nmte
+from hasel_ssm_ros.model.slow_manifold import SlowManifold
+from hasel_ssm_ros.plant.muscle import SingleMuscle
+import numpy as np
+import pytest
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+FORCED = os.path.join(HERE, '..', 'config', 'peano_hasel_14_forced.yaml')
+T_S = 0.01
+"""The real recordings' 100 Hz."""
+T0_NS = 1_700_000_000_000_000_000
+SINGLE = {'muscles': 'single', 'V_min_V': 0.0, 'joint_name': 'hasel'}
+
+
+def _muscle_run(u):
+    hasel, rig = load_muscle_condition(FORCED)
+    return SingleMuscle(hasel, T_s_s=T_S, rig=rig).simulate(u)
+
+
+def _bag(path, u, s):
+    names = itf.muscle_names('hasel', itf.SINGLE)
+    with BagWriter(path) as bag:
+        bag.add_topic('/joint_states', JOINT_STATE_TYPE)
+        bag.add_topic('/muscle_command', MUSCLE_COMMAND_TYPE)
+        for k in range(u.size):
+            stamp = T0_NS + k * 10_000_000
+            bag.write('/joint_states', stamp, joint_state(stamp, ['hasel'], [float(s[k])]))
+            bag.write('/muscle_command', stamp + 1,
+                      muscle_command(stamp, names, (float(u[k]), 0.0, 1, 0)))
+    return path
+
+
+def _test_family():
+    """Sines of several amplitudes and frequencies and a 0.2-10 Hz chirp, 1-7.2 kV."""
+    t = np.arange(0.0, 20.0, T_S)
+    parts = [1000.0 + (hi - 1000.0) / 2 * (1 - np.cos(2 * np.pi * f * t))
+             for hi, f in ((2000.0, 0.5), (4000.0, 0.5), (7000.0, 0.25), (7000.0, 1.0),
+                           (6000.0, 3.0))]
+    tc = np.arange(0.0, 60.0, T_S)
+    f = 0.2 + 9.8 * tc / 60.0
+    parts.append(1000.0 + 3100.0 * (1 - np.cos(2 * np.pi * np.cumsum(f) * T_S)))
+    return np.concatenate([np.zeros(100)] + parts)
+
+
+@pytest.fixture(scope='module')
+def forced(tmp_path_factory):
+    """Record 160 s of a random 0-8 kV forcing of the forced condition; simulate the family."""
+    _, u = random_excitation(160.0, T_S, 0.0, 8000.0, 0.15, seed=1, u_start=0.0)
+    s = _muscle_run(u)
+    u_te = _test_family()
+    return _bag(tmp_path_factory.mktemp('forced') / 'bag', u, s), u_te, _muscle_run(u_te)
+
+
+def _score(model, u, s):
+    if isinstance(model, SlowManifold):
+        return nmte(s, model.predict(u))
+    if isinstance(model, HysteresisModel):
+        return nmte(s, model.simulate(u, T_S))
+    return nmte(s, model.simulate(u, T_S))
+
+
+def test_on_an_unseen_excitation_family_hysteresis_dynamic_beats_the_static_sm(forced):
+    """Issue 25's criterion: <= 0.6 x the static SM's NMTE; rate_aware <= the static SM's."""
+    bag, u_te, s_te = forced
+    kw = SINGLE
+    static = training.train(bag, **kw)
+    dyn = training.train(bag, model_type='hysteresis_dynamic', **kw)
+    lag = training.train(bag, model_type='rate_aware', **kw)
+    assert dyn.model_type == 'hysteresis_dynamic' and dyn.note == ''
+    assert isinstance(dyn.model, HysteresisModel) and dyn.model.dynamic
+    e_sm, e_dyn = _score(static.model, u_te, s_te), _score(dyn.model, u_te, s_te)
+    e_lag = _score(lag.model, u_te, s_te)
+    assert e_dyn <= 0.6 * e_sm, (e_dyn, e_sm)
+    assert e_lag <= e_sm, (e_lag, e_sm)
+    # and on the bag's own held-out end
+    assert dyn.nmte_holdout <= 0.6 * dyn.nmte_by_model['slow_manifold']
+
+
+def test_auto_keeps_the_best_held_out_type_and_says_which(forced):
+    bag, _, _ = forced
+    res = training.train(bag, model_type='auto', **SINGLE)
+    assert set(res.nmte_by_model) == set(training.FITTED_TYPES)
+    assert res.model_type == min(res.nmte_by_model, key=res.nmte_by_model.get)
+    assert res.requested_model_type == 'auto'
+    assert res.note.startswith(f'model_type auto: {res.model_type}') and '\n' not in res.note
+
+
+def test_a_hysteresis_model_round_trips_its_params_file(forced, tmp_path):
+    bag, _, _ = forced
+    res = training.train(bag, model_type='hysteresis', **SINGLE)
+    assert res.model_type == 'hysteresis' and not res.model.dynamic
+    out = tmp_path / 'ff.yaml'
+    params.write_params_yaml(out, 'feedforward', res.model)
+    assert params.read_params_yaml(out, 'feedforward').to_dict() == res.model.to_dict()
+
+
+def test_a_hysteresis_fit_on_a_plant_without_hysteresis_keeps_the_static_sm(tmp_path):
+    """No memory in the plant: the operator cannot beat the SM held out, so the SM stays."""
+    _, u = random_excitation(120.0, T_S, 0.0, 8000.0, 2.0, seed=4, u_start=0.0)
+    s = 5.3e-3 * np.tanh(np.clip(u - 1000.0, 0.0, None) / 1500.0)
+    s = s + 5e-6 * np.random.default_rng(4).standard_normal(u.size)
+    res = training.train(_bag(tmp_path / 'bag', u, s), model_type='hysteresis', **SINGLE)
+    assert res.model_type == 'slow_manifold' and isinstance(res.model, SlowManifold)
+    assert 'kept the static SM' in res.note and '\n' not in res.note
