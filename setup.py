@@ -50,6 +50,7 @@ CONSOLE_SCRIPTS = [
     'trainer = hasel_ssm_ros.nodes.trainer:main',
     'bringup = hasel_ssm_ros.bringup:main',
     'import_data = hasel_ssm_ros.io.import_data:main',
+    'model_report = hasel_ssm_ros.bench.model_report:main',
 ]
 
 

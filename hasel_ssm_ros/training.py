@@ -256,6 +256,10 @@ class TrainResult:
     note : str
         Why the static SM was kept, or (``'auto'``) which type won and every score; one
         line, else empty.
+    models_by_type : dict
+        Every model fitted, by type (the keys of :attr:`nmte_by_model`).
+    T_s_s : float
+        The joint states' median sample period in s (None when only the SM was fitted).
 
     """
 
@@ -271,6 +275,8 @@ class TrainResult:
     nmte_by_model: dict = field(default_factory=dict)
     requested_model_type: str = ''
     note: str = ''
+    models_by_type: dict = field(default_factory=dict)
+    T_s_s: Optional[float] = None
 
 
 def train(path: PathLike, input_topic: str = TOPIC_MUSCLE_COMMAND,
@@ -426,7 +432,23 @@ def train(path: PathLike, input_topic: str = TOPIC_MUSCLE_COMMAND,
         note = (f'model_type auto: {kept} has the lowest held-out NMTE (' +
                 ', '.join(f'{k} {100.0 * v:.3g} %' for k, v in scores.items()) + ')')
     return TrainResult(models[kept], scores[kept], n_train, n_hold, (u_lo, u_hi), str(path),
-                       (lo, hi), cv, kept, scores, model_type, note)
+                       (lo, hi), cv, kept, scores, model_type, note, models, T_s_s)
+
+
+def predict_trajectory(model, u, T_s_s: Optional[float] = None, s0: Optional[float] = None):
+    """
+    Return the observable a model of any type predicts along a sampled input ``u`` in V.
+
+    The static SM is ``g(u)``; the rate-aware model integrates its lag from ``s0`` (default
+    ``g(u[0])``); a hysteresis model runs its operator from rest at 0 V (and its dynamics from
+    rest).  ``T_s_s`` (s) is needed by the dynamic types.
+    """
+    u = np.asarray(u, dtype=float)
+    if isinstance(model, SlowManifold):
+        return np.asarray(model.predict(u), dtype=float)
+    if isinstance(model, RateAwareModel):
+        return model.simulate(u, T_s_s, s0=s0)
+    return model.simulate(u, T_s_s)
 
 
 def _fit_type(kind: str, u, s, n_train: int, T_s_s: float, sm_args: dict, static):
@@ -436,7 +458,7 @@ def _fit_type(kind: str, u, s, n_train: int, T_s_s: float, sm_args: dict, static
         args = {k: v for k, v in sm_args.items() if k != 'tau_order'}
         model = RateAwareModel.fit([(u_fit, s_fit)], T_s_s, tau_order=sm_args['tau_order'],
                                    **{**args, 'order': static.order})
-        sim = model.simulate(u[n_train:], T_s_s, s0=float(s[n_train - 1]))
+        sim = predict_trajectory(model, u[n_train:], T_s_s, s0=float(s[n_train - 1]))
         return model, nmte(s[n_train:], sim)
     order = min(max(static.order, MIN_HYSTERESIS_ORDER),
                 max(sm_args['max_order'], static.order))
@@ -445,7 +467,7 @@ def _fit_type(kind: str, u, s, n_train: int, T_s_s: float, sm_args: dict, static
                                 u_range=sm_args['u_range'])
     # the operator's state at the held-out part comes from the (known) training input: the
     # whole recording is simulated from rest and scored on its held-out end
-    sim = model.simulate(u, T_s_s)
+    sim = predict_trajectory(model, u, T_s_s)
     return model, nmte(s[n_train:], sim[n_train:])
 
 

@@ -14,6 +14,7 @@
 
 """The trainer's hysteresis model types on the real muscle's forced condition (issue 25)."""
 
+import json
 import os
 
 from hasel_ssm_ros import interfaces as itf
@@ -128,3 +129,55 @@ def test_a_hysteresis_fit_on_a_plant_without_hysteresis_keeps_the_static_sm(tmp_
     res = training.train(_bag(tmp_path / 'bag', u, s), model_type='hysteresis', **SINGLE)
     assert res.model_type == 'slow_manifold' and isinstance(res.model, SlowManifold)
     assert 'kept the static SM' in res.note and '\n' not in res.note
+
+
+def test_model_report_writes_its_json_as_specified_and_its_figure(forced, tmp_path, capsys):
+    from hasel_ssm_ros.bench import model_report
+    bag, u_te, s_te = forced
+    test_bag = _bag(tmp_path / 'test_bag', u_te, s_te)
+    out = tmp_path / 'report'
+    argv = [str(bag), '--test-bag', str(test_bag), '--out', str(out), '--muscles', 'single',
+            '--joint-name', 'hasel', '--voltage-min-v', '0']
+    assert model_report.main(argv) == 0
+    rows = json.loads((out / 'model_report.json').read_text())
+    assert list(rows) == list(training.FITTED_TYPES)
+    for row in rows.values():
+        assert set(row) == {'nmte_holdout', 'nmte_test', 'order'}
+        assert 0.0 < row['nmte_holdout'] < 1.0 and 0.0 < row['nmte_test'] < 1.0
+        assert isinstance(row['order'], int) and row['order'] >= 1
+    # the unseen family: the hysteresis-dynamic model within 0.6 x the static SM's NMTE
+    assert rows['hysteresis_dynamic']['nmte_test'] <= 0.6 * rows['slow_manifold']['nmte_test']
+    assert (out / 'model_report.png').stat().st_size > 10_000
+    printed = capsys.readouterr().out.splitlines()
+    assert [line.split()[0] for line in printed[1:5]] == list(training.FITTED_TYPES)
+    assert printed[5].startswith('model_type auto keeps: ')
+
+
+def test_model_report_runs_on_an_imported_text_table(forced, tmp_path, capsys):
+    """A lab's text file (time, kV, mm) -> import_data -> model_report, nmte_test null."""
+    from hasel_ssm_ros.bench import model_report
+    from hasel_ssm_ros.io import import_data
+    u = random_excitation(80.0, T_S, 0.0, 8000.0, 0.3, seed=8, u_start=0.0)[1]
+    s = _muscle_run(u)
+    table = tmp_path / 'lab.csv'
+    table.write_text('t_s,voltage_kV,stroke_mm\n' + ''.join(
+        f'{k * T_S:.2f},{1e-3 * v:.5f},{1e3 * x:.5f}\n' for k, (v, x) in enumerate(zip(u, s))))
+    bag = tmp_path / 'lab_bag'
+    assert import_data.main([str(table), '--out', str(bag), '--input-column', 'voltage_kV',
+                             '--output-column', 'stroke_mm', '--time-column', 't_s',
+                             '--input-unit', 'kV', '--output-unit', 'mm',
+                             '--joint-name', 'hasel']) == 0
+    out = tmp_path / 'report'
+    assert model_report.main([str(bag), '--out', str(out), '--muscles', 'single',
+                              '--joint-name', 'hasel', '--voltage-min-v', '0']) == 0
+    rows = json.loads((out / 'model_report.json').read_text())
+    assert all(row['nmte_test'] is None for row in rows.values())
+    assert rows['hysteresis_dynamic']['nmte_holdout'] < rows['slow_manifold']['nmte_holdout']
+
+
+def test_model_report_refuses_a_bad_bag_in_one_line(tmp_path, capsys):
+    from hasel_ssm_ros.bench import model_report
+    assert model_report.main([str(tmp_path / 'missing'), '--out', str(tmp_path / 'o')]) == 1
+    err = capsys.readouterr().err
+    assert err.startswith('model_report: ') and err.count('\n') == 1
+    assert not (tmp_path / 'o').exists()
