@@ -181,3 +181,22 @@ def test_model_report_refuses_a_bad_bag_in_one_line(tmp_path, capsys):
     err = capsys.readouterr().err
     assert err.startswith('model_report: ') and err.count('\n') == 1
     assert not (tmp_path / 'o').exists()
+
+
+def test_the_dynamic_fits_do_not_bend_the_static_map_on_the_settled_holds(forced):
+    """Issue 25 item 3: the lag's fit must not move the static map (5 s holds, rising)."""
+    bag, _, _ = forced
+    levels = np.arange(500.0, 8001.0, 500.0)
+    n = int(5.0 / T_S)
+    u_holds = np.repeat(levels, n)
+    settled = _muscle_run(u_holds)[n - 1::n]
+    static = training.train(bag, **SINGLE).model
+    lag = training.train(bag, model_type='rate_aware', **SINGLE)
+    dyn = training.train(bag, model_type='hysteresis_dynamic', **SINGLE).model
+    assert lag.model_type == 'rate_aware'
+    e_sm = np.max(np.abs(static.predict(levels) - settled))
+    e_lag = np.max(np.abs(lag.model.predict(levels) - settled))
+    e_dyn = np.max(np.abs(dyn.simulate(u_holds, T_S)[n - 1::n] - settled))
+    assert e_lag <= e_sm, (e_lag, e_sm)
+    # the hysteresis model, run through the holds from rest, stays within 0.6 mm of each
+    assert e_dyn < 0.6e-3 and e_dyn < 0.5 * e_sm, (e_dyn, e_sm)

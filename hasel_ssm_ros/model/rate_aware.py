@@ -49,12 +49,12 @@ import json
 import math
 from typing import Optional, Sequence
 
-from hasel_ssm_ros.model.slow_manifold import (_describe, _finite_number, _stack,
-                                               MODEL_TYPE as SM_MODEL_TYPE, ModelError,
-                                               SlowManifold)
+from hasel_ssm_ros.model.slow_manifold import (_describe, _finite_number, _monotone_fit,
+                                               _scale_of, _stack, MODEL_TYPE as SM_MODEL_TYPE,
+                                               ModelError, SlowManifold)
 import numpy as np
-from scipy.optimize import lsq_linear
-from scipy.signal import savgol_filter
+from scipy.optimize import lsq_linear, minimize_scalar
+from scipy.signal import lfilter, savgol_filter
 
 MODEL_TYPE = 'rate_aware_first_order_lag'
 """``model_type`` of a :class:`RateAwareModel` in its dict / JSON."""
@@ -341,6 +341,12 @@ class RateAwareModel:
         info = {'tau_history': history, 'tau_order': tau_order, 'T_s_s': float(T_s_s),
                 'smoothing_window_s': float(smoothing_window_s), 'sm_fit_info': sm.fit_info,
                 'lag_rms': float(np.sqrt(np.mean((sm.predict(u) - lag) ** 2)))}
+        if tau_order == 0 and coef[0] > 0.0:
+            # a constant tau is a linear, unit-DC-gain filter H: refit g THROUGH it (output
+            # error, linear in g's coefficients) so the lag cannot bend the static map
+            sm, tau = _fit_through_lag(pieces, T_s_s, float(coef[0]), sm, kwargs)
+            coef = np.array([tau])
+            info['output_error_tau_s'] = tau
         return cls(sm, coef, fit_info=info)
 
     # ------------------------------------------------------------------ serialisation
@@ -395,3 +401,57 @@ class RateAwareModel:
         if build:
             model.build_inverse()
         return model
+
+
+def _lag_filter(X, T_s_s: float, tau_s: float, sizes):
+    """Apply ``s_k = a s_{k-1} + (1 - a) x_k``, ``a = exp(-T_s / tau)``, per trajectory."""
+    a = math.exp(-T_s_s / tau_s)
+    out, start = [], 0
+    for n in sizes:
+        block = X[start:start + n]
+        zi = a * block[:1]          # at rest at the first sample
+        y, _ = lfilter([1.0 - a], [1.0, -a], block, axis=0, zi=zi)
+        out.append(y)
+        start += n
+    return np.vstack(out)
+
+
+def _fit_through_lag(pieces, T_s_s: float, tau0_s: float, sm: SlowManifold, kwargs: dict):
+    """
+    Return ``(g, tau)`` minimising ``|s - H_tau[g(u)]|`` (the lag's output error).
+
+    ``g`` is fitted through the lag filter (monotone Bernstein least squares, linear in its
+    coefficients, on the SM's range and order), ``tau`` by a bounded scalar search around the
+    derivative fit's ``tau0_s``.  The unit DC gain of ``H`` leaves the settled data to fix
+    ``g``: the static map is not bent to absorb the lag.
+    """
+    u = np.concatenate([p[0] for p in pieces])
+    s = np.concatenate([p[1] for p in pieces])
+    sizes = [p[0].size for p in pieces]
+    order = sm.order
+    scale = _scale_of(sm.u_min, sm.u_max)
+    z, z0, z1 = u / scale, sm.u_min / scale, sm.u_max / scale
+    direction = 1.0 if sm.increasing else -1.0
+
+    def fit_g(tau):
+        scaled = _monotone_fit(z, s, order, z0, z1, direction,
+                               transform=lambda X: _lag_filter(X, T_s_s, tau, sizes))
+        return scaled
+
+    def cost(log_tau):
+        tau = math.exp(log_tau)
+        scaled = fit_g(tau)
+        x = np.polynomial.polynomial.polyval(z, scaled)
+        return float(np.mean((s - _lag_filter(x[:, None], T_s_s, tau, sizes)[:, 0]) ** 2))
+
+    lo = math.log(max(T_s_s / 10.0, tau0_s / 5.0))
+    hi = math.log(min(MAX_TAU_S, tau0_s * 5.0))
+    res = minimize_scalar(cost, bounds=(lo, hi), method='bounded',
+                          options={'xatol': 1e-3})
+    tau = float(math.exp(res.x))
+    scaled = fit_g(tau)
+    coef = scaled / scale ** np.arange(order + 1)
+    fitted = SlowManifold(coef, sm.u_min, sm.u_max, input_unit=sm.input_unit,
+                          output_unit=sm.output_unit, n_grid=sm.n_grid, build=False,
+                          fit_info=dict(sm.fit_info, fitted_through_lag=True))
+    return fitted, tau
