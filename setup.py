@@ -38,6 +38,7 @@ CONSOLE_SCRIPTS = [
     'bench_model_update = hasel_ssm_ros.bench.model_update:main',
     'bench_rclpy_floor = hasel_ssm_ros.bench.rclpy_floor:main',
     'bench_device_mac = hasel_ssm_ros.bench.device_mac:main',
+    'bench_recording = hasel_ssm_ros.bench.recording:main',
     'joint_sim = hasel_ssm_ros.nodes.programs:joint_sim',
     'reference = hasel_ssm_ros.nodes.programs:reference',
     'excitation = hasel_ssm_ros.nodes.programs:excitation',

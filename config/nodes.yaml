@@ -63,6 +63,7 @@ excitation:
     duration_s: 90.0
     knot_spacing_s: 2.0
     lock_memory: false
+    program: protocol
     rate_hz: 1000.0
     realtime_priority: 0
     seed: 0

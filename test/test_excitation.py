@@ -56,3 +56,35 @@ def test_bad_arguments_are_refused():
         # a response that cannot vary faster than a fixed, slow sinusoid
         excitation_for_rate(20.0, 0.01, 0.0, 1.0, 50.0, seed=0,
                             response=lambda tt, uu: 1.0 + np.sin(0.1 * tt))
+
+
+@pytest.mark.parametrize('u_min', [0.0, -8000.0])
+def test_the_recording_protocol_holds_cycles_and_forces_within_the_range(u_min):
+    from hasel_ssm_ros.model.excitation import (CYCLE_HIGH_FRACTIONS, HOLD_FRACTIONS,
+                                                recording_protocol)
+    dt = 0.01
+    t, u = recording_protocol(180.0, dt, u_min, 8000.0, 1.0, seed=3)
+    assert t.size == u.size == 18001 and u[0] == 0.0
+    assert np.all(u >= u_min) and np.all(u <= 8000.0)
+    sides = (8000.0,) if u_min == 0.0 else (8000.0, -8000.0)
+    # every hold level, on each side, held for at least 1.5 s (at 180 s: 2.7 s or 5.4 s)
+    for end in sides:
+        for frac in HOLD_FRACTIONS:
+            held = np.flatnonzero(np.isclose(u, frac * end))
+            assert held.size * dt >= 1.5, (end, frac, held.size)
+        # and the cycles reach each upper end
+        for frac in CYCLE_HIGH_FRACTIONS:
+            assert np.min(np.abs(u - frac * end)) < 1.0
+    # the two holds below the zipping threshold (0.5 and 1 kV of 8 kV) are there
+    assert HOLD_FRACTIONS[:2] == (0.0625, 0.125)
+    # the last 25 % (the trainer's held-out end) is the random forcing: no long holds
+    tail = u[int(0.75 * u.size):]
+    assert np.max(np.abs(np.diff(tail))) > 0.0 and np.unique(np.round(tail)).size > 1000
+
+
+def test_the_recording_protocol_refuses_a_bad_range_or_length():
+    from hasel_ssm_ros.model.excitation import recording_protocol
+    with pytest.raises(ValueError, match='u_min <= 0 < u_max'):
+        recording_protocol(60.0, 0.01, 1000.0, 8000.0, 1.0, 0)
+    with pytest.raises(ValueError, match='duration_s >= 1'):
+        recording_protocol(0.5, 0.01, 0.0, 8000.0, 1.0, 0)

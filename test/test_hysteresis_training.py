@@ -15,58 +15,23 @@
 """The trainer's hysteresis model types on the real muscle's forced condition (issue 25)."""
 
 import json
-import os
 
-from hasel_ssm_ros import interfaces as itf
 from hasel_ssm_ros import training
-from hasel_ssm_ros.bench.modeling import load_muscle_condition
-from hasel_ssm_ros.interfaces import JOINT_STATE_TYPE, MUSCLE_COMMAND_TYPE
+from hasel_ssm_ros.bench import recording as rec
 from hasel_ssm_ros.io import params
-from hasel_ssm_ros.io.bags import BagWriter, joint_state, muscle_command
 from hasel_ssm_ros.model.excitation import random_excitation
 from hasel_ssm_ros.model.hysteresis import HysteresisModel
 from hasel_ssm_ros.model.metrics import nmte
 from hasel_ssm_ros.model.slow_manifold import SlowManifold
-from hasel_ssm_ros.plant.muscle import SingleMuscle
 import numpy as np
 import pytest
 
-HERE = os.path.dirname(os.path.abspath(__file__))
-FORCED = os.path.join(HERE, '..', 'config', 'peano_hasel_14_forced.yaml')
-T_S = 0.01
+T_S = rec.T_S_S
 """The real recordings' 100 Hz."""
-T0_NS = 1_700_000_000_000_000_000
-SINGLE = {'muscles': 'single', 'V_min_V': 0.0, 'joint_name': 'hasel'}
-
-
-def _muscle_run(u):
-    hasel, rig = load_muscle_condition(FORCED)
-    return SingleMuscle(hasel, T_s_s=T_S, rig=rig).simulate(u)
-
-
-def _bag(path, u, s):
-    names = itf.muscle_names('hasel', itf.SINGLE)
-    with BagWriter(path) as bag:
-        bag.add_topic('/joint_states', JOINT_STATE_TYPE)
-        bag.add_topic('/muscle_command', MUSCLE_COMMAND_TYPE)
-        for k in range(u.size):
-            stamp = T0_NS + k * 10_000_000
-            bag.write('/joint_states', stamp, joint_state(stamp, ['hasel'], [float(s[k])]))
-            bag.write('/muscle_command', stamp + 1,
-                      muscle_command(stamp, names, (float(u[k]), 0.0, 1, 0)))
-    return path
-
-
-def _test_family():
-    """Sines of several amplitudes and frequencies and a 0.2-10 Hz chirp, 1-7.2 kV."""
-    t = np.arange(0.0, 20.0, T_S)
-    parts = [1000.0 + (hi - 1000.0) / 2 * (1 - np.cos(2 * np.pi * f * t))
-             for hi, f in ((2000.0, 0.5), (4000.0, 0.5), (7000.0, 0.25), (7000.0, 1.0),
-                           (6000.0, 3.0))]
-    tc = np.arange(0.0, 60.0, T_S)
-    f = 0.2 + 9.8 * tc / 60.0
-    parts.append(1000.0 + 3100.0 * (1 - np.cos(2 * np.pi * np.cumsum(f) * T_S)))
-    return np.concatenate([np.zeros(100)] + parts)
+SINGLE = rec.LAYOUT
+_muscle_run = rec.muscle_run
+_bag = rec.write_bag
+_test_family = rec.unseen_family
 
 
 @pytest.fixture(scope='module')

@@ -147,3 +147,89 @@ def excitation_for_rate(duration_s: float, dt_s: float, u_min: float, u_max: flo
     raise ValueError(f'could not reach rate {rate_per_s:.4g} 1/s (best off by '
                      f'{100 * best[0]:.1f} %): the response cannot vary that fast, or the '
                      'signal is too short')
+
+
+HOLD_FRACTIONS = (0.0625, 0.125, 0.1875, 0.25, 0.375, 0.5, 0.625, 0.75, 0.875, 1.0)
+"""Hold levels of :func:`recording_protocol` as fractions of the range's end: two below the
+zipping threshold of a Peano-HASEL (0.5 and 1 kV of 8 kV), where the static map is most wrong
+when only a random forcing trained it."""
+CYCLE_LOW_FRACTION = 0.125
+"""The cycles' lower end as a fraction of the range's end (1 kV of 8 kV)."""
+CYCLE_HIGH_FRACTIONS = (0.25, 0.5, 0.875)
+"""The cycles' upper ends (2, 4 and 7 kV of 8 kV): the loops' width grows with amplitude."""
+CYCLES_PER_AMPLITUDE = 2
+PROTOCOL_SHARES = (0.3, 0.25)
+"""Shares of the duration given to the holds and to the cycles; the random forcing has the
+rest (the trainer's held-out end falls in it)."""
+REST_S = 0.5
+"""Rest at 0 V at the start (the hysteresis models start from rest)."""
+
+
+def recording_protocol(duration_s: float, dt_s: float, u_min: float, u_max: float,
+                       knot_spacing_s: float, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """
+    Return a forced-response recording that makes every model type learnable.
+
+    From rest at 0: (1) a rising staircase of slow holds at :data:`HOLD_FRACTIONS` of the
+    range (the settled static map, creep, and the threshold region), (2) cosine cycles from
+    :data:`CYCLE_LOW_FRACTION` to each of :data:`CYCLE_HIGH_FRACTIONS` (the hysteresis loops,
+    whose width depends on amplitude), (3) the random PCHIP forcing of
+    :func:`random_excitation` for the rest (the dynamics, and the trainer's held-out end).  On
+    a signed range (the antagonistic joint, ``u_min < 0``) the holds and the cycles run on the
+    positive side, then on the negative one, each in half the time.  Holds and cycles are
+    joined by ramps of a tenth of a hold.
+
+    Parameters
+    ----------
+    duration_s, dt_s : float
+        Length and sample period (s); at least 1 s (the recipe, doc/recording.md, asks
+        for several minutes).
+    u_min, u_max : float
+        The range (V): ``[0, V_max]`` for a single muscle, ``[-V_max, V_max]`` for the joint.
+    knot_spacing_s : float
+        Knot spacing of the random part (s).
+    seed : int
+        Seed of the random part.
+
+    Returns
+    -------
+    t_s, u : ndarray
+        Sample times and the signal, within ``[u_min, u_max]``.
+
+    """
+    if not (duration_s >= 1.0 and dt_s > 0 and knot_spacing_s > 0):
+        raise ValueError('recording_protocol needs duration_s >= 1 and positive dt_s and '
+                         f'knot_spacing_s, got {duration_s}, {dt_s}, {knot_spacing_s}')
+    if not (u_max > 0.0 and u_min <= 0.0):
+        raise ValueError(f'recording_protocol needs u_min <= 0 < u_max, got [{u_min}, {u_max}]')
+    sides = [u_max] + ([u_min] if u_min < 0.0 else [])
+    holds_s, cycles_s = (share * duration_s for share in PROTOCOL_SHARES)
+    pieces = [np.zeros(int(round(REST_S / dt_s)))]
+
+    def ramp_to(target, n):
+        start = pieces[-1][-1] if pieces[-1].size else 0.0
+        pieces.append(np.linspace(start, target, n + 1)[1:])
+
+    for end in sides:
+        hold_n = max(2, int(round(holds_s / len(sides) / len(HOLD_FRACTIONS) / dt_s)))
+        for frac in HOLD_FRACTIONS:
+            ramp_to(frac * end, max(1, hold_n // 10))
+            pieces.append(np.full(hold_n, frac * end))
+        n_cycles = len(CYCLE_HIGH_FRACTIONS) * CYCLES_PER_AMPLITUDE
+        period_n = max(4, int(round(cycles_s / len(sides) / n_cycles / dt_s)))
+        low = CYCLE_LOW_FRACTION * end
+        ramp_to(low, max(1, hold_n // 10))
+        phase = np.arange(period_n) / period_n
+        for frac in CYCLE_HIGH_FRACTIONS:
+            wave = low + (frac * end - low) * 0.5 * (1.0 - np.cos(2.0 * np.pi * phase))
+            pieces.extend([wave] * CYCLES_PER_AMPLITUDE)
+    head = np.concatenate(pieces)
+    n_total = int(round(duration_s / dt_s)) + 1
+    n_random = n_total - head.size
+    if n_random < 2:
+        raise ValueError(f'duration_s={duration_s} leaves no time for the random forcing')
+    start = float(np.clip(head[-1], u_min, u_max))
+    _, tail = random_excitation((n_random - 1) * dt_s, dt_s, u_min, u_max, knot_spacing_s,
+                                seed, u_start=start)
+    u = np.clip(np.concatenate([head, tail[1:], tail[-1:]])[:n_total], u_min, u_max)
+    return np.arange(u.size) * dt_s, u

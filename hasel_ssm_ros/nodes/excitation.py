@@ -15,8 +15,14 @@
 """
 ``excitation``: the random, slowly varying forcing for forced-response recordings.
 
-A seeded random PCHIP voltage ``u(t)`` in ``[-amplitude_v, amplitude_v]`` (signed: > 0 right
-muscle, < 0 left; ``[0, amplitude_v]`` with ``muscles: single``;
+``program: protocol`` (the default) is the recording recipe that makes every model type
+learnable (:func:`~hasel_ssm_ros.model.excitation.recording_protocol`, doc/recording.md):
+from rest, a rising staircase of slow holds (including two below the zipping threshold), cosine
+cycles of three amplitudes (the hysteresis loops), then the random forcing for the rest of
+``duration_s``; on the joint, the holds and cycles on the right side, then the left.
+``program: random`` is the random forcing alone.  The random forcing is a seeded PCHIP
+voltage ``u(t)`` in ``[-amplitude_v, amplitude_v]`` (signed: > 0 right muscle, < 0 left;
+``[0, amplitude_v]`` with ``muscles: single``;
 :func:`~hasel_ssm_ros.model.excitation.random_excitation`) with knots every
 ``knot_spacing_s``, or, when ``target_rho > 0``, with the knot spacing chosen so that the
 signal's normalised rate, its time mean removed, equals ``target_rho * decay_rate_per_s`` (the
@@ -31,12 +37,17 @@ turns it into side voltages.
 from hasel_ssm_interfaces.msg import Excitation as ExcitationMsg
 from hasel_ssm_ros import interfaces as itf
 from hasel_ssm_ros.limits import RATE_HZ, V_MAX_V
-from hasel_ssm_ros.model.excitation import excitation_for_rate, random_excitation
+from hasel_ssm_ros.model.excitation import (excitation_for_rate, random_excitation,
+                                            recording_protocol)
 from hasel_ssm_ros.nodes.common import (control_publisher, declare, excitation, ParamGuard,
                                         RejectCounter, run, subscribe)
 from hasel_ssm_ros.nodes.realtime import declare_realtime
 from hasel_ssm_ros.nodes.shared_limits import declare_layout, declare_shared_limits
 from rclpy.node import Node
+
+
+PROGRAMS = ('protocol', 'random')
+"""Values of the ``program`` parameter."""
 
 
 class Excitation(Node):
@@ -57,7 +68,8 @@ class Excitation(Node):
                       read_only=True)
         seed = declare(self, 'seed', 0, 'seed of the random knots', 0, 2 ** 31 - 1,
                        read_only=True)
-        knots = declare(self, 'knot_spacing_s', 2.0, 'knot spacing in s (if target_rho = 0)',
+        knots = declare(self, 'knot_spacing_s', 2.0, 'knot spacing in s of the random forcing '
+                        '(if target_rho = 0)',
                         0.01, 1e4, read_only=True)
         rho = declare(self, 'target_rho', 0.0, 'slowness rho of the forcing (its time mean '
                       'removed) against a decay of rate decay_rate_per_s (0 = use '
@@ -66,17 +78,31 @@ class Excitation(Node):
         decay = declare(self, 'decay_rate_per_s', 5.6, "normalised rate of the joint's "
                         'autonomous decay in 1/s (5.6 for the simulated joint)', 1e-3, 1e4,
                         read_only=True)
+        program = declare(self, 'program', 'protocol', 'protocol: slow holds (two below the '
+                          'zipping threshold), cycles of three amplitudes, then the random '
+                          'forcing (the recipe of doc/recording.md); random: the random '
+                          'forcing alone', read_only=True)
+        if program not in PROGRAMS:
+            raise ValueError(f'parameter program: {program!r} is refused: one of '
+                             f'{list(PROGRAMS)}')
+        if program == 'protocol' and duration < 1.0:
+            raise ValueError(f'parameter duration_s: {duration:g} s is too short for program '
+                             'protocol (at least 1 s; the recipe asks for minutes)')
         ParamGuard(self)                  # every parameter is read-only; use_sim_time too
         dt = 1.0 / rate
         lo = 0.0 if self.muscles == itf.SINGLE else -amp
         if amp == 0.0:
             u = [0.0] * (int(round(duration * rate)) + 1)
-        elif rho > 0.0:
-            u = excitation_for_rate(duration, dt, lo, amp, rho * decay, seed=seed,
-                                    u_start=0.0)[1].tolist()
         else:
-            u = random_excitation(duration, dt, lo, amp, knots, seed=seed,
-                                  u_start=0.0)[1].tolist()
+            if rho > 0.0:
+                t, u, knots = excitation_for_rate(duration, dt, lo, amp, rho * decay, seed=seed,
+                                                  u_start=0.0)
+            else:
+                t, u = random_excitation(duration, dt, lo, amp, knots, seed=seed, u_start=0.0)
+            if program == 'protocol':
+                t, u = recording_protocol(duration, dt, lo, amp, knots, seed)
+            u = u.tolist()
+        self.program = program
         self.u = u
         self.k = 0
         self.finished = False
