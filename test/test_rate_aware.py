@@ -218,13 +218,13 @@ def test_reference_velocity_is_the_derivative_of_the_reference():
 def test_bench_smoke_tiny():
     rows, summary, traces = bff.run(quick=True, seeds=[0], speeds=(1.0, 2.0), test_s=2.0,
                                     forced_s=12.0, cal_s=3.0)
-    assert len(rows) == 2 * 2 * 2          # speeds x feedforwards x modes
+    assert len(rows) == 2 * 4 * 2          # speeds x feedforwards x modes
     assert {r['feedforward'] for r in rows} == set(bff.FEEDFORWARDS)
     assert all(math.isfinite(r['rms_deg']) for r in rows)
     v = summary['variants'][0]
     assert v['tau_coefficients_s'][0] >= 0.0
-    assert set(v['nmte_holdout']) == {'static', 'rate_aware'}
-    assert len(summary['targets']) == 4
+    assert set(v['nmte_holdout']) == set(bff.FEEDFORWARDS)
+    assert len(summary['targets']) == 6    # issue 12's four, issue 25's two
     for value, ok in summary['targets'].values():
         assert isinstance(ok, bool)
     assert (1.0, 'rate_aware', 'ff+fb') in traces
