@@ -78,8 +78,9 @@ MIN_DYNAMIC_GAIN = 0.02
 """Least relative drop of the held-out NMTE for which a model richer than the static SM is
 kept over it (2 %: a smaller gain is the smoothing of its fit, not its dynamics)."""
 MIN_HYSTERESIS_ORDER = 3
-"""Least polynomial order of ``g`` behind the hysteresis operator (the operator bends the
-input, so the SM's cross-validated order on the raw input is only a floor)."""
+"""Least polynomial order of ``g`` behind the hysteresis operator when the order is chosen by
+cross-validation (the operator bends the input, so the SM's order on the raw input is only a
+floor); a fixed ``order`` is used as given."""
 MAX_GAP_FACTOR = 3.0
 """A rate-aware fit refuses a recording with a sample gap over this many median periods."""
 
@@ -412,8 +413,16 @@ def train(path: PathLike, input_topic: str = TOPIC_MUSCLE_COMMAND,
         ((model_type,) if model_type != 'slow_manifold' else ())
     models = {'slow_manifold': static}
     T_s_s = _sample_period(t_s, path) if wanted else None
+    failed = {}
     for kind in wanted:
-        models[kind], scores[kind] = _fit_type(kind, u, s, n_train, T_s_s, sm_args, static)
+        try:
+            models[kind], scores[kind] = _fit_type(kind, u, s, n_train, T_s_s, sm_args,
+                                                   static)
+        except (ModelError, ValueError) as exc:
+            if model_type != 'auto':
+                raise ModelError(f'bag {path}: model_type {kind}: '
+                                 f'{" ".join(str(exc).split())}') from None
+            failed[kind] = ' '.join(str(exc).split())    # auto: compare the others
     kept = min(scores, key=scores.get)
     note = ''
     if kept != 'slow_manifold' and \
@@ -431,6 +440,8 @@ def train(path: PathLike, input_topic: str = TOPIC_MUSCLE_COMMAND,
     elif model_type == 'auto':
         note = (f'model_type auto: {kept} has the lowest held-out NMTE (' +
                 ', '.join(f'{k} {100.0 * v:.3g} %' for k, v in scores.items()) + ')')
+    if failed:
+        note += ''.join(f'; {k} not fitted: {why}' for k, why in failed.items())
     return TrainResult(models[kept], scores[kept], n_train, n_hold, (u_lo, u_hi), str(path),
                        (lo, hi), cv, kept, scores, model_type, note, models, T_s_s)
 
@@ -460,8 +471,10 @@ def _fit_type(kind: str, u, s, n_train: int, T_s_s: float, sm_args: dict, static
                                    **{**args, 'order': static.order})
         sim = predict_trajectory(model, u[n_train:], T_s_s, s0=float(s[n_train - 1]))
         return model, nmte(s[n_train:], sim)
-    order = min(max(static.order, MIN_HYSTERESIS_ORDER),
-                max(sm_args['max_order'], static.order))
+    # a fixed order is the user's; the cross-validated one is a floor (the operator bends
+    # the input, so a low order on the raw input may be too low on Gamma)
+    order = static.order if sm_args['order'] is not None else min(
+        max(static.order, MIN_HYSTERESIS_ORDER), max(sm_args['max_order'], static.order))
     model = HysteresisModel.fit([(u_fit, s_fit)], T_s_s, dynamic=kind == 'hysteresis_dynamic',
                                 order=order, output_unit=sm_args['output_unit'],
                                 u_range=sm_args['u_range'])

@@ -86,5 +86,11 @@ def test_the_recording_protocol_refuses_a_bad_range_or_length():
     from hasel_ssm_ros.model.excitation import recording_protocol
     with pytest.raises(ValueError, match='u_min <= 0 < u_max'):
         recording_protocol(60.0, 0.01, 1000.0, 8000.0, 1.0, 0)
-    with pytest.raises(ValueError, match='duration_s >= 1'):
-        recording_protocol(0.5, 0.01, 0.0, 8000.0, 1.0, 0)
+    with pytest.raises(ValueError, match='duration_s >= 2'):
+        recording_protocol(1.5, 0.01, 0.0, 8000.0, 1.0, 0)
+    with pytest.raises(ValueError, match='finite numbers'):
+        recording_protocol(float('inf'), 0.01, 0.0, 8000.0, 1.0, 0)
+    # the shortest accepted protocol is made at every control rate (0.2 ms to 10 ms)
+    for dt in (2e-4, 1e-3, 1e-2):
+        _, u = recording_protocol(2.0, dt, -8000.0, 8000.0, 1.0, 0)
+        assert u.size == round(2.0 / dt) + 1

@@ -62,17 +62,27 @@ def test_the_operator_inverse_is_exact_from_any_reachable_state(history, target_
     assert u2 > u
 
 
-@settings(max_examples=200, deadline=None)
-@given(st.lists(volts, min_size=1, max_size=60),
+@settings(max_examples=300, deadline=None)
+@given(st.lists(st.one_of(st.floats(-8000.0, 8000.0), st.sampled_from([-1.0, 0.0, 1.0, 2.0])),
+                min_size=1, max_size=60),
        st.tuples(st.floats(1.0, 3000.0), st.floats(1.0, 3000.0)))
 def test_turning_points_give_the_state_of_the_whole_history(history, radii):
-    """Replaying the dominant extrema gives what the whole applied history gives."""
+    """Replaying the dominant extrema gives what the whole applied history gives (signed too)."""
     memory = TurningPoints(resolution=0.0)
     state = (0.0, 0.0)
     for u in history:
         memory.add(u)
         state = advance_plays(state, u, radii)
     assert memory.play_state(radii) == pytest.approx(state, abs=1e-9)
+
+
+def test_an_excursion_across_rest_is_wiped_by_a_larger_one_on_the_other_side():
+    """The outside review's case: -1, 2, -1 V through a 1.5 V play from rest."""
+    memory, state = TurningPoints(resolution=0.0), (0.0,)
+    for u in (-1.0, 2.0, -1.0):
+        memory.add(u)
+        state = advance_plays(state, u, (1.5,))
+    assert state == (0.5,) and memory.play_state((1.5,)) == (0.5,)
 
 
 def test_the_memory_stays_short_under_a_long_noisy_history():
@@ -217,6 +227,31 @@ def test_bad_hysteresis_dicts_are_refused_in_one_line(change, message):
     with pytest.raises(ModelError, match=message) as err:
         model_from_dict(d)
     assert '\n' not in str(err.value)
+
+
+@pytest.mark.parametrize('change, message', [
+    ({'natural_frequency_hz': 1e-320}, 'natural_frequency_hz must be 0'),
+    ({'play_weights': np.array(0.2)}, 'list of numbers'),
+    ({'operator_min': 'x'}, 'operator_min'),
+    ({'operator_min': 9000.0}, 'operator_min'),
+])
+def test_the_outside_reviews_bad_dicts_are_refused_naming_the_field(change, message):
+    d = dict(_model(natural_frequency_hz=5.0, damping_ratio=0.5).to_dict(), **change)
+    with pytest.raises(ModelError, match=message):
+        model_from_dict(d)
+
+
+def test_an_operator_state_of_the_wrong_length_is_refused():
+    with pytest.raises(ValueError, match='2 plays'):
+        _model().inverse(2e-3, 0.0, (0.0,))
+
+
+def test_a_fit_on_data_that_never_rest_at_zero_volts_covers_zero():
+    """The operator starts at rest at 0 V: the model's input range takes 0 in."""
+    T = 0.01
+    _, u = random_excitation(60.0, T, 1000.0, 5000.0, 1.0, seed=2, u_start=1000.0)
+    model = HysteresisModel.fit([(u, _pi_plant(u, T))], T, order=3, output_unit='m')
+    assert model.u_min == 0.0 and model.u_max == pytest.approx(float(u.max()))
 
 
 def test_a_static_dict_carrying_hysteresis_keys_is_refused():

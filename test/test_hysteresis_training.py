@@ -22,7 +22,7 @@ from hasel_ssm_ros.io import params
 from hasel_ssm_ros.model.excitation import random_excitation
 from hasel_ssm_ros.model.hysteresis import HysteresisModel
 from hasel_ssm_ros.model.metrics import nmte
-from hasel_ssm_ros.model.slow_manifold import SlowManifold
+from hasel_ssm_ros.model.slow_manifold import ModelError, SlowManifold
 import numpy as np
 import pytest
 
@@ -165,3 +165,20 @@ def test_the_dynamic_fits_do_not_bend_the_static_map_on_the_settled_holds(forced
     assert e_lag <= e_sm, (e_lag, e_sm)
     # the hysteresis model, run through the holds from rest, stays within 0.6 mm of each
     assert e_dyn < 0.6e-3 and e_dyn < 0.5 * e_sm, (e_dyn, e_sm)
+
+
+def test_auto_goes_on_without_a_type_that_cannot_be_fitted(forced, monkeypatch):
+    bag, _, _ = forced
+    real = HysteresisModel.fit
+
+    def fail_dynamic(*args, **kwargs):
+        if kwargs.get('dynamic'):
+            raise ModelError('no dynamics in this recording')
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(HysteresisModel, 'fit', staticmethod(fail_dynamic))
+    res = training.train(bag, model_type='auto', **SINGLE)
+    assert 'hysteresis_dynamic' not in res.nmte_by_model
+    assert 'hysteresis_dynamic not fitted: no dynamics in this recording' in res.note
+    with pytest.raises(ModelError, match='model_type hysteresis_dynamic: no dynamics'):
+        training.train(bag, model_type='hysteresis_dynamic', **SINGLE)

@@ -228,3 +228,11 @@ def test_bench_smoke_tiny():
     for value, ok in summary['targets'].values():
         assert isinstance(ok, bool)
     assert (1.0, 'rate_aware', 'ff+fb') in traces
+
+
+def test_a_plant_without_a_lag_fits_without_error():
+    """The outside review: a static plant gave tau ~ 1e-9 s and reversed search bounds."""
+    _, u = random_excitation(20.0, T_S, -8000.0, 8000.0, 1.0, seed=1, u_start=0.0)
+    theta = np.polynomial.polynomial.polyval(u, G_COEF)
+    model = RateAwareModel.fit([(u, theta)], T_S, order=3, monotone=True, output_unit='rad')
+    assert model.tau(0.0) < T_S

@@ -209,6 +209,7 @@ def closed_loop(params: HaselParams, mode: str, model, gains, s_d, seed: int) ->
         res = safety.apply(SideCommand(v_ff + v_fb, 0.0, 1, 0), y)
         tripped = tripped or res.fault is not None
         v_prev = res.command.V_right_V
+        ff.observe_applied(v_prev)          # a hysteresis model follows the applied voltage
         out['s_d'][k], out['s'][k], out['V_ff'][k], out['V_fb'][k], out['V'][k] = (
             target, y, v_ff, v_fb, v_prev)
         y = plant.step(v_prev)

@@ -163,6 +163,8 @@ PROTOCOL_SHARES = (0.3, 0.25)
 rest (the trainer's held-out end falls in it)."""
 REST_S = 0.5
 """Rest at 0 V at the start (the hysteresis models start from rest)."""
+MIN_PROTOCOL_S = 2.0
+"""Shortest protocol in s (the recipe asks for minutes)."""
 
 
 def recording_protocol(duration_s: float, dt_s: float, u_min: float, u_max: float,
@@ -182,8 +184,8 @@ def recording_protocol(duration_s: float, dt_s: float, u_min: float, u_max: floa
     Parameters
     ----------
     duration_s, dt_s : float
-        Length and sample period (s); at least 1 s (the recipe, doc/recording.md, asks
-        for several minutes).
+        Length and sample period (s): at least ``MIN_PROTOCOL_S`` (the recipe,
+        doc/recording.md, asks for several minutes) and at most 10 ms.
     u_min, u_max : float
         The range (V): ``[0, V_max]`` for a single muscle, ``[-V_max, V_max]`` for the joint.
     knot_spacing_s : float
@@ -197,9 +199,14 @@ def recording_protocol(duration_s: float, dt_s: float, u_min: float, u_max: floa
         Sample times and the signal, within ``[u_min, u_max]``.
 
     """
-    if not (duration_s >= 1.0 and dt_s > 0 and knot_spacing_s > 0):
-        raise ValueError('recording_protocol needs duration_s >= 1 and positive dt_s and '
-                         f'knot_spacing_s, got {duration_s}, {dt_s}, {knot_spacing_s}')
+    values = (duration_s, dt_s, u_min, u_max, knot_spacing_s)
+    if not all(isinstance(v, (int, float)) and math.isfinite(v) for v in values):
+        raise ValueError(f'recording_protocol needs finite numbers, got duration_s, dt_s, '
+                         f'u_min, u_max, knot_spacing_s = {values}')
+    if not (duration_s >= MIN_PROTOCOL_S and 0 < dt_s <= 0.01 and knot_spacing_s > 0):
+        raise ValueError(f'recording_protocol needs duration_s >= {MIN_PROTOCOL_S:g}, dt_s in '
+                         '(0, 0.01] and a positive knot_spacing_s, got '
+                         f'{duration_s}, {dt_s}, {knot_spacing_s}')
     if not (u_max > 0.0 and u_min <= 0.0):
         raise ValueError(f'recording_protocol needs u_min <= 0 < u_max, got [{u_min}, {u_max}]')
     sides = [u_max] + ([u_min] if u_min < 0.0 else [])
@@ -227,7 +234,9 @@ def recording_protocol(duration_s: float, dt_s: float, u_min: float, u_max: floa
     n_total = int(round(duration_s / dt_s)) + 1
     n_random = n_total - head.size
     if n_random < 2:
-        raise ValueError(f'duration_s={duration_s} leaves no time for the random forcing')
+        raise ValueError(f'duration_s={duration_s:g} s is too short for the protocol at dt_s='
+                         f'{dt_s:g} s (its holds and cycles take {head.size * dt_s:.3g} s of '
+                         'it): record longer')
     start = float(np.clip(head[-1], u_min, u_max))
     _, tail = random_excitation((n_random - 1) * dt_s, dt_s, u_min, u_max, knot_spacing_s,
                                 seed, u_start=start)

@@ -85,6 +85,8 @@ DEFAULT_PLAY_FRACTIONS = tuple(0.01 * 2.0 ** (5.0 * k / 7.0) for k in range(8))
 FIT_ITERATIONS = 8
 """Alternations of :meth:`HysteresisModel.fit`."""
 MAX_NATURAL_FREQUENCY_HZ = 1.0e4
+MIN_NATURAL_FREQUENCY_HZ = 0.01
+"""Lowest natural frequency of ``H`` in Hz (0 is no dynamics)."""
 MAX_DAMPING_RATIO = 100.0
 MIN_DAMPING_RATIO = 0.01
 MAX_DELAY_S = 1.0
@@ -209,8 +211,12 @@ class TurningPoints:
     __slots__ = ('_points', '_resolution')
 
     def __init__(self, start: float = 0.0, resolution: float = 1e-3):
-        self._points = [float(start)]
-        self._resolution = float(resolution)
+        start, resolution = float(start), float(resolution)
+        if not (math.isfinite(start) and math.isfinite(resolution) and resolution >= 0.0):
+            raise ValueError(f'TurningPoints needs a finite start and a finite resolution >= 0, '
+                             f'got {start!r}, {resolution!r}')
+        self._points = [start]
+        self._resolution = resolution
 
     @property
     def points(self) -> tuple:
@@ -239,10 +245,17 @@ class TurningPoints:
         elif u != pts[-1]:
             pts.append(u)
         # wiping-out: the present input beyond the extremum two back erases it and the
-        # reversal after it (never the anchor)
-        while len(pts) >= 4 and ((pts[-1] >= pts[-3]) if pts[-1] >= pts[-2]
-                                 else (pts[-1] <= pts[-3])):
-            del pts[-3:-1]
+        # reversal after it (never the anchor); and, the rest being symmetric, a first
+        # excursion is erased by one at least as far on the other side of the anchor
+        while True:
+            if len(pts) >= 4 and ((pts[-1] >= pts[-3]) if pts[-1] >= pts[-2]
+                                  else (pts[-1] <= pts[-3])):
+                del pts[-3:-1]
+            elif len(pts) == 3 and (pts[1] - pts[0]) * (pts[2] - pts[0]) <= 0.0 \
+                    and abs(pts[2] - pts[0]) >= abs(pts[1] - pts[0]):
+                del pts[1]
+            else:
+                break
         if len(pts) > TURNING_POINTS_MAX:
             del pts[-3:-1]
 
@@ -304,7 +317,8 @@ def apply_dynamics(x, T_s_s: float, natural_frequency_hz: float, damping_ratio: 
 
 # ---------------------------------------------------------------------- the model
 def _number_list(key: str, value, most: int) -> list:
-    if isinstance(value, (str, bytes)) or not isinstance(value, (list, tuple, np.ndarray)):
+    if isinstance(value, (str, bytes)) or not isinstance(value, (list, tuple, np.ndarray)) \
+            or (isinstance(value, np.ndarray) and value.ndim != 1):
         raise ModelError(f'{key} must be a list of numbers, got {_describe(value)}')
     if len(value) > most:
         raise ModelError(f'{key} holds {len(value)} values; at most {most} are accepted')
@@ -384,9 +398,10 @@ class HysteresisModel:
         fn = _finite_number('natural_frequency_hz', self.natural_frequency_hz)
         zeta = _finite_number('damping_ratio', self.damping_ratio)
         delay = _finite_number('delay_s', self.delay_s)
-        if not 0.0 <= fn <= MAX_NATURAL_FREQUENCY_HZ:
-            raise ModelError(f'natural_frequency_hz must be in [0, '
-                             f'{MAX_NATURAL_FREQUENCY_HZ:g}] (0: no dynamics), got {fn:g}')
+        if not (fn == 0.0 or MIN_NATURAL_FREQUENCY_HZ <= fn <= MAX_NATURAL_FREQUENCY_HZ):
+            raise ModelError(f'natural_frequency_hz must be 0 (no dynamics) or in '
+                             f'[{MIN_NATURAL_FREQUENCY_HZ:g}, {MAX_NATURAL_FREQUENCY_HZ:g}] Hz, '
+                             f'got {fn:g}')
         if not MIN_DAMPING_RATIO <= zeta <= MAX_DAMPING_RATIO:
             raise ModelError(f'damping_ratio must be in [{MIN_DAMPING_RATIO:g}, '
                              f'{MAX_DAMPING_RATIO:g}], got {zeta:g}')
@@ -509,6 +524,9 @@ class HysteresisModel:
         gamma = self.slow_manifold._inverse_scalar(x)
         if state is None:
             state = self.initial_state()
+        elif len(state) != len(self.play_half_widths):
+            raise ValueError(f'the operator state has {len(state)} values; the model has '
+                             f'{len(self.play_half_widths)} plays')
         u = operator_inverse(gamma, state, self.play_half_widths, self.play_weights)
         lo, hi = self.u_min, self.u_max
         return lo if not u > lo else (hi if u > hi else u)
@@ -594,14 +612,26 @@ class HysteresisModel:
         if u_range is None:
             lo, hi = float(u_all.min()), float(u_all.max())
         else:
-            lo, hi = (float(v) for v in u_range)
-        if not hi > lo:
-            raise ModelError(f'the input range of the data is empty ([{lo}, {hi}] V): excite '
-                             'the plant over a range of inputs')
+            try:
+                lo, hi = (float(v) for v in u_range)
+            except (TypeError, ValueError):
+                raise ModelError(f'u_range must be two numbers, got {_describe(u_range)}') \
+                    from None
+        if not (math.isfinite(lo) and math.isfinite(hi) and hi > lo):
+            raise ModelError(f'the input range must be finite and not empty, got [{lo}, {hi}] '
+                             'V: excite the plant over a range of inputs')
+        # data beyond the declared range (the trainer allows 1 % of it) are held at its ends,
+        # as the SM's inverse is; the operator starts at rest at 0 V, so the input range
+        # takes in 0 (its output stays within the hull of 0 and the input)
+        u_all = np.clip(u_all, lo, hi)
+        pieces = [(np.clip(u_p, lo, hi), s_p) for u_p, s_p in pieces]
+        lo, hi = min(lo, 0.0), max(hi, 0.0)
         if play_half_widths is None:
             radii = [f * (hi - lo) for f in DEFAULT_PLAY_FRACTIONS]
         else:
             radii = _number_list('play_half_widths', play_half_widths, MAX_PLAYS)
+            if any(not r > 0.0 for r in radii):
+                raise ModelError(f'play_half_widths must all be > 0 V, got {radii}')
         m = len(radii)
         P = np.vstack([play_outputs(u_p, radii) for u_p, _ in pieces])   # (n, m)
         D = P - u_all[:, None]                                          # dGamma / dw_i
@@ -666,7 +696,7 @@ class HysteresisModel:
         weights_kept = [float(w[i]) for i in keep]
         gamma = u_all + D[:, keep] @ np.asarray(weights_kept) if keep else u_all
         sm = fit_g(gamma)
-        u_lo, u_hi = min(lo, float(u_all.min())), max(hi, float(u_all.max()))
+        u_lo, u_hi = lo, hi
         info = {'history': history, 'order': order, 'candidate_half_widths_V': radii,
                 'train_rms': math.sqrt(float(np.mean(
                     (s_all - filt(np.asarray(sm.predict(gamma))[:, None])[:, 0]) ** 2)))}
@@ -739,6 +769,11 @@ class HysteresisModel:
             if mixed:
                 raise ModelError(f"model has {mixed} but model_type is '{MODEL_TYPE}' (no "
                                  f"dynamics); set model_type '{DYNAMIC_MODEL_TYPE}'")
+        op_lo = _finite_number('operator_min', d['operator_min'])
+        op_hi = _finite_number('operator_max', d['operator_max'])
+        if not op_hi > op_lo:
+            raise ModelError(f'operator_min {op_lo:g} must be below operator_max {op_hi:g} (the '
+                             'range of g on the operator output, V)')
         sm = SlowManifold.from_dict({'model_type': SM_MODEL_TYPE,
                                      'coefficients': d['coefficients'],
                                      'u_min': d['operator_min'], 'u_max': d['operator_max'],
@@ -798,10 +833,15 @@ def _fit_dynamics(x, s, T_s_s: float, pieces, starts, previous) -> list:
         return np.concatenate([apply_dynamics(x[a:a + n], T_s_s, params[0], params[1],
                                               d * T_s_s) for a, n in zip(starts, sizes)])
 
+    if f_hi <= 0.05:
+        raise ModelError(f'a sample period of {T_s_s:g} s is too long to fit load dynamics '
+                         '(Nyquist below 0.1 Hz)')
     if previous[0] > 0:
         guesses = [(previous[0], previous[1], int(round(previous[2] / T_s_s)))]
     else:
         guesses = [(min(5.0, 0.2 * f_hi), 0.7, d) for d in range(MAX_FIT_DELAY_SAMPLES + 1)]
+    guesses = [(min(max(f0, 0.06), 0.99 * f_hi), min(max(z0, 0.02), 9.9), d)
+               for f0, z0, d in guesses]
     best = None
     for f0, z0, d in guesses:
         res = least_squares(lambda p: simulate(p, d) - s, x0=[f0, z0],

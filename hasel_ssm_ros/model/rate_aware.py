@@ -341,9 +341,10 @@ class RateAwareModel:
         info = {'tau_history': history, 'tau_order': tau_order, 'T_s_s': float(T_s_s),
                 'smoothing_window_s': float(smoothing_window_s), 'sm_fit_info': sm.fit_info,
                 'lag_rms': float(np.sqrt(np.mean((sm.predict(u) - lag) ** 2)))}
-        if tau_order == 0 and coef[0] > 0.0:
+        if tau_order == 0 and T_s_s <= coef[0] <= MAX_TAU_S / 5.0:
             # a constant tau is a linear, unit-DC-gain filter H: refit g THROUGH it (output
-            # error, linear in g's coefficients) so the lag cannot bend the static map
+            # error, linear in g's coefficients) so the lag cannot bend the static map (a lag
+            # under one sample is no lag: the derivative fit's g stays)
             sm, tau = _fit_through_lag(pieces, T_s_s, float(coef[0]), sm, kwargs)
             coef = np.array([tau])
             info['output_error_tau_s'] = tau
@@ -444,7 +445,7 @@ def _fit_through_lag(pieces, T_s_s: float, tau0_s: float, sm: SlowManifold, kwar
         x = np.polynomial.polynomial.polyval(z, scaled)
         return float(np.mean((s - _lag_filter(x[:, None], T_s_s, tau, sizes)[:, 0]) ** 2))
 
-    lo = math.log(max(T_s_s / 10.0, tau0_s / 5.0))
+    lo = math.log(max(T_s_s / 10.0, tau0_s / 5.0))   # tau0 in [T_s, MAX_TAU_S / 5]: lo < hi
     hi = math.log(min(MAX_TAU_S, tau0_s * 5.0))
     res = minimize_scalar(cost, bounds=(lo, hi), method='bounded',
                           options={'xatol': 1e-3})

@@ -37,8 +37,8 @@ turns it into side voltages.
 from hasel_ssm_interfaces.msg import Excitation as ExcitationMsg
 from hasel_ssm_ros import interfaces as itf
 from hasel_ssm_ros.limits import RATE_HZ, V_MAX_V
-from hasel_ssm_ros.model.excitation import (excitation_for_rate, random_excitation,
-                                            recording_protocol)
+from hasel_ssm_ros.model.excitation import (excitation_for_rate, MIN_PROTOCOL_S,
+                                            random_excitation, recording_protocol)
 from hasel_ssm_ros.nodes.common import (control_publisher, declare, excitation, ParamGuard,
                                         RejectCounter, run, subscribe)
 from hasel_ssm_ros.nodes.realtime import declare_realtime
@@ -85,9 +85,10 @@ class Excitation(Node):
         if program not in PROGRAMS:
             raise ValueError(f'parameter program: {program!r} is refused: one of '
                              f'{list(PROGRAMS)}')
-        if program == 'protocol' and duration < 1.0:
+        if program == 'protocol' and duration < MIN_PROTOCOL_S:
             raise ValueError(f'parameter duration_s: {duration:g} s is too short for program '
-                             'protocol (at least 1 s; the recipe asks for minutes)')
+                             f'protocol (at least {MIN_PROTOCOL_S:g} s; the recipe asks for '
+                             'minutes)')
         ParamGuard(self)                  # every parameter is read-only; use_sim_time too
         dt = 1.0 / rate
         lo = 0.0 if self.muscles == itf.SINGLE else -amp
@@ -100,7 +101,11 @@ class Excitation(Node):
             else:
                 t, u = random_excitation(duration, dt, lo, amp, knots, seed=seed, u_start=0.0)
             if program == 'protocol':
-                t, u = recording_protocol(duration, dt, lo, amp, knots, seed)
+                try:
+                    t, u = recording_protocol(duration, dt, lo, amp, knots, seed)
+                except ValueError as exc:   # e.g. a rate below the protocol's 100 Hz
+                    raise ValueError(f'parameter program: protocol: {exc} (or set program: '
+                                     'random)') from None
             u = u.tolist()
         self.program = program
         self.u = u
