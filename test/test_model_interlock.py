@@ -131,9 +131,17 @@ def test_ff_mode_without_a_model_never_leaves_the_safe_state_and_says_why(rig):
     bench.model_type = ''
     _spin(ex, 0.7, bench.sample)                      # a feedforward node without a model
     _spin(ex, 0.2)
-    # the reason travels on /rosout: wait for it (a busy host delays it), sending nothing
-    _spin(ex, 5.0, until=lambda: any(
-        "the feedforward node has no model (model_type ''" in r.msg for r in bench.log))
+    # the reason travels on /rosout and /diagnostics (a status every second): wait for both
+    # (a busy host delays them; ci17 under two busy loops had the log line but no status
+    # yet), sending nothing
+
+    def told():
+        status = [s for d in bench.diag for s in d.status
+                  if s.name == '/safety_supervisor: safety' and 'has no model' in s.message]
+        return status and any("the feedforward node has no model (model_type ''" in r.msg
+                              for r in bench.log)
+
+    _spin(ex, 5.0, until=told)
     assert sup.sup.state == 'INACTIVE' and sup.interlock.engaged
     answers = [m for m in bench.cmds if _stamp_ns(m) > 0]
     assert len(answers) > 20 and all(is_safe_command(m) for m in bench.cmds)  # nothing but safe
@@ -161,6 +169,10 @@ def test_ff_mode_without_a_model_never_leaves_the_safe_state_and_says_why(rig):
     assert any(m.voltage_v[0] > 0.0 for m in running)
     with_model = {s for s, t in bench.sent if t == 'slow_manifold'}
     assert all(_stamp_ns(m) in with_model for m in bench.cmds if not is_safe_command(m))
+    # the release is said on /rosout and /diagnostics: wait for both, still sampling
+    _spin(ex, 5.0, bench.sample, until=lambda: any(
+        'the no-model interlock lets go' in r.msg for r in bench.log) and _last_status(bench)
+        is not None and _values(_last_status(bench))['interlock'] == 'released')
     assert any('the no-model interlock lets go' in r.msg for r in bench.log)
     last = _last_status(bench)        # the status of the release: no longer INTERLOCK
     assert _values(last)['state'] in ('WAITING', 'RUNNING')
