@@ -50,7 +50,7 @@ def test_the_graph_shape_subscribes_and_publishes_what_the_composed_graph_does(
     shape = {name: (set(subs), set(outs), 1 if timer else 0)
              for name, (timer, subs, _, outs) in rclpy_floor.SHAPES['graph'].items()}
     assert seen == shape
-    assert rclpy_floor.counts('graph') == {'publishes': 6, 'deliveries': 12, 'timers': 3}
+    assert rclpy_floor.counts('graph') == {'publishes': 6, 'deliveries': 13, 'timers': 3}
 
 
 def test_a_short_run_of_two_shapes_measures_each_joint_and_writes_its_files(

@@ -147,7 +147,9 @@ def test_record_and_train_on_one_host_control_on_the_other_with_nothing_lost(hos
             (tmp_path / 'rec1.log').read_text()
         loop = _start(control, 'hasel_ssm_ros.bringup', _graph(tmp_path / 'record.yaml', [
             {'executable': 'joint_sim', 'parameters': {'seed': 11}},
-            {'executable': 'excitation', 'parameters': {'seed': 11,
+            # the random forcing: this test records only the first RECORD_S seconds, which
+            # the default protocol spends on its holds
+            {'executable': 'excitation', 'parameters': {'seed': 11, 'program': 'random',
                                                         'duration_s': RECORD_S + 30.0}},
             {'executable': 'clutch_scheduler', 'parameters': {'mode': 'open_loop'}},
             {'executable': 'safety_supervisor', 'parameters': WATCHDOG}]),

@@ -27,7 +27,7 @@ to ``bench_ros_graph``'s figure is the package's own code.  Shapes (:data:`SHAPE
   (1 kHz timer), ``feedforward``, ``pi_feedback``, ``clutch_scheduler`` and
   ``safety_supervisor`` (its 1 kHz tick timer), each subscribing what the node subscribes in
   the composed graph and publishing on what makes the node publish, with the package's
-  message types at their real sizes: 6 publishes, 12 deliveries and 3 timer events per
+  message types at their real sizes: 6 publishes, 13 deliveries and 3 timer events per
   sample;
 * ``chain5``: a bare 5-hop chain, simulator -> 4 nodes -> simulator (the shape the issue's
   "about 10 %" was measured on);
@@ -65,7 +65,8 @@ SHAPES = {
     'graph': {
         'joint_sim': ('timer', ('muscle_command',), None, ('joint_states',)),
         'reference': ('timer', (), None, ('reference',)),
-        'feedforward': (None, ('joint_states', 'reference'), 'joint_states', ('feedforward',)),
+        'feedforward': (None, ('joint_states', 'reference', 'muscle_command'), 'joint_states',
+                        ('feedforward',)),
         'pi_feedback': (None, ('joint_states', 'feedforward', 'muscle_command'), 'feedforward',
                         ('feedback',)),
         'clutch_scheduler': (None, ('feedforward', 'feedback', 'muscle_command'), 'feedback',
