@@ -185,8 +185,11 @@ def test_ff_mode_without_a_model_never_leaves_the_safe_state_and_says_why(rig):
     t_clear = bench.sent[-1][0]
     print(f'\nmodel cleared -> interlock engaged {1e3 * (time.monotonic() - t0):.1f} ms after '
           'the first feedforward without a model was sent')
+    # the commands answering samples after the clear: wait until some came (ci23 under two
+    # busy loops had none within a fixed 0.4 s), then every one is safe
     _spin(ex, 0.3, bench.sample)
-    _spin(ex, 0.1)
+    _spin(ex, 5.0, bench.sample, until=lambda: sum(
+        _stamp_ns(m) > t_clear for m in bench.cmds) >= 20)
     after = [m for m in bench.cmds if _stamp_ns(m) > t_clear]
     assert after and all(is_safe_command(m) for m in after)
     assert sup.sup.state == 'INACTIVE'
