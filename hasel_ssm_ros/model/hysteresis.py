@@ -64,8 +64,9 @@ import math
 from typing import Optional, Sequence
 
 from hasel_ssm_ros.model.slow_manifold import (_describe, _finite_number, _monotone_fit,
-                                               _scale_of, _stack, MODEL_TYPE as SM_MODEL_TYPE,
-                                               ModelError, SlowManifold)
+                                               _scale_of, _stack, AroundSlowManifold,
+                                               MODEL_TYPE as SM_MODEL_TYPE, ModelError,
+                                               SlowManifold)
 import numpy as np
 from scipy.optimize import least_squares, nnls
 from scipy.signal import cont2discrete, lfilter, lfilter_zi
@@ -326,7 +327,7 @@ def _number_list(key: str, value, most: int) -> list:
 
 
 @dataclass(eq=False)
-class HysteresisModel:
+class HysteresisModel(AroundSlowManifold):
     """
     ``s = H[g(Gamma[u])]``: the slow manifold behind a Prandtl-Ishlinskii operator.
 
@@ -434,40 +435,6 @@ class HysteresisModel:
     def direct_weight(self) -> float:
         """Return ``w_0 = 1 - sum w_i``."""
         return self._w0
-
-    @property
-    def input_unit(self) -> str:
-        """Return the unit of ``u`` (V)."""
-        return self.slow_manifold.input_unit
-
-    @property
-    def output_unit(self) -> str:
-        """Return the unit of ``s`` (rad or m)."""
-        return self.slow_manifold.output_unit
-
-    @property
-    def coefficients(self) -> np.ndarray:
-        """Return the coefficients of ``g`` (in ``Gamma``)."""
-        return self.slow_manifold.coefficients
-
-    @property
-    def order(self) -> int:
-        """Return the polynomial order of ``g``."""
-        return self.slow_manifold.order
-
-    @property
-    def n_grid(self) -> int:
-        """Return the points of the SM's dense inverse table."""
-        return self.slow_manifold.n_grid
-
-    @property
-    def inverse_built(self) -> bool:
-        """Tell whether the SM's dense inverse table is built."""
-        return self.slow_manifold.inverse_built
-
-    def build_inverse(self, pause_s: float = 0.0) -> None:
-        """Build the SM's dense inverse table (see :meth:`SlowManifold.build_inverse`)."""
-        self.slow_manifold.build_inverse(pause_s)
 
     def predict(self, u):
         """Evaluate ``g`` at ``Gamma = u`` (the plays centred on the input), vectorised."""

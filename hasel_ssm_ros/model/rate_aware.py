@@ -50,8 +50,9 @@ import math
 from typing import Optional, Sequence
 
 from hasel_ssm_ros.model.slow_manifold import (_describe, _finite_number, _monotone_fit,
-                                               _scale_of, _stack, MODEL_TYPE as SM_MODEL_TYPE,
-                                               ModelError, SlowManifold)
+                                               _scale_of, _stack, AroundSlowManifold,
+                                               MODEL_TYPE as SM_MODEL_TYPE, ModelError,
+                                               SlowManifold)
 import numpy as np
 from scipy.optimize import lsq_linear, minimize_scalar
 from scipy.signal import lfilter, savgol_filter
@@ -98,7 +99,7 @@ def smoothed_derivative(s, T_s_s: float, window_s: float = SMOOTHING_WINDOW_S):
 
 
 @dataclass(eq=False)
-class RateAwareModel:
+class RateAwareModel(AroundSlowManifold):
     """
     The first-order lag model ``s + tau(s) ds/dt = g(u)`` around a :class:`SlowManifold`.
 
@@ -150,16 +151,6 @@ class RateAwareModel:
 
     # ------------------------------------------------------------------ the SM's interface
     @property
-    def input_unit(self) -> str:
-        """Return the unit of ``u`` (V)."""
-        return self.slow_manifold.input_unit
-
-    @property
-    def output_unit(self) -> str:
-        """Return the unit of ``s`` (rad or m)."""
-        return self.slow_manifold.output_unit
-
-    @property
     def u_min(self) -> float:
         """Return the lower end of the calibrated input range in ``input_unit``."""
         return self.slow_manifold.u_min
@@ -168,30 +159,6 @@ class RateAwareModel:
     def u_max(self) -> float:
         """Return the upper end of the calibrated input range in ``input_unit``."""
         return self.slow_manifold.u_max
-
-    @property
-    def coefficients(self) -> np.ndarray:
-        """Return the coefficients ``S_i`` of ``g`` (see :class:`SlowManifold`)."""
-        return self.slow_manifold.coefficients
-
-    @property
-    def order(self) -> int:
-        """Return the polynomial order of ``g``."""
-        return self.slow_manifold.order
-
-    @property
-    def n_grid(self) -> int:
-        """Return the points of the SM's dense inverse table."""
-        return self.slow_manifold.n_grid
-
-    @property
-    def inverse_built(self) -> bool:
-        """Tell whether the SM's dense inverse table is built."""
-        return self.slow_manifold.inverse_built
-
-    def build_inverse(self, pause_s: float = 0.0) -> None:
-        """Build the SM's dense inverse table (see :meth:`SlowManifold.build_inverse`)."""
-        self.slow_manifold.build_inverse(pause_s)
 
     def predict(self, u):
         """Evaluate the static map ``g(u)`` (the model's steady state), vectorised."""

@@ -668,6 +668,49 @@ class SlowManifold:
         return cls.from_dict(parse_model_json(text), build=build)
 
 
+class AroundSlowManifold:
+    """
+    What a model built around a :class:`SlowManifold` (its ``slow_manifold``) answers as the SM.
+
+    The units, ``g``'s coefficients and order, and its dense inverse table are the SM's; a
+    subclass adds its own input range, ``predict`` and ``inverse``.
+    """
+
+    @property
+    def input_unit(self) -> str:
+        """Return the unit of ``u`` (V)."""
+        return self.slow_manifold.input_unit
+
+    @property
+    def output_unit(self) -> str:
+        """Return the unit of ``s`` (rad or m)."""
+        return self.slow_manifold.output_unit
+
+    @property
+    def coefficients(self) -> np.ndarray:
+        """Return the coefficients ``S_i`` of ``g`` (see :class:`SlowManifold`)."""
+        return self.slow_manifold.coefficients
+
+    @property
+    def order(self) -> int:
+        """Return the polynomial order of ``g``."""
+        return self.slow_manifold.order
+
+    @property
+    def n_grid(self) -> int:
+        """Return the points of the SM's dense inverse table."""
+        return self.slow_manifold.n_grid
+
+    @property
+    def inverse_built(self) -> bool:
+        """Tell whether the SM's dense inverse table is built."""
+        return self.slow_manifold.inverse_built
+
+    def build_inverse(self, pause_s: float = 0.0) -> None:
+        """Build the SM's dense inverse table (see :meth:`SlowManifold.build_inverse`)."""
+        self.slow_manifold.build_inverse(pause_s)
+
+
 def parse_model_json(text: str):
     """
     Parse a model JSON under the bounds of :meth:`SlowManifold.from_json` (any model type).
