@@ -46,7 +46,7 @@ import yaml
 
 SUBNET = '10.213.{}.{}'
 DOMAIN = 63
-RECORD_S = 12.0
+RECORD_S = 20.0                 # 12 s of the random forcing gave models of 16-39 % held-out NMTE
 
 
 def _ip(*args, netns=None):
@@ -148,7 +148,9 @@ def test_record_and_train_on_one_host_control_on_the_other_with_nothing_lost(hos
         loop = _start(control, 'hasel_ssm_ros.bringup', _graph(tmp_path / 'record.yaml', [
             {'executable': 'joint_sim', 'parameters': {'seed': 11}},
             # the random forcing: this test records only the first RECORD_S seconds, which
-            # the default protocol spends on its holds
+            # the default protocol spends on its holds; in 12 s the random forcing covered
+            # [-7541, 1624] V in one run (the recording starts when discovery allows), and the
+            # model's V_ff carried only 1.8x the PI's V_fb (ci on 728c38d)
             {'executable': 'excitation', 'parameters': {'seed': 11, 'program': 'random',
                                                         'duration_s': RECORD_S + 30.0}},
             {'executable': 'clutch_scheduler', 'parameters': {'mode': 'open_loop'}},
