@@ -490,11 +490,15 @@ def _assert_safe_within(rig, name, t_ref_ns, bound_s, stamp_from_ns=None,
     return delay_s
 
 
-def _diag_names(rig, *texts):
+def _diag_names(rig, *texts, key=None):
     """
     Return True if the trip of the last fault checked names one of ``texts``.
 
-    Its cause is the message of the first ERROR diagnostics stamped after that fault.
+    Its cause is the message of the first ERROR diagnostics stamped after that fault.  With
+    ``key``, a later ERROR diagnostics (within 5 s) whose value ``key`` names one of ``texts``
+    counts too: the trip keeps its first cause, which on a loaded host can be a watchdog that
+    tripped just before the graph check saw the fault (ci30, under two busy loops: "controller
+    commands stale (50.3 ms > 50.0 ms)" 3.8 ms before the second publisher's first command).
     """
     t_fault = rig.events[-1][1]
 
@@ -503,10 +507,18 @@ def _diag_names(rig, *texts):
             return next((st.message for t, st in rig.probe.diag
                          if t >= t_fault and st.level == DiagnosticStatus.ERROR), None)
 
+    def named_by_key():
+        with rig.probe.lock:
+            return any(t >= t_fault and st.level == DiagnosticStatus.ERROR and any(
+                kv.key == key and any(text in kv.value for text in texts) for kv in st.values)
+                for t, st in rig.probe.diag) or None
+
     cause = _poll(first_cause, 5.0, 0.05)
     if cause is None:
         raise AssertionError('no ERROR diagnostics after the fault')
-    return any(text in cause for text in texts)
+    if any(text in cause for text in texts):
+        return True
+    return key is not None and _poll(named_by_key, 5.0, 0.05) is not None
 
 
 def _fault_while_running(rig, name, inject, attempts=3):
@@ -850,7 +862,7 @@ def test_a_second_publisher_on_muscle_command_drives_the_safe_state(rig):
     assert fault is not None, 'the plant did not report the second publisher'
     print(f'second publisher: plant_fault {(fault - t0) * 1e-6:.1f} ms after the first '
           f'command of the rogue ({n} sent)')
-    assert _diag_names(rig, 'SECOND_PUBLISHER', 'second publisher')
+    assert _diag_names(rig, 'SECOND_PUBLISHER', 'second publisher', key='second_publisher')
 
 
 def test_a_command_no_supervisor_sends_is_refused_by_the_plant(rig):

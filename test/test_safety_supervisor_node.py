@@ -293,3 +293,49 @@ def test_a_second_publisher_on_muscle_command_trips_it_and_is_named(ros):
     assert sup.sup.state == 'TRIPPED', 'a second publisher went unnoticed'
     assert 'second publisher on muscle_command' in sup.sup.trip_reason
     assert '/rogue' in sup.sup.trip_reason
+
+
+def test_a_second_publisher_after_another_trip_is_named_on_the_diagnostics(ros):
+    # ci30 (two busy loops): a watchdog tripped 4 ms before the rogue's first command, the
+    # trip kept that first cause and nothing said the rogue was there.  First out stays the
+    # message; the second_publisher value names the rogue as soon as the graph check sees it
+    ex, sup, bench = ros(joint_state_timeout_s=0.5, command_timeout_s=0.5)
+    _spin(ex, 0.3, bench.sample)
+    assert sup.sup.state == 'RUNNING', sup.sup.trip_reason
+    t_end = time.monotonic() + 5.0
+    while sup.sup.state == 'RUNNING' and time.monotonic() < t_end:
+        ex.spin_once(timeout_sec=0.01)          # silence: the watchdog trips first
+    assert sup.sup.state == 'TRIPPED' and 'stale' in sup.sup.trip_reason, sup.sup.trip_reason
+    first = sup.sup.trip_reason
+    rogue = Node('rogue', context=ros.context)
+    rogue.create_publisher(MuscleCommand, itf.TOPIC_MUSCLE_COMMAND, CONTROL_QOS)
+    ex.add_node(rogue)
+    ros.made.append((ex, rogue))
+
+    def named():
+        return [s for d in bench.diag for s in d.status if s.level == DiagnosticStatus.ERROR
+                and any(kv.key == 'second_publisher' and '/rogue' in kv.value
+                        for kv in s.values)]
+
+    t_end = time.monotonic() + 10.0
+    while not named() and time.monotonic() < t_end:
+        ex.spin_once(timeout_sec=0.01)
+    assert named(), 'the diagnostics never named the second publisher'
+    assert all(s.message == first for s in named())     # the first cause stays the message
+    assert sup.sup.trip_reason == first
+    ok, why = sup.reset()
+    assert not ok and 'second publisher on muscle_command' in why
+    ex.remove_node(rogue)
+    rogue.destroy_node()
+    ros.made.remove((ex, rogue))
+
+    def cleared():
+        last = [s for d in bench.diag for s in d.status
+                if any(kv.key == 'second_publisher' for kv in s.values)]
+        return last and {kv.key: kv.value for kv in last[-1].values}[
+            'second_publisher'] == 'none'
+
+    t_end = time.monotonic() + 10.0
+    while not cleared() and time.monotonic() < t_end:
+        ex.spin_once(timeout_sec=0.01)
+    assert cleared(), 'the diagnostics still name a second publisher that left'

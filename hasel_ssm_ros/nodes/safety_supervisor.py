@@ -40,7 +40,10 @@ the last command published:
   safe state goes out at once (in the callback that saw the fault, or on the next tick for
   a timeout) and is repeated every
   10 ms, the cause is logged and reported on ``/diagnostics``
-  (``diagnostic_msgs/DiagnosticArray``, level ERROR, message = the cause), and it latches;
+  (``diagnostic_msgs/DiagnosticArray``, level ERROR, message = the cause), and it latches
+  with its first cause (first out: a watchdog that tripped first stays the message); the
+  diagnostics' ``second_publisher`` value names a second publisher the graph check sees
+  (``none`` else), published as soon as one comes or goes, tripped or not;
 * the watchdog tick (every ``tick_period_s``) runs on the steady clock, so it goes on when
   ``/clock`` stops; ``use_sim_time`` is fixed at start-up;
 * the clutch sequence, whatever the scheduler asks (rule (g) of the safety stage, on the
@@ -237,6 +240,7 @@ class SafetySupervisor(ManagedNode):
         # so that muscle_command stamps never go back (a bag of it trains the SM)
         self._stamp = Time()
         self._reported = None
+        self._second_reason = None      # the graph check's last finding (diagnostics)
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.reject = RejectCounter(self)
         self.pub = control_publisher(self, MuscleCommand, itf.TOPIC_MUSCLE_COMMAND)
@@ -463,9 +467,14 @@ class SafetySupervisor(ManagedNode):
 
     def _check_graph(self):
         reason = self._second_publisher()
+        changed, self._second_reason = reason != self._second_reason, reason
         if reason is not None:
-            self.sup.trip(reason, self._now())
+            self.sup.trip(reason, self._now())     # the first reason of a trip is kept
             self._on_tick()
+        if changed:
+            # a trip's first reason stays its message (first out: a watchdog may have tripped
+            # first); the diagnostics name a second publisher that came or went at once
+            self._publish_diagnostics()
 
     def _on_tick(self):
         out = self.sup.tick(self._now(), self._steady_s())
@@ -492,6 +501,7 @@ class SafetySupervisor(ManagedNode):
         self.diag.publish(level, message, (
             ('state', state), ('interlock', self.interlock.reason or (
                 'released' if self.interlock.mode in FF_MODES else 'off')),
+            ('second_publisher', self._second_reason or 'none'),
             *self.sup.ignored.items(), *self.sup.enforced.items(),
             ('rejected', self.reject.total)))
 
