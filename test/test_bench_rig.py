@@ -17,6 +17,7 @@
 import json
 
 from hasel_ssm_ros.bench import rig
+from hasel_ssm_ros.io.plant_files import load_muscle_condition
 from hasel_ssm_ros.io.text import read_table
 import numpy as np
 
@@ -57,3 +58,57 @@ def test_the_offline_bench_trains_through_the_cli_and_ff_plus_fb_tracks_best(tmp
     sweep = {e['scale']: e for e in summary['gain_sweep']}
     assert sweep[0.1]['ff+fb'] < sweep[0.1]['fb'] < rms['ff'], sweep
     assert sweep[0.01]['ff+fb'] < sweep[0.01]['fb'], sweep
+
+
+def test_the_verdict_compares_ff_plus_fb_with_the_better_of_ff_and_fb():
+    verdicts = rig.forced_verdicts({'fb': 0.10, 'slow_manifold': {'ff': 0.50, 'ff+fb': 0.12},
+                                    'hysteresis': {'ff': 0.08, 'ff+fb': 0.06}})
+    assert not verdicts['slow_manifold']['holds']        # fb alone (0.10) is better
+    assert verdicts['slow_manifold']['min_ff_fb_mm'] == 0.10
+    assert abs(verdicts['slow_manifold']['margin'] - (1.0 - 0.12 / 0.10)) < 1e-12
+    assert verdicts['hysteresis']['holds'] and verdicts['hysteresis']['min_ff_fb_mm'] == 0.08
+    assert 'fb' not in verdicts
+
+
+def test_the_check_plants_are_the_forced_muscle_with_its_stroke_gain_drifted():
+    params, forced_rig = load_muscle_condition(rig.FORCED_PARAMS_FILE)
+    plants = rig.check_plants(params, forced_rig)
+    assert plants[0] == (params, forced_rig)
+    assert [p[1].drift_gain for p in plants[1:]] == [forced_rig.drift_gain * g
+                                                     for g in rig.CHECK_DRIFT_GAINS]
+    assert all(p[0] == params and p[1].retention_weights == forced_rig.retention_weights
+               for p in plants)
+    # the drifted plant's stroke is the nominal one's times the gain, at the same voltage
+    strokes = []
+    for p, r in plants:
+        plant = rig.make_plant(p, 5, r)
+        for _ in range(2000):
+            plant.step(4000.0)
+        strokes.append(plant.stroke_m)
+    assert strokes[0] > 2e-3
+    for s, g in zip(strokes[1:], rig.CHECK_DRIFT_GAINS):
+        assert abs(s - g * strokes[0]) < 1e-9 + 1e-6 * strokes[0], (s, g, strokes[0])
+
+
+def test_the_forced_condition_trains_each_type_through_the_cli_and_tunes_robustly(tmp_path):
+    # issue 25 items 6-7: the muscle as the real recordings show it (resonance, film
+    # hysteresis, creep); the trainer fits each type from the recording protocol's text file
+    summary, rows, _ = rig.run_forced(str(tmp_path), quick=True, domain_id=DOMAIN, graph=False,
+                                      model_types=('slow_manifold', 'hysteresis_dynamic'),
+                                      record_s=90.0, run_s=8.0, cal_s=8.0)
+    trained = summary['trained']
+    for name, t in trained.items():
+        assert f'model_type={name}' in t['train_line'], t['train_line']
+    # the memory the static map cannot have: the hysteresis model predicts far better
+    assert trained['hysteresis_dynamic']['nmte_holdout'] < \
+        0.5 * trained['slow_manifold']['nmte_holdout'], trained
+    assert not any(r['offline']['tripped'] for r in rows)
+    assert all(t['robust'] for t in summary['tuning'].values()), summary['tuning']
+    means = summary['means_mm']
+    # its inverse follows the film's memory: the feedforward alone errs far less
+    assert means['hysteresis_dynamic']['ff'] < 0.5 * means['slow_manifold']['ff'], means
+    for name in ('slow_manifold', 'hysteresis_dynamic'):
+        assert means[name]['ff+fb'] < means[name]['ff'], means   # the feedback helps each
+        v = summary['verdicts'][name]
+        assert v['min_ff_fb_mm'] == min(means[name]['ff'], means['fb'])
+    assert summary['best_ff+fb'] in trained

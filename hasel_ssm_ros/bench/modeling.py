@@ -68,13 +68,13 @@ import time
 
 from hasel_ssm_ros.bench import common, real_muscle
 from hasel_ssm_ros.io.files import package_file, read_yaml
+from hasel_ssm_ros.io.plant_files import load_muscle_condition
 from hasel_ssm_ros.model.assm import AdiabaticSSM, DecayTrajectory
 from hasel_ssm_ros.model.excitation import excitation_for_rate
 from hasel_ssm_ros.model.metrics import (nmte, rate_ratio, slow_decay_rate_per_s,
                                          slowness_rho_linear)
 from hasel_ssm_ros.model.slow_manifold import SlowManifold
 from hasel_ssm_ros.plant.hasel import HaselActuator, HaselParams
-from hasel_ssm_ros.plant.muscle import muscle_condition_from_dict
 from hasel_ssm_ros.plant.sdof import SdofOscillator
 import numpy as np
 
@@ -293,20 +293,6 @@ def load_hasel_params(path: str) -> HaselParams:
         raise ValueError(f'{path}: expected a mapping of HaselParams fields')
     try:
         return HaselParams.from_dict(data)
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f'{path}: {exc}') from None
-
-
-def load_muscle_condition(path: str):
-    """
-    Read a single muscle's condition (``HaselParams`` fields and a ``rig:`` mapping) from YAML.
-
-    Returns ``(HaselParams, MuscleRig)``; raises ``ValueError`` naming the file and the bad key
-    or value (:func:`~hasel_ssm_ros.plant.muscle.muscle_condition_from_dict`).
-    """
-    data = read_yaml(path, 'muscle condition file')
-    try:
-        return muscle_condition_from_dict(data)
     except (TypeError, ValueError) as exc:
         raise ValueError(f'{path}: {exc}') from None
 

@@ -41,22 +41,21 @@ node obeys ``muscle_command`` name ``[<j>]``, effort ``[V]`` (its interlock: ``V
 """
 
 from dataclasses import replace
-from typing import Tuple
 
 from builtin_interfaces.msg import Time as TimeMsg
 from hasel_ssm_interfaces.msg import PlantFault
 from hasel_ssm_ros import interfaces as itf
 from hasel_ssm_ros.control.safety import SAFE_COMMAND
 from hasel_ssm_ros.io.files import read_yaml
+from hasel_ssm_ros.io.plant_files import load_muscle_condition
 from hasel_ssm_ros.limits import RATE_HZ
 from hasel_ssm_ros.nodes.common import (control_publisher, declare, guarded_timer,
                                         joint_state, ParamGuard, publishers_of, RejectCounter,
                                         run, subscribe_muscles)
 from hasel_ssm_ros.nodes.realtime import declare_realtime
 from hasel_ssm_ros.nodes.shared_limits import declare_layout, declare_shared_limits
-from hasel_ssm_ros.plant.hasel import HaselParams
 from hasel_ssm_ros.plant.joint import AntagonisticJoint, command_interlock, JointParams
-from hasel_ssm_ros.plant.muscle import muscle_condition_from_dict, MuscleRig, SingleMuscle
+from hasel_ssm_ros.plant.muscle import SingleMuscle
 from rclpy.clock import Clock as RosClock
 from rclpy.clock import ClockType
 from rclpy.node import Node
@@ -80,36 +79,6 @@ def load_joint_params(path: str, variant: int) -> JointParams:
     if path:
         params = JointParams.from_dict(read_yaml(path, 'joint_params_file') or {})
     return params.variant(int(variant))
-
-
-def load_muscle_condition(path: str) -> Tuple[HaselParams, MuscleRig]:
-    """
-    Return a single muscle's actuator and rig: the package defaults, or a YAML file of them.
-
-    Parameters
-    ----------
-    path : str
-        YAML mapping of :class:`HaselParams` fields (SI units in every key, see
-        ``config/hasel_actuator.yaml``) and, optionally, a ``rig:`` mapping of
-        :class:`~hasel_ssm_ros.plant.muscle.MuscleRig` fields (the forced condition,
-        ``config/peano_hasel_14_forced.yaml``); '' for the defaults.
-
-    Raises
-    ------
-    ValueError
-        An unknown key or a bad value (one line, naming ``hasel_params_file``).
-
-    """
-    if not path:
-        return HaselParams(), MuscleRig()
-    data = read_yaml(path, 'hasel_params_file') or {}
-    if not isinstance(data, dict):
-        raise ValueError(f'parameter hasel_params_file: {path} is not a mapping of HaselParams '
-                         'fields')
-    try:
-        return muscle_condition_from_dict(data)
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f'parameter hasel_params_file: {path}: {exc}') from None
 
 
 def _make_plant(muscles: str, T_s_s: float, seed: int, variant: int = 0,
@@ -142,7 +111,7 @@ def _make_plant(muscles: str, T_s_s: float, seed: int, variant: int = 0,
     if muscles != itf.SINGLE:
         params = replace(load_joint_params(joint_params_file, variant), T_s_s=T_s_s)
         return AntagonisticJoint(params, seed=seed), params.V_max_V
-    hasel, rig = load_muscle_condition(hasel_params_file)
+    hasel, rig = load_muscle_condition(hasel_params_file, 'parameter hasel_params_file:')
     return SingleMuscle(hasel, T_s_s=T_s_s, seed=seed, rig=rig), hasel.V_max_V
 
 
