@@ -74,6 +74,7 @@ HOLD_S = 0.3              # how long the safe state is watched after it was reac
 WALL_MARGIN_S = 0.1       # wall-clock slack for a loaded 2-core machine (7 processes here)
 FLOOD_S = 0.15            # a flood saturates the machine: its own, wider reaction bound
 ROGUE_GAIN = 0.77         # the ramp gain a rogue commander marks its commands with
+DISCOVERY_S = 1.0         # a new publisher's samples reach a reader once it has matched it
 
 
 def _stamp(ns):
@@ -490,7 +491,7 @@ def _assert_safe_within(rig, name, t_ref_ns, bound_s, stamp_from_ns=None,
     return delay_s
 
 
-def _diag_names(rig, *texts, key=None):
+def _diag_names(rig, *texts, key=None, key_since_ns=None):
     """
     Return True if the trip of the last fault checked names one of ``texts``.
 
@@ -499,8 +500,11 @@ def _diag_names(rig, *texts, key=None):
     counts too: the trip keeps its first cause, which on a loaded host can be a watchdog that
     tripped just before the graph check saw the fault (ci30, under two busy loops: "controller
     commands stale (50.3 ms > 50.0 ms)" 3.8 ms before the second publisher's first command).
+    The value counts from ``key_since_ns`` on (default the fault's time): a publisher is in the
+    graph, and the supervisor names it, from before its first message.
     """
     t_fault = rig.events[-1][1]
+    since = t_fault if key_since_ns is None else key_since_ns
 
     def first_cause():
         with rig.probe.lock:
@@ -509,7 +513,7 @@ def _diag_names(rig, *texts, key=None):
 
     def named_by_key():
         with rig.probe.lock:
-            return any(t >= t_fault and st.level == DiagnosticStatus.ERROR and any(
+            return any(t >= since and st.level == DiagnosticStatus.ERROR and any(
                 kv.key == key and any(text in kv.value for text in texts) for kv in st.values)
                 for t, st in rig.probe.diag) or None
 
@@ -800,6 +804,11 @@ rclpy.init()
 node = rclpy.create_node('rogue_commander')
 pub = node.create_publisher(MuscleCommand, itf.TOPIC_MUSCLE_COMMAND, CONTROL_QOS)
 v_r, v_l, c_r, c_l, seconds, gain = (float(a) for a in sys.argv[1:7])
+until = sys.argv[7] if len(sys.argv) > 7 else ''    # stop once a plant_fault names it
+seen = []
+if until:
+    node.create_subscription(PlantFault, itf.TOPIC_PLANT_FAULT,
+                             lambda m: seen.append(until in ','.join(m.faults)), CONTROL_QOS)
 t_end = time.monotonic() + 20.0
 while pub.get_subscription_count() < 4 and time.monotonic() < t_end:   # sim, pi, sched, probe
     time.sleep(0.01)
@@ -808,23 +817,27 @@ sys.stdin.readline()                                  # go: the graph runs again
 names = list(itf.side_names(itf.DEFAULT_JOINT_NAME))
 t0 = time.time_ns()
 n = 0
-while time.time_ns() - t0 < seconds * 1e9:
+while time.time_ns() - t0 < seconds * 1e9 and not any(seen):
     sec, nsec = itf.ns_to_stamp(time.time_ns())
     pub.publish(muscle_command(Time(sec=sec, nanosec=nsec), names, (v_r, v_l, c_r, c_l),
                                (gain, 0.0)))
     n += 1
     time.sleep(0.001)
+    if until:
+        rclpy.spin_once(node, timeout_sec=0.0)
 print(t0, n)
 node.destroy_node()
 rclpy.shutdown()
 """
 
 
-def _rogue(rig, v_r, v_l, c_r, c_l, seconds=0.5):
+def _rogue(rig, v_r, v_l, c_r, c_l, seconds=0.5, until=''):
     # not brought back to running once the rogue is in the graph: its publisher trips the
     # supervisor, which refuses every reset while it is there (issue 24, finding 4); the
-    # caller has the graph running before the rogue starts
-    out = _run_injector(rig, ROGUE, [v_r, v_l, c_r, c_l, seconds, ROGUE_GAIN], running=False)
+    # caller has the graph running before the rogue starts.  With ``until`` the rogue stops
+    # early once a plant_fault names it
+    args = [v_r, v_l, c_r, c_l, seconds, ROGUE_GAIN] + ([until] if until else [])
+    out = _run_injector(rig, ROGUE, args, running=False)
     t0, n = (int(x) for x in out.split())
     return t0, n
 
@@ -856,13 +869,15 @@ def test_a_second_publisher_on_muscle_command_drives_the_safe_state(rig):
     # check may trip before the rogue's first command (so not _fault_while_running); the
     # bound is taken from that first command
     rig.ensure_running()
+    t_start = time.time_ns()
     t0, n = _rogue(rig, 2000.0, 0.0, 1.0, 0.0)
     _assert_safe_within(rig, 'second publisher', t0, REACT_S + MARGIN_S)
     fault = _first_plant_fault(rig, t0, 'SECOND_PUBLISHER')
     assert fault is not None, 'the plant did not report the second publisher'
     print(f'second publisher: plant_fault {(fault - t0) * 1e-6:.1f} ms after the first '
           f'command of the rogue ({n} sent)')
-    assert _diag_names(rig, 'SECOND_PUBLISHER', 'second publisher', key='second_publisher')
+    assert _diag_names(rig, 'SECOND_PUBLISHER', 'second publisher', key='second_publisher',
+                       key_since_ns=t_start)
 
 
 def test_a_command_no_supervisor_sends_is_refused_by_the_plant(rig):
@@ -876,13 +891,18 @@ def test_a_command_no_supervisor_sends_is_refused_by_the_plant(rig):
     while rig.probe.count_publishers('/' + itf.TOPIC_MUSCLE_COMMAND) and \
             time.monotonic() < t_end:
         time.sleep(0.05)
-    t0, n = _rogue(rig, 8000.0, 8000.0, 1.0, 1.0, seconds=0.3)
-    time.sleep(0.3)
+    # the rogue's writer has matched the plant's reader when it starts, but the plant's
+    # reader takes a reliable writer's samples only once it has matched the writer in turn:
+    # under load that came 185 ms after the first command (two busy loops), and once (ci34)
+    # not within a 0.3 s burst at all.  So the rogue commands until the plant says it
+    # refused (at most 5 s), and the reaction is bounded from the first command the plant
+    # can have taken: within DISCOVERY_S of the rogue's first
+    t0, n = _rogue(rig, 8000.0, 8000.0, 1.0, 1.0, seconds=5.0, until='BOTH_CLUTCHES')
     fault = _first_plant_fault(rig, t0, 'BOTH_CLUTCHES')
-    assert fault is not None, 'the plant did not refuse both clutches'
+    assert fault is not None, f'the plant did not refuse both clutches ({n} commands sent)'
     delay_ms = (fault - t0) * 1e-6
     print(f'interlock: plant_fault BOTH_CLUTCHES {delay_ms:.1f} ms after the first command '
           f'of the rogue ({n} sent)')
-    assert delay_ms <= (REACT_S + MARGIN_S + WALL_MARGIN_S) * 1e3
+    assert delay_ms <= (DISCOVERY_S + REACT_S + MARGIN_S + WALL_MARGIN_S) * 1e3
     rig.start('safety_supervisor')
     rig.ensure_running()
