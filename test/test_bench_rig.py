@@ -112,3 +112,16 @@ def test_the_forced_condition_trains_each_type_through_the_cli_and_tunes_robustl
         v = summary['verdicts'][name]
         assert v['min_ff_fb_mm'] == min(means[name]['ff'], means['fb'])
     assert summary['best_ff+fb'] in trained
+
+
+def test_record_only_writes_the_condition_asked_for(tmp_path):
+    assert rig.main(['--record-only', '--quick', '--condition', 'forced',
+                     '--out', str(tmp_path / 'f')]) == 0
+    assert rig.main(['--record-only', '--quick', '--out', str(tmp_path / 's')]) == 0
+    forced = read_table(tmp_path / 'f' / 'forced.txt', rate_hz=rig.DAQ_RATE_HZ, output_unit='mm')
+    step = read_table(tmp_path / 's' / 'forced.txt', rate_hz=rig.DAQ_RATE_HZ, output_unit='mm')
+    # the forced file is the recording protocol on the forced muscle; the step file is not
+    params, forced_rig = load_muscle_condition(rig.FORCED_PARAMS_FILE)
+    u, _ = rig.record_forced(params, 120.0, rig.RECORD_SEED, forced_rig, protocol=True)
+    np.testing.assert_allclose(forced.u_V, u, atol=1e-3)
+    assert not np.allclose(step.u_V[:forced.u_V.size], forced.u_V[:step.u_V.size], atol=1.0)

@@ -298,7 +298,8 @@ def test_a_second_publisher_on_muscle_command_trips_it_and_is_named(ros):
 def test_a_second_publisher_after_another_trip_is_named_on_the_diagnostics(ros):
     # ci30 (two busy loops): a watchdog tripped 4 ms before the rogue's first command, the
     # trip kept that first cause and nothing said the rogue was there.  First out stays the
-    # message; the second_publisher value names the rogue as soon as the graph check sees it
+    # message; the second_publisher value names the rogue as soon as the graph check sees it,
+    # not only in the 1 Hz status (stopped here, so that only the check's publish can say it)
     ex, sup, bench = ros(joint_state_timeout_s=0.5, command_timeout_s=0.5)
     _spin(ex, 0.3, bench.sample)
     assert sup.sup.state == 'RUNNING', sup.sup.trip_reason
@@ -307,6 +308,10 @@ def test_a_second_publisher_after_another_trip_is_named_on_the_diagnostics(ros):
         ex.spin_once(timeout_sec=0.01)          # silence: the watchdog trips first
     assert sup.sup.state == 'TRIPPED' and 'stale' in sup.sup.trip_reason, sup.sup.trip_reason
     first = sup.sup.trip_reason
+    # the 1 Hz status stops: what names the rogue from here on is the graph check's own publish
+    periodic = [t for t in sup.timers if t.timer_period_ns == 1_000_000_000]
+    assert len(periodic) == 1
+    periodic[0].cancel()
     rogue = Node('rogue', context=ros.context)
     rogue.create_publisher(MuscleCommand, itf.TOPIC_MUSCLE_COMMAND, CONTROL_QOS)
     ex.add_node(rogue)

@@ -141,7 +141,7 @@ def record_forced(params: HaselParams, duration_s: float, seed: int = RECORD_SEE
     """
     Force the muscle with a random slow voltage over ``[0, V_max]`` at 1 kHz.
 
-    With ``protocol`` the forcing is the ``excitation`` node's default, the recording
+    With ``protocol`` the forcing is the ``excitation`` node's default program, the recording
     protocol (:func:`~hasel_ssm_ros.model.excitation.recording_protocol`: holds, cycles of
     three amplitudes, then random forcing with knots every :data:`PROTOCOL_KNOT_SPACING_S`).
 
@@ -495,7 +495,7 @@ def run_forced(out: str, quick: bool = False, domain_id: int = 44, layout: str =
     Returns ``(summary, rows, traces)``.
 
     The muscle as the real recordings show it (resonance, film hysteresis, creep): the
-    recording protocol (the ``excitation`` node's default) over 0-8 kV, written as a text
+    recording protocol (the ``excitation`` node's default program) over 0-8 kV, as a text
     file, imported and trained once per :data:`FORCED_MODEL_TYPES`; ``fb``'s and each type's
     ``ff+fb`` gains tuned robustly (:func:`tune_robust`, check plants of
     :data:`CHECK_DRIFT_GAINS`); ``fb``, then ``ff`` and ``ff+fb`` with each type, offline on
@@ -747,7 +747,12 @@ def main(argv=None) -> int:
     t0 = time.perf_counter()
     if args.record_only:
         os.makedirs(args.out, exist_ok=True)
-        u, s = record_forced(load_params(), 120.0 if args.quick else 300.0)
+        if args.condition == 'forced':      # the forced condition's muscle and protocol
+            params, forced_rig = load_muscle_condition(FORCED_PARAMS_FILE)
+            u, s = record_forced(params, 120.0 if args.quick else 300.0, RECORD_SEED,
+                                 forced_rig, protocol=True)
+        else:
+            u, s = record_forced(load_params(), 120.0 if args.quick else 300.0)
         path = os.path.join(args.out, 'forced.txt')
         write_text(path, u, s)
         print(f'wrote {path}: {u.size} rows of voltage_V stroke_mm at {DAQ_RATE_HZ:g} Hz')

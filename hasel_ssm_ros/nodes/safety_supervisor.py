@@ -368,6 +368,9 @@ class SafetySupervisor(ManagedNode):
         if self.sup.trip_reason is None:
             return True, f'not tripped: nothing to reset (state {self.sup.state})'
         second = self._second_publisher()
+        if second != self._second_reason:    # the diagnostics name what reset saw
+            self._second_reason = second
+            self._publish_diagnostics()
         if second is not None:
             self.get_logger().warning(f'reset refused: {second}', throttle_duration_sec=1.0)
             return False, f'cannot reset: {second}'
