@@ -324,6 +324,14 @@ def graph_nodes(mode: str, bag: str, params_yaml: str, gains, run_s: float,
     return nodes
 
 
+def graph_trace(bag: str, n_max: int) -> dict:
+    """Return a run's bag as :func:`closed_loop`'s traces, at most ``n_max`` samples."""
+    got = bag_run(bag)
+    n = min(len(got['theta']), n_max)
+    return {'s_d': got['theta_d'][:n], 's': got['theta'][:n], 'V': got['V_right'][:n],
+            'V_ff': got['V_ff'][:n], 'V_fb': got['V_fb'][:n], 'tripped': False}
+
+
 def run(out: str, quick: bool = False, domain_id: int = 44, layout: str = 'composed',
         graph: bool = True):
     """
@@ -385,12 +393,9 @@ def run(out: str, quick: bool = False, domain_id: int = 44, layout: str = 'compo
             timing[f'run_{mode}'] = run_graph(graph_nodes(mode, bag, trained['params_yaml'],
                                                           gains, run_s),
                                               layout, run_s, domain_id)
-            got = bag_run(bag)
-            n = min(len(got['theta']), s_ref.size)
-            g = {'s_d': got['theta_d'][:n], 's': got['theta'][:n], 'V': got['V_right'][:n],
-                 'V_ff': got['V_ff'][:n], 'V_fb': got['V_fb'][:n], 'tripped': False}
+            g = graph_trace(bag, s_ref.size)
             row['graph'] = score(g)
-            row['samples'] = n
+            row['samples'] = len(g['s'])
             traces[mode] = g
         rows.append(row)
     t0 = time.monotonic()
@@ -578,12 +583,9 @@ def run_forced(out: str, quick: bool = False, domain_id: int = 44, layout: str =
             timing[f'run_{tag}'] = run_graph(
                 graph_nodes(mode, bag, yaml_path, {'fb': gains['fb'], 'ff+fb': gains.get(name)},
                             run_s, FORCED_PARAMS_FILE), layout, run_s, domain_id)
-            got = bag_run(bag)
-            k = min(len(got['theta']), s_ref.size)
-            g = {'s_d': got['theta_d'][:k], 's': got['theta'][:k], 'V': got['V_right'][:k],
-                 'V_ff': got['V_ff'][:k], 'V_fb': got['V_fb'][:k], 'tripped': False}
+            g = graph_trace(bag, s_ref.size)
             graph_rows.append({'controller': mode, 'model_type': name or '',
-                               'graph': score(g), 'samples': k})
+                               'graph': score(g), 'samples': len(g['s'])})
     summary = {
         'condition': 'forced', 'params_file': os.path.basename(FORCED_PARAMS_FILE),
         'step': step, 'record_s': record_s, 'run_s': run_s, 'cal_s': cal_s,
